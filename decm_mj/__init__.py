@@ -1,0 +1,34 @@
+"""decm-mj: a MuJoCo testbed for DE-CCM (disturbance-estimation-based contraction control).
+
+The stable Python API (DESIGN.md section 3) is exported here; heavy submodules (mujoco,
+torch, cvxpy, casadi) are imported lazily on first use.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from .disturbance import PaperDisturbance, true_disturbance
+from .dynamics import PlanarQuadrotor
+from .metric import Metric, load_metric
+from .params import QuadrotorParams
+
+__version__ = "0.1.0"
+
+_LAZY = {
+    "solve_geodesic": "decm_mj.geodesic",
+    "simulate": "decm_mj.simulation",
+    "load_learned_model": "decm_mj.learning",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        return getattr(importlib.import_module(_LAZY[name]), name)
+    raise AttributeError(f"module 'decm_mj' has no attribute {name!r}")
+
+
+__all__ = [
+    "Metric", "PaperDisturbance", "PlanarQuadrotor", "QuadrotorParams", "__version__",
+    "load_learned_model", "load_metric", "simulate", "solve_geodesic", "true_disturbance",
+]
