@@ -47,7 +47,8 @@ class QuadrotorParams:
 
     def scaled(self, mass: float = 1.0, inertia: float = 1.0, arm: float = 1.0) -> QuadrotorParams:
         """A copy with the parameters multiplied by the given factors (for mismatch studies)."""
-        return QuadrotorParams(self.mass * mass, self.inertia * inertia, self.arm * arm, self.gravity)
+        return QuadrotorParams(
+            self.mass * mass, self.inertia * inertia, self.arm * arm, self.gravity)
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,8 @@ class Box:
     def __post_init__(self) -> None:
         lo, up = np.asarray(self.lower, float), np.asarray(self.upper, float)
         if lo.shape != up.shape or lo.ndim != 1:
-            raise ValueError(f"box bounds must be 1-D of equal length, got {lo.shape} and {up.shape}")
+            raise ValueError(
+                f"box bounds must be 1-D of equal length, got {lo.shape} and {up.shape}")
         if np.any(np.isnan(lo)) or np.any(np.isnan(up)) or np.any(lo > up):
             raise ValueError(f"box lower bound {self.lower} exceeds upper bound {self.upper}")
 
@@ -189,3 +191,21 @@ def get_task(name: str) -> TaskSpec:
         raise ValueError(
             f"unknown task {name!r}; valid tasks: {', '.join(ALL_TASKS)}"
         ) from None
+
+
+@dataclass(frozen=True)
+class VehicleShape:
+    """The vehicle's collision box in the (p_x, p_z) plane: half-length along body x (m,
+    spans the rotor arms, = l), half-height along body z (m), half-depth along y (m)."""
+
+    half_length: float = 0.25
+    half_height: float = 0.03
+    half_depth: float = 0.05
+
+    @property
+    def circumradius(self) -> float:
+        """Largest distance from the centre to a corner in the plane, m."""
+        return math.hypot(self.half_length, self.half_height)
+
+
+VEHICLE = VehicleShape()

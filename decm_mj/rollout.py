@@ -61,7 +61,8 @@ class Rollout:
         for name, tail in ROLLOUT_FIELDS.items():
             arr = np.asarray(getattr(self, name), dtype=bool if name in _BOOL_FIELDS else float)
             if arr.shape != (n, *tail):
-                raise ValueError(f"rollout field {name} has shape {arr.shape}, expected {(n, *tail)}")
+                raise ValueError(
+                    f"rollout field {name} has shape {arr.shape}, expected {(n, *tail)}")
             setattr(self, name, arr)
 
     def __len__(self) -> int:
