@@ -1,0 +1,203 @@
+"""Command line ``decm-mj`` (DESIGN.md section 3).
+
+Subcommands: ``run`` (one closed-loop flight), ``plan`` (a trajectory), ``synth-ccm`` (the
+metric), ``bounds`` (the paper's bound calculator), ``train`` (a learned model), ``explore``
+(the nine exploration flights), ``demo`` (the three tasks with DE-CCM), ``paper`` (all
+experiments). Heavy modules are imported inside each command so ``--help`` is instant.
+Errors in the user's input end with a one-line message and exit status 2; a run that
+fails part-way exits with status 1 after writing what it computed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Sequence
+
+CONTROLLERS = ("de-ccm", "ccm", "rccm", "ad-ccm", "lqr")
+LEARNING_CASES = ("none", "poor", "moderate", "good")
+BACKENDS = ("mujoco", "ode")
+
+
+class UsageError(ValueError):
+    """Bad command-line input (reported without a traceback)."""
+
+
+def _positive_float(name: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"{name} must be positive, got {text!r}")
+        return value
+    return parse
+
+
+def _nonnegative_float(name: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not (math.isfinite(value) and value >= 0):
+            raise argparse.ArgumentTypeError(f"{name} must be >= 0, got {text!r}")
+        return value
+    return parse
+
+
+def _filter_kf(text: str) -> float | None:
+    if text.lower() == "none":
+        return None
+    return _positive_float("--filter-kf")(text)
+
+
+def _margin(text: str) -> str | float:
+    if text in ("body", "paper"):
+        return text
+    return _nonnegative_float("--margin")(text)
+
+
+def _sign(text: str) -> float:
+    message = f"--disturbance-sign must be -1 or 1, got {text!r}"
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(message) from None
+    if value not in (-1.0, 1.0):
+        raise argparse.ArgumentTypeError(message)
+    return value
+
+
+def _task_name(text: str) -> str:
+    from .params import ALL_TASKS
+
+    if text not in ALL_TASKS:
+        raise argparse.ArgumentTypeError(
+            f"unknown task {text!r}; valid tasks: {', '.join(ALL_TASKS)}")
+    return text
+
+
+def add_run_arguments(p: argparse.ArgumentParser) -> None:
+    """The flags of ``decm-mj run`` (DESIGN.md section 3)."""
+    p.add_argument("--task", type=_task_name, default="task1")
+    p.add_argument("--controller", choices=CONTROLLERS, default="de-ccm")
+    p.add_argument("--learning", choices=LEARNING_CASES, default="none")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--delay-ms", type=_nonnegative_float("--delay-ms"), default=0.0)
+    p.add_argument("--filter-kf", type=_filter_kf, default=None,
+                   help="low-pass filter bandwidth k_f (rad/s) or 'none'")
+    p.add_argument("--eeb", type=_nonnegative_float("--eeb"), default=0.1,
+                   help="estimation error bound (N) used after the first sample period")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--start-noise", type=_nonnegative_float("--start-noise"), default=0.0,
+                   help="uniform perturbation of the actual start position, up to M metres")
+    p.add_argument("--duration", type=_positive_float("--duration"), default=None,
+                   help="simulated seconds (default: the plan's arrival time)")
+    p.add_argument("--sim-dt", type=_positive_float("--sim-dt"), default=2e-4)
+    p.add_argument("--control-dt", type=_positive_float("--control-dt"), default=2e-4)
+    p.add_argument("--estimator-dt", type=_positive_float("--estimator-dt"), default=2e-3)
+    p.add_argument("--log-dt", type=_positive_float("--log-dt"), default=2e-3)
+    p.add_argument("--margin", type=_margin, default="body",
+                   help="planner clearance: body (default), paper (0.2 m) or metres")
+    p.add_argument("--disturbance-sign", type=_sign, default=-1.0)
+    p.add_argument("--backend", choices=BACKENDS, default="mujoco")
+    p.add_argument("--no-recording", action="store_true", help="skip recording.rrd")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="decm-mj", description="MuJoCo testbed for DE-CCM under learned dynamics")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    add_run_arguments(sub.add_parser("run", help="fly one task with one controller"))
+
+    p = sub.add_parser("plan", help="plan a trajectory with the (learned) dynamics")
+    p.add_argument("--task", type=_task_name, default="task1")
+    p.add_argument("--learning", choices=LEARNING_CASES, default="none")
+    p.add_argument("--margin", type=_margin, default="body")
+    p.add_argument("--out", required=True)
+
+    p = sub.add_parser("synth-ccm", help="synthesize and verify the contraction metric")
+    p.add_argument("--out", default=None, help="artifact path (default: the cached metric)")
+    p.add_argument("--method", choices=("sos", "grid"), default="sos")
+    p.add_argument("--rate", type=_positive_float("--rate"), default=0.8)
+
+    sub.add_parser("bounds", help="print the paper's bounds for the reference setup")
+
+    p = sub.add_parser("train", help="train a learned disturbance model")
+    p.add_argument("--model", choices=("poor", "moderate", "good"), required=True)
+    p.add_argument("--seed", type=int, default=0)
+
+    p = sub.add_parser("explore", help="fly the nine exploration tasks and write a dataset")
+    p.add_argument("--out", default=None)
+
+    p = sub.add_parser("demo", help="fly tasks 1-3 with DE-CCM and write recordings")
+    p.add_argument("--out", default="recordings")
+    p.add_argument("--learning", choices=LEARNING_CASES, default="none")
+
+    p = sub.add_parser("paper", help="run the paper's experiments")
+    p.add_argument("--out", default="results")
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--jobs", type=int, default=None)
+    return parser
+
+
+def _dispatch(args: argparse.Namespace) -> int:
+    if args.command == "run":
+        from .runner import run_command
+
+        return run_command(args)
+    if args.command == "plan":
+        from .plan_cache import plan_command
+
+        result = plan_command(args.task, args.learning, args.out, margin=args.margin)
+        print(result.describe() if hasattr(result, "describe") else result)
+        return 0
+    if args.command == "synth-ccm":
+        from .ccm.command import synth_ccm
+
+        synth_ccm(args.out, method=args.method, rate=args.rate)
+        return 0
+    if args.command == "bounds":
+        from .bounds import print_reference_bounds
+
+        print_reference_bounds()
+        return 0
+    if args.command == "train":
+        from .learning.command import train_command
+
+        train_command(args.model, seed=args.seed)
+        return 0
+    if args.command == "explore":
+        from .exploration import explore_command
+
+        explore_command(args.out)
+        return 0
+    if args.command == "demo":
+        from .runner import demo_command
+
+        return demo_command(args.out, learning=args.learning)
+    if args.command == "paper":
+        from .experiments import paper_command
+
+        return paper_command(args.out, quick=args.quick, jobs=args.jobs)
+    raise UsageError(f"unknown command {args.command!r}")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return _dispatch(args)
+    except (UsageError, ValueError, FileNotFoundError) as exc:
+        # Bad input and invalid settings: one clear line, no traceback.
+        print(f"decm-mj {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

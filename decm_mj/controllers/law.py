@@ -1,0 +1,75 @@
+"""The pointwise min-norm contraction law shared by CCM, RCCM, DE-CCM and Ad-CCM.
+
+With the geodesic gamma from the desired state x* (s = 0) to the actual state x (s = 1),
+its energy E and tangents gamma_s(0), gamma_s(1), the robust Riemann energy (RRE)
+condition of the paper (eq:robust-reim-energy-condition-final) is
+
+    phi0 + phi1^T k <= 0,
+    phi0 = (M(x) gs1)^T (f(x) + B (u* + d_check)) + ||B^T M(x) gs1|| eeb
+           - (M(x*) gs0)^T (f(x*) + B (u* + d_hat(x*))) + lambda E,
+    phi1 = B^T M(x) gs1,
+
+(half of dE/dt <= -2 lambda E). Its min-norm solution (eq:qp-robust, with the erratum:
+the objective is ||k||^2, u = u* + k) is k = 0 if phi0 <= 0, else
+k = -phi0 phi1 / ||phi1||^2. The baselines are this law with other inputs:
+
+* CCM:    d_check = d_hat(x), eeb = 0 (learned dynamics, no estimate),
+* RCCM:   d_check = d_hat(x), eeb = b_d,
+* DE-CCM: d_check = the filtered estimate, eeb = the EEB schedule.
+
+U is enforced afterwards by clipping each rotor to [u_min, u_max] (saturation is counted,
+and the condition is re-evaluated for the clipped input).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True)
+def rre_terms(Mgs1: np.ndarray, Mgs0: np.ndarray, f_x: np.ndarray, f_xs: np.ndarray,
+              B: np.ndarray, u_ref: np.ndarray, d_check: np.ndarray, d_hat_xs: np.ndarray,
+              eeb: float, rate: float, energy: float) -> tuple[float, np.ndarray]:
+    """(phi0, phi1 (2,)) of the RRE condition; all vectors in paper units (see module doc)."""
+    phi1 = B.T @ Mgs1
+    xdot_check = f_x + B @ (u_ref + d_check)
+    xdot_ref = f_xs + B @ (u_ref + d_hat_xs)
+    norm_phi1 = np.sqrt(phi1[0] * phi1[0] + phi1[1] * phi1[1])
+    phi0 = Mgs1 @ xdot_check + norm_phi1 * eeb - Mgs0 @ xdot_ref + rate * energy
+    return phi0, phi1
+
+
+@numba.njit(cache=True)
+def min_norm_correction(phi0: float, phi1: np.ndarray) -> np.ndarray:
+    """k* of eq:qp-robust: 0 if phi0 <= 0 else -phi0 phi1 / ||phi1||^2, (2,)."""
+    k = np.zeros(2)
+    n2 = phi1[0] * phi1[0] + phi1[1] * phi1[1]
+    if phi0 > 0.0 and n2 > 0.0:
+        k[0] = -phi0 * phi1[0] / n2
+        k[1] = -phi0 * phi1[1] / n2
+    return k
+
+
+@numba.njit(cache=True)
+def clip_to_box(u: np.ndarray, u_min: np.ndarray, u_max: np.ndarray) -> tuple[np.ndarray, bool]:
+    """u clipped to [u_min, u_max] per rotor and whether any component was clipped."""
+    out = u.copy()
+    clipped = False
+    for i in range(u.shape[0]):
+        if out[i] < u_min[i]:
+            out[i] = u_min[i]
+            clipped = True
+        elif out[i] > u_max[i]:
+            out[i] = u_max[i]
+            clipped = True
+    return out, clipped
+
+
+def min_norm_law(phi0: float, phi1: np.ndarray, u_ref: np.ndarray, u_min: np.ndarray,
+                 u_max: np.ndarray) -> tuple[np.ndarray, bool, bool]:
+    """u = clip(u* + k*), whether it saturated and whether the condition holds for it."""
+    k = min_norm_correction(phi0, phi1)
+    u, saturated = clip_to_box(u_ref + k, u_min, u_max)
+    satisfied = phi0 + float(phi1 @ (u - u_ref)) <= 1e-9 * max(1.0, abs(phi0))
+    return u, saturated, satisfied

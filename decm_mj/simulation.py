@@ -1,0 +1,565 @@
+"""The closed-loop simulation: ``decm_mj.simulate(...)``, the Python face of ``decm-mj run``.
+
+Timing (DESIGN.md section 2): the plant advances in physics steps of ``sim_dt``; the
+controller is sampled every ``control_dt`` (a multiple of sim_dt) and its command is held
+(zero-order hold) until the next sample; the estimator period ``estimator_dt`` is the
+controller's business (validated here to be a multiple of control_dt); arrays are logged
+every ``log_dt`` (a multiple of control_dt) plus the final sample. Summary integrals and
+counts are accumulated at every control sample.
+
+Per control sample k at t_k = t0 + k control_dt:
+
+1. read the true state x_k; end the run (status "failed") if it is not finite or leaves
+   ``params.FAILURE_SET``;
+2. the controller sees x_k (+ optional Gaussian measurement noise) and returns a
+   :class:`decm_mj.types.ControlOutput` (its ``u`` is the *commanded* input);
+3. the *applied* input is the command delayed by ``delay`` seconds
+   (:class:`decm_mj.delay.InputDelayBuffer`; before the first delayed command arrives the
+   plant receives the nominal hover input m g / 2 per rotor), then clipped to the motors'
+   ctrlrange (the last guard; clipping is counted in ``guard_clipped_samples``);
+4. the plant steps control_dt / sim_dt times; the disturbance d(t, x) is applied in every
+   physics step (MuJoCo: by the control callback as an external wrench; ODE: inside RK4).
+
+Backends: ``"mujoco"`` (``mj_step``, Euler) and ``"ode"`` (RK4 on the analytic model with the
+same plant parameters), same loop.
+
+Failures end the run early and keep everything computed so far: a non-finite state, a state
+outside the enlarged set, 5 consecutive non-converged geodesics, a non-finite command. The
+returned Rollout is truncated and its summary has ``status = "failed"``, ``failure_time_s``
+and ``reason``. Exceptions raised by user code (controller, disturbance field) propagate
+unchanged (same object) to the caller; the partial Rollout up to the last completed sample
+is attached to the exception as ``exc.partial_rollout`` (summary status "error").
+
+Clearance: the MuJoCo collision audit (``decm_mj.collision``) at every *logged* sample
+(``min_clearance_m`` is the minimum over logged samples); ``collided`` is true if any logged
+clearance is negative or MuJoCo reported a contact at any control sample.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from . import __version__
+from .collision import CollisionAudit
+from .delay import InputDelayBuffer
+from .disturbance import PaperDisturbance
+from .dynamics import PlanarQuadrotor
+from .mjcf import MODEL_PATH, PlantMismatch, compile_model, ctrl_guard, plant_params
+from .mujoco_backend import MujocoPlant
+from .ode_backend import OdePlant
+from .params import FAILURE_SET, STATE_DIM, STATE_NAMES, QuadrotorParams
+from .rollout import Rollout
+from .summary import MAX_ERROR_AFTER_S, RunStatistics
+from .types import Reference
+
+BACKENDS = ("mujoco", "ode")
+#: The default disturbance field: the paper's d(x) with the authors' sign -1.
+DEFAULT_DISTURBANCE = PaperDisturbance(-1.0)
+#: Consecutive non-converged geodesics that end a run.
+GEODESIC_FAILURE_LIMIT = 5
+_MULTIPLE_TOL = 1e-9
+_MAX_ERROR_AFTER = MAX_ERROR_AFTER_S - 1e-12
+
+
+def _check_positive(name: str, value) -> float:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive finite number of seconds, got {value!r}")
+    return float(value)
+
+
+def _multiple(name: str, value: float, base_name: str, base: float) -> int:
+    """The integer ratio value / base; ValueError naming both unless it is one (>= 1)."""
+    ratio = value / base
+    k = round(ratio)
+    if k < 1 or abs(ratio - k) > _MULTIPLE_TOL * max(1.0, ratio):
+        raise ValueError(f"{name} = {value!r} s is not a multiple of {base_name} = {base!r} s")
+    return int(k)
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Validated timing and options of one run (all times in s).
+
+    Derived integers: steps_per_control (control_dt / sim_dt), controls_per_log
+    (log_dt / control_dt), delay_steps (delay / sim_dt), n_control (number of control
+    periods simulated, duration / control_dt rounded to the nearest integer, >= 1).
+    """
+
+    duration: float
+    sim_dt: float = 2e-4
+    control_dt: float = 2e-4
+    log_dt: float = 2e-3
+    estimator_dt: float | None = None
+    delay: float = 0.0
+    backend: str = "mujoco"
+    start_noise: float = 0.0
+    measurement_noise: float | tuple[float, ...] | None = None
+    mismatch: PlantMismatch = field(default_factory=PlantMismatch)
+    contacts: bool = True
+
+    def __post_init__(self) -> None:
+        _check_positive("duration", self.duration)
+        _check_positive("sim_dt", self.sim_dt)
+        _check_positive("control_dt", self.control_dt)
+        _check_positive("log_dt", self.log_dt)
+        _multiple("control_dt", self.control_dt, "sim_dt", self.sim_dt)
+        _multiple("log_dt", self.log_dt, "control_dt", self.control_dt)
+        if self.estimator_dt is not None:
+            _check_positive("estimator_dt", self.estimator_dt)
+            _multiple("estimator_dt", self.estimator_dt, "control_dt", self.control_dt)
+        if not (isinstance(self.delay, (int, float)) and math.isfinite(self.delay)
+                and self.delay >= 0):
+            raise ValueError(f"delay must be a non-negative number of seconds, got "
+                             f"{self.delay!r}")
+        if self.delay > 0:
+            _multiple("delay", self.delay, "sim_dt", self.sim_dt)
+        if self.backend not in BACKENDS:
+            raise ValueError(f"unknown backend {self.backend!r}; valid: {', '.join(BACKENDS)}")
+        if not (isinstance(self.start_noise, (int, float)) and math.isfinite(self.start_noise)
+                and self.start_noise >= 0):
+            raise ValueError(f"start_noise must be >= 0 m, got {self.start_noise!r}")
+        if self.measurement_noise is not None:
+            std = np.broadcast_to(np.asarray(self.measurement_noise, float), (STATE_DIM,))
+            if not (np.all(np.isfinite(std)) and np.all(std >= 0)):
+                raise ValueError(f"measurement_noise must be >= 0 (scalar or 6 values), got "
+                                 f"{self.measurement_noise!r}")
+        if not isinstance(self.mismatch, PlantMismatch):
+            raise TypeError(f"mismatch must be a PlantMismatch, got {self.mismatch!r}")
+
+    @property
+    def steps_per_control(self) -> int:
+        return _multiple("control_dt", self.control_dt, "sim_dt", self.sim_dt)
+
+    @property
+    def controls_per_log(self) -> int:
+        return _multiple("log_dt", self.log_dt, "control_dt", self.control_dt)
+
+    @property
+    def delay_steps(self) -> int:
+        return 0 if self.delay == 0 else _multiple("delay", self.delay, "sim_dt", self.sim_dt)
+
+    @property
+    def n_control(self) -> int:
+        return max(1, round(self.duration / self.control_dt))
+
+    def noise_std(self) -> np.ndarray | None:
+        if self.measurement_noise is None:
+            return None
+        std = np.broadcast_to(np.asarray(self.measurement_noise, float), (STATE_DIM,)).copy()
+        return std if np.any(std > 0) else None
+
+
+_FAIL_LO = tuple(float(v) for v in FAILURE_SET.lo)
+_FAIL_HI = tuple(float(v) for v in FAILURE_SET.hi)
+
+
+def _failure_reason(x: list[float]) -> str | None:
+    """None if the state (6 floats) is finite and inside FAILURE_SET, else the reason."""
+    for i in range(STATE_DIM):
+        v = x[i]
+        if not _FAIL_LO[i] <= v <= _FAIL_HI[i]:  # also catches nan
+            if not math.isfinite(v):
+                return f"non-finite state {list(x)}"
+            return (f"state left the enlarged set X: {STATE_NAMES[i]} = {v:.6g} outside "
+                    f"[{_FAIL_LO[i]:.6g}, {_FAIL_HI[i]:.6g}]")
+    return None
+
+
+class _Log:
+    """Preallocated log arrays (rows written in place)."""
+
+    def __init__(self, n: int) -> None:
+        self.rollout = Rollout.empty(n)
+        r = self.rollout
+        for name in ("energy", "eeb", "clearance"):
+            getattr(r, name)[:] = np.nan
+        self.geodesic: np.ndarray | None = None
+        self.n = 0
+        self.capacity = n
+
+    def row(self, t, x, x_ref, u, u_cmd, u_ref, energy, d_true, d_learned, d_est, eeb,
+            clearance, saturated, converged, geodesic) -> None:
+        i, r = self.n, self.rollout
+        r.t[i] = t
+        r.x[i] = x
+        r.x_ref[i] = x_ref
+        r.u[i] = u
+        r.u_cmd[i] = u_cmd
+        r.u_ref[i] = u_ref
+        r.energy[i] = energy
+        r.d_true[i] = d_true
+        r.d_learned[i] = d_learned
+        r.d_est[i] = d_est
+        r.eeb[i] = eeb
+        r.clearance[i] = clearance
+        r.saturated[i] = saturated
+        r.geodesic_converged[i] = converged
+        if geodesic is not None:
+            g = np.asarray(geodesic, dtype=float)
+            if self.geodesic is None and i == 0 and g.ndim == 2 and g.shape[1] == STATE_DIM:
+                self.geodesic = np.full((self.capacity, *g.shape), np.nan)
+            if self.geodesic is not None and g.shape == self.geodesic.shape[1:]:
+                self.geodesic[i] = g
+        self.n = i + 1
+
+    def result(self, summary: dict) -> Rollout:
+        r = self.rollout.truncated(self.n)
+        if self.geodesic is not None:
+            r.geodesic = self.geodesic[: self.n].copy()
+        r.summary = summary
+        return r
+
+
+_NAN2 = np.full(2, np.nan)
+_NAN6 = np.full(STATE_DIM, np.nan)
+_ZERO = {2: np.zeros(2), STATE_DIM: np.zeros(STATE_DIM)}
+for _a in (_NAN2, _NAN6, *_ZERO.values()):
+    _a.setflags(write=False)
+
+
+def _as_vector(value, n: int, what: str) -> np.ndarray:
+    """value as a float array (n,) (zeros for None); ValueError naming a wrong shape."""
+    if value is None:
+        return _ZERO[n]
+    if type(value) is np.ndarray and value.shape == (n,) and value.dtype == np.float64:
+        return value
+    v = np.asarray(value, dtype=float)
+    if v.shape != (n,):
+        raise ValueError(f"controller output {what} has shape {v.shape}, expected ({n},)")
+    return v
+
+
+def _git_commit() -> str | None:
+    head = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".git")
+    try:
+        with open(os.path.join(head, "HEAD")) as f:
+            ref = f.read().strip()
+        if ref.startswith("ref: "):
+            with open(os.path.join(head, ref[5:])) as f:
+                return f.read().strip()
+        return ref
+    except OSError:
+        return None
+
+
+def simulate(controller, reference: Reference | None = None, x0: Sequence[float] | None = None,
+             disturbance=DEFAULT_DISTURBANCE, duration: float | None = None,
+             sim_dt: float = 2e-4, control_dt: float = 2e-4, log_dt: float = 2e-3,
+             estimator_dt: float | None = None, delay: float = 0.0, backend: str = "mujoco",
+             seed: int | None = None, rng: np.random.Generator | None = None,
+             start_noise: float = 0.0, mismatch: PlantMismatch | None = None,
+             measurement_noise: float | Sequence[float] | None = None, t0: float | None = None,
+             progress: bool = False, contacts: bool = True,
+             model_path: str | os.PathLike = MODEL_PATH) -> Rollout:
+    """Fly ``controller`` in closed loop and return the logged :class:`Rollout`.
+
+    Parameters
+    ----------
+    controller : a :class:`decm_mj.types.Controller` (``reset(t0, x0, control_dt)``,
+        ``command(t, x) -> ControlOutput``, attribute ``rate`` (1/s, nan if none), optional
+        ``last_geodesic`` (S, 6) logged into ``Rollout.geodesic``, optional ``estimator_dt``
+        validated like the argument).
+    reference : optional; supplies the defaults of t0 (reference.t0), x0 (the reference's
+        initial state) and duration (t_final - t0). The logged x_ref/u_ref are the
+        controller's ``ControlOutput.x_ref``/``u_ref``.
+    x0 : start state (6,) (before the start perturbation).
+    disturbance : a field d(t, x) (``decm_mj.disturbance``), default the paper's field with
+        sign -1; None for no disturbance.
+    duration : simulated time (s), rounded to a whole number of control periods.
+    sim_dt, control_dt, log_dt, estimator_dt : s; see the module docstring.
+    delay : input delay (s, a multiple of sim_dt); hover input before the first delayed
+        command.
+    backend : "mujoco" or "ode".
+    seed, rng : the random source (an explicit Generator wins over the seed) for the start
+        perturbation (p_x, p_z each uniform in [-start_noise, start_noise] m) and the
+        measurement noise (Gaussian, std scalar or (6,), on the state the controller sees).
+    mismatch : plant scale factors (mass, inertia, arm), applied to the MJCF before compiling
+        and to the ODE model; the controller keeps its own (nominal) model.
+    progress : show a tqdm progress bar (only for runs longer than 1 s).
+    contacts : MuJoCo contact forces on/off.
+
+    Returns the Rollout (arrays of DESIGN.md section 3, ``summary`` a JSON-able dict).
+    Raises ValueError for invalid settings (naming the value); user-code exceptions propagate
+    with ``exc.partial_rollout`` attached.
+    """
+    wall_start = time.perf_counter()
+    if not (callable(getattr(controller, "command", None))
+            and callable(getattr(controller, "reset", None))):
+        raise TypeError(f"controller {controller!r} lacks command(t, x) / reset(t0, x0, dt)")
+    if disturbance is not None and not callable(disturbance):
+        raise TypeError(f"disturbance field must be callable d(t, x) or None, got "
+                        f"{disturbance!r}")
+    if t0 is None:
+        t0 = float(reference.t0) if reference is not None else 0.0
+    if duration is None:
+        if reference is None:
+            raise ValueError("give a duration (or a reference to take it from)")
+        duration = float(reference.t_final) - t0
+    if x0 is None:
+        if reference is None:
+            raise ValueError("give a start state x0 (or a reference to take it from)")
+        x0 = np.asarray(reference.sample(np.array([t0]))[0][0], dtype=float)
+    x0 = np.array(x0, dtype=float)
+    if x0.shape != (STATE_DIM,) or not np.all(np.isfinite(x0)):
+        raise ValueError(f"x0 must be a finite state of shape (6,), got {x0!r}")
+    config = SimulationConfig(
+        duration=duration, sim_dt=sim_dt, control_dt=control_dt, log_dt=log_dt,
+        estimator_dt=estimator_dt, delay=delay, backend=backend, start_noise=start_noise,
+        measurement_noise=None if measurement_noise is None else (
+            float(measurement_noise) if np.ndim(measurement_noise) == 0
+            else tuple(float(v) for v in measurement_noise)),
+        mismatch=mismatch or PlantMismatch(), contacts=contacts)
+    controller_estimator_dt = getattr(controller, "estimator_dt", None)
+    if controller_estimator_dt is not None:
+        _multiple("controller estimator_dt", float(controller_estimator_dt), "control_dt",
+                  config.control_dt)
+    rng = rng if rng is not None else np.random.default_rng(seed)
+
+    model = compile_model(model_path, config.sim_dt, config.mismatch, config.contacts)
+    if config.backend == "mujoco":
+        plant = MujocoPlant(model, disturbance)
+    else:
+        plant = OdePlant(plant_params(model), config.sim_dt, disturbance)
+    audit = CollisionAudit(model)
+    guard = ctrl_guard(model)
+
+    x_start = x0.copy()
+    if config.start_noise > 0:
+        x_start[:2] += rng.uniform(-config.start_noise, config.start_noise, size=2)
+    noise_std = config.noise_std()
+
+    header = {
+        "package_version": __version__, "git_commit": _git_commit(),
+        "controller": getattr(controller, "name", type(controller).__name__),
+        "backend": config.backend, "sim_dt": config.sim_dt, "control_dt": config.control_dt,
+        "log_dt": config.log_dt,
+        "estimator_dt": config.estimator_dt if config.estimator_dt is not None
+        else controller_estimator_dt,
+        "delay_ms": config.delay * 1e3, "seed": seed, "start_noise_m": config.start_noise,
+        "start_state": x_start.tolist(), "requested_duration_s": float(config.duration),
+        "measurement_noise": None if noise_std is None else noise_std.tolist(),
+        "mismatch": asdict(config.mismatch), "disturbance": repr(disturbance),
+        "contacts": config.contacts, "clearance_sampling": "log samples",
+    }
+    loop = _Loop(controller, plant, audit, guard, config, t0, x_start, rng, noise_std,
+                 QuadrotorParams())
+    try:
+        with plant.activate():
+            loop.run(progress)
+    except BaseException as exc:
+        partial = loop.result(header, wall_start, status="error",
+                              reason=f"{type(exc).__name__}: {exc}")
+        try:
+            exc.partial_rollout = partial
+        except AttributeError:  # exceptions without a __dict__
+            pass
+        raise
+    return loop.result(header, wall_start)
+
+
+class _Loop:
+    """The per-sample loop of :func:`simulate` (state kept so partial results survive)."""
+
+    def __init__(self, controller, plant, audit: CollisionAudit, guard: np.ndarray,
+                 config: SimulationConfig, t0: float, x0: np.ndarray,
+                 rng: np.random.Generator, noise_std: np.ndarray | None,
+                 nominal: QuadrotorParams) -> None:
+        self.controller, self.plant, self.audit, self.config = controller, plant, audit, config
+        self.t0, self.x0, self.rng, self.noise_std = t0, x0, rng, noise_std
+        self.guard_lo = (float(guard[0, 0]), float(guard[1, 0]))
+        self.guard_hi = (float(guard[0, 1]), float(guard[1, 1]))
+        n = config.n_control
+        self.log = _Log(n // config.controls_per_log + 3)
+        rate = float(getattr(controller, "rate", math.nan))
+        self.stats = RunStatistics(config.control_dt, rate)
+        self.hover = PlanarQuadrotor(nominal).hover_input()
+        self.status, self.reason, self.failure_time = "ok", None, None
+        self.simulated = 0.0
+        self.physics_steps = 0
+
+    def _fail(self, t: float, reason: str) -> None:
+        self.status, self.reason, self.failure_time = "failed", reason, t
+
+    def run(self, progress: bool) -> None:
+        cfg, plant, controller, stats, log = (self.config, self.plant, self.controller,
+                                              self.stats, self.log)
+        K, S, L = cfg.n_control, cfg.steps_per_control, cfg.controls_per_log
+        dt_c = cfg.control_dt
+        delay_steps = cfg.delay_steps
+        buffer = InputDelayBuffer(delay_steps, tuple(self.hover)) if delay_steps else None
+        lo1, lo2 = self.guard_lo
+        hi1, hi2 = self.guard_hi
+        noise = self.noise_std
+        rng = self.rng
+        t0 = self.t0
+        plant.reset(t0, self.x0)
+        controller.reset(t0, self.x0.copy(), dt_c)
+        bar = _progress_bar(progress, cfg.n_control * dt_c)
+        bar_every = max(1, K // 200)
+        perf = time.perf_counter
+        read_list, set_input, step = plant.read_list, plant.set_input, plant.step
+        in_contact, last_d = plant.in_contact, plant.last_disturbance
+        command = controller.command
+        nan = math.nan
+        isfinite = math.isfinite
+        hypot = math.hypot
+        u_ref = u_cmd = _NAN2
+        x_ref = _NAN6
+        applied = (nan, nan)
+        out = None
+        consecutive_geodesic_failures = 0
+        step_index = 0
+        # per-sample accumulators (lists are cheaper than numpy element writes)
+        energies, t_rels, ratio_ok, command_us = (stats.energy, stats.t_rel,
+                                                  stats.valid_for_ratio, stats.command_us)
+        try:
+            for k in range(K + 1):
+                t = t0 + k * dt_c
+                xl = read_list()
+                reason = _failure_reason(xl)
+                if reason is not None:  # log the failing state with the last references
+                    self._fail(t, reason)
+                    x = np.array(xl)
+                    if out is not None:
+                        x_ref = _as_vector(out.x_ref, STATE_DIM, "x_ref")
+                        u_ref = _as_vector(out.u_ref, 2, "u_ref")
+                    log.row(t, x, x_ref, applied, u_cmd, u_ref, nan, _NAN2, _NAN2, _NAN2,
+                            nan, self._clearance(x), False, True, None)
+                    break
+                x = np.array(xl)
+                x_meas = x + noise * rng.standard_normal(STATE_DIM) if noise is not None \
+                    else x.copy()
+                tic = perf()
+                out = command(t, x_meas)
+                command_us.append((perf() - tic) * 1e6)
+                u_cmd = _as_vector(out.u, 2, "u")
+                u1, u2 = u_cmd.tolist()
+                if not (isfinite(u1) and isfinite(u2)):
+                    self._fail(t, f"controller returned a non-finite input {[u1, u2]}")
+                if k < K and self.status == "ok":
+                    if buffer is not None:
+                        buffer.push(step_index, u1, u2)
+                        a1, a2 = buffer.advance(step_index)
+                    else:
+                        a1, a2 = u1, u2
+                    c1 = lo1 if a1 < lo1 else (hi1 if a1 > hi1 else a1)
+                    c2 = lo2 if a2 < lo2 else (hi2 if a2 > hi2 else a2)
+                    applied = (c1, c2)
+                    set_input(c1, c2)
+                    step()
+                    d1, d2 = last_d[0], last_d[1]
+                    if in_contact():
+                        stats.contact_samples += 1
+                    stats.cost_input += (c1 * c1 + c2 * c2) * dt_c
+                    if c1 != a1 or c2 != a2:
+                        stats.guard_clipped_samples += 1
+                    if buffer is None:
+                        for _ in range(S - 1):
+                            step()
+                    else:
+                        for j in range(1, S):
+                            b1, b2 = buffer.advance(step_index + j)
+                            set_input(lo1 if b1 < lo1 else (hi1 if b1 > hi1 else b1),
+                                      lo2 if b2 < lo2 else (hi2 if b2 > hi2 else b2))
+                            step()
+                    step_index += S
+                    self.physics_steps = step_index
+                    self.simulated = (k + 1) * dt_c
+                else:
+                    d1, d2 = plant.disturbance_at(t, x.copy()).tolist()
+                # monitors at the control rate
+                xr = out.x_ref
+                energy = out.energy
+                saturated = out.saturated
+                converged = out.geodesic_converged
+                energies.append(energy)
+                t_rels.append(t - t0)
+                ratio_ok.append(converged and not saturated)
+                p_err = hypot(xl[0] - xr[0], xl[1] - xr[1])
+                stats.final_position_error = p_err
+                if t - t0 >= _MAX_ERROR_AFTER and p_err > stats.max_position_error:
+                    stats.max_position_error = p_err
+                if saturated:
+                    stats.saturated_samples += 1
+                if not out.rre_satisfied:
+                    stats.rre_violations += 1
+                d_est_raw, eeb = out.d_est, out.eeb
+                if d_est_raw is not None and eeb == eeb and hypot(
+                        d_est_raw[0] - d1, d_est_raw[1] - d2) > eeb:
+                    stats.eeb_violations += 1
+                if converged:
+                    consecutive_geodesic_failures = 0
+                else:
+                    stats.geodesic_failures += 1
+                    consecutive_geodesic_failures += 1
+                    if (consecutive_geodesic_failures >= GEODESIC_FAILURE_LIMIT
+                            and self.status == "ok"):
+                        self._fail(t, f"geodesic failed on {GEODESIC_FAILURE_LIMIT} "
+                                   "consecutive control samples")
+                if k % L == 0 or k == K or self.status != "ok":
+                    x_ref = _as_vector(xr, STATE_DIM, "x_ref")
+                    u_ref = _as_vector(out.u_ref, 2, "u_ref")
+                    log.row(t, x, x_ref, applied, u_cmd, u_ref, float(energy), (d1, d2),
+                            _as_vector(out.d_learned, 2, "d_learned"),
+                            _as_vector(d_est_raw, 2, "d_est"), float(eeb),
+                            self._clearance(x), bool(saturated), bool(converged),
+                            getattr(controller, "last_geodesic", None))
+                if self.status != "ok":
+                    break
+                if bar is not None and k % bar_every == 0:
+                    bar.n = round(self.simulated, 3)
+                    bar.refresh()
+        finally:
+            if bar is not None:
+                bar.n = round(self.simulated, 3)
+                bar.close()
+
+    def _clearance(self, x: np.ndarray) -> float:
+        if not np.all(np.isfinite(x[:3])):
+            return math.nan
+        return self.audit.clearance(x)
+
+    def result(self, header: dict, wall_start: float, status: str | None = None,
+               reason: str | None = None) -> Rollout:
+        wall = time.perf_counter() - wall_start
+        clearance = self.log.rollout.clearance[: self.log.n]
+        finite = clearance[np.isfinite(clearance)]
+        min_clearance = float(finite.min()) if finite.size else None
+        summary = dict(header)
+        summary.update(self.stats.fields(self.simulated))
+        summary.update({
+            "duration_s": float(self.simulated),
+            "physics_steps": int(self.physics_steps),
+            "min_clearance_m": min_clearance,
+            "collided": bool((min_clearance is not None and min_clearance < 0)
+                             or self.stats.contact_samples > 0),
+            "contact_samples": int(self.stats.contact_samples),
+            "wall_time_s": wall,
+            "realtime_factor": self.simulated / wall if wall > 0 else None,
+            "status": status or self.status,
+            "failure_time_s": self.failure_time,
+            "reason": reason or self.reason,
+        })
+        if status == "error":
+            summary["failure_time_s"] = self.t0 + self.simulated
+        if hasattr(self.plant, "callback"):
+            summary["callback_calls"] = int(self.plant.callback.calls)
+        return self.log.result(summary)
+
+
+def _progress_bar(enabled: bool, total_s: float):
+    if not enabled or total_s <= 1.0:
+        return None
+    from tqdm import tqdm
+    return tqdm(total=round(total_s, 3), unit="sim s", desc="simulate", leave=False,
+                bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}]")
+
+
+__all__ = ["BACKENDS", "DEFAULT_DISTURBANCE", "GEODESIC_FAILURE_LIMIT", "SimulationConfig",
+           "simulate"]

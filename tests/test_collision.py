@@ -1,0 +1,106 @@
+"""The collision audit: MuJoCo's signed distances against the analytic box-circle distance."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from decm_mj import mjcf
+from decm_mj.collision import CollisionAudit
+from decm_mj.controllers import LqrController
+from decm_mj.geometry import rectangle_circle_distance
+from decm_mj.params import OBSTACLES, VEHICLE
+from decm_mj.simulation import simulate
+
+HL, HH = VEHICLE.half_length, VEHICLE.half_height
+
+
+@pytest.fixture(scope="module")
+def audit() -> CollisionAudit:
+    return CollisionAudit(mjcf.compile_model())
+
+
+def analytic(pose, obstacle) -> float:
+    return float(rectangle_circle_distance(np.asarray(pose, float), HL, HH, obstacle.center,
+                                           obstacle.radius))
+
+
+def hand_placed_poses(o):
+    """(pose, known signed distance) pairs around obstacle o."""
+    cx, cz, r = o.center_x, o.center_z, o.radius
+    corner = math.hypot(HL, HH)
+    return [
+        ((cx, cz + r + HH + 0.1, 0.0), 0.1),             # level, 10 cm above
+        ((cx, cz - r - HH - 0.37, 0.0), 0.37),           # level, below
+        ((cx + r + HL + 0.2, cz, 0.0), 0.2),             # level, to the right (arm tip)
+        ((cx - r - HL - 0.05, cz, math.pi), 0.05),       # flipped, to the left
+        ((cx, cz + r + HL + 0.05, math.pi / 2), 0.05),   # vertical, above (arm tip down)
+        # a corner pointing at the centre along the diagonal
+        ((cx + (r + corner + 0.3) * math.cos(0.7), cz + (r + corner + 0.3) * math.sin(0.7),
+          0.7 - math.atan2(HH, HL)), 0.3),
+        ((cx, cz + r + HH - 0.02, 0.0), -0.02),          # 2 cm overlap
+        ((cx, cz, 0.0), -(r + HH)),                      # concentric: deepest overlap
+    ]
+
+
+@pytest.mark.parametrize("index", range(len(OBSTACLES)), ids=[o.name for o in OBSTACLES])
+def test_hand_placed_poses_match_the_known_and_the_analytic_distance(audit, index):
+    o = OBSTACLES[index]
+    for pose, known in hand_placed_poses(o):
+        got = audit.obstacle_distances(pose)[index]
+        assert got == pytest.approx(analytic(pose, o), abs=1e-6)
+        assert got == pytest.approx(known, abs=1e-6), pose
+
+
+@pytest.mark.parametrize("index", range(len(OBSTACLES)), ids=[o.name for o in OBSTACLES])
+def test_random_poses_near_each_obstacle_match_the_analytic_distance(audit, index):
+    o = OBSTACLES[index]
+    rng = np.random.default_rng(index)
+    poses = np.column_stack([o.center_x + rng.uniform(-1.5, 1.5, 300),
+                             o.center_z + rng.uniform(-1.5, 1.5, 300),
+                             rng.uniform(-math.pi, math.pi, 300)])
+    got = np.array([audit.obstacle_distances(p)[index] for p in poses])
+    expected = rectangle_circle_distance(poses, HL, HH, o.center, o.radius)
+    assert (expected < 0).sum() > 10 and (expected > 0).sum() > 10  # both regimes covered
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6)
+
+
+def test_far_distances_are_not_capped(audit):
+    pose = (14.0, 14.0, 0.2)
+    for k, o in enumerate(OBSTACLES):
+        assert audit.obstacle_distances(pose)[k] == pytest.approx(analytic(pose, o), abs=1e-6)
+        assert analytic(pose, o) > 5.0
+
+
+def test_overlapping_pose_reports_collided_and_a_clear_pose_does_not(audit):
+    o = OBSTACLES[2]
+    overlap = (o.center_x, o.center_z + o.radius + HH - 0.02, 0.0)
+    clear = (o.center_x, o.center_z + o.radius + HH + 0.02, 0.0)
+    assert audit.in_contact(overlap) and not audit.in_contact(clear)
+    report = audit.audit(np.array([clear, overlap, clear]))
+    assert report.collided
+    assert report.min_clearance == pytest.approx(-0.02, abs=1e-6)
+    np.testing.assert_allclose(report.clearance, [0.02, -0.02, 0.02], atol=1e-6)
+    assert not audit.audit(np.array([clear, clear])).collided
+
+
+def test_a_run_into_an_obstacle_is_reported_collided():
+    o = OBSTACLES[2]
+    start = (o.center_x, o.center_z + o.radius + HH + 0.3)
+    controller = LqrController(setpoint=(o.center_x, o.center_z))  # hover inside obstacle3
+    r = simulate(controller, x0=[*start, 0, 0, 0, 0], disturbance=None, duration=1.5)
+    assert r.summary["collided"]
+    assert r.summary["min_clearance_m"] < 0
+    assert r.summary["contact_samples"] > 0
+    assert r.clearance[0] == pytest.approx(0.3, abs=1e-6)
+
+
+def test_summary_clearance_is_the_minimum_of_the_logged_audit():
+    controller = LqrController(setpoint=(1.0, 1.0))
+    r = simulate(controller, x0=[1, 1, 0, 0, 0, 0], disturbance=None, duration=0.2)
+    assert not r.summary["collided"]
+    assert r.summary["min_clearance_m"] == pytest.approx(r.clearance.min())
+    assert r.clearance.min() == pytest.approx(
+        min(analytic((1, 1, 0), o) for o in OBSTACLES), abs=1e-6)
