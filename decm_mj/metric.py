@@ -103,6 +103,17 @@ def _features_numpy(kind: str, exps: np.ndarray, phi: np.ndarray, vx: np.ndarray
     return h, h_phi, h_vx
 
 
+def evaluate_features(kind: str, exponents: np.ndarray, phi: np.ndarray, vx: np.ndarray):
+    """Features h_k and their partials dh_k/dphi, dh_k/dv_x, each (..., K), in numpy.
+
+    kind: ``"trig"`` or ``"poly"``; exponents (K, 3) int; phi (rad) and vx (m/s) arrays of
+    equal shape (...). The vectorized counterpart of the numba kernel ``feature_values``.
+    """
+    if kind not in FEATURE_KINDS:
+        raise ValueError(f"unknown feature kind {kind!r}; valid: {sorted(FEATURE_KINDS)}")
+    return _features_numpy(kind, np.asarray(exponents, dtype=np.int64), phi, vx)
+
+
 @dataclass(frozen=True)
 class Metric:
     """A dual metric W(x) in a feature basis of (phi, v_x).
@@ -186,6 +197,7 @@ class Metric:
         meta = json.dumps(self.to_dict(), sort_keys=True, default=float)
         fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
         os.close(fd)
+        os.chmod(tmp, 0o644)  # mkstemp creates 0600; the artifact is an ordinary data file
         try:
             np.savez(tmp, exponents=self.exponents, coeffs=self.coeffs, meta=np.array(meta))
             os.replace(tmp, path)

@@ -239,3 +239,40 @@ def hover_reference(position: tuple[float, float], duration: float,
 
 __all__ = ["FlatPath", "SampledReference", "climb_and_turn_path", "climb_and_turn_reference",
            "hover_reference", "integrate_nominal"]
+
+
+class HeldReference:
+    """A reference that, after its final time, holds the final state with an *equilibrium*
+    input instead of the final planned input.
+
+    A plan that ends at rest need not end with the hover input (with the authors' free end
+    inputs the task1 plan ends at u*(T) = 0), so holding its last input would ask the
+    vehicle to fall while staying put. ``hold_input`` (2,) N is the input that keeps the
+    final state at rest under the planning model (hover minus d_hat there).
+    """
+
+    def __init__(self, reference, hold_input: np.ndarray) -> None:
+        self.reference = reference
+        self.t0 = float(reference.t0)
+        self.t_final = float(reference.t_final)
+        self.hold_input = np.asarray(hold_input, dtype=float).reshape(2)
+        self.x = getattr(reference, "x", None)
+        if not hasattr(reference, "sample_xdot"):
+            self.sample_xdot = None  # type: ignore[assignment]
+
+    def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        x, u = self.reference.sample(t)
+        after = np.asarray(t) > self.t_final
+        if np.ndim(t) == 0:
+            return x, (self.hold_input.copy() if after else u)
+        u = np.array(u, dtype=float, copy=True)
+        u[after] = self.hold_input
+        return x, u
+
+    def sample_xdot(self, t: np.ndarray) -> np.ndarray:
+        """The reference's time derivative (N, 6); zero while holding after t_final.
+        AttributeError if the wrapped reference has no ``sample_xdot``."""
+        xdot = np.array(self.reference.sample_xdot(t), dtype=float, copy=True)
+        after = np.asarray(t) > self.t_final
+        xdot[after] = 0.0
+        return xdot

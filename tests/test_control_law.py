@@ -45,8 +45,9 @@ def test_rre_terms_match_the_paper_formula(rng):
         x, xs = rng.normal(size=6), rng.normal(size=6)
         u_ref, d_check, d_hat_xs = rng.normal(size=2), rng.normal(size=2), rng.normal(size=2)
         eeb, rate, energy = 0.1, 0.8, abs(rng.normal())
-        phi0, phi1 = rre_terms(Mgs1, Mgs0, plant.f(x), plant.f(xs), B, u_ref, d_check,
-                               d_hat_xs, eeb, rate, energy)
+        xdot_ref = plant.xdot(xs, u_ref, d_hat_xs)
+        phi0, phi1 = rre_terms(Mgs1, Mgs0, plant.f(x), B, u_ref, d_check, xdot_ref, eeb,
+                               rate, energy)
         expected_phi1 = B.T @ Mgs1
         expected_phi0 = (Mgs1 @ plant.xdot(x, u_ref, d_check)
                          + np.linalg.norm(expected_phi1) * eeb

@@ -6,10 +6,13 @@ condition of the paper (eq:robust-reim-energy-condition-final) is
 
     phi0 + phi1^T k <= 0,
     phi0 = (M(x) gs1)^T (f(x) + B (u* + d_check)) + ||B^T M(x) gs1|| eeb
-           - (M(x*) gs0)^T (f(x*) + B (u* + d_hat(x*))) + lambda E,
+           - (M(x*) gs0)^T xdot* + lambda E,
     phi1 = B^T M(x) gs1,
 
-(half of dE/dt <= -2 lambda E). Its min-norm solution (eq:qp-robust, with the erratum:
+(half of dE/dt <= -2 lambda E), where xdot* is the reference's time derivative; the paper
+writes it F_l(x*, u*) = f(x*) + B (u* + d_hat(x*)), which equals it for an exactly feasible
+reference (see :mod:`decm_mj.controllers.contraction` for the choice made for
+collocation plans). Its min-norm solution (eq:qp-robust, with the erratum:
 the objective is ||k||^2, u = u* + k) is k = 0 if phi0 <= 0, else
 k = -phi0 phi1 / ||phi1||^2. The baselines are this law with other inputs:
 
@@ -28,13 +31,16 @@ import numpy as np
 
 
 @numba.njit(cache=True)
-def rre_terms(Mgs1: np.ndarray, Mgs0: np.ndarray, f_x: np.ndarray, f_xs: np.ndarray,
-              B: np.ndarray, u_ref: np.ndarray, d_check: np.ndarray, d_hat_xs: np.ndarray,
+def rre_terms(Mgs1: np.ndarray, Mgs0: np.ndarray, f_x: np.ndarray, B: np.ndarray,
+              u_ref: np.ndarray, d_check: np.ndarray, xdot_ref: np.ndarray,
               eeb: float, rate: float, energy: float) -> tuple[float, np.ndarray]:
-    """(phi0, phi1 (2,)) of the RRE condition; all vectors in paper units (see module doc)."""
+    """(phi0, phi1 (2,)) of the RRE condition; all vectors in paper units (see module doc).
+
+    Mgs1 = M(x) gamma_s(1), Mgs0 = M(x*) gamma_s(0), f_x = f(x) (6,); B (6, 2); u_ref,
+    d_check (2,) N; xdot_ref (6,) the reference's derivative; eeb N; rate 1/s; energy E.
+    """
     phi1 = B.T @ Mgs1
     xdot_check = f_x + B @ (u_ref + d_check)
-    xdot_ref = f_xs + B @ (u_ref + d_hat_xs)
     norm_phi1 = np.sqrt(phi1[0] * phi1[0] + phi1[1] * phi1[1])
     phi0 = Mgs1 @ xdot_check + norm_phi1 * eeb - Mgs0 @ xdot_ref + rate * energy
     return phi0, phi1

@@ -1,0 +1,331 @@
+"""One experiment end to end: plan (cached), controller, closed-loop flight, outputs.
+
+``run_flight(RunSettings(...))`` is the Python face of ``decm-mj run``; it returns a
+:class:`RunResult` and :func:`write_outputs` writes the DESIGN.md section 3 files
+(``summary.json``, ``rollout.npz``, ``recording.rrd``) into a directory. A run that fails
+part-way (status "failed") still writes everything it computed, and so does a run that
+raised inside user code (then the exception is re-raised after writing).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .disturbance import PaperDisturbance
+from .estimator import EstimatorSettings
+from .metric import DEFAULT_METRIC_PATH, Metric, load_metric
+from .mjcf import PlantMismatch
+from .params import NAVIGATION_TASKS, STATE_SET, get_task
+from .rollout import Rollout
+
+CONTROLLERS = ("de-ccm", "ccm", "rccm", "ad-ccm", "lqr")
+LEARNING_CASES = ("none", "poor", "moderate", "good")
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """Everything that defines one run (the flags of ``decm-mj run``, DESIGN.md section 3).
+
+    Times in seconds (delay_ms in milliseconds); margin "body", "paper" or metres;
+    filter_kf rad/s or None; eeb N; duration None = the plan's arrival time.
+    """
+
+    task: str = "task1"
+    controller: str = "de-ccm"
+    learning: str = "none"
+    delay_ms: float = 0.0
+    filter_kf: float | None = None
+    eeb: float = 0.1
+    seed: int = 0
+    start_noise: float = 0.0
+    duration: float | None = None
+    sim_dt: float = 2e-4
+    control_dt: float = 2e-4
+    estimator_dt: float = 2e-3
+    log_dt: float = 2e-3
+    margin: str | float = "body"
+    disturbance_sign: float = -1.0
+    backend: str = "mujoco"
+    mismatch: PlantMismatch | None = None
+    measurement_noise: float | None = None
+    progress: bool = False
+
+    def __post_init__(self) -> None:
+        get_task(self.task)  # ValueError listing the valid tasks
+        if self.controller not in CONTROLLERS:
+            raise ValueError(
+                f"unknown controller {self.controller!r}; valid: {', '.join(CONTROLLERS)}")
+        if self.learning not in LEARNING_CASES:
+            raise ValueError(
+                f"unknown learning case {self.learning!r}; valid: {', '.join(LEARNING_CASES)}")
+        if not (math.isfinite(self.delay_ms) and self.delay_ms >= 0):
+            raise ValueError(f"delay must be >= 0 ms, got {self.delay_ms!r}")
+        if self.filter_kf is not None and not (math.isfinite(self.filter_kf)
+                                               and self.filter_kf > 0):
+            raise ValueError(f"filter bandwidth k_f must be positive, got {self.filter_kf!r}")
+        if not (math.isfinite(self.eeb) and self.eeb >= 0):
+            raise ValueError(f"EEB must be >= 0, got {self.eeb!r}")
+        if self.disturbance_sign not in (-1.0, 1.0):
+            raise ValueError(f"disturbance sign must be -1 or 1, got {self.disturbance_sign!r}")
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["mismatch"] = None if self.mismatch is None else asdict(self.mismatch)
+        return d
+
+
+@dataclass
+class RunResult:
+    """The outcome of :func:`run_flight`: the rollout (with its summary), the plan used,
+    the planned path (N, 6) and the metric (None for LQR)."""
+
+    settings: RunSettings
+    rollout: Rollout
+    plan: object
+    metric: Metric | None
+    provenance: dict = field(default_factory=dict)
+    error: BaseException | None = None
+
+    @property
+    def summary(self) -> dict:
+        return self.rollout.summary
+
+
+def _sha256(path: Path | None) -> str | None:
+    if path is None or not Path(path).exists():
+        return None
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _git_commit() -> str | None:
+    root = Path(__file__).resolve().parent.parent
+    try:
+        out = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True,
+                             text=True, timeout=5, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def _learned(learning: str):
+    """(numpy model or None, planner model or None, artifact path or None)."""
+    if learning == "none":
+        return None, None, None
+    from .learning import learned_model_path, load_learned_model
+
+    model = load_learned_model(learning)
+    return model, model, learned_model_path(learning)
+
+
+def _planner_settings(margin):
+    from .planner import PlannerSettings
+
+    return PlannerSettings(margin=margin)
+
+
+def _held(trajectory, learned):
+    """The plan, held beyond its arrival time at rest with the equilibrium input."""
+    from .dynamics import PlanarQuadrotor
+    from .reference import HeldReference
+
+    x_final = trajectory.x[-1]
+    d_hat = np.zeros(2) if learned is None else np.asarray(learned(x_final), dtype=float)
+    return HeldReference(trajectory, PlanarQuadrotor().hover_input() - d_hat)
+
+
+def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult:
+    """Plan (or load the cached plan), build the controller and fly the task.
+
+    Exceptions from user code propagate with ``exc.run_result`` attached (partial results).
+    """
+    from .plan_cache import cached_plan
+    from .simulation import simulate
+
+    spec = get_task(settings.task)
+    learned, planner_model, model_path = _learned(settings.learning)
+    plan, plan_key, _ = cached_plan(spec, planner_model, _planner_settings(settings.margin))
+    reference = _held(plan.trajectory, learned)
+    if settings.controller == "lqr":
+        from .controllers.hover import LqrController
+
+        controller = LqrController(reference=reference)
+        metric = None
+    else:
+        from .controllers.contraction import make_controller
+
+        metric = metric or load_metric()
+        estimator = EstimatorSettings(sample_time=settings.estimator_dt,
+                                      filter_kf=settings.filter_kf, eeb=settings.eeb)
+        controller = make_controller(settings.controller, metric, reference,
+                                     learned_model=learned, estimator=estimator)
+    duration = settings.duration if settings.duration is not None else (
+        reference.t_final - reference.t0)
+    provenance = {
+        "package_version": __version__,
+        "git_commit": _git_commit(),
+        "metric_sha256": _sha256(DEFAULT_METRIC_PATH) if metric is not None else None,
+        "learned_model_sha256": _sha256(model_path),
+        "plan_key": plan_key,
+        "python": sys.version.split()[0],
+    }
+    kwargs = dict(
+        reference=reference, x0=spec.state(spec.actual_start),
+        disturbance=PaperDisturbance(settings.disturbance_sign), duration=duration,
+        sim_dt=settings.sim_dt, control_dt=settings.control_dt, log_dt=settings.log_dt,
+        delay=settings.delay_ms * 1e-3, backend=settings.backend, seed=settings.seed,
+        start_noise=settings.start_noise, mismatch=settings.mismatch,
+        measurement_noise=settings.measurement_noise, progress=settings.progress)
+    if settings.controller == "de-ccm":
+        kwargs["estimator_dt"] = settings.estimator_dt
+    error = None
+    try:
+        rollout = simulate(controller, **kwargs)
+    except Exception as exc:  # user code failed: keep the partial rollout, then re-raise
+        rollout = getattr(exc, "partial_rollout", None)
+        if rollout is None:
+            raise
+        error = exc
+    _add_controller_fields(rollout, controller)
+    result = RunResult(settings, rollout, plan, metric, provenance, error)
+    return result
+
+
+def _add_controller_fields(rollout: Rollout, controller) -> None:
+    s = rollout.summary
+    us = np.asarray(getattr(controller, "geodesic_us", []), dtype=float)
+    s["geodesic_median_us"] = float(np.median(us)) if us.size else None
+    s["geodesic_p99_us"] = float(np.percentile(us, 99)) if us.size else None
+    theta = getattr(controller, "theta", None)
+    if theta is not None and np.size(theta):
+        s["adaptive_theta_final"] = [float(v) for v in np.ravel(theta)]
+    if len(rollout):
+        outside = ~STATE_SET.contains(rollout.x)
+        dt = float(np.median(np.diff(rollout.t))) if len(rollout) > 1 else 0.0
+        s["time_outside_X_s"] = float(np.count_nonzero(outside) * dt)
+
+
+def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
+                  recording: bool = True) -> dict:
+    """Write summary.json, rollout.npz and (optionally) recording.rrd; returns the summary."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    s = result.settings
+    rollout = result.rollout
+    summary = {
+        "task": s.task, "controller": s.controller, "learning": s.learning,
+        "delay_ms": s.delay_ms, "filter_kf": s.filter_kf, "eeb": s.eeb, "seed": s.seed,
+        "start_noise": s.start_noise, "sim_dt": s.sim_dt, "control_dt": s.control_dt,
+        "estimator_dt": s.estimator_dt, "log_dt": s.log_dt, "margin": s.margin,
+        "disturbance_sign": s.disturbance_sign, "backend": s.backend,
+        "plan_cost_J": result.plan.cost_J,
+        "arrival_time_s": result.plan.arrival_time_s,
+        "plan_margin_m": result.plan.margin_m,
+        **rollout.summary,
+        "settings": s.to_dict(),
+        "provenance": result.provenance,
+    }
+    if result.error is not None:
+        summary["status"] = "failed"
+        summary["reason"] = f"{type(result.error).__name__}: {result.error}"
+    rollout.save(out / "rollout.npz")
+    if recording:
+        from .recording import write_recording
+
+        metric = result.metric
+        alpha1 = None if metric is None else 1.0 / metric.w_upper
+        rate = float("nan") if metric is None else metric.rate
+        path = write_recording(out / "recording.rrd", rollout, result.plan.trajectory.x,
+                               rate=rate, alpha1=alpha1,
+                               metadata={k: v for k, v in summary.items()
+                                         if not isinstance(v, dict)})
+        summary["recording"] = str(path)
+    else:
+        summary["recording"] = None
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=_json_default))
+    return summary
+
+
+def _json_default(value):
+    if isinstance(value, (np.floating, np.integer)):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    return str(value)
+
+
+def settings_from_args(args) -> RunSettings:
+    return RunSettings(
+        task=args.task, controller=args.controller, learning=args.learning,
+        delay_ms=args.delay_ms, filter_kf=args.filter_kf, eeb=args.eeb, seed=args.seed,
+        start_noise=args.start_noise, duration=args.duration, sim_dt=args.sim_dt,
+        control_dt=args.control_dt, estimator_dt=args.estimator_dt, log_dt=args.log_dt,
+        margin=args.margin, disturbance_sign=args.disturbance_sign, backend=args.backend,
+        progress=not args.quiet)
+
+
+def run_and_write(settings: RunSettings, out_dir, *, recording: bool = True) -> dict:
+    """:func:`run_flight` then :func:`write_outputs`; re-raises a user-code exception after
+    writing the partial results."""
+    tic = time.perf_counter()
+    result = run_flight(settings)
+    summary = write_outputs(result, out_dir, recording=recording)
+    summary["total_wall_time_s"] = time.perf_counter() - tic
+    if result.error is not None:
+        raise result.error
+    return summary
+
+
+def _print_summary(summary: dict, out_dir) -> None:
+    keys = ("status", "cost_J", "final_position_error_m", "max_position_error_m",
+            "min_clearance_m", "collided", "energy_bound_ratio_max", "saturated_samples",
+            "geodesic_failures", "realtime_factor")
+    print(f"{summary['task']} / {summary['controller']} / learning {summary['learning']} "
+          f"-> {out_dir}")
+    for k in keys:
+        if k in summary:
+            print(f"  {k:24s} {summary[k]}")
+    if summary.get("status") == "failed":
+        print(f"  reason: {summary.get('reason')} at t = {summary.get('failure_time_s')} s")
+
+
+def run_command(args) -> int:
+    """``decm-mj run``: exit 0 if the run completed, 1 if it failed part-way."""
+    summary = run_and_write(settings_from_args(args), args.out, recording=not args.no_recording)
+    _print_summary(summary, args.out)
+    return 0 if summary.get("status") == "ok" else 1
+
+
+def demo_command(out: str | os.PathLike = "recordings", learning: str = "none") -> int:
+    """``make demo``: tasks 1-3 with DE-CCM, recordings in ``out/<task>.rrd``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    status = 0
+    for spec in NAVIGATION_TASKS:
+        run_dir = out / "runs" / spec.name
+        settings = RunSettings(task=spec.name, controller="de-ccm", learning=learning,
+                               progress=True)
+        summary = run_and_write(settings, run_dir)
+        target = out / f"{spec.name}.rrd"
+        os.replace(run_dir / "recording.rrd", target)
+        summary["recording"] = str(target)
+        (run_dir / "summary.json").write_text(
+            json.dumps(summary, indent=2, default=_json_default))
+        _print_summary(summary, run_dir)
+        status = max(status, 0 if summary.get("status") == "ok" else 1)
+    print(f"\nRecordings written to {out.resolve()}/task{{1,2,3}}.rrd")
+    print(f"Open one with:  rerun {out}/task1.rrd   (pip install rerun-sdk==0.41.0 for the "
+          "viewer; run summaries and rollouts are in recordings/runs/)")
+    return status

@@ -1,0 +1,350 @@
+"""CCM condition, synthesis (SOS and gridded) and independent verification."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from decm_mj.ccm import (
+    GridSettings,
+    SosSettings,
+    SynthesisError,
+    SynthesisInfeasibleError,
+    VerificationSettings,
+    condition_matrix,
+    condition_of_metric,
+    metric_time_derivative,
+    synth_ccm,
+    synthesize_grid,
+    synthesize_sos,
+    verify_metric,
+    vertex_states,
+)
+from decm_mj.ccm.condition import VERTICES, condition_basis, feature_time_derivatives
+from decm_mj.ccm.normal_form import (
+    fit_normal_form,
+    monomial_values,
+    multiply,
+    normal_monomials,
+    reduce_monomial,
+)
+from decm_mj.ccm.problem import MIRROR_SIGNS, coefficients_from_vector, feature_exponents
+from decm_mj.ccm.sos import check_certificate
+from decm_mj.ccm.verify import finite_difference_jacobian, finite_difference_metric_rate
+from decm_mj.dynamics import PlanarQuadrotor
+from decm_mj.metric import Metric, load_metric
+from decm_mj.params import STATE_SET
+
+MODEL = PlanarQuadrotor()
+FAST_VERIFY = VerificationSettings(n_phi=61, n_vx=61, n_random=5000, seed=4)
+
+
+def random_metric(kind: str = "trig", degree: int = 2, seed: int = 0) -> Metric:
+    rng = np.random.default_rng(seed)
+    exps = feature_exponents(kind, degree)
+    c = 0.05 * rng.standard_normal((exps.shape[0], 6, 6))
+    c = c + c.transpose(0, 2, 1)
+    c[0] += np.eye(6)
+    return Metric(kind, exps, c, 0.8, 0.01, 10.0)
+
+
+def random_states(n: int, seed: int = 1) -> np.ndarray:
+    return np.random.default_rng(seed).uniform(STATE_SET.lo, STATE_SET.hi, size=(n, 6))
+
+
+def files_in(path):
+    return sorted(p.name for p in path.iterdir())
+
+
+# --- the condition matrix -------------------------------------------------------------
+
+
+def test_condition_matrix_for_a_constant_metric_is_the_symmetric_part_of_A():
+    x = random_states(10)
+    A = MODEL.dfdx(x)
+    C = condition_matrix(A, np.eye(6), np.zeros((6, 6)), 0.8)
+    np.testing.assert_allclose(C, (A + np.swapaxes(A, 1, 2))[:, :4, :4] + 1.6 * np.eye(4),
+                               atol=1e-15)
+    # entry (0, 2) by hand: A02 + A20 with A02 = -v_x sin phi - v_z cos phi, A20 = 0
+    phi, vx, vz = x[:, 2], x[:, 3], x[:, 4]
+    np.testing.assert_allclose(C[:, 0, 2], -vx * np.sin(phi) - vz * np.cos(phi), atol=1e-15)
+
+
+def test_analytic_dW_dt_matches_the_derivative_along_the_flow():
+    metric = random_metric()
+    x = random_states(30)
+    f = MODEL.f(x)
+    h = 1e-6
+    fd = (metric.W(x + h * f) - metric.W(x - h * f)) / (2 * h)
+    np.testing.assert_allclose(metric_time_derivative(metric, x), fd, rtol=0, atol=1e-7)
+    # and the verifier's own fourth-order difference agrees much more tightly
+    np.testing.assert_allclose(finite_difference_metric_rate(metric, x, f, 1e-3),
+                               metric_time_derivative(metric, x), rtol=0, atol=1e-10)
+
+
+def test_verifier_jacobian_matches_the_analytic_model():
+    x = random_states(30, seed=5)
+    np.testing.assert_allclose(finite_difference_jacobian(MODEL, x, 1e-3), MODEL.dfdx(x),
+                               rtol=0, atol=1e-10)
+
+
+def test_condition_is_multi_affine_in_vz_and_phidot():
+    """C equals the bilinear interpolation of its vertex values, and the mixed difference
+    is exactly the v_z phidot term -4 (pi/3) dW/dv_x restricted to B_perp."""
+    metric = random_metric(seed=3)
+    rng = np.random.default_rng(7)
+    phi = rng.uniform(-np.pi / 3, np.pi / 3, 40)
+    vx = rng.uniform(-2, 2, 40)
+    corners = condition_of_metric(metric, vertex_states(phi, vx), 0.8)  # (40, 4, 4, 4)
+    Cv = {v: corners[:, k] for k, v in enumerate(VERTICES)}
+    w_max = math.pi / 3
+    vz = rng.uniform(-1, 1, 40)
+    w = rng.uniform(-w_max, w_max, 40)
+    x = np.zeros((40, 6))
+    x[:, 2], x[:, 3], x[:, 4], x[:, 5] = phi, vx, vz, w
+    a, b = (vz + 1) / 2, (w + w_max) / (2 * w_max)  # barycentric coordinates in the box
+    interp = ((1 - a) * (1 - b))[:, None, None] * Cv[(-1.0, -w_max)] \
+        + ((1 - a) * b)[:, None, None] * Cv[(-1.0, w_max)] \
+        + (a * (1 - b))[:, None, None] * Cv[(1.0, -w_max)] \
+        + (a * b)[:, None, None] * Cv[(1.0, w_max)]
+    np.testing.assert_allclose(condition_of_metric(metric, x, 0.8), interp, rtol=0, atol=1e-11)
+    mixed = Cv[(1.0, w_max)] - Cv[(1.0, -w_max)] - Cv[(-1.0, w_max)] + Cv[(-1.0, -w_max)]
+    dW_dvx = metric.dW_dx(vertex_states(phi, vx)[:, 0])[:, 3, :4, :4]
+    np.testing.assert_allclose(mixed, -4 * w_max * dW_dvx, rtol=0, atol=1e-11)
+    assert np.abs(mixed).max() > 1e-3  # the bilinear term is really there
+    # consequence used by synthesis and verification: the box maximum sits at a vertex
+    lam_inside = np.linalg.eigvalsh(condition_of_metric(metric, x, 0.8))[:, -1]
+    lam_vertex = np.linalg.eigvalsh(corners)[..., -1].max(axis=1)
+    assert np.all(lam_inside <= lam_vertex + 1e-12)
+
+
+def test_condition_basis_is_the_condition_of_the_assembled_metric():
+    metric_exps = feature_exponents("trig", 2)
+    rng = np.random.default_rng(11)
+    g = rng.standard_normal(metric_exps.shape[0] * 21)
+    metric = Metric("trig", metric_exps, coefficients_from_vector(g, metric_exps.shape[0]),
+                    0.8, 0.01, 1.0)
+    x = random_states(25, seed=9)
+    h, h_dot = feature_time_derivatives("trig", metric_exps, x)
+    Cb = condition_basis(h, h_dot, MODEL.dfdx(x), 0.8)
+    np.testing.assert_allclose(np.einsum("nkeij,ke->nij", Cb, g.reshape(-1, 21)),
+                               condition_of_metric(metric, x, 0.8), rtol=0, atol=1e-12)
+
+
+def test_floor_of_the_condition_number_at_phi_zero():
+    """Any W needs w_upper / w_lower >= 125.8 at phi = 0, lambda = 0.8 (free W, W_phi, W_vx
+    at one point): reproduces the established floor through condition_matrix."""
+    import cvxpy as cp
+
+    W, Wp, Wv = (cp.Variable((6, 6), symmetric=True) for _ in range(3))
+    wu = cp.Variable()
+    cons = [W >> 0.01 * np.eye(6), W << wu * np.eye(6)]
+    for x in vertex_states(np.array(0.0), np.array(0.0)):
+        f, A = MODEL.f(x), MODEL.dfdx(x)
+        G = -(f[2] * Wp + f[3] * Wv) + A @ W + W @ A.T + 1.6 * W
+        cons.append(-(G[:4, :4] + G[:4, :4].T) / 2 >> 0)
+    cp.Problem(cp.Minimize(wu), cons).solve(solver=cp.CLARABEL)
+    assert wu.value / 0.01 == pytest.approx(125.84, abs=0.01)
+
+
+# --- normal form -----------------------------------------------------------------------
+
+
+def test_normal_form_reduction_and_products_are_identities_on_the_circle():
+    rng = np.random.default_rng(0)
+    phi, vx = rng.uniform(-np.pi, np.pi, 50), rng.uniform(-2, 2, 50)
+    s, c = np.sin(phi), np.cos(phi)
+    for a, b, k in [(0, 2, 0), (1, 3, 2), (2, 4, 1), (0, 5, 0)]:
+        red = reduce_monomial(a, b, k)
+        assert all(e[1] <= 1 and sum(e) <= a + b + k for e in red)
+        val = sum(coef * monomial_values([e], phi, vx)[:, 0] for e, coef in red.items())
+        np.testing.assert_allclose(val, s**a * c**b * vx**k, atol=1e-13)
+    p = {(1, 1, 0): 2.0, (0, 0, 1): -1.0}
+    q = {(0, 1, 1): 1.5, (2, 0, 0): 0.5}
+    pq = multiply(p, q)
+    val = sum(coef * monomial_values([e], phi, vx)[:, 0] for e, coef in pq.items())
+    np.testing.assert_allclose(val, (2 * s * c - vx) * (1.5 * c * vx + 0.5 * s**2), atol=1e-13)
+    assert len(normal_monomials(2)) == 9 and len(normal_monomials(4)) == 25
+
+
+def test_fit_normal_form_recovers_a_known_polynomial():
+    monos = normal_monomials(4)
+    true = np.random.default_rng(1).standard_normal(len(monos))
+    coef, residual = fit_normal_form(lambda p, v: monomial_values(monos, p, v) @ true, monos)
+    np.testing.assert_allclose(coef, true, atol=1e-11)
+    assert residual < 1e-12
+    # a function outside the span is flagged by the residual
+    _, residual_bad = fit_normal_form(lambda p, v: np.sin(5 * p) * v**5, monos)
+    assert residual_bad > 1e-3
+
+
+# --- SOS synthesis ---------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def sos_result():
+    return synthesize_sos(SosSettings())
+
+
+def test_sos_synthesis_is_certified_and_fast(sos_result):
+    metric = sos_result.metric
+    assert sos_result.certificate["certified"]
+    assert sos_result.certificate["condition_slack"] > 0.5 * SosSettings().margin
+    assert sos_result.wall_time_s < 60.0
+    # no metric can beat the floor at phi = 0; the acceptance asks for <= 128
+    assert 125.84 <= metric.condition_number <= 128.0
+    report = verify_metric(metric, settings=FAST_VERIFY)
+    assert report.ok and report.certified_rate >= 0.8
+    assert report.w_eig_min >= 0.01 - 1e-8 and report.w_eig_max <= metric.w_upper + 1e-8
+
+
+def test_sos_certificate_check_rejects_a_perturbed_solution(sos_result):
+    z = sos_result.solution.copy()
+    ok = check_certificate(sos_result.identities, z, sos_result.gram_values, 1e-6)
+    assert ok["certified"]
+    z[5] += 1e-4  # one coefficient of W moved: the identities no longer hold
+    bad = check_certificate(sos_result.identities, z, sos_result.gram_values, 1e-6)
+    assert not bad["certified"] and bad["condition_error_bound"] > 1e-6
+
+
+def test_sos_metric_is_mirror_symmetric(sos_result):
+    metric = sos_result.metric
+    x = random_states(20, seed=2)
+    S = np.diag(MIRROR_SIGNS)
+    np.testing.assert_allclose(metric.W(x * MIRROR_SIGNS), S @ metric.W(x) @ S, atol=1e-14)
+
+
+def test_infeasible_rate_is_reported_and_nothing_written(tmp_path):
+    out = tmp_path / "metric.npz"
+    with pytest.raises(SynthesisInfeasibleError, match="infeasible"):
+        synth_ccm(out, rate=2.0, verification=FAST_VERIFY)
+    assert files_in(tmp_path) == []
+
+
+def test_smoothing_stage_flattens_the_metric_within_its_cap(sos_result):
+    smooth = synthesize_sos(SosSettings(smooth_condition_number=127.9))
+    assert smooth.certificate["certified"]
+    assert smooth.metric.condition_number <= 127.9 + 1e-6
+    assert smooth.metric.meta["min_condition_number"] == pytest.approx(
+        sos_result.metric.condition_number, rel=1e-6)
+
+    def roughness(m):
+        return float(np.sum(m.coeffs[1:] ** 2))  # the constant feature comes first
+
+    assert roughness(smooth.metric) < 0.5 * roughness(sos_result.metric)
+    report = verify_metric(smooth.metric, settings=FAST_VERIFY)
+    assert report.ok and report.certified_rate >= 0.8
+    with pytest.raises(SynthesisInfeasibleError, match="below the smallest achievable"):
+        synthesize_sos(SosSettings(smooth_condition_number=127.0))
+
+
+@pytest.mark.slow
+def test_mirror_symmetry_loses_nothing():
+    full = synthesize_sos(SosSettings(mirror_symmetric=False))
+    sym = synthesize_sos(SosSettings())
+    assert full.certificate["certified"]
+    assert full.metric.w_upper == pytest.approx(sym.metric.w_upper, rel=1e-5)
+
+
+# --- gridded synthesis and the verifier ------------------------------------------------
+
+
+def test_gridded_metric_holds_on_its_grid_but_the_verifier_finds_gaps():
+    settings = GridSettings(n_phi=7, n_vx=7)
+    result = synthesize_grid(settings)
+    metric = result.metric
+    phi = np.linspace(-np.pi / 3, np.pi / 3, 7)
+    vx = np.linspace(-2, 2, 7)
+    P, V = np.meshgrid(phi, vx, indexing="ij")
+    C = condition_of_metric(metric, vertex_states(P, V), 0.8)
+    assert np.linalg.eigvalsh(C)[..., -1].max() < 0  # every grid LMI holds
+    report = verify_metric(metric, settings=FAST_VERIFY)
+    assert not report.ok and report.max_eig_C_relative > 1e-9
+    assert report.certified_rate < 0.8
+    # the worst point is off the grid
+    w = np.array(report.worst_state)
+    assert not (np.isclose(phi, w[2]).any() and np.isclose(vx, w[3]).any())
+
+
+def test_certified_rate_is_the_exact_threshold():
+    metric = load_metric()
+    report = verify_metric(metric, settings=FAST_VERIFY)
+    x = np.array(report.certified_rate_state)
+    lam = report.certified_rate
+    at = np.linalg.eigvalsh(condition_of_metric(metric, x, lam))[-1]
+    above = np.linalg.eigvalsh(condition_of_metric(metric, x, lam + 1e-6))[-1]
+    assert abs(at) < 1e-10 and above > 0  # FD (verifier) vs analytic dW/dt: ~1e-12
+
+
+def test_default_artifact_passes_the_full_verification():
+    metric = load_metric()
+    report = verify_metric(metric)  # 201 x 201 x 4 vertices + 10^5 random states
+    assert report.n_grid_states == 201 * 201 * 4 and report.n_random_states == 100_000
+    assert report.ok and report.condition_holds and report.w_positive_definite
+    assert report.max_eig_C_relative <= 1e-9
+    assert report.certified_rate >= 0.8
+    assert report.condition_number <= 128.0
+    assert report.overshoot == pytest.approx(math.sqrt(report.alpha_2 / report.alpha_1))
+    stored = metric.meta["verification"]
+    assert stored["certified_rate"] == pytest.approx(report.certified_rate, rel=1e-9)
+
+
+# --- the command ------------------------------------------------------------------------
+
+
+def test_grid_command_writes_a_verified_artifact(tmp_path):
+    out = tmp_path / "sub" / "grid.npz"
+    report = synth_ccm(out, method="grid", grid=(7, 7), rate_margin=0.05,
+                       verification=FAST_VERIFY)
+    metric = load_metric(out)
+    assert report["verification"]["ok"] and metric.meta["method"] == "grid"
+    assert metric.meta["verification"]["certified_rate"] >= 0.8
+    assert metric.w_upper == pytest.approx(report["w_upper"])
+
+
+def test_failed_verification_writes_nothing(tmp_path):
+    with pytest.raises(SynthesisError, match="failed verification"):
+        synth_ccm(tmp_path / "m.npz", method="grid", grid=(7, 7), rate_margin=0.0,
+                  verification=FAST_VERIFY)
+    assert files_in(tmp_path) == []
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [
+    ({"method": "newton"}, "unknown method"),
+    ({"features": "fourier"}, "unknown features"),
+    ({"features": "poly"}, "needs features 'trig'"),
+    ({"rate": -0.8}, "rate"),
+    ({"rate": float("nan")}, "rate"),
+    ({"degree": 0}, "degree"),
+    ({"degree": 2.5}, "degree"),
+    ({"w_lower": 0.0}, "w_lower"),
+    ({"margin": -1.0}, "margin"),
+    ({"method": "grid", "grid": (1, 7)}, "n_phi"),
+])
+def test_bad_arguments_are_clear_errors_and_write_nothing(tmp_path, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        synth_ccm(tmp_path / "m.npz", **kwargs)
+    assert files_in(tmp_path) == []
+
+
+def test_bad_output_paths(tmp_path):
+    with pytest.raises(ValueError, match=r"\.npz"):
+        synth_ccm(tmp_path / "m.txt")
+    (tmp_path / "d.npz").mkdir()
+    with pytest.raises(ValueError, match="directory"):
+        synth_ccm(tmp_path / "d.npz")
+
+
+def test_command_line_helpers_report_errors_with_a_status(tmp_path, capsys):
+    import argparse
+
+    from decm_mj.ccm.command import add_arguments, run
+
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(["--out", str(tmp_path / "m.npz"), "--features", "poly"])
+    assert run(args) == 1
+    assert "needs features 'trig'" in capsys.readouterr().out
+    assert files_in(tmp_path) == []
