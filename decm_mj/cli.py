@@ -121,10 +121,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--margin", type=_margin, default="body")
     p.add_argument("--out", required=True)
 
-    p = sub.add_parser("synth-ccm", help="synthesize and verify the contraction metric")
-    p.add_argument("--out", default=None, help="artifact path (default: the cached metric)")
-    p.add_argument("--method", choices=("sos", "grid"), default="sos")
-    p.add_argument("--rate", type=_positive_float("--rate"), default=0.8)
+    from .ccm.command import add_arguments as add_synth_arguments
+
+    add_synth_arguments(sub.add_parser(
+        "synth-ccm", help="synthesize and verify the contraction metric"))
 
     sub.add_parser("bounds", help="print the paper's bounds for the reference setup")
 
@@ -152,16 +152,17 @@ def _dispatch(args: argparse.Namespace) -> int:
 
         return run_command(args)
     if args.command == "plan":
-        from .plan_cache import plan_command
+        from .plan_command import plan_command
 
         result = plan_command(args.task, args.learning, args.out, margin=args.margin)
-        print(result.describe() if hasattr(result, "describe") else result)
+        print(f"{args.task} / learning {args.learning}: J = {result.cost_J:.2f}, "
+              f"T_a = {result.arrival_time_s:.3f} s, status {result.status}, "
+              f"solve {result.solve_time_s:.2f} s -> {args.out}/plan.npz, plan.json, plan.png")
         return 0
     if args.command == "synth-ccm":
-        from .ccm.command import synth_ccm
+        from .ccm.command import run as synth_ccm_run
 
-        synth_ccm(args.out, method=args.method, rate=args.rate)
-        return 0
+        return synth_ccm_run(args)
     if args.command == "bounds":
         from .bounds import print_reference_bounds
 

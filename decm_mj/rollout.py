@@ -96,6 +96,7 @@ class Rollout:
         os.close(fd)
         try:
             np.savez_compressed(tmp, **self.arrays())
+            os.chmod(tmp, 0o644)  # mkstemp creates 0600; a rollout is a shared result
             os.replace(tmp, path)
         finally:
             if os.path.exists(tmp):
