@@ -122,10 +122,12 @@ def _learned(learning: str):
     """(numpy model or None, planner model or None, artifact path or None)."""
     if learning == "none":
         return None, None, None
-    from .learning import learned_model_path, load_learned_model
+    from .learning import MODELS_DIR, load_learned_model
+    from .plan_command import as_network_model
 
     model = load_learned_model(learning)
-    return model, model, learned_model_path(learning)
+    return model, as_network_model(model, name=f"learned-{learning}"), (
+        MODELS_DIR / f"{learning}.npz")
 
 
 def _planner_settings(margin):

@@ -52,7 +52,12 @@ import numba
 import numpy as np
 
 from ..dynamics import PlanarQuadrotor
-from ..estimator import DisturbanceEstimator, EstimatorSettings, planar_drift_kernel
+from ..estimator import (
+    DisturbanceEstimator,
+    EstimatorSettings,
+    _planar_step,
+    planar_drift_kernel,
+)
 from ..geodesic import DEFAULT_DEGREE, DEFAULT_NODES, GeodesicSolver
 from ..geodesic_kernels import cholesky_inplace, cholesky_solve
 from ..metric import Metric, metric_eval
@@ -192,6 +197,7 @@ class ContractionController:
         self._work = np.zeros(32)
         self._out = np.zeros(11)
         self._zeros2 = np.zeros(2)
+        self._zeros2.setflags(write=False)
         self.estimator: DisturbanceEstimator | None = None
         self.estimator_dt: float | None = None
         if self.name == "de-ccm":
@@ -204,8 +210,10 @@ class ContractionController:
         k = np.arange(start, start + _CHUNK)
         t = self._t0 + k * self._control_dt
         x_ref, u_ref = self.reference.sample(t)
-        self._tab_x = np.ascontiguousarray(x_ref, dtype=float)
-        self._tab_u = np.ascontiguousarray(u_ref, dtype=float)
+        self._tab_x = np.array(x_ref, dtype=float)
+        self._tab_u = np.array(u_ref, dtype=float)
+        self._tab_x.setflags(write=False)
+        self._tab_u.setflags(write=False)
         if (self.settings.reference_derivative == "trajectory"
                 and getattr(self.reference, "sample_xdot", None) is not None):
             xdot = self.reference.sample_xdot(t)
@@ -219,7 +227,8 @@ class ContractionController:
     def _learned(self, x: np.ndarray) -> np.ndarray:
         if self.learned_model is None:
             return self._zeros2
-        return np.asarray(self.learned_model(x), dtype=float)
+        fast = getattr(self.learned_model, "evaluate_one", None)
+        return np.asarray(fast(x) if fast is not None else self.learned_model(x), dtype=float)
 
     # -- the Controller protocol ------------------------------------------------------------
     def reset(self, t0: float, x0: np.ndarray, control_dt: float) -> None:
@@ -231,16 +240,25 @@ class ContractionController:
         self.geodesic_us: list[float] = []
         self._prev = None
         self._u_prev: np.ndarray | None = None
+        self._inv_dt = 1.0 / self._control_dt
         if self.name == "de-ccm":
             self.estimator = DisturbanceEstimator(self.settings.estimator, control_dt,
                                                   self.plant)
             self.estimator.reset(np.asarray(x0, dtype=float))
+            # the hot path calls the estimator's kernel directly (inputs are checked here)
+            est = self.estimator
+            self._est_args = (est._state, est._consts, est._B, est._B_pinv)
+            self._est_fx = np.zeros(6)
+            self._est_raw = np.zeros(2)
+            self._est_first_update = est.samples_per_update
+            self._eeb_initial = self.settings.estimator.initial_eeb
+            self._eeb = self.settings.estimator.eeb
         if self.name == "ad-ccm":
             p = 1 if self.settings.regressor == "true" else 9
             self.theta = np.zeros(p)
 
     def command(self, t: float, x: np.ndarray) -> ControlOutput:
-        k = round((t - self._t0) / self._control_dt)
+        k = int((t - self._t0) * self._inv_dt + 0.5)
         i = k - self._tab_start
         if i < 0 or i >= _CHUNK:
             self._tabulate(k)
@@ -249,6 +267,8 @@ class ContractionController:
         u_ref = self._tab_u[i]
         xdot_ref = self._tab_xdot[i]
         x = np.ascontiguousarray(x, dtype=float)
+        if not np.isfinite(x).all():
+            raise ValueError(f"state x = {x} at t = {t:.6g} s is not finite")
 
         tic = time.perf_counter()
         converged = self.solver.solve(x_ref, x)
@@ -264,8 +284,13 @@ class ContractionController:
         d_hat_x = self._learned(x)
         kind = self.name
         if kind == "de-ccm":
-            d_check, _ = self.estimator.step(x, self._u_prev, d_hat_x)
-            eeb = self.estimator.eeb
+            d_check = np.empty(2)
+            u_prev = self._zeros2 if self._u_prev is None else self._u_prev
+            state, consts, B, B_pinv = self._est_args
+            _planar_step(state, consts, B, B_pinv, x, u_prev, d_hat_x, d_check, self._est_raw,
+                         self._gravity, self._est_fx)
+            # EEB schedule (Lemma 3): b_d until the first update after t = T_s
+            eeb = self._eeb_initial if k < self._est_first_update else self._eeb
         elif kind == "rccm":
             d_check, eeb = d_hat_x, self.settings.rccm_eeb
         else:
@@ -293,11 +318,11 @@ class ContractionController:
                 saturated = bool(np.any(u_clipped != u))
                 u = u_clipped
         self._u_prev = u
+        # x_ref, u_ref are rows of read-only tables; d_check is fresh or the learned value
         return ControlOutput(
-            u=u, x_ref=x_ref.copy(), u_ref=u_ref.copy(), energy=float(energy),
-            d_est=np.array(d_check, dtype=float), d_learned=np.array(d_hat_x, dtype=float),
-            eeb=float(eeb), geodesic_converged=bool(converged), rre_satisfied=satisfied,
-            saturated=saturated)
+            u=u, x_ref=x_ref, u_ref=u_ref, energy=float(energy), d_est=d_check,
+            d_learned=d_hat_x, eeb=float(eeb), geodesic_converged=converged,
+            rre_satisfied=satisfied, saturated=saturated)
 
     @property
     def last_geodesic(self) -> np.ndarray:

@@ -1,0 +1,44 @@
+"""Closed-loop speed of the contraction controllers in MuJoCo (prints a table; not a test).
+
+For each controller: task 1's plan flown for its full arrival time (about 10.1 s, 50,500
+physics steps and control samples at the default 0.2 ms), no recording. Columns: geodesic
+solve median / p99 (us, warm-started, measured inside the controller), the full control
+step median / p99 (geodesic + estimator + law + Python glue, us), wall time and the
+real-time factor of the whole loop (physics + callback + controller + logging).
+
+Run: ``OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_closed_loop.py [--controllers ...]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from decm_mj.runner import RunSettings, run_flight
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--controllers", nargs="+", default=["de-ccm", "ccm", "rccm", "ad-ccm"])
+    parser.add_argument("--task", default="task1")
+    parser.add_argument("--control-dt", type=float, default=2e-4)
+    args = parser.parse_args()
+    run_flight(RunSettings(task=args.task, duration=0.2))  # compile / load caches once
+    header = (f"{'controller':10s} {'geodesic med':>12s} {'geodesic p99':>12s} "
+              f"{'step med':>9s} {'step p99':>9s} {'sim s':>6s} {'wall s':>7s} {'x real':>7s}")
+    print(header)
+    print("-" * len(header))
+    for name in args.controllers:
+        r = run_flight(RunSettings(task=args.task, controller=name,
+                                   control_dt=args.control_dt))
+        s = r.summary
+        print(f"{name:10s} {s['geodesic_median_us']:12.1f} {s['geodesic_p99_us']:12.1f} "
+              f"{s['controller_median_us']:9.1f} {s['controller_p99_us']:9.1f} "
+              f"{s['duration_s']:6.2f} {s['wall_time_s']:7.2f} {s['realtime_factor']:7.2f}")
+
+
+if __name__ == "__main__":
+    main()
