@@ -1,0 +1,98 @@
+"""The `decm-mj run` pipeline: outputs of DESIGN.md section 3, failures, bad input."""
+
+import json
+
+import numpy as np
+import pytest
+
+from decm_mj import cli, runner
+from decm_mj.disturbance import ConstantDisturbance
+from decm_mj.recording import list_entities, read_scalar_series
+from decm_mj.rollout import Rollout
+
+REQUIRED_SUMMARY = {
+    "task", "controller", "learning", "delay_ms", "filter_kf", "seed", "sim_dt", "control_dt",
+    "duration_s", "cost_J", "arrival_time_s", "final_position_error_m",
+    "max_position_error_m", "min_clearance_m", "collided", "energy_initial", "energy_peak",
+    "energy_mean", "energy_bound_ratio_max", "saturated_samples", "rre_violations",
+    "eeb_violations", "geodesic_median_us", "geodesic_p99_us", "geodesic_failures",
+    "wall_time_s", "realtime_factor", "status", "provenance", "recording",
+}
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run")
+    code = cli.main(["run", "--task", "task1", "--duration", "1.0", "--out", str(out),
+                     "--quiet"])
+    return code, out
+
+
+def test_run_writes_the_contract_files(short_run):
+    code, out = short_run
+    assert code == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert REQUIRED_SUMMARY <= set(summary)
+    assert summary["status"] == "ok" and summary["duration_s"] == pytest.approx(1.0)
+    assert summary["provenance"]["metric_sha256"]
+    ro = Rollout.load(out / "rollout.npz")
+    assert len(ro) == 501 and ro.t[-1] == pytest.approx(1.0)
+    # the recording's energy series is the rollout's
+    t, e = read_scalar_series(out / "recording.rrd", "energy/E")
+    np.testing.assert_allclose(e, ro.energy, rtol=1e-12)
+    assert {"geodesic", "disturbance/estimated/1", "world/tube"} <= list_entities(
+        out / "recording.rrd")
+
+
+def test_cost_is_the_integral_of_the_applied_input_plus_time(short_run):
+    _, out = short_run
+    summary = json.loads((out / "summary.json").read_text())
+    ro = Rollout.load(out / "rollout.npz")
+    # log samples are every 2 ms: the 0.2 ms sum is close to the logged trapezoid
+    approx = np.trapezoid((ro.u ** 2).sum(axis=1), ro.t) + 5.0 * 1.0
+    assert summary["cost_J"] == pytest.approx(approx, rel=2e-2)
+
+
+def test_a_failing_run_writes_its_partial_results_and_exits_1(tmp_path, monkeypatch):
+    # a 40 N upward push on both rotors throws the vehicle out of the enlarged X quickly
+    monkeypatch.setattr(runner, "PaperDisturbance", lambda sign: ConstantDisturbance((20., 20.)))
+    code = cli.main(["run", "--task", "task1", "--duration", "3.0", "--out", str(tmp_path),
+                     "--quiet", "--no-recording"])
+    assert code == 1
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"] == "failed" and "enlarged" in summary["reason"]
+    ro = Rollout.load(tmp_path / "rollout.npz")
+    assert 0 < ro.t[-1] < 3.0
+    assert summary["failure_time_s"] == pytest.approx(ro.t[-1], abs=2e-3)
+
+
+@pytest.mark.parametrize("argv, fragment", [
+    (["run", "--task", "task7", "--out", "x"], "task7"),
+    (["run", "--controller", "mpc", "--out", "x"], "mpc"),
+    (["run", "--learning", "great", "--out", "x"], "great"),
+    (["run", "--filter-kf", "-3", "--out", "x"], "-3"),
+    (["run", "--eeb", "-0.1", "--out", "x"], "-0.1"),
+    (["run", "--delay-ms", "-10", "--out", "x"], "-10"),
+    (["run", "--margin", "wide", "--out", "x"], "wide"),
+])
+def test_bad_command_line_values_are_named(argv, fragment, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(argv)
+    assert exc.value.code == 2
+    assert fragment in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("flag, value", [("--control-dt", "0.0003"),
+                                         ("--estimator-dt", "0.0023")])
+def test_inconsistent_timing_is_a_clear_error(flag, value, tmp_path, capsys):
+    code = cli.main(["run", flag, value, "--out", str(tmp_path), "--quiet"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert value in err and "multiple" in err
+
+
+def test_run_settings_validate_names():
+    with pytest.raises(ValueError, match="valid tasks"):
+        runner.RunSettings(task="task0")
+    with pytest.raises(ValueError, match="'pid'"):
+        runner.RunSettings(controller="pid")
