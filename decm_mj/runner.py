@@ -328,6 +328,6 @@ def demo_command(out: str | os.PathLike = "recordings", learning: str = "none") 
         _print_summary(summary, run_dir)
         status = max(status, 0 if summary.get("status") == "ok" else 1)
     print(f"\nRecordings written to {out.resolve()}/task{{1,2,3}}.rrd")
-    print(f"Open one with:  rerun {out}/task1.rrd   (pip install rerun-sdk==0.41.0 for the "
-          "viewer; run summaries and rollouts are in recordings/runs/)")
+    print(f"Open one with:  rerun {out}/task1.rrd   (the viewer ships with rerun-sdk; "
+          f"summaries and rollouts are in {out}/runs/)")
     return status
