@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numba
 import numpy as np
 
+from .fileio import atomic_savez
 from .params import STATE_DIM
 
 FEATURE_KINDS = {"trig": 0, "poly": 1}
@@ -192,19 +192,9 @@ class Metric:
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the artifact atomically (a temp file renamed into place)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         meta = json.dumps(self.to_dict(), sort_keys=True, default=float)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
-        os.close(fd)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; the artifact is an ordinary data file
-        try:
-            np.savez(tmp, exponents=self.exponents, coeffs=self.coeffs, meta=np.array(meta))
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-        return path
+        return atomic_savez(path, compressed=False, exponents=self.exponents,
+                            coeffs=self.coeffs, meta=np.array(meta))
 
 
 def check_positive_definite(metric: Metric, n_phi: int = 41, n_vx: int = 41) -> float:

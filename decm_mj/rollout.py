@@ -10,11 +10,12 @@ samples at each logged time, (T, S, 6).
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
+
+from .fileio import atomic_savez
 
 ROLLOUT_FIELDS: dict[str, tuple[int, ...]] = {
     "t": (),
@@ -90,18 +91,7 @@ class Rollout:
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write ``rollout.npz`` atomically."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
-        os.close(fd)
-        try:
-            np.savez_compressed(tmp, **self.arrays())
-            os.chmod(tmp, 0o644)  # mkstemp creates 0600; a rollout is a shared result
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-        return path
+        return atomic_savez(path, **self.arrays())
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Rollout:

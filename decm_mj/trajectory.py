@@ -15,12 +15,12 @@ Outside [t0, t_final] the trajectory holds its first/last state and input (zero 
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .fileio import atomic_savez
 from .params import INPUT_DIM, STATE_DIM
 
 TRAJECTORY_FORMAT = "decm-mj.trajectory.hermite-simpson.v1"
@@ -177,18 +177,7 @@ class Trajectory:
     def save(self, path: str | os.PathLike, **extra: np.ndarray) -> Path:
         """Write the knot arrays (and any extra arrays) to an ``.npz`` atomically."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
-        os.close(fd)
-        try:
-            np.savez_compressed(tmp, format=np.array(TRAJECTORY_FORMAT), **self.arrays(),
-                                **extra)
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-        return path
+        return atomic_savez(path, format=np.array(TRAJECTORY_FORMAT), **self.arrays(), **extra)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Trajectory:
