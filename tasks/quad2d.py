@@ -254,7 +254,18 @@ class Quad2DTracking(control.Task):
         return None if inside.all() else 0.0
 
 
-def make_environment(spec: TaskSpec, *, reference: Reference | None = None,
+def planned_reference(spec: TaskSpec) -> Reference:
+    """The task's nominal plan (the committed cache; planned on a miss), held at the goal
+    with the hover input after its arrival time."""
+    from decm_mj.dynamics import PlanarQuadrotor
+    from decm_mj.plan_cache import cached_plan
+    from decm_mj.reference import HeldReference
+
+    plan = cached_plan(spec)[0]
+    return HeldReference(plan.trajectory, PlanarQuadrotor().hover_input())
+
+
+def make_environment(spec: TaskSpec, *, reference: Reference | str | None = None,
                      disturbance=None, disturbance_sign: float = -1.0,
                      sim_dt: float = DEFAULT_SIM_DT, control_dt: float = DEFAULT_CONTROL_DT,
                      time_limit: float | None = None, start_noise: float = 0.0, random=None,
@@ -264,9 +275,11 @@ def make_environment(spec: TaskSpec, *, reference: Reference | None = None,
                      flat_observation: bool = False) -> control.Environment:
     """The environment of one task.
 
-    reference: default a :class:`tasks.reference.StraightLineReference` from the planned
-    start to the target in 10 s; disturbance: a field d(t, x) (default the paper's field
-    with ``disturbance_sign``, -1 = the authors' code); sim_dt, control_dt: s (control_dt a
+    reference: a Reference, ``None``/``"plan"`` (default: the task's nominal plan, see
+    :func:`planned_reference`) or ``"straight"`` (a
+    :class:`tasks.reference.StraightLineReference` from the planned start to the target in
+    10 s, no planner needed); disturbance: a field d(t, x) (default the paper's field with
+    ``disturbance_sign``, -1 = the authors' code); sim_dt, control_dt: s (control_dt a
     multiple of sim_dt); time_limit: s (default the reference's duration); start_noise,
     random: see :class:`Quad2DTracking`; mismatch: plant-parameter scale factors;
     model_path: the MJCF file.
@@ -279,9 +292,14 @@ def make_environment(spec: TaskSpec, *, reference: Reference | None = None,
     if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
         raise ValueError(f"control_dt = {control_dt!r} s is not a positive multiple of "
                          f"sim_dt = {sim_dt!r} s")
-    if reference is None:
+    if reference is None or (isinstance(reference, str) and reference == "plan"):
+        reference = planned_reference(spec)
+    elif isinstance(reference, str) and reference == "straight":
         reference = StraightLineReference(spec.planned_start, spec.target,
                                           DEFAULT_REFERENCE_DURATION)
+    elif isinstance(reference, str):
+        raise ValueError(f"unknown reference {reference!r}; valid: 'plan', 'straight' or a "
+                         "Reference object")
     if disturbance is None:
         disturbance = PaperDisturbance(disturbance_sign)
     physics = Physics.from_model(wrapper.MjModel(model))

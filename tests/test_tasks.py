@@ -92,8 +92,10 @@ def test_task_sweep(name):
     x0 = runs[0][0].observation["state"]
     assert np.all(np.abs(x0[:2] - spec.actual_start) <= 0.3)
     np.testing.assert_array_equal(x0[2:], 0.0)
-    np.testing.assert_array_equal(runs[0][0].observation["reference"],
-                                  spec.state(spec.planned_start))
+    # the default reference is the nominal plan: it starts at the planned start, at rest
+    # (an Ipopt equality constraint, met to ~1e-25)
+    np.testing.assert_allclose(runs[0][0].observation["reference"],
+                               spec.state(spec.planned_start), rtol=0, atol=1e-12)
 
     a_spec = env.action_spec()
     np.testing.assert_array_equal(a_spec.minimum, U.lo)
