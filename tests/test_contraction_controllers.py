@@ -45,7 +45,7 @@ def ccm_run(metric, reference):
 
 
 def test_ccm_energy_decays_at_the_contraction_rate_without_disturbance(ccm_run):
-    ctrl, ro = ccm_run
+    _, ro = ccm_run
     s = ro.summary
     assert s["status"] == "ok"
     assert s["geodesic_failures"] == 0
@@ -69,7 +69,7 @@ def test_ccm_tracking_error_decays(ccm_run):
 def test_de_ccm_estimates_the_paper_disturbance_within_the_eeb(metric, reference):
     """Along a flight with the paper's d(x), |d_est - d_true| <= 0.1 after the first
     sample (T_s = 2 ms, no filter), and DE-CCM keeps the energy bound."""
-    ctrl, ro = _fly(metric, reference, "de-ccm", disturbance=PaperDisturbance(-1.0))
+    _, ro = _fly(metric, reference, "de-ccm", disturbance=PaperDisturbance(-1.0))
     s = ro.summary
     assert s["status"] == "ok"
     after = ro.t >= 2e-3 + 1e-9

@@ -38,7 +38,7 @@ def test_run_writes_the_contract_files(short_run):
     ro = Rollout.load(out / "rollout.npz")
     assert len(ro) == 501 and ro.t[-1] == pytest.approx(1.0)
     # the recording's energy series is the rollout's
-    t, e = read_scalar_series(out / "recording.rrd", "energy/E")
+    _, e = read_scalar_series(out / "recording.rrd", "energy/E")
     np.testing.assert_allclose(e, ro.energy, rtol=1e-12)
     assert {"geodesic", "disturbance/estimated/1", "world/tube"} <= list_entities(
         out / "recording.rrd")
