@@ -28,9 +28,11 @@ class Reference(Protocol):
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)
 class ControlOutput:
-    """What a controller returns at one control sample.
+    """What a controller returns at one control sample (a plain record: not frozen, since
+    a frozen dataclass's __init__ costs about 1.5 us more, and this is created 5,000 times
+    per simulated second).
 
     u: commanded input (2,), N (already within U if the controller enforces U);
     energy: Riemann energy E(x*, x) (nan for controllers without one);

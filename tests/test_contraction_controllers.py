@@ -112,3 +112,13 @@ def test_bad_controller_settings_are_named():
         ContractionSettings(rate=-1.0)
     with pytest.raises(ValueError, match="regressor"):
         ContractionSettings(regressor="cubic")
+
+
+def test_last_geodesic_samples_are_the_solver_curve(metric, reference):
+    ctrl = make_controller("ccm", metric, reference)
+    ctrl.reset(reference.t0, reference.sample(np.array([0.0]))[0][0] + OFFSET, 2e-4)
+    x = reference.sample(np.array([0.0]))[0][0] + OFFSET
+    ctrl.command(0.0, x)
+    np.testing.assert_allclose(ctrl.last_geodesic, ctrl.solver.curve(np.linspace(0, 1, 9)),
+                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ctrl.last_geodesic[-1], x, atol=1e-12)

@@ -194,6 +194,12 @@ class ContractionController:
         self.solver = GeodesicSolver(metric, self.settings.geodesic_degree,
                                      self.settings.geodesic_nodes)
         self._kernel = (metric.kind_code, metric.exponents, np.ascontiguousarray(metric.coeffs))
+        # basis T_k(t) - T_{k mod 2}(t), k = 2..D, at 9 curve samples (for last_geodesic)
+        self._curve_t = np.linspace(-1.0, 1.0, 9)
+        vander = np.polynomial.chebyshev.chebvander(self._curve_t, self.settings.geodesic_degree)
+        ks = np.arange(2, self.settings.geodesic_degree + 1)
+        self._curve_basis = vander[:, ks] - vander[:, ks % 2]
+        self._last_endpoints = (np.zeros(6), np.zeros(6))
         self._work = np.zeros(32)
         self._out = np.zeros(11)
         self._zeros2 = np.zeros(2)
@@ -241,6 +247,7 @@ class ContractionController:
         self._prev = None
         self._u_prev: np.ndarray | None = None
         self._inv_dt = 1.0 / self._control_dt
+        self._clip = self.settings.enforce_input_set and self.name != "ad-ccm"
         if self.name == "de-ccm":
             self.estimator = DisturbanceEstimator(self.settings.estimator, control_dt,
                                                   self.plant)
@@ -266,13 +273,12 @@ class ContractionController:
         x_ref = self._tab_x[i]
         u_ref = self._tab_u[i]
         xdot_ref = self._tab_xdot[i]
-        x = np.ascontiguousarray(x, dtype=float)
-        if not np.isfinite(x).all():
-            raise ValueError(f"state x = {x} at t = {t:.6g} s is not finite")
+        x = np.ascontiguousarray(x, dtype=float)  # non-finite x: the geodesic solver raises
 
         tic = time.perf_counter()
         converged = self.solver.solve(x_ref, x)
         self.geodesic_us.append((time.perf_counter() - tic) * 1e6)
+        self._last_endpoints = (x_ref, x)
         if converged or self._prev is None:
             energy = self.solver.energy
             gs0, gs1 = self.solver.gamma_s0, self.solver.gamma_s1
@@ -295,7 +301,7 @@ class ContractionController:
             d_check, eeb = d_hat_x, self.settings.rccm_eeb
         else:
             d_check, eeb = d_hat_x, 0.0
-        clip = self.settings.enforce_input_set and kind != "ad-ccm"
+        clip = self._clip
         ok = contraction_law_kernel(
             self._kernel[0], self._kernel[1], self._kernel[2], self._B, self._gravity, x,
             x_ref, u_ref, xdot_ref, gs0, gs1, energy, d_check, eeb, self.rate, self._u_min,
@@ -326,8 +332,14 @@ class ContractionController:
 
     @property
     def last_geodesic(self) -> np.ndarray:
-        """Samples (9, 6) of the current geodesic, s = 0 (x*) to s = 1 (x)."""
-        return self.solver.curve(np.linspace(0.0, 1.0, 9))
+        """Samples (9, 6) of the current geodesic at s = 0 (x*), 1/8, ..., 1 (x).
+
+        Evaluated with a precomputed basis: gamma = (x* + x)/2 + (x - x*)/2 t
+        + sum_k a_k (T_k(t) - T_{k mod 2}(t)), t = 2 s - 1 (see :mod:`decm_mj.geodesic`).
+        """
+        x_star, x = self._last_endpoints
+        return (0.5 * (x_star + x) + np.outer(self._curve_t, 0.5 * (x - x_star))
+                + self._curve_basis @ self.solver.coef)
 
 
 def make_controller(kind: str, metric: Metric, reference: Reference, *,
