@@ -449,8 +449,9 @@ def test_report_from_synthetic_runs(tmp_path):
     assert len(json.loads((tmp_path / "claims.json").read_text())) == len(claims)
 
 
-@pytest.mark.slow
 def test_paper_quick_end_to_end(tmp_path):
+    """`decm-mj paper --quick` runs in CI (about 30 s here) and computes every claim it
+    covers without an error verdict."""
     status = paper_command(tmp_path, quick=True, progress=False)
     assert status == 0
     meta, records = load_index(tmp_path / "index.json")
