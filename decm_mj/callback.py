@@ -29,7 +29,7 @@ from contextlib import contextmanager
 import mujoco
 import numpy as np
 
-from .disturbance import PaperDisturbance, ZeroDisturbance, checked_value
+from .disturbance import checked_value, evaluation_mode
 from .mjcf import model_ids
 from .mujoco_state import StateView
 from .params import INPUT_DIM
@@ -91,16 +91,8 @@ class PropellerCallback:
 
     def set_disturbance(self, disturbance) -> None:
         """Replace the disturbance field (None = zero)."""
+        self._mode = evaluation_mode(disturbance)
         self.disturbance = disturbance
-        if isinstance(disturbance, PaperDisturbance):
-            self._mode = 1
-        elif disturbance is None or isinstance(disturbance, ZeroDisturbance):
-            self._mode = 0
-        else:
-            if not callable(disturbance):
-                raise TypeError(f"disturbance field must be callable d(t, x), got "
-                                f"{disturbance!r}")
-            self._mode = 2
 
     def set_input(self, u1: float, u2: float) -> None:
         """Hold (u1, u2) (N) from the next physics step on."""

@@ -119,6 +119,23 @@ def checked_value(field, t: float, x: np.ndarray) -> np.ndarray:
     return d
 
 
+#: How a simulation backend evaluates a field: no force, the paper's scalar fast path, or a
+#: generic call d(t, x).
+MODE_ZERO, MODE_PAPER, MODE_GENERIC = 0, 1, 2
+
+
+def evaluation_mode(field) -> int:
+    """MODE_ZERO for None / ZeroDisturbance, MODE_PAPER for PaperDisturbance, MODE_GENERIC
+    for any other callable; TypeError naming the value otherwise."""
+    if isinstance(field, PaperDisturbance):
+        return MODE_PAPER
+    if field is None or isinstance(field, ZeroDisturbance):
+        return MODE_ZERO
+    if not callable(field):
+        raise TypeError(f"disturbance field must be callable d(t, x), got {field!r}")
+    return MODE_GENERIC
+
+
 def true_disturbance(x: np.ndarray, sign: float = DEFAULT_SIGN) -> np.ndarray:
     """The reference d(x) for states (..., 6) -> (..., 2), N, default sign -1."""
     return PaperDisturbance(sign).batch(x)
@@ -126,7 +143,7 @@ def true_disturbance(x: np.ndarray, sign: float = DEFAULT_SIGN) -> np.ndarray:
 
 __all__ = [
     "DEFAULT_SIGN", "ConstantDisturbance", "PaperDisturbance", "ZeroDisturbance",
-    "checked_value", "disturbance_intensity", "state_field", "time_state_field",
+    "checked_value", "disturbance_intensity", "evaluation_mode", "state_field", "time_state_field",
     "true_disturbance",
 ]
 

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from .disturbance import PaperDisturbance, ZeroDisturbance, checked_value
+from .disturbance import checked_value, evaluation_mode
 from .params import QuadrotorParams
 
 
@@ -30,12 +30,7 @@ class OdePlant:
         self.params = params
         self.sim_dt = float(sim_dt)
         self.disturbance = disturbance
-        if isinstance(disturbance, PaperDisturbance):
-            self._mode = 1
-        elif disturbance is None or isinstance(disturbance, ZeroDisturbance):
-            self._mode = 0
-        else:
-            self._mode = 2
+        self._mode = evaluation_mode(disturbance)
         self._x = [0.0] * 6
         self._t0 = 0.0
         self._n = 0
