@@ -115,10 +115,29 @@ def test_bad_controller_settings_are_named():
 
 
 def test_last_geodesic_samples_are_the_solver_curve(metric, reference):
+    """The controller calls the geodesic kernel directly; its curve samples and energy are
+    those of a GeodesicSolver solving the same endpoints."""
+    from decm_mj.geodesic import GeodesicSolver, chebyshev_coefficients, evaluate_curve
+
     ctrl = make_controller("ccm", metric, reference)
-    ctrl.reset(reference.t0, reference.sample(np.array([0.0]))[0][0] + OFFSET, 2e-4)
-    x = reference.sample(np.array([0.0]))[0][0] + OFFSET
-    ctrl.command(0.0, x)
-    np.testing.assert_allclose(ctrl.last_geodesic, ctrl.solver.curve(np.linspace(0, 1, 9)),
-                               rtol=0, atol=1e-12)
-    np.testing.assert_allclose(ctrl.last_geodesic[-1], x, atol=1e-12)
+    x_star = reference.sample(np.array([0.0]))[0][0]
+    x = x_star + OFFSET
+    ctrl.reset(reference.t0, x, 2e-4)
+    out = ctrl.command(0.0, x)
+    s = np.linspace(0, 1, 9)
+    expected = evaluate_curve(chebyshev_coefficients(x_star, x, ctrl.solver.coef), s)[0]
+    np.testing.assert_allclose(ctrl.last_geodesic, expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ctrl.last_geodesic[[0, -1]], [x_star, x], atol=1e-12)
+    reference_solver = GeodesicSolver(metric)
+    assert reference_solver.solve(x_star, x)
+    assert out.energy == pytest.approx(reference_solver.energy, rel=1e-12)
+
+
+def test_non_finite_state_is_a_clear_error(metric, reference):
+    ctrl = make_controller("de-ccm", metric, reference)
+    x = reference.sample(np.array([0.0]))[0][0]
+    ctrl.reset(reference.t0, x, 2e-4)
+    bad = x.copy()
+    bad[3] = np.nan
+    with pytest.raises(ValueError, match="nan"):
+        ctrl.command(0.0, bad)

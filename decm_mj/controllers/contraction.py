@@ -59,7 +59,14 @@ from ..estimator import (
     planar_drift_kernel,
 )
 from ..geodesic import DEFAULT_DEGREE, DEFAULT_NODES, GeodesicSolver
-from ..geodesic_kernels import cholesky_inplace, cholesky_solve
+from ..geodesic_kernels import (
+    CODE_BAD_ENDPOINT,
+    CODE_CONVERGED,
+    OUT_ENERGY,
+    cholesky_inplace,
+    cholesky_solve,
+    solve_geodesic_kernel,
+)
 from ..metric import Metric, metric_eval
 from ..params import DisturbanceBounds, QuadrotorParams, input_set
 from ..types import ControlOutput, Reference
@@ -243,6 +250,10 @@ class ContractionController:
         self._k = 0
         self._tabulate(0)
         self.solver.reset()
+        sv = self.solver
+        self._geo_const = sv.kernel_args
+        self._geo_state = (sv.tol, sv.max_iter, sv.max_factor_age, sv.line_check, sv.coef,
+                           sv.factor, sv.work, sv.out, sv.istate)
         self.geodesic_us: list[float] = []
         self._prev = None
         self._u_prev: np.ndarray | None = None
@@ -275,13 +286,19 @@ class ContractionController:
         xdot_ref = self._tab_xdot[i]
         x = np.ascontiguousarray(x, dtype=float)  # non-finite x: the geodesic solver raises
 
+        # the solver's numba kernel called directly (GeodesicSolver.solve adds only checks
+        # and copies; a bad endpoint is re-raised through it with the offending values)
+        sv = self.solver
         tic = time.perf_counter()
-        converged = self.solver.solve(x_ref, x)
+        code = solve_geodesic_kernel(*self._geo_const, x_ref, x, *self._geo_state)
         self.geodesic_us.append((time.perf_counter() - tic) * 1e6)
+        if code == CODE_BAD_ENDPOINT:
+            sv.solve(x_ref, x)  # raises GeodesicInputError naming the bad values
+        converged = code == CODE_CONVERGED
         self._last_endpoints = (x_ref, x)
         if converged or self._prev is None:
-            energy = self.solver.energy
-            gs0, gs1 = self.solver.gamma_s0, self.solver.gamma_s1
+            energy = float(sv.out[OUT_ENERGY])
+            gs0, gs1 = sv.gamma_s0, sv.gamma_s1
             if converged:
                 self._prev = (energy, gs0.copy(), gs1.copy())
         else:
