@@ -12,6 +12,7 @@ import time
 
 import numba
 import numpy as np
+from _timing import per_call_us
 
 from decm_mj.dynamics import PlanarQuadrotor
 from decm_mj.estimator import (
@@ -27,19 +28,6 @@ MODEL = PlanarQuadrotor()
 X = np.array([5.0, 5.0, 0.1, 0.3, -0.2, 0.1])
 U = MODEL.hover_input()
 D_HAT = np.zeros(2)
-
-
-def per_call_us(fn, batches=4000, batch=25):
-    """Median and p99 over batches of the time per call (us); a batch is `batch` calls."""
-    for _ in range(200):
-        fn()
-    per = np.empty(batches)
-    for i in range(batches):
-        t0 = time.perf_counter()
-        for _ in range(batch):
-            fn()
-        per[i] = (time.perf_counter() - t0) / batch * 1e6
-    return float(np.median(per)), float(np.percentile(per, 99))
 
 
 @numba.njit(cache=False)

@@ -15,25 +15,13 @@ import time
 import numba
 import numpy as np
 import torch
+from _timing import per_call_us
 
 from decm_mj.learning import ExportedMLP, load_learned_model, mlp_forward
 from decm_mj.learning.command import DEFAULT_NETWORK, model_path
 from decm_mj.learning.network import SNMLP, NetworkConfig
 
 X = np.array([5.0, 5.0, 0.1, 0.3, -0.2, 0.1])
-
-
-def per_call_us(fn, batches=2000, batch=25):
-    """Median and p99 over batches of the time per call (us)."""
-    for _ in range(100):
-        fn()
-    per = np.empty(batches)
-    for i in range(batches):
-        t0 = time.perf_counter()
-        for _ in range(batch):
-            fn()
-        per[i] = (time.perf_counter() - t0) / batch * 1e6
-    return float(np.median(per)), float(np.quantile(per, 0.99))
 
 
 @numba.njit(cache=True)
@@ -56,9 +44,9 @@ def rows_for(label: str, model: ExportedMLP, net: SNMLP | None):
     _loop(act, table, params, X, n)
     in_loop = (time.perf_counter() - t0) / n * 1e6
     rows = [
-        (label, "numpy", *per_call_us(lambda: model(X))),
+        (label, "numpy", *per_call_us(lambda: model(X), batches=2000, warmup=100)),
         (label, "numba from Python", *per_call_us(
-            lambda: mlp_forward(act, table, params, X, out))),
+            lambda: mlp_forward(act, table, params, X, out), batches=2000, warmup=100)),
         (label, "numba in a numba loop", in_loop, float("nan")),
         (label, "casadi Function (MX)", *per_call_us(lambda: fn(X), batches=400)),
     ]

@@ -24,28 +24,27 @@ class UsageError(ValueError):
     """Bad command-line input (reported without a traceback)."""
 
 
-def _positive_float(name: str):
+def _float_parser(name: str, *, allow_zero: bool):
+    """An argparse type: a finite number > 0 (or >= 0), the error naming the flag and value."""
+    bound = ">= 0" if allow_zero else "positive"
+
     def parse(text: str) -> float:
         try:
             value = float(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not (math.isfinite(value) and value > 0):
-            raise argparse.ArgumentTypeError(f"{name} must be positive, got {text!r}")
+        if not (math.isfinite(value) and (value >= 0 if allow_zero else value > 0)):
+            raise argparse.ArgumentTypeError(f"{name} must be {bound}, got {text!r}")
         return value
     return parse
+
+
+def _positive_float(name: str):
+    return _float_parser(name, allow_zero=False)
 
 
 def _nonnegative_float(name: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not (math.isfinite(value) and value >= 0):
-            raise argparse.ArgumentTypeError(f"{name} must be >= 0, got {text!r}")
-        return value
-    return parse
+    return _float_parser(name, allow_zero=True)
 
 
 def _filter_kf(text: str) -> float | None:

@@ -376,10 +376,10 @@ def ensure_plan(task: str, learning: str, margin) -> dict:
         # the runner's own helpers, so the plan key is exactly the one run_flight requests
         from .params import get_task
         from .plan_cache import cached_plan
-        from .runner import _learned, _planner_settings
+        from .runner import learned_models, planner_settings
 
-        _, planner_model, _ = _learned(learning)
-        _, _, hit = cached_plan(get_task(task), planner_model, _planner_settings(margin))
+        _, planner_model, _ = learned_models(learning)
+        _, _, hit = cached_plan(get_task(task), planner_model, planner_settings(margin))
         return {"status": "ok", "hit": bool(hit), "wall_time_s": time.perf_counter() - tic,
                 "reason": None}
     except Exception as exc:  # recorded; the flights that need it will report it too

@@ -256,7 +256,6 @@ class HeldReference:
         self.t0 = float(reference.t0)
         self.t_final = float(reference.t_final)
         self.hold_input = np.asarray(hold_input, dtype=float).reshape(2)
-        self.x = getattr(reference, "x", None)
         if not hasattr(reference, "sample_xdot"):
             self.sample_xdot = None  # type: ignore[assignment]
 
@@ -276,3 +275,12 @@ class HeldReference:
         after = np.asarray(t) > self.t_final
         xdot[after] = 0.0
         return xdot
+
+
+def held_at_goal(trajectory, learned_model=None) -> HeldReference:
+    """``trajectory`` held beyond its arrival time at its final (rest, level) state with the
+    equilibrium input of the planning model: hover minus d_hat there (N per rotor)."""
+    x_final = np.asarray(trajectory.x[-1], dtype=float)
+    d_hat = (np.zeros(2) if learned_model is None
+             else np.asarray(learned_model(x_final), dtype=float))
+    return HeldReference(trajectory, PlanarQuadrotor().hover_input() - d_hat)

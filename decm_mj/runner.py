@@ -27,6 +27,7 @@ from .estimator import EstimatorSettings
 from .metric import DEFAULT_METRIC_PATH, Metric, load_metric
 from .mjcf import PlantMismatch
 from .params import NAVIGATION_TASKS, STATE_SET, get_task
+from .reference import held_at_goal
 from .rollout import Rollout
 
 CONTROLLERS = ("de-ccm", "ccm", "rccm", "ad-ccm", "lqr")
@@ -118,7 +119,7 @@ def _git_commit() -> str | None:
     return out.stdout.strip() or None if out.returncode == 0 else None
 
 
-def _learned(learning: str):
+def learned_models(learning: str):
     """(numpy model or None, planner model or None, artifact path or None)."""
     if learning == "none":
         return None, None, None
@@ -130,20 +131,11 @@ def _learned(learning: str):
         MODELS_DIR / f"{learning}.npz")
 
 
-def _planner_settings(margin):
+def planner_settings(margin):
+    """The planner settings of a run (the default settings with that clearance margin)."""
     from .planner import PlannerSettings
 
     return PlannerSettings(margin=margin)
-
-
-def _held(trajectory, learned):
-    """The plan, held beyond its arrival time at rest with the equilibrium input."""
-    from .dynamics import PlanarQuadrotor
-    from .reference import HeldReference
-
-    x_final = trajectory.x[-1]
-    d_hat = np.zeros(2) if learned is None else np.asarray(learned(x_final), dtype=float)
-    return HeldReference(trajectory, PlanarQuadrotor().hover_input() - d_hat)
 
 
 def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult:
@@ -155,9 +147,9 @@ def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult
     from .simulation import simulate
 
     spec = get_task(settings.task)
-    learned, planner_model, model_path = _learned(settings.learning)
-    plan, plan_key, _ = cached_plan(spec, planner_model, _planner_settings(settings.margin))
-    reference = _held(plan.trajectory, learned)
+    learned, planner_model, model_path = learned_models(settings.learning)
+    plan, plan_key, _ = cached_plan(spec, planner_model, planner_settings(settings.margin))
+    reference = held_at_goal(plan.trajectory, learned)
     if settings.controller == "lqr":
         from .controllers.hover import LqrController
 

@@ -63,8 +63,8 @@ class Controller(Protocol):
 
     ``reset(t0, x0, control_dt)`` is called once before a run; ``command(t, x)`` returns a
     :class:`ControlOutput` for time t (s) and the measured state x (6,).
-    ``observe_applied(u_cmd)`` is optional; ``last_geodesic`` (optional) holds the current
-    geodesic samples (S, 6) for the recorder.
+    ``last_geodesic`` (optional) holds the current geodesic samples (S, 6) for the
+    recorder.
     """
 
     name: str

@@ -257,12 +257,10 @@ class Quad2DTracking(control.Task):
 def planned_reference(spec: TaskSpec) -> Reference:
     """The task's nominal plan (the committed cache; planned on a miss), held at the goal
     with the hover input after its arrival time."""
-    from decm_mj.dynamics import PlanarQuadrotor
     from decm_mj.plan_cache import cached_plan
-    from decm_mj.reference import HeldReference
+    from decm_mj.reference import held_at_goal
 
-    plan = cached_plan(spec)[0]
-    return HeldReference(plan.trajectory, PlanarQuadrotor().hover_input())
+    return held_at_goal(cached_plan(spec)[0].trajectory)
 
 
 def make_environment(spec: TaskSpec, *, reference: Reference | str | None = None,

@@ -247,7 +247,6 @@ class ContractionController:
     def reset(self, t0: float, x0: np.ndarray, control_dt: float) -> None:
         self._t0 = float(t0)
         self._control_dt = float(control_dt)
-        self._k = 0
         self._tabulate(0)
         self.solver.reset()
         sv = self.solver
@@ -337,9 +336,7 @@ class ContractionController:
             self.theta = self.theta + self._control_dt * self.settings.adaptation_gain * (
                 phi.T @ (self._B.T @ out[5:11]))
             if self.settings.enforce_input_set:
-                u_clipped = np.clip(u, self._u_min, self._u_max)
-                saturated = bool(np.any(u_clipped != u))
-                u = u_clipped
+                u, saturated = clip_to_box(u, self._u_min, self._u_max)
         self._u_prev = u
         # x_ref, u_ref are rows of read-only tables; d_check is fresh or the learned value
         return ControlOutput(
