@@ -63,6 +63,8 @@ class SuiteConfig:
     Durations in s (None = the plan's arrival time); delays in ms; k_f in rad/s (None = no
     filter); control_dt_cases are (control_dt, estimator_dt, sim_dt) in s; montecarlo_runs
     maps a controller to the number of seeds per task (seeds 0..N-1) with start_noise m.
+    Baselines fly task 1 under every case of baseline_learning (the paper's figure) and the
+    other baseline_tasks without learning (the tasks 1-3 table of issue 5).
     """
 
     name: str
@@ -70,6 +72,7 @@ class SuiteConfig:
     learning: tuple[str, ...] = LEARNING_CASES
     baselines: tuple[str, ...] = ("ccm", "rccm", "ad-ccm")
     baseline_learning: tuple[str, ...] = LEARNING_CASES
+    baseline_tasks: tuple[str, ...] = tuple(t.name for t in NAVIGATION_TASKS)
     tracking_duration: float | None = None
     delays_ms: tuple[float, ...] = (10.0, 30.0)
     delay_controllers: tuple[str, ...] = ("de-ccm", "rccm")
@@ -109,7 +112,8 @@ FULL = SuiteConfig(name="full")
 #: ``decm-mj paper --quick``: task 1 without learning, shorter horizons (CI, < 5 minutes).
 QUICK = SuiteConfig(
     name="quick", tracking_tasks=("task1",), learning=("none",), baselines=("ccm", "rccm"),
-    baseline_learning=("none",), delays_ms=(10.0,), delay_learning=("none",),
+    baseline_learning=("none",), baseline_tasks=("task1",), delays_ms=(10.0,),
+    delay_learning=("none",),
     filter_kfs=(30.0, 200.0, None), filter_nodelay_kfs=(), study_duration=4.0,
     exploration=False, montecarlo_tasks=("task1",), montecarlo_runs=(("de-ccm", 2),),
     ode_only_none=True, robustness=False,
@@ -149,9 +153,12 @@ def _study_entries(cfg: SuiteConfig) -> list[tuple[str, str, RunSettings]]:
             s = RunSettings(task=task, controller="de-ccm", learning=learning, duration=dur)
             out.append(("tracking", f"tracking/{task}-de-ccm-{learning}", s))
     for ctrl in cfg.baselines:
-        for learning in cfg.baseline_learning:
-            s = RunSettings(task="task1", controller=ctrl, learning=learning, duration=dur)
-            out.append(("tracking", f"tracking/task1-{ctrl}-{learning}", s))
+        for task in cfg.baseline_tasks:
+            # task 1 under every learning case (the paper's figure), the others without
+            cases = cfg.baseline_learning if task == "task1" else ("none",)
+            for learning in cases:
+                s = RunSettings(task=task, controller=ctrl, learning=learning, duration=dur)
+                out.append(("tracking", f"tracking/{task}-{ctrl}-{learning}", s))
     for learning in ("none", "good"):
         if learning in cfg.learning:
             s = RunSettings(task="task1", learning=learning, duration=dur)

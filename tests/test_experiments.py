@@ -65,7 +65,10 @@ def test_full_list_has_every_study_of_the_paper(full):
     for ctrl in ("ccm", "rccm", "ad-ccm"):
         for lc in LEARNING:
             assert len(_groups_of(tracking, task="task1", controller=ctrl, learning=lc)) == 1
-    assert len(tracking) == 24
+        for task in ("task2", "task3"):  # issue 5's tasks 1-3 table for the baselines
+            assert [e.settings.learning for e in _groups_of(tracking, task=task,
+                                                            controller=ctrl)] == ["none"]
+    assert len(tracking) == 30
     delay = [e for e in full if "delay" in e.groups]
     assert {(e.settings.delay_ms, e.settings.controller, e.settings.learning) for e in delay} \
         == {(d, c, lc) for d in (10.0, 30.0) for c in ("de-ccm", "rccm") for lc in LEARNING}
@@ -93,7 +96,7 @@ def test_full_list_has_the_studies_beyond_the_paper(full):
             assert seeds == list(range(n))
     assert all(e.settings.start_noise == 0.5 for e in mc)
     ode = [e for e in full if "ode" in e.groups]
-    assert len(ode) == 24 and all(e.settings.backend == "ode" for e in ode)
+    assert len(ode) == 30 and all(e.settings.backend == "ode" for e in ode)
     rob = {e.name: e.settings for e in full if "robustness" in e.groups}
     assert any(s.measurement_noise for s in rob.values())
     assert any(s.mismatch is not None and s.mismatch.mass == pytest.approx(1.1)
