@@ -103,6 +103,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    help="planner clearance: body (default), paper (0.2 m) or metres")
     p.add_argument("--disturbance-sign", type=_sign, default=-1.0)
     p.add_argument("--backend", choices=BACKENDS, default="mujoco")
+    p.add_argument("--adaptation-gain", type=_positive_float("--adaptation-gain"),
+                   default=100.0, help="Ad-CCM's Gamma (times I)")
     p.add_argument("--no-recording", action="store_true", help="skip recording.rrd")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 

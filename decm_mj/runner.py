@@ -39,7 +39,8 @@ class RunSettings:
     """Everything that defines one run (the flags of ``decm-mj run``, DESIGN.md section 3).
 
     Times in seconds (delay_ms in milliseconds); margin "body", "paper" or metres;
-    filter_kf rad/s or None; eeb N; duration None = the plan's arrival time.
+    filter_kf rad/s or None; eeb N; duration None = the plan's arrival time;
+    adaptation_gain: Ad-CCM's Gamma (scalar times I, the authors' metric scaling).
     """
 
     task: str = "task1"
@@ -61,6 +62,7 @@ class RunSettings:
     mismatch: PlantMismatch | None = None
     measurement_noise: float | None = None
     progress: bool = False
+    adaptation_gain: float = 100.0
 
     def __post_init__(self) -> None:
         get_task(self.task)  # ValueError listing the valid tasks
@@ -77,6 +79,8 @@ class RunSettings:
             raise ValueError(f"filter bandwidth k_f must be positive, got {self.filter_kf!r}")
         if not (math.isfinite(self.eeb) and self.eeb >= 0):
             raise ValueError(f"EEB must be >= 0, got {self.eeb!r}")
+        if not (math.isfinite(self.adaptation_gain) and self.adaptation_gain > 0):
+            raise ValueError(f"adaptation gain must be positive, got {self.adaptation_gain!r}")
         if self.disturbance_sign not in (-1.0, 1.0):
             raise ValueError(f"disturbance sign must be -1 or 1, got {self.disturbance_sign!r}")
 
@@ -162,7 +166,8 @@ def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult
         estimator = EstimatorSettings(sample_time=settings.estimator_dt,
                                       filter_kf=settings.filter_kf, eeb=settings.eeb)
         controller = make_controller(settings.controller, metric, reference,
-                                     learned_model=learned, estimator=estimator)
+                                     learned_model=learned, estimator=estimator,
+                                     adaptation_gain=settings.adaptation_gain)
     duration = settings.duration if settings.duration is not None else (
         reference.t_final - reference.t0)
     provenance = {
@@ -267,7 +272,7 @@ def settings_from_args(args) -> RunSettings:
         start_noise=args.start_noise, duration=args.duration, sim_dt=args.sim_dt,
         control_dt=args.control_dt, estimator_dt=args.estimator_dt, log_dt=args.log_dt,
         margin=args.margin, disturbance_sign=args.disturbance_sign, backend=args.backend,
-        progress=not args.quiet)
+        progress=not args.quiet, adaptation_gain=args.adaptation_gain)
 
 
 def run_and_write(settings: RunSettings, out_dir, *, recording: bool = True) -> dict:

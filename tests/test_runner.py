@@ -74,6 +74,7 @@ def test_a_failing_run_writes_its_partial_results_and_exits_1(tmp_path, monkeypa
     (["run", "--eeb", "-0.1", "--out", "x"], "-0.1"),
     (["run", "--delay-ms", "-10", "--out", "x"], "-10"),
     (["run", "--margin", "wide", "--out", "x"], "wide"),
+    (["run", "--adaptation-gain", "0", "--out", "x"], "--adaptation-gain"),
 ])
 def test_bad_command_line_values_are_named(argv, fragment, capsys):
     with pytest.raises(SystemExit) as exc:
@@ -96,3 +97,20 @@ def test_run_settings_validate_names():
         runner.RunSettings(task="task0")
     with pytest.raises(ValueError, match="'pid'"):
         runner.RunSettings(controller="pid")
+
+
+def test_adaptation_gain_reaches_the_ad_ccm_controller(monkeypatch):
+    import decm_mj.controllers.contraction as contraction
+    real, built = contraction.make_controller, []
+
+    def spy(*args, **kwargs):
+        built.append(real(*args, **kwargs))
+        return built[-1]
+
+    monkeypatch.setattr(contraction, "make_controller", spy)
+    r = runner.run_flight(runner.RunSettings(controller="ad-ccm", adaptation_gain=3.0,
+                                             duration=0.01))
+    assert [c.settings.adaptation_gain for c in built] == [3.0]
+    assert r.rollout.summary["status"] == "ok"
+    with pytest.raises(ValueError, match="adaptation gain"):
+        runner.RunSettings(adaptation_gain=-1.0)
