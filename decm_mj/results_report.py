@@ -741,6 +741,19 @@ def _claims_markdown(claims: Sequence[ClaimResult]) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: Where the claims that are not (fully) reproduced were investigated (the project README's
+#: sections, with the measurements behind them); the verdicts above are computed, this is not.
+_INVESTIGATIONS = (
+    "Investigations (the project README, measured with the default settings): why the "
+    "phidot failure rule ends the learned runs and RCCM in the first 0.1 s (*Learning*: the "
+    "first-period EEB b_d plus the learned plans' initial roll), why the energy ratio "
+    "exceeds 1 at control_dt = 0.2 ms (*Energy ratio above 1*: the min-norm law chatters "
+    "between the rotors where d is large), why task 1's error after 3 s is 0.155 m (*Error "
+    "after 3 s on task 1*: the contraction rate), and what the input-delay runs show "
+    "(*not reproduced — input delay*). The per-run diagnosis is in the problems table "
+    "below.\n")
+
+
 def _suite_notes(meta: dict) -> list[str]:
     """Caveats that follow from the suite's configuration (e.g. the quick horizons)."""
     cfg = meta.get("config") or {}
@@ -804,6 +817,7 @@ def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
         "table). A failed run is a result; \"not checked\" means its runs were not in "
         "this suite or were skipped (the reason is given).\n",
         _claims_markdown(claims),
+        _INVESTIGATIONS,
         "## Figures\n",
     ]
     for spec in FIGURES:
