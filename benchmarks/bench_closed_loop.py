@@ -2,9 +2,14 @@
 
 For each controller: task 1's plan flown for its full arrival time (about 10.1 s, 50,500
 physics steps and control samples at the default 0.2 ms), no recording. Columns: geodesic
-solve median / p99 (us, warm-started, measured inside the controller), the full control
-step median / p99 (geodesic + estimator + law + Python glue, us), wall time and the
+solve median / p99 (us, warm-started, timed inside the controller's fused step kernel, so
+without any Python call overhead), the full control step median / p99 (geodesic +
+estimator + law + Python glue, us, timed by the loop around ``command``), wall time and the
 real-time factor of the whole loop (physics + callback + controller + logging).
+
+``--geodesic-warm-start closer`` flies the controllers with that setting of
+``ContractionSettings`` (warm start from two samples ago when closer: faster under the
+DE-CCM chattering, results equal to the default within the solver tolerance, not bitwise).
 
 Run: ``OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_closed_loop.py [--controllers ...]``.
 """
@@ -12,11 +17,13 @@ Run: ``OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_closed_loop.py [--con
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+from decm_mj.controllers import contraction
 from decm_mj.runner import RunSettings, run_flight
 
 
@@ -25,7 +32,13 @@ def main() -> None:
     parser.add_argument("--controllers", nargs="+", default=["de-ccm", "ccm", "rccm", "ad-ccm"])
     parser.add_argument("--task", default="task1")
     parser.add_argument("--control-dt", type=float, default=2e-4)
+    parser.add_argument("--geodesic-warm-start", choices=contraction.GEODESIC_WARM_STARTS,
+                        default="previous")
     args = parser.parse_args()
+    if args.geodesic_warm_start != "previous":
+        # run_flight has no controller settings: build its controllers with this one
+        contraction.make_controller = functools.partial(
+            contraction.make_controller, geodesic_warm_start=args.geodesic_warm_start)
     run_flight(RunSettings(task=args.task, duration=0.2))  # compile / load caches once
     header = (f"{'controller':10s} {'geodesic med':>12s} {'geodesic p99':>12s} "
               f"{'step med':>9s} {'step p99':>9s} {'sim s':>6s} {'wall s':>7s} {'x real':>7s}")

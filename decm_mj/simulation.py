@@ -387,6 +387,12 @@ class _Loop:
         self.status, self.reason, self.failure_time = "failed", reason, t
 
     def run(self, progress: bool) -> None:
+        """Fly the run (module docstring, steps 1-4 per control sample).
+
+        Hot loop: per-sample counters and sums live in locals and are written back to
+        ``self.stats`` (and ``physics_steps``, ``simulated``) in ``finally``, so partial
+        results after a failure or an exception are complete.
+        """
         cfg, plant, controller, stats, log = (self.config, self.plant, self.controller,
                                               self.stats, self.log)
         K, S, L = cfg.n_control, cfg.steps_per_control, cfg.controls_per_log
@@ -395,6 +401,8 @@ class _Loop:
         buffer = InputDelayBuffer(delay_steps, tuple(self.hover)) if delay_steps else None
         lo1, lo2 = self.guard_lo
         hi1, hi2 = self.guard_hi
+        f_lo0, f_lo1, f_lo2, f_lo3, f_lo4, f_lo5 = _FAIL_LO
+        f_hi0, f_hi1, f_hi2, f_hi3, f_hi4, f_hi5 = _FAIL_HI
         noise = self.noise_std
         rng = self.rng
         t0 = self.t0
@@ -406,6 +414,8 @@ class _Loop:
         read_list, set_input, step = plant.read_list, plant.set_input, plant.step
         in_contact, last_d = plant.in_contact, plant.last_disturbance
         command = controller.command
+        clearance = self.audit.clearance
+        array = np.array
         nan = math.nan
         isfinite = math.isfinite
         hypot = math.hypot
@@ -415,26 +425,35 @@ class _Loop:
         out = None
         consecutive_geodesic_failures = 0
         step_index = 0
+        ok = True  # self.status == "ok"
         # per-sample accumulators (lists are cheaper than numpy element writes)
         energies, t_rels, ratio_ok, command_us = (stats.energy, stats.t_rel,
                                                   stats.valid_for_ratio, stats.command_us)
+        cost_input, max_error, final_error = (stats.cost_input, stats.max_position_error,
+                                              stats.final_position_error)
+        contacts = clipped = saturations = rre_violations = eeb_violations = 0
+        geodesic_failures = 0
+        simulated = self.simulated
         try:
             for k in range(K + 1):
                 t = t0 + k * dt_c
                 xl = read_list()
-                reason = _failure_reason(xl)
-                if reason is not None:  # log the failing state with the last references
-                    self._fail(t, reason)
-                    x = np.array(xl)
+                px, pz, phi, vx, vz, w = xl
+                if not (f_lo0 <= px <= f_hi0 and f_lo1 <= pz <= f_hi1 and f_lo2 <= phi <= f_hi2
+                        and f_lo3 <= vx <= f_hi3 and f_lo4 <= vz <= f_hi4
+                        and f_lo5 <= w <= f_hi5):  # also catches nan
+                    # log the failing state with the last references
+                    self._fail(t, _failure_reason(xl))
+                    x = array(xl)
                     if out is not None:
                         x_ref = _as_vector(out.x_ref, STATE_DIM, "x_ref")
                         u_ref = _as_vector(out.u_ref, 2, "u_ref")
                     log.row(t, x, x_ref, applied, u_cmd, u_ref, nan, _NAN2, _NAN2, _NAN2,
                             nan, self._clearance(x), False, True, None)
                     break
-                x = np.array(xl)
-                x_meas = x + noise * rng.standard_normal(STATE_DIM) if noise is not None \
-                    else x.copy()
+                # the controller gets its own copy of the state (it may keep or change it)
+                x_meas = array(xl) if noise is None else (
+                    array(xl) + noise * rng.standard_normal(STATE_DIM))
                 tic = perf()
                 out = command(t, x_meas)
                 command_us.append((perf() - tic) * 1e6)
@@ -442,7 +461,8 @@ class _Loop:
                 u1, u2 = u_cmd.tolist()
                 if not (isfinite(u1) and isfinite(u2)):
                     self._fail(t, f"controller returned a non-finite input {[u1, u2]}")
-                if k < K and self.status == "ok":
+                    ok = False
+                if k < K and ok:
                     if buffer is not None:
                         buffer.push(step_index, u1, u2)
                         a1, a2 = buffer.advance(step_index)
@@ -455,10 +475,10 @@ class _Loop:
                     step()
                     d1, d2 = last_d[0], last_d[1]
                     if in_contact():
-                        stats.contact_samples += 1
-                    stats.cost_input += (c1 * c1 + c2 * c2) * dt_c
+                        contacts += 1
+                    cost_input += (c1 * c1 + c2 * c2) * dt_c
                     if c1 != a1 or c2 != a2:
-                        stats.guard_clipped_samples += 1
+                        clipped += 1
                     if buffer is None:
                         for _ in range(S - 1):
                             step()
@@ -469,10 +489,9 @@ class _Loop:
                                       lo2 if b2 < lo2 else (hi2 if b2 > hi2 else b2))
                             step()
                     step_index += S
-                    self.physics_steps = step_index
-                    self.simulated = (k + 1) * dt_c
+                    simulated = (k + 1) * dt_c
                 else:
-                    d1, d2 = plant.disturbance_at(t, x.copy()).tolist()
+                    d1, d2 = plant.disturbance_at(t, array(xl)).tolist()
                 # monitors at the control rate
                 xr = out.x_ref
                 energy = out.energy
@@ -481,43 +500,56 @@ class _Loop:
                 energies.append(energy)
                 t_rels.append(t - t0)
                 ratio_ok.append(converged and not saturated)
-                p_err = hypot(xl[0] - xr[0], xl[1] - xr[1])
-                stats.final_position_error = p_err
-                if t - t0 >= _MAX_ERROR_AFTER and p_err > stats.max_position_error:
-                    stats.max_position_error = p_err
+                final_error = hypot(px - xr[0], pz - xr[1])
+                if t - t0 >= _MAX_ERROR_AFTER and final_error > max_error:
+                    max_error = final_error
                 if saturated:
-                    stats.saturated_samples += 1
+                    saturations += 1
                 if not out.rre_satisfied:
-                    stats.rre_violations += 1
+                    rre_violations += 1
                 d_est_raw, eeb = out.d_est, out.eeb
                 if d_est_raw is not None and eeb == eeb and hypot(
                         d_est_raw[0] - d1, d_est_raw[1] - d2) > eeb:
-                    stats.eeb_violations += 1
+                    eeb_violations += 1
                 if converged:
                     consecutive_geodesic_failures = 0
                 else:
-                    stats.geodesic_failures += 1
+                    geodesic_failures += 1
                     consecutive_geodesic_failures += 1
-                    if (consecutive_geodesic_failures >= GEODESIC_FAILURE_LIMIT
-                            and self.status == "ok"):
+                    if consecutive_geodesic_failures >= GEODESIC_FAILURE_LIMIT and ok:
                         self._fail(t, f"geodesic failed on {GEODESIC_FAILURE_LIMIT} "
                                    "consecutive control samples")
-                if k % L == 0 or k == K or self.status != "ok":
+                        ok = False
+                if k % L == 0 or k == K or not ok:
+                    x = array(xl)
                     x_ref = _as_vector(xr, STATE_DIM, "x_ref")
                     u_ref = _as_vector(out.u_ref, 2, "u_ref")
+                    # phi passed the failure check; positions may still be infinite
+                    gap = clearance(x) if isfinite(px) and isfinite(pz) else nan
                     log.row(t, x, x_ref, applied, u_cmd, u_ref, float(energy), (d1, d2),
                             _as_vector(out.d_learned, 2, "d_learned"),
-                            _as_vector(d_est_raw, 2, "d_est"), float(eeb),
-                            self._clearance(x), bool(saturated), bool(converged),
+                            _as_vector(d_est_raw, 2, "d_est"), float(eeb), gap,
+                            bool(saturated), bool(converged),
                             getattr(controller, "last_geodesic", None))
-                if self.status != "ok":
+                if not ok:
                     break
                 if bar is not None and k % bar_every == 0:
-                    bar.n = round(self.simulated, 3)
+                    bar.n = round(simulated, 3)
                     bar.refresh()
         finally:
+            stats.cost_input = cost_input
+            stats.final_position_error = final_error
+            stats.max_position_error = max_error
+            stats.contact_samples += contacts
+            stats.guard_clipped_samples += clipped
+            stats.saturated_samples += saturations
+            stats.rre_violations += rre_violations
+            stats.eeb_violations += eeb_violations
+            stats.geodesic_failures += geodesic_failures
+            self.physics_steps = step_index
+            self.simulated = simulated
             if bar is not None:
-                bar.n = round(self.simulated, 3)
+                bar.n = round(simulated, 3)
                 bar.close()
 
     def _clearance(self, x: np.ndarray) -> float:

@@ -20,6 +20,11 @@ All four share one loop per control sample (t, x):
 
 4. U is enforced by clipping (counted as saturation).
 
+Steps 2-4 (and DE-CCM's estimator) run as ONE numba call per sample,
+:func:`decm_mj.controllers.step_kernel.control_step_kernel`, which calls the solver, the
+estimator and the law kernels in this order with the same operands (bitwise the results of
+calling them one by one); only Ad-CCM's adaptive term stays in Python.
+
 Ad-CCM (Lopez & Slotine): u = u_ccm - Phi(x) theta_hat with
 theta_hat' = Gamma Phi(x)^T B^T M(x) gamma_s(1), discretized by forward Euler at the
 control rate (theta_hat is held over a control period), theta_hat(0) = 0. Regressors:
@@ -44,36 +49,29 @@ restores the paper's F_l(x*, u*).
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import numba
 import numpy as np
 
 from ..dynamics import PlanarQuadrotor
-from ..estimator import (
-    DisturbanceEstimator,
-    EstimatorSettings,
-    _planar_step,
-    planar_drift_kernel,
-)
+from ..estimator import STATE_SIZE, DisturbanceEstimator, EstimatorSettings
 from ..geodesic import DEFAULT_DEGREE, DEFAULT_NODES, GeodesicSolver
-from ..geodesic_kernels import (
-    CODE_BAD_ENDPOINT,
-    CODE_CONVERGED,
-    OUT_ENERGY,
-    cholesky_inplace,
-    cholesky_solve,
-    solve_geodesic_kernel,
-)
-from ..metric import Metric, metric_eval
+from ..metric import Metric
 from ..params import DisturbanceBounds, QuadrotorParams, input_set
 from ..types import ControlOutput, Reference
-from .law import clip_to_box, min_norm_correction, rre_terms
+from .law import clip_to_box
+from .step_kernel import (
+    STEP_BAD_ENDPOINT,
+    STEP_BAD_ESTIMATOR_INPUT,
+    STEP_FLAGS,
+    StepBuffers,
+    control_step_kernel,
+)
 
 CONTRACTION_CONTROLLERS = ("de-ccm", "ccm", "rccm", "ad-ccm")
 AD_CCM_REGRESSORS = ("true", "poly")
+GEODESIC_WARM_STARTS = ("previous", "closer")
 _CHUNK = 4096
 
 
@@ -87,7 +85,10 @@ class ContractionSettings:
     regressor: "true" or "poly" for Ad-CCM; reference_derivative: where xdot* in the energy
     condition comes from, "trajectory" (the reference's own time derivative, when it has
     ``sample_xdot``) or "model" (the paper's F_l(x*, u*)); geodesic_degree, geodesic_nodes: solver
-    discretization; enforce_input_set: clip to U.
+    discretization; geodesic_warm_start: "previous" (each solve starts from the last
+    sample's curve) or "closer" (from the curve of two samples ago when its endpoints are
+    closer: fewer Newton steps under the period-2 chattering, results equal within the
+    solver's tolerance, not bitwise); enforce_input_set: clip to U.
     """
 
     kind: str = "de-ccm"
@@ -99,6 +100,7 @@ class ContractionSettings:
     reference_derivative: str = "trajectory"
     geodesic_degree: int = DEFAULT_DEGREE
     geodesic_nodes: int = DEFAULT_NODES
+    geodesic_warm_start: str = "previous"
     enforce_input_set: bool = True
 
     def __post_init__(self) -> None:
@@ -115,53 +117,13 @@ class ContractionSettings:
             raise ValueError(
                 "reference_derivative must be 'trajectory' or 'model', got "
                 f"{self.reference_derivative!r}")
+        if self.geodesic_warm_start not in GEODESIC_WARM_STARTS:
+            raise ValueError(
+                f"unknown geodesic warm start {self.geodesic_warm_start!r}; valid: "
+                f"{GEODESIC_WARM_STARTS}")
         if self.regressor not in AD_CCM_REGRESSORS:
             raise ValueError(
                 f"unknown Ad-CCM regressor {self.regressor!r}; valid: {AD_CCM_REGRESSORS}")
-
-
-@numba.njit(cache=True)
-def _metric_solve(kind, exps, coeffs, x, g, W, Wp, Wv, out) -> bool:
-    """out = W(x)^{-1} g = M(x) g (6,); False if W(x) is not positive definite."""
-    metric_eval(kind, exps, coeffs, x[2], x[3], W, Wp, Wv)
-    if not cholesky_inplace(W):
-        return False
-    cholesky_solve(W, g, out)
-    return True
-
-
-@numba.njit(cache=True)
-def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot_ref, gs0,
-                           gs1, energy, d_check, eeb, rate, u_min, u_max, clip,
-                           work, out) -> bool:
-    """One evaluation of the min-norm law. out = [u1, u2, phi0, saturated, satisfied,
-    M(x) gs1 (6)] (11,). work: scratch (>= 30,). False if a metric was not PD."""
-    W = np.empty((6, 6))
-    Wp = np.empty((6, 6))
-    Wv = np.empty((6, 6))
-    Mgs1 = work[0:6]
-    Mgs0 = work[6:12]
-    f_x = work[12:18]
-    if not _metric_solve(kind, exps, coeffs, x, gs1, W, Wp, Wv, Mgs1):
-        return False
-    if not _metric_solve(kind, exps, coeffs, x_ref, gs0, W, Wp, Wv, Mgs0):
-        return False
-    planar_drift_kernel(x, gravity, f_x)
-    phi0, phi1 = rre_terms(Mgs1, Mgs0, f_x, B, u_ref, d_check, xdot_ref, eeb, rate, energy)
-    k = min_norm_correction(phi0, phi1)
-    u = u_ref + k
-    saturated = False
-    if clip:
-        u, saturated = clip_to_box(u, u_min, u_max)
-    value = phi0 + phi1[0] * (u[0] - u_ref[0]) + phi1[1] * (u[1] - u_ref[1])
-    out[0] = u[0]
-    out[1] = u[1]
-    out[2] = phi0
-    out[3] = 1.0 if saturated else 0.0
-    out[4] = 1.0 if value <= 1e-9 * max(1.0, abs(phi0)) else 0.0
-    for i in range(6):
-        out[5 + i] = Mgs1[i]
-    return True
 
 
 def ad_ccm_regressor(kind: str, x: np.ndarray) -> np.ndarray:
@@ -200,17 +162,21 @@ class ContractionController:
         self._gravity = float(self.plant.params.gravity)
         self.solver = GeodesicSolver(metric, self.settings.geodesic_degree,
                                      self.settings.geodesic_nodes)
-        self._kernel = (metric.kind_code, metric.exponents, np.ascontiguousarray(metric.coeffs))
+        self._clip = self.settings.enforce_input_set and self.name != "ad-ccm"
+        self._step = StepBuffers(metric, self.solver, self._B, self._u_min, self._u_max,
+                                 self._gravity, self.name, self._clip, self.settings.rccm_eeb)
         # basis T_k(t) - T_{k mod 2}(t), k = 2..D, at 9 curve samples (for last_geodesic)
         self._curve_t = np.linspace(-1.0, 1.0, 9)
         vander = np.polynomial.chebyshev.chebvander(self._curve_t, self.settings.geodesic_degree)
         ks = np.arange(2, self.settings.geodesic_degree + 1)
         self._curve_basis = vander[:, ks] - vander[:, ks % 2]
         self._last_endpoints = (np.zeros(6), np.zeros(6))
-        self._work = np.zeros(32)
-        self._out = np.zeros(11)
         self._zeros2 = np.zeros(2)
         self._zeros2.setflags(write=False)
+        self._no_estimate = np.zeros(2)  # d_out of the controllers without an estimator
+        self._estimating = self.name == "de-ccm"
+        self._adaptive = self.name == "ad-ccm"
+        self._res = self._step.res
         self.estimator: DisturbanceEstimator | None = None
         self.estimator_dt: float | None = None
         if self.name == "de-ccm":
@@ -247,32 +213,29 @@ class ContractionController:
     def reset(self, t0: float, x0: np.ndarray, control_dt: float) -> None:
         self._t0 = float(t0)
         self._control_dt = float(control_dt)
+        self._inv_dt = 1.0 / self._control_dt
         self._tabulate(0)
         self.solver.reset()
-        sv = self.solver
-        self._geo_const = sv.kernel_args
-        self._geo_state = (sv.tol, sv.max_iter, sv.max_factor_age, sv.line_check, sv.coef,
-                           sv.factor, sv.work, sv.out, sv.istate)
         self.geodesic_us: list[float] = []
-        self._prev = None
-        self._u_prev: np.ndarray | None = None
-        self._inv_dt = 1.0 / self._control_dt
-        self._clip = self.settings.enforce_input_set and self.name != "ad-ccm"
+        est_state = np.zeros(STATE_SIZE)  # unused by the controllers without an estimator
+        warm_two_back = self.settings.geodesic_warm_start == "closer"
         if self.name == "de-ccm":
             self.estimator = DisturbanceEstimator(self.settings.estimator, control_dt,
                                                   self.plant)
             self.estimator.reset(np.asarray(x0, dtype=float))
-            # the hot path calls the estimator's kernel directly (inputs are checked here)
-            est = self.estimator
-            self._est_args = (est._state, est._consts, est._B, est._B_pinv)
-            self._est_fx = np.zeros(6)
-            self._est_raw = np.zeros(2)
-            self._est_first_update = est.samples_per_update
-            self._eeb_initial = self.settings.estimator.initial_eeb
-            self._eeb = self.settings.estimator.eeb
+            # the step kernel advances the estimator's own state (inputs checked there)
+            est_state = self.estimator._state
+            est = self.settings.estimator
+            self._step.configure(self.solver, self.rate, self.estimator, est.initial_eeb,
+                                 est.eeb, warm_two_back)
+        else:
+            self._step.configure(self.solver, self.rate, warm_two_back=warm_two_back)
         if self.name == "ad-ccm":
             p = 1 if self.settings.regressor == "true" else 9
             self.theta = np.zeros(p)
+        sv = self.solver
+        self._step_state = (sv.coef, sv.factor, sv.work, sv.out, sv.istate, est_state,
+                            self._step.fbuf, self._step.ibuf)
 
     def command(self, t: float, x: np.ndarray) -> ControlOutput:
         k = int((t - self._t0) * self._inv_dt + 0.5)
@@ -282,67 +245,48 @@ class ContractionController:
             i = 0
         x_ref = self._tab_x[i]
         u_ref = self._tab_u[i]
-        xdot_ref = self._tab_xdot[i]
-        x = np.ascontiguousarray(x, dtype=float)  # non-finite x: the geodesic solver raises
-
-        # the solver's numba kernel called directly (GeodesicSolver.solve adds only checks
-        # and copies; a bad endpoint is re-raised through it with the offending values)
-        sv = self.solver
-        tic = time.perf_counter()
-        code = solve_geodesic_kernel(*self._geo_const, x_ref, x, *self._geo_state)
-        self.geodesic_us.append((time.perf_counter() - tic) * 1e6)
-        if code == CODE_BAD_ENDPOINT:
-            sv.solve(x_ref, x)  # raises GeodesicInputError naming the bad values
-        converged = code == CODE_CONVERGED
+        x = np.ascontiguousarray(x, dtype=float)  # non-finite x: the geodesic check raises
+        d_hat_x = self._zeros2 if self.learned_model is None else self._learned(x)
+        u = np.empty(2)
+        if self._estimating:
+            d_est = d_out = np.empty(2)
+        else:
+            d_est, d_out = d_hat_x, self._no_estimate
+        code = control_step_kernel(x, x_ref, u_ref, self._tab_xdot[i], d_hat_x, k,
+                                   *self._step_state, u, d_out)
+        if code < 0:
+            self._raise_step_error(code, t, x, x_ref, d_hat_x)
+        energy, eeb, geodesic_us = self._res.tolist()
+        self.geodesic_us.append(geodesic_us)
         self._last_endpoints = (x_ref, x)
-        if converged or self._prev is None:
-            energy = float(sv.out[OUT_ENERGY])
-            gs0, gs1 = sv.gamma_s0, sv.gamma_s1
-            if converged:
-                self._prev = (energy, gs0.copy(), gs1.copy())
-        else:
-            energy, gs0, gs1 = self._prev
+        converged, saturated, satisfied = STEP_FLAGS[code]
+        if self._adaptive:
+            u, saturated = self._adapt(x, u, saturated)
+        # x_ref, u_ref are rows of read-only tables; d_est is fresh or the learned value
+        return ControlOutput(u, x_ref, u_ref, energy, d_est, d_hat_x, eeb, converged,
+                             satisfied, saturated)
 
-        d_hat_x = self._learned(x)
-        kind = self.name
-        if kind == "de-ccm":
-            d_check = np.empty(2)
-            u_prev = self._zeros2 if self._u_prev is None else self._u_prev
-            state, consts, B, B_pinv = self._est_args
-            _planar_step(state, consts, B, B_pinv, x, u_prev, d_hat_x, d_check, self._est_raw,
-                         self._gravity, self._est_fx)
-            # EEB schedule (Lemma 3): b_d until the first update after t = T_s
-            eeb = self._eeb_initial if k < self._est_first_update else self._eeb
-        elif kind == "rccm":
-            d_check, eeb = d_hat_x, self.settings.rccm_eeb
-        else:
-            d_check, eeb = d_hat_x, 0.0
-        clip = self._clip
-        ok = contraction_law_kernel(
-            self._kernel[0], self._kernel[1], self._kernel[2], self._B, self._gravity, x,
-            x_ref, u_ref, xdot_ref, gs0, gs1, energy, d_check, eeb, self.rate, self._u_min,
-            self._u_max, clip, self._work, self._out)
-        if not ok:
-            raise FloatingPointError(
-                f"metric W is not positive definite at x = {x} or x* = {x_ref} (t = {t:.4f})")
-        out = self._out
-        u = out[0:2].copy()
-        saturated = bool(out[3])
-        satisfied = bool(out[4])
-        if kind == "ad-ccm":
-            phi = ad_ccm_regressor(self.settings.regressor, x)
-            u = u - phi @ self.theta
-            # theta' = Gamma Phi^T B^T M(x) gs1, forward Euler over the control period
-            self.theta = self.theta + self._control_dt * self.settings.adaptation_gain * (
-                phi.T @ (self._B.T @ out[5:11]))
-            if self.settings.enforce_input_set:
-                u, saturated = clip_to_box(u, self._u_min, self._u_max)
-        self._u_prev = u
-        # x_ref, u_ref are rows of read-only tables; d_check is fresh or the learned value
-        return ControlOutput(
-            u=u, x_ref=x_ref, u_ref=u_ref, energy=float(energy), d_est=d_check,
-            d_learned=d_hat_x, eeb=float(eeb), geodesic_converged=converged,
-            rre_satisfied=satisfied, saturated=saturated)
+    def _adapt(self, x: np.ndarray, u: np.ndarray, saturated: bool) -> tuple[np.ndarray, bool]:
+        """Ad-CCM: u - Phi(x) theta_hat (clipped to U), and the adaptation step
+        theta' = Gamma Phi^T B^T M(x) gamma_s(1) (forward Euler over the control period)."""
+        phi = ad_ccm_regressor(self.settings.regressor, x)
+        u = u - phi @ self.theta
+        self.theta = self.theta + self._control_dt * self.settings.adaptation_gain * (
+            phi.T @ (self._B.T @ self._step.Mgs1))
+        if self.settings.enforce_input_set:
+            u, saturated = clip_to_box(u, self._u_min, self._u_max)
+        return u, saturated
+
+    def _raise_step_error(self, code: int, t: float, x: np.ndarray, x_ref: np.ndarray,
+                          d_hat: np.ndarray) -> None:
+        """Raise the error a negative step-kernel code stands for, naming the values."""
+        if code == STEP_BAD_ENDPOINT:
+            self.solver.solve(x_ref, x)  # raises GeodesicInputError naming the bad values
+        if code == STEP_BAD_ESTIMATOR_INPUT:
+            raise ValueError(f"estimator inputs must be finite: x = {x}, d_hat = {d_hat} "
+                             f"(t = {t:.4f})")
+        raise FloatingPointError(
+            f"metric W is not positive definite at x = {x} or x* = {x_ref} (t = {t:.4f})")
 
     @property
     def last_geodesic(self) -> np.ndarray:

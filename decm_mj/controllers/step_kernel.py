@@ -1,0 +1,407 @@
+"""The contraction controllers' control step as ONE numba call (the loop's hot path).
+
+:func:`control_step_kernel` runs, for one control sample, what
+:class:`decm_mj.controllers.contraction.ContractionController` documents: the warm-started
+geodesic (:func:`decm_mj.geodesic_kernels.solve_geodesic_kernel`, timed inside the call),
+the fallback to the previous converged curve, the disturbance estimator
+(:func:`decm_mj.estimator.estimator_kernel_step`, DE-CCM only), the EEB schedule and the
+min-norm law (:func:`contraction_law_kernel`, built from :mod:`decm_mj.controllers.law`).
+It calls exactly those kernels in the same order with the same operands, so its results
+are bitwise those of calling them one by one (tests/test_step_kernel.py). What it saves is
+the Python side: numba unboxes every argument of every call (about 55 ns per array), and
+the three separate calls took about 50 arguments per sample.
+
+Buffers. Everything the step needs besides the per-sample inputs lives in two arrays the
+controller owns (:class:`StepBuffers`): ``fbuf`` (float64) holds the fixed slots ``F_*``
+below, then the packed metric coefficients (K, 24), the discretization (N, 2 + 2 m), the
+metric coefficients (K, 6, 6), the law's scratch (LAW_WORK + 3 K) and the warm-start
+history (2 (6 m + 12)); ``ibuf`` (int64) holds the slots ``I_*``, then the metric exponents
+(K, 3). The geodesic solver's and the estimator's state arrays are passed as they are, so
+:class:`decm_mj.geodesic.GeodesicSolver` and :class:`decm_mj.estimator.DisturbanceEstimator`
+keep seeing their own state.
+
+Warm start. By default each solve starts from the last sample's curve (the solver's own
+warm start). With ``ibuf[I_WARM_TWO_BACK]`` set (the controller setting
+``geodesic_warm_start="closer"``) it starts from the curve of two samples ago when that
+sample's endpoints are closer, which under the min-norm law's period-2 chattering saves
+most Newton steps; the converged curves then agree with the default ones within the
+solver's tolerance, not bitwise.
+
+Return value: a non-negative code ``converged | saturated << 1 | satisfied << 2`` (see
+:data:`STEP_FLAGS`), or one of the negative ``STEP_*`` error codes (nothing is written to
+the outputs then; the caller raises the error with the values).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+from ..estimator import CONST_SIZE, _planar_step, planar_drift_kernel
+from ..geodesic_kernels import (
+    CODE_BAD_ENDPOINT,
+    CODE_CONVERGED,
+    OUT_ENERGY,
+    OUT_GAMMA_S0,
+    OUT_GAMMA_S1,
+    OUT_X,
+    OUT_X_STAR,
+    SYM_STRIDE,
+    cholesky_inplace,
+    cholesky_solve,
+)
+from ..geodesic_kernels import solve_geodesic_kernel as _solve_geodesic
+from ..metric import feature_values
+from .law import clip_to_box, min_norm_correction, rre_terms
+
+#: Controller codes in ``ibuf[I_CONTROLLER]``.
+CONTROLLER_CODES = {"ccm": 0, "rccm": 1, "de-ccm": 2, "ad-ccm": 3}
+_RCCM = 1
+_DE_CCM = 2
+
+#: Error codes of :func:`control_step_kernel` (the success codes are 0..7).
+STEP_BAD_ENDPOINT = -1  # non-finite or wrongly sized geodesic endpoint
+STEP_METRIC_NOT_PD = -2  # W(x) or W(x*) not positive definite in the law
+STEP_BAD_ESTIMATOR_INPUT = -3  # the estimator rejected its inputs (non-finite)
+#: (geodesic_converged, saturated, rre_satisfied) for each success code.
+STEP_FLAGS = tuple((bool(c & 1), bool(c & 2), bool(c & 4)) for c in range(8))
+
+#: Scratch the law needs (Mgs1, Mgs0, f(x), W (6x6)) besides 3 K feature values.
+LAW_WORK = 18 + 36
+LAW_OUT = 11
+
+
+def _slots(spec: tuple[tuple[str, int], ...]) -> tuple[dict[str, int], int]:
+    offsets, o = {}, 0
+    for name, size in spec:
+        offsets[name] = o
+        o += size
+    return offsets, o
+
+
+_F, F_FIXED = _slots((
+    ("tol", 1), ("gravity", 1), ("rate", 1), ("eeb_initial", 1), ("eeb", 1),
+    ("rccm_eeb", 1),
+    ("prev_energy", 1), ("prev_gs0", 6), ("prev_gs1", 6),  # last converged geodesic
+    ("u_prev", 2),  # the command of the previous sample (the estimator's input)
+    ("u_min", 2), ("u_max", 2), ("B", 12), ("B_pinv", 12), ("est_consts", CONST_SIZE),
+    ("est_fx", 6), ("est_raw", 2), ("d_check", 2), ("law_out", LAW_OUT),
+    # results read by the caller: energy, eeb, geodesic time (us)
+    ("res", 3),
+))
+F_TOL, F_GRAVITY, F_RATE = _F["tol"], _F["gravity"], _F["rate"]
+F_EEB_INITIAL, F_EEB, F_RCCM_EEB = _F["eeb_initial"], _F["eeb"], _F["rccm_eeb"]
+F_PREV_ENERGY, F_PREV_GS0, F_PREV_GS1 = _F["prev_energy"], _F["prev_gs0"], _F["prev_gs1"]
+F_U_PREV, F_U_MIN, F_U_MAX = _F["u_prev"], _F["u_min"], _F["u_max"]
+F_B, F_B_PINV, F_EST_CONSTS = _F["B"], _F["B_pinv"], _F["est_consts"]
+F_EST_FX, F_EST_RAW, F_D_CHECK = _F["est_fx"], _F["est_raw"], _F["d_check"]
+F_LAW_OUT, F_RES = _F["law_out"], _F["res"]
+#: M(x) gamma_s(1) (6,) of the last step (Ad-CCM's adaptation law reads it).
+F_MGS1 = F_LAW_OUT + 5
+
+_I, I_FIXED = _slots((
+    ("metric_kind", 1), ("controller", 1), ("clip", 1), ("max_iter", 1),
+    ("max_factor_age", 1), ("line_check", 1), ("first_update", 1), ("has_prev", 1),
+    ("features", 1), ("nodes", 1), ("free", 1),
+    ("warm_two_back", 1), ("history", 1),
+))
+I_METRIC_KIND, I_CONTROLLER, I_CLIP = _I["metric_kind"], _I["controller"], _I["clip"]
+I_MAX_ITER, I_MAX_FACTOR_AGE, I_LINE_CHECK = (_I["max_iter"], _I["max_factor_age"],
+                                              _I["line_check"])
+I_FIRST_UPDATE, I_HAS_PREV = _I["first_update"], _I["has_prev"]
+I_FEATURES, I_NODES, I_FREE = _I["features"], _I["nodes"], _I["free"]
+I_WARM_TWO_BACK, I_HISTORY = _I["warm_two_back"], _I["history"]
+
+
+@intrinsic
+def monotonic_ns(typingctx):
+    """CLOCK_MONOTONIC in ns (the clock of ``time.perf_counter`` on Linux), for timing
+    inside numba code; a direct ``clock_gettime`` call (cacheable: no addresses baked in)."""
+    sig = types.int64()
+
+    def codegen(context, builder, signature, args):
+        i64 = ir.IntType(64)
+        ts_type = ir.LiteralStructType([i64, i64])
+        ts = cgutils.alloca_once(builder, ts_type)
+        fnty = ir.FunctionType(ir.IntType(32), [ir.IntType(32), ts_type.as_pointer()])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "clock_gettime")
+        builder.call(fn, [ir.Constant(ir.IntType(32), 1), ts])  # 1 = CLOCK_MONOTONIC
+        sec = builder.load(cgutils.gep_inbounds(builder, ts, 0, 0))
+        nsec = builder.load(cgutils.gep_inbounds(builder, ts, 0, 1))
+        return builder.add(builder.mul(sec, ir.Constant(i64, 1_000_000_000)), nsec)
+
+    return sig, codegen
+
+
+# ---------------------------------------------------------------------------- the law
+
+@numba.njit(cache=True)
+def metric_solve(kind, exps, coeffs, x, g, h, hp, hv, W, out) -> bool:
+    """out = W(x)^{-1} g = M(x) g (6,); False if W(x) is not positive definite.
+
+    W(x) = sum_k h_k(x) C_k summed in k order, the same operations as
+    :func:`decm_mj.metric.metric_eval` (which also forms dW/dx, not needed here).
+    Scratch: h, hp, hv (K,), W (6, 6).
+    """
+    feature_values(kind, exps, x[2], x[3], h, hp, hv)
+    K = exps.shape[0]
+    for i in range(6):
+        for j in range(6):
+            s0 = 0.0
+            for k in range(K):
+                s0 += h[k] * coeffs[k, i, j]
+            W[i, j] = s0
+    if not cholesky_inplace(W):
+        return False
+    cholesky_solve(W, g, out)
+    return True
+
+
+@numba.njit(cache=True)
+def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot_ref, gs0,
+                           gs1, energy, d_check, eeb, rate, u_min, u_max, clip,
+                           work, out) -> bool:
+    """One evaluation of the min-norm law (:mod:`decm_mj.controllers.law`).
+
+    Metric (kind, exps (K, 3), coeffs (K, 6, 6)); B (6, 2); gravity m/s^2; x, x_ref,
+    xdot_ref (6,); u_ref, d_check (2,) N; gs0, gs1 (6,) the geodesic's end tangents;
+    energy E; eeb N; rate lambda 1/s; u_min, u_max (2,) N; clip: enforce U.
+    out = [u1, u2, phi0, saturated, satisfied, M(x) gs1 (6)] (LAW_OUT,).
+    work: scratch (>= LAW_WORK + 3 K,). False if W(x) or W(x*) is not positive definite.
+    """
+    K = exps.shape[0]
+    Mgs1 = work[0:6]
+    Mgs0 = work[6:12]
+    f_x = work[12:18]
+    W = work[18:54].reshape((6, 6))
+    h = work[LAW_WORK:LAW_WORK + K]
+    hp = work[LAW_WORK + K:LAW_WORK + 2 * K]
+    hv = work[LAW_WORK + 2 * K:LAW_WORK + 3 * K]
+    if not metric_solve(kind, exps, coeffs, x, gs1, h, hp, hv, W, Mgs1):
+        return False
+    if not metric_solve(kind, exps, coeffs, x_ref, gs0, h, hp, hv, W, Mgs0):
+        return False
+    planar_drift_kernel(x, gravity, f_x)
+    phi0, phi1 = rre_terms(Mgs1, Mgs0, f_x, B, u_ref, d_check, xdot_ref, eeb, rate, energy)
+    k = min_norm_correction(phi0, phi1)
+    u = u_ref + k
+    saturated = False
+    if clip:
+        u, saturated = clip_to_box(u, u_min, u_max)
+    value = phi0 + phi1[0] * (u[0] - u_ref[0]) + phi1[1] * (u[1] - u_ref[1])
+    out[0] = u[0]
+    out[1] = u[1]
+    out[2] = phi0
+    out[3] = 1.0 if saturated else 0.0
+    out[4] = 1.0 if value <= 1e-9 * max(1.0, abs(phi0)) else 0.0
+    for i in range(6):
+        out[5 + i] = Mgs1[i]
+    return True
+
+
+@numba.njit(cache=True)
+def _warm_start_two_back(x_ref, x, coef, out, history, ibuf) -> None:
+    """Warm start from the solution of two samples ago when its endpoints are closer to
+    (x_ref, x) than those of the last sample (the period-2 chattering of the min-norm law
+    makes consecutive states alternate); shifts the history either way.
+
+    history (2 (6 m + 12),): [coefficients (6 m), x* (6), x (6)] of two samples ago, then
+    a swap slot; ibuf[I_HISTORY] counts the valid entries (0 after a reset).
+    Closeness: ||x* - x*_j||^2 + ||x - x_j||^2 with the endpoints of sample j.
+    """
+    n = coef.shape[0] * coef.shape[1]
+    size = n + 12
+    older = history[0:size]
+    last = history[size:2 * size]
+    flat = coef.reshape(n)
+    for i in range(n):
+        last[i] = flat[i]
+    for i in range(6):
+        last[n + i] = out[OUT_X_STAR + i]
+        last[n + 6 + i] = out[OUT_X + i]
+    if ibuf[I_HISTORY] >= 2:
+        d_last = 0.0
+        d_older = 0.0
+        for i in range(6):
+            d_last += (x_ref[i] - last[n + i]) ** 2 + (x[i] - last[n + 6 + i]) ** 2
+            d_older += (x_ref[i] - older[n + i]) ** 2 + (x[i] - older[n + 6 + i]) ** 2
+        if d_older < d_last:
+            for i in range(n):
+                flat[i] = older[i]
+    for i in range(size):
+        older[i] = last[i]
+    if ibuf[I_HISTORY] < 2:
+        ibuf[I_HISTORY] += 1
+
+
+# ---------------------------------------------------------------------------- the step
+
+@numba.njit(cache=True)
+def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, k, coef, factor, work, out,
+                        istate, est_state, fbuf, ibuf, u_out, d_out) -> int:
+    """One control sample (see the module docstring).
+
+    Per sample: x (6,) measured state; x_ref, u_ref, xdot_ref the reference row (6,),
+    (2,), (6,); d_hat (2,) the learned value d_hat(x) (N); k the sample index since reset
+    (selects the EEB). State: the geodesic solver's coef, factor, work, out, istate; the
+    estimator's state array (any array for the other controllers); fbuf, ibuf
+    (:class:`StepBuffers`). Outputs: u_out (2,) the law's input (before Ad-CCM's term),
+    d_out (2,) the estimate (DE-CCM only), fbuf[F_RES:F_RES + 3] = energy, eeb and the
+    geodesic solve time (us), fbuf[F_MGS1:F_MGS1 + 6] = M(x) gamma_s(1).
+    """
+    K = ibuf[I_FEATURES]
+    N = ibuf[I_NODES]
+    m = ibuf[I_FREE]
+    exps = ibuf[I_FIXED:I_FIXED + 3 * K].reshape((K, 3))
+    o = F_FIXED
+    sym_coeffs = fbuf[o:o + SYM_STRIDE * K].reshape((K, SYM_STRIDE))
+    o += SYM_STRIDE * K
+    disc = fbuf[o:o + N * (2 + 2 * m)].reshape((N, 2 + 2 * m))
+    o += N * (2 + 2 * m)
+    coeffs = fbuf[o:o + 36 * K].reshape((K, 6, 6))
+    o += 36 * K
+    law_work = fbuf[o:o + LAW_WORK + 3 * K]
+    o += LAW_WORK + 3 * K
+    kind = ibuf[I_METRIC_KIND]
+
+    # 1. the geodesic, warm-started; a failed solve falls back to the last converged one
+    tic = monotonic_ns()
+    if ibuf[I_WARM_TWO_BACK] != 0:
+        if not np.all(np.isfinite(x)):
+            return STEP_BAD_ENDPOINT  # before the history changes
+        _warm_start_two_back(x_ref, x, coef, out, fbuf[o:o + 2 * (6 * m + 12)], ibuf)
+    code = _solve_geodesic(kind, exps, sym_coeffs, disc, x_ref, x, fbuf[F_TOL],
+                           ibuf[I_MAX_ITER], ibuf[I_MAX_FACTOR_AGE], ibuf[I_LINE_CHECK] != 0,
+                           coef, factor, work, out, istate)
+    fbuf[F_RES + 2] = (monotonic_ns() - tic) * 1e-3
+    if code == CODE_BAD_ENDPOINT:
+        return STEP_BAD_ENDPOINT
+    converged = code == CODE_CONVERGED
+    if converged or ibuf[I_HAS_PREV] == 0:
+        energy = out[OUT_ENERGY]
+        gs0 = out[OUT_GAMMA_S0:OUT_GAMMA_S0 + 6]
+        gs1 = out[OUT_GAMMA_S1:OUT_GAMMA_S1 + 6]
+        if converged:
+            fbuf[F_PREV_ENERGY] = energy
+            for i in range(6):
+                fbuf[F_PREV_GS0 + i] = gs0[i]
+                fbuf[F_PREV_GS1 + i] = gs1[i]
+            ibuf[I_HAS_PREV] = 1
+    else:
+        energy = fbuf[F_PREV_ENERGY]
+        gs0 = fbuf[F_PREV_GS0:F_PREV_GS0 + 6]
+        gs1 = fbuf[F_PREV_GS1:F_PREV_GS1 + 6]
+
+    # 2. d_check and the EEB of this controller
+    B = fbuf[F_B:F_B + 12].reshape((6, 2))
+    d_check = fbuf[F_D_CHECK:F_D_CHECK + 2]
+    controller = ibuf[I_CONTROLLER]
+    if controller == _DE_CCM:
+        ok = _planar_step(est_state, fbuf[F_EST_CONSTS:F_EST_CONSTS + CONST_SIZE], B,
+                          fbuf[F_B_PINV:F_B_PINV + 12].reshape((2, 6)), x,
+                          fbuf[F_U_PREV:F_U_PREV + 2], d_hat, d_out,
+                          fbuf[F_EST_RAW:F_EST_RAW + 2], fbuf[F_GRAVITY],
+                          fbuf[F_EST_FX:F_EST_FX + 6])
+        if not ok:
+            return STEP_BAD_ESTIMATOR_INPUT
+        d_check[0] = d_out[0]
+        d_check[1] = d_out[1]
+        # EEB schedule (Lemma 3): b_d until the first update after t = T_s
+        eeb = fbuf[F_EEB_INITIAL] if k < ibuf[I_FIRST_UPDATE] else fbuf[F_EEB]
+    else:
+        d_check[0] = d_hat[0]
+        d_check[1] = d_hat[1]
+        eeb = fbuf[F_RCCM_EEB] if controller == _RCCM else 0.0
+
+    # 3. the min-norm law
+    law_out = fbuf[F_LAW_OUT:F_LAW_OUT + LAW_OUT]
+    if not contraction_law_kernel(kind, exps, coeffs, B, fbuf[F_GRAVITY], x, x_ref, u_ref,
+                                  xdot_ref, gs0, gs1, energy, d_check, eeb, fbuf[F_RATE],
+                                  fbuf[F_U_MIN:F_U_MIN + 2], fbuf[F_U_MAX:F_U_MAX + 2],
+                                  ibuf[I_CLIP] != 0,
+                                  law_work, law_out):
+        return STEP_METRIC_NOT_PD
+    u_out[0] = law_out[0]
+    u_out[1] = law_out[1]
+    fbuf[F_U_PREV] = law_out[0]
+    fbuf[F_U_PREV + 1] = law_out[1]
+    fbuf[F_RES] = energy
+    fbuf[F_RES + 1] = eeb
+    return ((1 if converged else 0) | (2 if law_out[3] != 0.0 else 0)
+            | (4 if law_out[4] != 0.0 else 0))
+
+
+class StepBuffers:
+    """The controller-owned arrays of :func:`control_step_kernel`.
+
+    Built once per controller from the metric, the geodesic solver and the plant; the
+    settings of a run (estimator, rate, solver tolerances) are written by
+    :meth:`configure` at every reset. ``fbuf`` (float64) and ``ibuf`` (int64) are the
+    kernel's buffers; ``res`` (3,) is the view [energy, eeb, geodesic time us] and ``Mgs1``
+    (6,) the view M(x) gamma_s(1) of the last step.
+    """
+
+    def __init__(self, metric, solver, B: np.ndarray, u_min: np.ndarray, u_max: np.ndarray,
+                 gravity: float, controller: str, clip: bool, rccm_eeb: float) -> None:
+        kind, exps, sym_coeffs, disc = solver.kernel_args
+        K = exps.shape[0]
+        m = solver.coef.shape[0]
+        if sym_coeffs.shape != (K, SYM_STRIDE) or disc.shape[1] != 2 + 2 * m:
+            raise ValueError("geodesic solver arrays do not match the step kernel's layout")
+        coeffs = np.ascontiguousarray(metric.coeffs, dtype=float)
+        self.fbuf = np.zeros(F_FIXED + sym_coeffs.size + disc.size + coeffs.size
+                             + LAW_WORK + 3 * K + 2 * (6 * m + 12))
+        self.ibuf = np.zeros(I_FIXED + exps.size, dtype=np.int64)
+        f, i = self.fbuf, self.ibuf
+        o = F_FIXED
+        for a in (sym_coeffs, disc, coeffs):
+            f[o:o + a.size] = a.ravel()
+            o += a.size
+        i[I_FIXED:] = exps.ravel()
+        i[I_METRIC_KIND] = kind
+        i[I_FEATURES], i[I_NODES], i[I_FREE] = K, disc.shape[0], m
+        i[I_CONTROLLER] = CONTROLLER_CODES[controller]
+        i[I_CLIP] = int(bool(clip))
+        f[F_B:F_B + 12] = np.ascontiguousarray(B, dtype=float).ravel()
+        f[F_U_MIN:F_U_MIN + 2] = u_min
+        f[F_U_MAX:F_U_MAX + 2] = u_max
+        f[F_GRAVITY] = gravity
+        f[F_RCCM_EEB] = rccm_eeb
+        self.res = f[F_RES:F_RES + 3]
+        self.Mgs1 = f[F_MGS1:F_MGS1 + 6]
+
+    def configure(self, solver, rate: float, estimator=None, eeb_initial: float = 0.0,
+                  eeb: float = 0.0, warm_two_back: bool = False) -> None:
+        """Settings of a run, and a fresh start: no previous geodesic, previous command 0.
+        estimator: the DE-CCM :class:`~decm_mj.estimator.DisturbanceEstimator` (its
+        constants, B^+ and samples per update are copied), or None; warm_two_back: warm
+        start each solve from two samples ago when that is closer (otherwise from the
+        last sample, the solver's own warm start)."""
+        f, i = self.fbuf, self.ibuf
+        i[I_WARM_TWO_BACK] = int(bool(warm_two_back))
+        i[I_HISTORY] = 0
+        f[F_TOL] = solver.tol
+        i[I_MAX_ITER] = solver.max_iter
+        i[I_MAX_FACTOR_AGE] = solver.max_factor_age
+        i[I_LINE_CHECK] = int(bool(solver.line_check))
+        f[F_RATE] = rate
+        f[F_EEB_INITIAL] = eeb_initial
+        f[F_EEB] = eeb
+        if estimator is not None:
+            f[F_EST_CONSTS:F_EST_CONSTS + CONST_SIZE] = estimator._consts
+            f[F_B_PINV:F_B_PINV + 12] = estimator._B_pinv.ravel()
+            i[I_FIRST_UPDATE] = estimator.samples_per_update
+        i[I_HAS_PREV] = 0
+        f[F_U_PREV:F_U_PREV + 2] = 0.0
+        f[F_RES:F_RES + 3] = np.nan
+
+
+__all__ = [
+    "CONTROLLER_CODES", "STEP_BAD_ENDPOINT", "STEP_BAD_ESTIMATOR_INPUT", "STEP_FLAGS",
+    "STEP_METRIC_NOT_PD", "StepBuffers", "contraction_law_kernel", "control_step_kernel",
+    "metric_solve", "monotonic_ns",
+]
