@@ -26,7 +26,7 @@ from .disturbance import PaperDisturbance
 from .estimator import EstimatorSettings
 from .metric import DEFAULT_METRIC_PATH, Metric, load_metric
 from .mjcf import PlantMismatch
-from .params import NAVIGATION_TASKS, STATE_SET, get_task
+from .params import FAILURE_SET, NAVIGATION_TASKS, STATE_SET, failure_set, get_task
 from .reference import held_at_goal
 from .rollout import Rollout
 
@@ -40,7 +40,8 @@ class RunSettings:
 
     Times in seconds (delay_ms in milliseconds); margin "body", "paper" or metres;
     filter_kf rad/s or None; eeb N; duration None = the plan's arrival time;
-    adaptation_gain: Ad-CCM's Gamma (scalar times I, the authors' metric scaling).
+    adaptation_gain: Ad-CCM's Gamma (scalar times I, the authors' metric scaling);
+    failure_phidot: the roll-rate bound of the failure rule (rad/s; DESIGN.md: 2 pi/3).
     """
 
     task: str = "task1"
@@ -63,6 +64,7 @@ class RunSettings:
     measurement_noise: float | None = None
     progress: bool = False
     adaptation_gain: float = 100.0
+    failure_phidot: float = FAILURE_SET.upper[5]
 
     def __post_init__(self) -> None:
         get_task(self.task)  # ValueError listing the valid tasks
@@ -81,6 +83,7 @@ class RunSettings:
             raise ValueError(f"EEB must be >= 0, got {self.eeb!r}")
         if not (math.isfinite(self.adaptation_gain) and self.adaptation_gain > 0):
             raise ValueError(f"adaptation gain must be positive, got {self.adaptation_gain!r}")
+        failure_set(self.failure_phidot)  # ValueError naming a bad bound
         if self.disturbance_sign not in (-1.0, 1.0):
             raise ValueError(f"disturbance sign must be -1 or 1, got {self.disturbance_sign!r}")
 
@@ -184,7 +187,8 @@ def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult
         sim_dt=settings.sim_dt, control_dt=settings.control_dt, log_dt=settings.log_dt,
         delay=settings.delay_ms * 1e-3, backend=settings.backend, seed=settings.seed,
         start_noise=settings.start_noise, mismatch=settings.mismatch,
-        measurement_noise=settings.measurement_noise, progress=settings.progress)
+        measurement_noise=settings.measurement_noise, progress=settings.progress,
+        failure_set=failure_set(settings.failure_phidot))
     if settings.controller == "de-ccm":
         kwargs["estimator_dt"] = settings.estimator_dt
     error = None
@@ -272,7 +276,8 @@ def settings_from_args(args) -> RunSettings:
         start_noise=args.start_noise, duration=args.duration, sim_dt=args.sim_dt,
         control_dt=args.control_dt, estimator_dt=args.estimator_dt, log_dt=args.log_dt,
         margin=args.margin, disturbance_sign=args.disturbance_sign, backend=args.backend,
-        progress=not args.quiet, adaptation_gain=args.adaptation_gain)
+        progress=not args.quiet, adaptation_gain=args.adaptation_gain,
+        failure_phidot=args.failure_phidot)
 
 
 def run_and_write(settings: RunSettings, out_dir, *, recording: bool = True) -> dict:

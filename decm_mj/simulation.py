@@ -10,7 +10,7 @@ counts are accumulated at every control sample.
 Per control sample k at t_k = t0 + k control_dt:
 
 1. read the true state x_k; end the run (status "failed") if it is not finite or leaves
-   ``params.FAILURE_SET``;
+   the failure set (``params.FAILURE_SET`` unless ``failure_set`` is given);
 2. the controller sees x_k (+ optional Gaussian measurement noise) and returns a
    :class:`decm_mj.types.ControlOutput` (its ``u`` is the *commanded* input);
 3. the *applied* input is the command delayed by ``delay`` seconds
@@ -53,7 +53,7 @@ from .dynamics import PlanarQuadrotor
 from .mjcf import MODEL_PATH, PlantMismatch, compile_model, ctrl_guard, plant_params
 from .mujoco_backend import MujocoPlant
 from .ode_backend import OdePlant
-from .params import FAILURE_SET, STATE_DIM, STATE_NAMES, QuadrotorParams
+from .params import FAILURE_SET, STATE_DIM, STATE_NAMES, Box, QuadrotorParams
 from .rollout import Rollout
 from .summary import MAX_ERROR_AFTER_S, RunStatistics
 from .types import Reference
@@ -102,6 +102,7 @@ class SimulationConfig:
     measurement_noise: float | tuple[float, ...] | None = None
     mismatch: PlantMismatch = field(default_factory=PlantMismatch)
     contacts: bool = True
+    failure_set: Box = FAILURE_SET
 
     def __post_init__(self) -> None:
         _check_positive("duration", self.duration)
@@ -131,6 +132,10 @@ class SimulationConfig:
                                  f"{self.measurement_noise!r}")
         if not isinstance(self.mismatch, PlantMismatch):
             raise TypeError(f"mismatch must be a PlantMismatch, got {self.mismatch!r}")
+        if not (isinstance(self.failure_set, Box) and self.failure_set.lo.shape == (STATE_DIM,)
+                and np.all(self.failure_set.lo < self.failure_set.hi)):
+            raise ValueError(f"failure_set must be a Box of 6 non-empty state intervals, got "
+                             f"{self.failure_set!r}")
 
     @property
     def steps_per_control(self) -> int:
@@ -155,19 +160,16 @@ class SimulationConfig:
         return std if np.any(std > 0) else None
 
 
-_FAIL_LO = tuple(float(v) for v in FAILURE_SET.lo)
-_FAIL_HI = tuple(float(v) for v in FAILURE_SET.hi)
-
-
-def _failure_reason(x: list[float]) -> str | None:
-    """None if the state (6 floats) is finite and inside FAILURE_SET, else the reason."""
+def _failure_reason(x: list[float], box: Box = FAILURE_SET) -> str | None:
+    """None if the state (6 floats) is finite and inside ``box``, else the reason."""
+    lo, hi = box.lower, box.upper
     for i in range(STATE_DIM):
         v = x[i]
-        if not _FAIL_LO[i] <= v <= _FAIL_HI[i]:  # also catches nan
+        if not lo[i] <= v <= hi[i]:  # also catches nan
             if not math.isfinite(v):
                 return f"non-finite state {list(x)}"
             return (f"state left the enlarged set X: {STATE_NAMES[i]} = {v:.6g} outside "
-                    f"[{_FAIL_LO[i]:.6g}, {_FAIL_HI[i]:.6g}]")
+                    f"[{float(lo[i]):.6g}, {float(hi[i]):.6g}]")
     return None
 
 
@@ -255,7 +257,7 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
              seed: int | None = None, rng: np.random.Generator | None = None,
              start_noise: float = 0.0, mismatch: PlantMismatch | None = None,
              measurement_noise: float | Sequence[float] | None = None, t0: float | None = None,
-             progress: bool = False, contacts: bool = True,
+             progress: bool = False, contacts: bool = True, failure_set: Box = FAILURE_SET,
              model_path: str | os.PathLike = MODEL_PATH) -> Rollout:
     """Fly ``controller`` in closed loop and return the logged :class:`Rollout`.
 
@@ -283,6 +285,9 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         and to the ODE model; the controller keeps its own (nominal) model.
     progress : show a tqdm progress bar (only for runs longer than 1 s).
     contacts : MuJoCo contact forces on/off.
+    failure_set : the enlarged set whose exit ends the run (default ``params.FAILURE_SET``,
+        DESIGN.md section 3; ``params.failure_set(phidot_limit)`` changes the roll-rate
+        bound, for studying that rule).
 
     Returns the Rollout (arrays of DESIGN.md section 3, ``summary`` a JSON-able dict).
     Raises ValueError for invalid settings (naming the value); user-code exceptions propagate
@@ -314,7 +319,7 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         measurement_noise=None if measurement_noise is None else (
             float(measurement_noise) if np.ndim(measurement_noise) == 0
             else tuple(float(v) for v in measurement_noise)),
-        mismatch=mismatch or PlantMismatch(), contacts=contacts)
+        mismatch=mismatch or PlantMismatch(), contacts=contacts, failure_set=failure_set)
     controller_estimator_dt = getattr(controller, "estimator_dt", None)
     if controller_estimator_dt is not None:
         _multiple("controller estimator_dt", float(controller_estimator_dt), "control_dt",
@@ -346,6 +351,9 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         "measurement_noise": None if noise_std is None else noise_std.tolist(),
         "mismatch": asdict(config.mismatch), "disturbance": repr(disturbance),
         "contacts": config.contacts, "clearance_sampling": "log samples",
+        "failure_bounds": {STATE_NAMES[i]: [float(config.failure_set.lower[i]),
+                                            float(config.failure_set.upper[i])]
+                           for i in range(2, STATE_DIM)},
     }
     loop = _Loop(controller, plant, audit, guard, config, t0, x_start, rng, noise_std,
                  QuadrotorParams())
@@ -401,8 +409,9 @@ class _Loop:
         buffer = InputDelayBuffer(delay_steps, tuple(self.hover)) if delay_steps else None
         lo1, lo2 = self.guard_lo
         hi1, hi2 = self.guard_hi
-        f_lo0, f_lo1, f_lo2, f_lo3, f_lo4, f_lo5 = _FAIL_LO
-        f_hi0, f_hi1, f_hi2, f_hi3, f_hi4, f_hi5 = _FAIL_HI
+        failure_box = cfg.failure_set
+        f_lo0, f_lo1, f_lo2, f_lo3, f_lo4, f_lo5 = (float(v) for v in failure_box.lower)
+        f_hi0, f_hi1, f_hi2, f_hi3, f_hi4, f_hi5 = (float(v) for v in failure_box.upper)
         noise = self.noise_std
         rng = self.rng
         t0 = self.t0
@@ -443,7 +452,7 @@ class _Loop:
                         and f_lo3 <= vx <= f_hi3 and f_lo4 <= vz <= f_hi4
                         and f_lo5 <= w <= f_hi5):  # also catches nan
                     # log the failing state with the last references
-                    self._fail(t, _failure_reason(xl))
+                    self._fail(t, _failure_reason(xl, failure_box))
                     x = array(xl)
                     if out is not None:
                         x_ref = _as_vector(out.x_ref, STATE_DIM, "x_ref")

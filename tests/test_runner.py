@@ -1,6 +1,7 @@
 """The `decm-mj run` pipeline: outputs of DESIGN.md section 3, failures, bad input."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -75,6 +76,7 @@ def test_a_failing_run_writes_its_partial_results_and_exits_1(tmp_path, monkeypa
     (["run", "--delay-ms", "-10", "--out", "x"], "-10"),
     (["run", "--margin", "wide", "--out", "x"], "wide"),
     (["run", "--adaptation-gain", "0", "--out", "x"], "--adaptation-gain"),
+    (["run", "--failure-phidot", "-2", "--out", "x"], "--failure-phidot"),
 ])
 def test_bad_command_line_values_are_named(argv, fragment, capsys):
     with pytest.raises(SystemExit) as exc:
@@ -114,3 +116,14 @@ def test_adaptation_gain_reaches_the_ad_ccm_controller(monkeypatch):
     assert r.rollout.summary["status"] == "ok"
     with pytest.raises(ValueError, match="adaptation gain"):
         runner.RunSettings(adaptation_gain=-1.0)
+
+
+def test_failure_phidot_relaxes_only_the_roll_rate_rule():
+    # task 1 with the poor model crosses |phidot| = 2 pi/3 at about 0.09 s (README)
+    strict = runner.run_flight(runner.RunSettings(learning="poor", duration=0.2)).summary
+    assert strict["status"] == "failed" and "phidot" in strict["reason"]
+    wide = runner.run_flight(runner.RunSettings(learning="poor", duration=0.2,
+                                                failure_phidot=4 * math.pi / 3)).summary
+    assert wide["status"] == "ok" and wide["failure_bounds"]["phidot"][1] == pytest.approx(
+        4 * math.pi / 3)
+    assert runner.RunSettings(failure_phidot=3.0).to_dict()["failure_phidot"] == 3.0

@@ -12,7 +12,7 @@ from decm_mj.controllers import LqrController
 from decm_mj.delay import InputDelayBuffer
 from decm_mj.disturbance import ConstantDisturbance, PaperDisturbance
 from decm_mj.mjcf import PlantMismatch
-from decm_mj.params import QuadrotorParams
+from decm_mj.params import QuadrotorParams, failure_set
 from decm_mj.reference import (
     climb_and_turn_path,
     climb_and_turn_reference,
@@ -209,6 +209,26 @@ def test_leaving_the_enlarged_set_ends_the_run_and_keeps_the_partial_rollout():
     assert r.t[-1] == pytest.approx(s["failure_time_s"])
     assert abs(r.x[-1, 5]) > 2 * math.pi / 3 and np.all(np.abs(r.x[:-1, 5]) <= 2 * math.pi / 3)
     assert len(r) == len(r.t) and len(r) < 2.0 / 2e-3
+
+
+def test_a_wider_roll_rate_bound_moves_the_failure_to_where_that_bound_is_crossed():
+    c = Scripted(u=lambda t, x: (HOVER + 0.2, HOVER - 0.2))
+    alpha = P.arm * 0.4 / P.inertia  # phidot = alpha t
+    r = simulate(c, x0=REST, disturbance=None, duration=2.0, failure_set=failure_set(4.0))
+    s = r.summary
+    assert s["status"] == "failed" and "phidot = 4" in s["reason"] and "4]" in s["reason"]
+    assert s["failure_time_s"] == pytest.approx(4.0 / alpha, abs=5e-4)
+    assert s["failure_bounds"]["phidot"] == [-4.0, 4.0]
+    assert s["failure_bounds"]["v_x"] == [-4.0, 4.0]  # the other bounds are DESIGN.md's
+    default = simulate(c, x0=REST, disturbance=None, duration=0.1).summary
+    assert default["failure_bounds"]["phidot"] == pytest.approx([-2 * math.pi / 3,
+                                                                 2 * math.pi / 3])
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, math.inf, math.nan])
+def test_a_bad_roll_rate_bound_is_named(bad):
+    with pytest.raises(ValueError, match="phidot failure limit"):
+        failure_set(bad)
 
 
 def test_five_consecutive_geodesic_failures_end_the_run():
