@@ -7,9 +7,11 @@ without any Python call overhead), the full control step median / p99 (geodesic 
 estimator + law + Python glue, us, timed by the loop around ``command``), wall time and the
 real-time factor of the whole loop (physics + callback + controller + logging).
 
-``--geodesic-warm-start closer`` flies the controllers with that setting of
-``ContractionSettings`` (warm start from two samples ago when closer: faster under the
-DE-CCM chattering, results equal to the default within the solver tolerance, not bitwise).
+``--geodesic-warm-start previous|closer`` flies the controllers with that setting of
+``ContractionSettings`` (default "closer": the warm start comes from the last sample or
+from two samples ago, whichever has the closer endpoints, which is faster under the DE-CCM
+chattering; "previous" always uses the last sample; the two agree within the solver
+tolerance, not bitwise).
 
 Run: ``OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_closed_loop.py [--controllers ...]``.
 """
@@ -33,9 +35,9 @@ def main() -> None:
     parser.add_argument("--task", default="task1")
     parser.add_argument("--control-dt", type=float, default=2e-4)
     parser.add_argument("--geodesic-warm-start", choices=contraction.GEODESIC_WARM_STARTS,
-                        default="previous")
+                        default=None, help="default: the controller setting's default")
     args = parser.parse_args()
-    if args.geodesic_warm_start != "previous":
+    if args.geodesic_warm_start is not None:
         # run_flight has no controller settings: build its controllers with this one
         contraction.make_controller = functools.partial(
             contraction.make_controller, geodesic_warm_start=args.geodesic_warm_start)

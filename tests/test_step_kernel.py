@@ -95,7 +95,8 @@ def _samples(reference, n: int, seed: int, spread: float) -> list[np.ndarray]:
 @pytest.mark.parametrize("kind", ["de-ccm", "ccm", "rccm"])
 def test_fused_step_is_bitwise_the_unfused_path(metric, reference, kind):
     xs = _samples(reference, 40, seed=3, spread=0.02)
-    ctrl = make_controller(kind, metric, reference)
+    # the unfused path warm starts like GeodesicSolver.solve: from the last sample
+    ctrl = make_controller(kind, metric, reference, geodesic_warm_start="previous")
     ctrl.reset(0.0, xs[0], DT)
     ref = Unfused(ctrl, xs[0])
     for k, x in enumerate(xs):
@@ -118,7 +119,7 @@ def test_fallback_to_the_last_converged_geodesic_is_the_unfused_one(metric, refe
     rng = np.random.default_rng(5)
     xs = [x + (rng.normal(0.0, 0.3, 6) * [1, 1, 0.2, 1, 1, 1] if k in (20, 21, 30) else 0.0)
           for k, x in enumerate(_samples(reference, 40, seed=5, spread=0.0))]
-    ctrl = make_controller("de-ccm", metric, reference)
+    ctrl = make_controller("de-ccm", metric, reference, geodesic_warm_start="previous")
     ctrl.solver.max_iter = 1
     ctrl.reset(0.0, xs[0], DT)
     ref = Unfused(ctrl, xs[0])
@@ -136,7 +137,7 @@ def test_law_matches_the_numpy_formulas(metric, reference):
     """u of the fused step equals the law of decm_mj.controllers.law evaluated with numpy's
     M = W^{-1} and f(x) from the dynamics (to rounding)."""
     xs = _samples(reference, 20, seed=11, spread=0.05)
-    ctrl = make_controller("de-ccm", metric, reference)
+    ctrl = make_controller("de-ccm", metric, reference, geodesic_warm_start="previous")
     ctrl.reset(0.0, xs[0], DT)
     ref = Unfused(ctrl, xs[0])
     for k, x in enumerate(xs):

@@ -85,10 +85,10 @@ class ContractionSettings:
     regressor: "true" or "poly" for Ad-CCM; reference_derivative: where xdot* in the energy
     condition comes from, "trajectory" (the reference's own time derivative, when it has
     ``sample_xdot``) or "model" (the paper's F_l(x*, u*)); geodesic_degree, geodesic_nodes: solver
-    discretization; geodesic_warm_start: "previous" (each solve starts from the last
-    sample's curve) or "closer" (from the curve of two samples ago when its endpoints are
-    closer: fewer Newton steps under the period-2 chattering, results equal within the
-    solver's tolerance, not bitwise); enforce_input_set: clip to U.
+    discretization; geodesic_warm_start: "closer" (default: from the curve of the last or of
+    two samples ago, whichever has the closer endpoints: fewer Newton steps under the
+    min-norm law's period-2 chattering) or "previous" (always the last sample's curve; the
+    two agree within the solver's tolerance, not bitwise); enforce_input_set: clip to U.
     """
 
     kind: str = "de-ccm"
@@ -100,7 +100,7 @@ class ContractionSettings:
     reference_derivative: str = "trajectory"
     geodesic_degree: int = DEFAULT_DEGREE
     geodesic_nodes: int = DEFAULT_NODES
-    geodesic_warm_start: str = "previous"
+    geodesic_warm_start: str = "closer"
     enforce_input_set: bool = True
 
     def __post_init__(self) -> None:
