@@ -34,6 +34,8 @@ from .mjcf import model_ids
 from .mujoco_state import StateView
 from .params import INPUT_DIM
 
+_cos, _sin = math.cos, math.sin
+
 ControlCallback = Callable[[mujoco.MjModel, mujoco.MjData], None]
 
 
@@ -81,6 +83,12 @@ class PropellerCallback:
         self._ctrl = data.ctrl
         self._act1, self._act2 = ids.actuators
         self._wrench = data.xfrc_applied[ids.body]  # a view: row of the (nbody, 6) array
+        # memoryviews of the same buffers: element reads/writes without numpy's per-item
+        # overhead (the callback runs once per physics step)
+        self._qpos_mv = memoryview(data.qpos)
+        self._qvel_mv = memoryview(data.qvel)
+        self._ctrl_mv = memoryview(data.ctrl)
+        self._wrench_mv = memoryview(self._wrench)
         site = int(model.actuator_trnid[ids.actuators[0], 0])
         self._arm = float(model.site_pos[site, 0])
         self.apply_control = bool(apply_control)
@@ -100,29 +108,36 @@ class PropellerCallback:
         self.held_input[1] = u2
 
     def __call__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        # the hot path: locals and memoryviews; the state conversion is StateView.read_list's
+        # (same operations, so the field sees the same floats), cos/sin shared with the wrench
         if data is not self._data:
             return
         self.calls += 1
         if self.apply_control:
-            ctrl = self._ctrl
-            ctrl[self._act1] = self.held_input[0]
-            ctrl[self._act2] = self.held_input[1]
+            held = self.held_input
+            ctrl = self._ctrl_mv
+            ctrl[self._act1] = held[0]
+            ctrl[self._act2] = held[1]
+        px, pz, phi = self._qpos_mv
+        c, s = _cos(phi), _sin(phi)
         mode = self._mode
-        if mode == 0:
+        if mode == 1:
+            wx, wz, w = self._qvel_mv
+            d1 = d2 = self.disturbance.scalar(
+                [px, pz, phi, c * wx + s * wz, -s * wx + c * wz, w])
+        elif mode == 0:
             d1 = d2 = 0.0
-        elif mode == 1:
-            x = self._state.read_list()
-            d1 = d2 = self.disturbance.scalar(x)
         else:
-            x = np.array(self._state.read_list())
+            wx, wz, w = self._qvel_mv
+            x = np.array([px, pz, phi, c * wx + s * wz, -s * wx + c * wz, w])
             d1, d2 = checked_value(self.disturbance, float(data.time), x).tolist()
-        self.last_disturbance[0] = d1
-        self.last_disturbance[1] = d2
-        phi = float(self._qpos[2])
+        last = self.last_disturbance
+        last[0] = d1
+        last[1] = d2
         total = d1 + d2
-        wrench = self._wrench
-        wrench[0] = -math.sin(phi) * total
-        wrench[2] = math.cos(phi) * total
+        wrench = self._wrench_mv
+        wrench[0] = -s * total
+        wrench[2] = c * total
         wrench[4] = -self._arm * (d1 - d2)
 
 

@@ -14,6 +14,7 @@ The pure-geometry check of a planned path against the circles lives in
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -23,6 +24,10 @@ from .mjcf import model_ids
 
 #: distmax for mj_geomDistance (m): far beyond the 15 m workspace, so never capped.
 DEFAULT_DISTMAX = 100.0
+#: Slack (m) of the bounding-sphere pruning in :meth:`CollisionAudit.clearance`: a pair is
+#: skipped only if its lower bound exceeds the smallest distance found so far by more than
+#: this, far beyond the accuracy of MuJoCo's distance (GJK/EPA tolerance about 1e-6 m).
+PRUNE_SLACK = 1e-3
 
 
 @dataclass(frozen=True)
@@ -60,6 +65,11 @@ class CollisionAudit:
         self._obstacle_set = frozenset(self.obstacle_geoms)
         self._vehicle_set = frozenset(self.vehicle_geoms)
         self._qpos = self._data.qpos
+        rbound = [float(model.geom_rbound[g]) for g in range(model.ngeom)]
+        # the (vehicle, obstacle) pairs with their bounding-sphere radii summed
+        self._pairs = tuple((vg, og, rbound[vg] + rbound[og])
+                            for og in self.obstacle_geoms for vg in self.vehicle_geoms)
+        self._geom_xpos = self._data.geom_xpos
 
     def _place(self, pose) -> None:
         self._qpos[0] = pose[0]
@@ -71,6 +81,10 @@ class CollisionAudit:
         """Signed distance (n_obstacles,) m from the vehicle at pose (p_x, p_z, phi, ...)
         (a paper state works too) to each obstacle, min over the vehicle's geoms."""
         self._place(pose)
+        return self._distances()
+
+    def _distances(self) -> np.ndarray:
+        """Per-obstacle distances (min over the vehicle's geoms) at the placed pose."""
         m, d, dmax = self.model, self._data, self.distmax
         out = np.empty(len(self.obstacle_geoms))
         for k, og in enumerate(self.obstacle_geoms):
@@ -79,8 +93,35 @@ class CollisionAudit:
         return out
 
     def clearance(self, pose) -> float:
-        """Min signed distance (m) to any obstacle at one pose."""
-        return float(self.obstacle_distances(pose).min())
+        """Min signed distance (m) to any obstacle at one pose: the value of
+        ``obstacle_distances(pose).min()``, with fewer ``mj_geomDistance`` calls.
+
+        Pairs are visited by increasing bounding-sphere lower bound (centre distance minus
+        both ``geom_rbound``; also a bound on a negative signed distance, since moving one
+        geom by the spheres' overlap separates them), and the rest are skipped once that
+        bound exceeds the smallest distance found by more than :data:`PRUNE_SLACK`: a
+        skipped pair cannot hold the minimum, so the result is the all-pairs minimum (the
+        same float). Non-finite bounds (a non-finite pose) take the all-pairs path.
+        """
+        self._place(pose)
+        pos = self._geom_xpos.tolist()
+        dist = math.dist
+        bounds = [(dist(pos[vg], pos[og]) - radii, vg, og) for vg, og, radii in self._pairs]
+        if not math.isfinite(sum(b[0] for b in bounds)):  # a nan or an infinite bound
+            return float(self._distances().min())
+        bounds.sort()
+        m, d, dmax = self.model, self._data, self.distmax
+        distance = mujoco.mj_geomDistance
+        best = math.inf
+        for bound, vg, og in bounds:
+            if bound > best + PRUNE_SLACK:
+                break
+            value = distance(m, d, vg, og, dmax, None)
+            if value < best:
+                best = value
+            elif value != value:  # nan: let the all-pairs path decide, as before
+                return float(self._distances().min())
+        return best
 
     def in_contact(self, pose) -> bool:
         """Whether MuJoCo's collision detection reports a vehicle-obstacle contact at pose."""
@@ -114,4 +155,5 @@ def contacts_vehicle_obstacle(data: mujoco.MjData, vehicle_geoms, obstacle_geoms
     return False
 
 
-__all__ = ["DEFAULT_DISTMAX", "ClearanceReport", "CollisionAudit", "contacts_vehicle_obstacle"]
+__all__ = ["DEFAULT_DISTMAX", "PRUNE_SLACK", "ClearanceReport", "CollisionAudit",
+           "contacts_vehicle_obstacle"]

@@ -32,7 +32,9 @@ is attached to the exception as ``exc.partial_rollout`` (summary status "error")
 
 Clearance: the MuJoCo collision audit (``decm_mj.collision``) at every *logged* sample
 (``min_clearance_m`` is the minimum over logged samples); ``collided`` is true if any logged
-clearance is negative or MuJoCo reported a contact at any control sample.
+clearance is negative or MuJoCo reported a contact at any control sample. The audit of the
+logged states runs in one batch when the result is assembled (also for partial results),
+inside the run's wall time.
 """
 
 from __future__ import annotations
@@ -218,6 +220,7 @@ class _Log:
         return r
 
 
+_FLOAT64 = np.dtype(np.float64)
 _NAN2 = np.full(2, np.nan)
 _NAN6 = np.full(STATE_DIM, np.nan)
 _ZERO = {2: np.zeros(2), STATE_DIM: np.zeros(STATE_DIM)}
@@ -390,6 +393,8 @@ class _Loop:
         self.status, self.reason, self.failure_time = "ok", None, None
         self.simulated = 0.0
         self.physics_steps = 0
+        #: logged rows whose clearance is still to be audited (see :meth:`_audit_pending`)
+        self.pending_audit: list[int] = []
 
     def _fail(self, t: float, reason: str) -> None:
         self.status, self.reason, self.failure_time = "failed", reason, t
@@ -420,14 +425,18 @@ class _Loop:
         bar = _progress_bar(progress, cfg.n_control * dt_c)
         bar_every = max(1, K // 200)
         perf = time.perf_counter
-        read_list, set_input, step = plant.read_list, plant.set_input, plant.step
+        read_list, set_input = plant.read_list, plant.set_input
+        step = getattr(plant, "step_function", None) or plant.step  # the plant's cheapest
         in_contact, last_d = plant.in_contact, plant.last_disturbance
         command = controller.command
-        clearance = self.audit.clearance
+        pending_audit = self.pending_audit.append
         array = np.array
+        ndarray, float64, shape2 = np.ndarray, _FLOAT64, (2,)
         nan = math.nan
         isfinite = math.isfinite
         hypot = math.hypot
+        max_error_after = _MAX_ERROR_AFTER
+        log_next = 0  # the next sample index logged on schedule (k % L == 0)
         u_ref = u_cmd = _NAN2
         x_ref = _NAN6
         applied = (nan, nan)
@@ -466,7 +475,10 @@ class _Loop:
                 tic = perf()
                 out = command(t, x_meas)
                 command_us.append((perf() - tic) * 1e6)
-                u_cmd = _as_vector(out.u, 2, "u")
+                u_cmd = out.u
+                if not (type(u_cmd) is ndarray and u_cmd.dtype is float64
+                        and u_cmd.shape == shape2):
+                    u_cmd = _as_vector(u_cmd, 2, "u")
                 u1, u2 = u_cmd.tolist()
                 if not (isfinite(u1) and isfinite(u2)):
                     self._fail(t, f"controller returned a non-finite input {[u1, u2]}")
@@ -488,17 +500,17 @@ class _Loop:
                     cost_input += (c1 * c1 + c2 * c2) * dt_c
                     if c1 != a1 or c2 != a2:
                         clipped += 1
-                    if buffer is None:
-                        for _ in range(S - 1):
-                            step()
-                    else:
-                        for j in range(1, S):
-                            b1, b2 = buffer.advance(step_index + j)
-                            set_input(lo1 if b1 < lo1 else (hi1 if b1 > hi1 else b1),
-                                      lo2 if b2 < lo2 else (hi2 if b2 > hi2 else b2))
-                            step()
-                    step_index += S
-                    simulated = (k + 1) * dt_c
+                    if S > 1:
+                        if buffer is None:
+                            for _ in range(S - 1):
+                                step()
+                        else:
+                            for j in range(1, S):
+                                b1, b2 = buffer.advance(step_index + j)
+                                set_input(lo1 if b1 < lo1 else (hi1 if b1 > hi1 else b1),
+                                          lo2 if b2 < lo2 else (hi2 if b2 > hi2 else b2))
+                                step()
+                    step_index += S  # simulated = (k + 1) dt_c, set from it in finally
                 else:
                     d1, d2 = plant.disturbance_at(t, array(xl)).tolist()
                 # monitors at the control rate
@@ -507,10 +519,11 @@ class _Loop:
                 saturated = out.saturated
                 converged = out.geodesic_converged
                 energies.append(energy)
-                t_rels.append(t - t0)
+                t_rel = t - t0
+                t_rels.append(t_rel)
                 ratio_ok.append(converged and not saturated)
                 final_error = hypot(px - xr[0], pz - xr[1])
-                if t - t0 >= _MAX_ERROR_AFTER and final_error > max_error:
+                if t_rel >= max_error_after and final_error > max_error:
                     max_error = final_error
                 if saturated:
                     saturations += 1
@@ -529,23 +542,28 @@ class _Loop:
                         self._fail(t, f"geodesic failed on {GEODESIC_FAILURE_LIMIT} "
                                    "consecutive control samples")
                         ok = False
-                if k % L == 0 or k == K or not ok:
-                    x = array(xl)
+                if k == log_next or k == K or not ok:
+                    if k == log_next:
+                        log_next += L
                     x_ref = _as_vector(xr, STATE_DIM, "x_ref")
                     u_ref = _as_vector(out.u_ref, 2, "u_ref")
-                    # phi passed the failure check; positions may still be infinite
-                    gap = clearance(x) if isfinite(px) and isfinite(pz) else nan
-                    log.row(t, x, x_ref, applied, u_cmd, u_ref, float(energy), (d1, d2),
+                    log.row(t, xl, x_ref, applied, u_cmd, u_ref, float(energy), (d1, d2),
                             _as_vector(out.d_learned, 2, "d_learned"),
-                            _as_vector(d_est_raw, 2, "d_est"), float(eeb), gap,
+                            _as_vector(d_est_raw, 2, "d_est"), float(eeb), nan,
                             bool(saturated), bool(converged),
                             getattr(controller, "last_geodesic", None))
+                    # the clearance of this row: audited in one batch by result() (phi
+                    # passed the failure check; positions may still be infinite)
+                    if isfinite(px) and isfinite(pz):
+                        pending_audit(log.n - 1)
                 if not ok:
                     break
                 if bar is not None and k % bar_every == 0:
-                    bar.n = round(simulated, 3)
+                    bar.n = round((step_index // S) * dt_c, 3)
                     bar.refresh()
         finally:
+            if step_index:
+                simulated = (step_index // S) * dt_c
             stats.cost_input = cost_input
             stats.final_position_error = final_error
             stats.max_position_error = max_error
@@ -566,8 +584,18 @@ class _Loop:
             return math.nan
         return self.audit.clearance(x)
 
+    def _audit_pending(self) -> None:
+        """Audit the clearance of the logged rows the loop left pending, from their logged
+        states (the same poses, so the same values as auditing in the loop; in one batch the
+        audit's code and data stay in cache). Part of the run's wall time."""
+        pending, self.pending_audit = self.pending_audit, []
+        x, gap, clearance = self.log.rollout.x, self.log.rollout.clearance, self.audit.clearance
+        for i in pending:
+            gap[i] = clearance(x[i])
+
     def result(self, header: dict, wall_start: float, status: str | None = None,
                reason: str | None = None) -> Rollout:
+        self._audit_pending()
         wall = time.perf_counter() - wall_start
         clearance = self.log.rollout.clearance[: self.log.n]
         finite = clearance[np.isfinite(clearance)]

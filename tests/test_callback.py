@@ -11,6 +11,8 @@ continuous solution.
 
 from __future__ import annotations
 
+import math
+
 import mujoco
 import numpy as np
 import pytest
@@ -213,3 +215,50 @@ def test_constant_force_free_fall_through_simulate(backend, atol):
 def test_installing_a_non_callable_is_a_type_error():
     with pytest.raises(TypeError, match="callable"), installed_control_callback(42):
         pass
+
+
+def reference_callback_writes(model, data, disturbance, held, apply_control=True):
+    """What the callback writes, computed the plain way (numpy reads, StateView, the
+    field's own value): (ctrl, wrench row, d)."""
+    ids = mjcf.model_ids(model)
+    ctrl = data.ctrl.copy()
+    if apply_control:
+        ctrl[ids.actuators[0]], ctrl[ids.actuators[1]] = held
+    x = ms.StateView(data).read_list()
+    if disturbance is None:
+        d1 = d2 = 0.0
+    elif isinstance(disturbance, PaperDisturbance):
+        d1 = d2 = disturbance.scalar(x)
+    else:
+        d1, d2 = np.asarray(disturbance(float(data.time), np.array(x)), float).tolist()
+    phi = float(data.qpos[2])
+    arm = float(model.site_pos[int(model.actuator_trnid[ids.actuators[0], 0]), 0])
+    wrench = data.xfrc_applied[ids.body].copy()
+    wrench[0] = -math.sin(phi) * (d1 + d2)
+    wrench[2] = math.cos(phi) * (d1 + d2)
+    wrench[4] = -arm * (d1 - d2)
+    return ctrl, wrench, [d1, d2]
+
+
+@pytest.mark.parametrize("field", [None, PaperDisturbance(-1.0), PaperDisturbance(1.0),
+                                   ConstantDisturbance((0.3, -0.1)),
+                                   state_field(lambda x: np.array([x[3], -x[5]]))],
+                         ids=["none", "paper-", "paper+", "constant", "user"])
+@pytest.mark.parametrize("apply_control", [True, False])
+def test_callback_writes_are_bitwise_the_plain_computation(model, field, apply_control):
+    rng = np.random.default_rng(4)
+    data = mujoco.MjData(model)
+    cb = PropellerCallback(model, data, field, apply_control=apply_control)
+    body = mjcf.model_ids(model).body
+    for _ in range(200):
+        x = rng.uniform([0, 0, -np.pi, -3, -3, -5], [10, 10, np.pi, 3, 3, 5])
+        ms.write_state(data, x)
+        data.time = rng.uniform(0, 10)
+        held = rng.uniform(0, 6, 2).tolist()
+        cb.set_input(*held)
+        ctrl, wrench, d = reference_callback_writes(model, data, field, held, apply_control)
+        cb(model, data)
+        assert data.ctrl.tobytes() == ctrl.tobytes()
+        assert data.xfrc_applied[body].tobytes() == wrench.tobytes()
+        assert cb.last_disturbance == d
+    assert cb.calls == 200

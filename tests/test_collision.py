@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -104,3 +105,56 @@ def test_summary_clearance_is_the_minimum_of_the_logged_audit():
     assert r.summary["min_clearance_m"] == pytest.approx(r.clearance.min())
     assert r.clearance.min() == pytest.approx(
         min(analytic((1, 1, 0), o) for o in OBSTACLES), abs=1e-6)
+
+
+# ------------------------------------------------ clearance(): the pruned all-pairs minimum
+def all_pairs_minimum(audit: CollisionAudit, pose) -> float:
+    """The plain version: mj_geomDistance for every (vehicle geom, obstacle) pair."""
+    audit._place(pose)
+    return float(min(mujoco.mj_geomDistance(audit.model, audit._data, vg, og,
+                                            audit.distmax, None)
+                     for og in audit.obstacle_geoms for vg in audit.vehicle_geoms))
+
+
+def random_poses(seed: int, n: int) -> np.ndarray:
+    """Poses over the whole workspace and beyond, plus near and inside every obstacle."""
+    rng = np.random.default_rng(seed)
+    wide = np.column_stack([rng.uniform(-3, 18, n), rng.uniform(-3, 18, n),
+                            rng.uniform(-2 * math.pi, 2 * math.pi, n)])
+    near = [np.column_stack([o.center_x + rng.uniform(-2, 2, n // 4),
+                             o.center_z + rng.uniform(-2, 2, n // 4),
+                             rng.uniform(-math.pi, math.pi, n // 4)]) for o in OBSTACLES]
+    return np.vstack([wide, *near])
+
+
+def test_pruned_clearance_equals_the_all_pairs_minimum_to_the_last_bit(audit):
+    poses = random_poses(7, 4000)
+    got = np.array([audit.clearance(p) for p in poses])
+    expected = np.array([all_pairs_minimum(audit, p) for p in poses])
+    assert (expected < 0).sum() > 50 and (expected > 0).sum() > 50
+    assert got.tobytes() == expected.tobytes()
+    # and the same as the per-obstacle audit's minimum
+    per = np.array([audit.obstacle_distances(p).min() for p in poses[:500]])
+    assert got[:500].tobytes() == per.tobytes()
+
+
+def test_pruning_skips_the_far_obstacles(audit, monkeypatch):
+    calls = []
+    distance = mujoco.mj_geomDistance
+
+    def counting(*args):
+        calls.append(args[3])
+        return distance(*args)
+
+    monkeypatch.setattr(mujoco, "mj_geomDistance", counting)
+    o = OBSTACLES[2]
+    pose = (o.center_x, o.center_z + o.radius + HH + 0.2, 0.0)  # 20 cm above obstacle3
+    assert audit.clearance(pose) == pytest.approx(0.2, abs=1e-6)
+    assert calls == [audit.obstacle_geoms[2]]  # the two far obstacles are not evaluated
+
+
+@pytest.mark.parametrize("pose", [(math.nan, 4.0, 0.0), (4.0, math.inf, 0.0),
+                                  (4.0, 4.0, math.nan)])
+def test_non_finite_poses_take_the_all_pairs_path(audit, pose):
+    got, expected = audit.clearance(pose), float(audit.obstacle_distances(pose).min())
+    assert got == expected or (math.isnan(got) and math.isnan(expected))

@@ -8,10 +8,11 @@ import math
 import numpy as np
 import pytest
 
+from decm_mj.collision import CollisionAudit
 from decm_mj.controllers import LqrController
 from decm_mj.delay import InputDelayBuffer
 from decm_mj.disturbance import ConstantDisturbance, PaperDisturbance
-from decm_mj.mjcf import PlantMismatch
+from decm_mj.mjcf import PlantMismatch, compile_model
 from decm_mj.params import QuadrotorParams, failure_set
 from decm_mj.reference import (
     climb_and_turn_path,
@@ -258,6 +259,44 @@ def test_exception_in_the_controller_propagates_with_the_partial_rollout():
     partial = info.value.partial_rollout
     assert isinstance(partial, Rollout) and partial.summary["status"] == "error"
     assert partial.t[-1] == pytest.approx(0.05, abs=2e-3)
+
+
+def audited(rollout: Rollout) -> np.ndarray:
+    """The clearance of each logged state, audited afresh."""
+    audit = CollisionAudit(compile_model())
+    return np.array([audit.clearance(x) if np.all(np.isfinite(x[:3])) else math.nan
+                     for x in rollout.x])
+
+
+def test_logged_clearance_is_the_audit_of_the_logged_states():
+    """The loop leaves the clearance to one batch audit at the end: the values are those
+    of the logged states (bitwise), and the summary's minimum is theirs."""
+    c = Scripted(u=lambda t, x: (HOVER + 0.3, HOVER + 0.3))  # climbs: the clearance changes
+    r = simulate(c, x0=[3.1, 4.0, 0.0, 0.0, 0.0, 0.0], disturbance=None, duration=0.5)
+    assert np.all(np.isfinite(r.clearance))
+    assert r.clearance.tobytes() == audited(r).tobytes()
+    assert r.summary["min_clearance_m"] == float(r.clearance.min())
+    assert np.ptp(r.clearance) > 0.01
+
+
+def test_partial_results_carry_the_audited_clearance():
+    """After an exception (partial rollout) and after a failure (the failing state's row is
+    audited at once) every logged row has its clearance."""
+    def u(t, x):
+        if t > 0.05:
+            raise KeyError("controller lost its table")
+        return HOVER + 0.3, HOVER + 0.3
+
+    with pytest.raises(KeyError) as info:
+        simulate(Scripted(u=u), x0=[3.1, 4.0, 0, 0, 0, 0], disturbance=None, duration=0.2)
+    partial = info.value.partial_rollout
+    assert len(partial) > 10 and partial.clearance.tobytes() == audited(partial).tobytes()
+    assert partial.summary["min_clearance_m"] == float(partial.clearance.min())
+
+    failed = simulate(Scripted(u=lambda t, x: (HOVER + 0.2, HOVER - 0.2)), x0=REST,
+                      disturbance=None, duration=2.0)
+    assert failed.summary["status"] == "failed"
+    assert failed.clearance.tobytes() == audited(failed).tobytes()
 
 
 # -- summary --------------------------------------------------------------------------------

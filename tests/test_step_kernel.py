@@ -14,10 +14,20 @@ import numba
 import numpy as np
 import pytest
 
-from decm_mj.controllers.contraction import ContractionSettings, make_controller
+from decm_mj.controllers.contraction import _CHUNK, ContractionSettings, make_controller
 from decm_mj.controllers.law import min_norm_law, rre_terms
-from decm_mj.controllers.step_kernel import LAW_OUT, LAW_WORK, contraction_law_kernel, monotonic_ns
-from decm_mj.estimator import DisturbanceEstimator
+from decm_mj.controllers.step_kernel import (
+    LAW_OUT,
+    LAW_WORK,
+    STEP_BAD_ENDPOINT,
+    STEP_BAD_ROW,
+    STEP_FLAGS,
+    contraction_law_kernel,
+    control_step_bound,
+    control_step_kernel,
+    monotonic_ns,
+)
+from decm_mj.estimator import STATE_SIZE, DisturbanceEstimator
 from decm_mj.geodesic import GeodesicSolver
 from decm_mj.metric import load_metric
 from decm_mj.reference import climb_and_turn_reference
@@ -216,3 +226,100 @@ def test_two_back_warm_start_saves_newton_steps_within_the_solver_tolerance(metr
 def test_unknown_warm_start_is_named():
     with pytest.raises(ValueError, match="'newest'"):
         ContractionSettings(geodesic_warm_start="newest")
+
+
+# ------------------------------------------- the address-table entry point (the controller's)
+class DirectCall:
+    """The controller's per-sample call made the direct way: control_step_kernel with the
+    15 arrays (the reference rows, the solver's and estimator's state, the buffers)."""
+
+    def __init__(self, ctrl) -> None:
+        self.ctrl = ctrl
+
+    def command(self, t: float, x: np.ndarray):
+        c = self.ctrl
+        k = round((t - c._t0) / c._control_dt)
+        if not 0 <= k - c._tab_start < _CHUNK:
+            c._tabulate(k)
+        i = k - c._tab_start
+        sv = c.solver
+        est = c.estimator._state if c.estimator is not None else np.zeros(STATE_SIZE)
+        u, d = np.empty(2), np.empty(2)
+        code = control_step_kernel(x, c._tab_x[i], c._tab_u[i], c._tab_xdot[i], c._zeros2, k,
+                                   sv.coef, sv.factor, sv.work, sv.out, sv.istate, est,
+                                   c._step.fbuf, c._step.ibuf, u, d)
+        assert code >= 0
+        return u, d, c._step.res.copy(), code
+
+
+@pytest.mark.parametrize("kind", ["de-ccm", "ccm"])
+def test_bound_entry_point_is_bitwise_the_direct_kernel_call_across_a_table_change(
+        metric, reference, kind):
+    """Two controllers in lockstep, one through command (control_step_bound), one through
+    the direct call; samples from just before the first tabulated chunk ends to after it,
+    so the bound tables are replaced in between."""
+    ks = range(_CHUNK - 6, _CHUNK + 6)
+    x_ref = reference.sample(np.array(ks) * DT)[0]
+    rng = np.random.default_rng(9)
+    xs = [x_ref[j] + OFFSET + rng.normal(0.0, 0.01, 6) for j in range(len(ks))]
+    bound = make_controller(kind, metric, reference)
+    direct = make_controller(kind, metric, reference)
+    for c in (bound, direct):
+        c.reset(0.0, xs[0], DT)
+    other = DirectCall(direct)
+    for k, x in zip(ks, xs, strict=True):
+        out = bound.command(k * DT, x)
+        u, d, res, code = other.command(k * DT, x)
+        assert out.u.tobytes() == u.tobytes()
+        if kind == "de-ccm":
+            assert out.d_est.tobytes() == d.tobytes()
+        assert (out.energy, out.eeb) == tuple(res[:2])
+        assert (out.geodesic_converged, out.saturated, out.rre_satisfied) == STEP_FLAGS[code]
+        assert bound.solver.coef.tobytes() == direct.solver.coef.tobytes()
+        np.testing.assert_array_equal(out.x_ref, direct._tab_x[k - direct._tab_start])
+    assert bound._tab_start == _CHUNK  # the tables were replaced (and rebound)
+    if kind == "de-ccm":
+        assert bound.estimator._state.tobytes() == direct.estimator._state.tobytes()
+
+
+def test_bind_rejects_arrays_the_kernel_cannot_read(metric, reference):
+    ctrl = make_controller("ccm", metric, reference)
+    ctrl.reset(0.0, reference.sample(np.array([0.0]))[0][0], DT)
+    step, sv = ctrl._step, ctrl.solver
+    good = (ctrl._tab_x, ctrl._tab_u, ctrl._tab_xdot)
+    with pytest.raises(ValueError, match="tab_u"):
+        step.bind(ctrl._tab_x, ctrl._tab_u[:-1], ctrl._tab_xdot, sv, np.zeros(STATE_SIZE))
+    with pytest.raises(ValueError, match="tab_x"):
+        step.bind(np.repeat(ctrl._tab_x, 2, axis=0)[::2], *good[1:], sv, np.zeros(STATE_SIZE))
+    with pytest.raises(ValueError, match="est"):
+        step.bind(*good, sv, np.zeros(31, dtype=np.float32))
+    step.bind(*good, sv, np.zeros(STATE_SIZE))  # the good ones still bind
+
+
+def test_bound_entry_point_refuses_rows_outside_the_tables_and_short_states(metric,
+                                                                           reference):
+    ctrl = make_controller("ccm", metric, reference)
+    x = reference.sample(np.array([0.0]))[0][0] + OFFSET
+    ctrl.reset(0.0, x, DT)
+    coef = ctrl.solver.coef.copy()
+    u, d = np.empty(2), np.empty(2)
+    for i in (-1, _CHUNK):
+        assert control_step_bound(x, ctrl._zeros2, 0, i, u, d, ctrl._table) == STEP_BAD_ROW
+    assert control_step_bound(x[:5].copy(), ctrl._zeros2, 0, 0, u, d,
+                              ctrl._table) == STEP_BAD_ENDPOINT
+    assert ctrl.solver.coef.tobytes() == coef.tobytes()  # nothing changed
+
+
+def test_last_geodesic_is_bitwise_the_numpy_formula(metric, reference):
+    xs = _samples(reference, 30, seed=2, spread=0.05)
+    ctrl = make_controller("de-ccm", metric, reference)
+    ctrl.reset(0.0, xs[0], DT)
+    for k, x in enumerate(xs):
+        ctrl.command(k * DT, x)
+        x_star, xx = ctrl._last_endpoints
+        expected = (0.5 * (x_star + xx) + np.outer(ctrl._curve_t, 0.5 * (xx - x_star))
+                    + ctrl._curve_basis @ ctrl.solver.coef)
+        got = ctrl.last_geodesic
+        assert got.tobytes() == expected.tobytes()
+        np.testing.assert_allclose(got[0], x_star, rtol=0, atol=1e-12)  # gamma(0) = x*
+        np.testing.assert_allclose(got[-1], xx, rtol=0, atol=1e-12)  # gamma(1) = x
