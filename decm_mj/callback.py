@@ -79,16 +79,12 @@ class PropellerCallback:
         ids = model_ids(model)
         self._data = data
         self._state = StateView(data)
-        self._qpos = data.qpos
-        self._ctrl = data.ctrl
         self._act1, self._act2 = ids.actuators
-        self._wrench = data.xfrc_applied[ids.body]  # a view: row of the (nbody, 6) array
-        # memoryviews of the same buffers: element reads/writes without numpy's per-item
-        # overhead (the callback runs once per physics step)
+        # memoryviews of MuJoCo's buffers (the wrench: the body's row of xfrc_applied):
+        # element reads/writes without numpy's per-item overhead
         self._qpos_mv = memoryview(data.qpos)
-        self._qvel_mv = memoryview(data.qvel)
         self._ctrl_mv = memoryview(data.ctrl)
-        self._wrench_mv = memoryview(self._wrench)
+        self._wrench_mv = memoryview(data.xfrc_applied[ids.body])
         site = int(model.actuator_trnid[ids.actuators[0], 0])
         self._arm = float(model.site_pos[site, 0])
         self.apply_control = bool(apply_control)
@@ -108,8 +104,8 @@ class PropellerCallback:
         self.held_input[1] = u2
 
     def __call__(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
-        # the hot path: locals and memoryviews; the state conversion is StateView.read_list's
-        # (same operations, so the field sees the same floats), cos/sin shared with the wrench
+        # the hot path (once per physics step): locals, memoryviews for the element writes,
+        # the paper state from StateView (the one MuJoCo -> paper conversion)
         if data is not self._data:
             return
         self.calls += 1
@@ -118,26 +114,24 @@ class PropellerCallback:
             ctrl = self._ctrl_mv
             ctrl[self._act1] = held[0]
             ctrl[self._act2] = held[1]
-        px, pz, phi = self._qpos_mv
-        c, s = _cos(phi), _sin(phi)
         mode = self._mode
-        if mode == 1:
-            wx, wz, w = self._qvel_mv
-            d1 = d2 = self.disturbance.scalar(
-                [px, pz, phi, c * wx + s * wz, -s * wx + c * wz, w])
-        elif mode == 0:
+        if mode == 0:
             d1 = d2 = 0.0
+            phi = self._qpos_mv[2]
         else:
-            wx, wz, w = self._qvel_mv
-            x = np.array([px, pz, phi, c * wx + s * wz, -s * wx + c * wz, w])
-            d1, d2 = checked_value(self.disturbance, float(data.time), x).tolist()
+            x = self._state.read_list()
+            phi = x[2]
+            if mode == 1:
+                d1 = d2 = self.disturbance.scalar(x)
+            else:
+                d1, d2 = checked_value(self.disturbance, float(data.time), np.array(x)).tolist()
         last = self.last_disturbance
         last[0] = d1
         last[1] = d2
         total = d1 + d2
         wrench = self._wrench_mv
-        wrench[0] = -s * total
-        wrench[2] = c * total
+        wrench[0] = -_sin(phi) * total
+        wrench[2] = _cos(phi) * total
         wrench[4] = -self._arm * (d1 - d2)
 
 

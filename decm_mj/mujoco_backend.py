@@ -8,8 +8,6 @@ duration of a run (restoring the previous callback afterwards). Same interface a
 
 from __future__ import annotations
 
-import functools
-
 import mujoco
 import numpy as np
 
@@ -34,11 +32,6 @@ class MujocoPlant:
         self.disturbance = disturbance
         self.sim_dt = float(model.opt.timestep)
         self._state = StateView(self.data)
-        #: :meth:`step` as a C-level callable (``mj_step`` bound to this model and data, no
-        #: Python frame per call): what the simulation loop calls once per physics step.
-        self.step_function = functools.partial(mujoco.mj_step, self.model, self.data)
-        # read_list is the StateView's own method (one Python frame less per sample)
-        self.read_list = self._state.read_list
 
     def activate(self):
         """Context manager installing this plant's control callback."""
@@ -67,8 +60,7 @@ class MujocoPlant:
         return self._state.read(out)
 
     def read_list(self) -> list[float]:
-        """The paper state as a list of 6 floats (cheapest for the loop). Each instance
-        replaces this method by its StateView's ``read_list`` (the same function)."""
+        """The paper state as a list of 6 floats (cheapest for the loop)."""
         return self._state.read_list()
 
     @property

@@ -220,7 +220,6 @@ class _Log:
         return r
 
 
-_FLOAT64 = np.dtype(np.float64)
 _NAN2 = np.full(2, np.nan)
 _NAN6 = np.full(STATE_DIM, np.nan)
 _ZERO = {2: np.zeros(2), STATE_DIM: np.zeros(STATE_DIM)}
@@ -425,13 +424,11 @@ class _Loop:
         bar = _progress_bar(progress, cfg.n_control * dt_c)
         bar_every = max(1, K // 200)
         perf = time.perf_counter
-        read_list, set_input = plant.read_list, plant.set_input
-        step = getattr(plant, "step_function", None) or plant.step  # the plant's cheapest
+        read_list, set_input, step = plant.read_list, plant.set_input, plant.step
         in_contact, last_d = plant.in_contact, plant.last_disturbance
         command = controller.command
         pending_audit = self.pending_audit.append
         array = np.array
-        ndarray, float64, shape2 = np.ndarray, _FLOAT64, (2,)
         nan = math.nan
         isfinite = math.isfinite
         hypot = math.hypot
@@ -475,10 +472,7 @@ class _Loop:
                 tic = perf()
                 out = command(t, x_meas)
                 command_us.append((perf() - tic) * 1e6)
-                u_cmd = out.u
-                if not (type(u_cmd) is ndarray and u_cmd.dtype is float64
-                        and u_cmd.shape == shape2):
-                    u_cmd = _as_vector(u_cmd, 2, "u")
+                u_cmd = _as_vector(out.u, 2, "u")
                 u1, u2 = u_cmd.tolist()
                 if not (isfinite(u1) and isfinite(u2)):
                     self._fail(t, f"controller returned a non-finite input {[u1, u2]}")
@@ -500,16 +494,15 @@ class _Loop:
                     cost_input += (c1 * c1 + c2 * c2) * dt_c
                     if c1 != a1 or c2 != a2:
                         clipped += 1
-                    if S > 1:
-                        if buffer is None:
-                            for _ in range(S - 1):
-                                step()
-                        else:
-                            for j in range(1, S):
-                                b1, b2 = buffer.advance(step_index + j)
-                                set_input(lo1 if b1 < lo1 else (hi1 if b1 > hi1 else b1),
-                                          lo2 if b2 < lo2 else (hi2 if b2 > hi2 else b2))
-                                step()
+                    if buffer is None:
+                        for _ in range(S - 1):
+                            step()
+                    else:
+                        for j in range(1, S):
+                            b1, b2 = buffer.advance(step_index + j)
+                            set_input(lo1 if b1 < lo1 else (hi1 if b1 > hi1 else b1),
+                                      lo2 if b2 < lo2 else (hi2 if b2 > hi2 else b2))
+                            step()
                     step_index += S  # simulated = (k + 1) dt_c, set from it in finally
                 else:
                     d1, d2 = plant.disturbance_at(t, array(xl)).tolist()

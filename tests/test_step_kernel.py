@@ -20,10 +20,8 @@ from decm_mj.controllers.step_kernel import (
     LAW_OUT,
     LAW_WORK,
     STEP_BAD_ENDPOINT,
-    STEP_BAD_ROW,
     STEP_FLAGS,
     contraction_law_kernel,
-    control_step_bound,
     control_step_kernel,
     monotonic_ns,
 )
@@ -228,7 +226,7 @@ def test_unknown_warm_start_is_named():
         ContractionSettings(geodesic_warm_start="newest")
 
 
-# ------------------------------------------- the address-table entry point (the controller's)
+# ------------------------------------------- the controller's call across a table change
 class DirectCall:
     """The controller's per-sample call made the direct way: control_step_kernel with the
     15 arrays (the reference rows, the solver's and estimator's state, the buffers)."""
@@ -253,11 +251,11 @@ class DirectCall:
 
 
 @pytest.mark.parametrize("kind", ["de-ccm", "ccm"])
-def test_bound_entry_point_is_bitwise_the_direct_kernel_call_across_a_table_change(
+def test_command_is_bitwise_the_direct_kernel_call_across_a_table_change(
         metric, reference, kind):
-    """Two controllers in lockstep, one through command (control_step_bound), one through
-    the direct call; samples from just before the first tabulated chunk ends to after it,
-    so the bound tables are replaced in between."""
+    """Two controllers in lockstep, one through command, one through the direct kernel
+    call; samples from just before the first tabulated chunk ends to after it, so the
+    reference tables are replaced in between."""
     ks = range(_CHUNK - 6, _CHUNK + 6)
     x_ref = reference.sample(np.array(ks) * DT)[0]
     rng = np.random.default_rng(9)
@@ -277,36 +275,20 @@ def test_bound_entry_point_is_bitwise_the_direct_kernel_call_across_a_table_chan
         assert (out.geodesic_converged, out.saturated, out.rre_satisfied) == STEP_FLAGS[code]
         assert bound.solver.coef.tobytes() == direct.solver.coef.tobytes()
         np.testing.assert_array_equal(out.x_ref, direct._tab_x[k - direct._tab_start])
-    assert bound._tab_start == _CHUNK  # the tables were replaced (and rebound)
+    assert bound._tab_start == _CHUNK  # the tables were replaced
     if kind == "de-ccm":
         assert bound.estimator._state.tobytes() == direct.estimator._state.tobytes()
 
 
-def test_bind_rejects_arrays_the_kernel_cannot_read(metric, reference):
-    ctrl = make_controller("ccm", metric, reference)
-    ctrl.reset(0.0, reference.sample(np.array([0.0]))[0][0], DT)
-    step, sv = ctrl._step, ctrl.solver
-    good = (ctrl._tab_x, ctrl._tab_u, ctrl._tab_xdot)
-    with pytest.raises(ValueError, match="tab_u"):
-        step.bind(ctrl._tab_x, ctrl._tab_u[:-1], ctrl._tab_xdot, sv, np.zeros(STATE_SIZE))
-    with pytest.raises(ValueError, match="tab_x"):
-        step.bind(np.repeat(ctrl._tab_x, 2, axis=0)[::2], *good[1:], sv, np.zeros(STATE_SIZE))
-    with pytest.raises(ValueError, match="est"):
-        step.bind(*good, sv, np.zeros(31, dtype=np.float32))
-    step.bind(*good, sv, np.zeros(STATE_SIZE))  # the good ones still bind
-
-
-def test_bound_entry_point_refuses_rows_outside_the_tables_and_short_states(metric,
-                                                                           reference):
+def test_a_short_state_is_refused_before_anything_changes(metric, reference):
     ctrl = make_controller("ccm", metric, reference)
     x = reference.sample(np.array([0.0]))[0][0] + OFFSET
     ctrl.reset(0.0, x, DT)
     coef = ctrl.solver.coef.copy()
     u, d = np.empty(2), np.empty(2)
-    for i in (-1, _CHUNK):
-        assert control_step_bound(x, ctrl._zeros2, 0, i, u, d, ctrl._table) == STEP_BAD_ROW
-    assert control_step_bound(x[:5].copy(), ctrl._zeros2, 0, 0, u, d,
-                              ctrl._table) == STEP_BAD_ENDPOINT
+    code = control_step_kernel(x[:5].copy(), ctrl._tab_x[0], ctrl._tab_u[0], ctrl._tab_xdot[0],
+                               ctrl._zeros2, 0, *ctrl._step_state, u, d)
+    assert code == STEP_BAD_ENDPOINT
     assert ctrl.solver.coef.tobytes() == coef.tobytes()  # nothing changed
 
 

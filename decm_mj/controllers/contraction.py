@@ -23,10 +23,7 @@ All four share one loop per control sample (t, x):
 Steps 2-4 (and DE-CCM's estimator) run as ONE numba call per sample,
 :func:`decm_mj.controllers.step_kernel.control_step_kernel`, which calls the solver, the
 estimator and the law kernels in this order with the same operands (bitwise the results of
-calling them one by one); only Ad-CCM's adaptive term stays in Python. The call goes
-through :func:`~decm_mj.controllers.step_kernel.control_step_bound` with the kernel's
-arrays bound once in an address table (rebound when the reference is tabulated anew and at
-reset), so a sample unboxes 4 small arrays instead of 15.
+calling them one by one); only Ad-CCM's adaptive term stays in Python.
 
 Ad-CCM (Lopez & Slotine): u = u_ccm - Phi(x) theta_hat with
 theta_hat' = Gamma Phi(x)^T B^T M(x) gamma_s(1), discretized by forward Euler at the
@@ -67,11 +64,10 @@ from .law import clip_to_box
 from .step_kernel import (
     STEP_BAD_ENDPOINT,
     STEP_BAD_ESTIMATOR_INPUT,
-    STEP_BAD_ROW,
     STEP_FLAGS,
     StepBuffers,
     add_curve_line,
-    control_step_bound,
+    control_step_kernel,
 )
 
 CONTRACTION_CONTROLLERS = ("de-ccm", "ccm", "rccm", "ad-ccm")
@@ -190,7 +186,6 @@ class ContractionController:
             self.estimator_dt = self.settings.estimator.sample_time
         self.theta = np.zeros(0)
         self._control_dt = float("nan")
-        self._est_state: np.ndarray | None = None  # set by reset (bound with the tables)
 
     # -- reference tabulation ------------------------------------------------------------
     def _tabulate(self, start: int) -> None:
@@ -210,9 +205,6 @@ class ContractionController:
             xdot = self.plant.xdot(self._tab_x, self._tab_u, d_hat)
         self._tab_xdot = np.ascontiguousarray(xdot, dtype=float)
         self._tab_start = start
-        if self._est_state is not None:  # after reset: the kernel reads the new tables
-            self._step.bind(self._tab_x, self._tab_u, self._tab_xdot, self.solver,
-                            self._est_state)
 
     def _learned(self, x: np.ndarray) -> np.ndarray:
         if self.learned_model is None:
@@ -225,7 +217,6 @@ class ContractionController:
         self._t0 = float(t0)
         self._control_dt = float(control_dt)
         self._inv_dt = 1.0 / self._control_dt
-        self._est_state = None
         self._tabulate(0)
         self.solver.reset()
         self.geodesic_us: list[float] = []
@@ -245,15 +236,15 @@ class ContractionController:
         if self.name == "ad-ccm":
             p = 1 if self.settings.regressor == "true" else 9
             self.theta = np.zeros(p)
-        self._est_state = est_state
-        self._step.bind(self._tab_x, self._tab_u, self._tab_xdot, self.solver, est_state)
-        self._table = self._step.table
+        sv = self.solver
+        self._step_state = (sv.coef, sv.factor, sv.work, sv.out, sv.istate, est_state,
+                            self._step.fbuf, self._step.ibuf)
 
     def command(self, t: float, x: np.ndarray) -> ControlOutput:
         k = int((t - self._t0) * self._inv_dt + 0.5)
         i = k - self._tab_start
         if i < 0 or i >= _CHUNK:
-            self._tabulate(k)  # rebinds the kernel's tables
+            self._tabulate(k)
             i = 0
         if not (type(x) is _ndarray and x.dtype is _F64 and x.flags.c_contiguous):
             x = _ascontiguousarray(x, dtype=float)  # non-finite x: the geodesic check raises
@@ -263,8 +254,9 @@ class ContractionController:
             d_est = d_out = _empty(2)
         else:
             d_est, d_out = d_hat_x, self._no_estimate
-        code = control_step_bound(x, d_hat_x, k, i, u, d_out, self._table)
         x_ref = self._tab_x[i]
+        code = control_step_kernel(x, x_ref, self._tab_u[i], self._tab_xdot[i], d_hat_x, k,
+                                   *self._step_state, u, d_out)
         if code < 0:
             self._raise_step_error(code, t, x, x_ref, d_hat_x)
         energy, eeb, geodesic_us = self._res.tolist()
@@ -293,8 +285,6 @@ class ContractionController:
         """Raise the error a negative step-kernel code stands for, naming the values."""
         if code == STEP_BAD_ENDPOINT:
             self.solver.solve(x_ref, x)  # raises GeodesicInputError naming the bad values
-        if code == STEP_BAD_ROW:  # cannot happen: command keeps 0 <= i < _CHUNK
-            raise IndexError(f"reference row outside the tables at t = {t:.4f}")
         if code == STEP_BAD_ESTIMATOR_INPUT:
             raise ValueError(f"estimator inputs must be finite: x = {x}, d_hat = {d_hat} "
                              f"(t = {t:.4f})")

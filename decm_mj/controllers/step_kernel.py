@@ -30,17 +30,6 @@ solver's tolerance, not bitwise.
 Return value: a non-negative code ``converged | saturated << 1 | satisfied << 2`` (see
 :data:`STEP_FLAGS`), or one of the negative ``STEP_*`` error codes (nothing is written to
 the outputs then; the caller raises the error with the values).
-
-The controller's entry point. Fused, the call still unboxed 15 arrays, about 1.3 us per
-sample. The controller therefore calls :func:`control_step_bound`, which takes only the
-per-sample values plus an int64 *address table* (:meth:`StepBuffers.bind`: the data
-pointers and sizes of the reference tables, of the solver's and the estimator's state and
-of the two buffers), views that memory again as arrays (``numba.carray``) and calls
-:func:`control_step_kernel` with them (about 0.5 us per call; the same memory and
-operations, so the same results, tests/test_step_kernel.py). The table holds raw pointers:
-:class:`StepBuffers` keeps a reference to every bound array (so none is freed while bound),
-and the controller rebinds whenever one of them is replaced (new reference tables, a new
-estimator at reset).
 """
 
 from __future__ import annotations
@@ -78,7 +67,6 @@ _DE_CCM = 2
 STEP_BAD_ENDPOINT = -1  # non-finite or wrongly sized geodesic endpoint
 STEP_METRIC_NOT_PD = -2  # W(x) or W(x*) not positive definite in the law
 STEP_BAD_ESTIMATOR_INPUT = -3  # the estimator rejected its inputs (non-finite)
-STEP_BAD_ROW = -4  # control_step_bound: reference row outside the bound tables
 #: (geodesic_converged, saturated, rre_satisfied) for each success code.
 STEP_FLAGS = tuple((bool(c & 1), bool(c & 2), bool(c & 4)) for c in range(8))
 
@@ -128,22 +116,6 @@ I_FIRST_UPDATE, I_HAS_PREV = _I["first_update"], _I["has_prev"]
 I_FEATURES, I_NODES, I_FREE = _I["features"], _I["nodes"], _I["free"]
 I_WARM_TWO_BACK, I_HISTORY = _I["warm_two_back"], _I["history"]
 
-#: The address table of :func:`control_step_bound` (int64): data pointer and size of each
-#: bound array (tables: rows; coef: rows (m, 6); factor: n of (n, n); others: length).
-_P, P_SIZE = _slots(tuple((f"{name}_{what}", 1) for name in (
-    "tab_x", "tab_u", "tab_xdot", "coef", "factor", "work", "out", "istate", "est", "fbuf",
-    "ibuf") for what in ("ptr", "n")))
-P_TAB_X_PTR, P_TAB_X_N = _P["tab_x_ptr"], _P["tab_x_n"]
-P_TAB_U_PTR, P_TAB_XDOT_PTR = _P["tab_u_ptr"], _P["tab_xdot_ptr"]
-P_COEF_PTR, P_COEF_N = _P["coef_ptr"], _P["coef_n"]
-P_FACTOR_PTR, P_FACTOR_N = _P["factor_ptr"], _P["factor_n"]
-P_WORK_PTR, P_WORK_N = _P["work_ptr"], _P["work_n"]
-P_OUT_PTR, P_OUT_N = _P["out_ptr"], _P["out_n"]
-P_ISTATE_PTR, P_ISTATE_N = _P["istate_ptr"], _P["istate_n"]
-P_EST_PTR, P_EST_N = _P["est_ptr"], _P["est_n"]
-P_FBUF_PTR, P_FBUF_N = _P["fbuf_ptr"], _P["fbuf_n"]
-P_IBUF_PTR, P_IBUF_N = _P["ibuf_ptr"], _P["ibuf_n"]
-
 
 @intrinsic
 def monotonic_ns(typingctx):
@@ -163,25 +135,6 @@ def monotonic_ns(typingctx):
         return builder.add(builder.mul(sec, ir.Constant(i64, 1_000_000_000)), nsec)
 
     return sig, codegen
-
-
-def _pointer_intrinsic(dtype):
-    @intrinsic
-    def as_pointer(typingctx, address):
-        """The int64 ``address`` as a pointer to ``dtype`` (for ``numba.carray``)."""
-        ptr = types.CPointer(dtype)
-        sig = ptr(types.int64)
-
-        def codegen(context, builder, signature, args):
-            return builder.inttoptr(args[0], context.get_value_type(ptr))
-
-        return sig, codegen
-
-    return as_pointer
-
-
-_f64_pointer = _pointer_intrinsic(types.float64)
-_i64_pointer = _pointer_intrinsic(types.int64)
 
 
 # ---------------------------------------------------------------------------- the law
@@ -383,33 +336,6 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, k, coef, factor, work,
 
 
 @numba.njit(cache=True)
-def control_step_bound(x, d_hat, k, i, u_out, d_out, table) -> int:
-    """:func:`control_step_kernel` for sample k with reference row i of the tables bound
-    in the address ``table`` (:meth:`StepBuffers.bind`); x (6,), d_hat, u_out, d_out (2,)
-    as there. STEP_BAD_ROW if i is outside the tables, STEP_BAD_ENDPOINT (before anything
-    changes) if x does not have 6 entries."""
-    rows = table[P_TAB_X_N]
-    if i < 0 or i >= rows:
-        return STEP_BAD_ROW
-    if x.shape[0] != 6:
-        return STEP_BAD_ENDPOINT
-    tab_x = numba.carray(_f64_pointer(table[P_TAB_X_PTR]), (rows, 6))
-    tab_u = numba.carray(_f64_pointer(table[P_TAB_U_PTR]), (rows, 2))
-    tab_xdot = numba.carray(_f64_pointer(table[P_TAB_XDOT_PTR]), (rows, 6))
-    coef = numba.carray(_f64_pointer(table[P_COEF_PTR]), (table[P_COEF_N], 6))
-    n = table[P_FACTOR_N]
-    factor = numba.carray(_f64_pointer(table[P_FACTOR_PTR]), (n, n))
-    work = numba.carray(_f64_pointer(table[P_WORK_PTR]), table[P_WORK_N])
-    out = numba.carray(_f64_pointer(table[P_OUT_PTR]), table[P_OUT_N])
-    istate = numba.carray(_i64_pointer(table[P_ISTATE_PTR]), table[P_ISTATE_N])
-    est = numba.carray(_f64_pointer(table[P_EST_PTR]), table[P_EST_N])
-    fbuf = numba.carray(_f64_pointer(table[P_FBUF_PTR]), table[P_FBUF_N])
-    ibuf = numba.carray(_i64_pointer(table[P_IBUF_PTR]), table[P_IBUF_N])
-    return control_step_kernel(x, tab_x[i], tab_u[i], tab_xdot[i], d_hat, k, coef, factor,
-                               work, out, istate, est, fbuf, ibuf, u_out, d_out)
-
-
-@numba.njit(cache=True)
 def add_curve_line(x_star, x, t, g) -> None:
     """g[i] += the straight part of the geodesic at t[i]: g (S, 6) holds
     ``basis @ coef`` on entry and gamma(t_i) = ((x* + x)/2 + t_i (x - x*)/2) + g[i] on exit,
@@ -460,38 +386,6 @@ class StepBuffers:
         f[F_RCCM_EEB] = rccm_eeb
         self.res = f[F_RES:F_RES + 3]
         self.Mgs1 = f[F_MGS1:F_MGS1 + 6]
-        self.table = np.zeros(P_SIZE, dtype=np.int64)
-        self._bound: tuple[np.ndarray, ...] = ()
-
-    def bind(self, tab_x: np.ndarray, tab_u: np.ndarray, tab_xdot: np.ndarray, solver,
-             est_state: np.ndarray) -> None:
-        """Write the address table of :func:`control_step_bound`: the reference tables
-        (R, 6), (R, 2), (R, 6), the solver's coef, factor, work, out, istate, the
-        estimator's state array and the two buffers. All must be C-contiguous arrays of the
-        kernel's dtypes and shapes (ValueError otherwise); they are referenced here until
-        the next bind, so the addresses stay valid. Rebind whenever one is replaced."""
-        f64 = np.dtype(np.float64)
-        i64 = np.dtype(np.int64)
-        rows = tab_x.shape[0] if tab_x.ndim == 2 else -1
-        m = int(self.ibuf[I_FREE])
-        arrays = (
-            ("tab_x", tab_x, f64, (rows, 6)), ("tab_u", tab_u, f64, (rows, 2)),
-            ("tab_xdot", tab_xdot, f64, (rows, 6)), ("coef", solver.coef, f64, (m, 6)),
-            ("factor", solver.factor, f64, (solver.factor.shape[0],) * 2),
-            ("work", solver.work, f64, solver.work.shape),
-            ("out", solver.out, f64, solver.out.shape),
-            ("istate", solver.istate, i64, solver.istate.shape),
-            ("est", est_state, f64, est_state.shape), ("fbuf", self.fbuf, f64, self.fbuf.shape),
-            ("ibuf", self.ibuf, i64, self.ibuf.shape))
-        table = self.table
-        for name, a, dtype, shape in arrays:
-            if not (isinstance(a, np.ndarray) and a.dtype == dtype and a.shape == shape
-                    and a.ndim == len(shape) and a.flags.c_contiguous and a.size > 0):
-                raise ValueError(f"step kernel array {name} must be a C-contiguous {dtype} "
-                                 f"array of shape {shape}, got {a!r:.80}")
-            table[_P[f"{name}_ptr"]] = a.ctypes.data
-            table[_P[f"{name}_n"]] = a.shape[0]
-        self._bound = tuple(a for _, a, _, _ in arrays)
 
     def configure(self, solver, rate: float, estimator=None, eeb_initial: float = 0.0,
                   eeb: float = 0.0, warm_two_back: bool = False) -> None:
@@ -520,7 +414,7 @@ class StepBuffers:
 
 
 __all__ = [
-    "CONTROLLER_CODES", "STEP_BAD_ENDPOINT", "STEP_BAD_ESTIMATOR_INPUT", "STEP_BAD_ROW",
-    "STEP_FLAGS", "STEP_METRIC_NOT_PD", "StepBuffers", "add_curve_line", "contraction_law_kernel",
-    "control_step_bound", "control_step_kernel", "metric_solve", "monotonic_ns",
+    "CONTROLLER_CODES", "STEP_BAD_ENDPOINT", "STEP_BAD_ESTIMATOR_INPUT", "STEP_FLAGS",
+    "STEP_METRIC_NOT_PD", "StepBuffers", "add_curve_line", "contraction_law_kernel",
+    "control_step_kernel", "metric_solve", "monotonic_ns",
 ]
