@@ -4,7 +4,7 @@
 
 1. env.step per second (task1, paper disturbance, hover-ish actions) for an action every
    physics step (control_dt = sim_dt = 0.2 ms) and every 2 ms (10 substeps), next to the
-   bare ``mj_step`` loop with the same propeller callback (``decm_mj.mujoco_backend``).
+   bare ``mj_step`` loop with the same propeller callback (``decm_mj.simulation.mujoco_plant``).
 2. ``decm_mj.recording.write_recording`` for a 20 s run at log_dt = 2 ms (10,000 samples,
    geodesic of 9 nodes), with every scene sample and with the default scene_dt = 10 ms.
 Timings are the best of ``--repeats`` runs (wall clock, one core).
@@ -23,12 +23,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # headless: silence GLFW before dm_co
 import numpy as np
 
 import tasks
-from decm_mj import recording
-from decm_mj.disturbance import PaperDisturbance
-from decm_mj.mjcf import compile_model
-from decm_mj.mujoco_backend import MujocoPlant
+from decm_mj.dynamics.disturbance import PaperDisturbance
 from decm_mj.params import QuadrotorParams
-from decm_mj.rollout import Rollout
+from decm_mj.recording import rrd as recording
+from decm_mj.simulation.mjcf import compile_model
+from decm_mj.simulation.mujoco_plant import MujocoPlant
+from decm_mj.simulation.rollout import Rollout
 
 HOVER = QuadrotorParams().hover_thrust
 

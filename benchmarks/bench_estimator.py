@@ -14,8 +14,8 @@ import numba
 import numpy as np
 from _timing import per_call_us
 
-from decm_mj.dynamics import PlanarQuadrotor
-from decm_mj.estimator import (
+from decm_mj.dynamics.model import PlanarQuadrotor
+from decm_mj.estimation.estimator import (
     STATE_SIZE,
     DisturbanceEstimator,
     EstimatorSettings,

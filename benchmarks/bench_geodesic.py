@@ -27,15 +27,10 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from decm_mj import geodesic_kernels as gk
-from decm_mj.geodesic import (
-    DEFAULT_DEGREE,
-    DEFAULT_NODES,
-    DEFAULT_TOL,
-    GeodesicSolver,
-    evaluate_curve,
-)
-from decm_mj.metric import DEFAULT_METRIC_PATH, load_metric
+from decm_mj.ccm.metric import DEFAULT_METRIC_PATH, load_metric
+from decm_mj.geodesic import kernels as gk
+from decm_mj.geodesic.discretization import evaluate_curve
+from decm_mj.geodesic.solver import DEFAULT_DEGREE, DEFAULT_NODES, DEFAULT_TOL, GeodesicSolver
 
 ROOT = Path(__file__).resolve().parents[1]
 

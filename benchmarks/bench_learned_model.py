@@ -18,8 +18,8 @@ import torch
 from _timing import per_call_us
 
 from decm_mj.learning import ExportedMLP, load_learned_model, mlp_forward
-from decm_mj.learning.command import DEFAULT_NETWORK, model_path
 from decm_mj.learning.network import SNMLP, NetworkConfig
+from decm_mj.learning.recipes import DEFAULT_NETWORK, model_path
 
 X = np.array([5.0, 5.0, 0.1, 0.3, -0.2, 0.1])
 

@@ -22,8 +22,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 import numpy as np
 
 from decm_mj.params import EXPLORATION_TASKS, NAVIGATION_TASKS
-from decm_mj.planner import PlannerSettings, plan_task
-from decm_mj.planning_model import MLPDisturbanceModel, PaperDisturbanceModel
+from decm_mj.planning.model import MLPDisturbanceModel, PaperDisturbanceModel
+from decm_mj.planning.planner import PlannerSettings, plan_task
 
 HEADER = (f"{'task':10s} {'model':26s} {'J':>8s} {'T_a':>7s} {'iter':>5s} {'solve':>6s} "
           f"{'total':>6s} {'OL dev':>8s} {'clear':>7s} {'vehicle':>8s}")

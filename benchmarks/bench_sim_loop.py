@@ -22,13 +22,13 @@ import time
 import mujoco
 import numpy as np
 
-from decm_mj import mjcf
-from decm_mj.callback import PropellerCallback, installed_control_callback
-from decm_mj.controllers import LqrController
-from decm_mj.disturbance import PaperDisturbance
-from decm_mj.mujoco_state import write_state
-from decm_mj.reference import climb_and_turn_reference
-from decm_mj.simulation import simulate
+from decm_mj.controllers.hover import LqrController
+from decm_mj.dynamics.disturbance import PaperDisturbance
+from decm_mj.planning.reference import climb_and_turn_reference
+from decm_mj.simulation import mjcf
+from decm_mj.simulation.callback import PropellerCallback, installed_control_callback
+from decm_mj.simulation.loop import simulate
+from decm_mj.simulation.state import write_state
 from decm_mj.types import ControlOutput
 
 SIM_DT = 2e-4

@@ -1,6 +1,6 @@
 """decm-mj: a MuJoCo testbed for DE-CCM (disturbance-estimation-based contraction control).
 
-The stable Python API (DESIGN.md section 3) is exported here; heavy submodules (mujoco,
+The stable Python API (docs/api.md) is exported here; heavy submodules (mujoco,
 torch, cvxpy, casadi) are imported lazily on first use.
 """
 
@@ -8,16 +8,15 @@ from __future__ import annotations
 
 import importlib
 
-from .disturbance import PaperDisturbance, true_disturbance
-from .dynamics import PlanarQuadrotor
-from .metric import Metric, load_metric
-from .params import QuadrotorParams
-
-__version__ = "0.1.0"
+from decm_mj.ccm.metric import Metric, load_metric
+from decm_mj.dynamics.disturbance import PaperDisturbance, true_disturbance
+from decm_mj.dynamics.model import PlanarQuadrotor
+from decm_mj.params import QuadrotorParams
+from decm_mj.version import __version__
 
 _LAZY = {
-    "solve_geodesic": "decm_mj.geodesic",
-    "simulate": "decm_mj.simulation",
+    "solve_geodesic": "decm_mj.geodesic.solver",
+    "simulate": "decm_mj.simulation.loop",
     "load_learned_model": "decm_mj.learning",
 }
 

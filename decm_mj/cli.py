@@ -1,4 +1,5 @@
-"""Command line ``decm-mj`` (DESIGN.md section 3).
+"""Command line ``decm-mj``: this module only defines the flags and wires each subcommand to
+its module in :mod:`decm_mj.commands` (the contract: docs/run-contract.md).
 
 Subcommands: ``run`` (one closed-loop flight), ``plan`` (a trajectory), ``synth-ccm`` (the
 metric), ``bounds`` (the paper's bound calculator), ``train`` (a learned model), ``explore``
@@ -15,9 +16,11 @@ import math
 import sys
 from collections.abc import Sequence
 
-CONTROLLERS = ("de-ccm", "ccm", "rccm", "ad-ccm", "lqr")
-LEARNING_CASES = ("none", "poor", "moderate", "good")
-BACKENDS = ("mujoco", "ode")
+from decm_mj.controllers import CONTROLLER_NAMES
+from decm_mj.estimation.estimator import DEFAULT_EEB
+from decm_mj.learning import LEARNING_CASES
+from decm_mj.params import DEFAULT_TIME_STEPS
+from decm_mj.simulation.config import BACKENDS
 
 
 class UsageError(ValueError):
@@ -71,7 +74,7 @@ def _sign(text: str) -> float:
 
 
 def _task_name(text: str) -> str:
-    from .params import ALL_TASKS
+    from decm_mj.params import ALL_TASKS
 
     if text not in ALL_TASKS:
         raise argparse.ArgumentTypeError(
@@ -80,25 +83,28 @@ def _task_name(text: str) -> str:
 
 
 def add_run_arguments(p: argparse.ArgumentParser) -> None:
-    """The flags of ``decm-mj run`` (DESIGN.md section 3)."""
+    """The flags of ``decm-mj run`` (docs/run-contract.md)."""
     p.add_argument("--task", type=_task_name, default="task1")
-    p.add_argument("--controller", choices=CONTROLLERS, default="de-ccm")
+    p.add_argument("--controller", choices=CONTROLLER_NAMES, default="de-ccm")
     p.add_argument("--learning", choices=LEARNING_CASES, default="none")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--delay-ms", type=_nonnegative_float("--delay-ms"), default=0.0)
     p.add_argument("--filter-kf", type=_filter_kf, default=None,
                    help="low-pass filter bandwidth k_f (rad/s) or 'none'")
-    p.add_argument("--eeb", type=_nonnegative_float("--eeb"), default=0.1,
+    p.add_argument("--eeb", type=_nonnegative_float("--eeb"), default=DEFAULT_EEB,
                    help="estimation error bound (N) used after the first sample period")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--start-noise", type=_nonnegative_float("--start-noise"), default=0.0,
                    help="uniform perturbation of the actual start position, up to M metres")
     p.add_argument("--duration", type=_positive_float("--duration"), default=None,
                    help="simulated seconds (default: the plan's arrival time)")
-    p.add_argument("--sim-dt", type=_positive_float("--sim-dt"), default=2e-4)
-    p.add_argument("--control-dt", type=_positive_float("--control-dt"), default=2e-4)
-    p.add_argument("--estimator-dt", type=_positive_float("--estimator-dt"), default=2e-3)
-    p.add_argument("--log-dt", type=_positive_float("--log-dt"), default=2e-3)
+    steps = DEFAULT_TIME_STEPS
+    p.add_argument("--sim-dt", type=_positive_float("--sim-dt"), default=steps.sim_dt)
+    p.add_argument("--control-dt", type=_positive_float("--control-dt"),
+                   default=steps.control_dt)
+    p.add_argument("--estimator-dt", type=_positive_float("--estimator-dt"),
+                   default=steps.estimator_dt)
+    p.add_argument("--log-dt", type=_positive_float("--log-dt"), default=steps.log_dt)
     p.add_argument("--margin", type=_margin, default="body",
                    help="planner clearance: body (default), paper (0.2 m) or metres")
     p.add_argument("--disturbance-sign", type=_sign, default=-1.0)
@@ -107,7 +113,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    default=100.0, help="Ad-CCM's Gamma (times I)")
     p.add_argument("--failure-phidot", type=_positive_float("--failure-phidot"),
                    default=2 * math.pi / 3,
-                   help="roll-rate bound (rad/s) of the failure rule; DESIGN.md: 2 pi/3")
+                   help="roll-rate bound (rad/s) of the failure rule (default 2 pi/3)")
     p.add_argument("--no-recording", action="store_true", help="skip recording.rrd")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -125,7 +131,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--margin", type=_margin, default="body")
     p.add_argument("--out", required=True)
 
-    from .ccm.command import add_arguments as add_synth_arguments
+    from decm_mj.commands.synth_ccm import add_arguments as add_synth_arguments
 
     add_synth_arguments(sub.add_parser(
         "synth-ccm", help="synthesize and verify the contraction metric"))
@@ -152,11 +158,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "run":
-        from .runner import run_command
+        from decm_mj.commands.run import run_command
 
         return run_command(args)
     if args.command == "plan":
-        from .plan_command import plan_command
+        from decm_mj.commands.plan import plan_command
 
         result = plan_command(args.task, args.learning, args.out, margin=args.margin)
         print(f"{args.task} / learning {args.learning}: J = {result.cost_J:.2f}, "
@@ -164,30 +170,30 @@ def _dispatch(args: argparse.Namespace) -> int:
               f"solve {result.solve_time_s:.2f} s -> {args.out}/plan.npz, plan.json, plan.png")
         return 0
     if args.command == "synth-ccm":
-        from .ccm.command import run as synth_ccm_run
+        from decm_mj.commands.synth_ccm import run as synth_ccm_run
 
         return synth_ccm_run(args)
     if args.command == "bounds":
-        from .bounds import print_reference_bounds
+        from decm_mj.commands.bounds import print_reference_bounds
 
         print_reference_bounds()
         return 0
     if args.command == "train":
-        from .learning.command import train_command
+        from decm_mj.commands.train import train_command
 
         train_command(args.model, seed=args.seed)
         return 0
     if args.command == "explore":
-        from .exploration import explore_command
+        from decm_mj.commands.explore import explore_command
 
         explore_command(args.out)
         return 0
     if args.command == "demo":
-        from .runner import demo_command
+        from decm_mj.commands.demo import demo_command
 
         return demo_command(args.out, learning=args.learning)
     if args.command == "paper":
-        from .experiments import paper_command
+        from decm_mj.commands.paper import paper_command
 
         return paper_command(args.out, quick=args.quick, jobs=args.jobs)
     raise UsageError(f"unknown command {args.command!r}")

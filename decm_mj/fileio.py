@@ -1,17 +1,26 @@
-"""Atomic writing of ``.npz`` artifacts (metric, trajectories, rollouts, datasets, models).
+"""File I/O shared by every layer: package data, atomic writes, JSON, provenance.
 
-A file is written to a temporary name in the target directory and renamed into place, so a
-reader never sees half a file and a failed write leaves nothing behind. The result is
-readable by everyone (0644; ``mkstemp`` would leave 0600).
+- :data:`PACKAGE_DATA_DIR`: the shipped artifacts (MJCF, metric, learned models, plans,
+  datasets), read-only at run time.
+- :func:`atomic_savez`: a file is written to a temporary name in the target directory and
+  renamed into place, so a reader never sees half a file and a failed write leaves nothing
+  behind. The result is readable by everyone (0644; ``mkstemp`` would leave 0600).
+- :func:`json_default`: the one JSON encoder hook for numpy values and paths.
+- :func:`sha256_file`, :func:`git_commit`: provenance of artifacts and code.
 """
 
 from __future__ import annotations
 
+import hashlib
 import os
+import subprocess
 import tempfile
 from pathlib import Path
 
 import numpy as np
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+PACKAGE_DATA_DIR = PACKAGE_DIR / "data"
 
 
 def atomic_savez(path: str | os.PathLike, *, compressed: bool = True, **arrays) -> Path:
@@ -28,3 +37,36 @@ def atomic_savez(path: str | os.PathLike, *, compressed: bool = True, **arrays) 
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+def json_default(value):
+    """``json.dumps(default=...)`` hook: numpy scalars and arrays as Python values, paths as
+    strings; anything else is a TypeError naming its type."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    raise TypeError(f"not JSON-serializable: {type(value).__name__} {value!r}")
+
+
+def sha256_file(path: str | os.PathLike | None) -> str | None:
+    """Hex SHA-256 of a file's bytes, or None when ``path`` is None or does not exist."""
+    if path is None or not Path(path).is_file():
+        return None
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def git_commit() -> str | None:
+    """The commit of the checkout that holds the package, or None (installed copy, no git)."""
+    try:
+        out = subprocess.run(["git", "-C", str(PACKAGE_DIR.parent), "rev-parse", "HEAD"],
+                             capture_output=True, text=True, timeout=5, check=False)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return (out.stdout.strip() or None) if out.returncode == 0 else None

@@ -3,7 +3,7 @@ the vehicle's rotor-arm rectangle.
 
 The vehicle's collision shape in the (p_x, p_z) plane is a rectangle of half-length
 ``half_length`` along body x and half-height ``half_height`` along body z, centred on
-(p_x, p_z) and rotated by phi (DESIGN.md section 2: positive phi turns body x toward +z).
+(p_x, p_z) and rotated by phi (the project's convention: positive phi turns body x toward +z).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .params import OBSTACLES, Obstacle
+from decm_mj.params import OBSTACLES, Obstacle
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Parameters of the reference setup (DESIGN.md section 1) as frozen dataclasses.
+"""Parameters of the reference setup (docs/run-contract.md) as frozen dataclasses.
 
 Units: SI throughout (m, kg, s, rad, N). State order everywhere:
 ``x = [p_x, p_z, phi, v_x, v_z, phidot]`` with body-frame velocities; input ``u = [u1, u2]``
@@ -21,6 +21,39 @@ INPUT_NAMES = ("u1", "u2")
 def _check_positive(name: str, value: float) -> None:
     if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+
+
+@dataclass(frozen=True)
+class TimeSteps:
+    """The clocks of a flight, in seconds.
+
+    sim_dt: physics step; control_dt: the control law is evaluated every control_dt (a whole
+    multiple of sim_dt; the default evaluates it at every physics step, as the paper's
+    continuous-time law and the authors' code do); estimator_dt: the estimator's sample time
+    T_s (a whole multiple of control_dt); log_dt: rollout and recording sampling period.
+    """
+
+    sim_dt: float = 2e-4
+    control_dt: float = 2e-4
+    estimator_dt: float = 2e-3
+    log_dt: float = 2e-3
+
+
+#: The default clocks (every layer reads its defaults from here).
+DEFAULT_TIME_STEPS = TimeSteps()
+
+_MULTIPLE_TOL = 1e-9
+
+
+def whole_multiple(name: str, value: float, base_name: str, base: float) -> int:
+    """The integer ratio value / base (>= 1); ValueError naming both values unless the ratio
+    is a whole number to a relative 1e-9."""
+    ratio = value / base
+    k = round(ratio)
+    if k < 1 or abs(ratio - k) > _MULTIPLE_TOL * max(1.0, ratio):
+        raise ValueError(f"{name} = {value!r} s is not a whole multiple of "
+                         f"{base_name} = {base!r} s")
+    return int(k)
 
 
 @dataclass(frozen=True)
@@ -88,7 +121,7 @@ STATE_SET = Box(
     upper=(15.0, 15.0, _PI3, 2.0, 1.0, _PI3),
 )
 
-#: The enlarged set a run may visit before it is declared failed (DESIGN.md section 3).
+#: The enlarged set a run may visit before it is declared failed (docs/run-contract.md).
 #: Positions are unbounded here; the obstacles and the audit take care of the workspace.
 FAILURE_SET = Box(
     lower=(-math.inf, -math.inf, -math.pi / 2, -4.0, -3.0, -2 * _PI3),
@@ -99,7 +132,7 @@ FAILURE_SET = Box(
 def failure_set(phidot_limit: float = 2 * _PI3) -> Box:
     """FAILURE_SET with its roll-rate bound replaced by ``phidot_limit`` (rad/s, > 0).
 
-    The default is DESIGN.md's rule (2 pi/3); other values are for studying that rule.
+    The default is the run contract's rule (2 pi/3); other values are for studying that rule.
     """
     if not (isinstance(phidot_limit, (int, float)) and math.isfinite(phidot_limit)
             and phidot_limit > 0):

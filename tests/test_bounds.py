@@ -7,33 +7,34 @@ import math
 import numpy as np
 import pytest
 
-from decm_mj.bounds import (
+from decm_mj.ccm.metric import Metric, check_positive_definite
+from decm_mj.commands.bounds import format_reference_bounds, reference_bounds
+from decm_mj.dynamics.model import PlanarQuadrotor
+from decm_mj.estimation.bounds import (
     PAPER_PHI,
     PAPER_SAMPLE_TIME_FOR_EEB,
     BoundsError,
     alpha,
+    estimation_bound_constants,
+    filter_l1_norms,
+    filtered_eeb,
+    l1_norm_state_space,
+    paper_phi_reproduction,
+    raw_eeb,
+    raw_eeb_after_first_sample,
+    sample_time_for_eeb,
+    state_grid,
+)
+from decm_mj.estimation.estimator import EstimatorSettings
+from decm_mj.estimation.theorem import (
     check_theorem1,
     control_effort_bound,
     control_effort_gain,
     energy_rate_matrix,
-    estimation_bound_constants,
-    filter_l1_norms,
-    filtered_eeb,
-    format_reference_bounds,
-    l1_norm_state_space,
     metric_bounds,
-    paper_phi_reproduction,
-    raw_eeb,
-    raw_eeb_after_first_sample,
-    reference_bounds,
-    sample_time_for_eeb,
     shrink_box,
-    state_grid,
     straight_line_length,
 )
-from decm_mj.dynamics import PlanarQuadrotor
-from decm_mj.estimator import EstimatorSettings
-from decm_mj.metric import Metric, check_positive_definite
 from decm_mj.params import STATE_SET, DisturbanceBounds, QuadrotorParams, input_set
 
 P = QuadrotorParams()

@@ -17,12 +17,16 @@ import mujoco
 import numpy as np
 import pytest
 
-from decm_mj import mjcf
-from decm_mj import mujoco_state as ms
-from decm_mj.callback import PropellerCallback, disturbance_wrench, installed_control_callback
-from decm_mj.disturbance import ConstantDisturbance, PaperDisturbance, state_field
+from decm_mj.dynamics.disturbance import ConstantDisturbance, PaperDisturbance, state_field
 from decm_mj.params import QuadrotorParams
-from decm_mj.simulation import simulate
+from decm_mj.simulation import mjcf
+from decm_mj.simulation import state as ms
+from decm_mj.simulation.callback import (
+    PropellerCallback,
+    disturbance_wrench,
+    installed_control_callback,
+)
+from decm_mj.simulation.loop import simulate
 from decm_mj.types import ControlOutput
 
 P = QuadrotorParams()
@@ -118,7 +122,7 @@ def test_callback_runs_exactly_once_per_physics_step():
         seen.append(t)
         return np.zeros(2)
 
-    from decm_mj.disturbance import time_state_field
+    from decm_mj.dynamics.disturbance import time_state_field
     r = simulate(ZeroThrust(), x0=[1, 1, 0, 0, 0, 0], disturbance=time_state_field(field),
                  duration=0.1, control_dt=4 * H, sim_dt=H, log_dt=8 * H)
     steps = r.summary["physics_steps"]

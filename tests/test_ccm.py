@@ -23,6 +23,7 @@ from decm_mj.ccm import (
     vertex_states,
 )
 from decm_mj.ccm.condition import VERTICES, condition_basis, feature_time_derivatives
+from decm_mj.ccm.metric import Metric, load_metric
 from decm_mj.ccm.normal_form import (
     fit_normal_form,
     monomial_values,
@@ -33,8 +34,7 @@ from decm_mj.ccm.normal_form import (
 from decm_mj.ccm.problem import MIRROR_SIGNS, coefficients_from_vector, feature_exponents
 from decm_mj.ccm.sos import check_certificate
 from decm_mj.ccm.verify import finite_difference_jacobian, finite_difference_metric_rate
-from decm_mj.dynamics import PlanarQuadrotor
-from decm_mj.metric import Metric, load_metric
+from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.params import STATE_SET
 
 MODEL = PlanarQuadrotor()
@@ -340,7 +340,7 @@ def test_bad_output_paths(tmp_path):
 def test_command_line_helpers_report_errors_with_a_status(tmp_path, capsys):
     import argparse
 
-    from decm_mj.ccm.command import add_arguments, run
+    from decm_mj.commands.synth_ccm import add_arguments, run
 
     parser = argparse.ArgumentParser()
     add_arguments(parser)

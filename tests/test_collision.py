@@ -8,12 +8,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from decm_mj import mjcf
-from decm_mj.collision import CollisionAudit
-from decm_mj.controllers import LqrController
+from decm_mj.controllers.hover import LqrController
 from decm_mj.geometry import rectangle_circle_distance
 from decm_mj.params import OBSTACLES, VEHICLE
-from decm_mj.simulation import simulate
+from decm_mj.simulation import mjcf
+from decm_mj.simulation.collision import CollisionAudit
+from decm_mj.simulation.loop import simulate
 
 HL, HH = VEHICLE.half_length, VEHICLE.half_height
 

@@ -1,4 +1,5 @@
-"""Closed-loop checks of the contraction controllers in MuJoCo (issues 3 and 5).
+"""Closed-loop checks of the contraction controllers in MuJoCo (geodesic solver and energy
+decay requirements).
 
 The reference is exactly feasible for the nominal model (integrated under a smooth input),
 so with zero disturbance the CCM energy condition must make E decay at least as fast as
@@ -8,15 +9,15 @@ E(0) exp(-2 lambda t), up to the sampled-data error of a 0.2 ms law.
 import numpy as np
 import pytest
 
+from decm_mj.ccm.metric import load_metric
 from decm_mj.controllers.contraction import (
     ContractionSettings,
     ad_ccm_regressor,
     make_controller,
 )
-from decm_mj.disturbance import PaperDisturbance
-from decm_mj.metric import load_metric
-from decm_mj.reference import climb_and_turn_reference
-from decm_mj.simulation import simulate
+from decm_mj.dynamics.disturbance import PaperDisturbance
+from decm_mj.planning.reference import climb_and_turn_reference
+from decm_mj.simulation.loop import simulate
 
 OFFSET = np.array([0.5, -0.4, 0.0, 0.0, 0.0, 0.0])  # 0.64 m start offset
 
@@ -49,7 +50,8 @@ def test_ccm_energy_decays_at_the_contraction_rate_without_disturbance(ccm_run):
     s = ro.summary
     assert s["status"] == "ok"
     assert s["geodesic_failures"] == 0
-    # DESIGN.md section 3 ratio (relative floor, unsaturated converged samples) <= 1.05
+    # energy_bound_ratio_max of the run contract (docs/run-contract.md: relative floor,
+    # unsaturated converged samples) <= 1.05
     assert s["energy_bound_ratio_max"] <= 1.05
     assert s["energy_initial"] > 0.5  # the offset is real
 
@@ -91,7 +93,7 @@ def test_ad_ccm_true_regressor_learns_the_disturbance_parameter(metric):
     theta = sign / 2 = -0.5. Task 1's plan crosses the high-intensity region around (5, 5),
     a persistently exciting flight: from theta_hat(0) = 0 and the planned start, theta_hat
     must end within 0.1 of the true value (measured: -0.444 with Gamma = 100)."""
-    from decm_mj.plan_cache import cached_plan
+    from decm_mj.planning.cache import cached_plan
 
     reference = cached_plan("task1")[0].trajectory
     ctrl = make_controller("ad-ccm", metric, reference)
@@ -117,7 +119,8 @@ def test_bad_controller_settings_are_named():
 def test_last_geodesic_samples_are_the_solver_curve(metric, reference):
     """The controller calls the geodesic kernel directly; its curve samples and energy are
     those of a GeodesicSolver solving the same endpoints."""
-    from decm_mj.geodesic import GeodesicSolver, chebyshev_coefficients, evaluate_curve
+    from decm_mj.geodesic.discretization import chebyshev_coefficients, evaluate_curve
+    from decm_mj.geodesic.solver import GeodesicSolver
 
     ctrl = make_controller("ccm", metric, reference)
     x_star = reference.sample(np.array([0.0]))[0][0]

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from decm_mj.controllers.law import clip_to_box, min_norm_correction, min_norm_law, rre_terms
-from decm_mj.dynamics import PlanarQuadrotor
+from decm_mj.dynamics.model import PlanarQuadrotor
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from decm_mj.dynamics import PlanarQuadrotor
+from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.params import STATE_SET, QuadrotorParams, input_set
 
 MODEL = PlanarQuadrotor()

@@ -1,7 +1,7 @@
 """Tests of the piecewise-constant disturbance estimator and its low-pass filter.
 
 The plant trajectories are exact (analytic) or integrated with a fine RK4, and the expected
-values are the law's closed forms derived in decm_mj/estimator.py.
+values are the law's closed forms derived in decm_mj/estimation/estimator.py.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import numba
 import numpy as np
 import pytest
 
-from decm_mj.dynamics import PlanarQuadrotor
-from decm_mj.estimator import (
+from decm_mj.dynamics.model import PlanarQuadrotor
+from decm_mj.estimation.estimator import (
     STATE_SIZE,
     DisturbanceEstimator,
     EstimatorSettings,
@@ -317,7 +317,7 @@ def test_kernel_is_callable_from_numba_and_matches_class():
 
 
 def test_numba_drift_equals_model_drift():
-    from decm_mj.estimator import planar_drift_kernel
+    from decm_mj.estimation.estimator import planar_drift_kernel
 
     rng = np.random.default_rng(1)
     out = np.empty(6)

@@ -10,23 +10,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from decm_mj import claims as cl
-from decm_mj.experiments import (
-    FULL,
-    QUICK,
-    Experiment,
+from decm_mj.commands.paper import paper_command
+from decm_mj.experiments import claims as cl
+from decm_mj.experiments.flight import RunSettings
+from decm_mj.experiments.pool import missing_learning_cases, run_experiments
+from decm_mj.experiments.records import (
     RunRecord,
-    SuiteConfig,
-    build_experiments,
     derived_metrics,
     energy_decay_rate,
     load_index,
-    missing_learning_cases,
-    paper_command,
-    run_experiments,
     save_index,
 )
-from decm_mj.figures import (
+from decm_mj.experiments.report import FIGURES, build_tables, make_figures, write_report
+from decm_mj.experiments.suite import FULL, QUICK, Experiment, SuiteConfig, build_experiments
+from decm_mj.recording.figures import (
     Panel,
     PathPanel,
     PathSeries,
@@ -35,9 +32,7 @@ from decm_mj.figures import (
     paths_figure,
     time_series_figure,
 )
-from decm_mj.results_report import FIGURES, build_tables, make_figures, write_report
-from decm_mj.rollout import Rollout
-from decm_mj.runner import RunSettings
+from decm_mj.simulation.rollout import Rollout
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 LEARNING = ("none", "poor", "moderate", "good")
@@ -65,7 +60,7 @@ def test_full_list_has_every_study_of_the_paper(full):
     for ctrl in ("ccm", "rccm", "ad-ccm"):
         for lc in LEARNING:
             assert len(_groups_of(tracking, task="task1", controller=ctrl, learning=lc)) == 1
-        for task in ("task2", "task3"):  # issue 5's tasks 1-3 table for the baselines
+        for task in ("task2", "task3"):  # the tasks 1-3 acceptance table for the baselines
             assert [e.settings.learning for e in _groups_of(tracking, task=task,
                                                             controller=ctrl)] == ["none"]
     assert len(tracking) == 30
@@ -476,7 +471,7 @@ def _square_or_die(value: int) -> int:
 
 
 def test_pool_survives_a_dying_worker():
-    from decm_mj.experiments import POOL_ATTEMPTS, _pool_map
+    from decm_mj.experiments.pool import POOL_ATTEMPTS, _pool_map
 
     calls = []
     results = _pool_map(_square_or_die, [(2,), (-1,), (3,)], 2, "test", False,
@@ -486,7 +481,7 @@ def test_pool_survives_a_dying_worker():
 
 
 def test_every_full_experiment_has_valid_simulation_timing(full):
-    from decm_mj.simulation import SimulationConfig
+    from decm_mj.simulation.loop import SimulationConfig
 
     for e in full:
         s = e.settings
@@ -496,26 +491,48 @@ def test_every_full_experiment_has_valid_simulation_timing(full):
                          start_noise=s.start_noise, measurement_noise=s.measurement_noise)
 
 
+#: The structured failure-set exit of a run that left it (phidot past its upper bound).
+PHIDOT_EXIT = {"failure_state": "phidot", "failure_value": -2.0993, "failure_bound": -2.0944}
+
+
 def test_diagnosis_of_failed_runs():
     reason = "state left the enlarged set X: phidot = -2.0993 outside [-2.0944, 2.0944]"
     transient = _record("r", ["tracking"], status="failed", failure_time_s=0.0076,
-                        reason=reason, saturated_samples=34, control_samples=38)
+                        reason=reason, saturated_samples=34, control_samples=38,
+                        derived=PHIDOT_EXIT)
     text = cl.diagnosis(transient)
     assert "initial transient" in text and "0.2 %" in text and "34 of 38" in text
     crash = _record("c", ["tracking"], status="failed", failure_time_s=6.8, reason=reason,
-                    collided=True, min_clearance_m=-0.0078)
+                    collided=True, min_clearance_m=-0.0078, derived=PHIDOT_EXIT)
     assert "hit an obstacle" in cl.diagnosis(crash) and "-7.8 mm" in cl.diagnosis(crash)
     assert cl.diagnosis(_record("ok", ["tracking"])) == ""
-    late = _record("l", ["tracking"], status="failed", failure_time_s=2.0, reason=reason)
+    late = _record("l", ["tracking"], status="failed", failure_time_s=2.0, reason=reason,
+                   derived=PHIDOT_EXIT)
     raised = _record("e", ["tracking"], status="failed", failure_time_s=2.2,
                      reason="FloatingPointError: metric W is not positive definite")
     assert [cl.failure_class(r) for r in (transient, crash, late, raised)] == \
         ["initial transient", "collision", "in flight", "exception"]
     assert cl.failure_class(_record("ok", ["tracking"])) is None
+    assert cl.diagnosis(raised) == "FloatingPointError: metric W is not positive definite"
+
+
+def test_failure_exit_is_read_from_the_rollout_and_the_bounds():
+    from decm_mj.experiments.records import failure_exit
+
+    ro = _synthetic_rollout(n=11)
+    ro.x[-1, 5] = -2.0993
+    bounds = {"phi": [-1.5708, 1.5708], "phidot": [-2.0944, 2.0944]}
+    summary = {"status": "failed", "failure_bounds": bounds}
+    assert failure_exit(ro, summary) == {"failure_state": "phidot", "failure_value": -2.0993,
+                                         "failure_bound": -2.0944}
+    assert derived_metrics(ro, summary)["failure_state"] == "phidot"
+    assert failure_exit(ro, {"status": "ok", "failure_bounds": bounds}) == {}
+    ro.x[-1, 5] = np.nan  # a non-finite state is not an exit through a bound
+    assert failure_exit(ro, summary) == {}
 
 
 def test_nominal_plans_of_the_full_suite_are_committed(full):
-    from decm_mj.experiments import ensure_plan
+    from decm_mj.experiments.pool import ensure_plan
 
     keys = {(e.settings.task, e.settings.margin) for e in full if e.settings.learning == "none"}
     assert len(keys) == 12 + 3  # 3 tasks + 9 exploration flights (body), 3 tasks (paper)

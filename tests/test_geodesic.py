@@ -7,22 +7,24 @@ import numba
 import numpy as np
 import pytest
 
-from decm_mj import geodesic_kernels as gk
-from decm_mj.geodesic import (
+from decm_mj.ccm.metric import DEFAULT_METRIC_PATH, Metric, feature_values, load_metric
+from decm_mj.geodesic import energy_kernels as ek
+from decm_mj.geodesic import kernels as gk
+from decm_mj.geodesic import linalg_kernels as lk
+from decm_mj.geodesic.discretization import (
     Discretization,
-    GeodesicInputError,
-    GeodesicSolver,
     chebyshev_coefficients,
     clenshaw_curtis,
-    endpoint_gradients,
-    energy_terms,
     evaluate_curve,
     gauss_legendre,
+)
+from decm_mj.geodesic.reference import (
+    endpoint_gradients,
+    energy_terms,
     metric_second_derivatives,
-    solve_geodesic,
     solve_geodesic_reference,
 )
-from decm_mj.metric import DEFAULT_METRIC_PATH, Metric, feature_values, load_metric
+from decm_mj.geodesic.solver import GeodesicInputError, GeodesicSolver, solve_geodesic
 from decm_mj.params import STATE_SET
 
 # ----------------------------------------------------------------------------- metrics
@@ -167,19 +169,19 @@ def test_discretization_rejects_bad_settings():
 
 def test_kernel_features_match_metric_module(metric):
     K = metric.exponents.shape[0]
-    tables = np.zeros(3 * gk._TABLE)
+    tables = np.zeros(3 * ek.TABLE_SIZE)
     mine = [np.zeros(K) for _ in range(6)]
     ref = [np.zeros(K) for _ in range(3)]
     for phi, vx in [(0.3, -0.7), (-1.0, 1.9), (0.0, 0.0)]:
-        gk.features_with_derivatives(metric.kind_code, metric.exponents, phi, vx, tables,
+        ek.features_with_derivatives(metric.kind_code, metric.exponents, phi, vx, tables,
                                      *mine, True)
         feature_values(metric.kind_code, metric.exponents, phi, vx, *ref)
         for a, b in zip(mine[:3], ref, strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-15)
-        W = np.zeros(gk.SYM_STRIDE)
-        gk.contract_packed(mine[0], gk.pack_symmetric(metric.coeffs), W)
+        W = np.zeros(lk.SYM_STRIDE)
+        lk.contract_packed(mine[0], lk.pack_symmetric(metric.coeffs), W)
         full = metric.W(np.array([0, 0, phi, vx, 0, 0.0]))
-        np.testing.assert_allclose(W[:21], full[gk.UPPER_I, gk.UPPER_J], atol=1e-15)
+        np.testing.assert_allclose(W[:21], full[lk.UPPER_I, lk.UPPER_J], atol=1e-15)
 
 
 @pytest.mark.parametrize("kind", ["trig", "poly"])
@@ -205,9 +207,9 @@ def test_second_derivatives_of_W_match_finite_differences(kind):
                                atol=1e-8 * scale)
     # the kernel's second-derivative features give the same matrices
     K = exps.shape[0]
-    tables = np.zeros(3 * gk._TABLE)
+    tables = np.zeros(3 * ek.TABLE_SIZE)
     f = [np.zeros(K) for _ in range(6)]
-    gk.features_with_derivatives(metric.kind_code, metric.exponents, phi, vx, tables, *f, True)
+    ek.features_with_derivatives(metric.kind_code, metric.exponents, phi, vx, tables, *f, True)
     for hk, ref in zip(f[3:], (pp, pv, vv), strict=True):
         np.testing.assert_allclose(np.einsum("k,kij->ij", hk, metric.coeffs), ref,
                                    atol=1e-12 * scale)
@@ -252,8 +254,8 @@ def test_kernel_energy_gradient_hessian_match_numpy(metric):
     n = 24
     g_k, H_gn, H_c = np.zeros(n + 12), np.zeros((n, n)), np.zeros((n, n))
     work = np.zeros(gk.work_size(metric.exponents.shape[0], 4))
-    E_k = gk.energy_and_derivatives(metric.kind_code, metric.exponents,
-                                    gk.pack_symmetric(metric.coeffs), disc.packed(),
+    E_k = ek.energy_and_derivatives(metric.kind_code, metric.exponents,
+                                    lk.pack_symmetric(metric.coeffs), disc.packed(),
                                     0.5 * (x_star + x), 0.5 * (x - x_star), a, g_k, True,
                                     H_gn, H_c, work)
     assert E_k == pytest.approx(E, rel=1e-13)
@@ -426,8 +428,8 @@ def test_high_order_reference_agrees_with_numpy_path(metric):
 
 
 def check_accuracy(metric: Metric, n_pairs: int, seed: int) -> dict:
-    """Acceptance of issue 3: n_pairs random pairs in X (offsets up to 2 m), default
-    solver from a cold start against the high-order reference.
+    """The geodesic accuracy requirement: n_pairs random pairs in X (offsets up to 2 m),
+    default solver from a cold start against the high-order reference.
 
     Far-apart states can have several local geodesics, and two methods started from the
     same line may settle in different ones. The reference is therefore the lower-energy

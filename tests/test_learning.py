@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 import torch
 
-from decm_mj.disturbance import true_disturbance
+from decm_mj.commands.train import train_command
+from decm_mj.dynamics.disturbance import true_disturbance
 from decm_mj.learning import (
-    MODEL_NAMES,
+    LEARNING_CASES,
     Dataset,
     DatasetColumnsError,
     DatasetError,
@@ -23,12 +24,6 @@ from decm_mj.learning import (
     LearnedModelError,
     ModelArtifactMissingError,
     load_learned_model,
-)
-from decm_mj.learning.command import (
-    RECIPES,
-    held_out_rmse,
-    model_path,
-    train_command,
 )
 from decm_mj.learning.dataset import grid_states, true_label_dataset
 from decm_mj.learning.domain import LEARNING_DOMAIN, sample_domain_states, select_inputs
@@ -39,6 +34,7 @@ from decm_mj.learning.network import (
     NetworkConfig,
     softplus,
 )
+from decm_mj.learning.recipes import RECIPES, held_out_rmse, model_path
 from decm_mj.learning.train import TrainingConfig, train_network
 from decm_mj.learning.ueb import (
     cone_field_value,
@@ -276,7 +272,7 @@ def test_model_file_errors(tmp_path, trained):
 def test_load_learned_model_names(tmp_path, trained):
     with pytest.raises(ValueError, match="none, poor, moderate, good"):
         load_learned_model("excellent")
-    assert MODEL_NAMES == ("none", "poor", "moderate", "good")
+    assert LEARNING_CASES == ("none", "poor", "moderate", "good")
     with pytest.raises(ModelArtifactMissingError, match="decm-mj train --model poor"):
         load_learned_model("poor", path=tmp_path / "nothing.npz")
     # a file whose weights break its own Lipschitz record is refused
@@ -517,7 +513,7 @@ def test_train_command_errors(tmp_path):
 
 
 def test_rmse_on_states_of_exact_and_zero_models(rng):
-    from decm_mj.learning.command import rmse_on_states
+    from decm_mj.learning.recipes import rmse_on_states
 
     x = sample_domain_states(500, rng)
     exact = rmse_on_states(lambda s: true_disturbance(s), x)
@@ -534,7 +530,7 @@ def test_good_recipe_uses_true_labels():
     assert np.array_equal(ds.labels, true_disturbance(ds.x)) and ds.label_error_bound == 0
 
 
-# ----- the cached good model (issue 6 acceptance) --------------------------------------
+# ----- the cached good model (the learned-model acceptance) --------------------------------------
 
 @pytest.mark.skipif(not model_path("good").exists(), reason="run `decm-mj train --model good`")
 def test_cached_good_model_meets_the_acceptance_numbers():

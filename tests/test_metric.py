@@ -8,8 +8,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from decm_mj.ccm.problem import feature_exponents
-from decm_mj.metric import (
+from decm_mj.ccm.metric import (
     DEFAULT_METRIC_PATH,
     Metric,
     MetricError,
@@ -18,6 +17,7 @@ from decm_mj.metric import (
     load_metric,
     metric_eval,
 )
+from decm_mj.ccm.problem import feature_exponents
 from decm_mj.params import STATE_SET
 
 

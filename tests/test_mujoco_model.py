@@ -8,12 +8,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from decm_mj import mjcf
-from decm_mj import mujoco_state as ms
-from decm_mj.callback import PropellerCallback, installed_control_callback
-from decm_mj.disturbance import PaperDisturbance
-from decm_mj.dynamics import PlanarQuadrotor
+from decm_mj.dynamics.disturbance import PaperDisturbance
+from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.params import STATE_SET, VEHICLE, QuadrotorParams, input_set
+from decm_mj.simulation import mjcf
+from decm_mj.simulation import state as ms
+from decm_mj.simulation.callback import PropellerCallback, installed_control_callback
 
 N_STATES = 2000
 XML = mjcf.MODEL_PATH.read_text()

@@ -13,9 +13,9 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from decm_mj import plan_cache
-from decm_mj.disturbance import true_disturbance
-from decm_mj.dynamics import PlanarQuadrotor
+from decm_mj.commands.plan import plan_command
+from decm_mj.dynamics.disturbance import true_disturbance
+from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.geometry import check_path, point_clearance, rectangle_circle_distance
 from decm_mj.params import (
     EXPLORATION_TASKS,
@@ -28,7 +28,8 @@ from decm_mj.params import (
     get_task,
     input_set,
 )
-from decm_mj.plan_cache import (
+from decm_mj.planning import cache as plan_cache
+from decm_mj.planning.cache import (
     COMMITTED_PLANS,
     PlanCache,
     cached_plan,
@@ -37,9 +38,17 @@ from decm_mj.plan_cache import (
     plan_key,
     save_plan,
 )
-from decm_mj.plan_check import check_plan, open_loop_rollout, planning_rhs
-from decm_mj.plan_command import as_network_model, plan_command, resolve_learning
-from decm_mj.planner import (
+from decm_mj.planning.checks import check_plan, open_loop_rollout, planning_rhs
+from decm_mj.planning.model import (
+    MLPDisturbanceModel,
+    PaperDisturbanceModel,
+    ZeroModel,
+    as_model,
+    as_network_model,
+    resolve_learning,
+    rhs_expression,
+)
+from decm_mj.planning.planner import (
     BODY_MARGIN,
     TRACKING_TUBE,
     InfeasibleSettingsError,
@@ -50,17 +59,10 @@ from decm_mj.planner import (
     plan_trajectory,
     resolve_margin,
 )
-from decm_mj.planning_model import (
-    MLPDisturbanceModel,
-    PaperDisturbanceModel,
-    ZeroModel,
-    as_model,
-    rhs_expression,
-)
-from decm_mj.trajectory import Trajectory
+from decm_mj.planning.trajectory import Trajectory
 
 RNG = np.random.default_rng(3)
-#: the acceptance tolerances of issue 4
+#: the planner's acceptance tolerances
 CLEARANCE_SHORTFALL = 5e-3  # m
 #: state, input and horizon bounds at the dense resampling: the hull constraints make them
 #: hold at every time up to Ipopt's tolerances (its bound relaxation is 1e-8 relative)
@@ -246,7 +248,7 @@ def committed_results():
 def test_committed_plans_are_current(committed_results):
     missing = [k for k, v in committed_results.items() if v is None]
     assert not missing, (f"committed plans missing or stale: {missing}; run "
-                         "python -m decm_mj.plan_cache --rebuild-committed")
+                         "python -m decm_mj.planning.cache --rebuild-committed")
 
 
 @pytest.mark.parametrize("entry", COMMITTED_PLANS, ids=[f"{t}-{m}" for t, m in COMMITTED_PLANS])
@@ -436,7 +438,7 @@ def test_infeasible_horizon_bounds():
 
 def test_a_fresh_process_plans_silently():
     """Ipopt prints its banner once per process: check the first solve of a new process."""
-    code = ("from decm_mj.planner import plan_task; "
+    code = ("from decm_mj.planning.planner import plan_task; "
             "r = plan_task('task3'); assert r.status == 'Solve_Succeeded'")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=120, env={**os.environ, "OMP_NUM_THREADS": "1"})

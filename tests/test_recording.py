@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from decm_mj import recording as rec
 from decm_mj.params import OBSTACLES, STATE_NAMES, VEHICLE
-from decm_mj.rollout import Rollout
+from decm_mj.recording import rrd as rec
+from decm_mj.simulation.rollout import Rollout
 
 RATE = 0.8
 ALPHA1 = 1.0 / 1.269  # 1 / w_upper of the authors' metric

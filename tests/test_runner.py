@@ -1,4 +1,4 @@
-"""The `decm-mj run` pipeline: outputs of DESIGN.md section 3, failures, bad input."""
+"""The `decm-mj run` pipeline: the outputs of docs/run-contract.md, failures, bad input."""
 
 import json
 import math
@@ -6,10 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from decm_mj import cli, runner
-from decm_mj.disturbance import ConstantDisturbance
-from decm_mj.recording import list_entities, read_scalar_series
-from decm_mj.rollout import Rollout
+from decm_mj import cli
+from decm_mj.dynamics.disturbance import ConstantDisturbance
+from decm_mj.experiments import flight as runner
+from decm_mj.recording.rrd import list_entities, read_scalar_series
+from decm_mj.simulation.rollout import Rollout
 
 REQUIRED_SUMMARY = {
     "task", "controller", "learning", "delay_ms", "filter_kf", "seed", "sim_dt", "control_dt",

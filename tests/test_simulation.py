@@ -8,19 +8,19 @@ import math
 import numpy as np
 import pytest
 
-from decm_mj.collision import CollisionAudit
-from decm_mj.controllers import LqrController
-from decm_mj.delay import InputDelayBuffer
-from decm_mj.disturbance import ConstantDisturbance, PaperDisturbance
-from decm_mj.mjcf import PlantMismatch, compile_model
+from decm_mj.controllers.hover import LqrController
+from decm_mj.dynamics.disturbance import ConstantDisturbance, PaperDisturbance
 from decm_mj.params import QuadrotorParams, failure_set
-from decm_mj.reference import (
+from decm_mj.planning.reference import (
     climb_and_turn_path,
     climb_and_turn_reference,
     hover_reference,
 )
-from decm_mj.rollout import Rollout
-from decm_mj.simulation import simulate
+from decm_mj.simulation.collision import CollisionAudit
+from decm_mj.simulation.delay import InputDelayBuffer
+from decm_mj.simulation.loop import simulate
+from decm_mj.simulation.mjcf import PlantMismatch, compile_model
+from decm_mj.simulation.rollout import Rollout
 from decm_mj.types import ControlOutput
 
 P = QuadrotorParams()
@@ -220,7 +220,7 @@ def test_a_wider_roll_rate_bound_moves_the_failure_to_where_that_bound_is_crosse
     assert s["status"] == "failed" and "phidot = 4" in s["reason"] and "4]" in s["reason"]
     assert s["failure_time_s"] == pytest.approx(4.0 / alpha, abs=5e-4)
     assert s["failure_bounds"]["phidot"] == [-4.0, 4.0]
-    assert s["failure_bounds"]["v_x"] == [-4.0, 4.0]  # the other bounds are DESIGN.md's
+    assert s["failure_bounds"]["v_x"] == [-4.0, 4.0]  # the other bounds are the run contract's
     default = simulate(c, x0=REST, disturbance=None, duration=0.1).summary
     assert default["failure_bounds"]["phidot"] == pytest.approx([-2 * math.pi / 3,
                                                                  2 * math.pi / 3])
@@ -410,8 +410,8 @@ def test_lqr_near_hover_follows_the_linearized_closed_loop(use_reference):
     expm((A - B K) t) e0 up to O(|e0|^2) and the O(sim_dt) integration error."""
     import scipy.linalg
 
-    from decm_mj.controllers import hover_lqr_gain
-    from decm_mj.dynamics import PlanarQuadrotor
+    from decm_mj.controllers.hover import hover_lqr_gain
+    from decm_mj.dynamics.model import PlanarQuadrotor
 
     ref = hover_reference((2.0, 2.0), 2.0)
     controller = LqrController(ref) if use_reference else LqrController(setpoint=(2.0, 2.0))

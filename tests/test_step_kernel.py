@@ -14,6 +14,7 @@ import numba
 import numpy as np
 import pytest
 
+from decm_mj.ccm.metric import load_metric
 from decm_mj.controllers.contraction import _CHUNK, ContractionSettings, make_controller
 from decm_mj.controllers.law import min_norm_law, rre_terms
 from decm_mj.controllers.step_kernel import (
@@ -25,10 +26,9 @@ from decm_mj.controllers.step_kernel import (
     control_step_kernel,
     monotonic_ns,
 )
-from decm_mj.estimator import STATE_SIZE, DisturbanceEstimator
-from decm_mj.geodesic import GeodesicSolver
-from decm_mj.metric import load_metric
-from decm_mj.reference import climb_and_turn_reference
+from decm_mj.estimation.estimator import STATE_SIZE, DisturbanceEstimator
+from decm_mj.geodesic.solver import GeodesicSolver
+from decm_mj.planning.reference import climb_and_turn_reference
 
 DT = 2e-4
 OFFSET = np.array([0.3, -0.2, 0.0, 0.0, 0.0, 0.0])
@@ -241,7 +241,7 @@ class DirectCall:
             c._tabulate(k)
         i = k - c._tab_start
         sv = c.solver
-        est = c.estimator._state if c.estimator is not None else np.zeros(STATE_SIZE)
+        est = c.estimator.kernel_state if c.estimator is not None else np.zeros(STATE_SIZE)
         u, d = np.empty(2), np.empty(2)
         code = control_step_kernel(x, c._tab_x[i], c._tab_u[i], c._tab_xdot[i], c._zeros2, k,
                                    sv.coef, sv.factor, sv.work, sv.out, sv.istate, est,
@@ -277,7 +277,7 @@ def test_command_is_bitwise_the_direct_kernel_call_across_a_table_change(
         np.testing.assert_array_equal(out.x_ref, direct._tab_x[k - direct._tab_start])
     assert bound._tab_start == _CHUNK  # the tables were replaced
     if kind == "de-ccm":
-        assert bound.estimator._state.tobytes() == direct.estimator._state.tobytes()
+        assert bound.estimator.kernel_state.tobytes() == direct.estimator.kernel_state.tobytes()
 
 
 def test_a_short_state_is_refused_before_anything_changes(metric, reference):

@@ -14,14 +14,14 @@ from dm_control.mujoco import wrapper
 from dm_control.rl import control
 
 import tasks
-from decm_mj.callback import PropellerCallback, installed_control_callback
-from decm_mj.disturbance import PaperDisturbance, time_state_field
-from decm_mj.mjcf import MjcfError, compile_model, ctrl_guard
-from decm_mj.mujoco_backend import MujocoPlant
+from decm_mj.dynamics.disturbance import PaperDisturbance, time_state_field
 from decm_mj.params import EXPLORATION_TASKS, NAVIGATION_TASKS, QuadrotorParams, input_set
-from decm_mj.trajectory import Trajectory
-from tasks.quad2d import OBSERVATION_KEYS, Quad2DTracking
-from tasks.reference import StraightLineReference
+from decm_mj.planning.trajectory import Trajectory
+from decm_mj.simulation.callback import PropellerCallback, installed_control_callback
+from decm_mj.simulation.mjcf import MjcfError, compile_model, ctrl_guard
+from decm_mj.simulation.mujoco_plant import MujocoPlant
+from decm_mj.suite.quad2d import OBSERVATION_KEYS, Quad2DTracking
+from decm_mj.suite.reference import StraightLineReference
 
 PARAMS = QuadrotorParams()
 HOVER = PARAMS.hover_thrust
@@ -141,7 +141,7 @@ def test_every_substep_applies_the_action_and_the_disturbance():
 
 def test_environment_matches_the_simulation_backend_exactly():
     """Same model, same actions held for 10 physics steps: the env and the simulation's
-    MuJoCo backend (decm_mj.mujoco_backend) give bitwise identical states."""
+    MuJoCo backend (decm_mj.simulation.mujoco_plant) give bitwise identical states."""
     actions = random_actions(30, seed=11)
     env = tasks.load("task3", control_dt=SUBSTEP_DT)
     obs = [ts.observation["state"] for ts in rollout(env, actions)]
@@ -351,7 +351,7 @@ def test_straight_line_reference_is_rest_to_rest_and_consistent():
 
 # --------------------------------------------------------------------- bad input
 @pytest.mark.parametrize("kwargs, error, match", [
-    ({"control_dt": 3e-4}, ValueError, r"control_dt = 0.0003 s is not a positive multiple"),
+    ({"control_dt": 3e-4}, ValueError, r"control_dt = 0.0003 s is not a whole multiple"),
     ({"control_dt": 0.0}, ValueError, "control_dt must be a positive"),
     ({"sim_dt": -1e-4}, ValueError, "sim_dt must be a positive"),
     ({"time_limit": -1.0}, ValueError, "time_limit"),

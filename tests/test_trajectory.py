@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from decm_mj.trajectory import Trajectory
+from decm_mj.planning.trajectory import Trajectory
 from decm_mj.types import Reference
 
 RNG = np.random.default_rng(7)

@@ -1,11 +1,11 @@
-"""Contraction core: the CCM condition, its synthesis (certified SOS, gridded LMIs), the
-independent verification and the ``synth-ccm`` command.
+"""Contraction core: the metric W(x), the CCM condition, its synthesis (certified SOS,
+gridded LMIs), the independent verification and :func:`synth_ccm` (synthesize, verify, store).
 
 Only the synthesis modules import cvxpy, and only when a synthesis runs.
 """
 
-from .command import synth_ccm
-from .condition import (
+from decm_mj.ccm.build import synth_ccm
+from decm_mj.ccm.condition import (
     B_PERP,
     VERTICES,
     condition_matrix,
@@ -13,10 +13,10 @@ from .condition import (
     metric_time_derivative,
     vertex_states,
 )
-from .problem import SynthesisError, SynthesisInfeasibleError, feature_exponents
-from .sos import SosSettings, synthesize_sos
-from .synthesis import GridSettings, synthesize_grid
-from .verify import VerificationReport, VerificationSettings, verify_metric
+from decm_mj.ccm.problem import SynthesisError, SynthesisInfeasibleError, feature_exponents
+from decm_mj.ccm.sos import SosSettings, synthesize_sos
+from decm_mj.ccm.synthesis import GridSettings, synthesize_grid
+from decm_mj.ccm.verify import VerificationReport, VerificationSettings, verify_metric
 
 __all__ = [
     "B_PERP", "VERTICES", "GridSettings", "SosSettings", "SynthesisError",

@@ -35,9 +35,9 @@ import math
 
 import numpy as np
 
-from ..dynamics import PlanarQuadrotor
-from ..metric import Metric, evaluate_features
-from ..params import STATE_DIM, STATE_SET
+from decm_mj.ccm.metric import Metric, evaluate_features
+from decm_mj.dynamics.model import PlanarQuadrotor
+from decm_mj.params import STATE_DIM, STATE_SET
 
 #: Number of rows of B kept by B_perp (the unactuated directions).
 PERP_DIM = 4

@@ -15,10 +15,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..metric import FEATURE_KINDS, Metric
-from ..params import STATE_DIM
-from .condition import symmetric_basis
-from .normal_form import normal_monomials
+from decm_mj.ccm.condition import symmetric_basis
+from decm_mj.ccm.metric import FEATURE_KINDS, Metric
+from decm_mj.ccm.normal_form import normal_monomials
+from decm_mj.params import STATE_DIM
 
 #: Entries of a symmetric 6 x 6 matrix (upper triangle).
 N_SYM = STATE_DIM * (STATE_DIM + 1) // 2

@@ -47,12 +47,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import scipy.sparse as sp
 
-from ..dynamics import PlanarQuadrotor
-from ..metric import Metric
-from ..params import STATE_DIM, STATE_SET
-from .condition import PERP_DIM, VERTICES, condition_basis, feature_time_derivatives
-from .normal_form import Exponent, Poly, fit_normal_form, multiply, normal_monomials
-from .problem import (
+from decm_mj.ccm.condition import PERP_DIM, VERTICES, condition_basis, feature_time_derivatives
+from decm_mj.ccm.metric import Metric
+from decm_mj.ccm.normal_form import Exponent, Poly, fit_normal_form, multiply, normal_monomials
+from decm_mj.ccm.problem import (
     N_SYM,
     SynthesisError,
     SynthesisInfeasibleError,
@@ -63,6 +61,8 @@ from .problem import (
     mirror_allowed,
     solve_clarabel,
 )
+from decm_mj.dynamics.model import PlanarQuadrotor
+from decm_mj.params import STATE_DIM, STATE_SET
 
 _PHI_MAX = STATE_SET.upper[2]
 _VX_MAX = STATE_SET.upper[3]

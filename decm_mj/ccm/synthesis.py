@@ -17,17 +17,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..dynamics import PlanarQuadrotor
-from ..metric import FEATURE_KINDS, Metric
-from ..params import STATE_DIM, STATE_SET
-from .condition import (
+from decm_mj.ccm.condition import (
     PERP_DIM,
     VERTICES,
     condition_basis,
     feature_time_derivatives,
     symmetric_basis,
 )
-from .problem import (
+from decm_mj.ccm.metric import FEATURE_KINDS, Metric
+from decm_mj.ccm.problem import (
     N_SYM,
     SynthesisError,
     SynthesisInfeasibleError,
@@ -38,6 +36,8 @@ from .problem import (
     mirror_allowed,
     solve_clarabel,
 )
+from decm_mj.dynamics.model import PlanarQuadrotor
+from decm_mj.params import STATE_DIM, STATE_SET
 
 
 @dataclass(frozen=True)

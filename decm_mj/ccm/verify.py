@@ -31,10 +31,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..dynamics import PlanarQuadrotor
-from ..metric import Metric
-from ..params import STATE_DIM, STATE_SET
-from .condition import PERP_DIM, condition_matrix, vertex_states
+from decm_mj.ccm.condition import PERP_DIM, condition_matrix, vertex_states
+from decm_mj.ccm.metric import Metric
+from decm_mj.dynamics.model import PlanarQuadrotor
+from decm_mj.params import STATE_DIM, STATE_SET
 
 _FD_WEIGHTS = ((2.0, -1.0), (1.0, 8.0), (-1.0, -8.0), (-2.0, 1.0))  # (offset, weight)/12
 

@@ -1,11 +1,16 @@
 """Feedback laws behind the :class:`decm_mj.types.Controller` interface.
 
-Until the CCM family exists, the only controller is ``lqr``
-(:class:`decm_mj.controllers.hover.LqrController`): an LQR about hover tracking a reference.
+The contraction-metric family (:mod:`decm_mj.controllers.contraction`): ``de-ccm`` (the
+paper's DE-CCM), ``ccm``, ``rccm`` and ``ad-ccm`` (adaptive CCM); and ``lqr``
+(:mod:`decm_mj.controllers.hover`), a linear-quadratic regulator about hover that tracks
+the reference: a simple baseline without any guarantee under the disturbance.
 """
 
 from __future__ import annotations
 
-from .hover import LqrController, hover_lqr_gain
+#: The contraction-metric controllers, in the order the experiments report them.
+CONTRACTION_CONTROLLERS = ("de-ccm", "ccm", "rccm", "ad-ccm")
+#: Every controller name accepted by ``decm-mj run --controller``.
+CONTROLLER_NAMES = (*CONTRACTION_CONTROLLERS, "lqr")
 
-__all__ = ["LqrController", "hover_lqr_gain"]
+__all__ = ["CONTRACTION_CONTROLLERS", "CONTROLLER_NAMES"]

@@ -3,7 +3,7 @@
 All four share one loop per control sample (t, x):
 
 1. the reference (x*, u*) at t and the learned value d_hat(x*) (tabulated ahead in chunks);
-2. the geodesic from x* to x (warm-started pseudospectral solver, :mod:`decm_mj.geodesic`),
+2. the geodesic from x* to x (warm-started pseudospectral solver, :mod:`decm_mj.geodesic.solver`),
    giving E, gamma_s(0), gamma_s(1); a non-converged solve reuses the previous sample's
    energy and tangents and is reported (``geodesic_converged=False``; the loop ends the run
    after 5 in a row);
@@ -32,7 +32,8 @@ control rate (theta_hat is held over a control period), theta_hat(0) = 0. Regres
 ``"poly"`` the paper's second-order polynomial [1; 1][1, p_x, p_x^2, p_z, p_z^2, v_x, v_x^2,
 v_z, v_z^2] for the learned model's error.
 
-The estimator is fed the input this controller *commanded* (DESIGN.md section 1).
+The estimator is fed the input this controller *commanded* (the run contract,
+docs/run-contract.md: ``u_cmd``, not the delayed input the plant receives).
 
 The reference's derivative. dE/dt contains -2 gamma_s(0)^T M(x*) xdot*, where xdot* is the
 time derivative of the reference that is actually tracked. The paper writes F_l(x*, u*),
@@ -54,14 +55,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..dynamics import PlanarQuadrotor
-from ..estimator import STATE_SIZE, DisturbanceEstimator, EstimatorSettings
-from ..geodesic import DEFAULT_DEGREE, DEFAULT_NODES, GeodesicSolver
-from ..metric import Metric
-from ..params import DisturbanceBounds, QuadrotorParams, input_set
-from ..types import ControlOutput, Reference
-from .law import clip_to_box
-from .step_kernel import (
+from decm_mj.ccm.metric import Metric
+from decm_mj.controllers.law import clip_to_box
+from decm_mj.controllers.step_kernel import (
     STEP_BAD_ENDPOINT,
     STEP_BAD_ESTIMATOR_INPUT,
     STEP_FLAGS,
@@ -69,6 +65,11 @@ from .step_kernel import (
     add_curve_line,
     control_step_kernel,
 )
+from decm_mj.dynamics.model import PlanarQuadrotor
+from decm_mj.estimation.estimator import STATE_SIZE, DisturbanceEstimator, EstimatorSettings
+from decm_mj.geodesic.solver import DEFAULT_DEGREE, DEFAULT_NODES, GeodesicSolver
+from decm_mj.params import DisturbanceBounds, QuadrotorParams, input_set
+from decm_mj.types import ControlOutput, Reference
 
 CONTRACTION_CONTROLLERS = ("de-ccm", "ccm", "rccm", "ad-ccm")
 AD_CCM_REGRESSORS = ("true", "poly")
@@ -227,7 +228,7 @@ class ContractionController:
                                                   self.plant)
             self.estimator.reset(np.asarray(x0, dtype=float))
             # the step kernel advances the estimator's own state (inputs checked there)
-            est_state = self.estimator._state
+            est_state = self.estimator.kernel_state
             est = self.settings.estimator
             self._step.configure(self.solver, self.rate, self.estimator, est.initial_eeb,
                                  est.eeb, warm_two_back)
@@ -296,7 +297,8 @@ class ContractionController:
         """Samples (9, 6) of the current geodesic at s = 0 (x*), 1/8, ..., 1 (x).
 
         Evaluated with a precomputed basis: gamma = (x* + x)/2 + (x - x*)/2 t
-        + sum_k a_k (T_k(t) - T_{k mod 2}(t)), t = 2 s - 1 (see :mod:`decm_mj.geodesic`).
+        + sum_k a_k (T_k(t) - T_{k mod 2}(t)), t = 2 s - 1 (see
+        :mod:`decm_mj.geodesic.discretization`).
         """
         x_star, x = self._last_endpoints
         g = self._curve_basis @ self.solver.coef

@@ -17,9 +17,9 @@ import math
 import numpy as np
 import scipy.linalg
 
-from ..dynamics import PlanarQuadrotor
-from ..params import STATE_DIM, QuadrotorParams, input_set
-from ..types import ControlOutput, Reference
+from decm_mj.dynamics.model import PlanarQuadrotor
+from decm_mj.params import STATE_DIM, QuadrotorParams, input_set
+from decm_mj.types import ControlOutput, Reference
 
 #: Default weights: positions 4, angle 1, velocities 1, angular rate 0.5; inputs 10 (a 0.5 m
 #: offset then needs a peak roll rate of about 0.8 rad/s, well inside X).

@@ -2,10 +2,11 @@
 
 :func:`control_step_kernel` runs, for one control sample, what
 :class:`decm_mj.controllers.contraction.ContractionController` documents: the warm-started
-geodesic (:func:`decm_mj.geodesic_kernels.solve_geodesic_kernel`, timed inside the call),
+geodesic (:func:`decm_mj.geodesic.kernels.solve_geodesic_kernel`, timed inside the call),
 the fallback to the previous converged curve, the disturbance estimator
-(:func:`decm_mj.estimator.estimator_kernel_step`, DE-CCM only), the EEB schedule and the
-min-norm law (:func:`contraction_law_kernel`, built from :mod:`decm_mj.controllers.law`).
+(:func:`decm_mj.estimation.estimator.planar_estimator_step`, DE-CCM only), the EEB schedule
+and the min-norm law (:func:`contraction_law_kernel`, built from
+:mod:`decm_mj.controllers.law`).
 It calls exactly those kernels in the same order with the same operands, so its results
 are bitwise those of calling them one by one (tests/test_step_kernel.py). What it saves is
 the Python side: numba unboxes every argument of every call (about 55 ns per array), and
@@ -17,8 +18,10 @@ below, then the packed metric coefficients (K, 24), the discretization (N, 2 + 2
 metric coefficients (K, 6, 6), the law's scratch (LAW_WORK + 3 K) and the warm-start
 history (2 (6 m + 12)); ``ibuf`` (int64) holds the slots ``I_*``, then the metric exponents
 (K, 3). The geodesic solver's and the estimator's state arrays are passed as they are, so
-:class:`decm_mj.geodesic.GeodesicSolver` and :class:`decm_mj.estimator.DisturbanceEstimator`
-keep seeing their own state.
+:class:`decm_mj.geodesic.solver.GeodesicSolver` and
+:class:`decm_mj.estimation.estimator.DisturbanceEstimator` (its
+:attr:`~decm_mj.estimation.estimator.DisturbanceEstimator.kernel_state`) keep seeing their own
+state.
 
 Warm start. By default each solve starts from the last sample's curve (the solver's own
 warm start). With ``ibuf[I_WARM_TWO_BACK]`` set (the controller setting
@@ -41,8 +44,14 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from ..estimator import CONST_SIZE, _planar_step, planar_drift_kernel
-from ..geodesic_kernels import (
+from decm_mj.ccm.metric import feature_values
+from decm_mj.controllers.law import clip_to_box, min_norm_correction, rre_terms
+from decm_mj.estimation.estimator import (
+    CONST_SIZE,
+    planar_drift_kernel,
+    planar_estimator_step,
+)
+from decm_mj.geodesic.kernels import (
     CODE_BAD_ENDPOINT,
     CODE_CONVERGED,
     OUT_ENERGY,
@@ -50,13 +59,9 @@ from ..geodesic_kernels import (
     OUT_GAMMA_S1,
     OUT_X,
     OUT_X_STAR,
-    SYM_STRIDE,
-    cholesky_inplace,
-    cholesky_solve,
 )
-from ..geodesic_kernels import solve_geodesic_kernel as _solve_geodesic
-from ..metric import feature_values
-from .law import clip_to_box, min_norm_correction, rre_terms
+from decm_mj.geodesic.kernels import solve_geodesic_kernel as _solve_geodesic
+from decm_mj.geodesic.linalg_kernels import SYM_STRIDE, cholesky_inplace, cholesky_solve
 
 #: Controller codes in ``ibuf[I_CONTROLLER]``.
 CONTROLLER_CODES = {"ccm": 0, "rccm": 1, "de-ccm": 2, "ad-ccm": 3}
@@ -144,7 +149,7 @@ def metric_solve(kind, exps, coeffs, x, g, h, hp, hv, W, out) -> bool:
     """out = W(x)^{-1} g = M(x) g (6,); False if W(x) is not positive definite.
 
     W(x) = sum_k h_k(x) C_k summed in k order, the same operations as
-    :func:`decm_mj.metric.metric_eval` (which also forms dW/dx, not needed here).
+    :func:`decm_mj.ccm.metric.metric_eval` (which also forms dW/dx, not needed here).
     Scratch: h, hp, hv (K,), W (6, 6).
     """
     feature_values(kind, exps, x[2], x[3], h, hp, hv)
@@ -301,7 +306,7 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, k, coef, factor, work,
     d_check = fbuf[F_D_CHECK:F_D_CHECK + 2]
     controller = ibuf[I_CONTROLLER]
     if controller == _DE_CCM:
-        ok = _planar_step(est_state, fbuf[F_EST_CONSTS:F_EST_CONSTS + CONST_SIZE], B,
+        ok = planar_estimator_step(est_state, fbuf[F_EST_CONSTS:F_EST_CONSTS + CONST_SIZE], B,
                           fbuf[F_B_PINV:F_B_PINV + 12].reshape((2, 6)), x,
                           fbuf[F_U_PREV:F_U_PREV + 2], d_hat, d_out,
                           fbuf[F_EST_RAW:F_EST_RAW + 2], fbuf[F_GRAVITY],
@@ -390,8 +395,8 @@ class StepBuffers:
     def configure(self, solver, rate: float, estimator=None, eeb_initial: float = 0.0,
                   eeb: float = 0.0, warm_two_back: bool = False) -> None:
         """Settings of a run, and a fresh start: no previous geodesic, previous command 0.
-        estimator: the DE-CCM :class:`~decm_mj.estimator.DisturbanceEstimator` (its
-        constants, B^+ and samples per update are copied), or None; warm_two_back: warm
+        estimator: the DE-CCM :class:`~decm_mj.estimation.estimator.DisturbanceEstimator`
+        (its kernel constants, B^+ and samples per update are copied), or None; warm_two_back: warm
         start each solve from two samples ago when that is closer (otherwise from the
         last sample, the solver's own warm start)."""
         f, i = self.fbuf, self.ibuf
@@ -405,8 +410,8 @@ class StepBuffers:
         f[F_EEB_INITIAL] = eeb_initial
         f[F_EEB] = eeb
         if estimator is not None:
-            f[F_EST_CONSTS:F_EST_CONSTS + CONST_SIZE] = estimator._consts
-            f[F_B_PINV:F_B_PINV + 12] = estimator._B_pinv.ravel()
+            f[F_EST_CONSTS:F_EST_CONSTS + CONST_SIZE] = estimator.kernel_constants
+            f[F_B_PINV:F_B_PINV + 12] = estimator.B_pinv.ravel()
             i[I_FIRST_UPDATE] = estimator.samples_per_update
         i[I_HAS_PREV] = 0
         f[F_U_PREV:F_U_PREV + 2] = 0.0

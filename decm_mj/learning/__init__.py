@@ -15,12 +15,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .dataset import Dataset, DatasetColumnsError, DatasetError, DatasetMissingError
-from .domain import INPUT_INDICES, LEARNING_DOMAIN
-from .export import ExportedMLP, LearnedModelError, ModelArtifactMissingError, mlp_forward
+from decm_mj.fileio import PACKAGE_DATA_DIR
+from decm_mj.learning.dataset import Dataset, DatasetColumnsError, DatasetError, DatasetMissingError
+from decm_mj.learning.domain import INPUT_INDICES, LEARNING_DOMAIN
+from decm_mj.learning.export import (
+    ExportedMLP,
+    LearnedModelError,
+    ModelArtifactMissingError,
+    mlp_forward,
+)
 
-MODEL_NAMES = ("none", "poor", "moderate", "good")
-MODELS_DIR = Path(__file__).resolve().parent.parent / "data" / "models"
+#: The learning cases: "none" (the zero model) and the three trained models.
+LEARNING_CASES = ("none", "poor", "moderate", "good")
+MODELS_DIR = PACKAGE_DATA_DIR / "models"
 
 
 def load_learned_model(name: str, path: str | Path | None = None) -> ExportedMLP:
@@ -31,8 +38,8 @@ def load_learned_model(name: str, path: str | Path | None = None) -> ExportedMLP
     for a corrupt file, a file of another architecture, or one whose product of exact
     spectral norms exceeds its recorded Lipschitz bound L.
     """
-    if name not in MODEL_NAMES:
-        raise ValueError(f"unknown learned model {name!r}; valid: {', '.join(MODEL_NAMES)}")
+    if name not in LEARNING_CASES:
+        raise ValueError(f"unknown learned model {name!r}; valid: {', '.join(LEARNING_CASES)}")
     if name == "none":
         return ExportedMLP.zero()
     file = Path(path) if path is not None else MODELS_DIR / f"{name}.npz"
@@ -49,7 +56,16 @@ def load_learned_model(name: str, path: str | Path | None = None) -> ExportedMLP
 
 
 __all__ = [
-    "INPUT_INDICES", "LEARNING_DOMAIN", "MODEL_NAMES", "Dataset", "DatasetColumnsError",
-    "DatasetError", "DatasetMissingError", "ExportedMLP", "LearnedModelError",
-    "ModelArtifactMissingError", "load_learned_model", "mlp_forward",
+    "INPUT_INDICES",
+    "LEARNING_CASES",
+    "LEARNING_DOMAIN",
+    "Dataset",
+    "DatasetColumnsError",
+    "DatasetError",
+    "DatasetMissingError",
+    "ExportedMLP",
+    "LearnedModelError",
+    "ModelArtifactMissingError",
+    "load_learned_model",
+    "mlp_forward",
 ]

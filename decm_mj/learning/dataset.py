@@ -27,16 +27,19 @@ from pathlib import Path
 
 import numpy as np
 
-from ..disturbance import DEFAULT_SIGN, true_disturbance
-from ..fileio import atomic_savez
-from ..params import INPUT_DIM as ROTOR_DIM
-from ..params import STATE_DIM, STATE_NAMES, STATE_SET, Box
-from .domain import INPUT_INDICES, LEARNING_DOMAIN
+from decm_mj.dynamics.disturbance import DEFAULT_SIGN, true_disturbance
+from decm_mj.fileio import PACKAGE_DATA_DIR, atomic_savez, json_default
+from decm_mj.learning.domain import INPUT_INDICES, LEARNING_DOMAIN
+from decm_mj.params import INPUT_DIM as ROTOR_DIM
+from decm_mj.params import STATE_DIM, STATE_NAMES, STATE_SET, Box
 
 DATASET_FORMAT = "decm-mj-dataset/1"
 LABEL_KINDS = ("true", "estimated")
 LABEL_COLUMNS = ("d1", "d2")
 COLUMNS = {"x": list(STATE_NAMES), "labels": list(LABEL_COLUMNS), "d_true": list(LABEL_COLUMNS)}
+
+#: The shipped exploration dataset (the moderate and poor models train on it).
+DEFAULT_EXPLORATION_DATASET = PACKAGE_DATA_DIR / "datasets" / "exploration.npz"
 
 
 class DatasetError(ValueError):
@@ -158,7 +161,7 @@ class Dataset:
             arrays["d_true"] = self.d_true
         if self.group is not None:
             arrays["group"] = self.group
-        meta = json.dumps(self.to_meta(), sort_keys=True, default=_json_default)
+        meta = json.dumps(self.to_meta(), sort_keys=True, default=json_default)
         atomic_savez(path, meta=np.array(meta), **arrays)
         return path
 
@@ -212,14 +215,6 @@ def _check_finite(name: str, a: np.ndarray) -> None:
         raise DatasetError(f"{name} has non-finite values (first at sample {row}: {a[row]})")
 
 
-def _json_default(o):
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.floating):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"not JSON-serializable: {type(o).__name__}")
 
 
 def grid_states(spacing: float, rng: np.random.Generator,
@@ -247,7 +242,7 @@ def true_label_dataset(x: np.ndarray, sign: float = DEFAULT_SIGN,
                        provenance: dict | None = None) -> Dataset:
     """A dataset labelled with the true d (``true_disturbance``) at the states x (N, 6)."""
     d = true_disturbance(np.asarray(x, dtype=float), sign)
-    prov = {"labels": "decm_mj.disturbance.true_disturbance", "disturbance_sign": sign,
+    prov = {"labels": "decm_mj.dynamics.disturbance.true_disturbance", "disturbance_sign": sign,
             **(provenance or {})}
     return Dataset(x, d, "true", d_true=d, provenance=prov)
 

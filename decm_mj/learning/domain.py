@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..params import STATE_DIM, STATE_SET, Box
+from decm_mj.params import STATE_DIM, STATE_SET, Box
 
 INPUT_INDICES: tuple[int, ...] = (0, 1, 3, 4)
 INPUT_NAMES: tuple[str, ...] = ("p_x", "p_z", "v_x", "v_z")

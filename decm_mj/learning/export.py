@@ -29,9 +29,9 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from ..fileio import atomic_savez
-from ..params import STATE_DIM
-from .domain import INPUT_DIM, INPUT_INDICES, OUTPUT_DIM
+from decm_mj.fileio import atomic_savez
+from decm_mj.learning.domain import INPUT_DIM, INPUT_INDICES, OUTPUT_DIM
+from decm_mj.params import STATE_DIM
 
 MODEL_FORMAT = "decm-mj-learned-model/1"
 ACTIVATION_CODES = {"softplus": 0, "tanh": 1}

@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from .domain import INPUT_DIM, LEARNING_DOMAIN, OUTPUT_DIM
+from decm_mj.learning.domain import INPUT_DIM, LEARNING_DOMAIN, OUTPUT_DIM
 
 ACTIVATIONS = ("softplus", "tanh")
 SIGMA_METHODS = ("exact", "power")

@@ -20,9 +20,9 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from .domain import INPUT_DIM, OUTPUT_DIM
-from .export import ExportedMLP
-from .network import SNMLP, NetworkConfig
+from decm_mj.learning.domain import INPUT_DIM, OUTPUT_DIM
+from decm_mj.learning.export import ExportedMLP
+from decm_mj.learning.network import SNMLP, NetworkConfig
 
 
 @dataclass(frozen=True)

@@ -44,8 +44,8 @@ from typing import NamedTuple
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..params import Box
-from .domain import INPUT_DIM, LEARNING_DOMAIN
+from decm_mj.learning.domain import INPUT_DIM, LEARNING_DOMAIN
+from decm_mj.params import Box
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,92 @@
+"""``decm-mj paper --out results/ [--quick]``: the paper's experiments from one command.
+
+:func:`paper_command` builds the experiment list (:mod:`decm_mj.experiments.suite`), runs
+it (:mod:`decm_mj.experiments.pool`), checks the claims (:mod:`decm_mj.experiments.claims`)
+and writes figures, tables and ``README.md`` (:mod:`decm_mj.experiments.report`);
+:func:`rebuild_report` redoes the last three for an existing results directory.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+from decm_mj.ccm.metric import load_metric
+from decm_mj.experiments.claims import check_claims
+from decm_mj.experiments.pool import check_jobs, prepare_plans, run_experiments
+from decm_mj.experiments.records import STATUSES, derived_metrics, load_index, save_index
+from decm_mj.experiments.report import write_report
+from decm_mj.experiments.suite import FULL, QUICK, SuiteConfig, build_experiments
+from decm_mj.simulation.rollout import Rollout
+
+
+def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
+                  jobs: int | None = None, *, config: SuiteConfig | None = None,
+                  progress: bool = True) -> int:
+    """``decm-mj paper``: run the suite, write figures, tables, claims and README.md.
+
+    Returns 0, or 1 if a run raised without writing a summary (status "error") or a claim's
+    computation failed (a claim that is "not reproduced" is a finding, not a failure).
+    The workers are spawned processes: a script calling this must guard its entry point with
+    ``if __name__ == "__main__":``.
+    """
+    tic = time.perf_counter()
+    jobs = check_jobs(jobs)
+    cfg = config or (QUICK if quick else FULL)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    experiments = build_experiments(cfg)
+    print(f"decm-mj paper ({cfg.name}): {len(experiments)} runs on {jobs} worker(s) -> "
+          f"{out.resolve()}", flush=True)
+    plans = prepare_plans(experiments, jobs=jobs, progress=progress)
+    plans_wall = time.perf_counter() - tic
+    records = run_experiments(experiments, out, jobs=jobs, progress=progress, prepare=False)
+    runs_wall = time.perf_counter() - tic
+    claims = check_claims(records)
+    meta = {"suite": cfg.name, "jobs": jobs, "cpu_count": os.cpu_count(),
+            "runs_wall_time_s": runs_wall, "plans_wall_time_s": plans_wall, "plans": plans,
+            "config": asdict(cfg),
+            "started": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(time.time() - runs_wall))}
+    save_index(records, out / "index.json", meta)
+    rate = load_metric().rate
+    total_wall = write_report(out, records, claims, meta, rate=rate, started_at=tic)
+    meta["total_wall_time_s"] = total_wall
+    save_index(records, out / "index.json", meta)
+    counts = {s: sum(r.status == s for r in records) for s in STATUSES}
+    print(f"runs: {counts['ok']} ok, {counts['failed']} failed, {counts['skipped']} skipped, "
+          f"{counts['error']} error")
+    for c in claims:
+        print(f"  [{c.verdict:>16s}] {c.claim_id}: {c.text}")
+    print(f"total wall time {total_wall:.1f} s ({total_wall / 60:.1f} min); "
+          f"see {out / 'README.md'}")
+    failed_claims = [c for c in claims if c.verdict == "error"]
+    errors = [r for r in records if r.status == "error"]
+    for r in errors:
+        print(f"error in run {r.name}: {r.reason}")
+    for c in failed_claims:
+        print(f"error computing claim {c.claim_id}: {c.numbers}")
+    return 1 if (failed_claims or errors) else 0
+
+
+def rebuild_report(results_dir: str | os.PathLike) -> list:
+    """Recompute derived metrics, claims, figures, tables and README.md of an existing
+    results directory from its index.json and rollouts (no flight is re-run). Returns the
+    claim results."""
+    root = Path(results_dir)
+    meta, records = load_index(root / "index.json")
+    fresh = []
+    for r in records:
+        path = root / r.directory / "rollout.npz"
+        if r.status in ("ok", "failed") and path.exists():
+            r = replace(r, derived=derived_metrics(Rollout.load(path), r.summary))
+        fresh.append(r)
+    claims = check_claims(fresh)
+    save_index(fresh, root / "index.json", meta)
+    write_report(root, fresh, claims, meta, rate=load_metric().rate, started_at=None,
+                 total_wall_s=meta.get("total_wall_time_s"))
+    return claims
+
+
+__all__ = ["paper_command", "rebuild_report"]

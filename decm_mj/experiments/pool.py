@@ -1,0 +1,259 @@
+"""Running the suite: plans first, then the flights in a pool of spawned worker processes.
+
+:func:`run_experiments` computes the plans missing from the cache first
+(:func:`prepare_plans`, one job per distinct plan, so parallel flights never plan the same
+trajectory twice), then flies the experiments in a ``ProcessPoolExecutor`` (spawned
+workers, one thread per BLAS / numba pool, :data:`WORKER_ENV`) with a tqdm progress bar.
+Each flight writes summary.json, rollout.npz (and recording.rrd) into its directory; a
+failed flight (status "failed") is a result. Experiments that need a learned model that
+does not exist yet are recorded as "skipped" with the command that makes it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+import traceback
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+from decm_mj.experiments.flight import learned_models, planner_settings, run_and_write
+from decm_mj.experiments.records import RunRecord, derived_metrics
+from decm_mj.experiments.suite import Experiment
+from decm_mj.params import DEFAULT_TIME_STEPS, get_task
+from decm_mj.simulation.rollout import Rollout
+
+#: Environment of every worker process (one thread per BLAS / numba pool).
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+              "MKL_NUM_THREADS": "1", "MUJOCO_GL": "egl"}
+
+
+# ------------------------------------------------------------------ artifacts
+def missing_learning_cases(cases: Iterable[str]) -> dict[str, str]:
+    """{learning case: reason} for the cases whose learned model cannot be loaded."""
+    from decm_mj.learning import LearnedModelError, load_learned_model
+
+    missing: dict[str, str] = {}
+    for case in sorted(set(cases)):
+        if case == "none":
+            continue
+        try:
+            load_learned_model(case)
+        except LearnedModelError as exc:  # includes ModelArtifactMissingError
+            missing[case] = (f"learned model {case!r} unavailable ({exc}); make it with "
+                             f"`decm-mj train --model {case}`")
+    return missing
+
+
+def ensure_plan(task: str, learning: str, margin) -> dict:
+    """Load or compute (and cache) the plan a run of (task, learning, margin) uses, exactly
+    as :func:`decm_mj.experiments.flight.run_flight` requests it. Returns {status, hit,
+    wall_time_s, reason}."""
+    tic = time.perf_counter()
+    try:
+        # the flight's own helpers, so the plan key is exactly the one run_flight requests
+        from decm_mj.planning.cache import cached_plan
+
+        _, planner_model, _ = learned_models(learning)
+        _, _, hit = cached_plan(get_task(task), planner_model, planner_settings(margin))
+        return {"status": "ok", "hit": bool(hit), "wall_time_s": time.perf_counter() - tic,
+                "reason": None}
+    except Exception as exc:  # recorded; the flights that need it will report it too
+        return {"status": "error", "hit": False, "wall_time_s": time.perf_counter() - tic,
+                "reason": f"{type(exc).__name__}: {exc}"}
+
+
+def _worker_init() -> None:
+    os.environ.update(WORKER_ENV)
+
+
+def run_experiment(experiment: Experiment, results_dir: str | os.PathLike) -> RunRecord:
+    """Fly one experiment into ``results_dir/runs/<name>`` and return its record (never
+    raises for a failing flight: the exception becomes status "error" or, when the run
+    wrote a summary, its summary's status with the reason)."""
+    directory = Path("runs") / experiment.name
+    out = Path(results_dir) / directory
+    tic = time.perf_counter()
+    summary, reason, status = None, None, None
+    try:
+        summary = run_and_write(experiment.settings, out, recording=experiment.recording)
+    except Exception as exc:
+        reason = f"{type(exc).__name__}: {exc}"
+        summary_path = out / "summary.json"
+        if summary_path.exists():
+            summary = json.loads(summary_path.read_text())
+        else:
+            status = "error"
+            reason = reason + "\n" + traceback.format_exc(limit=6)
+    wall = time.perf_counter() - tic
+    derived: dict = {}
+    if summary is not None:
+        status = "ok" if summary.get("status") == "ok" else "failed"
+        reason = summary.get("reason") or reason
+        rollout_path = out / "rollout.npz"
+        if rollout_path.exists():
+            derived = derived_metrics(Rollout.load(rollout_path), summary)
+    return RunRecord(name=experiment.name, groups=experiment.groups, directory=str(directory),
+                     settings=experiment.settings.to_dict(), status=status, summary=summary,
+                     derived=derived, reason=reason, wall_time_s=wall)
+
+
+def skipped_record(experiment: Experiment, reason: str) -> RunRecord:
+    """The record of an experiment that was not flown (``reason`` says why)."""
+    return RunRecord(name=experiment.name, groups=experiment.groups,
+                     directory=str(Path("runs") / experiment.name),
+                     settings=experiment.settings.to_dict(), status="skipped", reason=reason)
+
+
+def _progress(total: int, desc: str, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="run", disable=not enabled or total == 0,
+                dynamic_ncols=True)
+
+
+#: Attempts per job when a worker process dies. Rounds 1 and 2 share a pool among the
+#: unfinished jobs; from round 3 each job runs in a pool of its own, so a job that kills
+#: its worker no longer takes the others down with it.
+POOL_ATTEMPTS = 3
+
+
+def _pool_map(fn: Callable, jobs_args: Sequence[tuple], jobs: int, desc: str,
+              progress: bool, on_result: Callable | None = None,
+              on_crash: Callable | None = None) -> list:
+    """fn(*args) for each args tuple, in a spawned process pool of ``jobs`` workers (in this
+    process when jobs == 1); results in input order.
+
+    A worker that dies (segfault, killed) breaks the pool and every unfinished job with it:
+    those are retried (see POOL_ATTEMPTS); a job that still breaks its pool gets
+    ``on_crash(args, exc)`` as its result (or the exception propagates when on_crash is
+    None). Callers from a script must guard their entry point with
+    ``if __name__ == "__main__":`` (spawned workers import it).
+    """
+    results: list = [None] * len(jobs_args)
+    bar = _progress(len(jobs_args), desc, progress)
+
+    def done(i: int, result) -> None:
+        results[i] = result
+        if on_result:
+            on_result(result, bar)
+        bar.update(1)
+
+    try:
+        if jobs == 1:
+            _worker_init()
+            for i, args in enumerate(jobs_args):
+                done(i, fn(*args))
+            return results
+        import multiprocessing
+        from concurrent.futures.process import BrokenProcessPool
+
+        ctx = multiprocessing.get_context("spawn")
+
+        def run_round(indices: list[int], workers: int) -> list[tuple[int, BaseException]]:
+            broken = []
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                     initializer=_worker_init) as pool:
+                futures = {pool.submit(fn, *jobs_args[i]): i for i in indices}
+                for future in as_completed(futures):
+                    try:
+                        done(futures[future], future.result())
+                    except BrokenProcessPool as exc:
+                        broken.append((futures[future], exc))
+            return sorted(broken, key=lambda b: b[0])
+
+        pending = list(range(len(jobs_args)))
+        for attempt in range(1, POOL_ATTEMPTS + 1):
+            if attempt < 3:
+                broken = run_round(pending, jobs)
+            else:
+                broken = [b for i in pending for b in run_round([i], 1)]
+            if not broken:
+                break
+            if attempt == POOL_ATTEMPTS:
+                for i, exc in broken:
+                    if on_crash is None:
+                        raise exc
+                    done(i, on_crash(jobs_args[i], exc))
+            pending = [i for i, _ in broken]
+        return results
+    finally:
+        bar.close()
+
+
+def _crashed_record(args: tuple, exc: BaseException) -> RunRecord:
+    experiment = args[0]
+    return RunRecord(name=experiment.name, groups=experiment.groups,
+                     directory=str(Path("runs") / experiment.name),
+                     settings=experiment.settings.to_dict(), status="error",
+                     reason=f"the worker process died ({type(exc).__name__}: {exc})")
+
+
+def _crashed_plan(args: tuple, exc: BaseException) -> dict:
+    return {"status": "error", "hit": False, "wall_time_s": 0.0,
+            "reason": f"the worker process died ({type(exc).__name__}: {exc})"}
+
+
+def check_jobs(jobs: int | None) -> int:
+    if jobs is None:
+        return max(1, os.cpu_count() or 1)
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
+    return jobs
+
+
+def _expected_cost(experiment: Experiment) -> float:
+    """A sort key for scheduling (longest first): the simulated duration (s) per control
+    sample rate, 12 s when the plan decides the duration."""
+    s = experiment.settings
+    duration = s.duration if s.duration is not None else 12.0
+    return duration * (DEFAULT_TIME_STEPS.control_dt / s.control_dt) ** 0.5
+
+
+def prepare_plans(experiments: Sequence[Experiment], *, jobs: int | None = None,
+                  progress: bool = True) -> list[dict]:
+    """Load or compute every plan the runnable experiments need, one job per distinct
+    (task, learning, margin), so that parallel flights never plan the same trajectory at
+    the same time. Returns one dict per plan (:func:`ensure_plan` plus task, learning,
+    margin)."""
+    jobs = check_jobs(jobs)
+    os.environ.update(WORKER_ENV)
+    missing = missing_learning_cases(e.settings.learning for e in experiments)
+    plans = sorted({(e.settings.task, e.settings.learning, e.settings.margin)
+                    for e in experiments if e.settings.learning not in missing}, key=str)
+    results = _pool_map(ensure_plan, plans, min(jobs, max(1, len(plans))), "plans", progress,
+                        on_crash=_crashed_plan)
+    return [{"task": t, "learning": lc, "margin": m, **r}
+            for (t, lc, m), r in zip(plans, results, strict=True)]
+
+
+def run_experiments(experiments: Sequence[Experiment], results_dir: str | os.PathLike, *,
+                    jobs: int | None = None, progress: bool = True, prepare: bool = True
+                    ) -> list[RunRecord]:
+    """Run every experiment (after :func:`prepare_plans` unless ``prepare`` is False) and
+    return the records in list order. Experiments needing an unavailable learned model are
+    "skipped" (the reason names the command that makes it)."""
+    jobs = check_jobs(jobs)
+    os.environ.update(WORKER_ENV)  # inherited by the spawned workers
+    results_dir = Path(results_dir)
+    if prepare:
+        prepare_plans(experiments, jobs=jobs, progress=progress)
+    missing = missing_learning_cases(e.settings.learning for e in experiments)
+    runnable = [e for e in experiments if e.settings.learning not in missing]
+    order = sorted(range(len(runnable)), key=lambda i: -_expected_cost(runnable[i]))
+
+    def note(record: RunRecord, bar) -> None:
+        bar.set_postfix_str(f"{record.name}: {record.status}", refresh=False)
+
+    args = [(runnable[i], str(results_dir)) for i in order]
+    done = _pool_map(run_experiment, args, jobs, "flights", progress, note,
+                     on_crash=_crashed_record)
+    by_name = {r.name: r for r in done}
+    return [by_name[e.name] if e.name in by_name
+            else skipped_record(e, missing[e.settings.learning]) for e in experiments]
+
+
+__all__ = ["POOL_ATTEMPTS", "WORKER_ENV", "check_jobs", "ensure_plan", "missing_learning_cases",
+           "prepare_plans", "run_experiment", "run_experiments", "skipped_record"]

@@ -1,0 +1,182 @@
+"""``README.md`` and ``claims.json`` of a ``decm-mj paper`` results directory.
+
+:func:`write_report` turns the run records (``index.json``) and the claim verdicts into:
+
+* ``figures/*.png`` (:mod:`decm_mj.experiments.report_figures`);
+* ``tables/*.csv`` and the same tables in markdown inside ``README.md``
+  (:mod:`decm_mj.experiments.report_tables`);
+* ``claims.json`` and ``README.md`` (claims with verdicts and numbers, figures, tables,
+  runs that failed or were skipped, and the index of every run directory).
+
+Every number in the generated text is computed from the records and the suite's meta data;
+investigations of the findings live in ``docs/findings.md`` and are only pointed to.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+from decm_mj.experiments.claims import ClaimResult
+from decm_mj.experiments.records import STATUSES, TRANSIENT_S, RunRecord
+from decm_mj.experiments.report_figures import FIGURES, make_figures
+from decm_mj.experiments.report_tables import (
+    PRESENTATION_ORDER,
+    Table,
+    build_tables,
+    cell,
+    md_cell,
+)
+from decm_mj.simulation.summary import ENERGY_FLOOR
+
+
+# ------------------------------------------------------------------ README
+def _claims_markdown(claims: Sequence[ClaimResult]) -> str:
+    lines = ["| id | claim | source | criterion | verdict | numbers |",
+             "|---|---|---|---|---|---|"]
+    for c in claims:
+        cells = [c.claim_id, c.text, c.source, c.criterion, f"**{c.verdict}**", c.numbers]
+        lines.append("| " + " | ".join(md_cell(x) for x in cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+#: Where the claims that are not (fully) reproduced are investigated. The verdicts above
+#: are computed from this suite's records; the investigations are a maintained page, so the
+#: generated text points to it instead of repeating any of its measurements.
+FINDINGS_PAGE = "docs/findings.md"
+_INVESTIGATIONS = (
+    f"Investigations of the claims that are not (fully) reproduced, with the measurements "
+    f"behind them, are in the project's `{FINDINGS_PAGE}`. The per-run diagnosis of this "
+    "suite's failed runs is in the problems table below.\n")
+
+
+def _suite_notes(meta: dict) -> list[str]:
+    """Caveats that follow from the suite's configuration (e.g. the quick horizons)."""
+    cfg = meta.get("config") or {}
+    notes = []
+    if cfg.get("study_duration") is not None:
+        notes.append(f"Note: in this suite the delay and filter runs last "
+                     f"{cfg['study_duration']:g} s (the full suite flies the plan's whole "
+                     "horizon), so verdicts on them can differ from the full suite's.\n")
+    if cfg.get("tracking_duration") is not None:
+        notes.append(f"Note: tracking runs last {cfg['tracking_duration']:g} s, not the "
+                     "plan's horizon.\n")
+    return notes
+
+
+def _artifact_notes(records) -> list[str]:
+    """The learned-model artifacts the runs used (sha256 prefixes), flagging a learning case
+    whose runs saw different files (a model retrained while the suite ran)."""
+    hashes: dict[str, set[str]] = {}
+    for r in records:
+        prov = (r.summary or {}).get("provenance") or {}
+        if r.settings.get("learning") != "none" and prov.get("learned_model_sha256"):
+            hashes.setdefault(r.settings["learning"], set()).add(prov["learned_model_sha256"])
+    if not hashes:
+        return []
+    parts = []
+    for case in sorted(hashes, key=lambda c: PRESENTATION_ORDER.get(c, 99)):
+        hs = sorted(h[:12] for h in hashes[case])
+        parts.append(f"{case} {', '.join(hs)}" + (" (**inconsistent: the model changed "
+                                                  "during the suite**)" if len(hs) > 1 else ""))
+    return ["Learned models used (sha256): " + "; ".join(parts) + ".\n"]
+
+
+def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
+            total_wall: float) -> str:
+    counts = {s: sum(r.status == s for r in records) for s in STATUSES}
+    verdicts = {}
+    for c in claims:
+        verdicts[c.verdict] = verdicts.get(c.verdict, 0) + 1
+    cmd = "decm-mj paper --out <dir>" + (" --quick" if meta.get("suite") == "quick" else "")
+    out = [
+        "# decm-mj: the paper's experiments\n",
+        f"Produced by `{cmd}` (suite **{meta.get('suite')}**), started "
+        f"{meta.get('started')}, {meta.get('jobs')} worker process(es) on "
+        f"{meta.get('cpu_count')} cores.\n",
+        f"**Total wall time: {total_wall:.1f} s ({total_wall / 60:.1f} min)** (flights and "
+        f"plans {meta.get('runs_wall_time_s', float('nan')):.1f} s, of which plans "
+        f"{meta.get('plans_wall_time_s', float('nan')):.1f} s; the rest figures and "
+        "tables).\n",
+        f"Runs: {len(records)} ({counts['ok']} ok, {counts['failed']} failed, "
+        f"{counts['skipped']} skipped, {counts['error']} raised). Claims: " +
+        ", ".join(f"{n} {v}" for v, n in verdicts.items()) + ".\n",
+        "Every run directory below `runs/` holds `summary.json`, `rollout.npz` and (where "
+        "recorded) `recording.rrd` (open with `rerun runs/<name>/recording.rrd`). "
+        "`index.json` holds every record (settings, summary, derived metrics); "
+        "`claims.json` the verdicts; `tables/` the CSV tables; `figures/` the PNGs.\n",
+        *_suite_notes(meta),
+        *_artifact_notes(records),
+        "## Claims of the paper and of this testbed\n",
+        "Verdicts are computed from the summaries by `decm_mj.experiments.claims` "
+        "(criteria in the "
+        "table). A failed run is a result; \"not checked\" means its runs were not in "
+        "this suite or were skipped (the reason is given).\n",
+        _claims_markdown(claims),
+        _INVESTIGATIONS,
+        "## Figures\n",
+    ]
+    for spec in FIGURES:
+        rel = figures.get(spec.file)
+        if rel is None:
+            out.append(f"- {spec.caption} ({spec.paper}): not drawn (its runs are missing).")
+        elif rel.startswith("error"):
+            out.append(f"- {spec.caption} ({spec.paper}): {rel}")
+        else:
+            out.append(f"- [{spec.caption}]({rel}) ({spec.paper})\n\n  ![{spec.file}]({rel})")
+    out.append("\n## Tables\n")
+    for t in tables:
+        out.append(f"### {t.title}\n")
+        if t.note:
+            out.append(t.note + "\n")
+        out.append(t.markdown())
+        out.append(f"CSV: [tables/{t.name}.csv](tables/{t.name}.csv)\n")
+    plans = meta.get("plans") or []
+    if plans:
+        out.append("### Plans used\n")
+        out.append(Table("plans", "Plans", ("task", "learning", "margin", "status",
+                                            "from cache", "wall [s]", "reason"),
+                         tuple((p["task"], p["learning"], str(p["margin"]), p["status"],
+                                cell(p.get("hit")), cell(p.get("wall_time_s"), "{:.1f}"),
+                                p.get("reason") or "") for p in plans)).markdown())
+    out.append("## Definitions\n")
+    out.append(
+        "- *final err*: ||p - p*|| at the end of the run; *max err after 1 s* is "
+        f"summary.json's max_position_error_m; *after {TRANSIENT_S:g} s* is computed from "
+        "rollout.npz.\n"
+        "- *energy ratio*: max over control samples of E(t) / (E(0)(e^{-2 lambda t} + "
+        f"{ENERGY_FLOOR:g})), excluding saturated samples and non-converged geodesics "
+        "(docs/run-contract.md); <= 1 means the energy bound held.\n"
+        f"- *mean / peak after {TRANSIENT_S:g} s*: Riemann energy statistics on the logged "
+        f"samples with t - t0 >= {TRANSIENT_S:g} s (the start offsets make the first seconds "
+        "a transient).\n"
+        "- *failed at t*: the run ended early (summary status \"failed\"), reason in the "
+        "problems table.\n")
+    return "\n".join(out) + "\n"
+
+
+def write_report(results_dir: str | os.PathLike, records: Sequence[RunRecord],
+                 claims: Sequence[ClaimResult], meta: dict, *, rate: float,
+                 started_at: float | None = None, total_wall_s: float | None = None) -> float:
+    """Write figures, tables (CSV), claims.json and README.md; returns the total wall time
+    in s: since ``started_at`` (a time.perf_counter() value) if given, else
+    ``total_wall_s`` (a rebuilt report keeps the original run's time), else 0."""
+    root = Path(results_dir)
+    figures = make_figures(root, records, rate)
+    tables = build_tables(records)
+    (root / "tables").mkdir(parents=True, exist_ok=True)
+    for t in tables:
+        (root / "tables" / f"{t.name}.csv").write_text(t.csv())
+    (root / "claims.json").write_text(json.dumps([c.to_dict() for c in claims], indent=1))
+    if started_at is not None:
+        total = time.perf_counter() - started_at
+    else:
+        total = float(total_wall_s or 0.0)
+    (root / "README.md").write_text(_readme(meta, records, claims, figures, tables, total))
+    return total
+
+
+__all__ = ["FIGURES", "FINDINGS_PAGE", "Table", "build_tables", "make_figures", "write_report"]

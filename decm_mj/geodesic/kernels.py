@@ -1,0 +1,319 @@
+"""Numba hot path of the pseudospectral geodesic solver (see :mod:`decm_mj.geodesic.solver`):
+the chord Newton iteration :func:`solve_geodesic_kernel` and the layout of its state.
+
+Everything here is ``@njit(cache=True)`` and allocation-free: the caller owns every buffer.
+:func:`solve_geodesic_kernel` can be called from other numba code (a compiled control
+loop); :class:`decm_mj.geodesic.solver.GeodesicSolver` builds the buffers (their sizes are
+not checked here: use the wrapper's arrays, see its ``kernel_args``). The energy and its
+derivatives are in :mod:`decm_mj.geodesic.energy_kernels`, the packed symmetric linear
+algebra in :mod:`decm_mj.geodesic.linalg_kernels`.
+
+Arguments shared by the kernels (the "solver arrays"):
+
+* ``kind``, ``exps``: the metric's feature kind code and exponents (K, 3) int64 (features
+  from :func:`decm_mj.geodesic.energy_kernels.features_with_derivatives`);
+* ``sym_coeffs`` (K, 24): the upper triangles of the metric coefficients C_k, row by row
+  (entry order of :data:`~decm_mj.geodesic.linalg_kernels.UPPER_I`,
+  :data:`~decm_mj.geodesic.linalg_kernels.UPPER_J`), zero padded: W = sum_k h_k C_k is
+  contracted on the 21 distinct entries only;
+* ``disc`` (N, 2 + 2m): the discretization,
+  :meth:`decm_mj.geodesic.discretization.Discretization.packed` layout;
+* ``coef`` (m, 6): the free curve coefficients a_k (state: the warm start, updated in
+  place to the solution);
+* ``factor`` (6m, 6m): lower Cholesky factor of the energy Hessian at the point where it
+  was last computed (state, reused across solves: chord Newton);
+* ``work`` (:func:`work_size`,): scratch;
+* ``out`` (OUT_SIZE,): results, float (indices OUT_*);
+* ``istate`` (ISTATE_SIZE,): int64 state and counters (indices IST_*).
+
+Algorithm of :func:`solve_geodesic_kernel` (chord Newton with safeguards):
+
+1. Evaluate E and dE/da at the warm start (the previous solution). If W is not positive
+   definite somewhere along it, restart from the straight line (a = 0) and drop the factor
+   (with ``line_check``, also restart from the line when its energy is lower).
+2. If there is no factor (first solve, after :meth:`reset`, or older than
+   ``max_factor_age`` solves), compute the exact Hessian and factor it; if it is not
+   positive definite, factor H + mu I with the smallest sufficient mu (falling back to
+   the Gauss-Newton Hessian) and mark the factor as modified.
+3. Iterate: step = -H^{-1} grad with the current factor, Newton decrement
+   dec = -grad . step. Converged when dec <= tol * E and the factor is of an unmodified
+   exact Hessian (computed here or reused). A full step that decreases E by at least 1/4
+   of dec is accepted. Otherwise, or when the decrement did not contract by the factor
+   CONTRACTION since the last step, or when a small decrement comes from a modified
+   factor, the Hessian is recomputed at the current iterate. With a fresh factor a failed
+   full step is followed by a backtracking (Armijo) line search; if that fails too, the
+   solve stops unconverged.
+4. The iterate is never worse than the starting curve (monotone); an unconverged solve
+   keeps its best iterate and reports converged = 0.
+5. Tangents from the first variation
+   (:func:`decm_mj.geodesic.energy_kernels.endpoint_tangents`).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from decm_mj.geodesic.energy_kernels import (
+    NODE_SCRATCH,
+    TABLE_SIZE,
+    endpoint_tangents,
+    energy_and_derivatives,
+)
+from decm_mj.geodesic.linalg_kernels import SYM_STRIDE, cholesky_inplace, cholesky_solve
+
+STATE_DIM = 6
+
+# out (float) layout
+OUT_ENERGY = 0
+OUT_DECREMENT = 1
+OUT_GAMMA_S0 = 2  # 6 entries
+OUT_GAMMA_S1 = 8  # 6 entries
+OUT_X_STAR = 14  # the endpoints of the last solve, 6 entries each
+OUT_X = 20
+OUT_SIZE = 26
+# istate (int64) layout
+IST_HAS_FACTOR = 0  # 1 if `factor` holds a valid Cholesky factor (input and output)
+IST_ITERATIONS = 1  # accepted steps in the last solve
+IST_FACTORIZATIONS = 2  # Hessian evaluations in the last solve
+IST_CONVERGED = 3  # 1 if the last solve converged
+IST_TOTAL_FACTORIZATIONS = 4  # running count over the solver's life
+IST_FACTOR_AGE = 5  # solves since the factor was computed
+IST_FACTOR_EXACT = 6  # 1 if the factor is of the unmodified exact Hessian
+ISTATE_SIZE = 7
+
+# return codes of solve_geodesic_kernel
+CODE_CONVERGED = 1
+CODE_NOT_CONVERGED = 0
+CODE_BAD_ENDPOINT = -1
+
+CONTRACTION = 0.25  # required decrement ratio between chord steps before refactoring
+_CHORD_DECREASE = 0.25  # a chord step must achieve this fraction of dec
+_ARMIJO = 1e-4
+_MAX_HALVINGS = 30
+
+
+def work_size(n_features: int, n_free: int) -> int:
+    """Length of the scratch buffer for K features and m = D - 1 coefficient vectors."""
+    n = STATE_DIM * n_free
+    return 9 * n_features + NODE_SCRATCH + 4 * n + 24 + 2 * n * n + 12
+
+
+@numba.njit(cache=True)
+def _factor_hessian(kind, exps, sym_coeffs, disc, mid, half, a, grad, factor, H_gn, H_c,
+                    node_work) -> tuple[float, bool, bool]:
+    """Energy, gradient and Hessian at a; factor <- Cholesky of the exact Hessian H, or, if
+    H is not positive definite, of H + mu I with the smallest mu = 1e-6 s 10^k (s: mean
+    diagonal of the Gauss-Newton Hessian) that is, falling back to the Gauss-Newton
+    Hessian (positive semidefinite) if no shift up to 10 s works.
+    Returns (E, factored, exact): exact is False for a shifted or Gauss-Newton factor,
+    whose Newton decrement does not certify convergence."""
+    E = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, a, grad, True,
+                               H_gn, H_c, node_work)
+    if not np.isfinite(E):
+        return E, False, False
+    n = factor.shape[0]
+    scale = 0.0
+    for i in range(n):
+        scale += H_gn[i, i]
+    scale /= n
+    mu = 0.0
+    for attempt in range(8):
+        for i in range(n):
+            for j in range(i + 1):
+                factor[i, j] = H_gn[i, j] + H_c[i, j]
+            factor[i, i] += mu
+        if cholesky_inplace(factor):
+            return E, True, attempt == 0
+        mu = 1e-6 * scale if attempt == 0 else 10.0 * mu
+    for i in range(n):
+        for j in range(i + 1):
+            factor[i, j] = H_gn[i, j]
+        factor[i, i] += 1e-10 * scale
+    return E, cholesky_inplace(factor), False
+
+
+@numba.njit(cache=True)
+def _refactor(kind, exps, sym_coeffs, disc, mid, half, a, grad, factor, H_gn, H_c,
+              node_work, istate) -> float:
+    """:func:`_factor_hessian` at a, recording the factor's state in istate; returns E."""
+    E, ok, exact = _factor_hessian(kind, exps, sym_coeffs, disc, mid, half, a, grad, factor,
+                                   H_gn, H_c, node_work)
+    istate[IST_FACTORIZATIONS] += 1
+    istate[IST_FACTOR_AGE] = 0
+    istate[IST_HAS_FACTOR] = 1 if ok else 0
+    istate[IST_FACTOR_EXACT] = 1 if exact else 0
+    return E
+
+
+@numba.njit(cache=True)
+def _decrement(factor, grad, step) -> float:
+    """step = -H^{-1} grad with the factored H; returns the Newton decrement -grad . step."""
+    n = grad.shape[0]
+    cholesky_solve(factor, grad, step)
+    dec = 0.0
+    for i in range(n):
+        step[i] = -step[i]
+        dec -= grad[i] * step[i]
+    return dec
+
+
+@numba.njit(cache=True)
+def solve_geodesic_kernel(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter,
+                          max_factor_age, line_check, coef, factor, work, out,
+                          istate) -> int:
+    """Solve for the geodesic from x_star (s = 0) to x (s = 1), warm-started from ``coef``.
+
+    Inputs x_star, x (6,); tol: relative Newton-decrement tolerance (dec <= tol * E);
+    max_iter: maximum accepted steps; max_factor_age: a factor older than this many solves
+    is recomputed at the start of the solve; line_check: also evaluate the straight line
+    and start from it if its energy is lower than the warm start's (one more energy
+    evaluation; a cold start is the straight line anyway). State and outputs as in the
+    module docstring.
+    Returns CODE_CONVERGED, CODE_NOT_CONVERGED or CODE_BAD_ENDPOINT (a non-finite or
+    wrongly sized endpoint; nothing is changed then).
+    """
+    if x_star.shape[0] != STATE_DIM or x.shape[0] != STATE_DIM:
+        return CODE_BAD_ENDPOINT
+    for i in range(STATE_DIM):
+        if not (np.isfinite(x_star[i]) and np.isfinite(x[i])):
+            return CODE_BAD_ENDPOINT
+    K = exps.shape[0]
+    m = coef.shape[0]
+    n = STATE_DIM * m
+    o = 9 * K + NODE_SCRATCH
+    node_work = work[:o]
+    grad_full = work[o:o + n + 12]  # dE/da, then dE/dx*, dE/dx
+    grad_t = work[o + n + 12:o + 2 * n + 24]
+    grad = grad_full[:n]
+    o += 2 * n + 24
+    step = work[o:o + n]
+    a_t = work[o + n:o + 2 * n].reshape((m, STATE_DIM))
+    o += 2 * n
+    H_gn = work[o:o + n * n].reshape((n, n))
+    H_c = work[o + n * n:o + 2 * n * n].reshape((n, n))
+    mid = work[o + 2 * n * n:o + 2 * n * n + 6]
+    half = work[o + 2 * n * n + 6:o + 2 * n * n + 12]
+    for i in range(STATE_DIM):
+        mid[i] = 0.5 * (x_star[i] + x[i])
+        half[i] = 0.5 * (x[i] - x_star[i])
+        out[OUT_X_STAR + i] = x_star[i]
+        out[OUT_X + i] = x[i]
+
+    istate[IST_ITERATIONS] = 0
+    istate[IST_FACTORIZATIONS] = 0
+    istate[IST_CONVERGED] = 0
+    istate[IST_FACTOR_AGE] += 1
+    if istate[IST_FACTOR_AGE] > max_factor_age:
+        istate[IST_HAS_FACTOR] = 0
+    E = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full,
+                               False, H_gn, H_c, node_work)
+    warm = False
+    for k in range(m):
+        for al in range(STATE_DIM):
+            if coef[k, al] != 0.0:
+                warm = True
+    if warm and (line_check or not np.isfinite(E)):
+        # the straight line (a = 0), if the warm start left the region where W is PD or
+        # if asked to compare
+        for k in range(m):
+            for al in range(STATE_DIM):
+                a_t[k, al] = 0.0
+        E_line = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, a_t,
+                                        grad_t, False, H_gn, H_c, node_work)
+        if E_line < E or not np.isfinite(E):
+            for k in range(m):
+                for al in range(STATE_DIM):
+                    coef[k, al] = 0.0
+            for i in range(n + 12):
+                grad_full[i] = grad_t[i]
+            E = E_line
+            istate[IST_HAS_FACTOR] = 0
+    dec = np.inf
+    converged = False
+    iterations = 0
+    if np.isfinite(E):
+        fresh = False  # whether the factor was computed at the current iterate
+        if istate[IST_HAS_FACTOR] == 0:
+            E = _refactor(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full, factor,
+                          H_gn, H_c, node_work, istate)
+            fresh = True
+        dec_prev = np.inf
+        while istate[IST_HAS_FACTOR] == 1:
+            dec = _decrement(factor, grad, step)
+            small = dec <= tol * E
+            if small and istate[IST_FACTOR_EXACT] == 1:
+                converged = True
+                break
+            if iterations >= max_iter:
+                break
+            if not fresh and (small or not dec <= CONTRACTION * dec_prev):
+                # a modified Hessian's small decrement certifies nothing, and chord steps
+                # that stopped contracting need a new Hessian: refactor here
+                E = _refactor(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full,
+                              factor, H_gn, H_c, node_work, istate)
+                fresh = True
+                dec_prev = np.inf
+                continue
+            for k in range(m):
+                for al in range(STATE_DIM):
+                    a_t[k, al] = coef[k, al] + step[STATE_DIM * k + al]
+            E_t = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, a_t,
+                                         grad_t, False, H_gn, H_c, node_work)
+            need = (_ARMIJO if fresh else _CHORD_DECREASE) * dec
+            if not E_t <= E - need:
+                if not fresh:  # the reused factor is too far off: refactor and retry
+                    E = _refactor(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full,
+                                  factor, H_gn, H_c, node_work, istate)
+                    fresh = True
+                    dec_prev = np.inf
+                    continue
+                alpha = 1.0
+                accepted = False
+                for _ in range(_MAX_HALVINGS):
+                    alpha *= 0.5
+                    for k in range(m):
+                        for al in range(STATE_DIM):
+                            a_t[k, al] = coef[k, al] + alpha * step[STATE_DIM * k + al]
+                    E_t = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half,
+                                                 a_t, grad_t, False, H_gn, H_c, node_work)
+                    if E_t <= E - _ARMIJO * alpha * dec:
+                        accepted = True
+                        break
+                if not accepted:
+                    break  # no descent along the Newton direction: stop, not converged
+            for k in range(m):
+                for al in range(STATE_DIM):
+                    coef[k, al] = a_t[k, al]
+            for i in range(n + 12):
+                grad_full[i] = grad_t[i]
+            E = E_t
+            iterations += 1
+            fresh = False
+            dec_prev = dec
+    istate[IST_ITERATIONS] = iterations
+    istate[IST_TOTAL_FACTORIZATIONS] += istate[IST_FACTORIZATIONS]
+    istate[IST_CONVERGED] = 1 if converged else 0
+    out[OUT_ENERGY] = E if np.isfinite(E) else np.inf
+    out[OUT_DECREMENT] = dec
+    if np.isfinite(E):
+        K3 = 9 * K + 3 * TABLE_SIZE
+        endpoint_tangents(kind, exps, sym_coeffs, x_star, x, grad_full[n:n + 6],
+                          grad_full[n + 6:n + 12], node_work[9 * K:K3], node_work[0:K],
+                          node_work[K:2 * K], node_work[2 * K:3 * K],
+                          node_work[K3:K3 + SYM_STRIDE],
+                          out[OUT_GAMMA_S0:OUT_GAMMA_S0 + 6],
+                          out[OUT_GAMMA_S1:OUT_GAMMA_S1 + 6])
+    else:
+        for al in range(12):
+            out[OUT_GAMMA_S0 + al] = np.nan
+    return CODE_CONVERGED if converged else CODE_NOT_CONVERGED
+
+
+__all__ = [
+    "CODE_BAD_ENDPOINT", "CODE_CONVERGED", "CODE_NOT_CONVERGED", "CONTRACTION",
+    "ISTATE_SIZE", "IST_CONVERGED", "IST_FACTORIZATIONS", "IST_FACTOR_AGE",
+    "IST_FACTOR_EXACT", "IST_HAS_FACTOR", "IST_ITERATIONS", "IST_TOTAL_FACTORIZATIONS",
+    "OUT_DECREMENT", "OUT_ENERGY", "OUT_GAMMA_S0", "OUT_GAMMA_S1", "OUT_SIZE", "OUT_X",
+    "OUT_X_STAR", "STATE_DIM", "solve_geodesic_kernel", "work_size",
+]

@@ -1,0 +1,499 @@
+"""Minimum-cost, obstacle-avoiding, free-final-time trajectories by Hermite-Simpson direct
+collocation (casadi Opti + the Ipopt bundled with casadi), set up as the paper's authors
+did (docs/planner.md).
+
+Problem (the reference setup, authors' OptimTraj):
+
+    min  int_0^T ||u||^2 dt + time_weight * T        over x(.), u(.), T in [t_min, t_max]
+    s.t. x' = f(x) + B (u + d_hat(x))                 (Hermite-Simpson, separated form)
+         x(t) in X (params.STATE_SET), u(t) in U_tight for all t (bounds on the knots,
+                                  midpoints and Bezier control points of every segment)
+         ||p - c_i|| >= r_i + margin   at the knots, midpoints and the fractions
+                                       ``obstacle_fractions`` (default 1/4, 3/4) of each
+                                       segment
+         x(0) = (start, 0, 0, 0, 0), x(T) = (goal, 0, 0, 0, 0)   (at rest and level)
+
+Variables per segment k (length h = T / N): knots x_k, u_k; midpoints x_m,k, u_m,k. With
+F = f + B (u + d_hat), the defects are
+x_m,k = (x_k + x_{k+1}) / 2 + h / 8 (F_k - F_{k+1}) and
+x_{k+1} - x_k = h / 6 (F_k + 4 F_m,k + F_{k+1}); the running cost is integrated with
+Simpson's rule. The solution defines the cubic-state / quadratic-input polynomials of
+:class:`decm_mj.trajectory.Trajectory`.
+
+Clearance margins (``resolve_margin``): ``"paper"`` = 0.2 m (params.PAPER_MARGIN, the
+authors' point-vehicle margin); ``"body"`` (default) = the vehicle's circumradius
+(0.2518 m, covers the rotor-arm rectangle at any attitude) plus a tracking tube of
+``TRACKING_TUBE`` = 0.15 m, i.e. 0.4018 m; or a number of metres.
+The tube: the obstacle constraint is on the planned centre; the executed vehicle deviates
+from it by the tracking error. 0.15 m is a chosen value (not derived from a bound): it is
+30 times the 5 mm a DE-CCM prototype tracked to at 0.2 ms control, leaves room for the
+baselines and the delay study (deviations of order 0.1 m in the paper's figures), and
+still leaves gaps of 1.8 m (obstacles 1-2) and 1.55 m (1-3, 2-3) between the enlarged
+circles, so every task keeps its route. With the ``paper`` margin a rotor arm of the
+task1/task2 plans overlaps obstacle 2 (obstacle 1 for task2) by about 1 cm even under
+perfect tracking (rectangle clearance -9.7 mm).
+
+Input tightening (``InputTightening``): ``none`` (default, the authors' final setup),
+``margin`` (U shrunk by a fixed amount per rotor, e.g. the authors' optional 1 N), and
+``paper`` (U minus D minus the feedback budget, eq:u-traj-condition-for-feasibility and
+eq:ustar-bardeltauL-condition): with b_d = 3.54 N that set is [3.536, 3.616] N per rotor
+and excludes the hover thrust 2.384 N that holds the goal at rest, so the planner reports
+it infeasible (the theorem's preconditions cannot hold in this example).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from decm_mj.geometry import point_clearance
+from decm_mj.params import (
+    OBSTACLES,
+    PAPER_MARGIN,
+    STATE_NAMES,
+    STATE_SET,
+    VEHICLE,
+    Box,
+    DisturbanceBounds,
+    Obstacle,
+    QuadrotorParams,
+    TaskSpec,
+    get_task,
+    input_set,
+)
+from decm_mj.planning.checks import FeasibilityReport, check_plan
+from decm_mj.planning.model import (
+    DisturbanceModel,
+    PaperDisturbanceModel,
+    ZeroModel,
+    as_model,
+    rhs_expression,
+)
+from decm_mj.planning.trajectory import Trajectory
+
+#: Version of the transcription; part of every cache key (bump when results change).
+PLANNER_VERSION = "hermite-simpson-2"
+
+#: Tracking tube added to the vehicle's extent by the default ``body`` margin, m.
+TRACKING_TUBE = 0.15
+#: The default clearance margin beyond each obstacle radius, m (circumradius + tube).
+BODY_MARGIN = VEHICLE.circumradius + TRACKING_TUBE
+
+_SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+class PlanningError(RuntimeError):
+    """Ipopt did not return a solution; ``status`` is Ipopt's return status."""
+
+    def __init__(self, message: str, status: str, iterations: int | None = None) -> None:
+        super().__init__(f"{message} (Ipopt status: {status})")
+        self.status = status
+        self.iterations = iterations
+
+
+class InfeasibleSettingsError(ValueError):
+    """The requested problem cannot have a solution (empty input set, horizon too short)."""
+
+
+def resolve_margin(spec: str | float) -> float:
+    """Clearance margin in metres from ``"body"``, ``"paper"`` or a number (string or float).
+
+    ValueError naming the value for anything else, negative or non-finite margins.
+    """
+    if isinstance(spec, str):
+        key = spec.strip().lower()
+        if key == "body":
+            return BODY_MARGIN
+        if key == "paper":
+            return PAPER_MARGIN
+        try:
+            value = float(key)
+        except ValueError:
+            raise ValueError(
+                f"margin must be 'body', 'paper' or metres, got {spec!r}") from None
+    else:
+        value = float(spec)
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"margin must be a finite number of metres >= 0, got {spec!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class InputTightening:
+    """How the planner shrinks U (N per rotor).
+
+    kind: ``"none"``; ``"margin"`` (U shrunk by ``margin`` on each side); ``"paper"``
+    (U minus D minus the feedback budget: shrunk by ``disturbance_bound`` (b_d, N) plus
+    ``feedback_budget`` (delta_u^L, N); the box erosion by a Euclidean ball of radius r
+    shrinks each side by r).
+    """
+
+    kind: str = "none"
+    margin: float = 0.0
+    feedback_budget: float = 0.0
+    disturbance_bound: float = DisturbanceBounds().bound
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("none", "margin", "paper"):
+            raise ValueError(
+                f"input tightening must be 'none', 'margin' or 'paper', got {self.kind!r}")
+        for name in ("margin", "feedback_budget", "disturbance_bound"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"input tightening {name} must be finite and >= 0, got {v!r}")
+
+    @property
+    def shrink(self) -> float:
+        """Amount removed from each side of U, N."""
+        if self.kind == "margin":
+            return self.margin
+        if self.kind == "paper":
+            return self.disturbance_bound + self.feedback_budget
+        return 0.0
+
+    def apply(self, box: Box) -> Box:
+        """The tightened box; InfeasibleSettingsError if it is empty."""
+        lo, hi = box.lo + self.shrink, box.hi - self.shrink
+        if np.any(lo > hi):
+            raise InfeasibleSettingsError(
+                f"input tightening {self.kind!r} shrinks U = [{box.lo[0]:.4g}, "
+                f"{box.hi[0]:.4g}] N by {self.shrink:.4g} N per side: the set is empty")
+        return Box(tuple(lo), tuple(hi))
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Settings of the collocation problem (defaults: the reference setup, body margin).
+
+    segments: number of collocation segments N; t_min, t_max: bounds on the arrival time
+    T (s); time_weight: weight of T in the cost (N^2); margin: clearance beyond each
+    obstacle radius (m); obstacle_fractions: fractions of each segment in (0, 1) where
+    the obstacle constraints are imposed besides the knots and the midpoints, which always
+    carry them (the quarter points keep the dense path within a millimetre of the margin);
+    hull_bounds: also bound the Bezier control points of each segment's state cubic and
+    input quadratic, which makes X and U hold at every time (without it, only at knots and
+    midpoints as in OptimTraj, and a roll-rate cubic can bulge 0.14 rad/s past an active
+    bound between them); tightening: input-set tightening; guess_waypoint: position (m)
+    the initial guess passes at mid-time (None: straight line); guess_time: T of the
+    initial guess (s); ipopt_tol, max_iter: Ipopt's; expand: expand the casadi graph to
+    SX (True/False, or "auto": yes for analytic models, no for networks, whose dense
+    layers are faster as matrix operations); end_inputs: ``"free"`` (the authors' setup:
+    only the end states are fixed; the optimum then puts an impulse into the first and
+    last segments, e.g. task1 starts at 5.2 N per rotor and arrives with u*(T) = 0, so
+    the input held beyond T does not hold the goal) or ``"hold"`` (u(0) and u(T) equal
+    the input that holds the rest state, hover - d_hat: a reference consistent before
+    and after the plan, about 0.6 % costlier; the roll manoeuvres then crowd into the
+    first segment and the open-loop deviation at 60 segments grows to about 10 cm).
+    """
+
+    segments: int = 60
+    t_min: float = 8.0
+    t_max: float = 18.0
+    time_weight: float = 5.0
+    margin: float = BODY_MARGIN
+    obstacle_fractions: tuple[float, ...] = (0.25, 0.75)
+    hull_bounds: bool = True
+    tightening: InputTightening = field(default_factory=InputTightening)
+    guess_waypoint: tuple[float, float] | None = (5.0, 5.0)
+    guess_time: float = 10.0
+    ipopt_tol: float = 1e-8
+    max_iter: int = 1000
+    expand: bool | str = "auto"
+    end_inputs: str = "free"
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.segments, int) and self.segments >= 2):
+            raise ValueError(f"segments must be an integer >= 2, got {self.segments!r}")
+        if not (math.isfinite(self.t_min) and math.isfinite(self.t_max)
+                and 0 < self.t_min <= self.t_max):
+            raise InfeasibleSettingsError(
+                f"horizon bounds must satisfy 0 < t_min <= t_max (finite), got "
+                f"t_min={self.t_min!r}, t_max={self.t_max!r}")
+        if not (math.isfinite(self.time_weight) and self.time_weight >= 0):
+            raise ValueError(f"time_weight must be finite and >= 0, got {self.time_weight!r}")
+        object.__setattr__(self, "margin", resolve_margin(self.margin))
+        fr = tuple(float(f) for f in self.obstacle_fractions)
+        if any(not 0.0 < f < 1.0 for f in fr):
+            raise ValueError(
+                f"obstacle_fractions must lie in (0, 1), got {self.obstacle_fractions!r}")
+        object.__setattr__(self, "obstacle_fractions", tuple(sorted(set(fr) - {0.5})))
+        if self.end_inputs not in ("free", "hold"):
+            raise ValueError(f"end_inputs must be 'free' or 'hold', got {self.end_inputs!r}")
+        if self.expand not in (True, False, "auto"):
+            raise ValueError(f"expand must be True, False or 'auto', got {self.expand!r}")
+        if not (math.isfinite(self.guess_time) and self.guess_time > 0):
+            raise ValueError(f"guess_time must be positive, got {self.guess_time!r}")
+        if not (self.ipopt_tol > 0 and isinstance(self.max_iter, int) and self.max_iter > 0):
+            raise ValueError(
+                f"ipopt_tol must be > 0 and max_iter a positive integer, got "
+                f"{self.ipopt_tol!r}, {self.max_iter!r}")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True, eq=False)
+class PlanResult:
+    """A solved plan.
+
+    trajectory: the collocation polynomials; cost_J: the paper's J = exact
+    int ||u||^2 dt of the interpolant (N^2 s) + time_weight * T; solver_cost_J: the
+    objective Ipopt minimized (Simpson quadrature); arrival_time_s: T; status: Ipopt's
+    return status; iterations; solve_time_s: wall time of the Ipopt solve; build_time_s:
+    wall time to build the problem; margin_m; settings; model: the model's fingerprint;
+    start, goal: positions (m); feasibility: the independent checks of
+    :func:`decm_mj.plan_check.check_plan`.
+    """
+
+    trajectory: Trajectory
+    cost_J: float
+    solver_cost_J: float
+    arrival_time_s: float
+    status: str
+    iterations: int
+    solve_time_s: float
+    build_time_s: float
+    margin_m: float
+    settings: PlannerSettings
+    model: str
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    feasibility: FeasibilityReport
+
+    def summary(self) -> dict:
+        """JSON-able summary (without the arrays)."""
+        return {
+            "cost_J": self.cost_J, "solver_cost_J": self.solver_cost_J,
+            "arrival_time_s": self.arrival_time_s, "status": self.status,
+            "iterations": self.iterations, "solve_time_s": self.solve_time_s,
+            "build_time_s": self.build_time_s, "margin_m": self.margin_m,
+            "model": self.model, "start": list(self.start), "goal": list(self.goal),
+            "settings": self.settings.to_dict(), "feasibility": self.feasibility.to_dict(),
+            "planner_version": PLANNER_VERSION,
+        }
+
+
+# ---------------------------------------------------------------------- validation
+def _position(name: str, value) -> tuple[float, float]:
+    p = np.asarray(value, dtype=float)
+    if p.shape != (2,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"{name} must be a finite position (p_x, p_z), got {value!r}")
+    for i in range(2):
+        lo, hi = STATE_SET.lo[i], STATE_SET.hi[i]
+        if not lo <= p[i] <= hi:
+            raise ValueError(
+                f"{name} {tuple(p)} is outside X: {STATE_NAMES[i]} = {p[i]:.4g} not in "
+                f"[{lo:.4g}, {hi:.4g}]")
+    return float(p[0]), float(p[1])
+
+
+def _check_clear(name: str, p: tuple[float, float], margin: float,
+                 obstacles: Sequence[Obstacle]) -> None:
+    d = point_clearance(np.array(p), obstacles)
+    j = int(np.argmin(d))
+    if d[j] < margin:
+        where = "inside" if d[j] < 0 else "within the margin of"
+        raise ValueError(
+            f"{name} {p} is {where} {obstacles[j].name} (centre {tuple(obstacles[j].center)}, "
+            f"radius {obstacles[j].radius}): clearance {d[j]:.4f} m < margin {margin:.4f} m")
+
+
+def _check_horizon(start, goal, settings: PlannerSettings) -> None:
+    vmax = math.hypot(max(abs(STATE_SET.lo[3]), STATE_SET.hi[3]),
+                      max(abs(STATE_SET.lo[4]), STATE_SET.hi[4]))
+    t_needed = math.dist(start, goal) / vmax
+    if settings.t_max < t_needed:
+        raise InfeasibleSettingsError(
+            f"horizon bound t_max = {settings.t_max:.4g} s is infeasible: the straight-line "
+            f"distance {math.dist(start, goal):.4g} m at the largest speed X allows "
+            f"({vmax:.4g} m/s) needs at least {t_needed:.4g} s")
+
+
+def _hold_input(model: DisturbanceModel, goal, params: QuadrotorParams) -> np.ndarray:
+    """Input (2,) that keeps the goal state at rest: hover - d_hat(goal)."""
+    x_goal = np.array([goal[0], goal[1], 0, 0, 0, 0], dtype=float)
+    return params.hover_thrust - np.asarray(model(x_goal), float).reshape(2)
+
+
+def _check_hold_input(u_hold: np.ndarray, box: Box, tightening: InputTightening) -> None:
+    if not np.all(box.contains(u_hold)):
+        raise InfeasibleSettingsError(
+            f"the tightened input set ({tightening.kind}) [{box.lo[0]:.4g}, {box.hi[0]:.4g}] N "
+            f"per rotor excludes the input {np.round(u_hold, 4).tolist()} N that holds the "
+            f"goal at rest (hover m g / 2 = {QuadrotorParams().hover_thrust:.4g} N minus "
+            "d_hat): no plan can end at rest and satisfy the input condition for all t >= 0")
+
+
+# ------------------------------------------------------------------------- solving
+def _hermite_state(X, F, h, tau: float, rows: slice = slice(0, 6)):
+    """Rows of the state cubic at fraction tau of every segment, (rows, N)."""
+    t2, t3 = tau * tau, tau ** 3
+    h00, h10, h01, h11 = 2 * t3 - 3 * t2 + 1, t3 - 2 * t2 + tau, -2 * t3 + 3 * t2, t3 - t2
+    return (h00 * X[rows, :-1] + h10 * h * F[rows, :-1] + h01 * X[rows, 1:]
+            + h11 * h * F[rows, 1:])
+
+
+def _expand(model: DisturbanceModel, settings: PlannerSettings) -> bool:
+    """Whether casadi expands the problem to a scalar (SX) graph: yes for the analytic
+    models of :mod:`decm_mj.planning_model`; other models (networks: their dense layers
+    are much faster as matrix operations) stay MX unless they set ``casadi_expand``."""
+    if settings.expand != "auto":
+        return bool(settings.expand)
+    analytic = isinstance(model, ZeroModel | PaperDisturbanceModel)
+    return bool(getattr(model, "casadi_expand", analytic))
+
+
+def _initial_guess(start, goal, settings: PlannerSettings, n: int):
+    """Positions linear in time through ``guess_waypoint`` at mid-time, other states 0."""
+    waypoints = [start, goal] if settings.guess_waypoint is None else [
+        start, settings.guess_waypoint, goal]
+    s_way = np.linspace(0.0, 1.0, len(waypoints))
+    way = np.asarray(waypoints, dtype=float)
+    s_knot = np.linspace(0.0, 1.0, n + 1)
+    s_mid = 0.5 * (s_knot[:-1] + s_knot[1:])
+    x_knot = np.zeros((6, n + 1))
+    x_mid = np.zeros((6, n))
+    for i in range(2):
+        x_knot[i] = np.interp(s_knot, s_way, way[:, i])
+        x_mid[i] = np.interp(s_mid, s_way, way[:, i])
+    t_guess = min(max(settings.guess_time, settings.t_min), settings.t_max)
+    return x_knot, x_mid, t_guess
+
+
+def plan_trajectory(start, goal, model: DisturbanceModel | None = None,
+                    settings: PlannerSettings | None = None,
+                    params: QuadrotorParams | None = None,
+                    obstacles: Sequence[Obstacle] = OBSTACLES) -> PlanResult:
+    """Plan from the rest, level state at ``start`` (p_x, p_z) m to the one at ``goal``.
+
+    Raises ValueError (bad or blocked start/goal), InfeasibleSettingsError (horizon or
+    input set that admits no plan) before solving, and PlanningError (with Ipopt's status)
+    when Ipopt returns no solution ("Solve_Succeeded" and "Solved_To_Acceptable_Level"
+    count as solutions; the status is in the result).
+    """
+    s = settings or PlannerSettings()
+    p = params or QuadrotorParams()
+    m = as_model(model)
+    start = _position("start", start)
+    goal = _position("goal", goal)
+    _check_clear("start", start, s.margin, obstacles)
+    _check_clear("goal", goal, s.margin, obstacles)
+    _check_horizon(start, goal, s)
+    u_box = s.tightening.apply(input_set(p))
+    u_hold = _hold_input(m, goal, p)
+    _check_hold_input(u_hold, u_box, s.tightening)
+
+    t_build = time.perf_counter()
+    n = s.segments
+    opti = ca.Opti()
+    X = opti.variable(6, n + 1)
+    Xm = opti.variable(6, n)
+    U = opti.variable(2, n + 1)
+    Um = opti.variable(2, n)
+    T = opti.variable()
+    h = T / n
+    # all collocation points in one batched expression: a network's layers become a few
+    # matrix products over the 2 N + 1 points instead of 2 N + 1 copies of the network
+    F_all = rhs_expression(m, ca.horzcat(X, Xm), ca.horzcat(U, Um), p)
+    F, Fm = F_all[:, : n + 1], F_all[:, n + 1:]
+    opti.subject_to(Xm == 0.5 * (X[:, :-1] + X[:, 1:]) + h / 8 * (F[:, :-1] - F[:, 1:]))
+    opti.subject_to(X[:, 1:] - X[:, :-1] == h / 6 * (F[:, :-1] + 4 * Fm + F[:, 1:]))
+    opti.subject_to(X[:, 0] == np.array([start[0], start[1], 0, 0, 0, 0]))
+    opti.subject_to(X[:, n] == np.array([goal[0], goal[1], 0, 0, 0, 0]))
+    if s.end_inputs == "hold":
+        opti.subject_to(U[:, 0] == _hold_input(m, start, p))
+        opti.subject_to(U[:, n] == u_hold)
+    opti.subject_to(opti.bounded(s.t_min, T, s.t_max))
+    # state and input bounds at the knots, midpoints and (hull_bounds) the Bezier control
+    # points of each segment's polynomials: the cubic and the quadratic lie in the convex
+    # hull of their control points, so the bounds then hold at every time, not only at the
+    # collocation points.
+    states, inputs = [X, Xm], [U, Um]
+    if s.hull_bounds:
+        states += [X[:, :-1] + h / 3 * F[:, :-1], X[:, 1:] - h / 3 * F[:, 1:]]
+        inputs.append(2 * Um - 0.5 * (U[:, :-1] + U[:, 1:]))
+    xs, us = ca.horzcat(*states), ca.horzcat(*inputs)
+    for i in range(6):
+        opti.subject_to(opti.bounded(STATE_SET.lo[i], xs[i, :], STATE_SET.hi[i]))
+    for i in range(2):
+        opti.subject_to(opti.bounded(u_box.lo[i], us[i, :], u_box.hi[i]))
+    # obstacles at the knots, the midpoints and the other obstacle fractions
+    points = [X[0:2, :], Xm[0:2, :]]
+    points += [_hermite_state(X, F, h, tau, slice(0, 2)) for tau in s.obstacle_fractions]
+    ps = ca.horzcat(*points)
+    for o in obstacles:
+        dist2 = (ps[0, :] - o.center_x) ** 2 + (ps[1, :] - o.center_z) ** 2
+        opti.subject_to(dist2 >= (o.radius + s.margin) ** 2)
+    effort = ca.sum1(U ** 2)
+    effort_mid = ca.sum1(Um ** 2)
+    running = h / 6 * (ca.sum2(effort[:, :-1] + effort[:, 1:]) + 4 * ca.sum2(effort_mid))
+    opti.minimize(running + s.time_weight * T)
+
+    x_knot, x_mid, t_guess = _initial_guess(start, goal, s, n)
+    opti.set_initial(X, x_knot)
+    opti.set_initial(Xm, x_mid)
+    opti.set_initial(U, np.full((2, n + 1), p.hover_thrust))
+    opti.set_initial(Um, np.full((2, n), p.hover_thrust))
+    opti.set_initial(T, t_guess)
+    opti.solver("ipopt", {"expand": _expand(m, s), "print_time": False},
+                {"print_level": 0, "sb": "yes", "tol": s.ipopt_tol, "max_iter": s.max_iter})
+    build_time = time.perf_counter() - t_build
+
+    t_solve = time.perf_counter()
+    try:
+        sol = opti.solve()
+    except RuntimeError as exc:
+        stats = opti.stats()
+        raise PlanningError(
+            f"Ipopt found no plan from {start} to {goal} ({exc})",
+            str(stats.get("return_status", "unknown")), stats.get("iter_count")) from None
+    solve_time = time.perf_counter() - t_solve
+    stats = sol.stats()
+    status = str(stats.get("return_status", "unknown"))
+    if status not in _SUCCESS_STATUSES:
+        raise PlanningError(f"Ipopt found no plan from {start} to {goal}", status,
+                            stats.get("iter_count"))
+
+    t_final = float(sol.value(T))
+    xk = np.asarray(sol.value(X)).T
+    uk = np.asarray(sol.value(U)).T
+    um = np.asarray(sol.value(Um)).T
+    fk = np.asarray(sol.value(F)).T
+    traj = Trajectory(t=np.linspace(0.0, t_final, n + 1), x=xk, u=uk, xdot=fk, u_mid=um)
+    report = check_plan(traj, s.margin, m, p, obstacles, input_box=u_box, hold_input=u_hold)
+    return PlanResult(
+        trajectory=traj,
+        cost_J=traj.input_energy() + s.time_weight * t_final,
+        solver_cost_J=float(sol.value(opti.f)),
+        arrival_time_s=t_final,
+        status=status,
+        iterations=int(stats.get("iter_count", -1)),
+        solve_time_s=solve_time,
+        build_time_s=build_time,
+        margin_m=s.margin,
+        settings=s,
+        model=m.fingerprint(),
+        start=start,
+        goal=goal,
+        feasibility=report,
+    )
+
+
+def plan_task(task: TaskSpec | str, model: DisturbanceModel | None = None,
+              settings: PlannerSettings | None = None,
+              params: QuadrotorParams | None = None) -> PlanResult:
+    """Plan a task (from its ``planned_start`` to its ``target``); ``task`` may be a name."""
+    spec = get_task(task) if isinstance(task, str) else task
+    return plan_trajectory(spec.planned_start, spec.target, model, settings, params)
+
+
+__all__ = [
+    "BODY_MARGIN", "PLANNER_VERSION", "TRACKING_TUBE", "InfeasibleSettingsError",
+    "InputTightening", "PlanResult", "PlannerSettings", "PlanningError", "plan_task",
+    "plan_trajectory", "resolve_margin",
+]

@@ -1,0 +1,159 @@
+"""Collision audit from MuJoCo: signed distances between the vehicle and the obstacles.
+
+For a pose (p_x, p_z, phi) the audit places the vehicle in its own scratch ``MjData``
+(``mj_kinematics``; no dynamics, no callback) and calls ``mj_geomDistance`` between the
+vehicle's collision geoms and each obstacle geom with a large ``distmax`` (so distances are
+never capped), plus ``mj_collision`` for contact detection. Distances are in metres, negative
+when overlapping. With the obstacles as long y-axis cylinders and the vehicle as a box
+rotated about y, the 3-D distance equals the planar rectangle-to-circle distance of
+``decm_mj.geometry.rectangle_circle_distance`` (asserted in tests/test_collision.py).
+
+The pure-geometry check of a planned path against the circles lives in
+``decm_mj.geometry.check_path``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from decm_mj.simulation.mjcf import model_ids
+
+#: distmax for mj_geomDistance (m): far beyond the 15 m workspace, so never capped.
+DEFAULT_DISTMAX = 100.0
+#: Slack (m) of the bounding-sphere pruning in :meth:`CollisionAudit.clearance`: a pair is
+#: skipped only if its lower bound exceeds the smallest distance found so far by more than
+#: this, far beyond the accuracy of MuJoCo's distance (GJK/EPA tolerance about 1e-6 m).
+PRUNE_SLACK = 1e-3
+
+
+@dataclass(frozen=True)
+class ClearanceReport:
+    """Audit of a sequence of poses: clearance (T,) m (min over obstacles and vehicle geoms),
+    per_obstacle (T, n_obstacles) m, min_clearance m, collided (any overlap or contact)."""
+
+    clearance: np.ndarray
+    per_obstacle: np.ndarray
+    min_clearance: float
+    collided: bool
+
+
+class CollisionAudit:
+    """Signed distances vehicle-to-obstacles for one compiled quadrotor model.
+
+    ``vehicle_geoms``: the body ``quad``'s geoms that can collide (contype or conaffinity
+    non-zero); ``obstacle_geoms``: obstacle1..3 in order.
+    """
+
+    def __init__(self, model: mujoco.MjModel, distmax: float = DEFAULT_DISTMAX) -> None:
+        if not distmax > 0:
+            raise ValueError(f"distmax must be positive, got {distmax!r}")
+        ids = model_ids(model)
+        self.model = model
+        self.distmax = float(distmax)
+        self._data = mujoco.MjData(model)
+        self.vehicle_geoms = tuple(
+            int(g) for g in range(model.ngeom)
+            if model.geom_bodyid[g] == ids.body
+            and (model.geom_contype[g] or model.geom_conaffinity[g]))
+        if not self.vehicle_geoms:
+            raise ValueError("the model's body 'quad' has no collidable geom")
+        self.obstacle_geoms = ids.obstacle_geoms
+        self._obstacle_set = frozenset(self.obstacle_geoms)
+        self._vehicle_set = frozenset(self.vehicle_geoms)
+        self._qpos = self._data.qpos
+        rbound = [float(model.geom_rbound[g]) for g in range(model.ngeom)]
+        # the (vehicle, obstacle) pairs with their bounding-sphere radii summed
+        self._pairs = tuple((vg, og, rbound[vg] + rbound[og])
+                            for og in self.obstacle_geoms for vg in self.vehicle_geoms)
+        self._geom_xpos = self._data.geom_xpos
+
+    def _place(self, pose) -> None:
+        self._qpos[0] = pose[0]
+        self._qpos[1] = pose[1]
+        self._qpos[2] = pose[2]
+        mujoco.mj_kinematics(self.model, self._data)
+
+    def obstacle_distances(self, pose) -> np.ndarray:
+        """Signed distance (n_obstacles,) m from the vehicle at pose (p_x, p_z, phi, ...)
+        (a paper state works too) to each obstacle, min over the vehicle's geoms."""
+        self._place(pose)
+        return self._distances()
+
+    def _distances(self) -> np.ndarray:
+        """Per-obstacle distances (min over the vehicle's geoms) at the placed pose."""
+        m, d, dmax = self.model, self._data, self.distmax
+        out = np.empty(len(self.obstacle_geoms))
+        for k, og in enumerate(self.obstacle_geoms):
+            out[k] = min(mujoco.mj_geomDistance(m, d, vg, og, dmax, None)
+                         for vg in self.vehicle_geoms)
+        return out
+
+    def clearance(self, pose) -> float:
+        """Min signed distance (m) to any obstacle at one pose: the value of
+        ``obstacle_distances(pose).min()``, with fewer ``mj_geomDistance`` calls.
+
+        Pairs are visited by increasing bounding-sphere lower bound (centre distance minus
+        both ``geom_rbound``; also a bound on a negative signed distance, since moving one
+        geom by the spheres' overlap separates them), and the rest are skipped once that
+        bound exceeds the smallest distance found by more than :data:`PRUNE_SLACK`: a
+        skipped pair cannot hold the minimum, so the result is the all-pairs minimum (the
+        same float). Non-finite bounds (a non-finite pose) take the all-pairs path.
+        """
+        self._place(pose)
+        pos = self._geom_xpos.tolist()
+        dist = math.dist
+        bounds = [(dist(pos[vg], pos[og]) - radii, vg, og) for vg, og, radii in self._pairs]
+        if not math.isfinite(sum(b[0] for b in bounds)):  # a nan or an infinite bound
+            return float(self._distances().min())
+        bounds.sort()
+        m, d, dmax = self.model, self._data, self.distmax
+        distance = mujoco.mj_geomDistance
+        best = math.inf
+        for bound, vg, og in bounds:
+            if bound > best + PRUNE_SLACK:
+                break
+            value = distance(m, d, vg, og, dmax, None)
+            if value < best:
+                best = value
+            elif value != value:  # nan: let the all-pairs path decide, as before
+                return float(self._distances().min())
+        return best
+
+    def in_contact(self, pose) -> bool:
+        """Whether MuJoCo's collision detection reports a vehicle-obstacle contact at pose."""
+        self._place(pose)
+        mujoco.mj_collision(self.model, self._data)
+        return contacts_vehicle_obstacle(self._data, self._vehicle_set, self._obstacle_set)
+
+    def audit(self, poses: np.ndarray) -> ClearanceReport:
+        """Audit poses (T, >=3) (paper states work): per-sample clearance and collision."""
+        poses = np.asarray(poses, dtype=float)
+        if poses.ndim != 2 or poses.shape[1] < 3:
+            raise ValueError(f"poses must have shape (T, 3) or (T, 6), got {poses.shape}")
+        per = np.array([self.obstacle_distances(p) for p in poses]).reshape(
+            len(poses), len(self.obstacle_geoms))
+        if len(poses) == 0:
+            return ClearanceReport(np.zeros(0), per, float("inf"), False)
+        clearance = per.min(axis=1)
+        collided = bool(np.any(clearance < 0.0)) or any(self.in_contact(p) for p in poses)
+        return ClearanceReport(clearance, per, float(clearance.min()), collided)
+
+
+def contacts_vehicle_obstacle(data: mujoco.MjData, vehicle_geoms, obstacle_geoms) -> bool:
+    """Whether ``data``'s current contact list holds a vehicle-obstacle pair with
+    penetration (dist < 0)."""
+    for i in range(data.ncon):
+        c = data.contact[i]
+        g1, g2 = int(c.geom[0]), int(c.geom[1])
+        if ((g1 in vehicle_geoms and g2 in obstacle_geoms)
+                or (g2 in vehicle_geoms and g1 in obstacle_geoms)) and c.dist < 0:
+            return True
+    return False
+
+
+__all__ = ["DEFAULT_DISTMAX", "PRUNE_SLACK", "ClearanceReport", "CollisionAudit",
+           "contacts_vehicle_obstacle"]

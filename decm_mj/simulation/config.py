@@ -1,0 +1,104 @@
+"""Validated timing and options of one closed-loop run (:class:`SimulationConfig`).
+
+The clocks (docs/run-contract.md): physics step ``sim_dt``, control period ``control_dt`` (a
+whole multiple of sim_dt), estimator period ``estimator_dt`` (a whole multiple of
+control_dt), log period ``log_dt`` (a whole multiple of control_dt); the input delay is a
+whole multiple of sim_dt.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from decm_mj.params import DEFAULT_TIME_STEPS, FAILURE_SET, STATE_DIM, Box, whole_multiple
+from decm_mj.simulation.mjcf import PlantMismatch
+
+#: The plants a flight can run on: MuJoCo (``mj_step``) or RK4 on the analytic model.
+BACKENDS = ("mujoco", "ode")
+
+
+def _check_positive(name: str, value) -> float:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a positive finite number of seconds, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Validated timing and options of one run (all times in s).
+
+    Derived integers: steps_per_control (control_dt / sim_dt), controls_per_log
+    (log_dt / control_dt), delay_steps (delay / sim_dt), n_control (number of control
+    periods simulated, duration / control_dt rounded to the nearest integer, >= 1).
+    """
+
+    duration: float
+    sim_dt: float = DEFAULT_TIME_STEPS.sim_dt
+    control_dt: float = DEFAULT_TIME_STEPS.control_dt
+    log_dt: float = DEFAULT_TIME_STEPS.log_dt
+    estimator_dt: float | None = None
+    delay: float = 0.0
+    backend: str = "mujoco"
+    start_noise: float = 0.0
+    measurement_noise: float | tuple[float, ...] | None = None
+    mismatch: PlantMismatch = field(default_factory=PlantMismatch)
+    contacts: bool = True
+    failure_set: Box = FAILURE_SET
+
+    def __post_init__(self) -> None:
+        _check_positive("duration", self.duration)
+        _check_positive("sim_dt", self.sim_dt)
+        _check_positive("control_dt", self.control_dt)
+        _check_positive("log_dt", self.log_dt)
+        whole_multiple("control_dt", self.control_dt, "sim_dt", self.sim_dt)
+        whole_multiple("log_dt", self.log_dt, "control_dt", self.control_dt)
+        if self.estimator_dt is not None:
+            _check_positive("estimator_dt", self.estimator_dt)
+            whole_multiple("estimator_dt", self.estimator_dt, "control_dt", self.control_dt)
+        if not (isinstance(self.delay, (int, float)) and math.isfinite(self.delay)
+                and self.delay >= 0):
+            raise ValueError(f"delay must be a non-negative number of seconds, got "
+                             f"{self.delay!r}")
+        if self.delay > 0:
+            whole_multiple("delay", self.delay, "sim_dt", self.sim_dt)
+        if self.backend not in BACKENDS:
+            raise ValueError(f"unknown backend {self.backend!r}; valid: {', '.join(BACKENDS)}")
+        if not (isinstance(self.start_noise, (int, float)) and math.isfinite(self.start_noise)
+                and self.start_noise >= 0):
+            raise ValueError(f"start_noise must be >= 0 m, got {self.start_noise!r}")
+        if self.measurement_noise is not None:
+            std = np.broadcast_to(np.asarray(self.measurement_noise, float), (STATE_DIM,))
+            if not (np.all(np.isfinite(std)) and np.all(std >= 0)):
+                raise ValueError(f"measurement_noise must be >= 0 (scalar or 6 values), got "
+                                 f"{self.measurement_noise!r}")
+        if not isinstance(self.mismatch, PlantMismatch):
+            raise TypeError(f"mismatch must be a PlantMismatch, got {self.mismatch!r}")
+        if not (isinstance(self.failure_set, Box) and self.failure_set.lo.shape == (STATE_DIM,)
+                and np.all(self.failure_set.lo < self.failure_set.hi)):
+            raise ValueError(f"failure_set must be a Box of 6 non-empty state intervals, got "
+                             f"{self.failure_set!r}")
+
+    @property
+    def steps_per_control(self) -> int:
+        return whole_multiple("control_dt", self.control_dt, "sim_dt", self.sim_dt)
+
+    @property
+    def controls_per_log(self) -> int:
+        return whole_multiple("log_dt", self.log_dt, "control_dt", self.control_dt)
+
+    @property
+    def delay_steps(self) -> int:
+        return 0 if self.delay == 0 else whole_multiple("delay", self.delay, "sim_dt", self.sim_dt)
+
+    @property
+    def n_control(self) -> int:
+        return max(1, round(self.duration / self.control_dt))
+
+    def noise_std(self) -> np.ndarray | None:
+        if self.measurement_noise is None:
+            return None
+        std = np.broadcast_to(np.asarray(self.measurement_noise, float), (STATE_DIM,)).copy()
+        return std if np.any(std > 0) else None

@@ -1,0 +1,537 @@
+"""The closed-loop simulation: ``decm_mj.simulate(...)``, the Python face of ``decm-mj run``.
+
+Timing (docs/run-contract.md): the plant advances in physics steps of ``sim_dt``; the
+controller is sampled every ``control_dt`` (a multiple of sim_dt) and its command is held
+(zero-order hold) until the next sample; the estimator period ``estimator_dt`` is the
+controller's business (validated here to be a multiple of control_dt); arrays are logged
+every ``log_dt`` (a multiple of control_dt) plus the final sample. Summary integrals and
+counts are accumulated at every control sample.
+
+Per control sample k at t_k = t0 + k control_dt:
+
+1. read the true state x_k; end the run (status "failed") if it is not finite or leaves
+   the failure set (``params.FAILURE_SET`` unless ``failure_set`` is given);
+2. the controller sees x_k (+ optional Gaussian measurement noise) and returns a
+   :class:`decm_mj.types.ControlOutput` (its ``u`` is the *commanded* input);
+3. the *applied* input is the command delayed by ``delay`` seconds
+   (:class:`decm_mj.delay.InputDelayBuffer`; before the first delayed command arrives the
+   plant receives the nominal hover input m g / 2 per rotor), then clipped to the motors'
+   ctrlrange (the last guard; clipping is counted in ``guard_clipped_samples``);
+4. the plant steps control_dt / sim_dt times; the disturbance d(t, x) is applied in every
+   physics step (MuJoCo: by the control callback as an external wrench; ODE: inside RK4).
+
+Backends: ``"mujoco"`` (``mj_step``, Euler) and ``"ode"`` (RK4 on the analytic model with the
+same plant parameters), same loop.
+
+Failures end the run early and keep everything computed so far: a non-finite state, a state
+outside the enlarged set, 5 consecutive non-converged geodesics, a non-finite command. The
+returned Rollout is truncated and its summary has ``status = "failed"``, ``failure_time_s``
+and ``reason``. Exceptions raised by user code (controller, disturbance field) propagate
+unchanged (same object) to the caller; the partial Rollout up to the last completed sample
+is attached to the exception as ``exc.partial_rollout`` (summary status "error").
+
+Clearance: the MuJoCo collision audit (``decm_mj.collision``) at every *logged* sample
+(``min_clearance_m`` is the minimum over logged samples); ``collided`` is true if any logged
+clearance is negative or MuJoCo reported a contact at any control sample. The audit of the
+logged states runs in one batch when the result is assembled (also for partial results),
+inside the run's wall time.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Sequence
+from dataclasses import asdict
+
+import numpy as np
+
+from decm_mj.dynamics.disturbance import PaperDisturbance
+from decm_mj.dynamics.model import PlanarQuadrotor
+from decm_mj.fileio import git_commit
+from decm_mj.params import (
+    DEFAULT_TIME_STEPS,
+    FAILURE_SET,
+    STATE_DIM,
+    STATE_NAMES,
+    Box,
+    QuadrotorParams,
+    whole_multiple,
+)
+from decm_mj.simulation.collision import CollisionAudit
+from decm_mj.simulation.config import BACKENDS, SimulationConfig
+from decm_mj.simulation.delay import InputDelayBuffer
+from decm_mj.simulation.mjcf import (
+    MODEL_PATH,
+    PlantMismatch,
+    compile_model,
+    ctrl_guard,
+    plant_params,
+)
+from decm_mj.simulation.mujoco_plant import MujocoPlant
+from decm_mj.simulation.ode_plant import OdePlant
+from decm_mj.simulation.rollout import Rollout
+from decm_mj.simulation.summary import MAX_ERROR_AFTER_S, RunStatistics
+from decm_mj.types import Reference
+from decm_mj.version import __version__
+
+#: The default disturbance field: the paper's d(x) with the authors' sign -1.
+DEFAULT_DISTURBANCE = PaperDisturbance(-1.0)
+#: Consecutive non-converged geodesics that end a run.
+GEODESIC_FAILURE_LIMIT = 5
+_MAX_ERROR_AFTER = MAX_ERROR_AFTER_S - 1e-12
+
+
+def _failure_reason(x: list[float], box: Box = FAILURE_SET) -> str | None:
+    """None if the state (6 floats) is finite and inside ``box``, else the reason."""
+    lo, hi = box.lower, box.upper
+    for i in range(STATE_DIM):
+        v = x[i]
+        if not lo[i] <= v <= hi[i]:  # also catches nan
+            if not math.isfinite(v):
+                return f"non-finite state {list(x)}"
+            return (f"state left the enlarged set X: {STATE_NAMES[i]} = {v:.6g} outside "
+                    f"[{float(lo[i]):.6g}, {float(hi[i]):.6g}]")
+    return None
+
+
+class _Log:
+    """Preallocated log arrays (rows written in place)."""
+
+    def __init__(self, n: int) -> None:
+        self.rollout = Rollout.empty(n)
+        r = self.rollout
+        for name in ("energy", "eeb", "clearance"):
+            getattr(r, name)[:] = np.nan
+        self.geodesic: np.ndarray | None = None
+        self.n = 0
+        self.capacity = n
+
+    def row(self, t, x, x_ref, u, u_cmd, u_ref, energy, d_true, d_learned, d_est, eeb,
+            clearance, saturated, converged, geodesic) -> None:
+        i, r = self.n, self.rollout
+        r.t[i] = t
+        r.x[i] = x
+        r.x_ref[i] = x_ref
+        r.u[i] = u
+        r.u_cmd[i] = u_cmd
+        r.u_ref[i] = u_ref
+        r.energy[i] = energy
+        r.d_true[i] = d_true
+        r.d_learned[i] = d_learned
+        r.d_est[i] = d_est
+        r.eeb[i] = eeb
+        r.clearance[i] = clearance
+        r.saturated[i] = saturated
+        r.geodesic_converged[i] = converged
+        if geodesic is not None:
+            g = np.asarray(geodesic, dtype=float)
+            if self.geodesic is None and i == 0 and g.ndim == 2 and g.shape[1] == STATE_DIM:
+                self.geodesic = np.full((self.capacity, *g.shape), np.nan)
+            if self.geodesic is not None and g.shape == self.geodesic.shape[1:]:
+                self.geodesic[i] = g
+        self.n = i + 1
+
+    def result(self, summary: dict) -> Rollout:
+        r = self.rollout.truncated(self.n)
+        if self.geodesic is not None:
+            r.geodesic = self.geodesic[: self.n].copy()
+        r.summary = summary
+        return r
+
+
+_NAN2 = np.full(2, np.nan)
+_NAN6 = np.full(STATE_DIM, np.nan)
+_ZERO = {2: np.zeros(2), STATE_DIM: np.zeros(STATE_DIM)}
+for _a in (_NAN2, _NAN6, *_ZERO.values()):
+    _a.setflags(write=False)
+
+
+def _as_vector(value, n: int, what: str) -> np.ndarray:
+    """value as a float array (n,) (zeros for None); ValueError naming a wrong shape."""
+    if value is None:
+        return _ZERO[n]
+    if type(value) is np.ndarray and value.shape == (n,) and value.dtype == np.float64:
+        return value
+    v = np.asarray(value, dtype=float)
+    if v.shape != (n,):
+        raise ValueError(f"controller output {what} has shape {v.shape}, expected ({n},)")
+    return v
+
+
+def simulate(controller, reference: Reference | None = None, x0: Sequence[float] | None = None,
+             disturbance=DEFAULT_DISTURBANCE, duration: float | None = None,
+             sim_dt: float = DEFAULT_TIME_STEPS.sim_dt,
+             control_dt: float = DEFAULT_TIME_STEPS.control_dt,
+             log_dt: float = DEFAULT_TIME_STEPS.log_dt,
+             estimator_dt: float | None = None, delay: float = 0.0, backend: str = "mujoco",
+             seed: int | None = None, rng: np.random.Generator | None = None,
+             start_noise: float = 0.0, mismatch: PlantMismatch | None = None,
+             measurement_noise: float | Sequence[float] | None = None, t0: float | None = None,
+             progress: bool = False, contacts: bool = True, failure_set: Box = FAILURE_SET,
+             model_path: str | os.PathLike = MODEL_PATH) -> Rollout:
+    """Fly ``controller`` in closed loop and return the logged :class:`Rollout`.
+
+    Parameters
+    ----------
+    controller : a :class:`decm_mj.types.Controller` (``reset(t0, x0, control_dt)``,
+        ``command(t, x) -> ControlOutput``, attribute ``rate`` (1/s, nan if none), optional
+        ``last_geodesic`` (S, 6) logged into ``Rollout.geodesic``, optional ``estimator_dt``
+        validated like the argument).
+    reference : optional; supplies the defaults of t0 (reference.t0), x0 (the reference's
+        initial state) and duration (t_final - t0). The logged x_ref/u_ref are the
+        controller's ``ControlOutput.x_ref``/``u_ref``.
+    x0 : start state (6,) (before the start perturbation).
+    disturbance : a field d(t, x) (``decm_mj.disturbance``), default the paper's field with
+        sign -1; None for no disturbance.
+    duration : simulated time (s), rounded to a whole number of control periods.
+    sim_dt, control_dt, log_dt, estimator_dt : s; see the module docstring.
+    delay : input delay (s, a multiple of sim_dt); hover input before the first delayed
+        command.
+    backend : "mujoco" or "ode".
+    seed, rng : the random source (an explicit Generator wins over the seed) for the start
+        perturbation (p_x, p_z each uniform in [-start_noise, start_noise] m) and the
+        measurement noise (Gaussian, std scalar or (6,), on the state the controller sees).
+    mismatch : plant scale factors (mass, inertia, arm), applied to the MJCF before compiling
+        and to the ODE model; the controller keeps its own (nominal) model.
+    progress : show a tqdm progress bar (only for runs longer than 1 s).
+    contacts : MuJoCo contact forces on/off.
+    failure_set : the enlarged set whose exit ends the run (default ``params.FAILURE_SET``,
+        docs/run-contract.md; ``params.failure_set(phidot_limit)`` changes the roll-rate
+        bound, for studying that rule).
+
+    Returns the Rollout (arrays of docs/run-contract.md, ``summary`` a JSON-able dict).
+    Raises ValueError for invalid settings (naming the value); user-code exceptions propagate
+    with ``exc.partial_rollout`` attached.
+    """
+    wall_start = time.perf_counter()
+    if not (callable(getattr(controller, "command", None))
+            and callable(getattr(controller, "reset", None))):
+        raise TypeError(f"controller {controller!r} lacks command(t, x) / reset(t0, x0, dt)")
+    if disturbance is not None and not callable(disturbance):
+        raise TypeError(f"disturbance field must be callable d(t, x) or None, got "
+                        f"{disturbance!r}")
+    if t0 is None:
+        t0 = float(reference.t0) if reference is not None else 0.0
+    if duration is None:
+        if reference is None:
+            raise ValueError("give a duration (or a reference to take it from)")
+        duration = float(reference.t_final) - t0
+    if x0 is None:
+        if reference is None:
+            raise ValueError("give a start state x0 (or a reference to take it from)")
+        x0 = np.asarray(reference.sample(np.array([t0]))[0][0], dtype=float)
+    x0 = np.array(x0, dtype=float)
+    if x0.shape != (STATE_DIM,) or not np.all(np.isfinite(x0)):
+        raise ValueError(f"x0 must be a finite state of shape (6,), got {x0!r}")
+    config = SimulationConfig(
+        duration=duration, sim_dt=sim_dt, control_dt=control_dt, log_dt=log_dt,
+        estimator_dt=estimator_dt, delay=delay, backend=backend, start_noise=start_noise,
+        measurement_noise=None if measurement_noise is None else (
+            float(measurement_noise) if np.ndim(measurement_noise) == 0
+            else tuple(float(v) for v in measurement_noise)),
+        mismatch=mismatch or PlantMismatch(), contacts=contacts, failure_set=failure_set)
+    controller_estimator_dt = getattr(controller, "estimator_dt", None)
+    if controller_estimator_dt is not None:
+        whole_multiple("controller estimator_dt", float(controller_estimator_dt), "control_dt",
+                  config.control_dt)
+    rng = rng if rng is not None else np.random.default_rng(seed)
+
+    model = compile_model(model_path, config.sim_dt, config.mismatch, config.contacts)
+    if config.backend == "mujoco":
+        plant = MujocoPlant(model, disturbance)
+    else:
+        plant = OdePlant(plant_params(model), config.sim_dt, disturbance)
+    audit = CollisionAudit(model)
+    guard = ctrl_guard(model)
+
+    x_start = x0.copy()
+    if config.start_noise > 0:
+        x_start[:2] += rng.uniform(-config.start_noise, config.start_noise, size=2)
+    noise_std = config.noise_std()
+
+    header = {
+        "package_version": __version__, "git_commit": git_commit(),
+        "controller": getattr(controller, "name", type(controller).__name__),
+        "backend": config.backend, "sim_dt": config.sim_dt, "control_dt": config.control_dt,
+        "log_dt": config.log_dt,
+        "estimator_dt": config.estimator_dt if config.estimator_dt is not None
+        else controller_estimator_dt,
+        "delay_ms": config.delay * 1e3, "seed": seed, "start_noise_m": config.start_noise,
+        "start_state": x_start.tolist(), "requested_duration_s": float(config.duration),
+        "measurement_noise": None if noise_std is None else noise_std.tolist(),
+        "mismatch": asdict(config.mismatch), "disturbance": repr(disturbance),
+        "contacts": config.contacts, "clearance_sampling": "log samples",
+        "failure_bounds": {STATE_NAMES[i]: [float(config.failure_set.lower[i]),
+                                            float(config.failure_set.upper[i])]
+                           for i in range(2, STATE_DIM)},
+    }
+    loop = _Loop(controller, plant, audit, guard, config, t0, x_start, rng, noise_std,
+                 QuadrotorParams())
+    try:
+        with plant.activate():
+            loop.run(progress)
+    except BaseException as exc:
+        partial = loop.result(header, wall_start, status="error",
+                              reason=f"{type(exc).__name__}: {exc}")
+        try:
+            exc.partial_rollout = partial
+        except AttributeError:  # exceptions without a __dict__
+            pass
+        raise
+    return loop.result(header, wall_start)
+
+
+class _Loop:
+    """The per-sample loop of :func:`simulate` (state kept so partial results survive)."""
+
+    def __init__(self, controller, plant, audit: CollisionAudit, guard: np.ndarray,
+                 config: SimulationConfig, t0: float, x0: np.ndarray,
+                 rng: np.random.Generator, noise_std: np.ndarray | None,
+                 nominal: QuadrotorParams) -> None:
+        self.controller, self.plant, self.audit, self.config = controller, plant, audit, config
+        self.t0, self.x0, self.rng, self.noise_std = t0, x0, rng, noise_std
+        self.guard_lo = (float(guard[0, 0]), float(guard[1, 0]))
+        self.guard_hi = (float(guard[0, 1]), float(guard[1, 1]))
+        n = config.n_control
+        self.log = _Log(n // config.controls_per_log + 3)
+        rate = float(getattr(controller, "rate", math.nan))
+        self.stats = RunStatistics(config.control_dt, rate)
+        self.hover = PlanarQuadrotor(nominal).hover_input()
+        self.status, self.reason, self.failure_time = "ok", None, None
+        self.simulated = 0.0
+        self.physics_steps = 0
+        #: logged rows whose clearance is still to be audited (see :meth:`_audit_pending`)
+        self.pending_audit: list[int] = []
+
+    def _fail(self, t: float, reason: str) -> None:
+        self.status, self.reason, self.failure_time = "failed", reason, t
+
+    def run(self, progress: bool) -> None:
+        """Fly the run (module docstring, steps 1-4 per control sample).
+
+        Hot loop: per-sample counters and sums live in locals and are written back to
+        ``self.stats`` (and ``physics_steps``, ``simulated``) in ``finally``, so partial
+        results after a failure or an exception are complete.
+        """
+        cfg, plant, controller, stats, log = (self.config, self.plant, self.controller,
+                                              self.stats, self.log)
+        K, S, L = cfg.n_control, cfg.steps_per_control, cfg.controls_per_log
+        dt_c = cfg.control_dt
+        delay_steps = cfg.delay_steps
+        buffer = InputDelayBuffer(delay_steps, tuple(self.hover)) if delay_steps else None
+        lo1, lo2 = self.guard_lo
+        hi1, hi2 = self.guard_hi
+        failure_box = cfg.failure_set
+        f_lo0, f_lo1, f_lo2, f_lo3, f_lo4, f_lo5 = (float(v) for v in failure_box.lower)
+        f_hi0, f_hi1, f_hi2, f_hi3, f_hi4, f_hi5 = (float(v) for v in failure_box.upper)
+        noise = self.noise_std
+        rng = self.rng
+        t0 = self.t0
+        plant.reset(t0, self.x0)
+        controller.reset(t0, self.x0.copy(), dt_c)
+        bar = _progress_bar(progress, cfg.n_control * dt_c)
+        bar_every = max(1, K // 200)
+        perf = time.perf_counter
+        read_list, set_input, step = plant.read_list, plant.set_input, plant.step
+        in_contact, last_d = plant.in_contact, plant.last_disturbance
+        command = controller.command
+        pending_audit = self.pending_audit.append
+        array = np.array
+        nan = math.nan
+        isfinite = math.isfinite
+        hypot = math.hypot
+        max_error_after = _MAX_ERROR_AFTER
+        log_next = 0  # the next sample index logged on schedule (k % L == 0)
+        u_ref = u_cmd = _NAN2
+        x_ref = _NAN6
+        applied = (nan, nan)
+        out = None
+        consecutive_geodesic_failures = 0
+        step_index = 0
+        ok = True  # self.status == "ok"
+        # per-sample accumulators (lists are cheaper than numpy element writes)
+        energies, t_rels, ratio_ok, command_us = (stats.energy, stats.t_rel,
+                                                  stats.valid_for_ratio, stats.command_us)
+        cost_input, max_error, final_error = (stats.cost_input, stats.max_position_error,
+                                              stats.final_position_error)
+        contacts = clipped = saturations = rre_violations = eeb_violations = 0
+        geodesic_failures = 0
+        simulated = self.simulated
+        try:
+            for k in range(K + 1):
+                t = t0 + k * dt_c
+                xl = read_list()
+                px, pz, phi, vx, vz, w = xl
+                if not (f_lo0 <= px <= f_hi0 and f_lo1 <= pz <= f_hi1 and f_lo2 <= phi <= f_hi2
+                        and f_lo3 <= vx <= f_hi3 and f_lo4 <= vz <= f_hi4
+                        and f_lo5 <= w <= f_hi5):  # also catches nan
+                    # log the failing state with the last references
+                    self._fail(t, _failure_reason(xl, failure_box))
+                    x = array(xl)
+                    if out is not None:
+                        x_ref = _as_vector(out.x_ref, STATE_DIM, "x_ref")
+                        u_ref = _as_vector(out.u_ref, 2, "u_ref")
+                    log.row(t, x, x_ref, applied, u_cmd, u_ref, nan, _NAN2, _NAN2, _NAN2,
+                            nan, self._clearance(x), False, True, None)
+                    break
+                # the controller gets its own copy of the state (it may keep or change it)
+                x_meas = array(xl) if noise is None else (
+                    array(xl) + noise * rng.standard_normal(STATE_DIM))
+                tic = perf()
+                out = command(t, x_meas)
+                command_us.append((perf() - tic) * 1e6)
+                u_cmd = _as_vector(out.u, 2, "u")
+                u1, u2 = u_cmd.tolist()
+                if not (isfinite(u1) and isfinite(u2)):
+                    self._fail(t, f"controller returned a non-finite input {[u1, u2]}")
+                    ok = False
+                if k < K and ok:
+                    if buffer is not None:
+                        buffer.push(step_index, u1, u2)
+                        a1, a2 = buffer.advance(step_index)
+                    else:
+                        a1, a2 = u1, u2
+                    c1 = lo1 if a1 < lo1 else (hi1 if a1 > hi1 else a1)
+                    c2 = lo2 if a2 < lo2 else (hi2 if a2 > hi2 else a2)
+                    applied = (c1, c2)
+                    set_input(c1, c2)
+                    step()
+                    d1, d2 = last_d[0], last_d[1]
+                    if in_contact():
+                        contacts += 1
+                    cost_input += (c1 * c1 + c2 * c2) * dt_c
+                    if c1 != a1 or c2 != a2:
+                        clipped += 1
+                    if buffer is None:
+                        for _ in range(S - 1):
+                            step()
+                    else:
+                        for j in range(1, S):
+                            b1, b2 = buffer.advance(step_index + j)
+                            set_input(lo1 if b1 < lo1 else (hi1 if b1 > hi1 else b1),
+                                      lo2 if b2 < lo2 else (hi2 if b2 > hi2 else b2))
+                            step()
+                    step_index += S  # simulated = (k + 1) dt_c, set from it in finally
+                else:
+                    d1, d2 = plant.disturbance_at(t, array(xl)).tolist()
+                # monitors at the control rate
+                xr = out.x_ref
+                energy = out.energy
+                saturated = out.saturated
+                converged = out.geodesic_converged
+                energies.append(energy)
+                t_rel = t - t0
+                t_rels.append(t_rel)
+                ratio_ok.append(converged and not saturated)
+                final_error = hypot(px - xr[0], pz - xr[1])
+                if t_rel >= max_error_after and final_error > max_error:
+                    max_error = final_error
+                if saturated:
+                    saturations += 1
+                if not out.rre_satisfied:
+                    rre_violations += 1
+                d_est_raw, eeb = out.d_est, out.eeb
+                if d_est_raw is not None and eeb == eeb and hypot(
+                        d_est_raw[0] - d1, d_est_raw[1] - d2) > eeb:
+                    eeb_violations += 1
+                if converged:
+                    consecutive_geodesic_failures = 0
+                else:
+                    geodesic_failures += 1
+                    consecutive_geodesic_failures += 1
+                    if consecutive_geodesic_failures >= GEODESIC_FAILURE_LIMIT and ok:
+                        self._fail(t, f"geodesic failed on {GEODESIC_FAILURE_LIMIT} "
+                                   "consecutive control samples")
+                        ok = False
+                if k == log_next or k == K or not ok:
+                    if k == log_next:
+                        log_next += L
+                    x_ref = _as_vector(xr, STATE_DIM, "x_ref")
+                    u_ref = _as_vector(out.u_ref, 2, "u_ref")
+                    log.row(t, xl, x_ref, applied, u_cmd, u_ref, float(energy), (d1, d2),
+                            _as_vector(out.d_learned, 2, "d_learned"),
+                            _as_vector(d_est_raw, 2, "d_est"), float(eeb), nan,
+                            bool(saturated), bool(converged),
+                            getattr(controller, "last_geodesic", None))
+                    # the clearance of this row: audited in one batch by result() (phi
+                    # passed the failure check; positions may still be infinite)
+                    if isfinite(px) and isfinite(pz):
+                        pending_audit(log.n - 1)
+                if not ok:
+                    break
+                if bar is not None and k % bar_every == 0:
+                    bar.n = round((step_index // S) * dt_c, 3)
+                    bar.refresh()
+        finally:
+            if step_index:
+                simulated = (step_index // S) * dt_c
+            stats.cost_input = cost_input
+            stats.final_position_error = final_error
+            stats.max_position_error = max_error
+            stats.contact_samples += contacts
+            stats.guard_clipped_samples += clipped
+            stats.saturated_samples += saturations
+            stats.rre_violations += rre_violations
+            stats.eeb_violations += eeb_violations
+            stats.geodesic_failures += geodesic_failures
+            self.physics_steps = step_index
+            self.simulated = simulated
+            if bar is not None:
+                bar.n = round(simulated, 3)
+                bar.close()
+
+    def _clearance(self, x: np.ndarray) -> float:
+        if not np.all(np.isfinite(x[:3])):
+            return math.nan
+        return self.audit.clearance(x)
+
+    def _audit_pending(self) -> None:
+        """Audit the clearance of the logged rows the loop left pending, from their logged
+        states (the same poses, so the same values as auditing in the loop; in one batch the
+        audit's code and data stay in cache). Part of the run's wall time."""
+        pending, self.pending_audit = self.pending_audit, []
+        x, gap, clearance = self.log.rollout.x, self.log.rollout.clearance, self.audit.clearance
+        for i in pending:
+            gap[i] = clearance(x[i])
+
+    def result(self, header: dict, wall_start: float, status: str | None = None,
+               reason: str | None = None) -> Rollout:
+        self._audit_pending()
+        wall = time.perf_counter() - wall_start
+        clearance = self.log.rollout.clearance[: self.log.n]
+        finite = clearance[np.isfinite(clearance)]
+        min_clearance = float(finite.min()) if finite.size else None
+        summary = dict(header)
+        summary.update(self.stats.fields(self.simulated))
+        summary.update({
+            "duration_s": float(self.simulated),
+            "physics_steps": int(self.physics_steps),
+            "min_clearance_m": min_clearance,
+            "collided": bool((min_clearance is not None and min_clearance < 0)
+                             or self.stats.contact_samples > 0),
+            "contact_samples": int(self.stats.contact_samples),
+            "wall_time_s": wall,
+            "realtime_factor": self.simulated / wall if wall > 0 else None,
+            "status": status or self.status,
+            "failure_time_s": self.failure_time,
+            "reason": reason or self.reason,
+        })
+        if status == "error":
+            summary["failure_time_s"] = self.t0 + self.simulated
+        if hasattr(self.plant, "callback"):
+            summary["callback_calls"] = int(self.plant.callback.calls)
+        return self.log.result(summary)
+
+
+def _progress_bar(enabled: bool, total_s: float):
+    if not enabled or total_s <= 1.0:
+        return None
+    from tqdm import tqdm
+    return tqdm(total=round(total_s, 3), unit="sim s", desc="simulate", leave=False,
+                bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}]")
+
+
+__all__ = ["BACKENDS", "DEFAULT_DISTURBANCE", "GEODESIC_FAILURE_LIMIT", "SimulationConfig",
+           "simulate"]

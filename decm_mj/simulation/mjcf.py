@@ -1,0 +1,308 @@
+"""Load, adjust and compile the planar-quadrotor MJCF (package data ``data/quad2d.xml``).
+
+The one place that turns the XML into a ``mujoco.MjModel``:
+
+* :func:`load_spec` parses the file (clear :class:`MjcfError` for a missing or malformed file),
+* :func:`apply_mismatch` scales mass, inertia and arm length in the spec (plant-parameter
+  mismatch studies), before compiling,
+* :func:`compile_model` sets the physics step ``sim_dt``, optionally disables contacts, compiles
+  and validates the result against the project's MJCF conventions (docs/run-contract.md),
+* :func:`model_ids` / :class:`QuadModelIds` give the indices (joints, actuators, body, geoms)
+  that the simulation, the callback and the collision audit use,
+* :func:`plant_params` reads m, J, l, g back from a compiled model.
+
+MuJoCo 4.0.1 fails compilation with "Python exception raised" while a Python control callback
+is installed; :func:`compile_model` therefore removes it for the compilation and restores it.
+Other compilations (``MjModel.from_xml_string``, ``MjSpec.compile``) must happen before a
+callback is installed.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from decm_mj.fileio import PACKAGE_DATA_DIR
+from decm_mj.params import OBSTACLES, VEHICLE, QuadrotorParams, input_set
+
+#: The packaged model file.
+MODEL_PATH = PACKAGE_DATA_DIR / "quad2d.xml"
+
+JOINT_NAMES = ("px", "pz", "phi")
+ACTUATOR_NAMES = ("u1", "u2")
+BODY_NAME = "quad"
+FRAME_GEOM_NAME = "quad_frame"
+ROTOR_SITE_NAMES = ("rotor1", "rotor2")
+OBSTACLE_GEOM_NAMES = tuple(o.name for o in OBSTACLES)
+
+_GEOMETRY_TOL = 1e-9
+
+
+class MjcfError(ValueError):
+    """A model file that is missing, malformed, or inconsistent with the conventions."""
+
+
+@dataclass(frozen=True)
+class PlantMismatch:
+    """Scale factors of the *plant* relative to the nominal model (1 = no mismatch).
+
+    mass scales the body mass, inertia the whole body inertia tensor, arm the rotor sites'
+    distance from the centre and the collision box's half-length (the box spans the arms).
+    """
+
+    mass: float = 1.0
+    inertia: float = 1.0
+    arm: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("mass", "inertia", "arm"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"mismatch factor {name} must be positive and finite, "
+                                 f"got {value!r}")
+
+    @property
+    def is_nominal(self) -> bool:
+        return self.mass == 1.0 and self.inertia == 1.0 and self.arm == 1.0
+
+    def params(self, nominal: QuadrotorParams | None = None) -> QuadrotorParams:
+        """The plant's parameters: the nominal ones scaled by these factors."""
+        return (nominal or QuadrotorParams()).scaled(self.mass, self.inertia, self.arm)
+
+
+@dataclass(frozen=True)
+class QuadModelIds:
+    """Indices into a compiled quadrotor model.
+
+    qpos_adr / dof_adr: addresses of px, pz, phi in qpos / qvel (3,) each;
+    actuators: ids of u1, u2; body: id of ``quad``; frame_geom: id of ``quad_frame``;
+    obstacle_geoms: ids of obstacle1..3.
+    """
+
+    qpos_adr: tuple[int, int, int]
+    dof_adr: tuple[int, int, int]
+    actuators: tuple[int, int]
+    body: int
+    frame_geom: int
+    obstacle_geoms: tuple[int, ...]
+
+
+def _compile_without_python_callback(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """Compile with MuJoCo's control callback removed for the duration (restored after):
+    MuJoCo 4.0.1 fails compilation ("Python exception raised") while a Python one is set."""
+    previous = mujoco.get_mjcb_control()
+    if previous is None:
+        return spec.compile()
+    mujoco.set_mjcb_control(None)
+    try:
+        return spec.compile()
+    finally:
+        mujoco.set_mjcb_control(previous)
+
+
+def load_spec(path: str | os.PathLike = MODEL_PATH) -> mujoco.MjSpec:
+    """Parse the MJCF at ``path`` into an editable spec; MjcfError if missing or malformed."""
+    path = Path(path)
+    if not path.is_file():
+        raise MjcfError(f"MJCF file not found: {str(path)!r}")
+    try:
+        return mujoco.MjSpec.from_file(str(path))
+    except ValueError as exc:  # mujoco reports parse errors as ValueError
+        raise MjcfError(f"malformed MJCF file {str(path)!r}: {exc}") from exc
+
+
+def _spec_element(spec: mujoco.MjSpec, kind: str, name: str, path: str):
+    element = getattr(spec, kind)(name)
+    if element is None:
+        raise MjcfError(f"MJCF {path!r} has no {kind} named {name!r}")
+    return element
+
+
+def apply_mismatch(spec: mujoco.MjSpec, mismatch: PlantMismatch, path: str = "<spec>") -> None:
+    """Scale mass, inertia and arm length of the ``quad`` body in ``spec`` in place."""
+    if mismatch.is_nominal:
+        return
+    body = _spec_element(spec, "body", BODY_NAME, path)
+    body.mass = body.mass * mismatch.mass
+    body.inertia = np.asarray(body.inertia) * mismatch.inertia
+    for name in ROTOR_SITE_NAMES:
+        site = _spec_element(spec, "site", name, path)
+        site.pos = np.asarray(site.pos) * mismatch.arm
+    frame = _spec_element(spec, "geom", FRAME_GEOM_NAME, path)
+    size = np.array(frame.size, dtype=float)
+    size[0] *= mismatch.arm
+    frame.size = size
+
+
+def compile_model(path: str | os.PathLike = MODEL_PATH, sim_dt: float = 2e-4,
+                  mismatch: PlantMismatch | None = None, contacts: bool = True,
+                  validate: bool = True) -> mujoco.MjModel:
+    """Compile the quadrotor model with physics step ``sim_dt`` (s).
+
+    mismatch scales the plant (see :class:`PlantMismatch`); ``contacts=False`` disables
+    contact forces (collision detection for the audit is unaffected: it uses
+    ``mj_geomDistance`` and ``mj_collision`` on its own data). With ``validate`` the compiled
+    model is checked against the conventions (:func:`validate_model`).
+    Raises MjcfError for a missing/malformed/inconsistent file, ValueError for a bad sim_dt.
+    """
+    if not (isinstance(sim_dt, (int, float)) and math.isfinite(sim_dt) and sim_dt > 0):
+        raise ValueError(f"sim_dt must be a positive finite number of seconds, got {sim_dt!r}")
+    spec = load_spec(path)
+    apply_mismatch(spec, mismatch or PlantMismatch(), str(path))
+    spec.option.timestep = float(sim_dt)
+    if not contacts:
+        spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    try:
+        model = _compile_without_python_callback(spec)
+    except ValueError as exc:
+        raise MjcfError(f"MJCF file {str(path)!r} does not compile: {exc}") from exc
+    if validate:
+        validate_model(model, str(path), (mismatch or PlantMismatch()).arm)
+    return model
+
+
+def _named_id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str, kind: str,
+              path: str) -> int:
+    i = mujoco.mj_name2id(model, obj, name)
+    if i < 0:
+        raise MjcfError(f"MJCF {path!r} has no {kind} named {name!r}")
+    return int(i)
+
+
+def model_ids(model: mujoco.MjModel, path: str = "<model>") -> QuadModelIds:
+    """The indices of the named elements; MjcfError naming any missing element."""
+    joints = [_named_id(model, mujoco.mjtObj.mjOBJ_JOINT, n, "joint", path) for n in JOINT_NAMES]
+    acts = [_named_id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, n, "actuator", path)
+            for n in ACTUATOR_NAMES]
+    body = _named_id(model, mujoco.mjtObj.mjOBJ_BODY, BODY_NAME, "body", path)
+    frame = _named_id(model, mujoco.mjtObj.mjOBJ_GEOM, FRAME_GEOM_NAME, "geom", path)
+    obstacles = [_named_id(model, mujoco.mjtObj.mjOBJ_GEOM, n, "geom", path)
+                 for n in OBSTACLE_GEOM_NAMES]
+    return QuadModelIds(
+        qpos_adr=tuple(int(model.jnt_qposadr[j]) for j in joints),
+        dof_adr=tuple(int(model.jnt_dofadr[j]) for j in joints),
+        actuators=tuple(acts), body=body, frame_geom=frame, obstacle_geoms=tuple(obstacles))
+
+
+def _check(condition: bool, path: str, message: str) -> None:
+    if not condition:
+        raise MjcfError(f"MJCF {path!r} violates the conventions: {message}")
+
+
+def validate_model(model: mujoco.MjModel, path: str = "<model>", arm_scale: float = 1.0) -> None:
+    """Check a compiled model against the MJCF conventions; MjcfError naming the first problem.
+
+    Checks: joint types and axes, qpos layout [px, pz, phi] with nothing else, joint
+    armature/damping/stiffness zero, motors on the rotor sites along body z with gear 1 and
+    the rotors symmetric about the centre (u1 at body +x), the body's centre of mass at the
+    joint origin, gravity, the integrator (not RK4), obstacles as y-axis cylinders at
+    ``params.OBSTACLES`` and the frame box with ``params.VEHICLE``'s half-sizes (half-length
+    times ``arm_scale``).
+    """
+    ids = model_ids(model, path)
+    _check(model.nq == 3 and model.nv == 3, path, f"expected nq = nv = 3, got {model.nq}, "
+           f"{model.nv}")
+    _check(ids.qpos_adr == (0, 1, 2), path, f"qpos order must be px, pz, phi, got addresses "
+           f"{ids.qpos_adr}")
+    expected = {"px": (mujoco.mjtJoint.mjJNT_SLIDE, (1, 0, 0)),
+                "pz": (mujoco.mjtJoint.mjJNT_SLIDE, (0, 0, 1)),
+                "phi": (mujoco.mjtJoint.mjJNT_HINGE, (0, -1, 0))}
+    for name, (jtype, axis) in expected.items():
+        j = model.joint(name)
+        _check(int(j.type[0]) == int(jtype), path, f"joint {name!r} has type {int(j.type[0])}, "
+               f"expected {jtype.name}")
+        _check(np.allclose(j.axis, axis, atol=_GEOMETRY_TOL), path,
+               f"joint {name!r} axis {np.round(j.axis, 6).tolist()}, expected {list(axis)}")
+        _check(np.allclose(j.pos, 0.0, atol=_GEOMETRY_TOL), path,
+               f"joint {name!r} is not at the body origin")
+    for dof in ids.dof_adr:
+        _check(model.dof_armature[dof] == 0 and model.dof_damping[dof] == 0, path,
+               "joints must have zero armature and damping")
+    _check(np.all(model.jnt_stiffness == 0), path, "joints must have zero stiffness")
+    _check(int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4), path,
+           "integrator RK4 calls the control callback four times per step; use Euler or "
+           "implicitfast")
+    _check(np.allclose(model.opt.gravity, (0, 0, -9.81)), path,
+           f"gravity {model.opt.gravity.tolist()}, expected [0, 0, -9.81]")
+    _check(np.allclose(model.body_ipos[ids.body], 0.0, atol=_GEOMETRY_TOL), path,
+           "the centre of mass of 'quad' must be at the joint origin")
+    _check(np.allclose(model.body_iquat[ids.body], (1, 0, 0, 0), atol=_GEOMETRY_TOL), path,
+           "the inertia of 'quad' must be given in the body axes (J about y)")
+    for k, a in enumerate(ids.actuators):
+        name = ACTUATOR_NAMES[k]
+        _check(int(model.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_SITE), path,
+               f"actuator {name!r} must use a site transmission")
+        site = int(model.actuator_trnid[a, 0])
+        _check(model.site(site).name == ROTOR_SITE_NAMES[k], path,
+               f"actuator {name!r} acts on site {model.site(site).name!r}, expected "
+               f"{ROTOR_SITE_NAMES[k]!r}")
+        _check(np.allclose(model.actuator_gear[a], (0, 0, 1, 0, 0, 0)), path,
+               f"actuator {name!r} gear {model.actuator_gear[a].tolist()}, expected a unit "
+               "force along the site's z axis")
+        _check(np.allclose(model.site_quat[site], (1, 0, 0, 0)), path,
+               f"site {ROTOR_SITE_NAMES[k]!r} must not be rotated")
+    s1 = model.site_pos[int(model.actuator_trnid[ids.actuators[0], 0])]
+    s2 = model.site_pos[int(model.actuator_trnid[ids.actuators[1], 0])]
+    _check(s1[0] > 0 and np.allclose(s1, -s2, atol=_GEOMETRY_TOL)
+           and np.allclose(s1[1:], 0.0, atol=_GEOMETRY_TOL), path,
+           f"rotor sites must sit at (+l, 0, 0) for u1 and (-l, 0, 0) for u2, got "
+           f"{s1.tolist()} and {s2.tolist()}")
+    frame_size = model.geom_size[ids.frame_geom]
+    want = (VEHICLE.half_length * arm_scale, VEHICLE.half_depth, VEHICLE.half_height)
+    _check(int(model.geom_type[ids.frame_geom]) == int(mujoco.mjtGeom.mjGEOM_BOX)
+           and np.allclose(frame_size, want, atol=_GEOMETRY_TOL), path,
+           f"geom {FRAME_GEOM_NAME!r} must be a box with half-sizes {want}, got "
+           f"{frame_size.tolist()}")
+    for gid, obstacle in zip(ids.obstacle_geoms, OBSTACLES, strict=True):
+        g = model.geom(gid)
+        zaxis = np.empty(9)
+        mujoco.mju_quat2Mat(zaxis, model.geom_quat[gid])
+        _check(int(g.type[0]) == int(mujoco.mjtGeom.mjGEOM_CYLINDER), path,
+               f"geom {obstacle.name!r} must be a cylinder")
+        _check(np.allclose(np.abs(zaxis.reshape(3, 3)[:, 2]), (0, 1, 0), atol=1e-9), path,
+               f"geom {obstacle.name!r} must have its axis along y")
+        _check(int(model.geom_bodyid[gid]) == 0, path,
+               f"geom {obstacle.name!r} must be static (in the world body)")
+        _check(np.allclose(model.geom_pos[gid], (obstacle.center_x, 0.0, obstacle.center_z),
+                           atol=_GEOMETRY_TOL)
+               and abs(model.geom_size[gid, 0] - obstacle.radius) < _GEOMETRY_TOL, path,
+               f"geom {obstacle.name!r} at {model.geom_pos[gid].tolist()} radius "
+               f"{model.geom_size[gid, 0]}, expected {obstacle}")
+        _check(model.geom_size[gid, 1] > 2 * VEHICLE.half_depth, path,
+               f"geom {obstacle.name!r} is too short along y for planar distances")
+
+
+def plant_params(model: mujoco.MjModel) -> QuadrotorParams:
+    """m, J (about the hinge), l (rotor-site distance) and g of a compiled model."""
+    ids = model_ids(model)
+    site = int(model.actuator_trnid[ids.actuators[0], 0])
+    return QuadrotorParams(
+        mass=float(model.body_mass[ids.body]),
+        inertia=float(model.body_inertia[ids.body, 1]),
+        arm=float(model.site_pos[site, 0]),
+        gravity=float(-model.opt.gravity[2]))
+
+
+def ctrl_guard(model: mujoco.MjModel) -> np.ndarray:
+    """The motors' ctrlrange (2, 2) [[lo1, hi1], [lo2, hi2]], N (a last guard; U is the
+    controller's business)."""
+    ids = model_ids(model)
+    return np.array([model.actuator_ctrlrange[a] for a in ids.actuators])
+
+
+def nominal_ctrl_upper(params: QuadrotorParams | None = None) -> float:
+    """Upper bound of U per rotor (1.5 m g), N."""
+    return float(input_set(params).hi[0])
+
+
+__all__ = [
+    "ACTUATOR_NAMES", "BODY_NAME", "FRAME_GEOM_NAME", "JOINT_NAMES", "MODEL_PATH",
+    "OBSTACLE_GEOM_NAMES", "MjcfError", "PlantMismatch", "QuadModelIds", "apply_mismatch",
+    "compile_model", "ctrl_guard", "load_spec", "model_ids", "nominal_ctrl_upper",
+    "plant_params", "validate_model",
+]

@@ -1,0 +1,83 @@
+"""The MuJoCo plant for the simulation loop: one ``MjData`` stepped with ``mj_step``.
+
+The plant's input and the propeller disturbance are written per physics step by a
+:class:`decm_mj.callback.PropellerCallback`; :meth:`MujocoPlant.activate` installs it for the
+duration of a run (restoring the previous callback afterwards). Same interface as
+:class:`decm_mj.ode_backend.OdePlant`.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from decm_mj.dynamics.disturbance import checked_value
+from decm_mj.simulation.callback import PropellerCallback, installed_control_callback
+from decm_mj.simulation.state import StateView
+
+
+class MujocoPlant:
+    """The quadrotor simulated by MuJoCo.
+
+    model: compiled by ``decm_mj.mjcf.compile_model`` (its timestep is sim_dt);
+    disturbance: a field d(t, x) or None.
+    """
+
+    backend = "mujoco"
+
+    def __init__(self, model: mujoco.MjModel, disturbance=None) -> None:
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.callback = PropellerCallback(model, self.data, disturbance)
+        self.disturbance = disturbance
+        self.sim_dt = float(model.opt.timestep)
+        self._state = StateView(self.data)
+
+    def activate(self):
+        """Context manager installing this plant's control callback."""
+        return installed_control_callback(self.callback)
+
+    def reset(self, t0: float, x0: np.ndarray) -> None:
+        """Start at time t0 (s) in paper state x0 (6,), input zero, no applied wrench."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.time = float(t0)
+        self._state.write(x0)
+        self.callback.set_input(0.0, 0.0)
+        self.callback.calls = 0
+
+    def set_input(self, u1: float, u2: float) -> None:
+        """Hold (u1, u2) N from the next step on."""
+        held = self.callback.held_input
+        held[0] = u1
+        held[1] = u2
+
+    def step(self) -> None:
+        """One physics step of sim_dt (the callback runs exactly once)."""
+        mujoco.mj_step(self.model, self.data)
+
+    def read_state(self, out: np.ndarray) -> np.ndarray:
+        """Fill out (6,) with the paper state."""
+        return self._state.read(out)
+
+    def read_list(self) -> list[float]:
+        """The paper state as a list of 6 floats (cheapest for the loop)."""
+        return self._state.read_list()
+
+    @property
+    def last_disturbance(self) -> list[float]:
+        """d (N per rotor) applied in the latest step, evaluated at its start."""
+        return self.callback.last_disturbance
+
+    def in_contact(self) -> bool:
+        """Whether the latest step found a contact (the only collidable pairs in the scene are
+        vehicle-obstacle; contacts have zero margin, so a contact means overlap)."""
+        return self.data.ncon > 0
+
+    def disturbance_at(self, t: float, x: np.ndarray) -> np.ndarray:
+        """d(t, x) (2,) N, validated; zeros without a field."""
+        if self.disturbance is None:
+            return np.zeros(2)
+        return checked_value(self.disturbance, t, x)
+
+
+__all__ = ["MujocoPlant"]

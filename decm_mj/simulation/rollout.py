@@ -1,0 +1,104 @@
+"""A run's logged arrays (``rollout.npz``, docs/run-contract.md) and their file format.
+
+Arrays are sampled every ``log_dt``; T is the number of logged samples:
+t (T,) s; x, x_ref (T, 6); u (applied to the plant), u_cmd (commanded), u_ref (T, 2) N;
+energy (T,); d_true, d_learned, d_est (T, 2) N; eeb (T,) N; clearance (T,) m;
+saturated, geodesic_converged (T,) bool. ``geodesic`` optionally holds the geodesic
+samples at each logged time, (T, S, 6).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from decm_mj.fileio import atomic_savez
+
+ROLLOUT_FIELDS: dict[str, tuple[int, ...]] = {
+    "t": (),
+    "x": (6,),
+    "x_ref": (6,),
+    "u": (2,),
+    "u_cmd": (2,),
+    "u_ref": (2,),
+    "energy": (),
+    "d_true": (2,),
+    "d_learned": (2,),
+    "d_est": (2,),
+    "eeb": (),
+    "clearance": (),
+    "saturated": (),
+    "geodesic_converged": (),
+}
+_BOOL_FIELDS = {"saturated", "geodesic_converged"}
+
+
+@dataclass
+class Rollout:
+    """Logged arrays of one run plus its summary (a JSON-able dict)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    x_ref: np.ndarray
+    u: np.ndarray
+    u_cmd: np.ndarray
+    u_ref: np.ndarray
+    energy: np.ndarray
+    d_true: np.ndarray
+    d_learned: np.ndarray
+    d_est: np.ndarray
+    eeb: np.ndarray
+    clearance: np.ndarray
+    saturated: np.ndarray
+    geodesic_converged: np.ndarray
+    geodesic: np.ndarray | None = None
+    summary: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        n = np.shape(self.t)[0] if np.ndim(self.t) else 0
+        for name, tail in ROLLOUT_FIELDS.items():
+            arr = np.asarray(getattr(self, name), dtype=bool if name in _BOOL_FIELDS else float)
+            if arr.shape != (n, *tail):
+                raise ValueError(
+                    f"rollout field {name} has shape {arr.shape}, expected {(n, *tail)}")
+            setattr(self, name, arr)
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @classmethod
+    def empty(cls, n: int = 0, geodesic_samples: int = 0) -> Rollout:
+        """Preallocated zeros for n samples (geodesic (n, S, 6) if S > 0)."""
+        kw = {name: np.zeros((n, *tail), dtype=bool if name in _BOOL_FIELDS else float)
+              for name, tail in ROLLOUT_FIELDS.items()}
+        geo = np.zeros((n, geodesic_samples, 6)) if geodesic_samples else None
+        return cls(**kw, geodesic=geo)
+
+    def truncated(self, n: int) -> Rollout:
+        """The first n samples (a copy)."""
+        kw = {name: getattr(self, name)[:n].copy() for name in ROLLOUT_FIELDS}
+        geo = None if self.geodesic is None else self.geodesic[:n].copy()
+        return Rollout(**kw, geodesic=geo, summary=dict(self.summary))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = {name: getattr(self, name) for name in ROLLOUT_FIELDS}
+        if self.geodesic is not None:
+            out["geodesic"] = self.geodesic
+        return out
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write ``rollout.npz`` atomically."""
+        return atomic_savez(path, **self.arrays())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Rollout:
+        with np.load(path, allow_pickle=False) as z:
+            kw = {name: z[name] for name in ROLLOUT_FIELDS}
+            geo = z["geodesic"] if "geodesic" in z.files else None
+        return cls(**kw, geodesic=geo)
+
+
+assert {f.name for f in fields(Rollout)} >= set(ROLLOUT_FIELDS)

@@ -1,0 +1,117 @@
+"""Run statistics accumulated at the control rate (summary.json, docs/run-contract.md).
+
+:class:`RunStatistics` receives one call per control sample and turns the accumulated
+values into the summary fields: cost_J, position errors, energy statistics and
+energy_bound_ratio_max, monitor counts (saturation, RRE, EEB, guard clipping, geodesic
+failures), controller timing. Undefined values (e.g. energies of a controller without one)
+are reported as None so the dict is valid JSON.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: Relative floor of the energy bound: E(t) / (E(0) (exp(-2 lambda t) + ENERGY_FLOOR)).
+ENERGY_FLOOR = 1e-4
+#: Position errors before this time after t0 are excluded from max_position_error_m (s).
+MAX_ERROR_AFTER_S = 1.0
+
+
+def _json_float(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+class RunStatistics:
+    """Accumulator for one run. The simulation loop appends one entry per control sample to
+    the lists ``energy``, ``t_rel`` (s since t0), ``valid_for_ratio`` (not saturated and
+    geodesic converged) and ``command_us``, and updates the counters in place (the hot loop
+    avoids method calls); :meth:`add` and :meth:`add_applied` do the same for other users."""
+
+    def __init__(self, control_dt: float, rate: float) -> None:
+        self.control_dt = control_dt
+        self.rate = rate
+        self.energy: list[float] = []
+        self.t_rel: list[float] = []
+        self.valid_for_ratio: list[bool] = []
+        self.command_us: list[float] = []
+        self.cost_input = 0.0
+        self.max_position_error = 0.0
+        self.final_position_error = math.nan
+        self.saturated_samples = 0
+        self.rre_violations = 0
+        self.eeb_violations = 0
+        self.guard_clipped_samples = 0
+        self.geodesic_failures = 0
+        self.contact_samples = 0
+
+    @property
+    def n(self) -> int:
+        """Number of control samples recorded."""
+        return len(self.energy)
+
+    def add(self, t_rel: float, position_error: float, energy: float, saturated: bool,
+            geodesic_converged: bool, rre_satisfied: bool, eeb_violated: bool,
+            command_us: float) -> None:
+        """Record one control sample (time since t0 in s, ||p - p*|| m, energy, flags)."""
+        self.energy.append(energy)
+        self.t_rel.append(t_rel)
+        self.valid_for_ratio.append((not saturated) and geodesic_converged)
+        self.command_us.append(command_us)
+        self.final_position_error = position_error
+        if t_rel >= MAX_ERROR_AFTER_S - 1e-12 and position_error > self.max_position_error:
+            self.max_position_error = position_error
+        self.saturated_samples += bool(saturated)
+        self.geodesic_failures += not geodesic_converged
+        self.rre_violations += not rre_satisfied
+        self.eeb_violations += bool(eeb_violated)
+
+    def add_applied(self, u1: float, u2: float, clipped: bool) -> None:
+        """Record the input applied over one control period (for cost_J)."""
+        self.cost_input += (u1 * u1 + u2 * u2) * self.control_dt
+        self.guard_clipped_samples += bool(clipped)
+
+    def energy_fields(self) -> dict:
+        """energy_initial, energy_peak, energy_mean, energy_bound_ratio_max (None if
+        undefined: no finite energies, E(0) <= 0, or no contraction rate)."""
+        e = np.asarray(self.energy, dtype=float)
+        finite = np.isfinite(e)
+        out = {"energy_initial": None, "energy_peak": None, "energy_mean": None,
+               "energy_bound_ratio_max": None}
+        if not finite.any():
+            return out
+        out["energy_initial"] = _json_float(e[0])
+        out["energy_peak"] = _json_float(np.max(e[finite]))
+        out["energy_mean"] = _json_float(np.mean(e[finite]))
+        e0 = e[0]
+        if math.isfinite(e0) and e0 > 0 and math.isfinite(self.rate):
+            use = finite & np.asarray(self.valid_for_ratio, dtype=bool)
+            use[0] = False
+            if use.any():
+                t = np.asarray(self.t_rel)[use]
+                ratio = e[use] / (e0 * (np.exp(-2.0 * self.rate * t) + ENERGY_FLOOR))
+                out["energy_bound_ratio_max"] = float(ratio.max())
+        return out
+
+    def fields(self, simulated_s: float) -> dict:
+        """The summary fields computed from the accumulated samples."""
+        us = np.asarray(self.command_us, dtype=float)
+        out = {
+            "cost_J": float(self.cost_input + 5.0 * simulated_s),
+            "final_position_error_m": _json_float(self.final_position_error),
+            "max_position_error_m": float(self.max_position_error),
+            "saturated_samples": int(self.saturated_samples),
+            "rre_violations": int(self.rre_violations),
+            "eeb_violations": int(self.eeb_violations),
+            "guard_clipped_samples": int(self.guard_clipped_samples),
+            "geodesic_failures": int(self.geodesic_failures),
+            "control_samples": int(self.n),
+            "controller_median_us": float(np.median(us)) if us.size else None,
+            "controller_p99_us": float(np.percentile(us, 99)) if us.size else None,
+        }
+        out.update(self.energy_fields())
+        return out
+
+
+__all__ = ["ENERGY_FLOOR", "MAX_ERROR_AFTER_S", "RunStatistics"]

@@ -1,0 +1,330 @@
+"""The planar-quadrotor domain of the dm_control-style task suite (one task per navigation
+and exploration flight of ``decm_mj.params``), registered in :data:`SUITE`.
+
+Episode: starts at the task's *actual* start (rest, level; navigation tasks start off the
+plan on purpose) at time ``reference.t0``, optionally perturbed by ``start_noise``; ends
+after ``time_limit`` (default: the reference's duration) or, with discount 0, when the state
+leaves ``params.FAILURE_SET`` (or becomes non-finite).
+
+Action: the rotor thrusts u = (u1, u2), N, a ``BoundedArray`` with the bounds of U
+(``params.input_set()``). The task does not clip: the MJCF ctrlrange (equal to U) clamps the
+force as a last guard, as in ``decm_mj.simulation``.
+
+Observations (``OrderedDict`` of float64 (6,) arrays): ``state`` the paper state x,
+``reference`` x*(t) of the reference at the physics time, ``tracking_error`` x - x*(t).
+
+Reward: ``rewards.tolerance`` of the position error ||(p_x, p_z) - (p_x*, p_z*)|| (m), 1
+within ``reward_bounds`` and decaying (gaussian) to 0.1 at ``reward_margin`` beyond it; in
+[0, 1].
+
+Control and disturbance act exactly as in ``decm_mj.simulation``'s MuJoCo backend: a
+:class:`decm_mj.callback.PropellerCallback` writes the held action into ``ctrl`` and the
+disturbance d(t, x) into ``xfrc_applied`` on *every* physics step.
+
+Stepping design (dm_control's ``legacy_step``): with ``legacy_step=True`` dm_control runs
+``mj_step2`` first, i.e. it finishes the previous step with the ctrl already in ``data``, so
+a callback's ctrl would be ignored on the first substep of every action. :class:`Physics`
+therefore steps with plain ``mj_step`` (each substep runs the callback once, before the
+actuator forces are computed), and refuses to step when ``legacy_step`` is True; the suite
+builds environments with ``legacy_step=False``. Consequence: after a step, qpos/qvel are the
+new state, while derived quantities (xpos, contacts, ...) belong to the start of the last
+substep; observations use qpos/qvel only.
+
+Callback scope: MuJoCo's ``mjcb_control`` is process-global. :meth:`Physics.step` installs
+the environment's callback only for the duration of its ``mj_step`` call
+(``decm_mj.callback.installed_control_callback``), restoring the previous callback after it,
+also on error. Between steps nothing is installed, so other MuJoCo users (model compilation,
+other environments, the simulation loop) are unaffected, and several environments can be
+stepped alternately in one process.
+
+Time: physics step ``sim_dt`` (default 0.2 ms, docs/run-contract.md), action every
+``control_dt`` (default 0.2 ms = every physics step, as the DE-CCM law needs; a multiple of
+sim_dt; e.g. 2 ms gives 10 substeps per action, a zero-order hold).
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import os
+
+import mujoco
+import numpy as np
+from dm_control import mujoco as dm_mujoco
+from dm_control.mujoco import wrapper
+from dm_control.rl import control
+from dm_control.utils import containers, rewards
+from dm_env import specs
+
+from decm_mj.dynamics.disturbance import PaperDisturbance
+from decm_mj.params import (
+    DEFAULT_TIME_STEPS,
+    EXPLORATION_TASKS,
+    FAILURE_SET,
+    INPUT_DIM,
+    NAVIGATION_TASKS,
+    STATE_DIM,
+    TaskSpec,
+    input_set,
+    whole_multiple,
+)
+from decm_mj.simulation.callback import PropellerCallback, installed_control_callback
+from decm_mj.simulation.mjcf import MODEL_PATH, PlantMismatch, compile_model
+from decm_mj.simulation.state import StateView
+from decm_mj.suite.reference import StraightLineReference
+from decm_mj.types import Reference
+
+SUITE = containers.TaggedTasks()
+
+DEFAULT_SIM_DT = DEFAULT_TIME_STEPS.sim_dt
+DEFAULT_CONTROL_DT = DEFAULT_TIME_STEPS.control_dt
+DEFAULT_REFERENCE_DURATION = 10.0
+OBSERVATION_KEYS = ("state", "reference", "tracking_error")
+
+
+class Physics(dm_mujoco.Physics):
+    """dm_control physics of the quadrotor; stepping applies the propeller callback.
+
+    Call :meth:`set_disturbance` once after construction (the factories do). ``step``
+    installs the callback for its duration only (see the module docstring).
+    """
+
+    legacy_step = False  # see the module docstring; control.Environment overrides per instance
+
+    _propeller: PropellerCallback | None = None
+    _propeller_data: mujoco.MjData | None = None
+    _disturbance = None
+    _view: StateView | None = None
+    _view_data: mujoco.MjData | None = None
+
+    def set_disturbance(self, disturbance) -> None:
+        """The field d(t, x) applied on every physics step (None: none)."""
+        self._disturbance = disturbance
+        self._propeller = None
+
+    @property
+    def propeller(self) -> PropellerCallback:
+        """The callback bound to the current ``MjData`` (rebuilt if dm_control reloaded it)."""
+        if self._propeller is None or self._propeller_data is not self.data.ptr:
+            self._propeller = PropellerCallback(self.model.ptr, self.data.ptr,
+                                                self._disturbance)
+            self._propeller_data = self.data.ptr
+        return self._propeller
+
+    def set_thrust(self, u: np.ndarray) -> None:
+        """Hold u = (u1, u2) N from the next physics step on."""
+        self.propeller.set_input(float(u[0]), float(u[1]))
+
+    def step(self, nstep: int = 1) -> None:
+        """Advance ``nstep`` physics steps with plain ``mj_step``, the callback installed."""
+        if self.legacy_step:
+            raise ValueError(
+                "legacy_step=True is not supported: dm_control would finish each step with "
+                "mj_step2 and ignore the callback's ctrl on the first substep; build the "
+                "Environment with legacy_step=False")
+        callback = self.propeller
+        with self.check_invalid_state(), installed_control_callback(callback):
+            mujoco.mj_step(self.model.ptr, self.data.ptr, nstep)
+
+    @property
+    def _state_view(self) -> StateView:
+        if self._view is None or self._view_data is not self.data.ptr:
+            self._view = StateView(self.data.ptr)
+            self._view_data = self.data.ptr
+        return self._view
+
+    def state(self) -> np.ndarray:
+        """The paper state x (6,), a new array (``decm_mj.mujoco_state``)."""
+        return self._state_view.read(np.empty(STATE_DIM))
+
+    def set_state(self, x: np.ndarray) -> None:
+        """Set qpos/qvel from a paper state (6,)."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (STATE_DIM,) or not np.all(np.isfinite(x)):
+            raise ValueError(f"state must be a finite array of shape (6,), got {x!r}")
+        self._state_view.write(x)
+
+    def applied_disturbance(self) -> np.ndarray:
+        """d (2,) N applied in the latest physics step."""
+        return np.array(self.propeller.last_disturbance)
+
+
+def _as_generator(random) -> np.random.Generator:
+    if isinstance(random, np.random.Generator):
+        return random
+    if random is None or isinstance(random, (int, np.integer)):
+        return np.random.default_rng(random)
+    raise TypeError(f"random must be a seed (int), a numpy Generator or None, got {random!r}")
+
+
+class Quad2DTracking(control.Task):
+    """Track a reference from the task's actual start (see the module docstring).
+
+    spec: the task (``decm_mj.params.TaskSpec``); reference: any ``decm_mj.types.Reference``;
+    start_noise: uniform perturbation of the start position, up to this many metres per
+    coordinate; random: seed or ``numpy.random.Generator`` for it; reward_bounds (m) and
+    reward_margin (m): the tolerance reward's parameters.
+    """
+
+    def __init__(self, spec: TaskSpec, reference: Reference, start_noise: float = 0.0,
+                 random=None, reward_bounds: float = 0.05, reward_margin: float = 1.0):
+        if not isinstance(reference, Reference):
+            raise TypeError(f"reference must have sample(t), t0 and t_final (the "
+                            f"decm_mj.types.Reference protocol), got {reference!r}")
+        for name, value in (("start_noise", start_noise), ("reward_bounds", reward_bounds)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a non-negative number of metres, got "
+                                 f"{value!r}")
+        if not (math.isfinite(reward_margin) and reward_margin > 0):
+            raise ValueError(f"reward_margin must be a positive number of metres, got "
+                             f"{reward_margin!r}")
+        self.spec = spec
+        self.reference = reference
+        self.start_noise = float(start_noise)
+        self.random = _as_generator(random)
+        self.reward_bounds = float(reward_bounds)
+        self.reward_margin = float(reward_margin)
+        bounds = input_set()
+        self._action_spec = specs.BoundedArray(
+            (INPUT_DIM,), np.float64, minimum=bounds.lo, maximum=bounds.hi, name="thrust")
+        self._observation_spec = collections.OrderedDict(
+            (key, specs.Array((STATE_DIM,), np.float64, name=key)) for key in OBSERVATION_KEYS)
+        self._failure_lo, self._failure_hi = FAILURE_SET.lo, FAILURE_SET.hi
+        self._snapshot_key: tuple | None = None
+        self._snapshot: tuple[np.ndarray, np.ndarray] | None = None
+
+    # -- episode ------------------------------------------------------------------------
+    def initial_state(self) -> np.ndarray:
+        """The start state (6,) of the next episode (draws the start noise)."""
+        x0 = self.spec.state(self.spec.actual_start)
+        if self.start_noise > 0:
+            x0[:2] += self.random.uniform(-self.start_noise, self.start_noise, 2)
+        return x0
+
+    def initialize_episode(self, physics: Physics) -> None:
+        physics.data.time = float(self.reference.t0)
+        physics.set_state(self.initial_state())
+        physics.set_thrust(np.zeros(INPUT_DIM))
+
+    def before_step(self, action, physics: Physics) -> None:
+        u = np.asarray(action, dtype=float)
+        if u.shape != (INPUT_DIM,):
+            raise ValueError(f"action must be the thrusts (u1, u2) of shape (2,), got shape "
+                             f"{u.shape}")
+        if not np.all(np.isfinite(u)):
+            raise ValueError(f"action must be finite, got {u}")
+        physics.set_thrust(u)
+
+    # -- specs --------------------------------------------------------------------------
+    def action_spec(self, physics: Physics) -> specs.BoundedArray:
+        return self._action_spec
+
+    def observation_spec(self, physics: Physics) -> collections.OrderedDict:
+        return self._observation_spec
+
+    # -- observation, reward, termination -----------------------------------------------
+    def reference_state(self, physics: Physics) -> np.ndarray:
+        """x*(t) (6,) at the physics time."""
+        x_ref, _ = self.reference.sample(np.array([physics.data.time]))
+        return np.asarray(x_ref, dtype=float).reshape(STATE_DIM)
+
+    def _state_and_reference(self, physics: Physics) -> tuple[np.ndarray, np.ndarray]:
+        """(x, x*(t)), computed once per physics state (reward, observation and termination
+        of one step share them); recomputed whenever time, qpos or qvel changed."""
+        data = physics.data.ptr
+        key = (id(data), data.time, *data.qpos.tolist(), *data.qvel.tolist())
+        if key != self._snapshot_key:
+            self._snapshot = (physics.state(), self.reference_state(physics))
+            self._snapshot_key = key
+        return self._snapshot
+
+    def get_observation(self, physics: Physics) -> collections.OrderedDict:
+        x, x_ref = self._state_and_reference(physics)
+        return collections.OrderedDict(
+            (("state", x.copy()), ("reference", x_ref.copy()), ("tracking_error", x - x_ref)))
+
+    def get_reward(self, physics: Physics) -> float:
+        x, x_ref = self._state_and_reference(physics)
+        error = math.hypot(x[0] - x_ref[0], x[1] - x_ref[1])
+        return float(rewards.tolerance(error, bounds=(0.0, self.reward_bounds),
+                                       margin=self.reward_margin, sigmoid="gaussian"))
+
+    def get_termination(self, physics: Physics) -> float | None:
+        x, _ = self._state_and_reference(physics)
+        inside = (x >= self._failure_lo) & (x <= self._failure_hi)  # False for NaN
+        return None if inside.all() else 0.0
+
+
+def planned_reference(spec: TaskSpec) -> Reference:
+    """The task's nominal plan (the committed cache; planned on a miss), held at the goal
+    with the hover input after its arrival time."""
+    from decm_mj.planning.cache import cached_plan
+    from decm_mj.planning.reference import held_at_goal
+
+    return held_at_goal(cached_plan(spec)[0].trajectory)
+
+
+def make_environment(spec: TaskSpec, *, reference: Reference | str | None = None,
+                     disturbance=None, disturbance_sign: float = -1.0,
+                     sim_dt: float = DEFAULT_SIM_DT, control_dt: float = DEFAULT_CONTROL_DT,
+                     time_limit: float | None = None, start_noise: float = 0.0, random=None,
+                     mismatch: PlantMismatch | None = None,
+                     model_path: str | os.PathLike = MODEL_PATH,
+                     reward_bounds: float = 0.05, reward_margin: float = 1.0,
+                     flat_observation: bool = False) -> control.Environment:
+    """The environment of one task.
+
+    reference: a Reference, ``None``/``"plan"`` (default: the task's nominal plan, see
+    :func:`planned_reference`) or ``"straight"`` (a
+    :class:`decm_mj.suite.reference.StraightLineReference` from the planned start to the target in
+    10 s, no planner needed); disturbance: a field d(t, x) (default the paper's field with
+    ``disturbance_sign``, -1 = the authors' code); sim_dt, control_dt: s (control_dt a
+    multiple of sim_dt); time_limit: s (default the reference's duration); start_noise,
+    random: see :class:`Quad2DTracking`; mismatch: plant-parameter scale factors;
+    model_path: the MJCF file.
+    """
+    if not (isinstance(control_dt, (int, float)) and math.isfinite(control_dt)
+            and control_dt > 0):
+        raise ValueError(f"control_dt must be a positive number of seconds, got {control_dt!r}")
+    model = compile_model(model_path, sim_dt=sim_dt, mismatch=mismatch)
+    n_sub_steps = whole_multiple("control_dt", control_dt, "sim_dt", sim_dt)
+    if reference is None or (isinstance(reference, str) and reference == "plan"):
+        reference = planned_reference(spec)
+    elif isinstance(reference, str) and reference == "straight":
+        reference = StraightLineReference(spec.planned_start, spec.target,
+                                          DEFAULT_REFERENCE_DURATION)
+    elif isinstance(reference, str):
+        raise ValueError(f"unknown reference {reference!r}; valid: 'plan', 'straight' or a "
+                         "Reference object")
+    if disturbance is None:
+        disturbance = PaperDisturbance(disturbance_sign)
+    physics = Physics.from_model(wrapper.MjModel(model))
+    physics.set_disturbance(disturbance)
+    task = Quad2DTracking(spec, reference, start_noise=start_noise, random=random,
+                          reward_bounds=reward_bounds, reward_margin=reward_margin)
+    if time_limit is None:
+        time_limit = float(reference.t_final) - float(reference.t0)
+    if not (math.isfinite(time_limit) and time_limit > 0):
+        raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
+    return control.Environment(physics, task, time_limit=time_limit,
+                               n_sub_steps=n_sub_steps,
+                               flat_observation=flat_observation, legacy_step=False)
+
+
+def _register(spec: TaskSpec) -> None:
+    def factory(**kwargs) -> control.Environment:
+        return make_environment(spec, **kwargs)
+
+    factory.__name__ = factory.__qualname__ = spec.name
+    factory.__doc__ = (f"Task {spec.name}: planned start {spec.planned_start} -> target "
+                       f"{spec.target}, actual start {spec.actual_start}. Keyword arguments: "
+                       f"see make_environment.")
+    SUITE.add(*spec.tags)(factory)
+
+
+for _spec in NAVIGATION_TASKS + EXPLORATION_TASKS:
+    _register(_spec)
+del _spec
+
+__all__ = ["DEFAULT_CONTROL_DT", "DEFAULT_SIM_DT", "OBSERVATION_KEYS", "SUITE", "Physics",
+           "Quad2DTracking", "make_environment"]
