@@ -16,7 +16,7 @@ import math
 import sys
 from collections.abc import Sequence
 
-from decm_mj.controllers import CONTROLLER_NAMES
+from decm_mj.controllers import CONTROLLER_NAMES, DEFAULT_ADAPTATION_GAIN
 from decm_mj.estimation.estimator import DEFAULT_EEB
 from decm_mj.learning import LEARNING_CASES
 from decm_mj.params import DEFAULT_TIME_STEPS
@@ -86,7 +86,14 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     """The flags of ``decm-mj run`` (docs/run-contract.md)."""
     p.add_argument("--task", type=_task_name, default="task1")
     p.add_argument("--controller", choices=CONTROLLER_NAMES, default="de-ccm")
-    p.add_argument("--learning", choices=LEARNING_CASES, default="none")
+    p.add_argument("--learning", default="none",
+                   metavar="NAME|PATH",
+                   help=f"learning case ({', '.join(LEARNING_CASES)}) or the path of a "
+                        "learned-model file written by `decm-mj train --out`")
+    p.add_argument("--metric", default="own", metavar="NAME|PATH",
+                   help="contraction metric: own (the project's, default), authors (the "
+                        "paper authors' published metric) or the path of a metric file "
+                        "written by `decm-mj synth-ccm`")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--delay-ms", type=_nonnegative_float("--delay-ms"), default=0.0)
     p.add_argument("--filter-kf", type=_filter_kf, default=None,
@@ -110,7 +117,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--disturbance-sign", type=_sign, default=-1.0)
     p.add_argument("--backend", choices=BACKENDS, default="mujoco")
     p.add_argument("--adaptation-gain", type=_positive_float("--adaptation-gain"),
-                   default=100.0, help="Ad-CCM's Gamma (times I)")
+                   default=DEFAULT_ADAPTATION_GAIN,
+                   help=f"Ad-CCM's Gamma (times I; default {DEFAULT_ADAPTATION_GAIN:g})")
     p.add_argument("--failure-phidot", type=_positive_float("--failure-phidot"),
                    default=2 * math.pi / 3,
                    help="roll-rate bound (rad/s) of the failure rule (default 2 pi/3)")
@@ -141,6 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train a learned disturbance model")
     p.add_argument("--model", choices=("poor", "moderate", "good"), required=True)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default=None,
+                   help="artifact path (default decm_mj/data/models/MODEL.npz); fly it with "
+                        "`decm-mj run --learning PATH`")
 
     p = sub.add_parser("explore", help="fly the nine exploration tasks and write a dataset")
     p.add_argument("--out", default=None)
@@ -181,7 +192,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "train":
         from decm_mj.commands.train import train_command
 
-        train_command(args.model, seed=args.seed)
+        train_command(args.model, args.out, seed=args.seed)
         return 0
     if args.command == "explore":
         from decm_mj.commands.explore import explore_command

@@ -71,7 +71,6 @@ def test_a_failing_run_writes_its_partial_results_and_exits_1(tmp_path, monkeypa
 @pytest.mark.parametrize("argv, fragment", [
     (["run", "--task", "task7", "--out", "x"], "task7"),
     (["run", "--controller", "mpc", "--out", "x"], "mpc"),
-    (["run", "--learning", "great", "--out", "x"], "great"),
     (["run", "--filter-kf", "-3", "--out", "x"], "-3"),
     (["run", "--eeb", "-0.1", "--out", "x"], "-0.1"),
     (["run", "--delay-ms", "-10", "--out", "x"], "-10"),

@@ -8,7 +8,8 @@ The feature basis is recorded with the coefficients:
 
 with integer exponents ``exponents[k] = (a, b, c)``. ``coeffs`` has shape (K, 6, 6), each
 symmetric. M(x) = W(x)^{-1} is the contraction metric. The artifact (``.npz`` with a JSON
-``meta`` string) is written by ``decm-mj synth-ccm`` and loaded by :func:`load_metric`.
+``meta`` string) is written by ``decm-mj synth-ccm`` and loaded by :func:`load_metric`,
+which takes a name of :data:`METRIC_NAMES` (``own``, ``authors``) or a path.
 """
 
 from __future__ import annotations
@@ -27,6 +28,10 @@ from decm_mj.params import STATE_DIM
 FEATURE_KINDS = {"trig": 0, "poly": 1}
 DATA_DIR = PACKAGE_DATA_DIR
 DEFAULT_METRIC_PATH = DATA_DIR / "metric.npz"
+AUTHORS_METRIC_PATH = DATA_DIR / "metric_authors.npz"
+#: Named metric artifacts: ``own`` (the project's synthesized metric, the default) and
+#: ``authors`` (the paper authors' published metric, see :mod:`decm_mj.ccm.authors`).
+METRIC_NAMES = {"own": DEFAULT_METRIC_PATH, "authors": AUTHORS_METRIC_PATH}
 
 
 class MetricError(ValueError):
@@ -210,12 +215,31 @@ def check_positive_definite(metric: Metric, n_phi: int = 41, n_vx: int = 41) -> 
     return eig_min
 
 
-def load_metric(path: str | os.PathLike | None = None) -> Metric:
-    """Load a metric artifact (default: the cached ``decm_mj/data/metric.npz``).
+def resolve_metric_path(metric: str | os.PathLike | None = None) -> Path:
+    """The file of a metric name (``own``, ``authors``; None = ``own``) or a path.
 
-    Raises MetricError naming the file if it is missing, corrupt or not positive definite.
+    MetricError for a string that is neither a name nor an existing file.
     """
-    path = Path(path) if path is not None else DEFAULT_METRIC_PATH
+    if metric is None:
+        return DEFAULT_METRIC_PATH
+    if isinstance(metric, str) and metric in METRIC_NAMES:
+        return METRIC_NAMES[metric]
+    path = Path(metric)
+    if not path.exists() and isinstance(metric, str) and path.suffix == "" \
+            and len(path.parts) == 1:
+        raise MetricError(f"unknown metric {metric!r}; valid: {', '.join(METRIC_NAMES)} or "
+                          "the path of a metric file written by `decm-mj synth-ccm`")
+    return path
+
+
+def load_metric(metric: str | os.PathLike | None = None) -> Metric:
+    """Load a metric artifact: a name of :data:`METRIC_NAMES` (``own``, the default
+    ``decm_mj/data/metric.npz``; ``authors``, ``decm_mj/data/metric_authors.npz``) or a path.
+
+    Raises MetricError naming the file if it is missing, corrupt, for another state
+    dimension or not positive definite, and naming the string for an unknown name.
+    """
+    path = resolve_metric_path(metric)
     if not path.exists():
         raise MetricError(f"metric file {path} does not exist; run `decm-mj synth-ccm`")
     try:
@@ -224,13 +248,18 @@ def load_metric(path: str | os.PathLike | None = None) -> Metric:
             meta = json.loads(str(z["meta"]))
         kind = meta.pop("feature_kind")
         rate, wl, wu = meta.pop("rate"), meta.pop("w_lower"), meta.pop("w_upper")
-        metric = Metric(kind, exps, coeffs, float(rate), float(wl), float(wu), meta)
-    except MetricError as exc:
-        raise MetricError(f"metric file {path}: {exc}") from exc
     except Exception as exc:  # zip, key or JSON errors: the file is corrupt
         raise MetricError(f"metric file {path} is corrupt: {exc}") from exc
+    if coeffs.ndim != 3 or coeffs.shape[1] != coeffs.shape[2]:
+        raise MetricError(f"metric file {path}: coefficients of shape {coeffs.shape} are not "
+                          "a stack of square matrices")
+    if coeffs.shape[1] != STATE_DIM:
+        raise MetricError(f"metric file {path} is for a {coeffs.shape[1]}-dimensional state; "
+                          f"this plant's state has {STATE_DIM} (p_x, p_z, phi, v_x, v_z, "
+                          "phidot)")
     try:
+        metric = Metric(kind, exps, coeffs, float(rate), float(wl), float(wu), meta)
         check_positive_definite(metric)
-    except MetricError as exc:
+    except (MetricError, TypeError, ValueError) as exc:
         raise MetricError(f"metric file {path}: {exc}") from exc
     return metric

@@ -19,15 +19,16 @@ def settings_from_args(args) -> RunSettings:
         control_dt=args.control_dt, estimator_dt=args.estimator_dt, log_dt=args.log_dt,
         margin=args.margin, disturbance_sign=args.disturbance_sign, backend=args.backend,
         progress=not args.quiet, adaptation_gain=args.adaptation_gain,
-        failure_phidot=args.failure_phidot)
+        failure_phidot=args.failure_phidot, metric=args.metric)
 
 
 def print_summary(summary: dict, out_dir) -> None:
     keys = ("status", "cost_J", "final_position_error_m", "max_position_error_m",
             "min_clearance_m", "collided", "energy_bound_ratio_max", "saturated_samples",
             "geodesic_failures", "realtime_factor")
-    print(f"{summary['task']} / {summary['controller']} / learning {summary['learning']} "
-          f"-> {out_dir}")
+    metric = f" / metric {summary['metric']}" if summary.get("metric") else ""
+    print(f"{summary['task']} / {summary['controller']} / learning {summary['learning']}"
+          f"{metric} -> {out_dir}")
     for k in keys:
         if k in summary:
             print(f"  {k:24s} {summary[k]}")

@@ -12,5 +12,8 @@ from __future__ import annotations
 CONTRACTION_CONTROLLERS = ("de-ccm", "ccm", "rccm", "ad-ccm")
 #: Every controller name accepted by ``decm-mj run --controller``.
 CONTROLLER_NAMES = (*CONTRACTION_CONTROLLERS, "lqr")
+#: Ad-CCM's default adaptation gain Gamma (times I), chosen by the gain sweep of
+#: docs/findings.md (the authors' script uses 100).
+DEFAULT_ADAPTATION_GAIN = 100.0
 
-__all__ = ["CONTRACTION_CONTROLLERS", "CONTROLLER_NAMES"]
+__all__ = ["CONTRACTION_CONTROLLERS", "CONTROLLER_NAMES", "DEFAULT_ADAPTATION_GAIN"]

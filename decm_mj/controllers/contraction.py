@@ -56,6 +56,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from decm_mj.ccm.metric import Metric
+from decm_mj.controllers import DEFAULT_ADAPTATION_GAIN
 from decm_mj.controllers.law import clip_to_box
 from decm_mj.controllers.step_kernel import (
     STEP_BAD_ENDPOINT,
@@ -99,7 +100,7 @@ class ContractionSettings:
     rate: float | None = None
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
     rccm_eeb: float = DisturbanceBounds().bound
-    adaptation_gain: float = 100.0
+    adaptation_gain: float = DEFAULT_ADAPTATION_GAIN
     regressor: str = "true"
     reference_derivative: str = "trajectory"
     geodesic_degree: int = DEFAULT_DEGREE

@@ -19,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from decm_mj.ccm.metric import DEFAULT_METRIC_PATH, Metric, load_metric
-from decm_mj.controllers import CONTROLLER_NAMES
+from decm_mj.ccm.metric import Metric, load_metric, resolve_metric_path
+from decm_mj.controllers import CONTROLLER_NAMES, DEFAULT_ADAPTATION_GAIN
 from decm_mj.dynamics.disturbance import PaperDisturbance
 from decm_mj.estimation.estimator import DEFAULT_EEB, EstimatorSettings
 from decm_mj.fileio import git_commit, json_default, sha256_file
-from decm_mj.learning import LEARNING_CASES
+from decm_mj.learning import LEARNING_CASES, resolve_learning_path
 from decm_mj.params import DEFAULT_TIME_STEPS, FAILURE_SET, STATE_SET, failure_set, get_task
 from decm_mj.planning.reference import held_at_goal
 from decm_mj.simulation.mjcf import PlantMismatch
@@ -38,7 +38,11 @@ class RunSettings:
 
     Times in seconds (delay_ms in milliseconds); margin "body", "paper" or metres;
     filter_kf rad/s or None; eeb N; duration None = the plan's arrival time;
-    adaptation_gain: Ad-CCM's Gamma (scalar times I, the authors' metric scaling);
+    adaptation_gain: Ad-CCM's Gamma (scalar times I);
+    learning: a learning case (none, poor, moderate, good) or the path of a learned-model
+    file written by ``decm-mj train --out``; metric: ``own`` (the project's synthesized
+    metric), ``authors`` (the paper authors' published metric) or the path of a metric file
+    written by ``decm-mj synth-ccm``;
     failure_phidot: the roll-rate bound of the failure rule (rad/s; default 2 pi/3).
     """
 
@@ -61,17 +65,17 @@ class RunSettings:
     mismatch: PlantMismatch | None = None
     measurement_noise: float | None = None
     progress: bool = False
-    adaptation_gain: float = 100.0
+    adaptation_gain: float = DEFAULT_ADAPTATION_GAIN
     failure_phidot: float = FAILURE_SET.upper[5]
+    metric: str = "own"
 
     def __post_init__(self) -> None:
         get_task(self.task)  # ValueError listing the valid tasks
         if self.controller not in CONTROLLER_NAMES:
             raise ValueError(
                 f"unknown controller {self.controller!r}; valid: {', '.join(CONTROLLER_NAMES)}")
-        if self.learning not in LEARNING_CASES:
-            raise ValueError(
-                f"unknown learning case {self.learning!r}; valid: {', '.join(LEARNING_CASES)}")
+        resolve_learning_path(self.learning)  # ValueError for an unknown name
+        resolve_metric_path(self.metric)  # MetricError (a ValueError) for an unknown name
         if not (math.isfinite(self.delay_ms) and self.delay_ms >= 0):
             raise ValueError(f"delay must be >= 0 ms, got {self.delay_ms!r}")
         if self.filter_kf is not None and not (math.isfinite(self.filter_kf)
@@ -111,15 +115,18 @@ class RunResult:
 
 
 def learned_models(learning: str):
-    """(numpy model or None, planner model or None, artifact path or None)."""
+    """(numpy model or None, planner model or None, artifact path or None) of a learning
+    case name or a learned-model file path (see :func:`decm_mj.learning.load_learned_model`).
+    The planner model's fingerprint (name plus a hash of the weights) keys the cached plan."""
     if learning == "none":
         return None, None, None
-    from decm_mj.learning import MODELS_DIR, load_learned_model
+    from decm_mj.learning import load_learned_model
     from decm_mj.planning.model import as_network_model
 
+    path = resolve_learning_path(learning)
     model = load_learned_model(learning)
-    return model, as_network_model(model, name=f"learned-{learning}"), (
-        MODELS_DIR / f"{learning}.npz")
+    name = learning if learning in LEARNING_CASES else model.meta.get("name") or "custom"
+    return model, as_network_model(model, name=f"learned-{name}"), path
 
 
 def planner_settings(margin):
@@ -129,8 +136,10 @@ def planner_settings(margin):
     return PlannerSettings(margin=margin)
 
 
-def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult:
-    """Plan (or load the cached plan), build the controller and fly the task.
+def run_flight(settings: RunSettings) -> RunResult:
+    """Load the metric and the learned model, plan (or load the cached plan), build the
+    controller and fly the task. A bad metric or learned-model file raises its ValueError
+    before anything is planned or flown.
 
     Exceptions from user code propagate with ``exc.run_result`` attached (partial results).
     """
@@ -138,6 +147,8 @@ def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult
     from decm_mj.simulation.loop import simulate
 
     spec = get_task(settings.task)
+    metric_path = None if settings.controller == "lqr" else resolve_metric_path(settings.metric)
+    metric = None if metric_path is None else load_metric(metric_path)
     learned, planner_model, model_path = learned_models(settings.learning)
     plan, plan_key, _ = cached_plan(spec, planner_model, planner_settings(settings.margin))
     reference = held_at_goal(plan.trajectory, learned)
@@ -145,11 +156,9 @@ def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult
         from decm_mj.controllers.hover import LqrController
 
         controller = LqrController(reference=reference)
-        metric = None
     else:
         from decm_mj.controllers.contraction import make_controller
 
-        metric = metric or load_metric()
         estimator = EstimatorSettings(sample_time=settings.estimator_dt,
                                       filter_kf=settings.filter_kf, eeb=settings.eeb)
         controller = make_controller(settings.controller, metric, reference,
@@ -160,7 +169,9 @@ def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult
     provenance = {
         "package_version": __version__,
         "git_commit": git_commit(),
-        "metric_sha256": sha256_file(DEFAULT_METRIC_PATH) if metric is not None else None,
+        "metric_file": None if metric_path is None else str(metric_path),
+        "metric_sha256": sha256_file(metric_path),
+        "learned_model_file": None if model_path is None else str(model_path),
         "learned_model_sha256": sha256_file(model_path),
         "plan_key": plan_key,
         "python": sys.version.split()[0],
@@ -211,6 +222,7 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
     rollout = result.rollout
     summary = {
         "task": s.task, "controller": s.controller, "learning": s.learning,
+        "metric": None if s.controller == "lqr" else s.metric,
         "delay_ms": s.delay_ms, "filter_kf": s.filter_kf, "eeb": s.eeb, "seed": s.seed,
         "start_noise": s.start_noise, "sim_dt": s.sim_dt, "control_dt": s.control_dt,
         "estimator_dt": s.estimator_dt, "log_dt": s.log_dt, "margin": s.margin,

@@ -30,22 +30,45 @@ LEARNING_CASES = ("none", "poor", "moderate", "good")
 MODELS_DIR = PACKAGE_DATA_DIR / "models"
 
 
-def load_learned_model(name: str, path: str | Path | None = None) -> ExportedMLP:
+def resolve_learning_path(learning: str | Path) -> Path | None:
+    """The artifact of a learning case (None for ``none``) or of a file path.
+
+    ValueError listing the valid names for a string that is neither a case nor a path
+    (a path has a suffix or a directory part, or exists).
+    """
+    if isinstance(learning, str) and learning in LEARNING_CASES:
+        return None if learning == "none" else MODELS_DIR / f"{learning}.npz"
+    path = Path(learning)
+    if not path.exists() and isinstance(learning, str) and path.suffix == "" \
+            and len(path.parts) == 1:
+        raise ValueError(f"unknown learned model {learning!r}; valid: "
+                         f"{', '.join(LEARNING_CASES)} or the path of a learned-model file "
+                         "written by `decm-mj train --out`")
+    return path
+
+
+def load_learned_model(name: str | Path, path: str | Path | None = None) -> ExportedMLP:
     """The learned model of that name (or the artifact at ``path``), checked on load.
 
+    ``name`` is a learning case (none / poor / moderate / good) or the path of a
+    learned-model file (``decm-mj train --out``), whose stored name is then not checked.
     ValueError listing the valid names for an unknown name; ModelArtifactMissingError
     naming ``decm-mj train --model NAME`` when the artifact is absent; LearnedModelError
     for a corrupt file, a file of another architecture, or one whose product of exact
     spectral norms exceeds its recorded Lipschitz bound L.
     """
-    if name not in LEARNING_CASES:
-        raise ValueError(f"unknown learned model {name!r}; valid: {', '.join(LEARNING_CASES)}")
+    by_name = isinstance(name, str) and name in LEARNING_CASES
     if name == "none":
         return ExportedMLP.zero()
-    file = Path(path) if path is not None else MODELS_DIR / f"{name}.npz"
-    model = ExportedMLP.load(file, regenerate_hint=f"decm-mj train --model {name}")
+    if path is None:
+        path = resolve_learning_path(name)
+    elif not by_name:
+        raise ValueError(f"unknown learned model {name!r}; valid: {', '.join(LEARNING_CASES)}")
+    file = Path(path)
+    hint = f"decm-mj train --model {name}" if by_name else None
+    model = ExportedMLP.load(file, regenerate_hint=hint)
     stored = model.meta.get("name")
-    if stored is not None and stored != name:
+    if by_name and stored is not None and stored != name:
         raise LearnedModelError(f"learned-model file {file} holds model {stored!r}, not {name!r}")
     setting = (model.meta.get("lipschitz") or {}).get("setting")
     if setting is not None and not model.lipschitz_bound() <= float(setting):
@@ -68,4 +91,5 @@ __all__ = [
     "ModelArtifactMissingError",
     "load_learned_model",
     "mlp_forward",
+    "resolve_learning_path",
 ]
