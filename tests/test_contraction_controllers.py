@@ -92,7 +92,8 @@ def test_ad_ccm_true_regressor_learns_the_disturbance_parameter(metric):
     """With the true regressor Phi = [1;1] rho (v_x^2 + v_z^2), d = Phi theta with
     theta = sign / 2 = -0.5. Task 1's plan crosses the high-intensity region around (5, 5),
     a persistently exciting flight: from theta_hat(0) = 0 and the planned start, theta_hat
-    must end within 0.1 of the true value (measured: -0.444 with Gamma = 100)."""
+    must end within 0.1 of the true value (measured: -0.482 with the default Gamma = 1,
+    -0.427 with Gamma = 100)."""
     from decm_mj.planning.cache import cached_plan
 
     reference = cached_plan("task1")[0].trajectory
@@ -105,6 +106,17 @@ def test_ad_ccm_true_regressor_learns_the_disturbance_parameter(metric):
     x = np.array([5.0, 5.0, 0.0, 1.0, 0.5, 0.0])
     np.testing.assert_allclose(ad_ccm_regressor("true", x) @ np.array([-0.5]),
                                PaperDisturbance(-1.0).batch(x), rtol=1e-14)
+
+
+def test_the_default_adaptation_gain_is_defined_once():
+    from decm_mj.cli import build_parser
+    from decm_mj.controllers import DEFAULT_ADAPTATION_GAIN
+    from decm_mj.experiments.flight import RunSettings
+
+    args = build_parser().parse_args(["run", "--out", "x"])
+    assert DEFAULT_ADAPTATION_GAIN == 1.0  # the sweep of docs/findings.md
+    assert (ContractionSettings().adaptation_gain == RunSettings().adaptation_gain
+            == args.adaptation_gain == DEFAULT_ADAPTATION_GAIN)
 
 
 def test_bad_controller_settings_are_named():

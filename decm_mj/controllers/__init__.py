@@ -14,6 +14,6 @@ CONTRACTION_CONTROLLERS = ("de-ccm", "ccm", "rccm", "ad-ccm")
 CONTROLLER_NAMES = (*CONTRACTION_CONTROLLERS, "lqr")
 #: Ad-CCM's default adaptation gain Gamma (times I), chosen by the gain sweep of
 #: docs/findings.md (the authors' script uses 100).
-DEFAULT_ADAPTATION_GAIN = 100.0
+DEFAULT_ADAPTATION_GAIN = 1.0
 
 __all__ = ["CONTRACTION_CONTROLLERS", "CONTROLLER_NAMES", "DEFAULT_ADAPTATION_GAIN"]
