@@ -169,3 +169,14 @@ def test_the_authors_metric_flies_task1(tmp_path):
     s = json.loads((tmp_path / "summary.json").read_text())
     assert code == 0 and s["status"] == "ok" and not s["collided"]
     assert s["final_position_error_m"] < 0.1
+
+
+def test_train_out_reaches_the_trainer(monkeypatch, tmp_path):
+    import decm_mj.commands.train as train
+
+    calls = []
+    monkeypatch.setattr(train, "train_command",
+                        lambda name, out=None, **kw: calls.append((name, out, kw)))
+    out = str(tmp_path / "mine.npz")
+    assert cli.main(["train", "--model", "poor", "--out", out, "--seed", "3"]) == 0
+    assert calls == [("poor", out, {"seed": 3})]
