@@ -111,9 +111,6 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=BACKENDS, default="mujoco")
     p.add_argument("--adaptation-gain", type=_positive_float("--adaptation-gain"),
                    default=100.0, help="Ad-CCM's Gamma (times I)")
-    p.add_argument("--failure-phidot", type=_positive_float("--failure-phidot"),
-                   default=2 * math.pi / 3,
-                   help="roll-rate bound (rad/s) of the failure rule (default 2 pi/3)")
     p.add_argument("--no-recording", action="store_true", help="skip recording.rrd")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 

@@ -121,28 +121,6 @@ STATE_SET = Box(
     upper=(15.0, 15.0, _PI3, 2.0, 1.0, _PI3),
 )
 
-#: The enlarged set a run may visit before it is declared failed (docs/run-contract.md).
-#: Positions are unbounded here; the obstacles and the audit take care of the workspace.
-FAILURE_SET = Box(
-    lower=(-math.inf, -math.inf, -math.pi / 2, -4.0, -3.0, -2 * _PI3),
-    upper=(math.inf, math.inf, math.pi / 2, 4.0, 3.0, 2 * _PI3),
-)
-
-
-def failure_set(phidot_limit: float = 2 * _PI3) -> Box:
-    """FAILURE_SET with its roll-rate bound replaced by ``phidot_limit`` (rad/s, > 0).
-
-    The default is the run contract's rule (2 pi/3); other values are for studying that rule.
-    """
-    if not (isinstance(phidot_limit, (int, float)) and math.isfinite(phidot_limit)
-            and phidot_limit > 0):
-        raise ValueError(f"phidot failure limit must be a positive number of rad/s, got "
-                         f"{phidot_limit!r}")
-    lower, upper = list(FAILURE_SET.lower), list(FAILURE_SET.upper)
-    lower[5], upper[5] = -float(phidot_limit), float(phidot_limit)
-    return Box(lower=tuple(lower), upper=tuple(upper))
-
-
 def input_set(params: QuadrotorParams | None = None) -> Box:
     """The input set U = [0, 1.5 m g]^2, N."""
     p = params or QuadrotorParams()

@@ -28,6 +28,12 @@ class Reference(Protocol):
     def sample(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
 
+class ControllerFailure(FloatingPointError):
+    """Raised by a controller's ``command`` when it cannot compute a command at this state
+    (e.g. the metric is not positive definite there). The simulation loop ends the flight
+    with status ``controller_failed`` (docs/run-contract.md) instead of propagating it."""
+
+
 @dataclass(slots=True)
 class ControlOutput:
     """What a controller returns at one control sample (a plain record: not frozen, since

@@ -12,6 +12,7 @@ import pytest
 
 from decm_mj.commands.paper import paper_command
 from decm_mj.experiments import claims as cl
+from decm_mj.experiments.claim_helpers import status_text
 from decm_mj.experiments.flight import RunSettings
 from decm_mj.experiments.pool import missing_learning_cases, run_experiments
 from decm_mj.experiments.records import (
@@ -250,11 +251,13 @@ def test_figure_functions_write_pngs(tmp_path):
 
 
 # ------------------------------------------------------------------ synthetic records
-def _record(name, groups, status="ok", derived=None, **summary_and_settings):
+def _record(name, groups, status="ok", derived=None, verdict=None, **summary_and_settings):
+    """A record; a failed one's summary carries ``verdict`` (default flipped)."""
     setting_keys = set(RunSettings.__dataclass_fields__)
     settings = RunSettings(**{k: v for k, v in summary_and_settings.items()
                               if k in setting_keys}).to_dict()
-    summary = {"status": status, "collided": False, "final_position_error_m": 0.005,
+    verdict = verdict or ("flipped" if status == "failed" else status)
+    summary = {"status": verdict, "collided": False, "final_position_error_m": 0.005,
                "max_position_error_m": 0.05, "cost_J": 150.0, "energy_initial": 30.0,
                "energy_bound_ratio_max": 0.9, "min_clearance_m": 0.2,
                **{k: v for k, v in summary_and_settings.items() if k not in setting_keys}}
@@ -300,7 +303,7 @@ def test_cost_claims_both_outcomes():
     assert _check("P10", lower).verdict == "not reproduced"
     # a run that ended early has no comparable cost: its task is not checked
     ended = [_record("c/task1-none", ["cost"], task="task1", learning="none"),
-             _record("c/task1-good", ["cost"], status="failed", failure_time_s=0.1,
+             _record("c/task1-good", ["cost"], status="failed", end_time_s=0.1,
                      cost_J=4.0, task="task1", learning="good")]
     res = _check("P9", ended)
     assert res.verdict == "not checked" and "not comparable" in res.numbers
@@ -317,8 +320,8 @@ def test_skipped_runs_make_a_claim_not_checked_with_the_reason():
 
 
 def _delay(ctrl, lc, delay, status="ok", mean=0.1, t_fail=None):
-    extra = {"failure_time_s": t_fail, "reason": "state left the enlarged set X: phidot = "
-             "-2.1 outside [-2.0944, 2.0944]"} if status == "failed" else {}
+    extra = {"end_time_s": t_fail, "reason": "the vehicle flipped (phi = -1.571 rad)"} \
+        if status == "failed" else {}
     return _record(f"delay/{delay}-{ctrl}-{lc}", ["delay"], status=status,
                    derived={"energy_after_transient_mean": mean}, controller=ctrl,
                    learning=lc, delay_ms=delay, filter_kf=30.0, **extra)
@@ -348,14 +351,14 @@ def test_delay_claims_both_outcomes():
     assert _check("P12", rccm_better).verdict == "not reproduced"  # equal: not more robust
     res = _check("P11", [_delay("de-ccm", "none", 10.0),
                          _delay("rccm", "none", 10.0, "failed", t_fail=0.02)])
-    assert res.verdict == "reproduced" and "phidot" in res.numbers
+    assert res.verdict == "reproduced" and "flipped at 0.02 s" in res.numbers
     both_fail = [_delay("de-ccm", "none", 10.0, "failed", t_fail=6.6),
                  _delay("rccm", "none", 10.0, "failed", t_fail=0.02)]
     assert _check("P11", both_fail).verdict == "not reproduced"
 
 
 def _filter(kf, status="ok", mean=0.1, t_fail=None, delay=10.0, group="filter", cost=150.0):
-    extra = {"failure_time_s": t_fail} if status == "failed" else {}
+    extra = {"end_time_s": t_fail} if status == "failed" else {}
     return _record(f"f/{delay}-{kf}", [group], status=status, cost_J=cost,
                    derived={"energy_after_transient_mean": mean}, delay_ms=delay,
                    filter_kf=kf, **extra)
@@ -401,7 +404,7 @@ def test_ccm_deviation_claim_both_outcomes():
     near = _record("t/ccm", ["tracking"], controller="ccm",
                    derived={"position_error_after_transient_max_m": 0.06})
     crashed = _record("t/ccm", ["tracking"], controller="ccm", status="failed",
-                      failure_time_s=3.0)
+                      end_time_s=3.0)
     assert _check("P2", [de, far]).verdict == "reproduced"
     assert _check("P2", [de, crashed]).verdict == "reproduced"
     assert _check("P2", [de, near]).verdict == "not reproduced"
@@ -491,44 +494,25 @@ def test_every_full_experiment_has_valid_simulation_timing(full):
                          start_noise=s.start_noise, measurement_noise=s.measurement_noise)
 
 
-#: The structured failure-set exit of a run that left it (phidot past its upper bound).
-PHIDOT_EXIT = {"failure_state": "phidot", "failure_value": -2.0993, "failure_bound": -2.0944}
-
-
-def test_diagnosis_of_failed_runs():
-    reason = "state left the enlarged set X: phidot = -2.0993 outside [-2.0944, 2.0944]"
-    transient = _record("r", ["tracking"], status="failed", failure_time_s=0.0076,
-                        reason=reason, saturated_samples=34, control_samples=38,
-                        derived=PHIDOT_EXIT)
-    text = cl.diagnosis(transient)
-    assert "initial transient" in text and "0.2 %" in text and "34 of 38" in text
-    crash = _record("c", ["tracking"], status="failed", failure_time_s=6.8, reason=reason,
-                    collided=True, min_clearance_m=-0.0078, derived=PHIDOT_EXIT)
-    assert "hit an obstacle" in cl.diagnosis(crash) and "-7.8 mm" in cl.diagnosis(crash)
-    assert cl.diagnosis(_record("ok", ["tracking"])) == ""
-    late = _record("l", ["tracking"], status="failed", failure_time_s=2.0, reason=reason,
-                   derived=PHIDOT_EXIT)
-    raised = _record("e", ["tracking"], status="failed", failure_time_s=2.2,
-                     reason="FloatingPointError: metric W is not positive definite")
-    assert [cl.failure_class(r) for r in (transient, crash, late, raised)] == \
-        ["initial transient", "collision", "in flight", "exception"]
+def test_diagnosis_of_failed_runs_reads_the_verdict_fields():
+    crash = _record("c", ["tracking"], status="failed", verdict="crashed", end_time_s=6.8,
+                    reason="crashed into obstacle2 at t = 6.8000 s at 2.1 m/s (MuJoCo contact)",
+                    collided=True, saturated_samples=34, control_samples=38,
+                    crash={"time_s": 6.8, "obstacle": "obstacle2", "impact_speed_m_s": 2.1})
+    assert cl.diagnosis(crash) == ("crashed into obstacle2 at 6.8 s at 2.1 m/s (saturated 34 "
+                                   "of 38 control samples)")
+    assert status_text(crash) == "crashed at 6.8 s (into obstacle2 at 2.1 m/s)"
+    flipped = _record("f", ["tracking"], status="failed", end_time_s=0.35,
+                      reason="the vehicle flipped (phi = 1.571 rad) at t = 0.3500 s")
+    raised = _record("e", ["tracking"], status="failed", verdict="controller_failed",
+                     end_time_s=2.2, reason="the controller failed: metric W is not positive "
+                     "definite")
+    assert [cl.failure_class(r) for r in (crash, flipped, raised)] == \
+        ["crashed", "flipped", "controller_failed"]
     assert cl.failure_class(_record("ok", ["tracking"])) is None
-    assert cl.diagnosis(raised) == "FloatingPointError: metric W is not positive definite"
-
-
-def test_failure_exit_is_read_from_the_rollout_and_the_bounds():
-    from decm_mj.experiments.records import failure_exit
-
-    ro = _synthetic_rollout(n=11)
-    ro.x[-1, 5] = -2.0993
-    bounds = {"phi": [-1.5708, 1.5708], "phidot": [-2.0944, 2.0944]}
-    summary = {"status": "failed", "failure_bounds": bounds}
-    assert failure_exit(ro, summary) == {"failure_state": "phidot", "failure_value": -2.0993,
-                                         "failure_bound": -2.0944}
-    assert derived_metrics(ro, summary)["failure_state"] == "phidot"
-    assert failure_exit(ro, {"status": "ok", "failure_bounds": bounds}) == {}
-    ro.x[-1, 5] = np.nan  # a non-finite state is not an exit through a bound
-    assert failure_exit(ro, summary) == {}
+    assert cl.diagnosis(_record("ok", ["tracking"])) == ""
+    assert cl.diagnosis(raised) == "the controller failed: metric W is not positive definite"
+    assert status_text(flipped).startswith("flipped at 0.35 s (the vehicle flipped")
 
 
 def test_nominal_plans_of_the_full_suite_are_committed(full):

@@ -56,16 +56,18 @@ def test_cost_is_the_integral_of_the_applied_input_plus_time(short_run):
 
 
 def test_a_failing_run_writes_its_partial_results_and_exits_1(tmp_path, monkeypatch):
-    # a 40 N upward push on both rotors throws the vehicle out of the enlarged X quickly
+    # a 40 N upward push on both rotors throws the vehicle far outside X (v_z about 22 m/s
+    # at 0.3 s), where the metric W is no longer positive definite: the controller fails
     monkeypatch.setattr(runner, "PaperDisturbance", lambda sign: ConstantDisturbance((20., 20.)))
     code = cli.main(["run", "--task", "task1", "--duration", "3.0", "--out", str(tmp_path),
                      "--quiet", "--no-recording"])
     assert code == 1
     summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["status"] == "failed" and "enlarged" in summary["reason"]
+    assert summary["status"] == "controller_failed"
+    assert "not positive definite" in summary["reason"] and summary["crash"] is None
     ro = Rollout.load(tmp_path / "rollout.npz")
     assert 0 < ro.t[-1] < 3.0
-    assert summary["failure_time_s"] == pytest.approx(ro.t[-1], abs=2e-3)
+    assert summary["end_time_s"] == pytest.approx(ro.t[-1], abs=2e-3)
 
 
 @pytest.mark.parametrize("argv, fragment", [
@@ -77,7 +79,7 @@ def test_a_failing_run_writes_its_partial_results_and_exits_1(tmp_path, monkeypa
     (["run", "--delay-ms", "-10", "--out", "x"], "-10"),
     (["run", "--margin", "wide", "--out", "x"], "wide"),
     (["run", "--adaptation-gain", "0", "--out", "x"], "--adaptation-gain"),
-    (["run", "--failure-phidot", "-2", "--out", "x"], "--failure-phidot"),
+    (["run", "--failure-phidot", "3", "--out", "x"], "--failure-phidot"),  # withdrawn
 ])
 def test_bad_command_line_values_are_named(argv, fragment, capsys):
     with pytest.raises(SystemExit) as exc:
@@ -119,12 +121,10 @@ def test_adaptation_gain_reaches_the_ad_ccm_controller(monkeypatch):
         runner.RunSettings(adaptation_gain=-1.0)
 
 
-def test_failure_phidot_relaxes_only_the_roll_rate_rule():
-    # task 1 with the poor model crosses |phidot| = 2 pi/3 at about 0.09 s (README)
-    strict = runner.run_flight(runner.RunSettings(learning="poor", duration=0.2)).summary
-    assert strict["status"] == "failed" and "phidot" in strict["reason"]
-    wide = runner.run_flight(runner.RunSettings(learning="poor", duration=0.2,
-                                                failure_phidot=4 * math.pi / 3)).summary
-    assert wide["status"] == "ok" and wide["failure_bounds"]["phidot"][1] == pytest.approx(
-        4 * math.pi / 3)
-    assert runner.RunSettings(failure_phidot=3.0).to_dict()["failure_phidot"] == 3.0
+def test_a_roll_rate_beyond_the_withdrawn_rule_does_not_end_a_flight():
+    # task 1 with the poor model crosses |phidot| = 2 pi/3 at about 0.09 s; that ended the
+    # flight under the withdrawn failure rule
+    r = runner.run_flight(runner.RunSettings(learning="poor", duration=0.2))
+    assert r.summary["status"] == "ok"
+    assert np.max(np.abs(r.rollout.x[:, 5])) > 2 * math.pi / 3
+    assert "failure_phidot" not in runner.RunSettings().to_dict()

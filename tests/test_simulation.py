@@ -10,7 +10,7 @@ import pytest
 
 from decm_mj.controllers.hover import LqrController
 from decm_mj.dynamics.disturbance import ConstantDisturbance, PaperDisturbance
-from decm_mj.params import QuadrotorParams, failure_set
+from decm_mj.params import QuadrotorParams
 from decm_mj.planning.reference import (
     climb_and_turn_path,
     climb_and_turn_reference,
@@ -200,52 +200,21 @@ def test_delayed_run_applies_the_command_issued_delay_seconds_earlier(reference)
 
 # -- failures -------------------------------------------------------------------------------
 
-def test_leaving_the_enlarged_set_ends_the_run_and_keeps_the_partial_rollout():
-    c = Scripted(u=lambda t, x: (HOVER + 0.2, HOVER - 0.2))  # constant roll acceleration
-    r = simulate(c, x0=REST, disturbance=None, duration=2.0)
-    s = r.summary
-    assert s["status"] == "failed" and "phidot" in s["reason"]
-    alpha = P.arm * 0.4 / P.inertia
-    assert s["failure_time_s"] == pytest.approx(2 * math.pi / 3 / alpha, abs=5e-4)
-    assert r.t[-1] == pytest.approx(s["failure_time_s"])
-    assert abs(r.x[-1, 5]) > 2 * math.pi / 3 and np.all(np.abs(r.x[:-1, 5]) <= 2 * math.pi / 3)
-    assert len(r) == len(r.t) and len(r) < 2.0 / 2e-3
-
-
-def test_a_wider_roll_rate_bound_moves_the_failure_to_where_that_bound_is_crossed():
-    c = Scripted(u=lambda t, x: (HOVER + 0.2, HOVER - 0.2))
-    alpha = P.arm * 0.4 / P.inertia  # phidot = alpha t
-    r = simulate(c, x0=REST, disturbance=None, duration=2.0, failure_set=failure_set(4.0))
-    s = r.summary
-    assert s["status"] == "failed" and "phidot = 4" in s["reason"] and "4]" in s["reason"]
-    assert s["failure_time_s"] == pytest.approx(4.0 / alpha, abs=5e-4)
-    assert s["failure_bounds"]["phidot"] == [-4.0, 4.0]
-    assert s["failure_bounds"]["v_x"] == [-4.0, 4.0]  # the other bounds are the run contract's
-    default = simulate(c, x0=REST, disturbance=None, duration=0.1).summary
-    assert default["failure_bounds"]["phidot"] == pytest.approx([-2 * math.pi / 3,
-                                                                 2 * math.pi / 3])
-
-
-@pytest.mark.parametrize("bad", [0.0, -1.0, math.inf, math.nan])
-def test_a_bad_roll_rate_bound_is_named(bad):
-    with pytest.raises(ValueError, match="phidot failure limit"):
-        failure_set(bad)
-
-
 def test_five_consecutive_geodesic_failures_end_the_run():
     converged = lambda t, x: t < 0.1 - 1e-9  # noqa: E731
     c = Scripted(geodesic_converged=converged)
     r = simulate(c, x0=REST, disturbance=None, duration=0.5)
     s = r.summary
-    assert s["status"] == "failed" and "geodesic" in s["reason"]
-    assert s["failure_time_s"] == pytest.approx(0.1 + 4 * 2e-4)
+    assert s["status"] == "controller_failed" and "geodesic" in s["reason"]
+    assert s["end_time_s"] == pytest.approx(0.1 + 4 * 2e-4)
     assert s["geodesic_failures"] == 5
 
 
-def test_non_finite_state_ends_the_run():
+def test_a_non_finite_command_ends_the_run_as_a_controller_failure():
     c = Scripted(u=lambda t, x: (math.inf, HOVER) if t > 0.05 else (HOVER, HOVER))
     r = simulate(c, x0=REST, disturbance=None, duration=0.2)
-    assert r.summary["status"] == "failed" and "non-finite" in r.summary["reason"]
+    assert r.summary["status"] == "controller_failed" and "non-finite" in r.summary["reason"]
+    assert r.summary["end_time_s"] == pytest.approx(0.05, abs=3e-4)
 
 
 def test_exception_in_the_controller_propagates_with_the_partial_rollout():
@@ -295,7 +264,7 @@ def test_partial_results_carry_the_audited_clearance():
 
     failed = simulate(Scripted(u=lambda t, x: (HOVER + 0.2, HOVER - 0.2)), x0=REST,
                       disturbance=None, duration=2.0)
-    assert failed.summary["status"] == "failed"
+    assert failed.summary["status"] == "flipped"
     assert failed.clearance.tobytes() == audited(failed).tobytes()
 
 

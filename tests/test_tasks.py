@@ -271,7 +271,7 @@ def test_reward_is_the_tolerance_of_the_position_error():
     assert env.task.get_reward(env.physics) == 1.0
 
 
-def test_leaving_the_failure_set_ends_the_episode_with_discount_zero():
+def test_a_flip_ends_the_episode_with_discount_zero():
     env = tasks.load("explore3")
     env.reset()
     x = env.physics.state()

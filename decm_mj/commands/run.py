@@ -2,8 +2,9 @@
 
 The flags are defined by :func:`decm_mj.cli.add_run_arguments`; the flight itself is
 :func:`decm_mj.experiments.flight.run_flight` (the files are listed in docs/run-contract.md).
-Exit status 0 when the run completed, 1 when it ended early (everything computed is still
-written), 2 for bad input (reported by the CLI).
+Exit status 0 when the flight's verdict is "ok", 1 for any other verdict (crashed, flipped,
+diverged, controller_failed, error; everything computed is still written), 2 for bad input
+(reported by the CLI).
 """
 
 from __future__ import annotations
@@ -18,8 +19,7 @@ def settings_from_args(args) -> RunSettings:
         start_noise=args.start_noise, duration=args.duration, sim_dt=args.sim_dt,
         control_dt=args.control_dt, estimator_dt=args.estimator_dt, log_dt=args.log_dt,
         margin=args.margin, disturbance_sign=args.disturbance_sign, backend=args.backend,
-        progress=not args.quiet, adaptation_gain=args.adaptation_gain,
-        failure_phidot=args.failure_phidot)
+        progress=not args.quiet, adaptation_gain=args.adaptation_gain)
 
 
 def print_summary(summary: dict, out_dir) -> None:
@@ -31,12 +31,12 @@ def print_summary(summary: dict, out_dir) -> None:
     for k in keys:
         if k in summary:
             print(f"  {k:24s} {summary[k]}")
-    if summary.get("status") == "failed":
-        print(f"  reason: {summary.get('reason')} at t = {summary.get('failure_time_s')} s")
+    if summary.get("status") != "ok":
+        print(f"  reason: {summary.get('reason')}")
 
 
 def run_command(args) -> int:
-    """``decm-mj run``: exit 0 if the run completed, 1 if it failed part-way."""
+    """``decm-mj run``: exit 0 if the verdict is "ok", 1 for any other verdict."""
     summary = run_and_write(settings_from_args(args), args.out, recording=not args.no_recording)
     print_summary(summary, args.out)
     return 0 if summary.get("status") == "ok" else 1

@@ -69,7 +69,7 @@ from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.estimation.estimator import STATE_SIZE, DisturbanceEstimator, EstimatorSettings
 from decm_mj.geodesic.solver import DEFAULT_DEGREE, DEFAULT_NODES, GeodesicSolver
 from decm_mj.params import DisturbanceBounds, QuadrotorParams, input_set
-from decm_mj.types import ControlOutput, Reference
+from decm_mj.types import ControllerFailure, ControlOutput, Reference
 
 CONTRACTION_CONTROLLERS = ("de-ccm", "ccm", "rccm", "ad-ccm")
 AD_CCM_REGRESSORS = ("true", "poly")
@@ -289,7 +289,7 @@ class ContractionController:
         if code == STEP_BAD_ESTIMATOR_INPUT:
             raise ValueError(f"estimator inputs must be finite: x = {x}, d_hat = {d_hat} "
                              f"(t = {t:.4f})")
-        raise FloatingPointError(
+        raise ControllerFailure(
             f"metric W is not positive definite at x = {x} or x* = {x_ref} (t = {t:.4f})")
 
     @property

@@ -31,6 +31,7 @@ from decm_mj.experiments.claim_helpers import (
     spearman,
     status_text,
     tracks,
+    verdict,
     verdict_of,
 )
 from decm_mj.experiments.claim_helpers import mujoco_case as _mj
@@ -418,8 +419,12 @@ def _t3(records):
     for mj, ode in pairs:
         jm, jo = mj.value("cost_J"), ode.value("cost_J")
         rel = abs(jo - jm) / jm if (jm and jo is not None) else math.inf
-        same = (mj.status == ode.status and has_collided(mj) == has_collided(ode)
-                and rel < BACKEND_AGREEMENT)
+        # the same verdict; flights that flew the horizon agree in cost, crashes hit the
+        # same obstacle (their costs differ with the end time)
+        same = verdict(mj) == verdict(ode) and has_collided(mj) == has_collided(ode) and (
+            rel < BACKEND_AGREEMENT if mj.status == "ok" else
+            (mj.value("crash") or {}).get("obstacle") == (ode.value("crash") or {}).get(
+                "obstacle"))
         checks.append(same)
         parts.append(f"{ode.settings['task']}/{ode.settings['controller']}/"
                      f"{ode.settings['learning']}: J {fmt(jm)} vs {fmt(jo)} "

@@ -6,9 +6,8 @@ collide and its final position error is below :data:`TRACKING_FINAL_ERROR_M`. Ru
 ran to the end and A's mean Riemann energy after the transient (t - t0 >= TRANSIENT_S) is
 lower; two failed runs are a tie. :func:`robustness_key` ranks runs: completed runs by mean
 energy, then failed runs, later failures first. A failed run's class and diagnosis
-(:func:`failure_class`, :func:`diagnosis`) come from the record's structured fields
-(status, collided, failure_time_s and the failure-set exit of
-:func:`decm_mj.experiments.records.failure_exit`), never from its reason text.
+(:func:`failure_class`, :func:`diagnosis`) come from the record's structured fields (the
+summary's status, end_time_s and crash), never from its reason text.
 """
 
 from __future__ import annotations
@@ -21,13 +20,12 @@ import numpy as np
 from decm_mj.experiments.flight import RunSettings
 from decm_mj.experiments.records import FLOWN, TRANSIENT_S, RunRecord
 from decm_mj.params import NAVIGATION_TASKS
+from decm_mj.simulation.verdicts import CRASHED, ERROR, FAILURE_STATUSES
 
 #: Names of the navigation tasks (tasks 1-3), in order.
 TASK_NAMES = tuple(t.name for t in NAVIGATION_TASKS)
 #: Final position error below which a run counts as tracking (m).
 TRACKING_FINAL_ERROR_M = 0.05
-#: A run that leaves the failure set within this time (s) fails in the initial transient.
-INITIAL_TRANSIENT_S = 0.5
 
 VERDICTS = ("reproduced", "partly reproduced", "not reproduced", "not checked", "error")
 
@@ -132,81 +130,72 @@ def _first_line(r: RunRecord) -> str:
     return (r.reason or "").splitlines()[0] if r.reason else ""
 
 
-def failure_exit(r: RunRecord) -> tuple[str, float, float] | None:
-    """(state name, value, crossed bound) of a run that left the failure set, from the
-    structured fields ``failure_state`` / ``failure_value`` / ``failure_bound``
-    (:func:`decm_mj.experiments.records.failure_exit`); None when the run did not leave it
-    (it completed, or ended for another reason)."""
-    name, value, bound = (r.value(k) for k in ("failure_state", "failure_value",
-                                               "failure_bound"))
-    if name is None or value is None or bound is None:
-        return None
-    return str(name), float(value), float(bound)
+def verdict(r: RunRecord) -> str | None:
+    """The flight's own status (ok, crashed, flipped, diverged, controller_failed, error,
+    interrupted; docs/run-contract.md), None for a run without a summary."""
+    return r.summary.get("status") if r.summary is not None else None
+
+
+def end_time(r: RunRecord) -> float | None:
+    """Simulation time (s) at which a failed run ended (None if it did not fail)."""
+    return r.value("end_time_s") if r.status == "failed" else None
 
 
 def short_reason(r: RunRecord) -> str:
-    """The failure reason in a few words (e.g. "phidot -2.1 beyond +-2.0944"); the first
-    line of the run's reason when it did not leave the failure set."""
-    exit_ = failure_exit(r)
-    if exit_ is not None:
-        name, value, bound = exit_
-        return f"{name} {value:.6g} beyond +-{abs(bound):.6g}"
+    """The verdict in a few words from the structured fields (e.g. "crashed into
+    obstacle2 at 1.8 m/s"); the first line of the run's reason for the other verdicts."""
+    crash = r.value("crash")
+    if verdict(r) == CRASHED and isinstance(crash, dict):
+        return f"into {crash.get('obstacle')} at {fmt(crash.get('impact_speed_m_s'), 'm/s')}"
     return _first_line(r)
 
 
-#: Classes of :func:`failure_class`, in report order.
-FAILURE_CLASSES = ("initial transient", "collision", "in flight", "exception")
-
-
-def _in_initial_transient(t: float | None) -> bool:
-    return t is not None and t < INITIAL_TRANSIENT_S
+#: Classes of :func:`failure_class`, in report order: the verdicts other than ok.
+FAILURE_CLASSES = FAILURE_STATUSES
 
 
 def failure_class(r: RunRecord) -> str | None:
-    """None for a run that did not fail; else "collision" (it hit an obstacle), "initial
-    transient" (left the failure set within INITIAL_TRANSIENT_S without a collision), "in
-    flight" (left it later) or "exception" (it ended for another reason: the controller or
-    plant raised, a non-finite state or input, the geodesic did not converge)."""
+    """None for a run that did not fail; else its verdict (one of FAILURE_CLASSES)."""
     if r.status != "failed":
         return None
-    if has_collided(r):
-        return "collision"
-    if failure_exit(r) is None:
-        return "exception"
-    return "initial transient" if _in_initial_transient(r.value("failure_time_s")) \
-        else "in flight"
+    v = verdict(r)
+    return v if v in FAILURE_CLASSES else ERROR
 
 
 def diagnosis(r: RunRecord) -> str:
     """Why a failed run ended, in one sentence computed from its record ("" if it did not
-    fail): a collision whose contact pushed the state out of the failure set, the failure
-    set reached during the saturated initial transient, or the run's own reason."""
+    fail): the crash (obstacle, time, impact speed) or the run's own reason."""
     if r.status != "failed":
         return ""
-    t = r.value("failure_time_s")
-    exit_ = failure_exit(r)
-    if exit_ is None or exit_[2] == 0.0:
-        return _first_line(r)
-    name, value, bound = exit_
-    excess = abs(value) / abs(bound) - 1.0
-    if has_collided(r):
-        return (f"hit an obstacle (min clearance {fmt(r.value('min_clearance_m'), 'mm')}); "
-                f"the contact pushed {name} {100 * excess:.1f} % past its bound at "
-                f"{fmt(t, 's')}")
-    sat, n = r.value("saturated_samples"), r.value("control_samples")
-    where = "in the initial transient" if _in_initial_transient(t) else "in flight"
-    return (f"{name} exceeded its failure bound by {100 * excess:.1f} % {where} at "
-            f"{fmt(t, 's')} (saturated {sat} of {n} control samples), without a collision")
+    crash = r.value("crash")
+    if verdict(r) == CRASHED and isinstance(crash, dict):
+        sat, n = r.value("saturated_samples"), r.value("control_samples")
+        return (f"crashed into {crash.get('obstacle')} at {fmt(crash.get('time_s'), 's')} at "
+                f"{fmt(crash.get('impact_speed_m_s'), 'm/s')} (saturated {sat} of {n} "
+                "control samples)")
+    return _first_line(r)
 
 
 def status_text(r: RunRecord) -> str:
-    """"ok", "failed at T s (reason)", "skipped" or "error"."""
+    """"ok", "<verdict> at T s (details)", "skipped" or "error"."""
     if r.status == "failed":
-        t = r.value("failure_time_s")
+        t = end_time(r)
         why = short_reason(r)
-        return (f"failed at {fmt(t, 's')}" if t is not None else "failed") + \
+        v = failure_class(r)
+        if v == CRASHED:
+            return f"crashed at {fmt(t, 's')} ({why})"
+        return (f"{v} at {fmt(t, 's')}" if t is not None else str(v)) + \
             (f" ({why})" if why else "")
     return r.status
+
+
+def certificate_held(r: RunRecord) -> bool | None:
+    """Whether Theorem 1's promise held on this flight (the summary's certificate block,
+    docs/run-contract.md); None without the block."""
+    block = r.value("certificate")
+    if not isinstance(block, dict) or block.get("held") is None:
+        return None
+    return bool(block["held"])
 
 
 def tracks(r: RunRecord) -> bool:
@@ -222,7 +211,7 @@ def robustness_key(r: RunRecord) -> tuple[int, float]:
     if r.status == "ok":
         e = r.value("energy_after_transient_mean")
         return (0, float(e) if e is not None else math.inf)
-    t = r.value("failure_time_s")
+    t = end_time(r)
     return (1, -float(t) if t is not None else 0.0)
 
 
@@ -305,10 +294,11 @@ def kf_text(kf: float | None) -> str:
 
 
 __all__ = [
-    "FAILURE_CLASSES", "INITIAL_TRANSIENT_S", "TASK_NAMES", "TRACKING_FINAL_ERROR_M",
-    "VERDICTS", "MissingRuns", "available_runs", "case_label", "coverage_note", "diagnosis",
-    "failure_class", "failure_exit", "first_flown", "fmt", "has_collided", "kf_text", "kf_value",
+    "FAILURE_CLASSES", "TASK_NAMES", "TRACKING_FINAL_ERROR_M",
+    "VERDICTS", "MissingRuns", "available_runs", "case_label", "certificate_held",
+    "coverage_note", "diagnosis", "end_time", "failure_class", "first_flown", "fmt",
+    "has_collided", "kf_text", "kf_value",
     "more_robust", "mujoco_case", "need", "optional", "require_runs", "robustness_key",
     "robustness_text", "select", "short_reason", "spearman", "status_text", "tracks",
-    "verdict_of",
+    "verdict", "verdict_of",
 ]

@@ -3,8 +3,9 @@
 ``run_flight(RunSettings(...))`` is the Python face of ``decm-mj run``; it returns a
 :class:`RunResult` and :func:`write_outputs` writes the files of docs/run-contract.md
 (``summary.json``, ``rollout.npz``, ``recording.rrd``) into a directory. A run that fails
-part-way (status "failed") still writes everything it computed, and so does a run that
-raised inside user code (then the exception is re-raised after writing).
+part-way (a verdict other than "ok": docs/run-contract.md, *How a flight ends*) still writes
+everything it computed, and so does a run that raised inside user code (status "error";
+the exception is re-raised after writing).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from decm_mj.dynamics.disturbance import PaperDisturbance
 from decm_mj.estimation.estimator import DEFAULT_EEB, EstimatorSettings
 from decm_mj.fileio import git_commit, json_default, sha256_file
 from decm_mj.learning import LEARNING_CASES
-from decm_mj.params import DEFAULT_TIME_STEPS, FAILURE_SET, STATE_SET, failure_set, get_task
+from decm_mj.params import DEFAULT_TIME_STEPS, get_task
 from decm_mj.planning.reference import held_at_goal
 from decm_mj.simulation.mjcf import PlantMismatch
 from decm_mj.simulation.rollout import Rollout
@@ -38,8 +39,7 @@ class RunSettings:
 
     Times in seconds (delay_ms in milliseconds); margin "body", "paper" or metres;
     filter_kf rad/s or None; eeb N; duration None = the plan's arrival time;
-    adaptation_gain: Ad-CCM's Gamma (scalar times I, the authors' metric scaling);
-    failure_phidot: the roll-rate bound of the failure rule (rad/s; default 2 pi/3).
+    adaptation_gain: Ad-CCM's Gamma (scalar times I, the authors' metric scaling).
     """
 
     task: str = "task1"
@@ -62,7 +62,6 @@ class RunSettings:
     measurement_noise: float | None = None
     progress: bool = False
     adaptation_gain: float = 100.0
-    failure_phidot: float = FAILURE_SET.upper[5]
 
     def __post_init__(self) -> None:
         get_task(self.task)  # ValueError listing the valid tasks
@@ -81,7 +80,6 @@ class RunSettings:
             raise ValueError(f"EEB must be >= 0, got {self.eeb!r}")
         if not (math.isfinite(self.adaptation_gain) and self.adaptation_gain > 0):
             raise ValueError(f"adaptation gain must be positive, got {self.adaptation_gain!r}")
-        failure_set(self.failure_phidot)  # ValueError naming a bad bound
         if self.disturbance_sign not in (-1.0, 1.0):
             raise ValueError(f"disturbance sign must be -1 or 1, got {self.disturbance_sign!r}")
 
@@ -171,8 +169,7 @@ def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult
         sim_dt=settings.sim_dt, control_dt=settings.control_dt, log_dt=settings.log_dt,
         delay=settings.delay_ms * 1e-3, backend=settings.backend, seed=settings.seed,
         start_noise=settings.start_noise, mismatch=settings.mismatch,
-        measurement_noise=settings.measurement_noise, progress=settings.progress,
-        failure_set=failure_set(settings.failure_phidot))
+        measurement_noise=settings.measurement_noise, progress=settings.progress)
     if settings.controller == "de-ccm":
         kwargs["estimator_dt"] = settings.estimator_dt
     error = None
@@ -196,10 +193,6 @@ def _add_controller_fields(rollout: Rollout, controller) -> None:
     theta = getattr(controller, "theta", None)
     if theta is not None and np.size(theta):
         s["adaptive_theta_final"] = [float(v) for v in np.ravel(theta)]
-    if len(rollout):
-        outside = ~STATE_SET.contains(rollout.x)
-        dt = float(np.median(np.diff(rollout.t))) if len(rollout) > 1 else 0.0
-        s["time_outside_X_s"] = float(np.count_nonzero(outside) * dt)
 
 
 def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
@@ -223,7 +216,7 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
         "provenance": result.provenance,
     }
     if result.error is not None:
-        summary["status"] = "failed"
+        summary["status"] = "error"
         summary["reason"] = f"{type(result.error).__name__}: {result.error}"
     rollout.save(out / "rollout.npz")
     if recording:

@@ -5,7 +5,8 @@
 trajectory twice), then flies the experiments in a ``ProcessPoolExecutor`` (spawned
 workers, one thread per BLAS / numba pool, :data:`WORKER_ENV`) with a tqdm progress bar.
 Each flight writes summary.json, rollout.npz (and recording.rrd) into its directory; a
-failed flight (status "failed") is a result. Experiments that need a learned model that
+flight that ended early (record status "failed": its summary's verdict is crashed, flipped,
+diverged, controller_failed or error) is a result. Experiments that need a learned model that
 does not exist yet are recorded as "skipped" with the command that makes it.
 """
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from decm_mj.fileio import json_default
-from decm_mj.params import DEFAULT_TIME_STEPS, STATE_NAMES
+from decm_mj.params import DEFAULT_TIME_STEPS
 
 #: Seconds after t0 from which the "steady" part of a run starts (the 2 m start offsets make
 #: the first seconds a deliberate transient).
@@ -33,7 +33,8 @@ FLOWN = ("ok", "failed")
 class RunRecord:
     """The outcome of one experiment as stored in ``index.json``.
 
-    status: "ok" / "failed" (the run's own status), "skipped" (a required artifact is
+    status: "ok" / "failed" (the flight's verdict, ``summary["status"]``, was ok / another
+    verdict: crashed, flipped, ...; docs/run-contract.md), "skipped" (a required artifact is
     missing; ``reason`` names the command that makes it) or "error" (an exception without a
     summary). ``settings`` is RunSettings.to_dict(); ``summary`` the run's summary.json (or
     None); ``derived`` the metrics of :func:`derived_metrics`; ``directory`` relative to the
@@ -101,29 +102,6 @@ def energy_decay_rate(t: np.ndarray, energy: np.ndarray) -> float | None:
     return float(-slope / 2.0)
 
 
-def failure_exit(rollout, summary: dict | None) -> dict:
-    """Which failure bound a failed run crossed, from structured data only: the rollout's
-    last row holds the failing state (docs/run-contract.md, *rollout.npz*) and the summary's
-    ``failure_bounds`` the bounds. {failure_state, failure_value, failure_bound} (the
-    state's name, its value, the crossed bound) for a finite state outside the bounds; {}
-    otherwise (the run did not fail, or it ended for another reason)."""
-    summary = summary or {}
-    bounds = summary.get("failure_bounds") or {}
-    if summary.get("status") != "failed" or not bounds or len(rollout) == 0:
-        return {}
-    x = np.asarray(rollout.x[-1], dtype=float)
-    if not np.all(np.isfinite(x)):
-        return {}
-    for i, name in enumerate(STATE_NAMES):
-        if name not in bounds:
-            continue
-        lo, hi = (float(b) for b in bounds[name])
-        if not lo <= x[i] <= hi:
-            return {"failure_state": name, "failure_value": float(x[i]),
-                    "failure_bound": hi if x[i] > hi else lo}
-    return {}
-
-
 def derived_metrics(rollout, summary: dict | None = None, transient_s: float = TRANSIENT_S
                     ) -> dict:
     """Metrics computed from a rollout's arrays (units: m, N, energy units, s).
@@ -136,8 +114,7 @@ def derived_metrics(rollout, summary: dict | None = None, transient_s: float = T
     u_diff_std_after_transient_N: standard deviation of the commanded differential thrust
     u1 - u2 after the transient (N; at the log rate, so chatter faster than log_dt / 2 is
     aliased but keeps its amplitude); d_true_norm_max_N / d_true_norm_mean_N; simulated_s;
-    transient_s; and for a run that left the failure set the fields of
-    :func:`failure_exit`.
+    transient_s.
     """
     n = len(rollout)
     out: dict = {"transient_s": float(transient_s), "samples": int(n)}
@@ -166,7 +143,6 @@ def derived_metrics(rollout, summary: dict | None = None, transient_s: float = T
     d_norm = np.linalg.norm(rollout.d_true, axis=1)
     out["d_true_norm_max_N"] = _max_or_none(d_norm)
     out["d_true_norm_mean_N"] = _mean_or_none(d_norm)
-    out.update(failure_exit(rollout, summary))
     return out
 
 
@@ -186,4 +162,4 @@ def load_index(path: str | os.PathLike) -> tuple[dict, list[RunRecord]]:
 
 
 __all__ = ["FLOWN", "STATUSES", "TRANSIENT_S", "RunRecord", "derived_metrics",
-           "energy_decay_rate", "failure_exit", "load_index", "save_index"]
+           "energy_decay_rate", "load_index", "save_index"]

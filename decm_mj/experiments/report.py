@@ -153,7 +153,8 @@ def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
         f"- *mean / peak after {TRANSIENT_S:g} s*: Riemann energy statistics on the logged "
         f"samples with t - t0 >= {TRANSIENT_S:g} s (the start offsets make the first seconds "
         "a transient).\n"
-        "- *failed at t*: the run ended early (summary status \"failed\"), reason in the "
+        "- *crashed / flipped / diverged / controller_failed at t*: the flight's verdict "
+        "(docs/run-contract.md, How a flight ends); the run ended early at t, reason in the "
         "problems table.\n")
     return "\n".join(out) + "\n"
 

@@ -64,7 +64,7 @@ def _t(ro) -> np.ndarray:
 
 
 def _failed_at(r: RunRecord) -> float | None:
-    return r.value("failure_time_s") if r.status == "failed" else None
+    return r.value("end_time_s") if r.status == "failed" else None
 
 
 

@@ -17,7 +17,6 @@ import numpy as np
 from decm_mj.controllers.contraction import CONTRACTION_CONTROLLERS
 from decm_mj.experiments.claim_helpers import (
     FAILURE_CLASSES,
-    INITIAL_TRANSIENT_S,
     TASK_NAMES,
     diagnosis,
     failure_class,
@@ -273,23 +272,22 @@ def _margin_table(records):
 
 
 def _failure_summary(records) -> Table:
-    """Failed runs per failure class, with the largest excess over the failure bound."""
+    """Failed runs per verdict, with their earliest and latest end times."""
     rows = []
     for cls in FAILURE_CLASSES:
         rs = [r for r in records if failure_class(r) == cls]
         if not rs:
             continue
-        times = [r.value("failure_time_s") for r in rs if r.value("failure_time_s") is not None]
+        times = [r.value("end_time_s") for r in rs if r.value("end_time_s") is not None]
         rows.append((cls, str(len(rs)), cell(min(times) if times else None),
                      cell(max(times) if times else None),
                      ", ".join(sorted({r.groups[0] for r in rs})),
                      "; ".join(r.name for r in rs[:6]) + (" ..." if len(rs) > 6 else "")))
     return Table("failure_classes", "Why runs failed", ("class", "runs", "earliest [s]",
                                                         "latest [s]", "studies", "examples"),
-                 tuple(rows), "initial transient: left the failure set (its bounds are each "
-                 "summary's failure_bounds, see docs/run-contract.md) within "
-                 f"{INITIAL_TRANSIENT_S:g} s, without a collision; exception: ended for "
-                 "another reason; the per-run diagnosis is in the problems table.")
+                 tuple(rows), "the verdicts of docs/run-contract.md (How a flight ends): "
+                 "crashed (an obstacle or the arena), flipped (|phi| >= pi/2), diverged, "
+                 "controller_failed, error; the per-run diagnosis is in the problems table.")
 
 
 def _problem_table(records):

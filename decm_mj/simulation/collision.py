@@ -70,6 +70,18 @@ class CollisionAudit:
         self._pairs = tuple((vg, og, rbound[vg] + rbound[og])
                             for og in self.obstacle_geoms for vg in self.vehicle_geoms)
         self._geom_xpos = self._data.geom_xpos
+        self.obstacle_names = tuple(
+            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or f"geom{g}"
+            for g in self.obstacle_geoms)
+        # in-loop prefilter (:meth:`overlapping_obstacle`): the obstacles' planar centres
+        # (x, z) and the distance below which the vehicle may touch each one: the cylinder's
+        # radius plus the vehicle geoms' bounding radius plus their offset from the centre
+        reach = max(float(model.geom_rbound[g]) + float(np.linalg.norm(model.geom_pos[g]))
+                    for g in self.vehicle_geoms)
+        self._circles = tuple(
+            (float(model.geom_pos[g][0]), float(model.geom_pos[g][2]),
+             float(model.geom_size[g][0]) + reach, k)
+            for k, g in enumerate(self.obstacle_geoms))
 
     def _place(self, pose) -> None:
         self._qpos[0] = pose[0]
@@ -123,6 +135,34 @@ class CollisionAudit:
                 return float(self._distances().min())
         return best
 
+    def overlapping_obstacle(self, px: float, pz: float, phi: float) -> int | None:
+        """Index (into obstacle_geoms / obstacle_names) of an obstacle the vehicle at
+        (p_x, p_z, phi) overlaps (signed distance < 0), else None: the overlap test the
+        simulation loop runs at every control sample on the ODE backend.
+
+        Obstacles whose planar centre is farther than their radius plus the vehicle's
+        bounding radius are skipped without calling MuJoCo (they cannot touch; the vehicle
+        and the y-axis cylinders are both bounded by these circles in the x-z plane), so a
+        sample far from every obstacle costs three distance computations.
+        """
+        placed = False
+        for ox, oz, reach, k in self._circles:
+            if math.hypot(px - ox, pz - oz) <= reach:
+                if not placed:
+                    self._place((px, pz, phi))
+                    placed = True
+                m, d, dmax, og = self.model, self._data, self.distmax, self.obstacle_geoms[k]
+                if any(mujoco.mj_geomDistance(m, d, vg, og, dmax, None) < 0.0
+                       for vg in self.vehicle_geoms):
+                    return k
+        return None
+
+    def contact_obstacle(self, data: mujoco.MjData) -> int | None:
+        """Index of the obstacle in the first vehicle-obstacle contact with penetration in
+        ``data``'s contact list (a MuJoCo plant's data after a step), else None."""
+        g = contact_obstacle_geom(data, self._vehicle_set, self._obstacle_set)
+        return None if g is None else self.obstacle_geoms.index(g)
+
     def in_contact(self, pose) -> bool:
         """Whether MuJoCo's collision detection reports a vehicle-obstacle contact at pose."""
         self._place(pose)
@@ -143,17 +183,25 @@ class CollisionAudit:
         return ClearanceReport(clearance, per, float(clearance.min()), collided)
 
 
-def contacts_vehicle_obstacle(data: mujoco.MjData, vehicle_geoms, obstacle_geoms) -> bool:
-    """Whether ``data``'s current contact list holds a vehicle-obstacle pair with
-    penetration (dist < 0)."""
+def contact_obstacle_geom(data: mujoco.MjData, vehicle_geoms, obstacle_geoms) -> int | None:
+    """The obstacle geom id of the first vehicle-obstacle pair with penetration (dist < 0)
+    in ``data``'s current contact list, else None."""
     for i in range(data.ncon):
         c = data.contact[i]
         g1, g2 = int(c.geom[0]), int(c.geom[1])
-        if ((g1 in vehicle_geoms and g2 in obstacle_geoms)
-                or (g2 in vehicle_geoms and g1 in obstacle_geoms)) and c.dist < 0:
-            return True
-    return False
+        if c.dist < 0:
+            if g1 in vehicle_geoms and g2 in obstacle_geoms:
+                return g2
+            if g2 in vehicle_geoms and g1 in obstacle_geoms:
+                return g1
+    return None
+
+
+def contacts_vehicle_obstacle(data: mujoco.MjData, vehicle_geoms, obstacle_geoms) -> bool:
+    """Whether ``data``'s current contact list holds a vehicle-obstacle pair with
+    penetration (dist < 0)."""
+    return contact_obstacle_geom(data, vehicle_geoms, obstacle_geoms) is not None
 
 
 __all__ = ["DEFAULT_DISTMAX", "PRUNE_SLACK", "ClearanceReport", "CollisionAudit",
-           "contacts_vehicle_obstacle"]
+           "contact_obstacle_geom", "contacts_vehicle_obstacle"]

@@ -13,8 +13,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from decm_mj.params import DEFAULT_TIME_STEPS, FAILURE_SET, STATE_DIM, Box, whole_multiple
+from decm_mj.params import DEFAULT_TIME_STEPS, STATE_DIM, whole_multiple
 from decm_mj.simulation.mjcf import PlantMismatch
+from decm_mj.simulation.verdicts import DEFAULT_ARENA, DEFAULT_BOUNDS, Arena, PhysicalBounds
 
 #: The plants a flight can run on: MuJoCo (``mj_step``) or RK4 on the analytic model.
 BACKENDS = ("mujoco", "ode")
@@ -46,7 +47,8 @@ class SimulationConfig:
     measurement_noise: float | tuple[float, ...] | None = None
     mismatch: PlantMismatch = field(default_factory=PlantMismatch)
     contacts: bool = True
-    failure_set: Box = FAILURE_SET
+    arena: Arena = DEFAULT_ARENA
+    bounds: PhysicalBounds = DEFAULT_BOUNDS
 
     def __post_init__(self) -> None:
         _check_positive("duration", self.duration)
@@ -76,10 +78,10 @@ class SimulationConfig:
                                  f"{self.measurement_noise!r}")
         if not isinstance(self.mismatch, PlantMismatch):
             raise TypeError(f"mismatch must be a PlantMismatch, got {self.mismatch!r}")
-        if not (isinstance(self.failure_set, Box) and self.failure_set.lo.shape == (STATE_DIM,)
-                and np.all(self.failure_set.lo < self.failure_set.hi)):
-            raise ValueError(f"failure_set must be a Box of 6 non-empty state intervals, got "
-                             f"{self.failure_set!r}")
+        if not isinstance(self.arena, Arena):
+            raise TypeError(f"arena must be an Arena, got {self.arena!r}")
+        if not isinstance(self.bounds, PhysicalBounds):
+            raise TypeError(f"bounds must be PhysicalBounds, got {self.bounds!r}")
 
     @property
     def steps_per_control(self) -> int:

@@ -9,8 +9,10 @@ counts are accumulated at every control sample.
 
 Per control sample k at t_k = t0 + k control_dt:
 
-1. read the true state x_k; end the run (status "failed") if it is not finite or leaves
-   the failure set (``params.FAILURE_SET`` unless ``failure_set`` is given);
+1. read the true state x_k; end the flight with a verdict
+   (:mod:`decm_mj.simulation.verdicts`) if it diverged (non-finite, or a speed beyond the
+   physical bounds), flipped (|phi| >= pi/2) or crashed (centre outside the arena; a MuJoCo
+   contact in the previous control period; on the ODE backend a geometric overlap at x_k);
 2. the controller sees x_k (+ optional Gaussian measurement noise) and returns a
    :class:`decm_mj.types.ControlOutput` (its ``u`` is the *commanded* input);
 3. the *applied* input is the command delayed by ``delay`` seconds
@@ -23,12 +25,17 @@ Per control sample k at t_k = t0 + k control_dt:
 Backends: ``"mujoco"`` (``mj_step``, Euler) and ``"ode"`` (RK4 on the analytic model with the
 same plant parameters), same loop.
 
-Failures end the run early and keep everything computed so far: a non-finite state, a state
-outside the enlarged set, 5 consecutive non-converged geodesics, a non-finite command. The
-returned Rollout is truncated and its summary has ``status = "failed"``, ``failure_time_s``
-and ``reason``. Exceptions raised by user code (controller, disturbance field) propagate
-unchanged (same object) to the caller; the partial Rollout up to the last completed sample
-is attached to the exception as ``exc.partial_rollout`` (summary status "error").
+A verdict ends the run early and keeps everything computed so far: the physical ones of
+step 1, and ``controller_failed`` (the controller raised
+:class:`decm_mj.types.ControllerFailure`, e.g. a metric not positive definite at the state;
+5 consecutive non-converged geodesics; a non-finite command). The returned Rollout is
+truncated (its last row is the final state) and its summary has ``status``, ``reason`` (one
+sentence), ``end_time_s`` and, for a crash, ``crash`` = {time_s, obstacle, impact_speed_m_s}
+(the speed of the centre at the sample that saw the crash). Leaving the certified set X does
+not end a run (see the summary's ``certificate`` block). Other exceptions raised by user
+code (controller, disturbance field) propagate unchanged (same object) to the caller; the
+partial Rollout up to the last completed sample is attached to the exception as
+``exc.partial_rollout`` (summary status "error").
 
 Clearance: the MuJoCo collision audit (``decm_mj.collision``) at every *logged* sample
 (``min_clearance_m`` is the minimum over logged samples); ``collided`` is true if any logged
@@ -52,10 +59,7 @@ from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.fileio import git_commit
 from decm_mj.params import (
     DEFAULT_TIME_STEPS,
-    FAILURE_SET,
     STATE_DIM,
-    STATE_NAMES,
-    Box,
     QuadrotorParams,
     whole_multiple,
 )
@@ -71,9 +75,21 @@ from decm_mj.simulation.mjcf import (
 )
 from decm_mj.simulation.mujoco_plant import MujocoPlant
 from decm_mj.simulation.ode_plant import OdePlant
-from decm_mj.simulation.rollout import Rollout
+from decm_mj.simulation.rollout import Rollout, RolloutLog
 from decm_mj.simulation.summary import MAX_ERROR_AFTER_S, RunStatistics
-from decm_mj.types import Reference
+from decm_mj.simulation.verdicts import (
+    CONTROLLER_FAILED,
+    DEFAULT_ARENA,
+    DEFAULT_BOUNDS,
+    ERROR,
+    OK,
+    Arena,
+    PhysicalBounds,
+    Verdict,
+    crash_verdict,
+    state_verdict,
+)
+from decm_mj.types import ControllerFailure, Reference
 from decm_mj.version import __version__
 
 #: The default disturbance field: the paper's d(x) with the authors' sign -1.
@@ -81,64 +97,13 @@ DEFAULT_DISTURBANCE = PaperDisturbance(-1.0)
 #: Consecutive non-converged geodesics that end a run.
 GEODESIC_FAILURE_LIMIT = 5
 _MAX_ERROR_AFTER = MAX_ERROR_AFTER_S - 1e-12
-
-
-def _failure_reason(x: list[float], box: Box = FAILURE_SET) -> str | None:
-    """None if the state (6 floats) is finite and inside ``box``, else the reason."""
-    lo, hi = box.lower, box.upper
-    for i in range(STATE_DIM):
-        v = x[i]
-        if not lo[i] <= v <= hi[i]:  # also catches nan
-            if not math.isfinite(v):
-                return f"non-finite state {list(x)}"
-            return (f"state left the enlarged set X: {STATE_NAMES[i]} = {v:.6g} outside "
-                    f"[{float(lo[i]):.6g}, {float(hi[i]):.6g}]")
-    return None
-
-
-class _Log:
-    """Preallocated log arrays (rows written in place)."""
-
-    def __init__(self, n: int) -> None:
-        self.rollout = Rollout.empty(n)
-        r = self.rollout
-        for name in ("energy", "eeb", "clearance"):
-            getattr(r, name)[:] = np.nan
-        self.geodesic: np.ndarray | None = None
-        self.n = 0
-        self.capacity = n
-
-    def row(self, t, x, x_ref, u, u_cmd, u_ref, energy, d_true, d_learned, d_est, eeb,
-            clearance, saturated, converged, geodesic) -> None:
-        i, r = self.n, self.rollout
-        r.t[i] = t
-        r.x[i] = x
-        r.x_ref[i] = x_ref
-        r.u[i] = u
-        r.u_cmd[i] = u_cmd
-        r.u_ref[i] = u_ref
-        r.energy[i] = energy
-        r.d_true[i] = d_true
-        r.d_learned[i] = d_learned
-        r.d_est[i] = d_est
-        r.eeb[i] = eeb
-        r.clearance[i] = clearance
-        r.saturated[i] = saturated
-        r.geodesic_converged[i] = converged
-        if geodesic is not None:
-            g = np.asarray(geodesic, dtype=float)
-            if self.geodesic is None and i == 0 and g.ndim == 2 and g.shape[1] == STATE_DIM:
-                self.geodesic = np.full((self.capacity, *g.shape), np.nan)
-            if self.geodesic is not None and g.shape == self.geodesic.shape[1:]:
-                self.geodesic[i] = g
-        self.n = i + 1
-
-    def result(self, summary: dict) -> Rollout:
-        r = self.rollout.truncated(self.n)
-        if self.geodesic is not None:
-            r.geodesic = self.geodesic[: self.n].copy()
-        r.summary = summary
-        return r
+#: How a crash into an obstacle is detected (the summary's ``crash_detection``).
+CRASH_DETECTION = {
+    "mujoco": "MuJoCo contacts (vehicle geom - obstacle geom, penetration < 0) after every "
+              "physics step, acted on at the next control sample",
+    "geometric": "geometric overlap test (signed distance < 0, mj_geomDistance) at every "
+                 "control sample",
+}
 
 
 _NAN2 = np.full(2, np.nan)
@@ -169,7 +134,8 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
              seed: int | None = None, rng: np.random.Generator | None = None,
              start_noise: float = 0.0, mismatch: PlantMismatch | None = None,
              measurement_noise: float | Sequence[float] | None = None, t0: float | None = None,
-             progress: bool = False, contacts: bool = True, failure_set: Box = FAILURE_SET,
+             progress: bool = False, contacts: bool = True, arena: Arena = DEFAULT_ARENA,
+             bounds: PhysicalBounds = DEFAULT_BOUNDS,
              model_path: str | os.PathLike = MODEL_PATH) -> Rollout:
     """Fly ``controller`` in closed loop and return the logged :class:`Rollout`.
 
@@ -196,14 +162,14 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
     mismatch : plant scale factors (mass, inertia, arm), applied to the MJCF before compiling
         and to the ODE model; the controller keeps its own (nominal) model.
     progress : show a tqdm progress bar (only for runs longer than 1 s).
-    contacts : MuJoCo contact forces on/off.
-    failure_set : the enlarged set whose exit ends the run (default ``params.FAILURE_SET``,
-        docs/run-contract.md; ``params.failure_set(phidot_limit)`` changes the roll-rate
-        bound, for studying that rule).
+    contacts : MuJoCo contact forces on/off (off: the first overlap is still a crash,
+        found by the geometric test as on the ODE backend).
+    arena, bounds : the arena box and the physical bounds of the verdicts
+        (:mod:`decm_mj.simulation.verdicts`).
 
     Returns the Rollout (arrays of docs/run-contract.md, ``summary`` a JSON-able dict).
-    Raises ValueError for invalid settings (naming the value); user-code exceptions propagate
-    with ``exc.partial_rollout`` attached.
+    Raises ValueError for invalid settings (naming the value) and for a start outside the
+    arena; user-code exceptions propagate with ``exc.partial_rollout`` attached.
     """
     wall_start = time.perf_counter()
     if not (callable(getattr(controller, "command", None))
@@ -231,7 +197,7 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         measurement_noise=None if measurement_noise is None else (
             float(measurement_noise) if np.ndim(measurement_noise) == 0
             else tuple(float(v) for v in measurement_noise)),
-        mismatch=mismatch or PlantMismatch(), contacts=contacts, failure_set=failure_set)
+        mismatch=mismatch or PlantMismatch(), contacts=contacts, arena=arena, bounds=bounds)
     controller_estimator_dt = getattr(controller, "estimator_dt", None)
     if controller_estimator_dt is not None:
         whole_multiple("controller estimator_dt", float(controller_estimator_dt), "control_dt",
@@ -249,6 +215,7 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
     x_start = x0.copy()
     if config.start_noise > 0:
         x_start[:2] += rng.uniform(-config.start_noise, config.start_noise, size=2)
+    config.arena.check_start(x_start)
     noise_std = config.noise_std()
 
     header = {
@@ -263,9 +230,9 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         "measurement_noise": None if noise_std is None else noise_std.tolist(),
         "mismatch": asdict(config.mismatch), "disturbance": repr(disturbance),
         "contacts": config.contacts, "clearance_sampling": "log samples",
-        "failure_bounds": {STATE_NAMES[i]: [float(config.failure_set.lower[i]),
-                                            float(config.failure_set.upper[i])]
-                           for i in range(2, STATE_DIM)},
+        "crash_detection": CRASH_DETECTION["mujoco" if config.backend == "mujoco"
+                                           and config.contacts else "geometric"],
+        "arena": config.arena.to_dict(), "physical_bounds": config.bounds.to_dict(),
     }
     loop = _Loop(controller, plant, audit, guard, config, t0, x_start, rng, noise_std,
                  QuadrotorParams())
@@ -273,8 +240,8 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         with plant.activate():
             loop.run(progress)
     except BaseException as exc:
-        partial = loop.result(header, wall_start, status="error",
-                              reason=f"{type(exc).__name__}: {exc}")
+        partial = loop.result(header, wall_start, Verdict(
+            ERROR, f"{type(exc).__name__}: {exc}", loop.t0 + loop.simulated))
         try:
             exc.partial_rollout = partial
         except AttributeError:  # exceptions without a __dict__
@@ -295,18 +262,41 @@ class _Loop:
         self.guard_lo = (float(guard[0, 0]), float(guard[1, 0]))
         self.guard_hi = (float(guard[0, 1]), float(guard[1, 1]))
         n = config.n_control
-        self.log = _Log(n // config.controls_per_log + 3)
+        self.log = RolloutLog(n // config.controls_per_log + 3)
         rate = float(getattr(controller, "rate", math.nan))
         self.stats = RunStatistics(config.control_dt, rate)
         self.hover = PlanarQuadrotor(nominal).hover_input()
-        self.status, self.reason, self.failure_time = "ok", None, None
+        #: the verdict that ended the flight early (None while it goes on / flew the horizon)
+        self.verdict: Verdict | None = None
+        self.geometric_crash_test = config.backend != "mujoco" or not config.contacts
         self.simulated = 0.0
         self.physics_steps = 0
         #: logged rows whose clearance is still to be audited (see :meth:`_audit_pending`)
         self.pending_audit: list[int] = []
 
-    def _fail(self, t: float, reason: str) -> None:
-        self.status, self.reason, self.failure_time = "failed", reason, t
+    def _fail(self, t: float, reason: str, status: str = CONTROLLER_FAILED) -> None:
+        self.verdict = Verdict(status, reason, t)
+
+    def _sample_verdict(self, xl: list[float], t: float, obstacle: int | None,
+                        contact_speed: float) -> Verdict | None:
+        """The verdict at a control sample whose fast inline check failed, or whose state
+        may touch an obstacle: the state's (diverged / flipped / arena), else a crash into
+        ``obstacle`` (an index found by MuJoCo's contacts, the impact speed
+        ``contact_speed`` that of the sample before the contact forces acted) or found by
+        the geometric test (the impact speed that of this sample, the first overlapping)."""
+        verdict = state_verdict(xl, t, self.config.arena, self.config.bounds)
+        if verdict is not None:
+            return verdict
+        speed = math.hypot(xl[3], xl[4])
+        if obstacle is not None:
+            return crash_verdict(t, self.audit.obstacle_names[obstacle], contact_speed,
+                                 "MuJoCo contact")
+        if self.geometric_crash_test:
+            hit = self.audit.overlapping_obstacle(xl[0], xl[1], xl[2])
+            if hit is not None:
+                return crash_verdict(t, self.audit.obstacle_names[hit], speed,
+                                     "geometric overlap")
+        return None
 
     def run(self, progress: bool) -> None:
         """Fly the run (module docstring, steps 1-4 per control sample).
@@ -323,9 +313,18 @@ class _Loop:
         buffer = InputDelayBuffer(delay_steps, tuple(self.hover)) if delay_steps else None
         lo1, lo2 = self.guard_lo
         hi1, hi2 = self.guard_hi
-        failure_box = cfg.failure_set
-        f_lo0, f_lo1, f_lo2, f_lo3, f_lo4, f_lo5 = (float(v) for v in failure_box.lower)
-        f_hi0, f_hi1, f_hi2, f_hi3, f_hi4, f_hi5 = (float(v) for v in failure_box.upper)
+        arena, bounds = cfg.arena, cfg.bounds
+        a_x0, a_x1, a_z0, a_z1 = arena.x_min, arena.x_max, arena.z_min, arena.z_max
+        flip, w_max = bounds.flip_angle, bounds.max_roll_rate
+        v2_max = bounds.max_speed ** 2
+        # the ODE backend (or MuJoCo without contacts) tests for an overlap at every control
+        # sample; the prefilter circles of the audit skip the MuJoCo call far from obstacles
+        circles = self.audit._circles if self.geometric_crash_test else ()
+        contact_obstacle = self.audit.contact_obstacle
+        plant_data = getattr(plant, "data", None)
+        hit = None  # obstacle index of a MuJoCo contact seen in the latest control period
+        hit_speed = math.nan  # the speed at the sample before that contact (m/s)
+        states, sat_flags = stats.states, stats.saturated_flags
         noise = self.noise_std
         rng = self.rng
         t0 = self.t0
@@ -358,17 +357,23 @@ class _Loop:
                                               stats.final_position_error)
         contacts = clipped = saturations = rre_violations = eeb_violations = 0
         geodesic_failures = 0
+        has_eeb = False
         simulated = self.simulated
         try:
             for k in range(K + 1):
                 t = t0 + k * dt_c
                 xl = read_list()
                 px, pz, phi, vx, vz, w = xl
-                if not (f_lo0 <= px <= f_hi0 and f_lo1 <= pz <= f_hi1 and f_lo2 <= phi <= f_hi2
-                        and f_lo3 <= vx <= f_hi3 and f_lo4 <= vz <= f_hi4
-                        and f_lo5 <= w <= f_hi5):  # also catches nan
-                    # log the failing state with the last references
-                    self._fail(t, _failure_reason(xl, failure_box))
+                near = False
+                for ox, oz, reach, _ in circles:
+                    if hypot(px - ox, pz - oz) <= reach:
+                        near = True
+                if not (a_x0 <= px <= a_x1 and a_z0 <= pz <= a_z1 and -flip < phi < flip
+                        and -w_max <= w <= w_max and vx * vx + vz * vz <= v2_max) \
+                        or near or hit is not None:  # the first test also catches nan
+                    self.verdict = self._sample_verdict(xl, t, hit, hit_speed)
+                if self.verdict is not None:
+                    # log the final state with the last references
                     x = array(xl)
                     if out is not None:
                         x_ref = _as_vector(out.x_ref, STATE_DIM, "x_ref")
@@ -380,12 +385,20 @@ class _Loop:
                 x_meas = array(xl) if noise is None else (
                     array(xl) + noise * rng.standard_normal(STATE_DIM))
                 tic = perf()
-                out = command(t, x_meas)
+                try:
+                    out = command(t, x_meas)
+                except ControllerFailure as exc:
+                    self._fail(t, f"the controller failed: {exc}")
+                    command_us.append((perf() - tic) * 1e6)
+                    log.row(t, array(xl), x_ref, applied, u_cmd, u_ref, nan, _NAN2, _NAN2,
+                            _NAN2, nan, self._clearance(array(xl)), False, False, None)
+                    break
                 command_us.append((perf() - tic) * 1e6)
+                states.append(xl)
                 u_cmd = _as_vector(out.u, 2, "u")
                 u1, u2 = u_cmd.tolist()
                 if not (isfinite(u1) and isfinite(u2)):
-                    self._fail(t, f"controller returned a non-finite input {[u1, u2]}")
+                    self._fail(t, f"the controller returned a non-finite input {[u1, u2]}")
                     ok = False
                 if k < K and ok:
                     if buffer is not None:
@@ -401,18 +414,26 @@ class _Loop:
                     d1, d2 = last_d[0], last_d[1]
                     if in_contact():
                         contacts += 1
+                        hit = contact_obstacle(plant_data)
+                        hit_speed = hypot(vx, vz)
                     cost_input += (c1 * c1 + c2 * c2) * dt_c
                     if c1 != a1 or c2 != a2:
                         clipped += 1
                     if buffer is None:
                         for _ in range(S - 1):
                             step()
+                            if hit is None and in_contact():
+                                hit = contact_obstacle(plant_data)
+                                hit_speed = hypot(vx, vz)
                     else:
                         for j in range(1, S):
                             b1, b2 = buffer.advance(step_index + j)
                             set_input(lo1 if b1 < lo1 else (hi1 if b1 > hi1 else b1),
                                       lo2 if b2 < lo2 else (hi2 if b2 > hi2 else b2))
                             step()
+                            if hit is None and in_contact():
+                                hit = contact_obstacle(plant_data)
+                                hit_speed = hypot(vx, vz)
                     step_index += S  # simulated = (k + 1) dt_c, set from it in finally
                 else:
                     d1, d2 = plant.disturbance_at(t, array(xl)).tolist()
@@ -422,6 +443,7 @@ class _Loop:
                 saturated = out.saturated
                 converged = out.geodesic_converged
                 energies.append(energy)
+                sat_flags.append(saturated)
                 t_rel = t - t0
                 t_rels.append(t_rel)
                 ratio_ok.append(converged and not saturated)
@@ -433,9 +455,12 @@ class _Loop:
                 if not out.rre_satisfied:
                     rre_violations += 1
                 d_est_raw, eeb = out.d_est, out.eeb
-                if d_est_raw is not None and eeb == eeb and hypot(
-                        d_est_raw[0] - d1, d_est_raw[1] - d2) > eeb:
-                    eeb_violations += 1
+                if d_est_raw is not None and eeb == eeb:
+                    has_eeb = True
+                    if hypot(d_est_raw[0] - d1, d_est_raw[1] - d2) > eeb:
+                        if not eeb_violations:
+                            stats.first_eeb_violation_t = t_rel
+                        eeb_violations += 1
                 if converged:
                     consecutive_geodesic_failures = 0
                 else:
@@ -455,8 +480,8 @@ class _Loop:
                             _as_vector(d_est_raw, 2, "d_est"), float(eeb), nan,
                             bool(saturated), bool(converged),
                             getattr(controller, "last_geodesic", None))
-                    # the clearance of this row: audited in one batch by result() (phi
-                    # passed the failure check; positions may still be infinite)
+                    # the clearance of this row: audited in one batch by result() (the state
+                    # passed the verdict checks, so it is finite)
                     if isfinite(px) and isfinite(pz):
                         pending_audit(log.n - 1)
                 if not ok:
@@ -476,6 +501,7 @@ class _Loop:
             stats.rre_violations += rre_violations
             stats.eeb_violations += eeb_violations
             stats.geodesic_failures += geodesic_failures
+            stats.has_eeb = stats.has_eeb or has_eeb
             self.physics_steps = step_index
             self.simulated = simulated
             if bar is not None:
@@ -496,13 +522,23 @@ class _Loop:
         for i in pending:
             gap[i] = clearance(x[i])
 
-    def result(self, header: dict, wall_start: float, status: str | None = None,
-               reason: str | None = None) -> Rollout:
+    def result(self, header: dict, wall_start: float, verdict: Verdict | None = None
+               ) -> Rollout:
+        """The Rollout with its summary; ``verdict`` (an exception's) overrides the loop's."""
         self._audit_pending()
         wall = time.perf_counter() - wall_start
         clearance = self.log.rollout.clearance[: self.log.n]
         finite = clearance[np.isfinite(clearance)]
         min_clearance = float(finite.min()) if finite.size else None
+        verdict = verdict or self.verdict
+        end_time = self.t0 + self.simulated
+        if verdict is None:
+            status, crash = OK, None
+            reason = f"flew the full horizon of {self.simulated:.4g} s"
+        else:
+            status, reason, crash = verdict.status, verdict.reason, verdict.crash
+            end_time = verdict.time_s
+        hit_obstacle = crash is not None and crash["obstacle"] in self.audit.obstacle_names
         summary = dict(header)
         summary.update(self.stats.fields(self.simulated))
         summary.update({
@@ -510,16 +546,15 @@ class _Loop:
             "physics_steps": int(self.physics_steps),
             "min_clearance_m": min_clearance,
             "collided": bool((min_clearance is not None and min_clearance < 0)
-                             or self.stats.contact_samples > 0),
+                             or self.stats.contact_samples > 0 or hit_obstacle),
             "contact_samples": int(self.stats.contact_samples),
             "wall_time_s": wall,
             "realtime_factor": self.simulated / wall if wall > 0 else None,
-            "status": status or self.status,
-            "failure_time_s": self.failure_time,
-            "reason": reason or self.reason,
+            "status": status,
+            "reason": reason,
+            "end_time_s": float(end_time),
+            "crash": crash,
         })
-        if status == "error":
-            summary["failure_time_s"] = self.t0 + self.simulated
         if hasattr(self.plant, "callback"):
             summary["callback_calls"] = int(self.plant.callback.calls)
         return self.log.result(summary)

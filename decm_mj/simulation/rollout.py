@@ -101,4 +101,50 @@ class Rollout:
         return cls(**kw, geodesic=geo)
 
 
+class RolloutLog:
+    """Preallocated log arrays of the simulation loop (rows written in place; ``result``
+    returns the first ``n`` rows as a :class:`Rollout` with its summary)."""
+
+    def __init__(self, n: int) -> None:
+        self.rollout = Rollout.empty(n)
+        r = self.rollout
+        for name in ("energy", "eeb", "clearance"):
+            getattr(r, name)[:] = np.nan
+        self.geodesic: np.ndarray | None = None
+        self.n = 0
+        self.capacity = n
+
+    def row(self, t, x, x_ref, u, u_cmd, u_ref, energy, d_true, d_learned, d_est, eeb,
+            clearance, saturated, converged, geodesic) -> None:
+        i, r = self.n, self.rollout
+        r.t[i] = t
+        r.x[i] = x
+        r.x_ref[i] = x_ref
+        r.u[i] = u
+        r.u_cmd[i] = u_cmd
+        r.u_ref[i] = u_ref
+        r.energy[i] = energy
+        r.d_true[i] = d_true
+        r.d_learned[i] = d_learned
+        r.d_est[i] = d_est
+        r.eeb[i] = eeb
+        r.clearance[i] = clearance
+        r.saturated[i] = saturated
+        r.geodesic_converged[i] = converged
+        if geodesic is not None:
+            g = np.asarray(geodesic, dtype=float)
+            if self.geodesic is None and i == 0 and g.ndim == 2 and g.shape[1] == 6:
+                self.geodesic = np.full((self.capacity, *g.shape), np.nan)
+            if self.geodesic is not None and g.shape == self.geodesic.shape[1:]:
+                self.geodesic[i] = g
+        self.n = i + 1
+
+    def result(self, summary: dict) -> Rollout:
+        r = self.rollout.truncated(self.n)
+        if self.geodesic is not None:
+            r.geodesic = self.geodesic[: self.n].copy()
+        r.summary = summary
+        return r
+
+
 assert {f.name for f in fields(Rollout)} >= set(ROLLOUT_FIELDS)

@@ -26,8 +26,11 @@ def _json_float(value: float) -> float | None:
 class RunStatistics:
     """Accumulator for one run. The simulation loop appends one entry per control sample to
     the lists ``energy``, ``t_rel`` (s since t0), ``valid_for_ratio`` (not saturated and
-    geodesic converged) and ``command_us``, and updates the counters in place (the hot loop
-    avoids method calls); :meth:`add` and :meth:`add_applied` do the same for other users."""
+    geodesic converged), ``saturated_flags``, ``states`` (the true state, 6 floats) and
+    ``command_us``, and updates the counters in place (the hot loop avoids method calls);
+    :meth:`add` and :meth:`add_applied` do the same for other users. ``has_eeb``: whether
+    the controller reported an estimation error bound; ``first_eeb_violation_t``: s since t0
+    of the first sample with ||d_est - d|| > EEB (nan if none)."""
 
     def __init__(self, control_dt: float, rate: float) -> None:
         self.control_dt = control_dt
@@ -35,7 +38,11 @@ class RunStatistics:
         self.energy: list[float] = []
         self.t_rel: list[float] = []
         self.valid_for_ratio: list[bool] = []
+        self.saturated_flags: list[bool] = []
+        self.states: list[list[float]] = []
         self.command_us: list[float] = []
+        self.has_eeb = False
+        self.first_eeb_violation_t = math.nan
         self.cost_input = 0.0
         self.max_position_error = 0.0
         self.final_position_error = math.nan
@@ -53,11 +60,18 @@ class RunStatistics:
 
     def add(self, t_rel: float, position_error: float, energy: float, saturated: bool,
             geodesic_converged: bool, rre_satisfied: bool, eeb_violated: bool,
-            command_us: float) -> None:
-        """Record one control sample (time since t0 in s, ||p - p*|| m, energy, flags)."""
+            command_us: float, state=None, has_eeb: bool = False) -> None:
+        """Record one control sample (time since t0 in s, ||p - p*|| m, energy, flags, the
+        true state (6,) if known, whether the controller has an EEB)."""
         self.energy.append(energy)
         self.t_rel.append(t_rel)
         self.valid_for_ratio.append((not saturated) and geodesic_converged)
+        self.saturated_flags.append(bool(saturated))
+        if state is not None:
+            self.states.append([float(v) for v in state])
+        self.has_eeb = self.has_eeb or bool(has_eeb)
+        if eeb_violated and not self.eeb_violations:
+            self.first_eeb_violation_t = t_rel
         self.command_us.append(command_us)
         self.final_position_error = position_error
         if t_rel >= MAX_ERROR_AFTER_S - 1e-12 and position_error > self.max_position_error:

@@ -3,8 +3,14 @@ and exploration flight of ``decm_mj.params``), registered in :data:`SUITE`.
 
 Episode: starts at the task's *actual* start (rest, level; navigation tasks start off the
 plan on purpose) at time ``reference.t0``, optionally perturbed by ``start_noise``; ends
-after ``time_limit`` (default: the reference's duration) or, with discount 0, when the state
-leaves ``params.FAILURE_SET`` (or becomes non-finite).
+after ``time_limit`` (default: the reference's duration) or, with discount 0, on the
+physical verdicts of the simulation loop (:mod:`decm_mj.simulation.verdicts`): ``crashed``
+(a MuJoCo contact with an obstacle after the action's last substep, a geometric overlap at
+the action sample, or the centre outside the arena), ``flipped`` (|phi| >= pi/2) or
+``diverged`` (non-finite state or a speed beyond the physical bounds). Leaving the certified
+set X does not end an episode. After a step, ``env.task.verdict`` holds the episode's
+verdict so far (a :class:`decm_mj.simulation.verdicts.Verdict`; None while it is ``ok``),
+``env.task.status`` its status name.
 
 Action: the rotor thrusts u = (u1, u2), N, a ``BoundedArray`` with the bounds of U
 (``params.input_set()``). The task does not clip: the MJCF ctrlrange (equal to U) clamps the
@@ -60,7 +66,6 @@ from decm_mj.dynamics.disturbance import PaperDisturbance
 from decm_mj.params import (
     DEFAULT_TIME_STEPS,
     EXPLORATION_TASKS,
-    FAILURE_SET,
     INPUT_DIM,
     NAVIGATION_TASKS,
     STATE_DIM,
@@ -69,8 +74,17 @@ from decm_mj.params import (
     whole_multiple,
 )
 from decm_mj.simulation.callback import PropellerCallback, installed_control_callback
+from decm_mj.simulation.collision import CollisionAudit
 from decm_mj.simulation.mjcf import MODEL_PATH, PlantMismatch, compile_model
 from decm_mj.simulation.state import StateView
+from decm_mj.simulation.verdicts import (
+    DEFAULT_ARENA,
+    DEFAULT_BOUNDS,
+    OK,
+    Verdict,
+    crash_verdict,
+    state_verdict,
+)
 from decm_mj.suite.reference import StraightLineReference
 from decm_mj.types import Reference
 
@@ -189,7 +203,9 @@ class Quad2DTracking(control.Task):
             (INPUT_DIM,), np.float64, minimum=bounds.lo, maximum=bounds.hi, name="thrust")
         self._observation_spec = collections.OrderedDict(
             (key, specs.Array((STATE_DIM,), np.float64, name=key)) for key in OBSERVATION_KEYS)
-        self._failure_lo, self._failure_hi = FAILURE_SET.lo, FAILURE_SET.hi
+        self.verdict: Verdict | None = None
+        self._audit: CollisionAudit | None = None
+        self._audit_model = None
         self._snapshot_key: tuple | None = None
         self._snapshot: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -201,9 +217,17 @@ class Quad2DTracking(control.Task):
             x0[:2] += self.random.uniform(-self.start_noise, self.start_noise, 2)
         return x0
 
+    @property
+    def status(self) -> str:
+        """The episode's status so far: "ok", or the verdict that ended it."""
+        return OK if self.verdict is None else self.verdict.status
+
     def initialize_episode(self, physics: Physics) -> None:
         physics.data.time = float(self.reference.t0)
-        physics.set_state(self.initial_state())
+        x0 = self.initial_state()
+        DEFAULT_ARENA.check_start(x0)
+        self.verdict = None
+        physics.set_state(x0)
         physics.set_thrust(np.zeros(INPUT_DIM))
 
     def before_step(self, action, physics: Physics) -> None:
@@ -249,10 +273,31 @@ class Quad2DTracking(control.Task):
         return float(rewards.tolerance(error, bounds=(0.0, self.reward_bounds),
                                        margin=self.reward_margin, sigmoid="gaussian"))
 
+    def _collision_audit(self, physics: Physics) -> CollisionAudit:
+        if self._audit is None or self._audit_model is not physics.model.ptr:
+            self._audit = CollisionAudit(physics.model.ptr)
+            self._audit_model = physics.model.ptr
+        return self._audit
+
     def get_termination(self, physics: Physics) -> float | None:
+        """0 (discount 0) on a physical verdict, else None (the time limit ends it)."""
+        if self.verdict is not None:
+            return 0.0
         x, _ = self._state_and_reference(physics)
-        inside = (x >= self._failure_lo) & (x <= self._failure_hi)  # False for NaN
-        return None if inside.all() else 0.0
+        t = float(physics.data.time)
+        verdict = state_verdict(x, t, DEFAULT_ARENA, DEFAULT_BOUNDS)
+        if verdict is None:
+            audit = self._collision_audit(physics)
+            hit = audit.contact_obstacle(physics.data.ptr)
+            how = "MuJoCo contact"
+            if hit is None:
+                hit = audit.overlapping_obstacle(float(x[0]), float(x[1]), float(x[2]))
+                how = "geometric overlap"
+            if hit is not None:
+                verdict = crash_verdict(t, audit.obstacle_names[hit],
+                                        math.hypot(x[3], x[4]), how)
+        self.verdict = verdict
+        return None if verdict is None else 0.0
 
 
 def planned_reference(spec: TaskSpec) -> Reference:
