@@ -28,6 +28,7 @@ from decm_mj.fileio import git_commit, json_default, sha256_file
 from decm_mj.learning import LEARNING_CASES
 from decm_mj.params import DEFAULT_TIME_STEPS, get_task
 from decm_mj.planning.reference import held_at_goal
+from decm_mj.simulation.certificate import certificate_events
 from decm_mj.simulation.mjcf import PlantMismatch
 from decm_mj.simulation.rollout import Rollout
 from decm_mj.version import __version__
@@ -226,7 +227,7 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
         alpha1 = None if metric is None else 1.0 / metric.w_upper
         rate = float("nan") if metric is None else metric.rate
         path = write_recording(out / "recording.rrd", rollout, result.plan.trajectory.x,
-                               rate=rate, alpha1=alpha1,
+                               rate=rate, alpha1=alpha1, events=certificate_events(summary),
                                metadata={k: v for k, v in summary.items()
                                          if not isinstance(v, dict)})
         summary["recording"] = str(path)

@@ -45,6 +45,11 @@ Entities (all positions in the paper's (p_x, p_z) plane, metres):
 ``audit/clearance``               signed vehicle-obstacle clearance, m.
 ``audit/saturated``,              flags as 0/1 scalars.
 ``audit/geodesic_converged``
+``events``                        TextLog entries at the flight's events (first exit from X,
+                                  certificate broken, first saturation, first EEB violation,
+                                  crash or other early end), from the ``events`` argument.
+``energy/events``                 the same events as points on the energy plot (E at the
+                                  logged sample nearest each event).
 ``metadata``                      static TextDocument (JSON of the metadata argument).
 ================================  ==========================================================
 
@@ -125,8 +130,9 @@ def energy_bound(t: np.ndarray, energy0: float, rate: float) -> np.ndarray:
 def default_blueprint() -> rrb.Blueprint:
     """Scene (2-D view of world/ and the geodesic) beside energy, disturbance, control and
     state time series."""
-    scene = rrb.Spatial2DView(name="scene", origin="/",
-                              contents=["+ /world/**", "+ /geodesic"])
+    scene = rrb.Vertical(
+        rrb.Spatial2DView(name="scene", origin="/", contents=["+ /world/**", "+ /geodesic"]),
+        rrb.TextLogView(name="events", origin="/events"), row_shares=[5, 1])
     series = rrb.Vertical(
         rrb.TimeSeriesView(name="energy", origin="/energy"),
         rrb.TimeSeriesView(name="disturbance", origin="/disturbance"),
@@ -221,6 +227,7 @@ def write_recording(
     application_id: str = APPLICATION_ID,
     recording_id: str | None = None,
     metadata: Mapping | None = None,
+    events: Sequence[tuple[float, str]] = (),
     obstacles: Sequence[Obstacle] = OBSTACLES,
     vehicle: VehicleShape = VEHICLE,
     scene_dt: float | None = 0.01,
@@ -233,6 +240,8 @@ def write_recording(
     rate: the contraction rate lambda (1/s; nan for controllers without one);
     alpha1: lower eigenvalue bound of M (alpha1 I <= M; = 1 / w_upper), None to skip the tube;
     metadata: JSON-able dict shown as the ``metadata`` document (task, controller, ...);
+    events: (time s, label) pairs logged on the timeline as ``events`` (TextLog) and as
+    points ``energy/events`` (e.g. :func:`decm_mj.simulation.certificate.certificate_events`);
     scene_dt: decimation of the per-sample scene data (tube circles, geodesic strips and
     samples): logged every max(1, round(scene_dt / dt)) samples, dt the median log interval
     (None: every sample); the scalar series are never decimated. circle_points: vertices of
@@ -279,6 +288,7 @@ def write_recording(
                 rec.save(tmp, default_blueprint=default_blueprint())
                 _log_all(rec, rollout, planned, rate, alpha1, metadata, obstacles, vehicle,
                          stride, circle_points)
+                _log_events(rec, rollout, events)
                 rec.flush()
             except RerunWarning as exc:
                 raise RecordingError(f"rerun rejected data for {path}: {exc}") from exc
@@ -355,6 +365,27 @@ def _log_all(rec: rr.RecordingStream, ro: Rollout, planned: np.ndarray, rate: fl
     w.scalars("audit/clearance", ro.clearance)
     w.scalars("audit/saturated", ro.saturated.astype(float))
     w.scalars("audit/geodesic_converged", ro.geodesic_converged.astype(float))
+
+
+def _log_events(rec: rr.RecordingStream, ro: Rollout, events: Sequence[tuple[float, str]]
+                ) -> None:
+    """The events as TextLog entries and as points on the energy plot."""
+    if not events:
+        return
+    times = np.array([float(t) for t, _ in events])
+    if not np.all(np.isfinite(times)):
+        raise RecordingError(f"event times must be finite, got {times}")
+    labels = [str(text) for _, text in events]
+    levels = ["WARN" if ("crash" in s or "broken" in s or ":" in s) else "INFO"
+              for s in labels]
+    index = [rr.TimeColumn(TIMELINE, duration=times)]
+    rec.send_columns("events", indexes=index,
+                     columns=rr.TextLog.columns(text=labels, level=levels))
+    nearest = np.clip(np.searchsorted(ro.t, times), 0, len(ro) - 1)
+    energy = np.nan_to_num(ro.energy[nearest], nan=0.0)
+    rec.log("energy/events", rr.SeriesPoints(names="events", colors=[(0, 0, 0)], marker_sizes=6.0),
+            static=True)
+    rec.send_columns("energy/events", indexes=index, columns=rr.Scalars.columns(scalars=energy))
 
 
 def _entity_path(entity: str) -> str:

@@ -264,7 +264,7 @@ class _Loop:
         n = config.n_control
         self.log = RolloutLog(n // config.controls_per_log + 3)
         rate = float(getattr(controller, "rate", math.nan))
-        self.stats = RunStatistics(config.control_dt, rate)
+        self.stats = RunStatistics(config.control_dt, rate, t0)
         self.hover = PlanarQuadrotor(nominal).hover_input()
         #: the verdict that ended the flight early (None while it goes on / flew the horizon)
         self.verdict: Verdict | None = None
@@ -330,6 +330,9 @@ class _Loop:
         t0 = self.t0
         plant.reset(t0, self.x0)
         controller.reset(t0, self.x0.copy(), dt_c)
+        # a controller whose ``estimator`` is None estimates nothing: its d_est / eeb (the
+        # learned value, the bound of its law) are not an estimate and its error bound
+        estimates = getattr(controller, "estimator", True) is not None
         bar = _progress_bar(progress, cfg.n_control * dt_c)
         bar_every = max(1, K // 200)
         perf = time.perf_counter
@@ -455,7 +458,7 @@ class _Loop:
                 if not out.rre_satisfied:
                     rre_violations += 1
                 d_est_raw, eeb = out.d_est, out.eeb
-                if d_est_raw is not None and eeb == eeb:
+                if estimates and d_est_raw is not None and eeb == eeb:
                     has_eeb = True
                     if hypot(d_est_raw[0] - d1, d_est_raw[1] - d2) > eeb:
                         if not eeb_violations:

@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from decm_mj.simulation.certificate import CertificateSettings, certificate
+
 #: Relative floor of the energy bound: E(t) / (E(0) (exp(-2 lambda t) + ENERGY_FLOOR)).
 ENERGY_FLOOR = 1e-4
 #: Position errors before this time after t0 are excluded from max_position_error_m (s).
@@ -32,9 +34,12 @@ class RunStatistics:
     the controller reported an estimation error bound; ``first_eeb_violation_t``: s since t0
     of the first sample with ||d_est - d|| > EEB (nan if none)."""
 
-    def __init__(self, control_dt: float, rate: float) -> None:
+    def __init__(self, control_dt: float, rate: float, t0: float = 0.0,
+                 certificate_settings: CertificateSettings | None = None) -> None:
         self.control_dt = control_dt
         self.rate = rate
+        self.t0 = t0
+        self.certificate_settings = certificate_settings or CertificateSettings()
         self.energy: list[float] = []
         self.t_rel: list[float] = []
         self.valid_for_ratio: list[bool] = []
@@ -98,15 +103,37 @@ class RunStatistics:
         out["energy_initial"] = _json_float(e[0])
         out["energy_peak"] = _json_float(np.max(e[finite]))
         out["energy_mean"] = _json_float(np.mean(e[finite]))
-        e0 = e[0]
-        if math.isfinite(e0) and e0 > 0 and math.isfinite(self.rate):
-            use = finite & np.asarray(self.valid_for_ratio, dtype=bool)
-            use[0] = False
-            if use.any():
-                t = np.asarray(self.t_rel)[use]
-                ratio = e[use] / (e0 * (np.exp(-2.0 * self.rate * t) + ENERGY_FLOOR))
-                out["energy_bound_ratio_max"] = float(ratio.max())
+        _, ratio = self.energy_ratios()
+        if ratio.size:
+            out["energy_bound_ratio_max"] = float(ratio.max())
         return out
+
+    def energy_ratios(self) -> tuple[np.ndarray, np.ndarray]:
+        """(t_rel (M,) s, E(t) / (E(0) (exp(-2 lambda t) + ENERGY_FLOOR)) (M,)) at the samples
+        after the first with a finite energy, not saturated and a converged geodesic; empty
+        when undefined (no finite E(0) > 0, or no contraction rate)."""
+        e = np.asarray(self.energy, dtype=float)
+        empty = (np.zeros(0), np.zeros(0))
+        if not e.size or not (math.isfinite(e[0]) and e[0] > 0 and math.isfinite(self.rate)):
+            return empty
+        use = np.isfinite(e) & np.asarray(self.valid_for_ratio, dtype=bool)
+        use[0] = False
+        t = np.asarray(self.t_rel)[use]
+        return t, e[use] / (e[0] * (np.exp(-2.0 * self.rate * t) + ENERGY_FLOOR))
+
+    def certificate_fields(self) -> dict:
+        """The summary's certificate block (:func:`decm_mj.simulation.certificate.certificate`)
+        from the accumulated samples (times in simulation time)."""
+        n = len(self.states)
+        t = self.t0 + np.asarray(self.t_rel[:n], dtype=float)
+        ratio_t, ratio = self.energy_ratios()
+        first_eeb = self.t0 + self.first_eeb_violation_t if math.isfinite(
+            self.first_eeb_violation_t) else None
+        return certificate(t, np.asarray(self.states, dtype=float).reshape(n, 6),
+                           np.asarray(self.saturated_flags[:n], dtype=bool), self.t0,
+                           self.control_dt, self.t0 + ratio_t, ratio,
+                           self.eeb_violations if self.has_eeb else None, first_eeb,
+                           self.certificate_settings)
 
     def fields(self, simulated_s: float) -> dict:
         """The summary fields computed from the accumulated samples."""
@@ -117,7 +144,7 @@ class RunStatistics:
             "max_position_error_m": float(self.max_position_error),
             "saturated_samples": int(self.saturated_samples),
             "rre_violations": int(self.rre_violations),
-            "eeb_violations": int(self.eeb_violations),
+            "eeb_violations": int(self.eeb_violations) if self.has_eeb else None,
             "guard_clipped_samples": int(self.guard_clipped_samples),
             "geodesic_failures": int(self.geodesic_failures),
             "control_samples": int(self.n),
@@ -125,6 +152,9 @@ class RunStatistics:
             "controller_p99_us": float(np.percentile(us, 99)) if us.size else None,
         }
         out.update(self.energy_fields())
+        block = self.certificate_fields()
+        out["certificate"] = block
+        out["time_outside_X_s"] = block["time_outside_X_s"]
         return out
 
 
