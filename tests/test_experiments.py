@@ -397,6 +397,37 @@ def test_energy_and_estimation_claims_both_outcomes():
         == "not reproduced"
 
 
+def test_the_certificate_claim_counts_the_flights_whose_promise_held():
+    def run(task, lc, held, broken=()):
+        block = {"held": held, "broken_by": list(broken), "first_break_time_s": 2.2}
+        return _record(f"t/{task}-{lc}", ["tracking"], task=task, learning=lc,
+                       certificate=block)
+
+    all_held = [run(t, lc, True) for t in ("task1", "task2", "task3") for lc in LEARNING]
+    res = _check("T7", all_held)
+    assert res.verdict == "reproduced" and res.numbers.startswith("held on 12 of 12 flights")
+    some = [*all_held[:-2], run("task3", "moderate", False, ["X"]),
+            run("task3", "good", False, ["X", "energy"])]
+    res = _check("T7", some)
+    assert res.verdict == "partly reproduced"
+    assert "held on 10 of 12 flights (broken by: X 2, energy 1)" in res.numbers
+    assert "task3/good: broken by X, energy at 2.2 s" in res.numbers
+
+
+def test_backend_agreement_compares_verdicts_and_crash_obstacles():
+    def pair(mj_crash, ode_crash, status="failed"):
+        kw = dict(task="task1", controller="ccm", learning="none")
+        crash = {"time_s": 6.8, "obstacle": mj_crash, "impact_speed_m_s": 1.3}
+        mj = _record("t/ccm", ["tracking"], status=status, verdict="crashed", crash=crash,
+                     collided=True, cost_J=128.4, **kw)
+        ode = _record("o/ccm", ["ode"], status=status, verdict="crashed", backend="ode",
+                      crash={**crash, "obstacle": ode_crash}, collided=True, cost_J=127.0, **kw)
+        return [mj, ode]
+
+    assert _check("T3", pair("obstacle2", "obstacle2")).verdict == "reproduced"
+    assert _check("T3", pair("obstacle2", "obstacle3")).verdict == "not reproduced"
+
+
 def test_ccm_deviation_claim_both_outcomes():
     de = _record("t/de", ["tracking"], controller="de-ccm")
     far = _record("t/ccm", ["tracking"], controller="ccm",

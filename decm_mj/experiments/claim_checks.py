@@ -16,6 +16,7 @@ from decm_mj.experiments.claim_helpers import (
     MissingRuns,
     available_runs,
     case_label,
+    certificate_held,
     coverage_note,
     fmt,
     has_collided,
@@ -488,6 +489,34 @@ def _t6(records):
         tuple(r.name for r in found)
 
 
+def _certificate_text(r: RunRecord) -> str:
+    block = r.value("certificate") or {}
+    held = certificate_held(r)
+    why = ", ".join(block.get("broken_by") or [])
+    return (f"{r.settings['task']}/{r.settings['learning']}: "
+            + ("n/a" if held is None else "held" if held else f"broken by {why} at "
+               f"{fmt(block.get('first_break_time_s'), 's')}"))
+
+
+def _t7(records):
+    cases = [_mj(task=t, controller="de-ccm", learning=lc)
+             for t in TASK_NAMES for lc in LEARNING_CASES]
+    found, missing = available_runs(records, "tracking", cases)
+    require_runs(found, missing)
+    held = [certificate_held(r) for r in found]
+    n_held = sum(h is True for h in held)
+    broken = {}
+    for r in found:
+        for why in (r.value("certificate") or {}).get("broken_by") or []:
+            broken[why] = broken.get(why, 0) + 1
+    head = (f"held on {n_held} of {len(found)} flights"
+            + (f" (broken by: {', '.join(f'{k} {v}' for k, v in sorted(broken.items()))})"
+               if broken else "") + "; ")
+    return verdict_of([h is True for h in held]), \
+        head + "; ".join(_certificate_text(r) for r in found) + coverage_note(missing), \
+        tuple(r.name for r in found)
+
+
 #: The check of each claim id.
 CHECKS = {
     "P1": _p1,
@@ -512,6 +541,7 @@ CHECKS = {
     "T4": _t4,
     "T5": _t5,
     "T6": _t6,
+    "T7": _t7,
 }
 
 __all__ = ["BACKEND_AGREEMENT", "CHECKS", "ENERGY_DROP", "HELD_CONTROL_DT", "LITTLE_DIFFERENCE",

@@ -49,6 +49,11 @@ from decm_mj.experiments.claim_helpers import (
 )
 from decm_mj.experiments.records import TRANSIENT_S, RunRecord
 from decm_mj.params import DEFAULT_TIME_STEPS
+from decm_mj.simulation.certificate import (
+    DEFAULT_ENERGY_TOLERANCE,
+    DEFAULT_SETTLE_S,
+    DEFAULT_SLACK_FRACTION,
+)
 from decm_mj.simulation.summary import ENERGY_FLOOR
 
 
@@ -152,7 +157,8 @@ CLAIMS: tuple[Claim, ...] = (
           f"> 10x that at {DEFAULT_TIME_STEPS.control_dt * 1e3:g} ms"),
     _claim("T3", "The ODE backend reproduces the MuJoCo tracking results",
           "the testbed's --backend ode (docs/run-contract.md)",
-          f"same status and collision flag, cost J within {100 * BACKEND_AGREEMENT:g} %"),
+          "same verdict and collision flag; flights of the whole horizon: cost J within "
+          f"{100 * BACKEND_AGREEMENT:g} %; crashes: the same obstacle"),
     _claim("T4", "DE-CCM is collision-free from perturbed starts (Monte Carlo)",
           "beyond the paper", "no DE-CCM Monte-Carlo run fails or collides, per task"),
     _claim("T5", "With the authors' 0.2 m margin a rotor arm passes within about 1 cm of an "
@@ -162,6 +168,11 @@ CLAIMS: tuple[Claim, ...] = (
           "tracking flights", "Theorem 1 (its conditions do not all hold in this testbed)",
           f"energy_bound_ratio_max <= 1 (relative floor {ENERGY_FLOOR:g}, saturated and "
           "non-converged samples excluded)"),
+    _claim("T7", "Theorem 1's promise holds on the DE-CCM tracking flights (tasks 1-3, every "
+          "learning case)", "Theorem 1 (the summary's certificate block, docs/run-contract.md)",
+          f"certificate held: after the first {DEFAULT_SETTLE_S:g} s the state stays in X "
+          f"enlarged by {100 * DEFAULT_SLACK_FRACTION:g} % of each interval, the input never "
+          f"saturates, the energy ratio stays <= 1 + {DEFAULT_ENERGY_TOLERANCE:g}"),
 )
 
 

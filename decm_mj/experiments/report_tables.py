@@ -18,6 +18,7 @@ from decm_mj.controllers.contraction import CONTRACTION_CONTROLLERS
 from decm_mj.experiments.claim_helpers import (
     FAILURE_CLASSES,
     TASK_NAMES,
+    certificate_held,
     diagnosis,
     failure_class,
     select,
@@ -106,6 +107,8 @@ _RUN_COLUMNS = [
     ("saturated", _value("saturated_samples"), None),
     ("EEB viol.", _value("eeb_violations"), None),
     ("outside X [s]", _value("time_outside_X_s"), lambda v: cell(v, "{:.2f}")),
+    ("certificate", lambda r: {True: "held", False: "broken", None: "n/a"}[
+        certificate_held(r)], None),
 ]
 
 
@@ -271,6 +274,30 @@ def _margin_table(records):
         ("plan margin [m]", _value("plan_margin_m"), None), *_RUN_COLUMNS])
 
 
+def _certificate_table(records) -> Table:
+    """On how many flights of each controller Theorem 1's promise held."""
+    rows = []
+    flown = [r for r in records if r.status in ("ok", "failed")]
+    for ctrl in sorted({r.settings.get("controller") for r in flown},
+                       key=lambda c: PRESENTATION_ORDER.get(c, 99)):
+        rs = [r for r in flown if r.settings.get("controller") == ctrl]
+        held = [certificate_held(r) for r in rs]
+        counts = {}
+        for r in rs:
+            for why in (r.value("certificate") or {}).get("broken_by") or []:
+                counts[why] = counts.get(why, 0) + 1
+        rows.append((str(ctrl), str(len(rs)), str(sum(h is True for h in held)),
+                     str(sum(h is None for h in held)),
+                     *(str(counts.get(k, 0)) for k in ("X", "saturation", "energy"))))
+    return Table("certificate", "Theorem 1's promise (the certificate block) per controller",
+                 ("controller", "flights", "held", "n/a", "broken: X", "broken: saturation",
+                  "broken: energy"), tuple(rows),
+                 "held: after the first second the state stayed in X enlarged by the stated "
+                 "slack, the input never saturated and the energy ratio stayed <= 1 + the "
+                 "tolerance (docs/run-contract.md); n/a: no energy ratio (no contraction "
+                 "certificate); a flight can be broken by several.")
+
+
 def _failure_summary(records) -> Table:
     """Failed runs per verdict, with their earliest and latest end times."""
     rows = []
@@ -312,7 +339,8 @@ def build_tables(records: Sequence[RunRecord]) -> list[Table]:
             _filter_table(records, "filter-nodelay", "Filter sweep without delay"),
             _exploration_table(records), _mc_table(records), _ode_table(records),
             _control_dt_table(records), _robustness_table(records), _margin_table(records),
-            _failure_summary(records), _problem_table(records), _index_table(records)]
+            _certificate_table(records), _failure_summary(records), _problem_table(records),
+            _index_table(records)]
 
 
 __all__ = ["PRESENTATION_ORDER", "Table", "build_tables", "cell", "md_cell"]
