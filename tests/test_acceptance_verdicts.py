@@ -1,0 +1,62 @@
+"""Acceptance of the verdicts on the full flights (slow: each flight is 10 s of simulated time,
+about 5-15 s of wall time): DE-CCM tracks every task under every learning case without
+contact, RCCM is not ended by a rate bound, CCM without learning crashes into a named
+obstacle (exit status 1, recording up to the crash), on both backends."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from decm_mj import cli
+from decm_mj.experiments import flight as runner
+from decm_mj.recording.rrd import read_scalar_series
+
+pytestmark = pytest.mark.slow
+
+TASKS = ("task1", "task2", "task3")
+LEARNING = ("none", "poor", "moderate", "good")
+
+
+@pytest.mark.parametrize("task", TASKS)
+@pytest.mark.parametrize("learning", LEARNING)
+def test_de_ccm_flies_every_task_and_learning_case_without_contact(task, learning):
+    s = runner.run_flight(runner.RunSettings(task=task, learning=learning)).summary
+    assert s["status"] == "ok" and s["crash"] is None
+    assert not s["collided"] and s["contact_samples"] == 0
+    assert s["final_position_error_m"] < 0.1
+    assert isinstance(s["certificate"]["held"], bool)
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_rccm_is_not_ended_by_a_rate_bound(task):
+    s = runner.run_flight(runner.RunSettings(task=task, controller="rccm")).summary
+    assert s["status"] == "ok", s["reason"]
+    assert s["final_position_error_m"] < 0.1
+
+
+def test_ccm_without_learning_crashes_into_obstacle2_on_task1(tmp_path):
+    code = cli.main(["run", "--task", "task1", "--controller", "ccm", "--out", str(tmp_path),
+                     "--quiet"])
+    assert code == 1
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["status"] == "crashed" and s["collided"]
+    assert s["crash"]["obstacle"] == "obstacle2"
+    assert 6.7 < s["crash"]["time_s"] < 6.9 and s["end_time_s"] == s["crash"]["time_s"]
+    t, _ = read_scalar_series(tmp_path / "recording.rrd", "state/p_x")
+    assert t[-1] == pytest.approx(s["end_time_s"], abs=2e-3)
+    t_events, _ = read_scalar_series(tmp_path / "recording.rrd", "energy/events")
+    assert np.isclose(t_events, s["crash"]["time_s"]).any()
+
+
+@pytest.mark.parametrize("task, obstacle", [("task1", "obstacle2"), ("task2", "obstacle1"),
+                                            ("task3", "obstacle3")])
+def test_ccm_without_learning_crashes_on_both_backends(task, obstacle):
+    verdicts = []
+    for backend in ("mujoco", "ode"):
+        s = runner.run_flight(runner.RunSettings(task=task, controller="ccm",
+                                                 backend=backend)).summary
+        verdicts.append((s["status"], s["crash"]["obstacle"] if s["crash"] else None))
+    assert verdicts == [("crashed", obstacle)] * 2
