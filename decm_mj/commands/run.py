@@ -31,6 +31,12 @@ def print_summary(summary: dict, out_dir) -> None:
     for k in keys:
         if k in summary:
             print(f"  {k:24s} {summary[k]}")
+    block = summary.get("certificate") or {}
+    if block:
+        broken = ", ".join(block.get("broken_by") or [])
+        print(f"  {'certificate_held':24s} {block.get('held')}"
+              + (f" (broken by {broken} at t = {block.get('first_break_time_s')} s)"
+                 if broken else ""))
     if summary.get("status") != "ok":
         print(f"  reason: {summary.get('reason')}")
 
