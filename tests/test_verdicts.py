@@ -145,3 +145,13 @@ def test_a_flight_that_flies_its_horizon_is_ok():
                  duration=0.2).summary
     assert s["status"] == "ok" and s["crash"] is None
     assert s["end_time_s"] == pytest.approx(0.2) and s["reason"]
+
+
+def test_a_start_noise_that_puts_the_start_outside_the_arena_exits_2(tmp_path, capsys):
+    from decm_mj import cli
+
+    code = cli.main(["run", "--task", "task1", "--start-noise", "30", "--seed", "0",
+                     "--out", str(tmp_path), "--quiet", "--no-recording"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "outside the arena" in err and len(err.strip().splitlines()) == 1
