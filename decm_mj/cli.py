@@ -50,6 +50,19 @@ def _nonnegative_float(name: str):
     return _float_parser(name, allow_zero=True)
 
 
+def _positive_int(name: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{name} must be a whole number, got {text!r}") from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{name} must be at least 1, got {text!r}")
+        return value
+    return parse
+
+
 def _filter_kf(text: str) -> float | None:
     if text.lower() == "none":
         return None
@@ -139,11 +152,27 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("bounds", help="print the paper's bounds for the reference setup")
 
     p = sub.add_parser("train", help="train a learned disturbance model")
-    p.add_argument("--model", choices=("poor", "moderate", "good"), required=True)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--model", choices=("poor", "moderate", "good"), required=True,
+                   help="which model: poor, moderate or good")
+    p.add_argument("--seed", type=int, default=0, help="training seed (default: 0)")
+    p.add_argument("--out", default=None, metavar="PATH.npz",
+                   help="artifact path (default: models/MODEL.npz in the user cache, "
+                        "$DECM_MJ_CACHE_DIR or ~/.cache/decm-mj)")
+    p.add_argument("--dataset", default=None, metavar="PATH.npz",
+                   help="exploration dataset for poor / moderate (default: the shipped one)")
+    p.add_argument("--max-epochs", type=_positive_int("--max-epochs"), default=None,
+                   help="cap on training epochs, count (default: the recipe's, 150)")
+    p.add_argument("--to-package", action="store_true",
+                   help="developer only: replace the shipped model in decm_mj/data/models")
 
     p = sub.add_parser("explore", help="fly the nine exploration tasks and write a dataset")
-    p.add_argument("--out", default=None)
+    p.add_argument("--out", default=None, metavar="PATH.npz",
+                   help="dataset path (default: datasets/exploration.npz in the user cache, "
+                        "$DECM_MJ_CACHE_DIR or ~/.cache/decm-mj)")
+    p.add_argument("--duration", type=_positive_float("--duration"), default=None,
+                   help="simulated seconds per flight, s (default: each plan's arrival time)")
+    p.add_argument("--to-package", action="store_true",
+                   help="developer only: replace the shipped dataset in decm_mj/data/datasets")
 
     p = sub.add_parser("demo", help="fly tasks 1-3 with DE-CCM and write recordings")
     p.add_argument("--out", default="recordings")
@@ -181,13 +210,15 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "train":
         from decm_mj.commands.train import train_command
 
-        train_command(args.model, seed=args.seed)
+        train_command(args.model, args.out, seed=args.seed, dataset=args.dataset,
+                      max_epochs=args.max_epochs, to_package=args.to_package)
         return 0
     if args.command == "explore":
         from decm_mj.commands.explore import explore_command
+        from decm_mj.experiments.exploration import ExplorationSettings
 
-        explore_command(args.out)
-        return 0
+        return explore_command(args.out, ExplorationSettings(duration=args.duration),
+                               to_package=args.to_package)
     if args.command == "demo":
         from decm_mj.commands.demo import demo_command
 

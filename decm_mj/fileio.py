@@ -1,7 +1,11 @@
 """File I/O shared by every layer: package data, atomic writes, JSON, provenance.
 
 - :data:`PACKAGE_DATA_DIR`: the shipped artifacts (MJCF, metric, learned models, plans,
-  datasets), read-only at run time.
+  datasets), read-only at run time: no command writes there unless given the
+  developer-only flag ``--to-package`` (``synth-ccm``, ``train``, ``explore``) or run as
+  ``python -m decm_mj.planning.cache --rebuild-committed``.
+- :func:`user_cache_dir`: where commands put what they make when no ``--out`` is given
+  (``$DECM_MJ_CACHE_DIR``, else ``$XDG_CACHE_HOME/decm-mj``, else ``~/.cache/decm-mj``).
 - :func:`atomic_savez`: a file is written to a temporary name in the target directory and
   renamed into place, so a reader never sees half a file and a failed write leaves nothing
   behind. The result is readable by everyone (0644; ``mkstemp`` would leave 0600).
@@ -21,6 +25,25 @@ import numpy as np
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 PACKAGE_DATA_DIR = PACKAGE_DIR / "data"
+#: Environment variable that moves the user cache (plans, metrics, models, datasets).
+CACHE_ENV = "DECM_MJ_CACHE_DIR"
+
+
+def user_cache_dir(*parts: str) -> Path:
+    """The per-user cache directory (not created here), or a path inside it.
+
+    ``$DECM_MJ_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/decm-mj``, else
+    ``~/.cache/decm-mj``. Subdirectories: ``plans/`` (the plan cache), ``metric.npz``
+    (``decm-mj synth-ccm``), ``models/`` (``decm-mj train``), ``datasets/``
+    (``decm-mj explore``).
+    """
+    root = os.environ.get(CACHE_ENV)
+    if root:
+        base = Path(root).expanduser()
+    else:
+        xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        base = Path(xdg).expanduser() / "decm-mj"
+    return base.joinpath(*parts)
 
 
 def atomic_savez(path: str | os.PathLike, *, compressed: bool = True, **arrays) -> Path:

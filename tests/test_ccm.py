@@ -338,13 +338,10 @@ def test_bad_output_paths(tmp_path):
 
 
 def test_command_line_helpers_report_errors_with_a_status(tmp_path, capsys):
-    import argparse
+    from decm_mj.cli import main
 
-    from decm_mj.commands.synth_ccm import add_arguments, run
-
-    parser = argparse.ArgumentParser()
-    add_arguments(parser)
-    args = parser.parse_args(["--out", str(tmp_path / "m.npz"), "--features", "poly"])
-    assert run(args) == 1
-    assert "needs features 'trig'" in capsys.readouterr().out
+    # bad input: one line on stderr, exit 2, nothing written
+    assert main(["synth-ccm", "--out", str(tmp_path / "m.npz"), "--features", "poly"]) == 2
+    err = capsys.readouterr().err
+    assert "needs features 'trig'" in err and len(err.strip().splitlines()) == 1
     assert files_in(tmp_path) == []

@@ -13,7 +13,7 @@ import os
 import time
 from pathlib import Path
 
-from decm_mj.ccm.metric import DEFAULT_METRIC_PATH, FEATURE_KINDS, Metric
+from decm_mj.ccm.metric import FEATURE_KINDS, Metric
 from decm_mj.ccm.problem import SynthesisError, feature_exponents
 from decm_mj.ccm.sos import SosSettings, synthesize_sos
 from decm_mj.ccm.synthesis import GridSettings, synthesize_grid
@@ -46,7 +46,7 @@ def _summary(metric: Metric, method: str, synthesis: dict, verification: dict) -
             "synthesis": synthesis, "verification": verification}
 
 
-def synth_ccm(out_path: str | os.PathLike = DEFAULT_METRIC_PATH, method: str = "sos",
+def synth_ccm(out_path: str | os.PathLike, method: str = "sos",
               rate: float = 0.8, features: str = "trig", degree: int | None = None,
               w_lower: float = 0.01, *, margin: float = 1e-6,
               tolerance: float | None = None, max_condition_number: float = 1e4,
@@ -55,6 +55,9 @@ def synth_ccm(out_path: str | os.PathLike = DEFAULT_METRIC_PATH, method: str = "
               verification: VerificationSettings | None = None,
               model: PlanarQuadrotor | None = None) -> dict:
     """Synthesize a CCM, verify it and write it to ``out_path``; return the report.
+
+    There is no default path: the shipped metric (``DEFAULT_METRIC_PATH``) is replaced only
+    when a developer asks for it (``decm-mj synth-ccm --to-package``).
 
     method: ``"sos"`` (certified, trig features only) or ``"grid"`` (gridded LMIs);
     rate: lambda (1/s); features: ``"trig"`` or ``"poly"``; degree: total feature degree

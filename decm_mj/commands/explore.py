@@ -1,6 +1,9 @@
 """``decm-mj explore``: fly the exploration tasks and write the training dataset.
 
 The flights, the dataset and the coverage plot are :mod:`decm_mj.experiments.exploration`.
+The dataset goes to ``--out`` (default ``datasets/exploration.npz`` in the user cache,
+:func:`decm_mj.fileio.user_cache_dir`); the shipped dataset is replaced only with the
+developer flag ``--to-package``.
 """
 
 from __future__ import annotations
@@ -17,18 +20,31 @@ from decm_mj.experiments.exploration import (
     fly_exploration,
     plot_coverage,
 )
+from decm_mj.experiments.outputs import check_output_file
+from decm_mj.fileio import user_cache_dir
 from decm_mj.params import EXPLORATION_TASKS
 
 
+def default_out() -> Path:
+    """``datasets/exploration.npz`` in the user cache."""
+    return user_cache_dir("datasets", "exploration.npz")
+
+
 def explore_command(out: str | None = None,
-                    settings: ExplorationSettings | None = None) -> int:
-    """``decm-mj explore``: fly, audit, write the dataset (default: the learner's
-    exploration dataset path), a coverage PNG and the flights' summaries."""
-    # the learner's default path; imported here because decm_mj.learning.recipes loads torch
+                    settings: ExplorationSettings | None = None, *,
+                    to_package: bool = False) -> int:
+    """``decm-mj explore``: fly, audit, write the dataset (``out``, default
+    :func:`default_out`; ``to_package``: the shipped dataset), a coverage PNG and a JSON
+    table of the flights beside it."""
+    # the learner's path; imported here because decm_mj.learning.recipes loads torch
     from decm_mj.learning.dataset import DEFAULT_EXPLORATION_DATASET
 
+    if to_package and out is not None:
+        raise ValueError("give either --out or --to-package, not both")
     settings = settings if settings is not None else ExplorationSettings()
-    path = Path(out) if out is not None else DEFAULT_EXPLORATION_DATASET
+    path = DEFAULT_EXPLORATION_DATASET if to_package else (
+        Path(out) if out is not None else default_out())
+    path = check_output_file(path, "--out", suffix=".npz")
     run_dir = path.parent / "exploration_runs" if settings.write_runs else None
     print(f"flying {len(EXPLORATION_TASKS)} exploration tasks with DE-CCM (no learning)")
     results, summaries = fly_exploration(run_dir, settings)
@@ -48,4 +64,4 @@ def explore_command(out: str | None = None,
     return 0
 
 
-__all__ = ["explore_command"]
+__all__ = ["default_out", "explore_command"]

@@ -1,39 +1,75 @@
 """``decm-mj synth-ccm``: synthesize, verify and store the contraction metric
-(:func:`decm_mj.ccm.build.synth_ccm`)."""
+(:func:`decm_mj.ccm.build.synth_ccm`).
+
+The metric is written to ``--out`` (default ``metric.npz`` in the user cache,
+:func:`decm_mj.fileio.user_cache_dir`); the shipped ``decm_mj/data/metric.npz`` is never
+touched unless a developer passes ``--to-package``.
+"""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 from decm_mj.ccm.build import METHODS, synth_ccm
 from decm_mj.ccm.metric import DEFAULT_METRIC_PATH, FEATURE_KINDS
 from decm_mj.ccm.problem import SynthesisError
+from decm_mj.fileio import user_cache_dir
+
+
+def default_out() -> Path:
+    """``metric.npz`` in the user cache."""
+    return user_cache_dir("metric.npz")
 
 
 def add_arguments(parser) -> None:
     """Add the ``synth-ccm`` options to an argparse (sub)parser."""
-    parser.add_argument("--out", default=str(DEFAULT_METRIC_PATH),
-                        help="artifact path (.npz); default: the packaged metric")
-    parser.add_argument("--method", choices=METHODS, default="sos")
-    parser.add_argument("--rate", type=float, default=0.8, help="contraction rate lambda (1/s)")
-    parser.add_argument("--features", choices=sorted(FEATURE_KINDS), default="trig")
+    parser.add_argument("--out", default=None, metavar="PATH.npz",
+                        help="artifact path (default: metric.npz in the user cache, "
+                             "$DECM_MJ_CACHE_DIR or ~/.cache/decm-mj)")
+    parser.add_argument("--to-package", action="store_true",
+                        help="developer only: replace the shipped metric "
+                             "decm_mj/data/metric.npz (changes every later flight)")
+    parser.add_argument("--method", choices=METHODS, default="sos",
+                        help="sos (certified) or grid (gridded LMIs, fast) (default: sos)")
+    parser.add_argument("--rate", type=float, default=0.8,
+                        help="contraction rate lambda, 1/s (default: 0.8)")
+    parser.add_argument("--features", choices=sorted(FEATURE_KINDS), default="trig",
+                        help="feature basis (default: trig)")
     parser.add_argument("--degree", type=int, default=None,
-                        help="total feature degree (default: trig 2, poly 4)")
-    parser.add_argument("--w-lower", type=float, default=0.01)
+                        help="total feature degree, count (default: trig 2, poly 4)")
+    parser.add_argument("--w-lower", type=float, default=0.01,
+                        help="fixed lower bound of W, dimensionless (default: 0.01)")
     parser.add_argument("--grid", type=int, nargs=2, default=(15, 15),
-                        metavar=("N_PHI", "N_VX"), help="grid method only")
-    parser.add_argument("--rate-margin", type=float, default=0.005, help="grid method only")
+                        metavar=("N_PHI", "N_VX"),
+                        help="grid method only: grid points, count (default: 15 15)")
+    parser.add_argument("--rate-margin", type=float, default=0.005,
+                        help="grid method only: design-rate excess, 1/s (default: 0.005)")
     parser.add_argument("--smooth-to", type=float, default=None, metavar="COND",
-                        help="sos only: flatten the metric within this condition number")
+                        help="sos only: flatten the metric within this condition number, "
+                             "dimensionless (default: no smoothing)")
+
+
+def out_path(args) -> Path:
+    """The artifact path of the parsed arguments (ValueError for --out with --to-package)."""
+    if args.to_package and args.out is not None:
+        raise ValueError("give either --out or --to-package, not both")
+    if args.to_package:
+        return DEFAULT_METRIC_PATH
+    return Path(args.out) if args.out is not None else default_out()
 
 
 def run(args) -> int:
     """Run ``synth-ccm`` from parsed arguments; print a summary; return the exit status."""
+    from decm_mj.experiments.outputs import check_output_file
+
+    path = check_output_file(out_path(args), "--out", suffix=".npz")
     try:
-        report = synth_ccm(args.out, method=args.method, rate=args.rate,
+        report = synth_ccm(path, method=args.method, rate=args.rate,
                            features=args.features, degree=args.degree, w_lower=args.w_lower,
                            grid=tuple(args.grid), rate_margin=args.rate_margin,
                            smooth_condition_number=args.smooth_to)
-    except (ValueError, SynthesisError) as exc:
-        print(f"synth-ccm: {exc}")
+    except SynthesisError as exc:
+        print(f"decm-mj synth-ccm: {exc}")
         return 1
     ver = report["verification"]
     print(f"wrote {report['path']}: {report['method']} {report['features']} degree "
@@ -42,4 +78,7 @@ def run(args) -> int:
     print(f"verification: certified rate {ver['certified_rate']:.6f}, max eig C / ||W|| "
           f"{ver['max_eig_C_relative']:.2e}, alpha_1 {ver['alpha_1']:.4f}, alpha_2 "
           f"{ver['alpha_2']:.3f}, overshoot {ver['overshoot']:.3f}")
+    if not args.to_package:
+        print("the shipped metric is unchanged; load this one with "
+              f"decm_mj.load_metric({str(path)!r})")
     return 0

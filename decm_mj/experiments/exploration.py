@@ -28,12 +28,14 @@ from decm_mj.params import EXPLORATION_TASKS, OBSTACLES
 class ExplorationSettings:
     """sample_dt: dataset sampling period (s, a multiple of the 2 ms log period);
     eeb: the label error bound (N); seed: Monte-Carlo seed of the flights (no start noise
-    by default); write_runs: keep each flight's summary/rollout/recording."""
+    by default); write_runs: keep each flight's summary/rollout/recording; duration: seconds
+    flown per task (None: the plan's arrival time; shorter only for smoke tests)."""
 
     sample_dt: float = 0.01
     eeb: float = EstimatorSettings().eeb
     seed: int = 0
     write_runs: bool = False
+    duration: float | None = None
 
 
 class ExplorationError(RuntimeError):
@@ -45,7 +47,7 @@ def fly_exploration(out_dir: Path | None, settings: ExplorationSettings = Explor
     results, summaries = [], []
     for spec in EXPLORATION_TASKS:
         run = RunSettings(task=spec.name, controller="de-ccm", learning="none",
-                          eeb=settings.eeb, seed=settings.seed)
+                          eeb=settings.eeb, seed=settings.seed, duration=settings.duration)
         result = run_flight(run)
         if out_dir is not None and settings.write_runs:
             summary = write_outputs(result, out_dir / "runs" / spec.name)

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from decm_mj.dynamics.disturbance import DEFAULT_SIGN, true_disturbance
-from decm_mj.fileio import sha256_file
+from decm_mj.fileio import sha256_file, user_cache_dir
 from decm_mj.learning import LEARNING_CASES, MODELS_DIR
 from decm_mj.learning.dataset import (
     DEFAULT_EXPLORATION_DATASET,
@@ -49,9 +49,18 @@ EVALUATION_SEED = 20_261_213
 
 
 def model_path(name: str) -> Path:
-    """The cached artifact of a trained model, ``decm_mj/data/models/<name>.npz``."""
+    """The shipped artifact of a trained model, ``decm_mj/data/models/<name>.npz`` (what
+    ``load_learned_model(name)`` reads; written only by the developer command
+    ``decm-mj train --model NAME --to-package``)."""
     check_model_name(name, TRAINED_MODEL_NAMES)
     return MODELS_DIR / f"{name}.npz"
+
+
+def user_model_path(name: str) -> Path:
+    """Where ``decm-mj train --model NAME`` writes without ``--out``:
+    ``models/<name>.npz`` in the user cache (:func:`decm_mj.fileio.user_cache_dir`)."""
+    check_model_name(name, TRAINED_MODEL_NAMES)
+    return user_cache_dir("models", f"{name}.npz")
 
 
 def check_model_name(name: str, valid: tuple[str, ...] = LEARNING_CASES) -> str:
@@ -156,7 +165,8 @@ def train_model(model_name: str, out: str | Path | None = None,
                   threads: int = 1, eval_samples: int = 20_000,
                   network: NetworkConfig | None = None, training: TrainingConfig | None = None,
                   ueb_options: dict | None = None) -> Path:
-    """Train the named model and write its artifact (default ``decm_mj/data/models/NAME.npz``).
+    """Train the named model and write its artifact to ``out`` (default
+    :func:`user_model_path`; the package's own models are never written by default).
 
     dataset: the exploration dataset for moderate/poor (default
     :data:`DEFAULT_EXPLORATION_DATASET`); lipschitz overrides L; network / training override
@@ -220,7 +230,7 @@ def train_model(model_name: str, out: str | Path | None = None,
         "total_seconds": time.perf_counter() - start,
     }
     model = ExportedMLP(model.weights, model.biases, model.activation, meta)
-    path = Path(out) if out is not None else model_path(model_name)
+    path = Path(out) if out is not None else user_model_path(model_name)
     model.save(path)
     return path
 
@@ -260,5 +270,5 @@ __all__ = [
     "DEFAULT_EXPLORATION_DATASET", "DEFAULT_NETWORK", "DEFAULT_TRAINING", "MODELS_DIR",
     "RECIPES", "TRAINED_MODEL_NAMES", "ModelRecipe", "build_dataset",
     "check_model_name", "describe", "held_out_rmse", "model_path", "rmse_on_states",
-    "train_model",
+    "train_model", "user_model_path",
 ]

@@ -32,7 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from decm_mj.fileio import PACKAGE_DATA_DIR
+from decm_mj.fileio import CACHE_ENV, PACKAGE_DATA_DIR
+from decm_mj.fileio import user_cache_dir as _user_root
 from decm_mj.params import (
     EXPLORATION_TASKS,
     NAVIGATION_TASKS,
@@ -56,17 +57,13 @@ from decm_mj.planning.planner import (
 from decm_mj.planning.trajectory import Trajectory
 
 COMMITTED_PLAN_DIR = PACKAGE_DATA_DIR / "plans"
-CACHE_ENV = "DECM_MJ_CACHE_DIR"
 _PLAN_FORMAT = "decm-mj.plan.v1"
 
 
 def user_cache_dir() -> Path:
-    """The per-user plan cache directory (not created here)."""
-    root = os.environ.get(CACHE_ENV)
-    if root:
-        return Path(root).expanduser() / "plans"
-    xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(xdg).expanduser() / "decm-mj" / "plans"
+    """The per-user plan cache directory (not created here): ``plans/`` in
+    :func:`decm_mj.fileio.user_cache_dir`."""
+    return _user_root("plans")
 
 
 def plan_key(start, goal, model: DisturbanceModel | None, settings: PlannerSettings,
@@ -237,7 +234,8 @@ __all__ = [
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="decm-mj plan cache maintenance")
     parser.add_argument("--rebuild-committed", action="store_true",
-                        help="replan the committed nominal plans into decm_mj/data/plans")
+                        help="developer only: replan the committed nominal plans into "
+                        "decm_mj/data/plans (the package's own files)")
     args = parser.parse_args(argv)
     if not args.rebuild_committed:
         parser.print_help()
