@@ -22,6 +22,9 @@ from decm_mj.learning import LEARNING_CASES
 from decm_mj.params import DEFAULT_TIME_STEPS
 from decm_mj.simulation.config import BACKENDS
 
+#: Subcommands that fly: Ctrl-C ends their flight at the next control sample (exit 130).
+FLYING_COMMANDS = ("run", "demo", "paper", "explore")
+
 
 class UsageError(ValueError):
     """Bad command-line input (reported without a traceback)."""
@@ -128,6 +131,9 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    default=2 * math.pi / 3,
                    help="roll-rate bound (rad/s) of the failure rule (default 2 pi/3)")
     p.add_argument("--no-recording", action="store_true", help="skip recording.rrd")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the flight already in --out (only the files its "
+                        "manifest.json lists are removed)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -231,14 +237,25 @@ def _dispatch(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from contextlib import nullcontext
+
+    from decm_mj.simulation.interrupt import deferred_interrupts
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    # in the commands that fly, Ctrl-C stops a flight at its next control sample and the
+    # results are kept; elsewhere it stops the command at once
+    flies = args.command in FLYING_COMMANDS
     try:
-        return _dispatch(args)
+        with deferred_interrupts() if flies else nullcontext():
+            return _dispatch(args)
     except (UsageError, ValueError, FileNotFoundError) as exc:
         # Bad input and invalid settings: one clear line, no traceback.
         print(f"decm-mj {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # a second Ctrl-C, or one outside a flight
+        print(f"decm-mj {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

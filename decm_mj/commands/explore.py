@@ -9,6 +9,7 @@ developer flag ``--to-package``.
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +49,11 @@ def explore_command(out: str | None = None,
     run_dir = path.parent / "exploration_runs" if settings.write_runs else None
     print(f"flying {len(EXPLORATION_TASKS)} exploration tasks with DE-CCM (no learning)")
     results, summaries = fly_exploration(run_dir, settings)
+    from decm_mj.simulation.interrupt import interrupt_requested
+
+    if interrupt_requested():
+        print("decm-mj explore: interrupted; no dataset written", file=sys.stderr)
+        return 130
     bad = [s["task"] for s in summaries if s["status"] != "ok" or s["collided"]]
     if bad:
         raise ExplorationError(f"exploration flights failed or collided: {bad}; no dataset "

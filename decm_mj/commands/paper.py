@@ -9,16 +9,19 @@ and writes figures, tables and ``README.md`` (:mod:`decm_mj.experiments.report`)
 from __future__ import annotations
 
 import os
+import sys
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
 
 from decm_mj.ccm.metric import load_metric
 from decm_mj.experiments.claims import check_claims
+from decm_mj.experiments.outputs import check_output_dir, finished_flight
 from decm_mj.experiments.pool import check_jobs, prepare_plans, run_experiments
 from decm_mj.experiments.records import STATUSES, derived_metrics, load_index, save_index
 from decm_mj.experiments.report import write_report
 from decm_mj.experiments.suite import FULL, QUICK, SuiteConfig, build_experiments
+from decm_mj.simulation.interrupt import interrupt_requested
 from decm_mj.simulation.rollout import Rollout
 
 
@@ -28,22 +31,32 @@ def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
     """``decm-mj paper``: run the suite, write figures, tables, claims and README.md.
 
     Returns 0, or 1 if a run raised without writing a summary (status "error") or a claim's
-    computation failed (a claim that is "not reproduced" is a finding, not a failure).
+    computation failed (a claim that is "not reproduced" is a finding, not a failure), or
+    130 after Ctrl-C (the finished flights are kept; a rerun resumes: flights finished in
+    ``out/runs/<name>`` with the same settings are not flown again).
     The workers are spawned processes: a script calling this must guard its entry point with
     ``if __name__ == "__main__":``.
     """
     tic = time.perf_counter()
     jobs = check_jobs(jobs)
     cfg = config or (QUICK if quick else FULL)
-    out = Path(out_dir)
+    out = check_output_dir(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     experiments = build_experiments(cfg)
+    resumed = sum(finished_flight(out / "runs" / e.name) is not None for e in experiments)
     print(f"decm-mj paper ({cfg.name}): {len(experiments)} runs on {jobs} worker(s) -> "
           f"{out.resolve()}", flush=True)
     plans = prepare_plans(experiments, jobs=jobs, progress=progress)
     plans_wall = time.perf_counter() - tic
     records = run_experiments(experiments, out, jobs=jobs, progress=progress, prepare=False)
     runs_wall = time.perf_counter() - tic
+    if interrupt_requested():
+        meta = {"suite": cfg.name, "jobs": jobs, "interrupted": True, "config": asdict(cfg)}
+        save_index(records, out / "index.json", meta)
+        finished = sum(r.status not in ("interrupted", "skipped") for r in records)
+        print(f"decm-mj paper: interrupted; {finished} of {len(records)} flights finished "
+              f"and kept in {out / 'runs'}; rerun the same command to resume", file=sys.stderr)
+        return 130
     claims = check_claims(records)
     meta = {"suite": cfg.name, "jobs": jobs, "cpu_count": os.cpu_count(),
             "runs_wall_time_s": runs_wall, "plans_wall_time_s": plans_wall, "plans": plans,
@@ -56,7 +69,7 @@ def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
     save_index(records, out / "index.json", meta)
     counts = {s: sum(r.status == s for r in records) for s in STATUSES}
     print(f"runs: {counts['ok']} ok, {counts['failed']} failed, {counts['skipped']} skipped, "
-          f"{counts['error']} error")
+          f"{counts['error']} error; {resumed} already flown (resumed)")
     for c in claims:
         print(f"  [{c.verdict:>16s}] {c.claim_id}: {c.text}")
     print(f"total wall time {total_wall:.1f} s ({total_wall / 60:.1f} min); "

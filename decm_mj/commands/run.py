@@ -3,12 +3,19 @@
 The flags are defined by :func:`decm_mj.cli.add_run_arguments`; the flight itself is
 :func:`decm_mj.experiments.flight.run_flight` (the files are listed in docs/run-contract.md).
 Exit status 0 when the run completed, 1 when it ended early (everything computed is still
-written), 2 for bad input (reported by the CLI).
+written), 130 when interrupted with Ctrl-C (the flight stops at its next control sample and
+its files are written, status "interrupted"), 2 for bad input (reported by the CLI, before
+anything is flown: a bad ``--out`` too).
 """
 
 from __future__ import annotations
 
+import sys
+
 from decm_mj.experiments.flight import RunSettings, run_and_write
+
+#: Exit status of an interrupted command (128 + SIGINT).
+EXIT_INTERRUPTED = 130
 
 
 def settings_from_args(args) -> RunSettings:
@@ -36,7 +43,13 @@ def print_summary(summary: dict, out_dir) -> None:
 
 
 def run_command(args) -> int:
-    """``decm-mj run``: exit 0 if the run completed, 1 if it failed part-way."""
-    summary = run_and_write(settings_from_args(args), args.out, recording=not args.no_recording)
+    """``decm-mj run``: exit 0 if the run completed, 1 if it failed part-way, 130 if
+    interrupted."""
+    summary = run_and_write(settings_from_args(args), args.out, recording=not args.no_recording,
+                            overwrite=args.overwrite)
+    if summary.get("status") == "interrupted":
+        print(f"decm-mj run: interrupted at t = {summary.get('failure_time_s', 0.0):.3f} s; "
+              f"the partial flight is in {args.out} (status interrupted)", file=sys.stderr)
+        return EXIT_INTERRUPTED
     print_summary(summary, args.out)
     return 0 if summary.get("status") == "ok" else 1

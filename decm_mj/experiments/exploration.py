@@ -44,13 +44,18 @@ class ExplorationError(RuntimeError):
 
 def fly_exploration(out_dir: Path | None, settings: ExplorationSettings = ExplorationSettings()):
     """Fly the exploration tasks; returns (list of RunResult, list of summaries)."""
+    from decm_mj.simulation.interrupt import interrupt_requested
+
     results, summaries = [], []
     for spec in EXPLORATION_TASKS:
+        if interrupt_requested():  # Ctrl-C: no new flight
+            break
         run = RunSettings(task=spec.name, controller="de-ccm", learning="none",
                           eeb=settings.eeb, seed=settings.seed, duration=settings.duration)
         result = run_flight(run)
         if out_dir is not None and settings.write_runs:
-            summary = write_outputs(result, out_dir / "runs" / spec.name)
+            summary = write_outputs(result, out_dir / "runs" / spec.name, overwrite=True,
+                                    written_by="decm-mj explore")
         else:
             summary = dict(result.summary)
         summaries.append(summary)

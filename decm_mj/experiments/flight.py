@@ -12,10 +12,10 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -203,10 +203,19 @@ def _add_controller_fields(rollout: Rollout, controller) -> None:
 
 
 def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
-                  recording: bool = True) -> dict:
-    """Write summary.json, rollout.npz and (optionally) recording.rrd; returns the summary."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+                  recording: bool = True, overwrite: bool = False,
+                  written_by: str = "decm-mj run") -> dict:
+    """Write summary.json, rollout.npz, (optionally) recording.rrd and manifest.json into
+    ``out_dir``; returns the summary.
+
+    The files are written into a temporary sibling folder and land together
+    (:func:`decm_mj.experiments.outputs.land`): ``out_dir`` never mixes two flights, and a
+    folder that holds another flight's results is replaced only with ``overwrite`` (only the
+    files its manifest lists are removed). The summary's ``recording`` names the final path.
+    """
+    from decm_mj.experiments.outputs import check_flight_dir, land, staging_dir, write_manifest
+
+    out = check_flight_dir(out_dir, overwrite)
     s = result.settings
     rollout = result.rollout
     summary = {
@@ -225,30 +234,46 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
     if result.error is not None:
         summary["status"] = "failed"
         summary["reason"] = f"{type(result.error).__name__}: {result.error}"
-    rollout.save(out / "rollout.npz")
-    if recording:
-        from decm_mj.recording.rrd import write_recording
+    staged = staging_dir(out)
+    try:
+        files = ["rollout.npz", "summary.json"]
+        rollout.save(staged / "rollout.npz")
+        if recording:
+            from decm_mj.recording.rrd import write_recording
 
-        metric = result.metric
-        alpha1 = None if metric is None else 1.0 / metric.w_upper
-        rate = float("nan") if metric is None else metric.rate
-        path = write_recording(out / "recording.rrd", rollout, result.plan.trajectory.x,
-                               rate=rate, alpha1=alpha1,
-                               metadata={k: v for k, v in summary.items()
-                                         if not isinstance(v, dict)})
-        summary["recording"] = str(path)
-    else:
-        summary["recording"] = None
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default))
+            metric = result.metric
+            alpha1 = None if metric is None else 1.0 / metric.w_upper
+            rate = float("nan") if metric is None else metric.rate
+            write_recording(staged / "recording.rrd", rollout, result.plan.trajectory.x,
+                            rate=rate, alpha1=alpha1,
+                            metadata={k: v for k, v in summary.items()
+                                      if not isinstance(v, dict)})
+            summary["recording"] = str(out / "recording.rrd")
+            files.append("recording.rrd")
+        else:
+            summary["recording"] = None
+        (staged / "summary.json").write_text(json.dumps(summary, indent=2,
+                                                        default=json_default))
+        write_manifest(staged, files, written_by)
+        land(staged, out, overwrite)
+    finally:
+        if staged.exists():
+            shutil.rmtree(staged, ignore_errors=True)
     return summary
 
 
-def run_and_write(settings: RunSettings, out_dir, *, recording: bool = True) -> dict:
-    """:func:`run_flight` then :func:`write_outputs`; re-raises a user-code exception after
-    writing the partial results."""
+def run_and_write(settings: RunSettings, out_dir, *, recording: bool = True,
+                  overwrite: bool = False, written_by: str = "decm-mj run") -> dict:
+    """:func:`run_flight` then :func:`write_outputs`; ``out_dir`` is checked before the
+    flight (ValueError: a file, not writable, or another flight's folder without
+    ``overwrite``). Re-raises a user-code exception after writing the partial results."""
+    from decm_mj.experiments.outputs import check_flight_dir
+
+    check_flight_dir(out_dir, overwrite)
     tic = time.perf_counter()
     result = run_flight(settings)
-    summary = write_outputs(result, out_dir, recording=recording)
+    summary = write_outputs(result, out_dir, recording=recording, overwrite=overwrite,
+                            written_by=written_by)
     summary["total_wall_time_s"] = time.perf_counter() - tic
     if result.error is not None:
         raise result.error

@@ -20,9 +20,12 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from decm_mj.experiments.flight import learned_models, planner_settings, run_and_write
+from decm_mj.experiments.outputs import finished_flight
 from decm_mj.experiments.records import RunRecord, derived_metrics
 from decm_mj.experiments.suite import Experiment
+from decm_mj.fileio import json_default
 from decm_mj.params import DEFAULT_TIME_STEPS, get_task
+from decm_mj.simulation.interrupt import install_handler, interrupt_requested
 from decm_mj.simulation.rollout import Rollout
 
 #: Environment of every worker process (one thread per BLAS / numba pool).
@@ -67,18 +70,35 @@ def ensure_plan(task: str, learning: str, margin) -> dict:
 
 def _worker_init() -> None:
     os.environ.update(WORKER_ENV)
+    install_handler()  # Ctrl-C ends the worker's flight at its next control sample
 
 
 def run_experiment(experiment: Experiment, results_dir: str | os.PathLike) -> RunRecord:
     """Fly one experiment into ``results_dir/runs/<name>`` and return its record (never
     raises for a failing flight: the exception becomes status "error" or, when the run
-    wrote a summary, its summary's status with the reason)."""
+    wrote a summary, its summary's status with the reason).
+
+    Resuming: a flight already finished in that folder (:func:`finished_flight`) is not
+    flown again, its record is rebuilt from its files; after Ctrl-C no flight starts (status
+    "interrupted")."""
     directory = Path("runs") / experiment.name
     out = Path(results_dir) / directory
     tic = time.perf_counter()
     summary, reason, status = None, None, None
+    done = finished_flight(out)
+    if done is not None and done.get("settings") != json.loads(
+            json.dumps(experiment.settings.to_dict(), default=json_default)):
+        done = None  # another experiment's flight: fly this one (it replaces it)
+    if done is None and interrupt_requested():
+        return RunRecord(name=experiment.name, groups=experiment.groups,
+                         directory=str(directory), settings=experiment.settings.to_dict(),
+                         status="interrupted", reason="not flown: interrupted (Ctrl-C)")
     try:
-        summary = run_and_write(experiment.settings, out, recording=experiment.recording)
+        if done is not None:
+            summary = done
+        else:
+            summary = run_and_write(experiment.settings, out, recording=experiment.recording,
+                                    overwrite=True, written_by="decm-mj paper")
     except Exception as exc:
         reason = f"{type(exc).__name__}: {exc}"
         summary_path = out / "summary.json"
@@ -90,7 +110,8 @@ def run_experiment(experiment: Experiment, results_dir: str | os.PathLike) -> Ru
     wall = time.perf_counter() - tic
     derived: dict = {}
     if summary is not None:
-        status = "ok" if summary.get("status") == "ok" else "failed"
+        status = summary.get("status")
+        status = status if status in ("ok", "interrupted") else "failed"
         reason = summary.get("reason") or reason
         rollout_path = out / "rollout.npz"
         if rollout_path.exists():
@@ -122,18 +143,21 @@ POOL_ATTEMPTS = 3
 
 def _pool_map(fn: Callable, jobs_args: Sequence[tuple], jobs: int, desc: str,
               progress: bool, on_result: Callable | None = None,
-              on_crash: Callable | None = None) -> list:
+              on_crash: Callable | None = None, on_cancel: Callable | None = None) -> list:
     """fn(*args) for each args tuple, in a spawned process pool of ``jobs`` workers (in this
     process when jobs == 1); results in input order.
 
     A worker that dies (segfault, killed) breaks the pool and every unfinished job with it:
     those are retried (see POOL_ATTEMPTS); a job that still breaks its pool gets
     ``on_crash(args, exc)`` as its result (or the exception propagates when on_crash is
-    None). Callers from a script must guard their entry point with
-    ``if __name__ == "__main__":`` (spawned workers import it).
+    None). After Ctrl-C no queued job starts: each gets ``on_cancel(args)`` as its result
+    (default: ``fn(*args)`` in this process, for an ``fn`` that returns at once then).
+    Callers from a script must guard their entry point with ``if __name__ == "__main__":``
+    (spawned workers import it).
     """
     results: list = [None] * len(jobs_args)
     bar = _progress(len(jobs_args), desc, progress)
+    on_cancel = on_cancel or (lambda args: fn(*args))
 
     def done(i: int, result) -> None:
         results[i] = result
@@ -143,9 +167,9 @@ def _pool_map(fn: Callable, jobs_args: Sequence[tuple], jobs: int, desc: str,
 
     try:
         if jobs == 1:
-            _worker_init()
+            os.environ.update(WORKER_ENV)
             for i, args in enumerate(jobs_args):
-                done(i, fn(*args))
+                done(i, fn(*args))  # after Ctrl-C, fn returns at once (see run_experiment)
             return results
         import multiprocessing
         from concurrent.futures.process import BrokenProcessPool
@@ -158,6 +182,12 @@ def _pool_map(fn: Callable, jobs_args: Sequence[tuple], jobs: int, desc: str,
                                      initializer=_worker_init) as pool:
                 futures = {pool.submit(fn, *jobs_args[i]): i for i in indices}
                 for future in as_completed(futures):
+                    if interrupt_requested():  # Ctrl-C: start no queued job
+                        for f in futures:
+                            f.cancel()
+                    if future.cancelled():
+                        done(futures[future], on_cancel(jobs_args[futures[future]]))
+                        continue
                     try:
                         done(futures[future], future.result())
                     except BrokenProcessPool as exc:
@@ -183,6 +213,14 @@ def _pool_map(fn: Callable, jobs_args: Sequence[tuple], jobs: int, desc: str,
         bar.close()
 
 
+def _cancelled_record(args: tuple) -> RunRecord:
+    experiment = args[0]
+    return RunRecord(name=experiment.name, groups=experiment.groups,
+                     directory=str(Path("runs") / experiment.name),
+                     settings=experiment.settings.to_dict(), status="interrupted",
+                     reason="not flown: interrupted (Ctrl-C)")
+
+
 def _crashed_record(args: tuple, exc: BaseException) -> RunRecord:
     experiment = args[0]
     return RunRecord(name=experiment.name, groups=experiment.groups,
@@ -194,6 +232,11 @@ def _crashed_record(args: tuple, exc: BaseException) -> RunRecord:
 def _crashed_plan(args: tuple, exc: BaseException) -> dict:
     return {"status": "error", "hit": False, "wall_time_s": 0.0,
             "reason": f"the worker process died ({type(exc).__name__}: {exc})"}
+
+
+def _cancelled_plan(args: tuple) -> dict:
+    return {"status": "error", "hit": False, "wall_time_s": 0.0,
+            "reason": "not planned: interrupted (Ctrl-C)"}
 
 
 def check_jobs(jobs: int | None) -> int:
@@ -224,7 +267,7 @@ def prepare_plans(experiments: Sequence[Experiment], *, jobs: int | None = None,
     plans = sorted({(e.settings.task, e.settings.learning, e.settings.margin)
                     for e in experiments if e.settings.learning not in missing}, key=str)
     results = _pool_map(ensure_plan, plans, min(jobs, max(1, len(plans))), "plans", progress,
-                        on_crash=_crashed_plan)
+                        on_crash=_crashed_plan, on_cancel=_cancelled_plan)
     return [{"task": t, "learning": lc, "margin": m, **r}
             for (t, lc, m), r in zip(plans, results, strict=True)]
 
@@ -249,7 +292,7 @@ def run_experiments(experiments: Sequence[Experiment], results_dir: str | os.Pat
 
     args = [(runnable[i], str(results_dir)) for i in order]
     done = _pool_map(run_experiment, args, jobs, "flights", progress, note,
-                     on_crash=_crashed_record)
+                     on_crash=_crashed_record, on_cancel=_cancelled_record)
     by_name = {r.name: r for r in done}
     return [by_name[e.name] if e.name in by_name
             else skipped_record(e, missing[e.settings.learning]) for e in experiments]

@@ -23,8 +23,9 @@ from decm_mj.params import DEFAULT_TIME_STEPS, STATE_NAMES
 #: Seconds after t0 from which the "steady" part of a run starts (the 2 m start offsets make
 #: the first seconds a deliberate transient).
 TRANSIENT_S = 3.0
-#: Run statuses recorded in the index.
-STATUSES = ("ok", "failed", "skipped", "error")
+#: Run statuses recorded in the index ("interrupted": Ctrl-C stopped or prevented the
+#: flight; a rerun of the suite flies it again).
+STATUSES = ("ok", "failed", "skipped", "error", "interrupted")
 #: Statuses of a run that flew (it has a summary and, normally, a rollout).
 FLOWN = ("ok", "failed")
 
@@ -34,9 +35,10 @@ class RunRecord:
     """The outcome of one experiment as stored in ``index.json``.
 
     status: "ok" / "failed" (the run's own status), "skipped" (a required artifact is
-    missing; ``reason`` names the command that makes it) or "error" (an exception without a
-    summary). ``settings`` is RunSettings.to_dict(); ``summary`` the run's summary.json (or
-    None); ``derived`` the metrics of :func:`derived_metrics`; ``directory`` relative to the
+    missing; ``reason`` names the command that makes it), "error" (an exception without a
+    summary) or "interrupted" (Ctrl-C; flown again by the next run of the suite).
+    ``settings`` is RunSettings.to_dict(); ``summary`` the run's summary.json (or None);
+    ``derived`` the metrics of :func:`derived_metrics`; ``directory`` relative to the
     results directory; wall_time_s measured around the whole run (plan load, flight, files).
     """
 

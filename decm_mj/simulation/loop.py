@@ -30,6 +30,12 @@ and ``reason``. Exceptions raised by user code (controller, disturbance field) p
 unchanged (same object) to the caller; the partial Rollout up to the last completed sample
 is attached to the exception as ``exc.partial_rollout`` (summary status "error").
 
+Ctrl-C: while :func:`decm_mj.simulation.interrupt.deferred_interrupts` is active (the
+``decm-mj`` commands that fly), SIGINT sets a flag that the loop checks at every control
+sample: the flight ends there with status "interrupted" and everything computed. Without it a
+KeyboardInterrupt propagates like a user-code exception (partial rollout attached, status
+"interrupted").
+
 Clearance: the MuJoCo collision audit (``decm_mj.collision``) at every *logged* sample
 (``min_clearance_m`` is the minimum over logged samples); ``collided`` is true if any logged
 clearance is negative or MuJoCo reported a contact at any control sample. The audit of the
@@ -62,6 +68,7 @@ from decm_mj.params import (
 from decm_mj.simulation.collision import CollisionAudit
 from decm_mj.simulation.config import BACKENDS, SimulationConfig
 from decm_mj.simulation.delay import InputDelayBuffer
+from decm_mj.simulation.interrupt import INTERRUPT_FLAG
 from decm_mj.simulation.mjcf import (
     MODEL_PATH,
     PlantMismatch,
@@ -273,8 +280,12 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         with plant.activate():
             loop.run(progress)
     except BaseException as exc:
-        partial = loop.result(header, wall_start, status="error",
-                              reason=f"{type(exc).__name__}: {exc}")
+        if isinstance(exc, KeyboardInterrupt):
+            partial = loop.result(header, wall_start, status="interrupted",
+                                  reason="interrupted by the user (Ctrl-C)")
+        else:
+            partial = loop.result(header, wall_start, status="error",
+                                  reason=f"{type(exc).__name__}: {exc}")
         try:
             exc.partial_rollout = partial
         except AttributeError:  # exceptions without a __dict__
@@ -359,9 +370,14 @@ class _Loop:
         contacts = clipped = saturations = rre_violations = eeb_violations = 0
         geodesic_failures = 0
         simulated = self.simulated
+        interrupt = INTERRUPT_FLAG
         try:
             for k in range(K + 1):
                 t = t0 + k * dt_c
+                if interrupt[0]:  # Ctrl-C (decm_mj.simulation.interrupt): stop here
+                    self.status, self.failure_time = "interrupted", t
+                    self.reason = "interrupted by the user (Ctrl-C)"
+                    break
                 xl = read_list()
                 px, pz, phi, vx, vz, w = xl
                 if not (f_lo0 <= px <= f_hi0 and f_lo1 <= pz <= f_hi1 and f_lo2 <= phi <= f_hi2
@@ -518,7 +534,7 @@ class _Loop:
             "failure_time_s": self.failure_time,
             "reason": reason or self.reason,
         })
-        if status == "error":
+        if status in ("error", "interrupted"):
             summary["failure_time_s"] = self.t0 + self.simulated
         if hasattr(self.plant, "callback"):
             summary["callback_calls"] = int(self.plant.callback.calls)

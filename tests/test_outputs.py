@@ -1,0 +1,238 @@
+"""Output folders are never mixed or lost: --out checked before any flight, manifests,
+--overwrite removes only listed files, atomic landing, Ctrl-C keeps what was computed."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from decm_mj import cli
+from decm_mj.experiments import outputs
+
+ROOT = Path(__file__).resolve().parent.parent
+SHORT_LQR = ["run", "--task", "task1", "--controller", "lqr", "--duration", "0.02", "--quiet"]
+
+
+def digest(folder: Path) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.iterdir()) if p.is_file()}
+
+
+def env() -> dict[str, str]:
+    return dict(os.environ, PYTHONPATH=str(ROOT), MUJOCO_GL="egl")
+
+
+def one_error_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+# ------------------------------------------------------------------ bad --out, before flying
+def test_out_that_is_a_file_is_refused_before_flying(tmp_path, capsys, monkeypatch):
+    target = tmp_path / "README.md"
+    target.write_text("not a folder")
+    flown = []
+    monkeypatch.setattr("decm_mj.experiments.flight.run_flight",
+                        lambda *a, **k: flown.append(1))
+    assert cli.main(["run", "--task", "task1", "--out", str(target)]) == 2
+    line = one_error_line(capsys.readouterr().err)
+    assert "README.md" in line and "not a folder" in line
+    assert flown == [] and target.read_text() == "not a folder"
+
+
+def test_read_only_out_is_refused_before_flying(tmp_path, capsys, monkeypatch):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o555)
+    real_access = os.access
+    # root may write anywhere: emulate the permission check for that folder
+    monkeypatch.setattr(outputs.os, "access", lambda p, mode: (
+        False if Path(p) == locked and mode & os.W_OK else real_access(p, mode)))
+    monkeypatch.setattr("decm_mj.experiments.flight.run_flight",
+                        lambda *a, **k: pytest.fail("flew despite a read-only --out"))
+    assert cli.main(["run", "--out", str(locked / "x")]) == 2
+    assert "not writable" in one_error_line(capsys.readouterr().err)
+    assert cli.main(["run", "--out", str(locked)]) == 2
+    assert "not writable" in one_error_line(capsys.readouterr().err)
+    assert list(locked.iterdir()) == []
+    locked.chmod(0o755)
+
+
+def test_subprocess_with_a_file_out_prints_one_line_and_no_progress_bar(tmp_path):
+    target = tmp_path / "notes.txt"
+    target.write_text("x")
+    res = subprocess.run([sys.executable, "-m", "decm_mj.cli", "run", "--task", "task1",
+                          "--out", str(target)], capture_output=True, text=True, env=env(),
+                         timeout=120)
+    assert res.returncode == 2
+    line = one_error_line(res.stderr)
+    assert line.startswith("decm-mj run: error:") and "simulate" not in res.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+
+
+# ------------------------------------------------------------------ another flight's folder
+def test_a_folder_with_another_flight_needs_overwrite(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli.main([*SHORT_LQR, "--out", str(out)]) in (0, 1)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert sorted(manifest["files"]) == ["recording.rrd", "rollout.npz", "summary.json"]
+    (out / "notes.txt").write_text("mine")  # a file of the user
+    before = digest(out)
+    capsys.readouterr()
+    assert cli.main([*SHORT_LQR, "--out", str(out)]) == 2
+    assert "--overwrite" in one_error_line(capsys.readouterr().err)
+    assert digest(out) == before  # nothing touched, nothing flown
+    # --overwrite without a recording: the old recording goes, the user's file stays
+    assert cli.main([*SHORT_LQR, "--no-recording", "--overwrite", "--out", str(out)]) in (0, 1)
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["manifest.json", "notes.txt", "rollout.npz", "summary.json"]
+    assert (out / "notes.txt").read_text() == "mine"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["recording"] is None
+    assert sorted(json.loads((out / "manifest.json").read_text())["files"]) == [
+        "rollout.npz", "summary.json"]
+    assert not [p for p in tmp_path.iterdir() if ".partial-" in p.name]
+
+
+def test_flight_files_without_a_manifest_are_never_replaced(tmp_path, capsys):
+    (tmp_path / "summary.json").write_text("{}")
+    assert cli.main([*SHORT_LQR, "--overwrite", "--out", str(tmp_path)]) == 2
+    assert "without a manifest.json" in one_error_line(capsys.readouterr().err)
+    assert (tmp_path / "summary.json").read_text() == "{}"
+
+
+def test_landing_is_one_rename_and_overwrite_removes_only_listed_files(tmp_path):
+    target = tmp_path / "out"
+    staged = outputs.staging_dir(target)
+    (staged / "a.txt").write_text("1")
+    outputs.write_manifest(staged, ["a.txt"], "test")
+    inode = staged.stat().st_ino
+    outputs.land(staged, target, overwrite=False)
+    assert target.stat().st_ino == inode  # the folder itself was renamed
+    (target / "keep.txt").write_text("user")
+    staged = outputs.staging_dir(target)
+    (staged / "b.txt").write_text("2")
+    outputs.write_manifest(staged, ["b.txt"], "test")
+    with pytest.raises(ValueError, match="--overwrite"):
+        outputs.land(staged, target, overwrite=False)
+    outputs.land(staged, target, overwrite=True)
+    assert sorted(p.name for p in target.iterdir()) == ["b.txt", "keep.txt", "manifest.json"]
+    assert not staged.exists()
+
+
+def test_a_manifest_cannot_point_outside_its_folder(tmp_path):
+    victim = tmp_path / "victim.txt"
+    victim.write_text("x")
+    folder = tmp_path / "f"
+    folder.mkdir()
+    outputs.write_manifest(folder, ["../victim.txt"], "test")
+    with pytest.raises(ValueError, match="outside"):
+        outputs.remove_listed(folder)
+    assert victim.exists()
+
+
+# ------------------------------------------------------------------ Ctrl-C
+def _interrupt_after(args: list[str], seconds: float, cwd: Path) -> subprocess.CompletedProcess:
+    # a terminal's Ctrl-C goes to the whole foreground process group
+    proc = subprocess.Popen([sys.executable, "-m", "decm_mj.cli", *args], cwd=cwd, env=env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    time.sleep(seconds)
+    os.killpg(proc.pid, signal.SIGINT)
+    out, err = proc.communicate(timeout=300)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
+
+
+def test_ctrl_c_during_run_keeps_the_partial_flight(tmp_path):
+    out = tmp_path / "run"
+    res = _interrupt_after(["run", "--task", "task1", "--quiet", "--out", str(out)], 6.0,
+                           tmp_path)
+    assert res.returncode == 130, res.stderr
+    assert "Traceback" not in res.stderr
+    line = one_error_line(res.stderr)
+    assert "interrupted" in line
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    assert summary["duration_s"] < summary["requested_duration_s"]
+    from decm_mj.simulation.rollout import Rollout
+
+    ro = Rollout.load(out / "rollout.npz")
+    assert ro.t[-1] <= summary["duration_s"] + 1e-9
+    assert (out / "recording.rrd").is_file()
+    assert sorted(json.loads((out / "manifest.json").read_text())["files"]) == [
+        "recording.rrd", "rollout.npz", "summary.json"]
+
+
+def test_the_loop_stops_at_the_next_control_sample_when_asked(monkeypatch):
+    from decm_mj.controllers.hover import LqrController
+    from decm_mj.params import get_task
+    from decm_mj.planning.cache import cached_plan
+    from decm_mj.planning.reference import held_at_goal
+    from decm_mj.simulation import interrupt
+    from decm_mj.simulation.loop import simulate
+
+    plan, _, _ = cached_plan(get_task("task1"))
+    reference = held_at_goal(plan.trajectory, None)
+    controller = LqrController(reference=reference)
+    calls = []
+    command = controller.command
+
+    def counting(t, x):
+        calls.append(t)
+        if len(calls) == 7:
+            interrupt.request_interrupt()
+        return command(t, x)
+
+    monkeypatch.setattr(controller, "command", counting)
+    try:
+        ro = simulate(controller, reference, duration=0.01, disturbance=None)
+    finally:
+        interrupt.clear_interrupt()
+    s = ro.summary
+    assert s["status"] == "interrupted" and s["control_samples"] == 7
+    assert s["duration_s"] == pytest.approx(7 * 2e-4)
+    assert s["failure_time_s"] == pytest.approx(reference.t0 + 7 * 2e-4)
+
+
+@pytest.mark.slow
+def test_ctrl_c_during_paper_then_a_rerun_resumes(tmp_path):
+    out = tmp_path / "results"
+    args = ["paper", "--quick", "--jobs", "1", "--out", str(out)]
+    proc = subprocess.Popen([sys.executable, "-m", "decm_mj.cli", *args], cwd=tmp_path,
+                            env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    deadline = time.time() + 900
+    while time.time() < deadline:  # wait for two finished flights
+        if len(list(out.glob("runs/*/manifest.json"))) >= 2:
+            break
+        time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 130, err[-3000:]
+    assert "Traceback" not in err
+    finished = {}
+    for manifest in out.glob("runs/*/manifest.json"):
+        summary = json.loads((manifest.parent / "summary.json").read_text())
+        if summary["status"] != "interrupted":
+            finished[manifest.parent.name] = digest(manifest.parent)
+    assert len(finished) >= 2
+    index = json.loads((out / "index.json").read_text())
+    statuses = [r["status"] for r in index["runs"]]
+    assert "interrupted" in statuses
+    res = subprocess.run([sys.executable, "-m", "decm_mj.cli", *args], cwd=tmp_path, env=env(),
+                         capture_output=True, text=True, timeout=3600)
+    assert res.returncode in (0, 1), res.stderr[-3000:]
+    assert f"{len(finished)} already flown (resumed)" in res.stdout
+    for name, files in finished.items():  # not flown again: the same bytes
+        assert digest(out / "runs" / name) == files
+    index = json.loads((out / "index.json").read_text())
+    assert "interrupted" not in [r["status"] for r in index["runs"]]
