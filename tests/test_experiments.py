@@ -255,7 +255,8 @@ def _record(name, groups, status="ok", derived=None, **summary_and_settings):
     settings = RunSettings(**{k: v for k, v in summary_and_settings.items()
                               if k in setting_keys}).to_dict()
     summary = {"status": status, "collided": False, "final_position_error_m": 0.005,
-               "max_position_error_m": 0.05, "cost_J": 150.0, "energy_initial": 30.0,
+               "max_position_error_after_1s_m": 0.05, "cost_J": 150.0,
+               "energy_initial": 30.0,
                "energy_bound_ratio_max": 0.9, "min_clearance_m": 0.2,
                **{k: v for k, v in summary_and_settings.items() if k not in setting_keys}}
     base = {"position_error_after_transient_max_m": 0.05, "energy_final": 1e-4,

@@ -211,8 +211,8 @@ def test_ctrl_c_during_paper_then_a_rerun_resumes(tmp_path):
                             env=env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
     deadline = time.time() + 900
-    while time.time() < deadline:  # wait for two finished flights
-        if len(list(out.glob("runs/*/manifest.json"))) >= 2:
+    while time.time() < deadline and proc.poll() is None:  # wait for two finished flights
+        if len(list((out / "runs").rglob("manifest.json"))) >= 2:
             break
         time.sleep(0.5)
     os.killpg(proc.pid, signal.SIGINT)
@@ -220,10 +220,10 @@ def test_ctrl_c_during_paper_then_a_rerun_resumes(tmp_path):
     assert proc.returncode == 130, err[-3000:]
     assert "Traceback" not in err
     finished = {}
-    for manifest in out.glob("runs/*/manifest.json"):
+    for manifest in (out / "runs").rglob("manifest.json"):
         summary = json.loads((manifest.parent / "summary.json").read_text())
         if summary["status"] != "interrupted":
-            finished[manifest.parent.name] = digest(manifest.parent)
+            finished[manifest.parent] = digest(manifest.parent)
     assert len(finished) >= 2
     index = json.loads((out / "index.json").read_text())
     statuses = [r["status"] for r in index["runs"]]
@@ -232,7 +232,38 @@ def test_ctrl_c_during_paper_then_a_rerun_resumes(tmp_path):
                          capture_output=True, text=True, timeout=3600)
     assert res.returncode in (0, 1), res.stderr[-3000:]
     assert f"{len(finished)} already flown (resumed)" in res.stdout
-    for name, files in finished.items():  # not flown again: the same bytes
-        assert digest(out / "runs" / name) == files
+    for folder, files in finished.items():  # not flown again: the same bytes
+        assert digest(folder) == files
     index = json.loads((out / "index.json").read_text())
     assert "interrupted" not in [r["status"] for r in index["runs"]]
+
+
+# ------------------------------------------------------------------ first-run compilation
+def test_the_warm_up_says_it_compiles_and_is_not_in_the_flight_time(monkeypatch, capsys):
+    import time as _time
+
+    from decm_mj.controllers import hover
+    from decm_mj.experiments import flight
+
+    monkeypatch.setattr(flight, "_WARM", set())
+    monkeypatch.setattr(flight, "COMPILE_NOTICE_AFTER_S", 0.05)
+    real_command = hover.LqrController.command
+    first = []
+
+    def slow_first_call(self, t, x):  # stands in for numba compiling on the first call
+        if not first:
+            first.append(t)
+            _time.sleep(0.5)
+        return real_command(self, t, x)
+
+    monkeypatch.setattr(hover.LqrController, "command", slow_first_call)
+    settings = flight.RunSettings(controller="lqr", duration=0.01, progress=True)
+    result = flight.run_flight(settings)
+    err = capsys.readouterr().err
+    assert "compiling the control hot path" in err and "compiled in" in err
+    s = result.summary
+    assert s["hot_path_warmup_s"] >= 0.5
+    assert s["wall_time_s"] < 0.5  # the flight itself did not pay for it
+    again = flight.run_flight(settings)
+    assert again.summary["hot_path_warmup_s"] is None
+    assert "compiling" not in capsys.readouterr().err

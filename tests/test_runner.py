@@ -15,7 +15,8 @@ from decm_mj.simulation.rollout import Rollout
 REQUIRED_SUMMARY = {
     "task", "controller", "learning", "delay_ms", "filter_kf", "seed", "sim_dt", "control_dt",
     "duration_s", "cost_J", "arrival_time_s", "final_position_error_m",
-    "max_position_error_m", "min_clearance_m", "collided", "energy_initial", "energy_peak",
+    "max_position_error_after_1s_m", "min_clearance_m", "collided", "energy_initial",
+    "energy_peak",
     "energy_mean", "energy_bound_ratio_max", "saturated_samples", "rre_violations",
     "eeb_violations", "geodesic_median_us", "geodesic_p99_us", "geodesic_failures",
     "wall_time_s", "realtime_factor", "status", "provenance", "recording",
@@ -113,7 +114,8 @@ def test_adaptation_gain_reaches_the_ad_ccm_controller(monkeypatch):
     monkeypatch.setattr(contraction, "make_controller", spy)
     r = runner.run_flight(runner.RunSettings(controller="ad-ccm", adaptation_gain=3.0,
                                              duration=0.01))
-    assert [c.settings.adaptation_gain for c in built] == [3.0]
+    # (the first flight of a process also builds a throwaway controller for the warm-up)
+    assert built and {c.settings.adaptation_gain for c in built} == {3.0}
     assert r.rollout.summary["status"] == "ok"
     with pytest.raises(ValueError, match="adaptation gain"):
         runner.RunSettings(adaptation_gain=-1.0)

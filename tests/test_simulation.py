@@ -111,7 +111,7 @@ def test_lqr_tracks_the_reference_from_a_half_metre_offset(reference):
     assert err[np.searchsorted(r.t, 2.0)] < 0.25
     assert err[np.searchsorted(r.t, 4.0)] < 0.05
     assert s["final_position_error_m"] < 0.02
-    assert s["max_position_error_m"] < 0.45
+    assert s["max_position_error_after_1s_m"] < 0.45
     np.testing.assert_allclose(r.x_ref, reference.sample(r.t)[0], atol=1e-12)
     assert s["saturated_samples"] == 0 and s["guard_clipped_samples"] == 0
     assert s["duration_s"] == pytest.approx(8.0) and r.t[-1] == pytest.approx(8.0)

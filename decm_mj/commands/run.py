@@ -29,17 +29,36 @@ def settings_from_args(args) -> RunSettings:
         failure_phidot=args.failure_phidot)
 
 
+#: The fields ``decm-mj run`` prints (summary.json has them at full precision).
+PRINTED_FIELDS = ("status", "cost_J", "final_position_error_m",
+                  "max_position_error_after_1s_m", "min_clearance_m", "collided",
+                  "energy_bound_ratio_max", "saturated_samples", "geodesic_failures",
+                  "wall_time_s", "realtime_factor")
+
+
+def format_value(value, digits: int = 4) -> str:
+    """A summary value for the terminal: floats with ``digits`` significant digits (times in
+    s to the millisecond), ``null`` as "n/a", everything else as is."""
+    if value is None:
+        return "n/a"
+    if isinstance(value, bool) or not isinstance(value, float):
+        return str(value)
+    return f"{value:.{digits}g}"
+
+
 def print_summary(summary: dict, out_dir) -> None:
-    keys = ("status", "cost_J", "final_position_error_m", "max_position_error_m",
-            "min_clearance_m", "collided", "energy_bound_ratio_max", "saturated_samples",
-            "geodesic_failures", "realtime_factor")
     print(f"{summary['task']} / {summary['controller']} / learning {summary['learning']} "
           f"-> {out_dir}")
-    for k in keys:
+    for k in PRINTED_FIELDS:
         if k in summary:
-            print(f"  {k:24s} {summary[k]}")
-    if summary.get("status") == "failed":
-        print(f"  reason: {summary.get('reason')} at t = {summary.get('failure_time_s')} s")
+            print(f"  {k:30s} {format_value(summary[k])}")
+    warmup = summary.get("hot_path_warmup_s")
+    if warmup is not None and warmup >= 1.0:
+        print(f"  {'hot_path_warmup_s':30s} {warmup:.1f}  (compilation, not in wall_time_s)")
+    if summary.get("status") not in ("ok", "interrupted"):
+        t = summary.get("failure_time_s")
+        at = f" at t = {t:.3f} s" if isinstance(t, float) else ""
+        print(f"  reason: {summary.get('reason')}{at}")
 
 
 def run_command(args) -> int:

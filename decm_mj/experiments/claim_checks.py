@@ -82,14 +82,14 @@ def _p1(records):
 
 def steady_error(r: RunRecord) -> float | None:
     """Max position error after the transient (TRANSIENT_S), else after 1 s (the summary's
-    max_position_error_m) for shorter runs (m); None for runs shorter than 1 s."""
+    max_position_error_after_1s_m) for shorter runs (m); None for runs shorter than 1 s."""
     e = r.value("position_error_after_transient_max_m")
     if e is not None:
         return e
     simulated = r.value("simulated_s", r.value("duration_s"))
     if simulated is not None and simulated < 1.0:
         return None
-    return r.value("max_position_error_m")
+    return r.value("max_position_error_after_1s_m")
 
 
 def _strong_deviation(r: RunRecord, ref: RunRecord) -> bool:

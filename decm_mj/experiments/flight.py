@@ -25,7 +25,14 @@ from decm_mj.dynamics.disturbance import PaperDisturbance
 from decm_mj.estimation.estimator import DEFAULT_EEB, EstimatorSettings
 from decm_mj.fileio import git_commit, json_default, sha256_file
 from decm_mj.learning import LEARNING_CASES
-from decm_mj.params import DEFAULT_TIME_STEPS, FAILURE_SET, STATE_SET, failure_set, get_task
+from decm_mj.params import (
+    DEFAULT_TIME_STEPS,
+    FAILURE_SET,
+    STATE_SET,
+    DisturbanceBounds,
+    failure_set,
+    get_task,
+)
 from decm_mj.planning.reference import held_at_goal
 from decm_mj.simulation.mjcf import PlantMismatch
 from decm_mj.simulation.rollout import Rollout
@@ -129,6 +136,57 @@ def planner_settings(margin):
     return PlannerSettings(margin=margin)
 
 
+#: Seconds after which the warm-up is taken to be compiling (and says so on the terminal).
+COMPILE_NOTICE_AFTER_S = 1.0
+#: The controller variants whose hot path this process has already run (see warm_up).
+_WARM: set[tuple] = set()
+
+
+def warm_up(settings: RunSettings, build, reference, x0) -> float | None:
+    """Run a throwaway controller from ``build()`` for two control samples, so that the numba
+    kernels of its hot path are compiled (first run after installing or changing the code,
+    about a minute) or loaded from numba's on-disk cache (milliseconds) before the flight:
+    the flight's wall time, progress-bar ETA and real-time factor then exclude compilation.
+
+    Once per process and controller variant. Returns the warm-up's wall time (s), None when
+    the variant was already warm. With ``settings.progress``, a warm-up that takes longer
+    than :data:`COMPILE_NOTICE_AFTER_S` says on stderr that it compiles, and how long it took.
+    """
+    import threading
+
+    from decm_mj.simulation.loop import simulate
+
+    key = (settings.controller, settings.learning != "none", settings.filter_kf is None,
+           settings.delay_ms > 0, settings.backend)
+    if key in _WARM:
+        return None
+    noticed = threading.Event()
+
+    def notice() -> None:
+        noticed.set()
+        print("compiling the control hot path (numba), once: later runs load it from the "
+              "cache ...", file=sys.stderr, flush=True)
+
+    timer = threading.Timer(COMPILE_NOTICE_AFTER_S, notice) if settings.progress else None
+    tic = time.perf_counter()
+    if timer is not None:
+        timer.start()
+    try:
+        simulate(build(), reference, x0=x0, duration=2 * settings.control_dt,
+                 sim_dt=settings.sim_dt, control_dt=settings.control_dt,
+                 log_dt=settings.control_dt, backend=settings.backend,
+                 disturbance=PaperDisturbance(settings.disturbance_sign))
+    finally:
+        if timer is not None:
+            timer.cancel()
+    elapsed = time.perf_counter() - tic
+    _WARM.add(key)
+    if noticed.is_set():
+        print(f"compiled in {elapsed:.1f} s (not counted in the flight's wall time)",
+              file=sys.stderr, flush=True)
+    return elapsed
+
+
 def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult:
     """Plan (or load the cached plan), build the controller and fly the task.
 
@@ -144,7 +202,8 @@ def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult
     if settings.controller == "lqr":
         from decm_mj.controllers.hover import LqrController
 
-        controller = LqrController(reference=reference)
+        def build():
+            return LqrController(reference=reference)
         metric = None
     else:
         from decm_mj.controllers.contraction import make_controller
@@ -152,9 +211,13 @@ def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult
         metric = metric or load_metric()
         estimator = EstimatorSettings(sample_time=settings.estimator_dt,
                                       filter_kf=settings.filter_kf, eeb=settings.eeb)
-        controller = make_controller(settings.controller, metric, reference,
-                                     learned_model=learned, estimator=estimator,
-                                     adaptation_gain=settings.adaptation_gain)
+
+        def build():
+            return make_controller(settings.controller, metric, reference,
+                                   learned_model=learned, estimator=estimator,
+                                   adaptation_gain=settings.adaptation_gain)
+    warmup_s = warm_up(settings, build, reference, spec.state(spec.actual_start))
+    controller = build()
     duration = settings.duration if settings.duration is not None else (
         reference.t_final - reference.t0)
     provenance = {
@@ -184,6 +247,7 @@ def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult
             raise
         error = exc
     _add_controller_fields(rollout, controller)
+    rollout.summary["hot_path_warmup_s"] = warmup_s
     result = RunResult(settings, rollout, plan, metric, provenance, error)
     return result
 
@@ -202,6 +266,48 @@ def _add_controller_fields(rollout: Rollout, controller) -> None:
         s["time_outside_X_s"] = float(np.count_nonzero(outside) * dt)
 
 
+#: Version of the layout of summary.json (CHANGELOG.md lists the changes).
+SUMMARY_SCHEMA_VERSION = 2
+#: Controllers that use an estimation error bound (eeb_violations applies to them only).
+EEB_CONTROLLERS = ("de-ccm", "rccm")
+#: Keys of the simulation's summary that write_outputs states once elsewhere (provenance,
+#: or the settings at the top of the file).
+_STATED_ELSEWHERE = ("package_version", "git_commit", "controller", "backend", "sim_dt",
+                     "control_dt", "log_dt", "estimator_dt", "delay_ms", "seed",
+                     "start_noise_m")
+
+
+def flight_summary(result: RunResult) -> dict:
+    """The content of summary.json (docs/run-contract.md): each quantity once, null where it
+    does not apply, ``schema_version`` first."""
+    s = result.settings
+    sim = {k: v for k, v in result.rollout.summary.items() if k not in _STATED_ELSEWHERE}
+    # the bound in use: DE-CCM's EEB setting, RCCM's b_d (ContractionSettings.rccm_eeb)
+    eeb = {"de-ccm": s.eeb, "rccm": DisturbanceBounds().bound}
+    summary = {
+        "schema_version": SUMMARY_SCHEMA_VERSION,
+        "task": s.task, "controller": s.controller, "learning": s.learning,
+        "delay_ms": s.delay_ms, "filter_kf": s.filter_kf if s.controller == "de-ccm" else None,
+        "eeb": eeb.get(s.controller), "seed": s.seed, "start_noise_m": s.start_noise,
+        "sim_dt": s.sim_dt, "control_dt": s.control_dt,
+        "estimator_dt": s.estimator_dt if s.controller == "de-ccm" else None,
+        "log_dt": s.log_dt, "margin": s.margin, "disturbance_sign": s.disturbance_sign,
+        "backend": s.backend,
+        "adaptation_gain": s.adaptation_gain if s.controller == "ad-ccm" else None,
+        "plan_cost_J": result.plan.cost_J,
+        "arrival_time_s": result.plan.arrival_time_s,
+        "plan_margin_m": result.plan.margin_m,
+        **sim,
+        "provenance": result.provenance,
+    }
+    if s.controller not in EEB_CONTROLLERS:
+        summary["eeb_violations"] = None
+    if s.controller == "lqr":
+        for key in ("rre_violations", "geodesic_failures"):
+            summary[key] = None
+    return summary
+
+
 def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
                   recording: bool = True, overwrite: bool = False,
                   written_by: str = "decm-mj run") -> dict:
@@ -218,19 +324,7 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
     out = check_flight_dir(out_dir, overwrite)
     s = result.settings
     rollout = result.rollout
-    summary = {
-        "task": s.task, "controller": s.controller, "learning": s.learning,
-        "delay_ms": s.delay_ms, "filter_kf": s.filter_kf, "eeb": s.eeb, "seed": s.seed,
-        "start_noise": s.start_noise, "sim_dt": s.sim_dt, "control_dt": s.control_dt,
-        "estimator_dt": s.estimator_dt, "log_dt": s.log_dt, "margin": s.margin,
-        "disturbance_sign": s.disturbance_sign, "backend": s.backend,
-        "plan_cost_J": result.plan.cost_J,
-        "arrival_time_s": result.plan.arrival_time_s,
-        "plan_margin_m": result.plan.margin_m,
-        **rollout.summary,
-        "settings": s.to_dict(),
-        "provenance": result.provenance,
-    }
+    summary = flight_summary(result)
     if result.error is not None:
         summary["status"] = "failed"
         summary["reason"] = f"{type(result.error).__name__}: {result.error}"
@@ -254,7 +348,8 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
             summary["recording"] = None
         (staged / "summary.json").write_text(json.dumps(summary, indent=2,
                                                         default=json_default))
-        write_manifest(staged, files, written_by)
+        write_manifest(staged, files, written_by, settings=json.loads(
+            json.dumps(s.to_dict(), default=json_default)))
         land(staged, out, overwrite)
     finally:
         if staged.exists():

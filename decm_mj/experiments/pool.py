@@ -20,7 +20,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 from decm_mj.experiments.flight import learned_models, planner_settings, run_and_write
-from decm_mj.experiments.outputs import finished_flight
+from decm_mj.experiments.outputs import finished_flight, read_manifest
 from decm_mj.experiments.records import RunRecord, derived_metrics
 from decm_mj.experiments.suite import Experiment
 from decm_mj.fileio import json_default
@@ -86,7 +86,7 @@ def run_experiment(experiment: Experiment, results_dir: str | os.PathLike) -> Ru
     tic = time.perf_counter()
     summary, reason, status = None, None, None
     done = finished_flight(out)
-    if done is not None and done.get("settings") != json.loads(
+    if done is not None and (read_manifest(out) or {}).get("settings") != json.loads(
             json.dumps(experiment.settings.to_dict(), default=json_default)):
         done = None  # another experiment's flight: fly this one (it replaces it)
     if done is None and interrupt_requested():

@@ -145,7 +145,8 @@ def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
     out.append("## Definitions\n")
     out.append(
         "- *final err*: ||p - p*|| at the end of the run; *max err after 1 s* is "
-        f"summary.json's max_position_error_m; *after {TRANSIENT_S:g} s* is computed from "
+        "summary.json's max_position_error_after_1s_m; "
+        f"*after {TRANSIENT_S:g} s* is computed from "
         "rollout.npz.\n"
         "- *energy ratio*: max over control samples of E(t) / (E(0)(e^{-2 lambda t} + "
         f"{ENERGY_FLOOR:g})), excluding saturated samples and non-converged geodesics "

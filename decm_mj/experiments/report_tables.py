@@ -97,7 +97,7 @@ _RUN_COLUMNS = [
     ("status", status_text, None),
     ("cost J", _value("cost_J"), lambda v: cell(v, "{:.1f}")),
     ("final err [mm]", _value("final_position_error_m"), _mm),
-    ("max err after 1 s [mm]", lambda r: r.value("max_position_error_m")
+    ("max err after 1 s [mm]", lambda r: r.value("max_position_error_after_1s_m")
      if (r.value("simulated_s") or 0.0) >= 1.0 else None, _mm),
     (f"max err after {TRANSIENT_S:g} s [mm]", _value("position_error_after_transient_max_m"),
      _mm),
@@ -230,7 +230,8 @@ def _ode_table(records):
         rows.append((r.settings["task"], r.settings["controller"], r.settings["learning"],
                      f"{'' if mj is None else status_text(mj)} / {status_text(r)}",
                      pair("cost_J", lambda v: cell(v, "{:.2f}")),
-                     pair("final_position_error_m", _mm), pair("max_position_error_m", _mm),
+                     pair("final_position_error_m", _mm),
+                     pair("max_position_error_after_1s_m", _mm),
                      pair("energy_bound_ratio_max"), pair("collided")))
     return Table("ode", "Tracking on MuJoCo / ODE (RK4 on the analytic model)",
                  ("task", "controller", "learning", "status", "cost J", "final err [mm]",

@@ -1,7 +1,9 @@
 """Run statistics accumulated at the control rate (summary.json, docs/run-contract.md).
 
 :class:`RunStatistics` receives one call per control sample and turns the accumulated
-values into the summary fields: cost_J, position errors, energy statistics and
+values into the summary fields: cost_J, position errors
+(``max_position_error_after_1s_m``: the maximum at t - t0 >= 1 s, null for a shorter
+flight), energy statistics and
 energy_bound_ratio_max, monitor counts (saturation, RRE, EEB, guard clipping, geodesic
 failures), controller timing. Undefined values (e.g. energies of a controller without one)
 are reported as None so the dict is valid JSON.
@@ -15,7 +17,8 @@ import numpy as np
 
 #: Relative floor of the energy bound: E(t) / (E(0) (exp(-2 lambda t) + ENERGY_FLOOR)).
 ENERGY_FLOOR = 1e-4
-#: Position errors before this time after t0 are excluded from max_position_error_m (s).
+#: Position errors before this time after t0 are excluded from
+#: max_position_error_after_1s_m (s; the name states this value).
 MAX_ERROR_AFTER_S = 1.0
 
 
@@ -100,7 +103,10 @@ class RunStatistics:
         out = {
             "cost_J": float(self.cost_input + 5.0 * simulated_s),
             "final_position_error_m": _json_float(self.final_position_error),
-            "max_position_error_m": float(self.max_position_error),
+            # null when no control sample reached t - t0 >= MAX_ERROR_AFTER_S
+            "max_position_error_after_1s_m": (
+                float(self.max_position_error)
+                if self.t_rel and self.t_rel[-1] >= MAX_ERROR_AFTER_S - 1e-12 else None),
             "saturated_samples": int(self.saturated_samples),
             "rre_violations": int(self.rre_violations),
             "eeb_violations": int(self.eeb_violations),
