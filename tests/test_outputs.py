@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -141,32 +142,34 @@ def test_a_manifest_cannot_point_outside_its_folder(tmp_path):
 
 
 # ------------------------------------------------------------------ Ctrl-C
-def _interrupt_after(args: list[str], seconds: float, cwd: Path) -> subprocess.CompletedProcess:
-    # a terminal's Ctrl-C goes to the whole foreground process group
-    proc = subprocess.Popen([sys.executable, "-m", "decm_mj.cli", *args], cwd=cwd, env=env(),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    time.sleep(seconds)
-    os.killpg(proc.pid, signal.SIGINT)
-    out, err = proc.communicate(timeout=300)
-    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
-
-
 def test_ctrl_c_during_run_keeps_the_partial_flight(tmp_path):
     out = tmp_path / "run"
-    res = _interrupt_after(["run", "--task", "task1", "--quiet", "--out", str(out)], 6.0,
-                           tmp_path)
-    assert res.returncode == 130, res.stderr
-    assert "Traceback" not in res.stderr
-    line = one_error_line(res.stderr)
-    assert "interrupted" in line
+    # a terminal's Ctrl-C goes to the whole foreground process group; send it once the
+    # flight is flying (its progress bar is on stderr), after any first-run compilation
+    proc = subprocess.Popen([sys.executable, "-m", "decm_mj.cli", "run", "--task", "task1",
+                             "--duration", "30", "--out", str(out)], cwd=tmp_path, env=env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    seen = b""
+    while b"simulate" not in seen and proc.poll() is None:
+        seen += os.read(proc.stderr.fileno(), 256)
+    time.sleep(1.5)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    err = (seen + err).decode()
+    assert proc.returncode == 130, err[-2000:]
+    assert "Traceback" not in err
+    lines = [x for x in re.split(r"[\r\n]", err)  # without the bar and the compile notice
+             if x.strip() and not x.startswith(("simulate", "compil"))]
+    assert len(lines) == 1 and "interrupted" in lines[0], lines
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted"
-    assert summary["duration_s"] < summary["requested_duration_s"]
+    assert 0 < summary["duration_s"] < summary["requested_duration_s"] == 30
+    assert summary["failure_time_s"] == pytest.approx(summary["duration_s"], abs=1e-9)
     from decm_mj.simulation.rollout import Rollout
 
     ro = Rollout.load(out / "rollout.npz")
-    assert ro.t[-1] <= summary["duration_s"] + 1e-9
+    assert 0 < ro.t[-1] <= summary["duration_s"] + 1e-9
     assert (out / "recording.rrd").is_file()
     assert sorted(json.loads((out / "manifest.json").read_text())["files"]) == [
         "recording.rrd", "rollout.npz", "summary.json"]

@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-from pathlib import Path
 
 import numpy as np
 
@@ -41,14 +40,20 @@ PLAN_SAMPLE_DT = 1e-3
 def plan_command(task: str, learning: str | DisturbanceModel | None, out_dir: str | os.PathLike,
                  margin: str | float = "body", *, settings: PlannerSettings | None = None,
                  use_cache: bool = True, cache: PlanCache | None = None,
-                 disturbance_sign: float = DEFAULT_SIGN) -> PlanResult:
+                 disturbance_sign: float = DEFAULT_SIGN,
+                 with_hit: bool = False) -> PlanResult | tuple[PlanResult, bool]:
     """Plan ``task`` with the ``learning`` case's model and write the plan files.
 
     ``margin``: ``body`` (default), ``paper`` or metres; it overrides ``settings.margin``.
-    ``use_cache=False`` always replans (and stores nothing). Errors of the planner
+    ``use_cache=False`` always replans (and stores nothing); ``with_hit=True`` returns
+    (result, cache hit) instead of the result (on a hit, ``solve_time_s`` is the time the
+    cached plan took when it was solved, not now). Errors of the planner
     propagate (ValueError / InfeasibleSettingsError for bad input, PlanningError with
     Ipopt's status); nothing is written then.
     """
+    from decm_mj.experiments.outputs import check_output_dir, write_manifest
+
+    out = check_output_dir(out_dir)  # before planning: a bad --out is bad input
     spec = get_task(task)
     case, model = resolve_learning(learning, disturbance_sign)
     margin_m = resolve_margin(margin)
@@ -60,7 +65,6 @@ def plan_command(task: str, learning: str | DisturbanceModel | None, out_dir: st
     else:
         result, key, hit = plan_task(spec, model, s), "", False
 
-    out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     t, x, u = result.trajectory.dense(PLAN_SAMPLE_DT)
     np.savez_compressed(out / "plan.npz", t=t, x=x, u=u)
@@ -82,7 +86,7 @@ def plan_command(task: str, learning: str | DisturbanceModel | None, out_dir: st
         "start": list(result.start),
         "goal": list(result.goal),
         "cache_key": key,
-        "cache_hit": hit,
+        "cache_hit": hit,  # on a hit, solve_time_s is the original solve's
         "sample_dt_s": PLAN_SAMPLE_DT,
         "planner_version": PLANNER_VERSION,
         "settings": result.settings.to_dict(),
@@ -90,7 +94,8 @@ def plan_command(task: str, learning: str | DisturbanceModel | None, out_dir: st
         "files": ["plan.npz", "trajectory.npz", "plan.json", "plan.png"],
     }
     (out / "plan.json").write_text(json.dumps(info, indent=1, default=json_default) + "\n")
-    return result
+    write_manifest(out, info["files"], "decm-mj plan")
+    return (result, hit) if with_hit else result
 
 
 __all__ = ["PLAN_SAMPLE_DT", "plan_command"]

@@ -6,8 +6,11 @@ for weights Q, R. The tracking law is
 
     u = clip_U( u*(t) - K (x - x*(t)) ),
 
-with (x*, u*) from the reference (or a fixed hover set-point). It is a stand-in until the
-CCM controllers exist: no energy, no disturbance estimate (``energy`` is nan).
+with (x*, u*) from the reference (or a fixed hover set-point). It is the simple baseline of
+``decm-mj run --controller lqr``: a linear controller with no contraction metric, no energy
+(``energy`` is nan), no disturbance estimate or learned model, and no guarantee away from
+hover. It shows what the contraction controllers add; with the 2 m start offsets of the
+tasks its roll rate usually leaves the failure set within the first tenth of a second.
 """
 
 from __future__ import annotations

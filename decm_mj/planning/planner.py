@@ -115,11 +115,12 @@ def resolve_margin(spec: str | float) -> float:
             value = float(key)
         except ValueError:
             raise ValueError(
-                f"margin must be 'body', 'paper' or metres, got {spec!r}") from None
+                f"margin must be body, paper or a distance in metres >= 0, got {spec!r}"
+            ) from None
     else:
         value = float(spec)
     if not (math.isfinite(value) and value >= 0):
-        raise ValueError(f"margin must be a finite number of metres >= 0, got {spec!r}")
+        raise ValueError(f"margin must be a finite number of metres >= 0, got {value!r}")
     return value
 
 
@@ -449,9 +450,11 @@ def plan_trajectory(start, goal, model: DisturbanceModel | None = None,
         sol = opti.solve()
     except RuntimeError as exc:
         stats = opti.stats()
-        raise PlanningError(
-            f"Ipopt found no plan from {start} to {goal} ({exc})",
-            str(stats.get("return_status", "unknown")), stats.get("iter_count")) from None
+        error = PlanningError(  # casadi's multi-line text is kept as the exception's note
+            f"Ipopt found no plan from {start} to {goal}",
+            str(stats.get("return_status", "unknown")), stats.get("iter_count"))
+        error.add_note(str(exc))
+        raise error from None
     solve_time = time.perf_counter() - t_solve
     stats = sol.stats()
     status = str(stats.get("return_status", "unknown"))
