@@ -270,3 +270,31 @@ def test_the_warm_up_says_it_compiles_and_is_not_in_the_flight_time(monkeypatch,
     again = flight.run_flight(settings)
     assert again.summary["hot_path_warmup_s"] is None
     assert "compiling" not in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ demo
+def test_demo_links_recordings_resumes_and_names_a_working_viewer(tmp_path, monkeypatch,
+                                                                  capsys):
+    from functools import partial
+
+    from decm_mj.commands import demo
+    from decm_mj.experiments.flight import RunSettings
+
+    monkeypatch.setattr(demo, "RunSettings", partial(RunSettings, duration=0.02))
+    out = tmp_path / "recordings"
+    assert demo.demo_command(out, progress=False) == 0
+    printed = capsys.readouterr().out
+    assert ".venv/bin/rerun" in printed and "docs/viewing-recordings.md" in printed
+    for task in ("task1", "task2", "task3"):
+        run_dir = out / "runs" / task
+        summary = json.loads((run_dir / "summary.json").read_text())
+        # the summary names its own recording; <task>.rrd is the same file
+        assert summary["recording"] == str(run_dir / "recording.rrd")
+        assert (out / f"{task}.rrd").samefile(run_dir / "recording.rrd")
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["files"] == ["task1.rrd", "task2.rrd", "task3.rrd"]
+    before = digest(out / "runs" / "task2")
+    assert demo.demo_command(out, progress=False) == 0  # resumes: nothing flown again
+    assert printed.count("already flown") == 0
+    assert capsys.readouterr().out.count("already flown") == 3
+    assert digest(out / "runs" / "task2") == before

@@ -72,6 +72,16 @@ class RunSettings:
     failure_phidot: float = FAILURE_SET.upper[5]
 
     def __post_init__(self) -> None:
+        # numpy scalars (e.g. from a sweep's arrays) as plain Python numbers: equal values,
+        # plain in messages and in JSON
+        for name in ("delay_ms", "filter_kf", "eeb", "start_noise", "duration", "sim_dt",
+                     "control_dt", "estimator_dt", "log_dt", "margin", "disturbance_sign",
+                     "adaptation_gain", "failure_phidot", "measurement_noise"):
+            value = getattr(self, name)
+            if isinstance(value, np.floating | np.integer):
+                object.__setattr__(self, name, float(value))
+        if isinstance(self.seed, np.integer):
+            object.__setattr__(self, "seed", int(self.seed))
         get_task(self.task)  # ValueError listing the valid tasks
         if self.controller not in CONTROLLER_NAMES:
             raise ValueError(
