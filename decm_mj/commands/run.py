@@ -3,13 +3,20 @@
 The flags are defined by :func:`decm_mj.cli.add_run_arguments`; the flight itself is
 :func:`decm_mj.experiments.flight.run_flight` (the files are listed in docs/run-contract.md).
 Exit status 0 when the flight's verdict is "ok", 1 for any other verdict (crashed, flipped,
-diverged, controller_failed, error; everything computed is still written), 2 for bad input
-(reported by the CLI).
+diverged, controller_failed, error; everything computed is still written), 130 when
+interrupted with Ctrl-C (the flight stops at its next control sample and its files are
+written, status "interrupted"), 2 for bad input (reported by the CLI, before anything is
+flown: a bad ``--out`` too).
 """
 
 from __future__ import annotations
 
+import sys
+
 from decm_mj.experiments.flight import RunSettings, run_and_write
+
+#: Exit status of an interrupted command (128 + SIGINT).
+EXIT_INTERRUPTED = 130
 
 
 def settings_from_args(args) -> RunSettings:
@@ -22,28 +29,52 @@ def settings_from_args(args) -> RunSettings:
         progress=not args.quiet, adaptation_gain=args.adaptation_gain, metric=args.metric)
 
 
+#: The fields ``decm-mj run`` prints (summary.json has them at full precision).
+PRINTED_FIELDS = ("status", "cost_J", "final_position_error_m",
+                  "max_position_error_after_1s_m", "min_clearance_m", "collided",
+                  "energy_bound_ratio_max", "saturated_samples", "geodesic_failures",
+                  "wall_time_s", "realtime_factor")
+
+
+def format_value(value, digits: int = 4) -> str:
+    """A summary value for the terminal: floats with ``digits`` significant digits (times in
+    s to the millisecond), ``null`` as "n/a", everything else as is."""
+    if value is None:
+        return "n/a"
+    if isinstance(value, bool) or not isinstance(value, float):
+        return str(value)
+    return f"{value:.{digits}g}"
+
+
 def print_summary(summary: dict, out_dir) -> None:
-    keys = ("status", "cost_J", "final_position_error_m", "max_position_error_m",
-            "min_clearance_m", "collided", "energy_bound_ratio_max", "saturated_samples",
-            "geodesic_failures", "realtime_factor")
     metric = f" / metric {summary['metric']}" if summary.get("metric") else ""
     print(f"{summary['task']} / {summary['controller']} / learning {summary['learning']}"
           f"{metric} -> {out_dir}")
-    for k in keys:
+    for k in PRINTED_FIELDS:
         if k in summary:
-            print(f"  {k:24s} {summary[k]}")
+            print(f"  {k:30s} {format_value(summary[k])}")
     block = summary.get("certificate") or {}
     if block:
         broken = ", ".join(block.get("broken_by") or [])
-        print(f"  {'certificate_held':24s} {block.get('held')}"
-              + (f" (broken by {broken} at t = {block.get('first_break_time_s')} s)"
-                 if broken else ""))
-    if summary.get("status") != "ok":
+        first = block.get("first_break_time_s")
+        at = f" at t = {format_value(first)} s" if first is not None else ""
+        print(f"  {'certificate_held':30s} {block.get('held')}"
+              + (f" (broken by {broken}{at})" if broken else ""))
+    warmup = summary.get("hot_path_warmup_s")
+    if warmup is not None and warmup >= 1.0:
+        print(f"  {'hot_path_warmup_s':30s} {warmup:.1f}  (compilation, not in wall_time_s)")
+    if summary.get("status") not in ("ok", "interrupted"):
         print(f"  reason: {summary.get('reason')}")
 
 
 def run_command(args) -> int:
-    """``decm-mj run``: exit 0 if the verdict is "ok", 1 for any other verdict."""
-    summary = run_and_write(settings_from_args(args), args.out, recording=not args.no_recording)
+    """``decm-mj run``: exit 0 if the verdict is "ok", 1 for any other verdict, 130 if
+    interrupted."""
+    summary = run_and_write(settings_from_args(args), args.out, recording=not args.no_recording,
+                            overwrite=args.overwrite)
+    if summary.get("status") == "interrupted":
+        print(f"decm-mj run: interrupted at t = {summary.get('end_time_s', 0.0):.3f} s; "
+              f"the partial flight is in {args.out} (status interrupted)", file=sys.stderr)
+        return EXIT_INTERRUPTED
     print_summary(summary, args.out)
     return 0 if summary.get("status") == "ok" else 1

@@ -13,10 +13,10 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import sys
 import time
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -26,7 +26,7 @@ from decm_mj.dynamics.disturbance import PaperDisturbance
 from decm_mj.estimation.estimator import DEFAULT_EEB, EstimatorSettings
 from decm_mj.fileio import git_commit, json_default, sha256_file
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
-from decm_mj.params import DEFAULT_TIME_STEPS, get_task
+from decm_mj.params import DEFAULT_TIME_STEPS, DisturbanceBounds, get_task
 from decm_mj.planning.reference import held_at_goal
 from decm_mj.simulation.certificate import certificate_events
 from decm_mj.simulation.mjcf import PlantMismatch
@@ -70,6 +70,16 @@ class RunSettings:
     metric: str = "own"
 
     def __post_init__(self) -> None:
+        # numpy scalars (e.g. from a sweep's arrays) as plain Python numbers: equal values,
+        # plain in messages and in JSON
+        for name in ("delay_ms", "filter_kf", "eeb", "start_noise", "duration", "sim_dt",
+                     "control_dt", "estimator_dt", "log_dt", "margin", "disturbance_sign",
+                     "adaptation_gain", "measurement_noise"):
+            value = getattr(self, name)
+            if isinstance(value, np.floating | np.integer):
+                object.__setattr__(self, name, float(value))
+        if isinstance(self.seed, np.integer):
+            object.__setattr__(self, "seed", int(self.seed))
         get_task(self.task)  # ValueError listing the valid tasks
         if self.controller not in CONTROLLER_NAMES:
             raise ValueError(
@@ -135,6 +145,57 @@ def planner_settings(margin):
     return PlannerSettings(margin=margin)
 
 
+#: Seconds after which the warm-up is taken to be compiling (and says so on the terminal).
+COMPILE_NOTICE_AFTER_S = 1.0
+#: The controller variants whose hot path this process has already run (see warm_up).
+_WARM: set[tuple] = set()
+
+
+def warm_up(settings: RunSettings, build, reference, x0) -> float | None:
+    """Run a throwaway controller from ``build()`` for two control samples, so that the numba
+    kernels of its hot path are compiled (first run after installing or changing the code,
+    about a minute) or loaded from numba's on-disk cache (milliseconds) before the flight:
+    the flight's wall time, progress-bar ETA and real-time factor then exclude compilation.
+
+    Once per process and controller variant. Returns the warm-up's wall time (s), None when
+    the variant was already warm. With ``settings.progress``, a warm-up that takes longer
+    than :data:`COMPILE_NOTICE_AFTER_S` says on stderr that it compiles, and how long it took.
+    """
+    import threading
+
+    from decm_mj.simulation.loop import simulate
+
+    key = (settings.controller, settings.learning != "none", settings.filter_kf is None,
+           settings.delay_ms > 0, settings.backend)
+    if key in _WARM:
+        return None
+    noticed = threading.Event()
+
+    def notice() -> None:
+        noticed.set()
+        print("compiling the control hot path (numba), once: later runs load it from the "
+              "cache ...", file=sys.stderr, flush=True)
+
+    timer = threading.Timer(COMPILE_NOTICE_AFTER_S, notice) if settings.progress else None
+    tic = time.perf_counter()
+    if timer is not None:
+        timer.start()
+    try:
+        simulate(build(), reference, x0=x0, duration=2 * settings.control_dt,
+                 sim_dt=settings.sim_dt, control_dt=settings.control_dt,
+                 log_dt=settings.control_dt, backend=settings.backend,
+                 disturbance=PaperDisturbance(settings.disturbance_sign))
+    finally:
+        if timer is not None:
+            timer.cancel()
+    elapsed = time.perf_counter() - tic
+    _WARM.add(key)
+    if noticed.is_set():
+        print(f"compiled in {elapsed:.1f} s (not counted in the flight's wall time)",
+              file=sys.stderr, flush=True)
+    return elapsed
+
+
 def run_flight(settings: RunSettings) -> RunResult:
     """Load the metric and the learned model, plan (or load the cached plan), build the
     controller and fly the task. A bad metric or learned-model file raises its ValueError
@@ -154,15 +215,20 @@ def run_flight(settings: RunSettings) -> RunResult:
     if settings.controller == "lqr":
         from decm_mj.controllers.hover import LqrController
 
-        controller = LqrController(reference=reference)
+        def build():
+            return LqrController(reference=reference)
     else:
         from decm_mj.controllers.contraction import make_controller
 
         estimator = EstimatorSettings(sample_time=settings.estimator_dt,
                                       filter_kf=settings.filter_kf, eeb=settings.eeb)
-        controller = make_controller(settings.controller, metric, reference,
-                                     learned_model=learned, estimator=estimator,
-                                     adaptation_gain=settings.adaptation_gain)
+
+        def build():
+            return make_controller(settings.controller, metric, reference,
+                                   learned_model=learned, estimator=estimator,
+                                   adaptation_gain=settings.adaptation_gain)
+    warmup_s = warm_up(settings, build, reference, spec.state(spec.actual_start))
+    controller = build()
     duration = settings.duration if settings.duration is not None else (
         reference.t_final - reference.t0)
     provenance = {
@@ -193,6 +259,7 @@ def run_flight(settings: RunSettings) -> RunResult:
             raise
         error = exc
     _add_controller_fields(rollout, controller)
+    rollout.summary["hot_path_warmup_s"] = warmup_s
     result = RunResult(settings, rollout, plan, metric, provenance, error)
     return result
 
@@ -207,54 +274,110 @@ def _add_controller_fields(rollout: Rollout, controller) -> None:
         s["adaptive_theta_final"] = [float(v) for v in np.ravel(theta)]
 
 
-def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
-                  recording: bool = True) -> dict:
-    """Write summary.json, rollout.npz and (optionally) recording.rrd; returns the summary."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+#: Version of the layout of summary.json (CHANGELOG.md lists the changes).
+SUMMARY_SCHEMA_VERSION = 2
+#: Controllers that use an estimation error bound (eeb_violations applies to them only).
+EEB_CONTROLLERS = ("de-ccm", "rccm")
+#: Keys of the simulation's summary that write_outputs states once elsewhere (provenance,
+#: or the settings at the top of the file).
+_STATED_ELSEWHERE = ("package_version", "git_commit", "controller", "backend", "sim_dt",
+                     "control_dt", "log_dt", "estimator_dt", "delay_ms", "seed",
+                     "start_noise_m")
+
+
+def flight_summary(result: RunResult) -> dict:
+    """The content of summary.json (docs/run-contract.md): each quantity once, null where it
+    does not apply, ``schema_version`` first."""
     s = result.settings
-    rollout = result.rollout
+    sim = {k: v for k, v in result.rollout.summary.items() if k not in _STATED_ELSEWHERE}
+    # the bound in use: DE-CCM's EEB setting, RCCM's b_d (ContractionSettings.rccm_eeb)
+    eeb = {"de-ccm": s.eeb, "rccm": DisturbanceBounds().bound}
     summary = {
+        "schema_version": SUMMARY_SCHEMA_VERSION,
         "task": s.task, "controller": s.controller, "learning": s.learning,
         "metric": None if s.controller == "lqr" else s.metric,
-        "delay_ms": s.delay_ms, "filter_kf": s.filter_kf, "eeb": s.eeb, "seed": s.seed,
-        "start_noise": s.start_noise, "sim_dt": s.sim_dt, "control_dt": s.control_dt,
-        "estimator_dt": s.estimator_dt, "log_dt": s.log_dt, "margin": s.margin,
-        "disturbance_sign": s.disturbance_sign, "backend": s.backend,
+        "delay_ms": s.delay_ms, "filter_kf": s.filter_kf if s.controller == "de-ccm" else None,
+        "eeb": eeb.get(s.controller), "seed": s.seed, "start_noise_m": s.start_noise,
+        "sim_dt": s.sim_dt, "control_dt": s.control_dt,
+        "estimator_dt": s.estimator_dt if s.controller == "de-ccm" else None,
+        "log_dt": s.log_dt, "margin": s.margin, "disturbance_sign": s.disturbance_sign,
+        "backend": s.backend,
+        "adaptation_gain": s.adaptation_gain if s.controller == "ad-ccm" else None,
         "plan_cost_J": result.plan.cost_J,
         "arrival_time_s": result.plan.arrival_time_s,
         "plan_margin_m": result.plan.margin_m,
-        **rollout.summary,
-        "settings": s.to_dict(),
+        **sim,
         "provenance": result.provenance,
     }
-    if result.error is not None:
-        summary["status"] = "error"
-        summary["reason"] = f"{type(result.error).__name__}: {result.error}"
-    rollout.save(out / "rollout.npz")
-    if recording:
-        from decm_mj.recording.rrd import write_recording
-
-        metric = result.metric
-        alpha1 = None if metric is None else 1.0 / metric.w_upper
-        rate = float("nan") if metric is None else metric.rate
-        path = write_recording(out / "recording.rrd", rollout, result.plan.trajectory.x,
-                               rate=rate, alpha1=alpha1, events=certificate_events(summary),
-                               metadata={k: v for k, v in summary.items()
-                                         if not isinstance(v, dict)})
-        summary["recording"] = str(path)
-    else:
-        summary["recording"] = None
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default))
+    if s.controller not in EEB_CONTROLLERS:
+        summary["eeb_violations"] = None
+    if s.controller == "lqr":
+        for key in ("rre_violations", "geodesic_failures"):
+            summary[key] = None
     return summary
 
 
-def run_and_write(settings: RunSettings, out_dir, *, recording: bool = True) -> dict:
-    """:func:`run_flight` then :func:`write_outputs`; re-raises a user-code exception after
-    writing the partial results."""
+def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
+                  recording: bool = True, overwrite: bool = False,
+                  written_by: str = "decm-mj run") -> dict:
+    """Write summary.json, rollout.npz, (optionally) recording.rrd and manifest.json into
+    ``out_dir``; returns the summary.
+
+    The files are written into a temporary sibling folder and land together
+    (:func:`decm_mj.experiments.outputs.land`): ``out_dir`` never mixes two flights, and a
+    folder that holds another flight's results is replaced only with ``overwrite`` (only the
+    files its manifest lists are removed). The summary's ``recording`` names the final path.
+    """
+    from decm_mj.experiments.outputs import check_flight_dir, land, staging_dir, write_manifest
+
+    out = check_flight_dir(out_dir, overwrite)
+    s = result.settings
+    rollout = result.rollout
+    summary = flight_summary(result)
+    if result.error is not None:
+        summary["status"] = "error"
+        summary["reason"] = f"{type(result.error).__name__}: {result.error}"
+    staged = staging_dir(out)
+    try:
+        files = ["rollout.npz", "summary.json"]
+        rollout.save(staged / "rollout.npz")
+        if recording:
+            from decm_mj.recording.rrd import write_recording
+
+            metric = result.metric
+            alpha1 = None if metric is None else 1.0 / metric.w_upper
+            rate = float("nan") if metric is None else metric.rate
+            write_recording(staged / "recording.rrd", rollout, result.plan.trajectory.x,
+                            rate=rate, alpha1=alpha1, events=certificate_events(summary),
+                            metadata={k: v for k, v in summary.items()
+                                      if not isinstance(v, dict)})
+            summary["recording"] = str(out / "recording.rrd")
+            files.append("recording.rrd")
+        else:
+            summary["recording"] = None
+        (staged / "summary.json").write_text(json.dumps(summary, indent=2,
+                                                        default=json_default))
+        write_manifest(staged, files, written_by, settings=json.loads(
+            json.dumps(s.to_dict(), default=json_default)))
+        land(staged, out, overwrite)
+    finally:
+        if staged.exists():
+            shutil.rmtree(staged, ignore_errors=True)
+    return summary
+
+
+def run_and_write(settings: RunSettings, out_dir, *, recording: bool = True,
+                  overwrite: bool = False, written_by: str = "decm-mj run") -> dict:
+    """:func:`run_flight` then :func:`write_outputs`; ``out_dir`` is checked before the
+    flight (ValueError: a file, not writable, or another flight's folder without
+    ``overwrite``). Re-raises a user-code exception after writing the partial results."""
+    from decm_mj.experiments.outputs import check_flight_dir
+
+    check_flight_dir(out_dir, overwrite)
     tic = time.perf_counter()
     result = run_flight(settings)
-    summary = write_outputs(result, out_dir, recording=recording)
+    summary = write_outputs(result, out_dir, recording=recording, overwrite=overwrite,
+                            written_by=written_by)
     summary["total_wall_time_s"] = time.perf_counter() - tic
     if result.error is not None:
         raise result.error

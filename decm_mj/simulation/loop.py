@@ -37,6 +37,12 @@ code (controller, disturbance field) propagate unchanged (same object) to the ca
 partial Rollout up to the last completed sample is attached to the exception as
 ``exc.partial_rollout`` (summary status "error").
 
+Ctrl-C: while :func:`decm_mj.simulation.interrupt.deferred_interrupts` is active (the
+``decm-mj`` commands that fly), SIGINT sets a flag that the loop checks at every control
+sample: the flight ends there with status "interrupted" and everything computed. Without it a
+KeyboardInterrupt propagates like a user-code exception (partial rollout attached, status
+"interrupted").
+
 Clearance: the MuJoCo collision audit (``decm_mj.collision``) at every *logged* sample
 (``min_clearance_m`` is the minimum over logged samples); ``collided`` is true if any logged
 clearance is negative or MuJoCo reported a contact at any control sample. The audit of the
@@ -66,6 +72,7 @@ from decm_mj.params import (
 from decm_mj.simulation.collision import CollisionAudit
 from decm_mj.simulation.config import BACKENDS, SimulationConfig
 from decm_mj.simulation.delay import InputDelayBuffer
+from decm_mj.simulation.interrupt import INTERRUPT_FLAG
 from decm_mj.simulation.mjcf import (
     MODEL_PATH,
     PlantMismatch,
@@ -82,6 +89,7 @@ from decm_mj.simulation.verdicts import (
     DEFAULT_ARENA,
     DEFAULT_BOUNDS,
     ERROR,
+    INTERRUPTED,
     OK,
     Arena,
     PhysicalBounds,
@@ -240,8 +248,12 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         with plant.activate():
             loop.run(progress)
     except BaseException as exc:
-        partial = loop.result(header, wall_start, Verdict(
-            ERROR, f"{type(exc).__name__}: {exc}", loop.t0 + loop.simulated))
+        if isinstance(exc, KeyboardInterrupt):
+            verdict = Verdict(INTERRUPTED, "interrupted by the user (Ctrl-C)",
+                              loop.t0 + loop.simulated)
+        else:
+            verdict = Verdict(ERROR, f"{type(exc).__name__}: {exc}", loop.t0 + loop.simulated)
+        partial = loop.result(header, wall_start, verdict)
         try:
             exc.partial_rollout = partial
         except AttributeError:  # exceptions without a __dict__
@@ -362,9 +374,14 @@ class _Loop:
         geodesic_failures = 0
         has_eeb = False
         simulated = self.simulated
+        interrupt = INTERRUPT_FLAG
         try:
             for k in range(K + 1):
                 t = t0 + k * dt_c
+                if interrupt[0]:  # Ctrl-C (decm_mj.simulation.interrupt): stop here
+                    self.status, self.failure_time = "interrupted", t
+                    self.reason = "interrupted by the user (Ctrl-C)"
+                    break
                 xl = read_list()
                 px, pz, phi, vx, vz, w = xl
                 near = False
