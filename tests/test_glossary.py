@@ -79,8 +79,11 @@ def test_each_quantity_is_stated_once(summaries):
     assert s["schema_version"] == 2 and next(iter(s)) == "schema_version"
     assert "settings" not in s and "start_noise" not in s and "max_position_error_m" not in s
     assert "git_commit" not in s and "package_version" not in s  # in provenance only
-    leaves = [k.rsplit(".", 1)[-1] for k in leaf_keys(s)]
-    assert len(leaves) == len(set(leaves)), sorted(k for k in leaves if leaves.count(k) > 1)
+    # no quantity both at the top level and inside a block (coordinate names such as
+    # arena.p_x and certificate.slack.p_x name different quantities)
+    top = {k for k in s if not isinstance(s[k], dict)}
+    nested = {k.split(".")[1] for k in leaf_keys(s) if "." in k}
+    assert not top & nested, sorted(top & nested)
 
 
 def test_the_changelog_records_the_renamed_fields():

@@ -380,7 +380,7 @@ def _t1(records):
                      f"{has_collided(r)}, energy "
                      f"ratio {fmt(r.value('energy_bound_ratio_max'))}, saturated "
                      f"{r.value('saturated_samples')}, time outside X "
-                     f"{fmt(r.value('time_outside_X_s'), 's')}")
+                     f"{fmt(r.value('certificate.time_outside_X_s'), 's')}")
     return verdict_of(checks), "; ".join(parts) + coverage_note(missing), \
         tuple(r.name for r in found)
 

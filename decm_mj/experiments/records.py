@@ -69,12 +69,14 @@ class RunRecord:
         return cls(**kw)
 
     def value(self, key: str, default=None):
-        """A field from derived, else from summary, else ``default``."""
+        """A field from derived, else from summary, else ``default``; a dotted key
+        (``certificate.held``) reads a nested block of the summary."""
         if key in self.derived and self.derived[key] is not None:
             return self.derived[key]
-        if self.summary is not None and self.summary.get(key) is not None:
-            return self.summary[key]
-        return default
+        node = self.summary
+        for part in key.split("."):
+            node = node.get(part) if isinstance(node, dict) else None
+        return default if node is None else node
 
 
 def _finite(values: np.ndarray) -> np.ndarray:

@@ -106,7 +106,7 @@ _RUN_COLUMNS = [
     ("energy ratio", _value("energy_bound_ratio_max"), None),
     ("saturated", _value("saturated_samples"), None),
     ("EEB viol.", _value("eeb_violations"), None),
-    ("outside X [s]", _value("time_outside_X_s"), lambda v: cell(v, "{:.2f}")),
+    ("outside X [s]", _value("certificate.time_outside_X_s"), lambda v: cell(v, "{:.2f}")),
     ("certificate", lambda r: {True: "held", False: "broken", None: "n/a"}[
         certificate_held(r)], None),
 ]

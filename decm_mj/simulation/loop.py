@@ -379,8 +379,7 @@ class _Loop:
             for k in range(K + 1):
                 t = t0 + k * dt_c
                 if interrupt[0]:  # Ctrl-C (decm_mj.simulation.interrupt): stop here
-                    self.status, self.failure_time = "interrupted", t
-                    self.reason = "interrupted by the user (Ctrl-C)"
+                    self.verdict = Verdict(INTERRUPTED, "interrupted by the user (Ctrl-C)", t)
                     break
                 xl = read_list()
                 px, pz, phi, vx, vz, w = xl

@@ -159,8 +159,10 @@ class RunStatistics:
         }
         out.update(self.energy_fields())
         block = self.certificate_fields()
+        # stated once: the energy ratio and the EEB count are the top-level fields above
+        for key in ("energy_bound_ratio_max", "eeb_violations"):
+            del block[key]
         out["certificate"] = block
-        out["time_outside_X_s"] = block["time_outside_X_s"]
         return out
 
 
