@@ -111,6 +111,10 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backend", choices=BACKENDS, default="mujoco")
     p.add_argument("--adaptation-gain", type=_positive_float("--adaptation-gain"),
                    default=100.0, help="Ad-CCM's Gamma (times I)")
+    # validated by RunSettings (one line naming the value, exit 2)
+    p.add_argument("--law", default="min-norm",
+                   help="control law of the contraction controllers: min-norm (the paper's, "
+                   "default) or cancel (docs/control-laws.md)")
     p.add_argument("--failure-phidot", type=_positive_float("--failure-phidot"),
                    default=2 * math.pi / 3,
                    help="roll-rate bound (rad/s) of the failure rule (default 2 pi/3)")

@@ -16,7 +16,7 @@ import pytest
 
 from decm_mj.ccm.metric import load_metric
 from decm_mj.controllers.contraction import _CHUNK, ContractionSettings, make_controller
-from decm_mj.controllers.law import min_norm_law, rre_terms
+from decm_mj.controllers.law import law_code, min_norm_law, rre_terms
 from decm_mj.controllers.step_kernel import (
     LAW_OUT,
     LAW_WORK,
@@ -85,7 +85,8 @@ class Unfused:
         assert contraction_law_kernel(
             m.kind_code, m.exponents, np.ascontiguousarray(m.coeffs), c._B, c._gravity, x,
             x_ref, u_ref, xdot_ref, gs0, gs1, energy, d_check, eeb, c.rate, c._u_min,
-            c._u_max, c.settings.enforce_input_set, self.work, self.out)
+            c._u_max, c.settings.enforce_input_set, self.work, self.out,
+            law_code(c.settings.law))
         u = self.out[:2].copy()
         self.u_prev = u
         return dict(u=u, energy=energy, d_est=d_check, eeb=eeb, geodesic_converged=converged,
@@ -100,11 +101,13 @@ def _samples(reference, n: int, seed: int, spread: float) -> list[np.ndarray]:
             for k in range(n)]
 
 
-@pytest.mark.parametrize("kind", ["de-ccm", "ccm", "rccm"])
-def test_fused_step_is_bitwise_the_unfused_path(metric, reference, kind):
+@pytest.mark.parametrize("kind,law", [("de-ccm", "min-norm"), ("ccm", "min-norm"),
+                                      ("rccm", "min-norm"), ("de-ccm", "cancel"),
+                                      ("rccm", "cancel")])
+def test_fused_step_is_bitwise_the_unfused_path(metric, reference, kind, law):
     xs = _samples(reference, 40, seed=3, spread=0.02)
     # the unfused path warm starts like GeodesicSolver.solve: from the last sample
-    ctrl = make_controller(kind, metric, reference, geodesic_warm_start="previous")
+    ctrl = make_controller(kind, metric, reference, geodesic_warm_start="previous", law=law)
     ctrl.reset(0.0, xs[0], DT)
     ref = Unfused(ctrl, xs[0])
     for k, x in enumerate(xs):

@@ -19,7 +19,7 @@ def settings_from_args(args) -> RunSettings:
         control_dt=args.control_dt, estimator_dt=args.estimator_dt, log_dt=args.log_dt,
         margin=args.margin, disturbance_sign=args.disturbance_sign, backend=args.backend,
         progress=not args.quiet, adaptation_gain=args.adaptation_gain,
-        failure_phidot=args.failure_phidot)
+        failure_phidot=args.failure_phidot, law=args.law)
 
 
 def print_summary(summary: dict, out_dir) -> None:

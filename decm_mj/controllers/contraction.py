@@ -18,6 +18,9 @@ All four share one loop per control sample (t, x):
    ad-ccm    d_hat(x), then u -= Phi(x) theta     0
    ========  ===================================  ==========================
 
+   The law itself is a setting (``law``, :data:`decm_mj.controllers.law.LAWS`):
+   ``min-norm`` (default, the paper's eq:qp) or ``cancel`` (the estimate cancelled on both
+   rotors, the min-norm correction only for the nominal condition; docs/control-laws.md).
 4. U is enforced by clipping (counted as saturation).
 
 Steps 2-4 (and DE-CCM's estimator) run as ONE numba call per sample,
@@ -56,7 +59,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from decm_mj.ccm.metric import Metric
-from decm_mj.controllers.law import clip_to_box
+from decm_mj.controllers.law import LAWS, clip_to_box, law_code
 from decm_mj.controllers.step_kernel import (
     STEP_BAD_ENDPOINT,
     STEP_BAD_ESTIMATOR_INPUT,
@@ -92,7 +95,8 @@ class ContractionSettings:
     discretization; geodesic_warm_start: "closer" (default: from the curve of the last or of
     two samples ago, whichever has the closer endpoints: fewer Newton steps under the
     min-norm law's period-2 chattering) or "previous" (always the last sample's curve; the
-    two agree within the solver's tolerance, not bitwise); enforce_input_set: clip to U.
+    two agree within the solver's tolerance, not bitwise); enforce_input_set: clip to U;
+    law: the control law, one of :data:`decm_mj.controllers.law.LAWS` (default "min-norm").
     """
 
     kind: str = "de-ccm"
@@ -106,8 +110,10 @@ class ContractionSettings:
     geodesic_nodes: int = DEFAULT_NODES
     geodesic_warm_start: str = "closer"
     enforce_input_set: bool = True
+    law: str = LAWS[0]
 
     def __post_init__(self) -> None:
+        law_code(self.law)  # ValueError naming an unknown law
         if self.kind not in CONTRACTION_CONTROLLERS:
             raise ValueError(
                 f"unknown controller {self.kind!r}; valid: {', '.join(CONTRACTION_CONTROLLERS)}")
@@ -168,7 +174,9 @@ class ContractionController:
                                      self.settings.geodesic_nodes)
         self._clip = self.settings.enforce_input_set and self.name != "ad-ccm"
         self._step = StepBuffers(metric, self.solver, self._B, self._u_min, self._u_max,
-                                 self._gravity, self.name, self._clip, self.settings.rccm_eeb)
+                                 self._gravity, self.name, self._clip, self.settings.rccm_eeb,
+                                 law_code(self.settings.law))
+        self.law = self.settings.law
         # basis T_k(t) - T_{k mod 2}(t), k = 2..D, at 9 curve samples (for last_geodesic)
         self._curve_t = np.linspace(-1.0, 1.0, 9)
         vander = np.polynomial.chebyshev.chebvander(self._curve_t, self.settings.geodesic_degree)

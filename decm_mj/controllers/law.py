@@ -22,12 +22,34 @@ k = -phi0 phi1 / ||phi1||^2. The baselines are this law with other inputs:
 
 U is enforced afterwards by clipping each rotor to [u_min, u_max] (saturation is counted,
 and the condition is re-evaluated for the clipped input).
+
+Two laws solve the same condition (:data:`LAWS`, derivation in docs/control-laws.md):
+
+* ``min-norm`` (the default, the paper's eq:qp): u = u* + k* above.
+* ``cancel``: the disturbance is matched, so phi0 is affine in d_check with slope phi1:
+  phi0(d_check) = phi0(0) + phi1^T d_check. With k = -d_check + k' the condition reads
+  phi0(0) + phi1^T k' <= 0, the *same* inequality; k' is its min-norm solution. The
+  estimate is cancelled on both rotors directly and only the nominal condition (with the
+  EEB term, which stays in phi0(0)) is routed along phi1. Both laws give the same u when
+  d_check = 0.
 """
 
 from __future__ import annotations
 
 import numba
 import numpy as np
+
+#: The control laws by name (``--law``); the kernel code is the index.
+LAWS = ("min-norm", "cancel")
+LAW_MIN_NORM = 0
+LAW_CANCEL = 1
+
+
+def law_code(name: str) -> int:
+    """The kernel code of a law name; ValueError naming an unknown one."""
+    if name not in LAWS:
+        raise ValueError(f"unknown control law {name!r}; valid: {', '.join(LAWS)}")
+    return LAWS.index(name)
 
 
 @numba.njit(cache=True)
@@ -58,6 +80,23 @@ def min_norm_correction(phi0: float, phi1: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
+def law_correction(law: int, phi0: float, phi1: np.ndarray, d_check: np.ndarray) -> np.ndarray:
+    """u - u* (2,) of the law with code ``law`` (:data:`LAWS`) before saturation.
+
+    min-norm: k* of eq:qp-robust. cancel: -d_check + k', k' the min-norm solution of
+    phi0(0) + phi1^T k' <= 0 with phi0(0) = phi0 - phi1^T d_check (phi0 evaluated with
+    d_check, as :func:`rre_terms` returns it).
+    """
+    if law == LAW_MIN_NORM:
+        return min_norm_correction(phi0, phi1)
+    phi0_nominal = phi0 - (phi1[0] * d_check[0] + phi1[1] * d_check[1])
+    k = min_norm_correction(phi0_nominal, phi1)
+    k[0] = k[0] - d_check[0]
+    k[1] = k[1] - d_check[1]
+    return k
+
+
+@numba.njit(cache=True)
 def clip_to_box(u: np.ndarray, u_min: np.ndarray, u_max: np.ndarray) -> tuple[np.ndarray, bool]:
     """u clipped to [u_min, u_max] per rotor and whether any component was clipped."""
     out = u.copy()
@@ -76,6 +115,17 @@ def min_norm_law(phi0: float, phi1: np.ndarray, u_ref: np.ndarray, u_min: np.nda
                  u_max: np.ndarray) -> tuple[np.ndarray, bool, bool]:
     """u = clip(u* + k*), whether it saturated and whether the condition holds for it."""
     k = min_norm_correction(phi0, phi1)
+    u, saturated = clip_to_box(u_ref + k, u_min, u_max)
+    satisfied = phi0 + float(phi1 @ (u - u_ref)) <= 1e-9 * max(1.0, abs(phi0))
+    return u, saturated, satisfied
+
+
+def contraction_law(law: str, phi0: float, phi1: np.ndarray, d_check: np.ndarray,
+                    u_ref: np.ndarray, u_min: np.ndarray,
+                    u_max: np.ndarray) -> tuple[np.ndarray, bool, bool]:
+    """u = clip(u* + law_correction), whether it saturated and whether the condition
+    phi0 + phi1^T (u - u*) <= 0 holds for it (to 1e-9 relative), for a law by name."""
+    k = law_correction(law_code(law), phi0, phi1, np.asarray(d_check, dtype=float))
     u, saturated = clip_to_box(u_ref + k, u_min, u_max)
     satisfied = phi0 + float(phi1 @ (u - u_ref)) <= 1e-9 * max(1.0, abs(phi0))
     return u, saturated, satisfied

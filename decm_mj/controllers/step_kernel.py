@@ -5,7 +5,7 @@
 geodesic (:func:`decm_mj.geodesic.kernels.solve_geodesic_kernel`, timed inside the call),
 the fallback to the previous converged curve, the disturbance estimator
 (:func:`decm_mj.estimation.estimator.planar_estimator_step`, DE-CCM only), the EEB schedule
-and the min-norm law (:func:`contraction_law_kernel`, built from
+and the control law (:func:`contraction_law_kernel`, built from
 :mod:`decm_mj.controllers.law`).
 It calls exactly those kernels in the same order with the same operands, so its results
 are bitwise those of calling them one by one (tests/test_step_kernel.py). What it saves is
@@ -45,7 +45,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from decm_mj.ccm.metric import feature_values
-from decm_mj.controllers.law import clip_to_box, min_norm_correction, rre_terms
+from decm_mj.controllers.law import clip_to_box, law_correction, rre_terms
 from decm_mj.estimation.estimator import (
     CONST_SIZE,
     planar_drift_kernel,
@@ -112,14 +112,14 @@ _I, I_FIXED = _slots((
     ("metric_kind", 1), ("controller", 1), ("clip", 1), ("max_iter", 1),
     ("max_factor_age", 1), ("line_check", 1), ("first_update", 1), ("has_prev", 1),
     ("features", 1), ("nodes", 1), ("free", 1),
-    ("warm_two_back", 1), ("history", 1),
+    ("warm_two_back", 1), ("history", 1), ("law", 1),
 ))
 I_METRIC_KIND, I_CONTROLLER, I_CLIP = _I["metric_kind"], _I["controller"], _I["clip"]
 I_MAX_ITER, I_MAX_FACTOR_AGE, I_LINE_CHECK = (_I["max_iter"], _I["max_factor_age"],
                                               _I["line_check"])
 I_FIRST_UPDATE, I_HAS_PREV = _I["first_update"], _I["has_prev"]
 I_FEATURES, I_NODES, I_FREE = _I["features"], _I["nodes"], _I["free"]
-I_WARM_TWO_BACK, I_HISTORY = _I["warm_two_back"], _I["history"]
+I_WARM_TWO_BACK, I_HISTORY, I_LAW = _I["warm_two_back"], _I["history"], _I["law"]
 
 
 @intrinsic
@@ -169,8 +169,9 @@ def metric_solve(kind, exps, coeffs, x, g, h, hp, hv, W, out) -> bool:
 @numba.njit(cache=True)
 def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot_ref, gs0,
                            gs1, energy, d_check, eeb, rate, u_min, u_max, clip,
-                           work, out) -> bool:
-    """One evaluation of the min-norm law (:mod:`decm_mj.controllers.law`).
+                           work, out, law=0) -> bool:
+    """One evaluation of the law with code ``law`` (:data:`decm_mj.controllers.law.LAWS`;
+    0 = min-norm, 1 = cancel; :mod:`decm_mj.controllers.law`).
 
     Metric (kind, exps (K, 3), coeffs (K, 6, 6)); B (6, 2); gravity m/s^2; x, x_ref,
     xdot_ref (6,); u_ref, d_check (2,) N; gs0, gs1 (6,) the geodesic's end tangents;
@@ -192,7 +193,7 @@ def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot
         return False
     planar_drift_kernel(x, gravity, f_x)
     phi0, phi1 = rre_terms(Mgs1, Mgs0, f_x, B, u_ref, d_check, xdot_ref, eeb, rate, energy)
-    k = min_norm_correction(phi0, phi1)
+    k = law_correction(law, phi0, phi1, d_check)
     u = u_ref + k
     saturated = False
     if clip:
@@ -322,13 +323,13 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, k, coef, factor, work,
         d_check[1] = d_hat[1]
         eeb = fbuf[F_RCCM_EEB] if controller == _RCCM else 0.0
 
-    # 3. the min-norm law
+    # 3. the law (min-norm or cancel)
     law_out = fbuf[F_LAW_OUT:F_LAW_OUT + LAW_OUT]
     if not contraction_law_kernel(kind, exps, coeffs, B, fbuf[F_GRAVITY], x, x_ref, u_ref,
                                   xdot_ref, gs0, gs1, energy, d_check, eeb, fbuf[F_RATE],
                                   fbuf[F_U_MIN:F_U_MIN + 2], fbuf[F_U_MAX:F_U_MAX + 2],
                                   ibuf[I_CLIP] != 0,
-                                  law_work, law_out):
+                                  law_work, law_out, ibuf[I_LAW]):
         return STEP_METRIC_NOT_PD
     u_out[0] = law_out[0]
     u_out[1] = law_out[1]
@@ -364,7 +365,8 @@ class StepBuffers:
     """
 
     def __init__(self, metric, solver, B: np.ndarray, u_min: np.ndarray, u_max: np.ndarray,
-                 gravity: float, controller: str, clip: bool, rccm_eeb: float) -> None:
+                 gravity: float, controller: str, clip: bool, rccm_eeb: float,
+                 law: int = 0) -> None:
         kind, exps, sym_coeffs, disc = solver.kernel_args
         K = exps.shape[0]
         m = solver.coef.shape[0]
@@ -384,6 +386,7 @@ class StepBuffers:
         i[I_FEATURES], i[I_NODES], i[I_FREE] = K, disc.shape[0], m
         i[I_CONTROLLER] = CONTROLLER_CODES[controller]
         i[I_CLIP] = int(bool(clip))
+        i[I_LAW] = int(law)
         f[F_B:F_B + 12] = np.ascontiguousarray(B, dtype=float).ravel()
         f[F_U_MIN:F_U_MIN + 2] = u_min
         f[F_U_MAX:F_U_MAX + 2] = u_max

@@ -39,7 +39,9 @@ class RunSettings:
     Times in seconds (delay_ms in milliseconds); margin "body", "paper" or metres;
     filter_kf rad/s or None; eeb N; duration None = the plan's arrival time;
     adaptation_gain: Ad-CCM's Gamma (scalar times I, the authors' metric scaling);
-    failure_phidot: the roll-rate bound of the failure rule (rad/s; default 2 pi/3).
+    failure_phidot: the roll-rate bound of the failure rule (rad/s; default 2 pi/3);
+    law: the contraction controllers' control law (``decm_mj.controllers.law.LAWS``,
+    default "min-norm", the paper's; docs/control-laws.md).
     """
 
     task: str = "task1"
@@ -63,8 +65,15 @@ class RunSettings:
     progress: bool = False
     adaptation_gain: float = 100.0
     failure_phidot: float = FAILURE_SET.upper[5]
+    law: str = "min-norm"
 
     def __post_init__(self) -> None:
+        from decm_mj.controllers.law import law_code
+
+        law_code(self.law)  # ValueError naming an unknown law
+        if self.controller == "lqr" and self.law != "min-norm":
+            raise ValueError(f"law {self.law!r} applies to the contraction controllers only, "
+                             "not to lqr")
         get_task(self.task)  # ValueError listing the valid tasks
         if self.controller not in CONTROLLER_NAMES:
             raise ValueError(
@@ -154,7 +163,8 @@ def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult
                                       filter_kf=settings.filter_kf, eeb=settings.eeb)
         controller = make_controller(settings.controller, metric, reference,
                                      learned_model=learned, estimator=estimator,
-                                     adaptation_gain=settings.adaptation_gain)
+                                     adaptation_gain=settings.adaptation_gain,
+                                     law=settings.law)
     duration = settings.duration if settings.duration is not None else (
         reference.t_final - reference.t0)
     provenance = {
@@ -210,7 +220,7 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
     s = result.settings
     rollout = result.rollout
     summary = {
-        "task": s.task, "controller": s.controller, "learning": s.learning,
+        "task": s.task, "controller": s.controller, "law": s.law, "learning": s.learning,
         "delay_ms": s.delay_ms, "filter_kf": s.filter_kf, "eeb": s.eeb, "seed": s.seed,
         "start_noise": s.start_noise, "sim_dt": s.sim_dt, "control_dt": s.control_dt,
         "estimator_dt": s.estimator_dt, "log_dt": s.log_dt, "margin": s.margin,
