@@ -51,6 +51,11 @@ def chatter(u: np.ndarray) -> float:
 
 def measure(label: str, law: str, task: str, kwargs: dict) -> dict:
     settings = RunSettings(task=task, law=law, log_dt=RunSettings().control_dt, **kwargs)
+    return measure_settings(label, settings)
+
+
+def measure_settings(label: str, settings: RunSettings) -> dict:
+    task, law = settings.task, settings.law
     r = run_flight(settings)
     s, ro = r.summary, r.rollout
     err = np.hypot(ro.x[:, 0] - ro.x_ref[:, 0], ro.x[:, 1] - ro.x_ref[:, 1])
@@ -66,6 +71,7 @@ def measure(label: str, law: str, task: str, kwargs: dict) -> dict:
         "step_median_us": s["controller_median_us"], "collided": s["collided"],
         "min_clearance_m": s["min_clearance_m"], "saturated": s["saturated_samples"],
         "rre_violations": s["rre_violations"], "realtime_factor": s["realtime_factor"],
+        "failure_phidot": settings.failure_phidot,
     }
 
 
@@ -79,6 +85,8 @@ def main() -> None:
     p.add_argument("--tasks", nargs="+", default=["task1", "task2", "task3"])
     p.add_argument("--laws", nargs="+", default=["min-norm", "cancel"])
     p.add_argument("--out", default=None, help="append JSON lines to this file")
+    p.add_argument("--failure-phidot", type=float, default=None,
+                   help="roll-rate bound of the failure rule (default: the run default)")
     args = p.parse_args()
     run_flight(RunSettings(duration=0.05))  # compile / load caches once
     print(f"{'case':22s} {'task':6s} {'law':9s} {'status':8s} {'J':>8s} {'final':>7s} "
@@ -86,7 +94,10 @@ def main() -> None:
     for label, kwargs in STUDIES[args.study]:
         for task in args.tasks:
             for law in args.laws:
-                row = measure(label, law, task, kwargs)
+                kw = dict(kwargs)
+                if args.failure_phidot is not None:
+                    kw["failure_phidot"] = args.failure_phidot
+                row = measure(label, law, task, kw)
                 print(f"{label:22s} {task:6s} {law:9s} {row['status']:8s} "
                       f"{row['cost_J']:8.2f} {_fmt(row['final_error_m'], '7.4f')} "
                       f"{_fmt(row['max_error_after_4s_m'], '7.4f')} "

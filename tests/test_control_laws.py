@@ -34,6 +34,7 @@ from decm_mj.simulation.loop import simulate
 DT = 2e-4
 OFFSET = np.array([0.3, -0.2, 0.0, 0.0, 0.0, 0.0])
 U_MIN, U_MAX = np.zeros(2), np.full(2, 7.15149)
+Z = np.zeros(2)  # d_ref: no learned disturbance in the reference
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +58,7 @@ def test_cancel_satisfies_the_same_inequality_with_equality_when_active(rng):
         phi1 = rng.normal(size=2)
         d = rng.normal(0.0, 2.0, 2)
         phi0 = rng.normal(0.0, 5.0)
-        k = law_correction(LAW_CANCEL, phi0, phi1, d)
+        k = law_correction(LAW_CANCEL, phi0, phi1, d, Z)
         nominal = phi0 - phi1 @ d
         value = phi0 + phi1 @ k
         scale = max(1.0, abs(phi0), abs(phi1 @ d))
@@ -71,12 +72,27 @@ def test_cancel_satisfies_the_same_inequality_with_equality_when_active(rng):
     assert 50 < active < 350  # both branches exercised
 
 
+def test_cancel_relative_to_the_reference_disturbance(rng):
+    """k = -(d_check - d_ref) + k': the same inequality for any d_ref; d_check = d_ref gives
+    the paper's law bitwise (the reference already accounts for the whole estimate)."""
+    for _ in range(200):
+        phi0, phi1 = rng.normal(0.0, 5.0), rng.normal(size=2)
+        d, d_ref = rng.normal(size=2), rng.normal(size=2)
+        k = law_correction(LAW_CANCEL, phi0, phi1, d, d_ref)
+        nominal = phi0 - phi1 @ (d - d_ref)
+        scale = max(1.0, abs(phi0), abs(phi1 @ d), abs(phi1 @ d_ref))
+        assert phi0 + phi1 @ k == pytest.approx(min(nominal, 0.0) if nominal <= 0 else 0.0,
+                                                abs=1e-12 * scale)
+        assert (law_correction(LAW_CANCEL, phi0, phi1, d, d.copy()).tobytes()
+                == law_correction(LAW_MIN_NORM, phi0, phi1, d, d_ref).tobytes())
+
+
 def test_cancel_is_the_min_norm_point_among_cancelling_inputs(rng):
     """k + d is the smallest correction beyond cancellation that satisfies the condition."""
     for _ in range(100):
         phi1, d = rng.normal(size=2), rng.normal(size=2)
         phi0 = phi1 @ d + rng.uniform(0.1, 5.0)  # nominal condition active
-        k_prime = law_correction(LAW_CANCEL, phi0, phi1, d) + d
+        k_prime = law_correction(LAW_CANCEL, phi0, phi1, d, Z) + d
         perp = np.array([-phi1[1], phi1[0]])
         for s in rng.normal(size=5):
             other = k_prime + s * perp  # also on the constraint line
@@ -89,12 +105,12 @@ def test_cancel_equals_the_paper_law_where_they_must(rng):
     for _ in range(200):
         phi0, phi1 = rng.normal(0.0, 5.0), rng.normal(size=2)
         zero = np.zeros(2)
-        assert (law_correction(LAW_CANCEL, phi0, phi1, zero).tobytes()
-                == law_correction(LAW_MIN_NORM, phi0, phi1, zero).tobytes())
+        assert (law_correction(LAW_CANCEL, phi0, phi1, zero, zero).tobytes()
+                == law_correction(LAW_MIN_NORM, phi0, phi1, zero, zero).tobytes())
         d = rng.normal() * phi1
         phi0 = max(phi0, 0.0) + max(phi1 @ d, 0.0) + 0.1  # phi0 > 0 and phi0 - phi1.d > 0
-        np.testing.assert_allclose(law_correction(LAW_CANCEL, phi0, phi1, d),
-                                   law_correction(LAW_MIN_NORM, phi0, phi1, d),
+        np.testing.assert_allclose(law_correction(LAW_CANCEL, phi0, phi1, d, Z),
+                                   law_correction(LAW_MIN_NORM, phi0, phi1, d, Z),
                                    rtol=1e-12, atol=1e-12)
 
 
@@ -104,8 +120,8 @@ def test_cancel_differs_from_the_paper_law_off_phi1(rng):
     phi1 = np.array([1.0, 1.0])
     d = np.array([-0.5, 0.5])  # orthogonal to phi1: phi0(d) = phi0(0)
     phi0 = 2.0
-    k_paper = law_correction(LAW_MIN_NORM, phi0, phi1, d)
-    k_cancel = law_correction(LAW_CANCEL, phi0, phi1, d)
+    k_paper = law_correction(LAW_MIN_NORM, phi0, phi1, d, Z)
+    k_cancel = law_correction(LAW_CANCEL, phi0, phi1, d, Z)
     np.testing.assert_allclose(k_cancel - k_paper, -d, atol=1e-15)
 
 

@@ -74,7 +74,7 @@ class Unfused:
         else:
             geo = self.prev
         energy, gs0, gs1 = geo
-        d_hat = np.zeros(2)
+        d_hat = np.array(c._learned(x))  # zeros without learning
         if self.estimator is not None:
             d_check, _ = self.estimator.step(x, self.u_prev, d_hat)
             est = c.settings.estimator
@@ -86,7 +86,7 @@ class Unfused:
             m.kind_code, m.exponents, np.ascontiguousarray(m.coeffs), c._B, c._gravity, x,
             x_ref, u_ref, xdot_ref, gs0, gs1, energy, d_check, eeb, c.rate, c._u_min,
             c._u_max, c.settings.enforce_input_set, self.work, self.out,
-            law_code(c.settings.law))
+            law_code(c.settings.law), c._tab_dref[k])
         u = self.out[:2].copy()
         self.u_prev = u
         return dict(u=u, energy=energy, d_est=d_check, eeb=eeb, geodesic_converged=converged,
@@ -101,13 +101,21 @@ def _samples(reference, n: int, seed: int, spread: float) -> list[np.ndarray]:
             for k in range(n)]
 
 
-@pytest.mark.parametrize("kind,law", [("de-ccm", "min-norm"), ("ccm", "min-norm"),
-                                      ("rccm", "min-norm"), ("de-ccm", "cancel"),
-                                      ("rccm", "cancel")])
-def test_fused_step_is_bitwise_the_unfused_path(metric, reference, kind, law):
+def _learned_field(x):
+    """A smooth stand-in for a learned model, (..., 6) -> (..., 2) N."""
+    x = np.asarray(x, dtype=float)
+    return np.stack([-0.3 + 0.05 * x[..., 0], -0.2 - 0.04 * x[..., 3]], axis=-1)
+
+
+@pytest.mark.parametrize("kind,law,learned", [
+    ("de-ccm", "min-norm", False), ("ccm", "min-norm", False), ("rccm", "min-norm", False),
+    ("de-ccm", "cancel", False), ("rccm", "cancel", False), ("de-ccm", "cancel", True),
+    ("ccm", "cancel", True), ("de-ccm", "min-norm", True)])
+def test_fused_step_is_bitwise_the_unfused_path(metric, reference, kind, law, learned):
     xs = _samples(reference, 40, seed=3, spread=0.02)
     # the unfused path warm starts like GeodesicSolver.solve: from the last sample
-    ctrl = make_controller(kind, metric, reference, geodesic_warm_start="previous", law=law)
+    ctrl = make_controller(kind, metric, reference, geodesic_warm_start="previous", law=law,
+                           learned_model=_learned_field if learned else None)
     ctrl.reset(0.0, xs[0], DT)
     ref = Unfused(ctrl, xs[0])
     for k, x in enumerate(xs):
@@ -232,7 +240,7 @@ def test_unknown_warm_start_is_named():
 # ------------------------------------------- the controller's call across a table change
 class DirectCall:
     """The controller's per-sample call made the direct way: control_step_kernel with the
-    15 arrays (the reference rows, the solver's and estimator's state, the buffers)."""
+    16 arrays (the reference rows, the solver's and estimator's state, the buffers)."""
 
     def __init__(self, ctrl) -> None:
         self.ctrl = ctrl
@@ -246,7 +254,8 @@ class DirectCall:
         sv = c.solver
         est = c.estimator.kernel_state if c.estimator is not None else np.zeros(STATE_SIZE)
         u, d = np.empty(2), np.empty(2)
-        code = control_step_kernel(x, c._tab_x[i], c._tab_u[i], c._tab_xdot[i], c._zeros2, k,
+        code = control_step_kernel(x, c._tab_x[i], c._tab_u[i], c._tab_xdot[i], c._zeros2,
+                                   c._tab_dref[i], k,
                                    sv.coef, sv.factor, sv.work, sv.out, sv.istate, est,
                                    c._step.fbuf, c._step.ibuf, u, d)
         assert code >= 0
@@ -290,7 +299,7 @@ def test_a_short_state_is_refused_before_anything_changes(metric, reference):
     coef = ctrl.solver.coef.copy()
     u, d = np.empty(2), np.empty(2)
     code = control_step_kernel(x[:5].copy(), ctrl._tab_x[0], ctrl._tab_u[0], ctrl._tab_xdot[0],
-                               ctrl._zeros2, 0, *ctrl._step_state, u, d)
+                               ctrl._zeros2, ctrl._tab_dref[0], 0, *ctrl._step_state, u, d)
     assert code == STEP_BAD_ENDPOINT
     assert ctrl.solver.coef.tobytes() == coef.tobytes()  # nothing changed
 

@@ -205,13 +205,15 @@ class ContractionController:
         self._tab_u = np.array(u_ref, dtype=float)
         self._tab_x.setflags(write=False)
         self._tab_u.setflags(write=False)
+        # d_hat(x*): the learned disturbance the reference already accounts for (cancel law)
+        self._tab_dref = (np.zeros((_CHUNK, 2)) if self.learned_model is None
+                          else np.ascontiguousarray(self.learned_model(self._tab_x), dtype=float))
+        self._tab_dref.setflags(write=False)
         if (self.settings.reference_derivative == "trajectory"
                 and getattr(self.reference, "sample_xdot", None) is not None):
             xdot = self.reference.sample_xdot(t)
         else:
-            d_hat = (np.zeros((_CHUNK, 2)) if self.learned_model is None
-                     else self.learned_model(self._tab_x))
-            xdot = self.plant.xdot(self._tab_x, self._tab_u, d_hat)
+            xdot = self.plant.xdot(self._tab_x, self._tab_u, self._tab_dref)
         self._tab_xdot = np.ascontiguousarray(xdot, dtype=float)
         self._tab_start = start
 
@@ -264,7 +266,8 @@ class ContractionController:
         else:
             d_est, d_out = d_hat_x, self._no_estimate
         x_ref = self._tab_x[i]
-        code = control_step_kernel(x, x_ref, self._tab_u[i], self._tab_xdot[i], d_hat_x, k,
+        code = control_step_kernel(x, x_ref, self._tab_u[i], self._tab_xdot[i], d_hat_x,
+                                   self._tab_dref[i], k,
                                    *self._step_state, u, d_out)
         if code < 0:
             self._raise_step_error(code, t, x, x_ref, d_hat_x)

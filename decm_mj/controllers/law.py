@@ -27,11 +27,13 @@ Two laws solve the same condition (:data:`LAWS`, derivation in docs/control-laws
 
 * ``min-norm`` (the default, the paper's eq:qp): u = u* + k* above.
 * ``cancel``: the disturbance is matched, so phi0 is affine in d_check with slope phi1:
-  phi0(d_check) = phi0(0) + phi1^T d_check. With k = -d_check + k' the condition reads
-  phi0(0) + phi1^T k' <= 0, the *same* inequality; k' is its min-norm solution. The
-  estimate is cancelled on both rotors directly and only the nominal condition (with the
-  EEB term, which stays in phi0(0)) is routed along phi1. Both laws give the same u when
-  d_check = 0.
+  phi0(d_check) = phi0(d_ref) + phi1^T (d_check - d_ref) for any d_ref. With
+  k = -(d_check - d_ref) + k' the condition reads phi0(d_ref) + phi1^T k' <= 0, the *same*
+  inequality; k' is its min-norm solution. d_ref = d_hat(x*) is the learned disturbance the
+  reference already accounts for (its input u* was planned with f + B (u + d_hat); 0
+  without learning): the rest of the estimate is cancelled on both rotors directly and only
+  the nominal condition (with the EEB term, which stays in phi0(d_ref)) is routed along
+  phi1. Both laws give the same u when d_check = d_ref (e.g. no learning and no estimate).
 """
 
 from __future__ import annotations
@@ -80,19 +82,23 @@ def min_norm_correction(phi0: float, phi1: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def law_correction(law: int, phi0: float, phi1: np.ndarray, d_check: np.ndarray) -> np.ndarray:
+def law_correction(law: int, phi0: float, phi1: np.ndarray, d_check: np.ndarray,
+                   d_ref: np.ndarray) -> np.ndarray:
     """u - u* (2,) of the law with code ``law`` (:data:`LAWS`) before saturation.
 
-    min-norm: k* of eq:qp-robust. cancel: -d_check + k', k' the min-norm solution of
-    phi0(0) + phi1^T k' <= 0 with phi0(0) = phi0 - phi1^T d_check (phi0 evaluated with
-    d_check, as :func:`rre_terms` returns it).
+    min-norm: k* of eq:qp-robust (d_ref unused). cancel: -(d_check - d_ref) + k', k' the
+    min-norm solution of phi0(d_ref) + phi1^T k' <= 0 with
+    phi0(d_ref) = phi0 - phi1^T (d_check - d_ref) (phi0 evaluated with d_check, as
+    :func:`rre_terms` returns it). d_check, d_ref (2,) N.
     """
     if law == LAW_MIN_NORM:
         return min_norm_correction(phi0, phi1)
-    phi0_nominal = phi0 - (phi1[0] * d_check[0] + phi1[1] * d_check[1])
+    e0 = d_check[0] - d_ref[0]
+    e1 = d_check[1] - d_ref[1]
+    phi0_nominal = phi0 - (phi1[0] * e0 + phi1[1] * e1)
     k = min_norm_correction(phi0_nominal, phi1)
-    k[0] = k[0] - d_check[0]
-    k[1] = k[1] - d_check[1]
+    k[0] = k[0] - e0
+    k[1] = k[1] - e1
     return k
 
 
@@ -121,11 +127,13 @@ def min_norm_law(phi0: float, phi1: np.ndarray, u_ref: np.ndarray, u_min: np.nda
 
 
 def contraction_law(law: str, phi0: float, phi1: np.ndarray, d_check: np.ndarray,
-                    u_ref: np.ndarray, u_min: np.ndarray,
-                    u_max: np.ndarray) -> tuple[np.ndarray, bool, bool]:
+                    u_ref: np.ndarray, u_min: np.ndarray, u_max: np.ndarray,
+                    d_ref: np.ndarray | None = None) -> tuple[np.ndarray, bool, bool]:
     """u = clip(u* + law_correction), whether it saturated and whether the condition
-    phi0 + phi1^T (u - u*) <= 0 holds for it (to 1e-9 relative), for a law by name."""
-    k = law_correction(law_code(law), phi0, phi1, np.asarray(d_check, dtype=float))
+    phi0 + phi1^T (u - u*) <= 0 holds for it (to 1e-9 relative), for a law by name
+    (d_ref default 0: no learned disturbance in the reference)."""
+    d_ref = np.zeros(2) if d_ref is None else np.asarray(d_ref, dtype=float)
+    k = law_correction(law_code(law), phi0, phi1, np.asarray(d_check, dtype=float), d_ref)
     u, saturated = clip_to_box(u_ref + k, u_min, u_max)
     satisfied = phi0 + float(phi1 @ (u - u_ref)) <= 1e-9 * max(1.0, abs(phi0))
     return u, saturated, satisfied

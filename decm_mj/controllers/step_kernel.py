@@ -169,13 +169,14 @@ def metric_solve(kind, exps, coeffs, x, g, h, hp, hv, W, out) -> bool:
 @numba.njit(cache=True)
 def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot_ref, gs0,
                            gs1, energy, d_check, eeb, rate, u_min, u_max, clip,
-                           work, out, law=0) -> bool:
+                           work, out, law, d_ref) -> bool:
     """One evaluation of the law with code ``law`` (:data:`decm_mj.controllers.law.LAWS`;
     0 = min-norm, 1 = cancel; :mod:`decm_mj.controllers.law`).
 
     Metric (kind, exps (K, 3), coeffs (K, 6, 6)); B (6, 2); gravity m/s^2; x, x_ref,
     xdot_ref (6,); u_ref, d_check (2,) N; gs0, gs1 (6,) the geodesic's end tangents;
-    energy E; eeb N; rate lambda 1/s; u_min, u_max (2,) N; clip: enforce U.
+    energy E; eeb N; rate lambda 1/s; u_min, u_max (2,) N; clip: enforce U; law: the
+    law's code; d_ref (2,) N: the learned disturbance at x* (the cancel law's reference).
     out = [u1, u2, phi0, saturated, satisfied, M(x) gs1 (6)] (LAW_OUT,).
     work: scratch (>= LAW_WORK + 3 K,). False if W(x) or W(x*) is not positive definite.
     """
@@ -193,7 +194,7 @@ def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot
         return False
     planar_drift_kernel(x, gravity, f_x)
     phi0, phi1 = rre_terms(Mgs1, Mgs0, f_x, B, u_ref, d_check, xdot_ref, eeb, rate, energy)
-    k = law_correction(law, phi0, phi1, d_check)
+    k = law_correction(law, phi0, phi1, d_check, d_ref)
     u = u_ref + k
     saturated = False
     if clip:
@@ -247,12 +248,14 @@ def _warm_start_two_back(x_ref, x, coef, out, history, ibuf) -> None:
 # ---------------------------------------------------------------------------- the step
 
 @numba.njit(cache=True)
-def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, k, coef, factor, work, out,
+def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, d_ref, k, coef, factor, work, out,
                         istate, est_state, fbuf, ibuf, u_out, d_out) -> int:
     """One control sample (see the module docstring).
 
     Per sample: x (6,) measured state; x_ref, u_ref, xdot_ref the reference row (6,),
-    (2,), (6,); d_hat (2,) the learned value d_hat(x) (N); k the sample index since reset
+    (2,), (6,); d_hat (2,) the learned value d_hat(x) (N); d_ref (2,) the learned value at
+    the reference d_hat(x*) (N, zeros without learning; used by the cancel law); k the
+    sample index since reset
     (selects the EEB). State: the geodesic solver's coef, factor, work, out, istate; the
     estimator's state array (any array for the other controllers); fbuf, ibuf
     (:class:`StepBuffers`). Outputs: u_out (2,) the law's input (before Ad-CCM's term),
@@ -329,7 +332,7 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, k, coef, factor, work,
                                   xdot_ref, gs0, gs1, energy, d_check, eeb, fbuf[F_RATE],
                                   fbuf[F_U_MIN:F_U_MIN + 2], fbuf[F_U_MAX:F_U_MAX + 2],
                                   ibuf[I_CLIP] != 0,
-                                  law_work, law_out, ibuf[I_LAW]):
+                                  law_work, law_out, ibuf[I_LAW], d_ref):
         return STEP_METRIC_NOT_PD
     u_out[0] = law_out[0]
     u_out[1] = law_out[1]
