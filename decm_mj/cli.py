@@ -115,6 +115,20 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--law", default="min-norm",
                    help="control law of the contraction controllers: min-norm (the paper's, "
                    "default) or cancel (docs/control-laws.md)")
+    # validated by RunSettings / the run command (one line naming the value, exit 2)
+    p.add_argument("--motor-tau", default="0", metavar="S",
+                   help="first-order thrust lag of each rotor (s; default 0 = ideal thrust)")
+    p.add_argument("--measurement-noise", default=None, metavar="STD[,STD...]",
+                   help="std of the Gaussian noise on the measured state: one value or 6 "
+                   "comma-separated (state units), seeded by --seed")
+    p.add_argument("--mass-scale", default="1", metavar="F",
+                   help="plant mass / the controller's model mass (default 1)")
+    p.add_argument("--inertia-scale", default="1", metavar="F",
+                   help="plant inertia / the controller's model inertia (default 1)")
+    p.add_argument("--arm-scale", default="1", metavar="F",
+                   help="plant arm length / the controller's model arm length (default 1)")
+    p.add_argument("--disturbance-scale", default="1", metavar="F",
+                   help="factor on the paper's disturbance field (default 1)")
     p.add_argument("--failure-phidot", type=_positive_float("--failure-phidot"),
                    default=2 * math.pi / 3,
                    help="roll-rate bound (rad/s) of the failure rule (default 2 pi/3)")

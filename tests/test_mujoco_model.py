@@ -64,8 +64,8 @@ def test_mujoco_accelerations_equal_the_analytic_model(model, disturbance):
 
 @pytest.mark.parametrize("replacements", [
     [('name="phi" type="hinge" axis="0 -1 0"', 'name="phi" type="hinge" axis="0 1 0"')],
-    [('<motor name="u1" site="rotor1"', '<motor name="u1" site="rotorB"'),
-     ('<motor name="u2" site="rotor2"', '<motor name="u2" site="rotor1"'),
+    [('<general name="u1" site="rotor1"', '<general name="u1" site="rotorB"'),
+     ('<general name="u2" site="rotor2"', '<general name="u2" site="rotor1"'),
      ('site="rotorB"', 'site="rotor2"')],
 ], ids=["phi-sign-flipped", "motors-swapped"])
 def test_a_mutated_model_fails_the_comparison_and_the_validation(tmp_path, replacements):
@@ -175,7 +175,7 @@ def test_malformed_file_is_an_mjcf_error(tmp_path):
 @pytest.mark.parametrize("old,new,needle", [
     ('<geom name="obstacle2"', '<geom name="obstacleX"', "obstacle2"),
     ('<joint name="pz"', '<joint name="z"', "pz"),
-    ('<motor name="u2"', '<motor name="thrust2"', "u2"),
+    ('<general name="u2"', '<general name="thrust2"', "u2"),
     ('integrator="Euler"', 'integrator="RK4"', "RK4"),
     ('pos="6.9 0 6"', 'pos="7.9 0 6"', "obstacle2"),
     ('size="0.25 0.05 0.03"', 'size="0.2 0.05 0.03"', "quad_frame"),

@@ -4,9 +4,12 @@
   Conventions (binding, checked by decm_mj.mjcf.validate_model):
   * slide joints px (axis +x) and pz (axis +z), hinge phi with axis 0 -1 0 so that qpos[2]
     equals the paper's phi (positive phi turns body x toward world +z);
-  * motors u1, u2: site transmission, force along body z, ctrl in N equal to the paper's
-    u1, u2; u1 sits at body +x, so its thrust makes phidot' positive; ctrlrange
-    [0, 1.5 m g] is a last guard only (the controller enforces U);
+  * motors u1, u2: general actuators with unit gain and no bias (a <motor>), site
+    transmission, force along body z, ctrl in N equal to the paper's u1, u2; u1 sits at
+    body +x, so its thrust makes phidot' positive; ctrlrange [0, 1.5 m g] is a last guard
+    only (the controller enforces U); dyntype none (ideal thrust) here; a motor time
+    constant (decm_mj.simulation.mjcf.compile_model motor_tau > 0) turns them into a
+    first-order thrust lag, dyntype filterexact with actearly true;
   * body quad: mass 0.486 kg, inertia J = 0.00383 kg m^2 about y (the mass matrix is
     diag(m, m, J)); collision box quad_frame spanning the rotor arms
     (half-sizes = decm_mj.params.VEHICLE: 0.25 along x, 0.05 along y, 0.03 along z);
@@ -48,7 +51,9 @@
   </worldbody>
 
   <actuator>
-    <motor name="u1" site="rotor1" gear="0 0 1 0 0 0" ctrlrange="0 7.151490"/>
-    <motor name="u2" site="rotor2" gear="0 0 1 0 0 0" ctrlrange="0 7.151490"/>
+    <general name="u1" site="rotor1" gear="0 0 1 0 0 0" ctrlrange="0 7.151490"
+             dyntype="none" gaintype="fixed" gainprm="1" biastype="none"/>
+    <general name="u2" site="rotor2" gear="0 0 1 0 0 0" ctrlrange="0 7.151490"
+             dyntype="none" gaintype="fixed" gainprm="1" biastype="none"/>
   </actuator>
 </mujoco>

@@ -12,6 +12,7 @@ code (a drag-like loss of thrust), s = +1 the paper's text.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -29,30 +30,38 @@ def disturbance_intensity(px: np.ndarray, pz: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class PaperDisturbance:
-    """The paper's state-dependent disturbance with a selectable sign (+1 or -1)."""
+    """The paper's state-dependent disturbance with a selectable sign (+1 or -1) and a
+    scale factor (dimensionless, > 0; 1 = the paper's field; the product with 1.0 is exact,
+    so scale 1 gives the unscaled values bitwise)."""
 
     sign: float = DEFAULT_SIGN
+    scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.sign not in (-1.0, 1.0):
             raise ValueError(f"disturbance sign must be +1 or -1, got {self.sign!r}")
+        if not (isinstance(self.scale, (int, float)) and math.isfinite(self.scale)
+                and self.scale > 0):
+            raise ValueError(f"disturbance scale must be positive and finite, got "
+                             f"{self.scale!r}")
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         px, pz, vx, vz = x[0], x[1], x[3], x[4]
         rho = 1.0 / ((px - 5.0) ** 2 + (pz - 5.0) ** 2 + 1.0)
-        v = self.sign * rho * 0.5 * (vx * vx + vz * vz)
+        v = self.sign * rho * 0.5 * (vx * vx + vz * vz) * self.scale
         return np.array([v, v])
 
     def scalar(self, x: np.ndarray) -> float:
         """The common per-rotor value (both rotors get the same force), N."""
         px, pz, vx, vz = x[0], x[1], x[3], x[4]
-        return self.sign * 0.5 * (vx * vx + vz * vz) / ((px - 5.0) ** 2 + (pz - 5.0) ** 2 + 1.0)
+        return (self.sign * 0.5 * (vx * vx + vz * vz)
+                / ((px - 5.0) ** 2 + (pz - 5.0) ** 2 + 1.0)) * self.scale
 
     def batch(self, x: np.ndarray) -> np.ndarray:
         """d for states (..., 6) -> (..., 2)."""
         x = np.asarray(x, dtype=float)
         v = self.sign * disturbance_intensity(x[..., 0], x[..., 1]) * 0.5 * (
-            x[..., 3] ** 2 + x[..., 4] ** 2)
+            x[..., 3] ** 2 + x[..., 4] ** 2) * self.scale
         return np.stack([v, v], axis=-1)
 
 

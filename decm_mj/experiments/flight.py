@@ -27,7 +27,7 @@ from decm_mj.fileio import git_commit, json_default, sha256_file
 from decm_mj.learning import LEARNING_CASES
 from decm_mj.params import DEFAULT_TIME_STEPS, FAILURE_SET, STATE_SET, failure_set, get_task
 from decm_mj.planning.reference import held_at_goal
-from decm_mj.simulation.mjcf import PlantMismatch
+from decm_mj.simulation.mjcf import PlantMismatch, check_motor_tau
 from decm_mj.simulation.rollout import Rollout
 from decm_mj.version import __version__
 
@@ -41,7 +41,12 @@ class RunSettings:
     adaptation_gain: Ad-CCM's Gamma (scalar times I, the authors' metric scaling);
     failure_phidot: the roll-rate bound of the failure rule (rad/s; default 2 pi/3);
     law: the contraction controllers' control law (``decm_mj.controllers.law.LAWS``,
-    default "min-norm", the paper's; docs/control-laws.md).
+    default "min-norm", the paper's; docs/control-laws.md);
+    motor_tau: the rotors' first-order thrust lag (s, 0 = ideal thrust; modelled in MuJoCo);
+    measurement_noise: std of the Gaussian noise on the state the controller sees (one
+    value or 6, state units; seeded by ``seed``); mismatch: the plant's mass / inertia / arm
+    scale factors against the controller's nominal model; disturbance_scale: factor on the
+    paper's disturbance field (> 0).
     """
 
     task: str = "task1"
@@ -61,13 +66,28 @@ class RunSettings:
     disturbance_sign: float = -1.0
     backend: str = "mujoco"
     mismatch: PlantMismatch | None = None
-    measurement_noise: float | None = None
+    measurement_noise: float | tuple[float, ...] | None = None
     progress: bool = False
     adaptation_gain: float = 100.0
     failure_phidot: float = FAILURE_SET.upper[5]
     law: str = "min-norm"
+    motor_tau: float = 0.0
+    disturbance_scale: float = 1.0
 
     def __post_init__(self) -> None:
+        check_motor_tau(self.motor_tau)
+        if not (isinstance(self.disturbance_scale, (int, float))
+                and math.isfinite(self.disturbance_scale) and self.disturbance_scale > 0):
+            raise ValueError(f"disturbance scale must be positive and finite, got "
+                             f"{self.disturbance_scale!r}")
+        if self.measurement_noise is not None:
+            std = np.atleast_1d(np.asarray(self.measurement_noise, dtype=float))
+            if std.shape not in ((1,), (6,)) or not (np.all(np.isfinite(std))
+                                                     and np.all(std >= 0)):
+                raise ValueError(f"measurement noise std must be one value or 6 values, each "
+                                 f">= 0 and finite, got {self.measurement_noise!r}")
+        if self.mismatch is not None and not isinstance(self.mismatch, PlantMismatch):
+            raise ValueError(f"mismatch must be a PlantMismatch, got {self.mismatch!r}")
         from decm_mj.controllers.law import law_code
 
         law_code(self.law)  # ValueError naming an unknown law
@@ -177,12 +197,15 @@ def run_flight(settings: RunSettings, metric: Metric | None = None) -> RunResult
     }
     kwargs = dict(
         reference=reference, x0=spec.state(spec.actual_start),
-        disturbance=PaperDisturbance(settings.disturbance_sign), duration=duration,
+        disturbance=(PaperDisturbance(settings.disturbance_sign)
+                     if settings.disturbance_scale == 1.0 else
+                     PaperDisturbance(settings.disturbance_sign, settings.disturbance_scale)),
+        duration=duration,
         sim_dt=settings.sim_dt, control_dt=settings.control_dt, log_dt=settings.log_dt,
         delay=settings.delay_ms * 1e-3, backend=settings.backend, seed=settings.seed,
         start_noise=settings.start_noise, mismatch=settings.mismatch,
         measurement_noise=settings.measurement_noise, progress=settings.progress,
-        failure_set=failure_set(settings.failure_phidot))
+        failure_set=failure_set(settings.failure_phidot), motor_tau=settings.motor_tau)
     if settings.controller == "de-ccm":
         kwargs["estimator_dt"] = settings.estimator_dt
     error = None
@@ -224,7 +247,8 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
         "delay_ms": s.delay_ms, "filter_kf": s.filter_kf, "eeb": s.eeb, "seed": s.seed,
         "start_noise": s.start_noise, "sim_dt": s.sim_dt, "control_dt": s.control_dt,
         "estimator_dt": s.estimator_dt, "log_dt": s.log_dt, "margin": s.margin,
-        "disturbance_sign": s.disturbance_sign, "backend": s.backend,
+        "disturbance_sign": s.disturbance_sign, "disturbance_scale": s.disturbance_scale,
+        "backend": s.backend,
         "plan_cost_J": result.plan.cost_J,
         "arrival_time_s": result.plan.arrival_time_s,
         "plan_margin_m": result.plan.margin_m,

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from decm_mj.params import DEFAULT_TIME_STEPS, FAILURE_SET, STATE_DIM, Box, whole_multiple
-from decm_mj.simulation.mjcf import PlantMismatch
+from decm_mj.simulation.mjcf import PlantMismatch, check_motor_tau
 
 #: The plants a flight can run on: MuJoCo (``mj_step``) or RK4 on the analytic model.
 BACKENDS = ("mujoco", "ode")
@@ -30,6 +30,7 @@ def _check_positive(name: str, value) -> float:
 class SimulationConfig:
     """Validated timing and options of one run (all times in s).
 
+    motor_tau: the rotors' first-order thrust lag (s, 0 = ideal thrust).
     Derived integers: steps_per_control (control_dt / sim_dt), controls_per_log
     (log_dt / control_dt), delay_steps (delay / sim_dt), n_control (number of control
     periods simulated, duration / control_dt rounded to the nearest integer, >= 1).
@@ -47,6 +48,7 @@ class SimulationConfig:
     mismatch: PlantMismatch = field(default_factory=PlantMismatch)
     contacts: bool = True
     failure_set: Box = FAILURE_SET
+    motor_tau: float = 0.0
 
     def __post_init__(self) -> None:
         _check_positive("duration", self.duration)
@@ -74,6 +76,7 @@ class SimulationConfig:
             if not (np.all(np.isfinite(std)) and np.all(std >= 0)):
                 raise ValueError(f"measurement_noise must be >= 0 (scalar or 6 values), got "
                                  f"{self.measurement_noise!r}")
+        check_motor_tau(self.motor_tau)
         if not isinstance(self.mismatch, PlantMismatch):
             raise TypeError(f"mismatch must be a PlantMismatch, got {self.mismatch!r}")
         if not (isinstance(self.failure_set, Box) and self.failure_set.lo.shape == (STATE_DIM,)

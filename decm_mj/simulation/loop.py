@@ -16,7 +16,13 @@ Per control sample k at t_k = t0 + k control_dt:
 3. the *applied* input is the command delayed by ``delay`` seconds
    (:class:`decm_mj.delay.InputDelayBuffer`; before the first delayed command arrives the
    plant receives the nominal hover input m g / 2 per rotor), then clipped to the motors'
-   ctrlrange (the last guard; clipping is counted in ``guard_clipped_samples``);
+   ctrlrange (the last guard; clipping is counted in ``guard_clipped_samples``); with a
+   motor time constant ``motor_tau > 0`` the rotors then lag it through a first-order
+   filter modelled by MuJoCo (``dyntype="filterexact"``, the thrust state starting at the
+   hover input), and the logged ``u`` and cost J are the thrust the plant receives
+   (``actuator_force``: the first physics step of each control period for ``u``, every
+   physics step for J), ``u_cmd`` what the controller asked; the controller's estimator
+   keeps using its own command;
 4. the plant steps control_dt / sim_dt times; the disturbance d(t, x) is applied in every
    physics step (MuJoCo: by the control callback as an external wrench; ODE: inside RK4).
 
@@ -170,7 +176,7 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
              start_noise: float = 0.0, mismatch: PlantMismatch | None = None,
              measurement_noise: float | Sequence[float] | None = None, t0: float | None = None,
              progress: bool = False, contacts: bool = True, failure_set: Box = FAILURE_SET,
-             model_path: str | os.PathLike = MODEL_PATH) -> Rollout:
+             model_path: str | os.PathLike = MODEL_PATH, motor_tau: float = 0.0) -> Rollout:
     """Fly ``controller`` in closed loop and return the logged :class:`Rollout`.
 
     Parameters
@@ -200,6 +206,8 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
     failure_set : the enlarged set whose exit ends the run (default ``params.FAILURE_SET``,
         docs/run-contract.md; ``params.failure_set(phidot_limit)`` changes the roll-rate
         bound, for studying that rule).
+    motor_tau : the rotors' first-order thrust lag time constant (s; 0 = ideal thrust),
+        modelled in MuJoCo (and the same filter on the ODE backend); see step 3 above.
 
     Returns the Rollout (arrays of docs/run-contract.md, ``summary`` a JSON-able dict).
     Raises ValueError for invalid settings (naming the value); user-code exceptions propagate
@@ -231,18 +239,21 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         measurement_noise=None if measurement_noise is None else (
             float(measurement_noise) if np.ndim(measurement_noise) == 0
             else tuple(float(v) for v in measurement_noise)),
-        mismatch=mismatch or PlantMismatch(), contacts=contacts, failure_set=failure_set)
+        mismatch=mismatch or PlantMismatch(), contacts=contacts, failure_set=failure_set,
+        motor_tau=motor_tau)
     controller_estimator_dt = getattr(controller, "estimator_dt", None)
     if controller_estimator_dt is not None:
         whole_multiple("controller estimator_dt", float(controller_estimator_dt), "control_dt",
                   config.control_dt)
     rng = rng if rng is not None else np.random.default_rng(seed)
 
-    model = compile_model(model_path, config.sim_dt, config.mismatch, config.contacts)
+    model = compile_model(model_path, config.sim_dt, config.mismatch, config.contacts,
+                          motor_tau=config.motor_tau)
     if config.backend == "mujoco":
         plant = MujocoPlant(model, disturbance)
     else:
-        plant = OdePlant(plant_params(model), config.sim_dt, disturbance)
+        plant = OdePlant(plant_params(model), config.sim_dt, disturbance,
+                         motor_tau=config.motor_tau)
     audit = CollisionAudit(model)
     guard = ctrl_guard(model)
 
@@ -261,7 +272,8 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         "delay_ms": config.delay * 1e3, "seed": seed, "start_noise_m": config.start_noise,
         "start_state": x_start.tolist(), "requested_duration_s": float(config.duration),
         "measurement_noise": None if noise_std is None else noise_std.tolist(),
-        "mismatch": asdict(config.mismatch), "disturbance": repr(disturbance),
+        "mismatch": asdict(config.mismatch), "motor_tau_s": float(config.motor_tau),
+        "disturbance": repr(disturbance),
         "contacts": config.contacts, "clearance_sampling": "log samples",
         "failure_bounds": {STATE_NAMES[i]: [float(config.failure_set.lower[i]),
                                             float(config.failure_set.upper[i])]
@@ -329,7 +341,13 @@ class _Loop:
         noise = self.noise_std
         rng = self.rng
         t0 = self.t0
-        plant.reset(t0, self.x0)
+        lagged = bool(getattr(plant, "lagged", False))
+        if lagged:  # the motors' thrust state starts at the initial (hover) thrust
+            plant.reset(t0, self.x0, tuple(self.hover))
+            read_force = plant.read_force
+        else:
+            plant.reset(t0, self.x0)
+        dt_s = cfg.sim_dt
         controller.reset(t0, self.x0.copy(), dt_c)
         bar = _progress_bar(progress, cfg.n_control * dt_c)
         bar_every = max(1, K // 200)
@@ -401,13 +419,26 @@ class _Loop:
                     d1, d2 = last_d[0], last_d[1]
                     if in_contact():
                         contacts += 1
-                    cost_input += (c1 * c1 + c2 * c2) * dt_c
                     if c1 != a1 or c2 != a2:
                         clipped += 1
-                    if buffer is None:
+                    if lagged:  # the thrust received, every physics step
+                        f1, f2 = read_force()
+                        applied = (f1, f2)
+                        cost_input += (f1 * f1 + f2 * f2) * dt_s
+                        for j in range(1, S):
+                            if buffer is not None:
+                                b1, b2 = buffer.advance(step_index + j)
+                                set_input(lo1 if b1 < lo1 else (hi1 if b1 > hi1 else b1),
+                                          lo2 if b2 < lo2 else (hi2 if b2 > hi2 else b2))
+                            step()
+                            f1, f2 = read_force()
+                            cost_input += (f1 * f1 + f2 * f2) * dt_s
+                    elif buffer is None:
+                        cost_input += (c1 * c1 + c2 * c2) * dt_c
                         for _ in range(S - 1):
                             step()
                     else:
+                        cost_input += (c1 * c1 + c2 * c2) * dt_c
                         for j in range(1, S):
                             b1, b2 = buffer.advance(step_index + j)
                             set_input(lo1 if b1 < lo1 else (hi1 if b1 > hi1 else b1),

@@ -5,7 +5,8 @@ The one place that turns the XML into a ``mujoco.MjModel``:
 * :func:`load_spec` parses the file (clear :class:`MjcfError` for a missing or malformed file),
 * :func:`apply_mismatch` scales mass, inertia and arm length in the spec (plant-parameter
   mismatch studies), before compiling,
-* :func:`compile_model` sets the physics step ``sim_dt``, optionally disables contacts, compiles
+* :func:`compile_model` sets the physics step ``sim_dt``, optionally gives the rotors a
+  first-order thrust lag (``motor_tau``, see :func:`apply_motor_lag`), disables contacts, compiles
   and validates the result against the project's MJCF conventions (docs/run-contract.md),
 * :func:`model_ids` / :class:`QuadModelIds` give the indices (joints, actuators, body, geoms)
   that the simulation, the callback and the collision audit use,
@@ -41,6 +42,21 @@ ROTOR_SITE_NAMES = ("rotor1", "rotor2")
 OBSTACLE_GEOM_NAMES = tuple(o.name for o in OBSTACLES)
 
 _GEOMETRY_TOL = 1e-9
+
+#: The motors' ``actearly`` choice under a thrust lag: the force of a step uses the
+#: activation *after* that step's filter update, act_{n+1} = act_n + (ctrl - act_n)
+#: (1 - exp(-sim_dt / tau)), so a step command reaches the plant in the same step (no extra
+#: sim_dt of delay) and tau -> 0 gives back the ideal thrust.
+MOTOR_ACTEARLY = True
+
+
+def check_motor_tau(value) -> float:
+    """The motor time constant (s) as a float; ValueError unless finite and >= 0."""
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool)
+            and math.isfinite(value) and value >= 0):
+        raise ValueError(f"motor time constant must be a finite number of seconds >= 0 "
+                         f"(0 = ideal thrust), got {value!r}")
+    return float(value)
 
 
 class MjcfError(ValueError):
@@ -139,10 +155,52 @@ def apply_mismatch(spec: mujoco.MjSpec, mismatch: PlantMismatch, path: str = "<s
     frame.size = size
 
 
+def apply_motor_lag(spec: mujoco.MjSpec, tau: float, path: str = "<spec>") -> None:
+    """Give motors u1, u2 a first-order thrust lag with time constant ``tau`` (s) in place:
+    ``dyntype="filterexact"`` (the exact discretization, stable for any tau; the Euler
+    ``filter`` is unstable for tau < sim_dt / 2), ``dynprm[0] = tau``, ``actearly`` =
+    :data:`MOTOR_ACTEARLY`. Thrust f obeys tau f' = ctrl - f per rotor; the activation is the
+    thrust in N. tau = 0 leaves the ideal motors untouched."""
+    tau = check_motor_tau(tau)
+    if tau == 0:
+        return
+    for name in ACTUATOR_NAMES:
+        act = _spec_element(spec, "actuator", name, path)
+        act.dyntype = mujoco.mjtDyn.mjDYN_FILTEREXACT
+        dynprm = np.zeros(len(act.dynprm))
+        dynprm[0] = tau
+        act.dynprm = dynprm
+        act.actearly = MOTOR_ACTEARLY
+
+
+def motor_time_constant(model: mujoco.MjModel) -> float:
+    """The motors' thrust time constant (s) of a compiled model; 0 for ideal thrust."""
+    ids = model_ids(model)
+    a = ids.actuators[0]
+    if int(model.actuator_dyntype[a]) == int(mujoco.mjtDyn.mjDYN_NONE):
+        return 0.0
+    return float(model.actuator_dynprm[a, 0])
+
+
+def set_motor_thrust(model: mujoco.MjModel, data: mujoco.MjData, u1: float,
+                     u2: float) -> None:
+    """Set the motors' thrust state (the filter activations, N) of a lagged model; nothing
+    for ideal motors (they have no state). Used at reset: after ``mj_resetData`` the
+    activations are 0, a free fall start; the run starts them at the initial thrust."""
+    ids = model_ids(model)
+    for a, value in zip(ids.actuators, (u1, u2), strict=True):
+        adr = int(model.actuator_actadr[a])
+        if adr >= 0:
+            data.act[adr] = float(value)
+
+
 def compile_model(path: str | os.PathLike = MODEL_PATH, sim_dt: float = 2e-4,
                   mismatch: PlantMismatch | None = None, contacts: bool = True,
-                  validate: bool = True) -> mujoco.MjModel:
+                  validate: bool = True, motor_tau: float = 0.0) -> mujoco.MjModel:
     """Compile the quadrotor model with physics step ``sim_dt`` (s).
+
+    motor_tau: the rotors' first-order thrust lag time constant (s, :func:`apply_motor_lag`;
+    default 0 = ideal thrust, the paper's model).
 
     mismatch scales the plant (see :class:`PlantMismatch`); ``contacts=False`` disables
     contact forces (collision detection for the audit is unaffected: it uses
@@ -154,6 +212,7 @@ def compile_model(path: str | os.PathLike = MODEL_PATH, sim_dt: float = 2e-4,
         raise ValueError(f"sim_dt must be a positive finite number of seconds, got {sim_dt!r}")
     spec = load_spec(path)
     apply_mismatch(spec, mismatch or PlantMismatch(), str(path))
+    apply_motor_lag(spec, motor_tau, str(path))
     spec.option.timestep = float(sim_dt)
     if not contacts:
         spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
@@ -246,6 +305,16 @@ def validate_model(model: mujoco.MjModel, path: str = "<model>", arm_scale: floa
                "force along the site's z axis")
         _check(np.allclose(model.site_quat[site], (1, 0, 0, 0)), path,
                f"site {ROTOR_SITE_NAMES[k]!r} must not be rotated")
+        _check(int(model.actuator_gaintype[a]) == int(mujoco.mjtGain.mjGAIN_FIXED)
+               and model.actuator_gainprm[a, 0] == 1.0
+               and int(model.actuator_biastype[a]) == int(mujoco.mjtBias.mjBIAS_NONE), path,
+               f"actuator {name!r} must have unit fixed gain and no bias (force = thrust)")
+        dyn = int(model.actuator_dyntype[a])
+        _check(dyn == int(mujoco.mjtDyn.mjDYN_NONE)
+               or (dyn == int(mujoco.mjtDyn.mjDYN_FILTEREXACT)
+                   and model.actuator_dynprm[a, 0] > 0), path,
+               f"actuator {name!r} must have dyntype none (ideal thrust) or filterexact "
+               "with a positive time constant")
     s1 = model.site_pos[int(model.actuator_trnid[ids.actuators[0], 0])]
     s2 = model.site_pos[int(model.actuator_trnid[ids.actuators[1], 0])]
     _check(s1[0] > 0 and np.allclose(s1, -s2, atol=_GEOMETRY_TOL)
@@ -302,7 +371,8 @@ def nominal_ctrl_upper(params: QuadrotorParams | None = None) -> float:
 
 __all__ = [
     "ACTUATOR_NAMES", "BODY_NAME", "FRAME_GEOM_NAME", "JOINT_NAMES", "MODEL_PATH",
-    "OBSTACLE_GEOM_NAMES", "MjcfError", "PlantMismatch", "QuadModelIds", "apply_mismatch",
-    "compile_model", "ctrl_guard", "load_spec", "model_ids", "nominal_ctrl_upper",
-    "plant_params", "validate_model",
+    "MOTOR_ACTEARLY", "OBSTACLE_GEOM_NAMES", "MjcfError", "PlantMismatch", "QuadModelIds",
+    "apply_mismatch", "apply_motor_lag", "check_motor_tau", "compile_model", "ctrl_guard",
+    "load_spec", "model_ids", "motor_time_constant", "nominal_ctrl_upper", "plant_params",
+    "set_motor_thrust", "validate_model",
 ]

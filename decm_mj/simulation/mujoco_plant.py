@@ -13,14 +13,16 @@ import numpy as np
 
 from decm_mj.dynamics.disturbance import checked_value
 from decm_mj.simulation.callback import PropellerCallback, installed_control_callback
+from decm_mj.simulation.mjcf import model_ids, motor_time_constant, set_motor_thrust
 from decm_mj.simulation.state import StateView
 
 
 class MujocoPlant:
     """The quadrotor simulated by MuJoCo.
 
-    model: compiled by ``decm_mj.mjcf.compile_model`` (its timestep is sim_dt);
-    disturbance: a field d(t, x) or None.
+    model: compiled by ``decm_mj.mjcf.compile_model`` (its timestep is sim_dt; with
+    ``motor_tau > 0`` its motors lag: ``lagged`` is True and :meth:`read_force` gives the
+    thrust the plant actually receives); disturbance: a field d(t, x) or None.
     """
 
     backend = "mujoco"
@@ -32,18 +34,33 @@ class MujocoPlant:
         self.disturbance = disturbance
         self.sim_dt = float(model.opt.timestep)
         self._state = StateView(self.data)
+        self.motor_tau = motor_time_constant(model)
+        self.lagged = self.motor_tau > 0
+        self._force_mv = memoryview(self.data.actuator_force)
+        self._act1, self._act2 = model_ids(model).actuators
 
     def activate(self):
         """Context manager installing this plant's control callback."""
         return installed_control_callback(self.callback)
 
-    def reset(self, t0: float, x0: np.ndarray) -> None:
-        """Start at time t0 (s) in paper state x0 (6,), input zero, no applied wrench."""
+    def reset(self, t0: float, x0: np.ndarray, thrust0: tuple[float, float] | None = None
+              ) -> None:
+        """Start at time t0 (s) in paper state x0 (6,), input zero, no applied wrench; a
+        lagged model's motor thrust state starts at thrust0 (N per rotor; default 0, the
+        state ``mj_resetData`` leaves)."""
         mujoco.mj_resetData(self.model, self.data)
         self.data.time = float(t0)
         self._state.write(x0)
+        if self.lagged and thrust0 is not None:
+            set_motor_thrust(self.model, self.data, thrust0[0], thrust0[1])
         self.callback.set_input(0.0, 0.0)
         self.callback.calls = 0
+
+    def read_force(self) -> tuple[float, float]:
+        """The thrust (N per rotor) the motors applied in the latest step
+        (``actuator_force``: the commanded input without a lag, the filtered one with it)."""
+        f = self._force_mv
+        return f[self._act1], f[self._act2]
 
     def set_input(self, u1: float, u2: float) -> None:
         """Hold (u1, u2) N from the next step on."""

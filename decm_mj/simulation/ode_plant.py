@@ -4,7 +4,10 @@ Same interface as :class:`decm_mj.mujoco_backend.MujocoPlant`, so the simulation
 identical; this separates physics-engine effects from controller effects. The input is held
 constant over a step (zero-order hold); the disturbance is evaluated at each RK4 stage
 (t_n, t_n + h/2, t_n + h/2, t_n + h) at the stage state. Scalar Python for speed (no numpy
-per stage). There are no contacts: :meth:`OdePlant.in_contact` is always False (the
+per stage). A motor time constant ``motor_tau > 0`` adds the same first-order thrust lag
+as the MuJoCo motors (``dyntype="filterexact"``, ``actearly``): per step the thrust first
+moves to f + (u - f)(1 - exp(-sim_dt / tau)), then is held over the RK4 step.
+There are no contacts: :meth:`OdePlant.in_contact` is always False (the
 clearance audit still uses the MuJoCo geometry).
 """
 
@@ -17,6 +20,7 @@ import numpy as np
 
 from decm_mj.dynamics.disturbance import checked_value, evaluation_mode
 from decm_mj.params import QuadrotorParams
+from decm_mj.simulation.mjcf import check_motor_tau
 
 
 class OdePlant:
@@ -24,9 +28,14 @@ class OdePlant:
 
     backend = "ode"
 
-    def __init__(self, params: QuadrotorParams, sim_dt: float, disturbance=None) -> None:
+    def __init__(self, params: QuadrotorParams, sim_dt: float, disturbance=None,
+                 motor_tau: float = 0.0) -> None:
         if not (math.isfinite(sim_dt) and sim_dt > 0):
             raise ValueError(f"sim_dt must be positive, got {sim_dt!r}")
+        self.motor_tau = check_motor_tau(motor_tau)
+        self.lagged = self.motor_tau > 0
+        self._blend = -math.expm1(-sim_dt / self.motor_tau) if self.lagged else 1.0
+        self._cmd = [0.0, 0.0]
         self.params = params
         self.sim_dt = float(sim_dt)
         self.disturbance = disturbance
@@ -46,16 +55,29 @@ class OdePlant:
     def time(self) -> float:
         return self._t0 + self._n * self.sim_dt
 
-    def reset(self, t0: float, x0: np.ndarray) -> None:
+    def reset(self, t0: float, x0: np.ndarray, thrust0: tuple[float, float] | None = None
+              ) -> None:
+        """Start at t0 in x0; a lagged plant's thrust state starts at thrust0 (default 0)."""
         self._t0 = float(t0)
         self._n = 0
         self._x = [float(v) for v in x0]
         self._u = [0.0, 0.0]
+        if self.lagged and thrust0 is not None:
+            self._u = [float(thrust0[0]), float(thrust0[1])]
+        self._cmd = [0.0, 0.0]
         self.steps = 0
 
     def set_input(self, u1: float, u2: float) -> None:
-        self._u[0] = u1
-        self._u[1] = u2
+        if self.lagged:
+            self._cmd[0] = u1
+            self._cmd[1] = u2
+        else:
+            self._u[0] = u1
+            self._u[1] = u2
+
+    def read_force(self) -> tuple[float, float]:
+        """The thrust (N per rotor) applied in the latest step."""
+        return self._u[0], self._u[1]
 
     def _d(self, t: float, x: list[float]) -> tuple[float, float]:
         mode = self._mode
@@ -79,6 +101,10 @@ class OdePlant:
                 p.arm * (w1 - w2) / p.inertia], (d1, d2)
 
     def step(self) -> None:
+        if self.lagged:
+            u, c, b = self._u, self._cmd, self._blend
+            u[0] = u[0] + (c[0] - u[0]) * b
+            u[1] = u[1] + (c[1] - u[1]) * b
         h = self.sim_dt
         t = self.time
         x = self._x

@@ -19,7 +19,10 @@ within ``reward_bounds`` and decaying (gaussian) to 0.1 at ``reward_margin`` bey
 
 Control and disturbance act exactly as in ``decm_mj.simulation``'s MuJoCo backend: a
 :class:`decm_mj.callback.PropellerCallback` writes the held action into ``ctrl`` and the
-disturbance d(t, x) into ``xfrc_applied`` on *every* physics step.
+disturbance d(t, x) into ``xfrc_applied`` on *every* physics step. With ``motor_tau > 0``
+the motors lag the action through the same first-order thrust filter as ``decm-mj run
+--motor-tau`` (:func:`decm_mj.simulation.mjcf.apply_motor_lag`), its state starting each
+episode at the hover thrust m g / 2 per rotor.
 
 Stepping design (dm_control's ``legacy_step``): with ``legacy_step=True`` dm_control runs
 ``mj_step2`` first, i.e. it finishes the previous step with the ctrl already in ``data``, so
@@ -64,12 +67,19 @@ from decm_mj.params import (
     INPUT_DIM,
     NAVIGATION_TASKS,
     STATE_DIM,
+    QuadrotorParams,
     TaskSpec,
     input_set,
     whole_multiple,
 )
 from decm_mj.simulation.callback import PropellerCallback, installed_control_callback
-from decm_mj.simulation.mjcf import MODEL_PATH, PlantMismatch, compile_model
+from decm_mj.simulation.mjcf import (
+    MODEL_PATH,
+    PlantMismatch,
+    compile_model,
+    motor_time_constant,
+    set_motor_thrust,
+)
 from decm_mj.simulation.state import StateView
 from decm_mj.suite.reference import StraightLineReference
 from decm_mj.types import Reference
@@ -205,6 +215,10 @@ class Quad2DTracking(control.Task):
         physics.data.time = float(self.reference.t0)
         physics.set_state(self.initial_state())
         physics.set_thrust(np.zeros(INPUT_DIM))
+        model = physics.model.ptr
+        if motor_time_constant(model) > 0:  # the thrust state starts at hover, not at 0
+            hover = QuadrotorParams().hover_thrust  # nominal, as decm_mj.simulation
+            set_motor_thrust(model, physics.data.ptr, hover, hover)
 
     def before_step(self, action, physics: Physics) -> None:
         u = np.asarray(action, dtype=float)
@@ -268,7 +282,7 @@ def make_environment(spec: TaskSpec, *, reference: Reference | str | None = None
                      disturbance=None, disturbance_sign: float = -1.0,
                      sim_dt: float = DEFAULT_SIM_DT, control_dt: float = DEFAULT_CONTROL_DT,
                      time_limit: float | None = None, start_noise: float = 0.0, random=None,
-                     mismatch: PlantMismatch | None = None,
+                     mismatch: PlantMismatch | None = None, motor_tau: float = 0.0,
                      model_path: str | os.PathLike = MODEL_PATH,
                      reward_bounds: float = 0.05, reward_margin: float = 1.0,
                      flat_observation: bool = False) -> control.Environment:
@@ -281,12 +295,13 @@ def make_environment(spec: TaskSpec, *, reference: Reference | str | None = None
     ``disturbance_sign``, -1 = the authors' code); sim_dt, control_dt: s (control_dt a
     multiple of sim_dt); time_limit: s (default the reference's duration); start_noise,
     random: see :class:`Quad2DTracking`; mismatch: plant-parameter scale factors;
+    motor_tau: the rotors' first-order thrust lag (s, 0 = ideal thrust);
     model_path: the MJCF file.
     """
     if not (isinstance(control_dt, (int, float)) and math.isfinite(control_dt)
             and control_dt > 0):
         raise ValueError(f"control_dt must be a positive number of seconds, got {control_dt!r}")
-    model = compile_model(model_path, sim_dt=sim_dt, mismatch=mismatch)
+    model = compile_model(model_path, sim_dt=sim_dt, mismatch=mismatch, motor_tau=motor_tau)
     n_sub_steps = whole_multiple("control_dt", control_dt, "sim_dt", sim_dt)
     if reference is None or (isinstance(reference, str) and reference == "plan"):
         reference = planned_reference(spec)
