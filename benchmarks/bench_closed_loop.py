@@ -13,7 +13,10 @@ from two samples ago, whichever has the closer endpoints, which is faster under 
 chattering; "previous" always uses the last sample; the two agree within the solver
 tolerance, not bitwise).
 
-Run: ``OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_closed_loop.py [--controllers ...]``.
+``--law min-norm|cancel`` flies them with that control law (docs/control-laws.md).
+
+Run: ``OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_closed_loop.py [--controllers ...]
+[--law ...]``.
 """
 
 from __future__ import annotations
@@ -34,6 +37,8 @@ def main() -> None:
     parser.add_argument("--controllers", nargs="+", default=["de-ccm", "ccm", "rccm", "ad-ccm"])
     parser.add_argument("--task", default="task1")
     parser.add_argument("--control-dt", type=float, default=2e-4)
+    parser.add_argument("--law", default="min-norm",
+                        help="control law (decm_mj.controllers.law.LAWS; default min-norm)")
     parser.add_argument("--geodesic-warm-start", choices=contraction.GEODESIC_WARM_STARTS,
                         default=None, help="default: the controller setting's default")
     args = parser.parse_args()
@@ -48,7 +53,7 @@ def main() -> None:
     print("-" * len(header))
     for name in args.controllers:
         r = run_flight(RunSettings(task=args.task, controller=name,
-                                   control_dt=args.control_dt))
+                                   control_dt=args.control_dt, law=args.law))
         s = r.summary
         print(f"{name:10s} {s['geodesic_median_us']:12.1f} {s['geodesic_p99_us']:12.1f} "
               f"{s['controller_median_us']:9.1f} {s['controller_p99_us']:9.1f} "

@@ -7,8 +7,9 @@ energy ratio max (the summary's), the thrust chatter (std of the sample-to-sampl
 increment of the commanded thrust, both rotors pooled, N; and of the applied thrust when it
 differs), the control step median (us, timed by the loop around ``command``).
 
-Run: ``nice -n 10 .venv/bin/python benchmarks/compare_laws.py --study base|delay|learning|
-motor|sensing [--tasks task1 task2 task3] [--laws min-norm cancel] [--out FILE.jsonl]``.
+Run: ``nice -n 10 .venv/bin/python benchmarks/compare_laws.py --study base|delay|delay-scan|
+learning|motor|motor-kf|sensing [--tasks task1 task2 task3] [--laws min-norm cancel]
+[--failure-phidot RAD_PER_S] [--out FILE.jsonl]``.
 """
 
 from __future__ import annotations
@@ -32,9 +33,13 @@ STUDIES = {
     "delay": [("delay 1 ms", {"delay_ms": 1.0}),
               ("delay 10 ms, k_f 30", {"delay_ms": 10.0, "filter_kf": 30.0}),
               ("delay 30 ms, k_f 30", {"delay_ms": 30.0, "filter_kf": 30.0})],
+    "delay-scan": [(f"delay {d:g} ms, k_f 30", {"delay_ms": float(d), "filter_kf": 30.0})
+                   for d in (15, 20, 25)],
     "learning": [(f"learning {m}", {"learning": m}) for m in ("poor", "moderate", "good")],
     "motor": [(f"motor tau {int(t * 1e3)} ms", {"motor_tau": t})
               for t in (0.005, 0.01, 0.02, 0.05)],
+    "motor-kf": [(f"motor tau {int(t * 1e3)} ms, k_f 30", {"motor_tau": t, "filter_kf": 30.0})
+                 for t in (0.005, 0.01, 0.02, 0.05)],
     "sensing": [("noise 1e-3", {"measurement_noise": 1e-3}),
                 ("noise 1e-2", {"measurement_noise": 1e-2}),
                 ("mass x1.1", {"mismatch": PlantMismatch(mass=1.1)}),

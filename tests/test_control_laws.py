@@ -150,9 +150,15 @@ def reference():
 FIELD = ConstantDisturbance((-0.6, -0.9))
 
 
-def _fly(metric, reference, law=None, kind="de-ccm", duration=0.4):
+def _learned_field(x):
+    """A smooth stand-in for a learned model (..., 6) -> (..., 2) N (d_ref = d_hat(x*) != 0)."""
+    x = np.asarray(x, dtype=float)
+    return np.stack([-0.4 + 0.05 * x[..., 0], -0.7 - 0.04 * x[..., 3]], axis=-1)
+
+
+def _fly(metric, reference, law=None, kind="de-ccm", duration=0.4, learned_model=None):
     kw = {} if law is None else {"law": law}
-    ctrl = make_controller(kind, metric, reference, **kw)
+    ctrl = make_controller(kind, metric, reference, learned_model=learned_model, **kw)
     x0 = reference.sample(np.array([0.0]))[0][0] + OFFSET
     ro = simulate(ctrl, reference=reference, x0=x0, disturbance=FIELD, duration=duration,
                   log_dt=DT, estimator_dt=ctrl.estimator_dt)
@@ -170,14 +176,22 @@ def cancel_run(metric, reference):
     return _fly(metric, reference, "cancel")
 
 
+@pytest.fixture(scope="module")
+def cancel_learned_run(metric, reference):
+    return _fly(metric, reference, "cancel", learned_model=_learned_field)
+
+
+@pytest.mark.parametrize("run", ["cancel_run", "cancel_learned_run"])
 def test_cancel_flight_satisfies_the_robust_energy_inequality_on_recorded_states(
-        metric, reference, cancel_run):
+        metric, reference, run, request):
     """At every unsaturated logged sample (every control sample: log_dt = control_dt), a
     fresh geodesic solve from (x*, x) and the logged d_check, EEB give
-    phi0 + phi1^T (u_cmd - u*) <= 0 to the solver's tolerance."""
-    ctrl, ro = cancel_run
+    phi0 + phi1^T (u_cmd - u*) <= 0 to the solver's tolerance; the command cancels
+    d_check - d_hat(x*) on both rotors (d_hat(x*) = 0 without learning)."""
+    ctrl, ro = request.getfixturevalue(run)
     s = ro.summary
-    assert s["status"] == "ok" and s["rre_violations"] == 0
+    assert s["status"] == "ok"
+    assert s["rre_violations"] <= s["saturated_samples"] == int(ro.saturated[:-1].sum())
     solver = GeodesicSolver(metric)
     assert len(ro) < 4096 and np.allclose(ro.t, np.arange(len(ro)) * DT)
     xdot = ctrl._tab_xdot  # the reference derivative the controller used, row k = sample k
@@ -199,8 +213,11 @@ def test_cancel_flight_satisfies_the_robust_energy_inequality_on_recorded_states
         worst = max(worst, value / scale)
         assert value <= 1e-6 * scale, (i, value, scale)  # measured worst: 8e-8
         # the applied command cancels the estimate on both rotors
-        nominal = phi0 - phi1 @ ro.d_est[i]
-        k_prime = ro.u_cmd[i] - ro.u_ref[i] + ro.d_est[i]
+        d_ref = ctrl._tab_dref[i]
+        if ctrl.learned_model is not None:
+            np.testing.assert_allclose(d_ref, _learned_field(x_ref), rtol=1e-15)
+        nominal = phi0 - phi1 @ (ro.d_est[i] - d_ref)
+        k_prime = ro.u_cmd[i] - ro.u_ref[i] + (ro.d_est[i] - d_ref)
         if nominal <= 0:
             np.testing.assert_allclose(k_prime, 0.0, atol=1e-9)
         else:
@@ -208,6 +225,7 @@ def test_cancel_flight_satisfies_the_robust_energy_inequality_on_recorded_states
         checked += 1
     assert checked > 400 and active > 10
     assert np.abs(ro.d_est[-1] - FIELD.value).max() < 0.05  # the estimate is real
+    assert ctrl.learned_model is None or np.abs(ctrl._tab_dref).min() > 0.3
 
 
 def test_cancel_is_deterministic(metric, reference, cancel_run):
