@@ -7,7 +7,7 @@ energy ratio max (the summary's), the thrust chatter (std of the sample-to-sampl
 increment of the commanded thrust, both rotors pooled, N; and of the applied thrust when it
 differs), the control step median (us, timed by the loop around ``command``).
 
-Run: ``nice -n 10 .venv/bin/python benchmarks/compare_laws.py --study base|delay|delay-scan|
+Run: ``nice -n 10 .venv/bin/python benchmarks/compare_laws.py --study base|kf|delay|delay-scan|
 learning|motor|motor-kf|sensing [--tasks task1 task2 task3] [--laws min-norm cancel]
 [--failure-phidot RAD_PER_S] [--out FILE.jsonl]``.
 """
@@ -30,6 +30,7 @@ LATE_S = 4.0
 
 STUDIES = {
     "base": [("no learning", {})],
+    "kf": [("k_f 30 (no delay)", {"filter_kf": 30.0})],
     "delay": [("delay 1 ms", {"delay_ms": 1.0}),
               ("delay 10 ms, k_f 30", {"delay_ms": 10.0, "filter_kf": 30.0}),
               ("delay 30 ms, k_f 30", {"delay_ms": 30.0, "filter_kf": 30.0})],
