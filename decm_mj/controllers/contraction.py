@@ -18,6 +18,9 @@ All four share one loop per control sample (t, x):
    ad-ccm    d_hat(x), then u -= Phi(x) theta     0
    ========  ===================================  ==========================
 
+   The law itself is a setting (``law``, :data:`decm_mj.controllers.law.LAWS`):
+   ``min-norm`` (default, the paper's eq:qp) or ``cancel`` (the estimate cancelled on both
+   rotors, the min-norm correction only for the nominal condition; docs/control-laws.md).
 4. U is enforced by clipping (counted as saturation).
 
 Steps 2-4 (and DE-CCM's estimator) run as ONE numba call per sample,
@@ -57,7 +60,7 @@ import numpy as np
 
 from decm_mj.ccm.metric import Metric
 from decm_mj.controllers import DEFAULT_ADAPTATION_GAIN
-from decm_mj.controllers.law import clip_to_box
+from decm_mj.controllers.law import LAWS, clip_to_box, law_code
 from decm_mj.controllers.step_kernel import (
     STEP_BAD_ENDPOINT,
     STEP_BAD_ESTIMATOR_INPUT,
@@ -93,7 +96,8 @@ class ContractionSettings:
     discretization; geodesic_warm_start: "closer" (default: from the curve of the last or of
     two samples ago, whichever has the closer endpoints: fewer Newton steps under the
     min-norm law's period-2 chattering) or "previous" (always the last sample's curve; the
-    two agree within the solver's tolerance, not bitwise); enforce_input_set: clip to U.
+    two agree within the solver's tolerance, not bitwise); enforce_input_set: clip to U;
+    law: the control law, one of :data:`decm_mj.controllers.law.LAWS` (default "min-norm").
     """
 
     kind: str = "de-ccm"
@@ -107,8 +111,10 @@ class ContractionSettings:
     geodesic_nodes: int = DEFAULT_NODES
     geodesic_warm_start: str = "closer"
     enforce_input_set: bool = True
+    law: str = LAWS[0]
 
     def __post_init__(self) -> None:
+        law_code(self.law)  # ValueError naming an unknown law
         if self.kind not in CONTRACTION_CONTROLLERS:
             raise ValueError(
                 f"unknown controller {self.kind!r}; valid: {', '.join(CONTRACTION_CONTROLLERS)}")
@@ -169,7 +175,9 @@ class ContractionController:
                                      self.settings.geodesic_nodes)
         self._clip = self.settings.enforce_input_set and self.name != "ad-ccm"
         self._step = StepBuffers(metric, self.solver, self._B, self._u_min, self._u_max,
-                                 self._gravity, self.name, self._clip, self.settings.rccm_eeb)
+                                 self._gravity, self.name, self._clip, self.settings.rccm_eeb,
+                                 law_code(self.settings.law))
+        self.law = self.settings.law
         # basis T_k(t) - T_{k mod 2}(t), k = 2..D, at 9 curve samples (for last_geodesic)
         self._curve_t = np.linspace(-1.0, 1.0, 9)
         vander = np.polynomial.chebyshev.chebvander(self._curve_t, self.settings.geodesic_degree)
@@ -198,13 +206,15 @@ class ContractionController:
         self._tab_u = np.array(u_ref, dtype=float)
         self._tab_x.setflags(write=False)
         self._tab_u.setflags(write=False)
+        # d_hat(x*): the learned disturbance the reference already accounts for (cancel law)
+        self._tab_dref = (np.zeros((_CHUNK, 2)) if self.learned_model is None
+                          else np.ascontiguousarray(self.learned_model(self._tab_x), dtype=float))
+        self._tab_dref.setflags(write=False)
         if (self.settings.reference_derivative == "trajectory"
                 and getattr(self.reference, "sample_xdot", None) is not None):
             xdot = self.reference.sample_xdot(t)
         else:
-            d_hat = (np.zeros((_CHUNK, 2)) if self.learned_model is None
-                     else self.learned_model(self._tab_x))
-            xdot = self.plant.xdot(self._tab_x, self._tab_u, d_hat)
+            xdot = self.plant.xdot(self._tab_x, self._tab_u, self._tab_dref)
         self._tab_xdot = np.ascontiguousarray(xdot, dtype=float)
         self._tab_start = start
 
@@ -257,7 +267,8 @@ class ContractionController:
         else:
             d_est, d_out = d_hat_x, self._no_estimate
         x_ref = self._tab_x[i]
-        code = control_step_kernel(x, x_ref, self._tab_u[i], self._tab_xdot[i], d_hat_x, k,
+        code = control_step_kernel(x, x_ref, self._tab_u[i], self._tab_xdot[i], d_hat_x,
+                                   self._tab_dref[i], k,
                                    *self._step_state, u, d_out)
         if code < 0:
             self._raise_step_error(code, t, x, x_ref, d_hat_x)

@@ -29,7 +29,7 @@ from decm_mj.learning import LEARNING_CASES, resolve_learning_path
 from decm_mj.params import DEFAULT_TIME_STEPS, DisturbanceBounds, get_task
 from decm_mj.planning.reference import held_at_goal
 from decm_mj.simulation.certificate import certificate_events
-from decm_mj.simulation.mjcf import PlantMismatch
+from decm_mj.simulation.mjcf import PlantMismatch, check_motor_tau
 from decm_mj.simulation.rollout import Rollout
 from decm_mj.version import __version__
 
@@ -44,7 +44,14 @@ class RunSettings:
     learning: a learning case (none, poor, moderate, good) or the path of a learned-model
     file written by ``decm-mj train --out``; metric: ``own`` (the project's synthesized
     metric), ``authors`` (the paper authors' published metric) or the path of a metric file
-    written by ``decm-mj synth-ccm``.
+    written by ``decm-mj synth-ccm``;
+    law: the contraction controllers' control law (``decm_mj.controllers.law.LAWS``,
+    default "min-norm", the paper's; docs/control-laws.md);
+    motor_tau: the rotors' first-order thrust lag (s, 0 = ideal thrust; modelled in MuJoCo);
+    measurement_noise: std of the Gaussian noise on the state the controller sees (one
+    value or 6, state units; seeded by ``seed``); mismatch: the plant's mass / inertia / arm
+    scale factors against the controller's nominal model; disturbance_scale: factor on the
+    paper's disturbance field (> 0).
     """
 
     task: str = "task1"
@@ -64,22 +71,45 @@ class RunSettings:
     disturbance_sign: float = -1.0
     backend: str = "mujoco"
     mismatch: PlantMismatch | None = None
-    measurement_noise: float | None = None
+    measurement_noise: float | tuple[float, ...] | None = None
     progress: bool = False
     adaptation_gain: float = DEFAULT_ADAPTATION_GAIN
     metric: str = "own"
+    law: str = "min-norm"
+    motor_tau: float = 0.0
+    disturbance_scale: float = 1.0
 
     def __post_init__(self) -> None:
         # numpy scalars (e.g. from a sweep's arrays) as plain Python numbers: equal values,
         # plain in messages and in JSON
         for name in ("delay_ms", "filter_kf", "eeb", "start_noise", "duration", "sim_dt",
                      "control_dt", "estimator_dt", "log_dt", "margin", "disturbance_sign",
-                     "adaptation_gain", "measurement_noise"):
+                     "adaptation_gain", "measurement_noise", "motor_tau",
+                     "disturbance_scale"):
             value = getattr(self, name)
             if isinstance(value, np.floating | np.integer):
                 object.__setattr__(self, name, float(value))
         if isinstance(self.seed, np.integer):
             object.__setattr__(self, "seed", int(self.seed))
+        check_motor_tau(self.motor_tau)
+        if not (isinstance(self.disturbance_scale, (int, float))
+                and math.isfinite(self.disturbance_scale) and self.disturbance_scale > 0):
+            raise ValueError(f"disturbance scale must be positive and finite, got "
+                             f"{self.disturbance_scale!r}")
+        if self.measurement_noise is not None:
+            std = np.atleast_1d(np.asarray(self.measurement_noise, dtype=float))
+            if std.shape not in ((1,), (6,)) or not (np.all(np.isfinite(std))
+                                                     and np.all(std >= 0)):
+                raise ValueError(f"measurement noise std must be one value or 6 values, each "
+                                 f">= 0 and finite, got {self.measurement_noise!r}")
+        if self.mismatch is not None and not isinstance(self.mismatch, PlantMismatch):
+            raise ValueError(f"mismatch must be a PlantMismatch, got {self.mismatch!r}")
+        from decm_mj.controllers.law import law_code
+
+        law_code(self.law)  # ValueError naming an unknown law
+        if self.controller == "lqr" and self.law != "min-norm":
+            raise ValueError(f"law {self.law!r} applies to the contraction controllers only, "
+                             "not to lqr")
         get_task(self.task)  # ValueError listing the valid tasks
         if self.controller not in CONTROLLER_NAMES:
             raise ValueError(
@@ -226,7 +256,8 @@ def run_flight(settings: RunSettings) -> RunResult:
         def build():
             return make_controller(settings.controller, metric, reference,
                                    learned_model=learned, estimator=estimator,
-                                   adaptation_gain=settings.adaptation_gain)
+                                   adaptation_gain=settings.adaptation_gain,
+                                   law=settings.law)
     warmup_s = warm_up(settings, build, reference, spec.state(spec.actual_start))
     controller = build()
     duration = settings.duration if settings.duration is not None else (
@@ -243,11 +274,15 @@ def run_flight(settings: RunSettings) -> RunResult:
     }
     kwargs = dict(
         reference=reference, x0=spec.state(spec.actual_start),
-        disturbance=PaperDisturbance(settings.disturbance_sign), duration=duration,
+        disturbance=(PaperDisturbance(settings.disturbance_sign)
+                     if settings.disturbance_scale == 1.0 else
+                     PaperDisturbance(settings.disturbance_sign, settings.disturbance_scale)),
+        duration=duration,
         sim_dt=settings.sim_dt, control_dt=settings.control_dt, log_dt=settings.log_dt,
         delay=settings.delay_ms * 1e-3, backend=settings.backend, seed=settings.seed,
         start_noise=settings.start_noise, mismatch=settings.mismatch,
-        measurement_noise=settings.measurement_noise, progress=settings.progress)
+        measurement_noise=settings.measurement_noise, progress=settings.progress,
+        motor_tau=settings.motor_tau)
     if settings.controller == "de-ccm":
         kwargs["estimator_dt"] = settings.estimator_dt
     error = None
@@ -294,13 +329,15 @@ def flight_summary(result: RunResult) -> dict:
     eeb = {"de-ccm": s.eeb, "rccm": DisturbanceBounds().bound}
     summary = {
         "schema_version": SUMMARY_SCHEMA_VERSION,
-        "task": s.task, "controller": s.controller, "learning": s.learning,
+        "task": s.task, "controller": s.controller,
+        "law": None if s.controller == "lqr" else s.law, "learning": s.learning,
         "metric": None if s.controller == "lqr" else s.metric,
         "delay_ms": s.delay_ms, "filter_kf": s.filter_kf if s.controller == "de-ccm" else None,
         "eeb": eeb.get(s.controller), "seed": s.seed, "start_noise_m": s.start_noise,
         "sim_dt": s.sim_dt, "control_dt": s.control_dt,
         "estimator_dt": s.estimator_dt if s.controller == "de-ccm" else None,
         "log_dt": s.log_dt, "margin": s.margin, "disturbance_sign": s.disturbance_sign,
+        "disturbance_scale": s.disturbance_scale,
         "backend": s.backend,
         "adaptation_gain": s.adaptation_gain if s.controller == "ad-ccm" else None,
         "plan_cost_J": result.plan.cost_J,

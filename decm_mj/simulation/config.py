@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from decm_mj.params import DEFAULT_TIME_STEPS, STATE_DIM, whole_multiple
-from decm_mj.simulation.mjcf import PlantMismatch
+from decm_mj.simulation.mjcf import PlantMismatch, check_motor_tau
 from decm_mj.simulation.verdicts import DEFAULT_ARENA, DEFAULT_BOUNDS, Arena, PhysicalBounds
 
 #: The plants a flight can run on: MuJoCo (``mj_step``) or RK4 on the analytic model.
@@ -31,6 +31,7 @@ def _check_positive(name: str, value) -> float:
 class SimulationConfig:
     """Validated timing and options of one run (all times in s).
 
+    motor_tau: the rotors' first-order thrust lag (s, 0 = ideal thrust).
     Derived integers: steps_per_control (control_dt / sim_dt), controls_per_log
     (log_dt / control_dt), delay_steps (delay / sim_dt), n_control (number of control
     periods simulated, duration / control_dt rounded to the nearest integer, >= 1).
@@ -49,6 +50,7 @@ class SimulationConfig:
     contacts: bool = True
     arena: Arena = DEFAULT_ARENA
     bounds: PhysicalBounds = DEFAULT_BOUNDS
+    motor_tau: float = 0.0
 
     def __post_init__(self) -> None:
         _check_positive("duration", self.duration)
@@ -76,6 +78,7 @@ class SimulationConfig:
             if not (np.all(np.isfinite(std)) and np.all(std >= 0)):
                 raise ValueError(f"measurement_noise must be >= 0 (scalar or 6 values), got "
                                  f"{self.measurement_noise!r}")
+        check_motor_tau(self.motor_tau)
         if not isinstance(self.mismatch, PlantMismatch):
             raise TypeError(f"mismatch must be a PlantMismatch, got {self.mismatch!r}")
         if not isinstance(self.arena, Arena):
