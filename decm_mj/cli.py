@@ -217,25 +217,29 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                    default=DEFAULT_ADAPTATION_GAIN, metavar="G",
                    help="Ad-CCM's Gamma (times I), dimensionless (default: "
                         f"{_plain(DEFAULT_ADAPTATION_GAIN)})")
-    # the values below are validated by RunSettings (one line naming the value, exit 2)
     p.add_argument("--law", default="min-norm", metavar="min-norm|cancel",
                    help="control law of the contraction controllers: min-norm (the paper's) "
                         "or cancel (docs/control-laws.md) (default: min-norm)")
-    p.add_argument("--motor-tau", default="0", metavar="S",
+    p.add_argument("--motor-tau", type=_nonnegative_float("--motor-tau"), default=0.0,
+                   metavar="S",
                    help="first-order thrust lag of each rotor, s (default: 0 = ideal thrust)")
     p.add_argument("--measurement-noise", default=None, metavar="STD[,STD...]",
                    help="std of the Gaussian noise on the measured state: one value or 6 "
                         "comma-separated, in state units (m, rad, m/s, rad/s), seeded by "
                         "--seed (default: none)")
-    p.add_argument("--mass-scale", default="1", metavar="F",
+    p.add_argument("--mass-scale", type=_positive_float("--mass-scale"), default=1.0,
+                   metavar="F",
                    help="plant mass / the controller's model mass, dimensionless (default: 1)")
-    p.add_argument("--inertia-scale", default="1", metavar="F",
+    p.add_argument("--inertia-scale", type=_positive_float("--inertia-scale"), default=1.0,
+                   metavar="F",
                    help="plant inertia / the controller's model inertia, dimensionless "
                         "(default: 1)")
-    p.add_argument("--arm-scale", default="1", metavar="F",
+    p.add_argument("--arm-scale", type=_positive_float("--arm-scale"), default=1.0,
+                   metavar="F",
                    help="plant arm length / the controller's model arm length, "
                         "dimensionless (default: 1)")
-    p.add_argument("--disturbance-scale", default="1", metavar="F",
+    p.add_argument("--disturbance-scale", type=_positive_float("--disturbance-scale"),
+                   default=1.0, metavar="F",
                    help="factor on the paper's disturbance field, dimensionless (default: 1)")
     p.add_argument("--no-recording", action="store_true",
                    help="write no recording.rrd (default: write it)")

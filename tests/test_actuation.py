@@ -155,14 +155,20 @@ def test_disturbance_scale_scales_the_field_and_one_is_bitwise():
 
 
 @pytest.mark.parametrize("argv,named", [
-    (["--motor-tau", "-1"], "'-1'"), (["--motor-tau", "nan"], "'nan'"),
-    (["--motor-tau", "inf"], "'inf'"), (["--mass-scale", "0"], "'0'"),
-    (["--inertia-scale", "-2"], "'-2'"), (["--arm-scale", "nan"], "'nan'"),
-    (["--disturbance-scale", "0"], "'0'"), (["--measurement-noise", "-0.1"], "'-0.1'"),
+    (["--motor-tau", "-1"], "--motor-tau must be >= 0, got -1"),
+    (["--motor-tau", "nan"], "--motor-tau must be >= 0, got nan"),
+    (["--motor-tau", "inf"], "--motor-tau must be >= 0, got inf"),
+    (["--mass-scale", "0"], "--mass-scale must be positive, got 0"),
+    (["--inertia-scale", "-2"], "--inertia-scale must be positive, got -2"),
+    (["--arm-scale", "nan"], "--arm-scale must be positive, got nan"),
+    (["--disturbance-scale", "0"], "--disturbance-scale must be positive, got 0"), (["--measurement-noise", "-0.1"], "'-0.1'"),
     (["--measurement-noise", "0.1,0.1"], "'0.1,0.1'"), (["--law", "sliding"], "'sliding'"),
 ])
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys, argv, named):
-    code = main(["run", "--out", str(tmp_path / "x"), "--no-recording", "--quiet", *argv])
+    try:  # argparse's own checks exit, the settings' checks return the status
+        code = main(["run", "--out", str(tmp_path / "x"), "--no-recording", "--quiet", *argv])
+    except SystemExit as exc:
+        code = exc.code
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2
     assert len(err) == 1 and named in err[0], err
@@ -183,7 +189,8 @@ def test_settings_are_recorded_and_noise_is_seeded(tmp_path, capsys):
     assert s["measurement_noise"] == [0.001, 0.001, 0.002, 0.01, 0.01, 0.02]
     assert s["mismatch"] == {"mass": 1.1, "inertia": 0.9, "arm": 1.05}
     assert s["disturbance_scale"] == 1.5 and "scale=1.5" in s["disturbance"]
-    assert s["settings"]["motor_tau"] == 0.01
+    manifest = json.loads((tmp_path / "a" / "manifest.json").read_text())
+    assert manifest["settings"]["motor_tau"] == 0.01
     ra, rb, rc = (np.load(tmp_path / d / "rollout.npz") for d in "abc")
     assert all(np.array_equal(ra[k], rb[k], equal_nan=True) for k in ra.files)
     assert not np.array_equal(ra["u_cmd"], rc["u_cmd"])  # another seed, other noise

@@ -9,13 +9,28 @@ whole multiple of sim_dt.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from decm_mj.fileio import git_commit
 from decm_mj.params import DEFAULT_TIME_STEPS, STATE_DIM, whole_multiple
 from decm_mj.simulation.mjcf import PlantMismatch, check_motor_tau
-from decm_mj.simulation.verdicts import DEFAULT_ARENA, DEFAULT_BOUNDS, Arena, PhysicalBounds
+from decm_mj.simulation.verdicts import (
+    DEFAULT_ARENA,
+    DEFAULT_BOUNDS,
+    Arena,
+    PhysicalBounds,
+)
+from decm_mj.version import __version__
+
+#: How a crash into an obstacle is detected (the summary's ``crash_detection``).
+CRASH_DETECTION = {
+    "mujoco": "MuJoCo contacts (vehicle geom - obstacle geom, penetration < 0) after every "
+              "physics step, acted on at the next control sample",
+    "geometric": "geometric overlap test (signed distance < 0, mj_geomDistance) at every "
+                 "control sample",
+}
 
 #: The plants a flight can run on: MuJoCo (``mj_step``) or RK4 on the analytic model.
 BACKENDS = ("mujoco", "ode")
@@ -107,3 +122,24 @@ class SimulationConfig:
             return None
         std = np.broadcast_to(np.asarray(self.measurement_noise, float), (STATE_DIM,)).copy()
         return std if np.any(std > 0) else None
+
+    def summary_header(self, *, controller: str, estimator_dt: float | None, seed,
+                       start_state: np.ndarray, noise_std: np.ndarray | None,
+                       disturbance) -> dict:
+        """The set-up fields of a flight's summary (docs/run-contract.md, *Simulation
+        set-up*): the clocks, options and versions this configuration flies with."""
+        return {
+            "package_version": __version__, "git_commit": git_commit(),
+            "controller": controller,
+            "backend": self.backend, "sim_dt": self.sim_dt, "control_dt": self.control_dt,
+            "log_dt": self.log_dt, "estimator_dt": estimator_dt,
+            "delay_ms": self.delay * 1e3, "seed": seed, "start_noise_m": self.start_noise,
+            "start_state": start_state.tolist(), "requested_duration_s": float(self.duration),
+            "measurement_noise": None if noise_std is None else noise_std.tolist(),
+            "mismatch": asdict(self.mismatch), "motor_tau_s": float(self.motor_tau),
+            "disturbance": repr(disturbance),
+            "contacts": self.contacts, "clearance_sampling": "log samples",
+            "crash_detection": CRASH_DETECTION["mujoco" if self.backend == "mujoco"
+                                               and self.contacts else "geometric"],
+            "arena": self.arena.to_dict(), "physical_bounds": self.bounds.to_dict(),
+        }

@@ -18,13 +18,10 @@ Per control sample k at t_k = t0 + k control_dt:
 3. the *applied* input is the command delayed by ``delay`` seconds
    (:class:`decm_mj.delay.InputDelayBuffer`; before the first delayed command arrives the
    plant receives the nominal hover input m g / 2 per rotor), then clipped to the motors'
-   ctrlrange (the last guard; clipping is counted in ``guard_clipped_samples``); with a
-   motor time constant ``motor_tau > 0`` the rotors then lag it through a first-order
-   filter modelled by MuJoCo (``dyntype="filterexact"``, the thrust state starting at the
-   hover input), and the logged ``u`` and cost J are the thrust the plant receives
-   (``actuator_force``: the first physics step of each control period for ``u``, every
-   physics step for J), ``u_cmd`` what the controller asked; the controller's estimator
-   keeps using its own command;
+   ctrlrange (the last guard, counted in ``guard_clipped_samples``); with ``motor_tau > 0``
+   the rotors lag it through MuJoCo's first-order filter (docs/run-contract.md), and the
+   logged ``u`` and the cost J are the thrust received (``actuator_force``), ``u_cmd`` the
+   command, which the controller's estimator keeps using;
 4. the plant steps control_dt / sim_dt times; the disturbance d(t, x) is applied in every
    physics step (MuJoCo: by the control callback as an external wrench; ODE: inside RK4).
 
@@ -62,13 +59,11 @@ import math
 import os
 import time
 from collections.abc import Sequence
-from dataclasses import asdict
 
 import numpy as np
 
 from decm_mj.dynamics.disturbance import PaperDisturbance
 from decm_mj.dynamics.model import PlanarQuadrotor
-from decm_mj.fileio import git_commit
 from decm_mj.params import (
     DEFAULT_TIME_STEPS,
     STATE_DIM,
@@ -104,20 +99,12 @@ from decm_mj.simulation.verdicts import (
     state_verdict,
 )
 from decm_mj.types import ControllerFailure, Reference
-from decm_mj.version import __version__
 
 #: The default disturbance field: the paper's d(x) with the authors' sign -1.
 DEFAULT_DISTURBANCE = PaperDisturbance(-1.0)
 #: Consecutive non-converged geodesics that end a run.
 GEODESIC_FAILURE_LIMIT = 5
 _MAX_ERROR_AFTER = MAX_ERROR_AFTER_S - 1e-12
-#: How a crash into an obstacle is detected (the summary's ``crash_detection``).
-CRASH_DETECTION = {
-    "mujoco": "MuJoCo contacts (vehicle geom - obstacle geom, penetration < 0) after every "
-              "physics step, acted on at the next control sample",
-    "geometric": "geometric overlap test (signed distance < 0, mj_geomDistance) at every "
-                 "control sample",
-}
 
 
 _NAN2 = np.full(2, np.nan)
@@ -237,23 +224,11 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
     config.arena.check_start(x_start)
     noise_std = config.noise_std()
 
-    header = {
-        "package_version": __version__, "git_commit": git_commit(),
-        "controller": getattr(controller, "name", type(controller).__name__),
-        "backend": config.backend, "sim_dt": config.sim_dt, "control_dt": config.control_dt,
-        "log_dt": config.log_dt,
-        "estimator_dt": config.estimator_dt if config.estimator_dt is not None
-        else controller_estimator_dt,
-        "delay_ms": config.delay * 1e3, "seed": seed, "start_noise_m": config.start_noise,
-        "start_state": x_start.tolist(), "requested_duration_s": float(config.duration),
-        "measurement_noise": None if noise_std is None else noise_std.tolist(),
-        "mismatch": asdict(config.mismatch), "motor_tau_s": float(config.motor_tau),
-        "disturbance": repr(disturbance),
-        "contacts": config.contacts, "clearance_sampling": "log samples",
-        "crash_detection": CRASH_DETECTION["mujoco" if config.backend == "mujoco"
-                                           and config.contacts else "geometric"],
-        "arena": config.arena.to_dict(), "physical_bounds": config.bounds.to_dict(),
-    }
+    header = config.summary_header(
+        controller=getattr(controller, "name", type(controller).__name__),
+        estimator_dt=(config.estimator_dt if config.estimator_dt is not None
+                      else controller_estimator_dt),
+        seed=seed, start_state=x_start, noise_std=noise_std, disturbance=disturbance)
     loop = _Loop(controller, plant, audit, guard, config, t0, x_start, rng, noise_std,
                  QuadrotorParams())
     try:
