@@ -161,7 +161,8 @@ def test_disturbance_scale_scales_the_field_and_one_is_bitwise():
     (["--mass-scale", "0"], "--mass-scale must be positive, got 0"),
     (["--inertia-scale", "-2"], "--inertia-scale must be positive, got -2"),
     (["--arm-scale", "nan"], "--arm-scale must be positive, got nan"),
-    (["--disturbance-scale", "0"], "--disturbance-scale must be positive, got 0"), (["--measurement-noise", "-0.1"], "'-0.1'"),
+    (["--disturbance-scale", "0"], "--disturbance-scale must be positive, got 0"),
+    (["--measurement-noise", "-0.1"], "'-0.1'"),
     (["--measurement-noise", "0.1,0.1"], "'0.1,0.1'"), (["--law", "sliding"], "'sliding'"),
 ])
 def test_cli_bad_input_is_one_line_exit_2(tmp_path, capsys, argv, named):
