@@ -175,7 +175,10 @@ def land(staged: str | os.PathLike, target: str | os.PathLike, overwrite: bool) 
                                  "--overwrite to replace them")
             remove_listed(target)
         if not any(target.iterdir()):
-            target.rmdir()
+            try:
+                target.rmdir()
+            except OSError:  # e.g. the current directory: move the files one by one
+                pass
     if not target.exists():
         os.rename(staged, target)
         os.chmod(target, 0o755)
