@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from collections.abc import Sequence
 
@@ -384,6 +385,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         # Bad input and invalid settings: one clear line, no traceback.
         print(f"decm-mj {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # the reader of the output went away (e.g. `decm-mj run ... | head`): stop quietly;
+        # files written so far stay, stdout is pointed at /dev/null for the interpreter's exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except Exception as exc:
         from decm_mj.planning.planner import PlanningError
 

@@ -48,8 +48,9 @@ def spy_controllers(monkeypatch):
                                         ("authors", AUTHORS_METRIC_PATH)])
 def test_the_named_metric_is_flown_and_hashed(name, path, spy_controllers):
     r = runner.run_flight(runner.RunSettings(metric=name, duration=0.01))
-    (args, _), = spy_controllers
+    (args, _) = spy_controllers[-1]  # the flight's controller (after the warm-up's)
     flown = args[1]
+    assert all(a[1] is flown for a, _ in spy_controllers)
     assert flown is r.metric
     assert flown.feature_kind == ("trig" if name == "own" else "poly")
     assert r.provenance["metric_file"] == str(path)
@@ -72,7 +73,8 @@ def test_the_summary_names_the_metric(tmp_path):
                      str(tmp_path), "--quiet", "--no-recording"])
     assert code == 0
     s = json.loads((tmp_path / "summary.json").read_text())
-    assert s["metric"] == "authors" and s["settings"]["metric"] == "authors"
+    manifest = json.loads((tmp_path / "manifest.json").read_text())
+    assert s["metric"] == "authors" and manifest["settings"]["metric"] == "authors"
     assert s["provenance"]["metric_sha256"] == sha256_file(AUTHORS_METRIC_PATH)
 
 
@@ -179,4 +181,4 @@ def test_train_out_reaches_the_trainer(monkeypatch, tmp_path):
                         lambda name, out=None, **kw: calls.append((name, out, kw)))
     out = str(tmp_path / "mine.npz")
     assert cli.main(["train", "--model", "poor", "--out", out, "--seed", "3"]) == 0
-    assert calls == [("poor", out, {"seed": 3})]
+    assert [(name, path, kw["seed"]) for name, path, kw in calls] == [("poor", out, 3)]

@@ -406,7 +406,6 @@ class _Loop:
                             _NAN2, nan, self._clearance(array(xl)), False, False, None)
                     break
                 command_us.append((perf() - tic) * 1e6)
-                states.append(xl)
                 u_cmd = _as_vector(out.u, 2, "u")
                 u1, u2 = u_cmd.tolist()
                 if not (isfinite(u1) and isfinite(u2)):
@@ -472,6 +471,7 @@ class _Loop:
                 converged = out.geodesic_converged
                 energies.append(energy)
                 sat_flags.append(saturated)
+                states.append(xl)  # with the other per-sample lists (a step may raise)
                 t_rel = t - t0
                 t_rels.append(t_rel)
                 ratio_ok.append(converged and not saturated)
