@@ -71,6 +71,28 @@ def test_a_failing_run_writes_its_partial_results_and_exits_1(tmp_path, monkeypa
     assert summary["end_time_s"] == pytest.approx(ro.t[-1], abs=2e-3)
 
 
+class _FieldThatBreaks:
+    """A disturbance field that raises a ValueError (as user code might) after 0.2 s."""
+
+    def __call__(self, t, x):
+        if t > 0.2:
+            raise ValueError("field out of its table")
+        return np.zeros(2)
+
+
+def test_a_flight_that_raises_is_status_error_and_exit_1_not_bad_input(tmp_path, monkeypatch,
+                                                                       capsys):
+    monkeypatch.setattr(runner, "PaperDisturbance", lambda sign: _FieldThatBreaks())
+    code = cli.main(["run", "--task", "task1", "--duration", "1.0", "--out", str(tmp_path),
+                     "--quiet", "--no-recording"])
+    err = capsys.readouterr().err
+    assert code == 1, err
+    assert "field out of its table" in err and "Traceback" not in err
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"] == "error" and "field out of its table" in summary["reason"]
+    assert 0.19 <= Rollout.load(tmp_path / "rollout.npz").t[-1] <= 0.2  # up to the raise
+
+
 @pytest.mark.parametrize("argv, fragment", [
     (["run", "--task", "task7", "--out", "x"], "task7"),
     (["run", "--controller", "mpc", "--out", "x"], "mpc"),

@@ -110,8 +110,16 @@ def print_summary(summary: dict, out_dir) -> None:
 def run_command(args) -> int:
     """``decm-mj run``: exit 0 if the verdict is "ok", 1 for any other verdict, 130 if
     interrupted."""
-    summary = run_and_write(settings_from_args(args), args.out, recording=not args.no_recording,
-                            overwrite=args.overwrite)
+    try:
+        summary = run_and_write(settings_from_args(args), args.out,
+                                recording=not args.no_recording, overwrite=args.overwrite)
+    except Exception as exc:
+        if getattr(exc, "partial_rollout", None) is None:
+            raise  # not raised inside the flight: bad input (exit 2) or a bug
+        # raised inside the flight (status "error"): the files are written; not bad input
+        print(f"decm-mj run: the flight raised {type(exc).__name__}: {exc}; its partial "
+              f"results are in {args.out} (status error)", file=sys.stderr)
+        return 1
     if summary.get("status") == "interrupted":
         print(f"decm-mj run: interrupted at t = {summary.get('end_time_s', 0.0):.3f} s; "
               f"the partial flight is in {args.out} (status interrupted)", file=sys.stderr)
