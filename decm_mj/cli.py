@@ -3,8 +3,9 @@ its module in :mod:`decm_mj.commands` (the contract: docs/run-contract.md).
 
 Subcommands: ``run`` (one closed-loop flight), ``plan`` (a trajectory), ``synth-ccm`` (the
 metric), ``bounds`` (the paper's bound calculator), ``train`` (a learned model), ``explore``
-(the nine exploration flights), ``demo`` (the three tasks with DE-CCM), ``paper`` (all
-experiments). Heavy modules are imported inside each command so ``--help`` is instant.
+(the nine exploration flights), ``demo`` (the three tasks with DE-CCM), ``sweep`` (a
+campaign from a TOML SPEC), ``paper`` (all experiments). Heavy modules are imported inside
+each command so ``--help`` is instant.
 Errors in the user's input end with a one-line message and exit status 2; a run that
 fails part-way exits with status 1 after writing what it computed.
 """
@@ -149,6 +150,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="recordings")
     p.add_argument("--learning", choices=LEARNING_CASES, default="none")
 
+    p = sub.add_parser("sweep", help="run a campaign of flights from a TOML SPEC")
+    p.add_argument("spec", metavar="SPEC.toml")
+    p.add_argument("--out", required=True, help="campaign directory")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="local worker processes (default: the CPU count)")
+    p.add_argument("--ray", default=None, metavar="local|auto|ADDRESS",
+                   help="run on Ray: a local instance, or join a cluster")
+    p.add_argument("--record", choices=("none", "failed", "all"), default="failed",
+                   help="which flights keep rollout.npz and recording.rrd")
+    p.add_argument("--max-runs", type=int, default=10_000)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
     p = sub.add_parser("paper", help="run the paper's experiments")
     p.add_argument("--out", default="results")
     p.add_argument("--quick", action="store_true")
@@ -192,6 +205,12 @@ def _dispatch(args: argparse.Namespace) -> int:
         from decm_mj.commands.demo import demo_command
 
         return demo_command(args.out, learning=args.learning)
+    if args.command == "sweep":
+        from decm_mj.commands.sweep import sweep_command
+
+        return sweep_command(args.spec, args.out, jobs=args.jobs, ray=args.ray,
+                             record=args.record, max_runs=args.max_runs,
+                             progress=not args.quiet)
     if args.command == "paper":
         from decm_mj.commands.paper import paper_command
 
@@ -204,7 +223,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return _dispatch(args)
-    except (UsageError, ValueError, FileNotFoundError) as exc:
+    except (UsageError, ValueError, FileNotFoundError, ConnectionError) as exc:
         # Bad input and invalid settings: one clear line, no traceback.
         print(f"decm-mj {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -19,7 +19,12 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-from decm_mj.experiments.flight import learned_models, planner_settings, run_and_write
+from decm_mj.experiments.flight import (
+    RunSettings,
+    learned_models,
+    planner_settings,
+    run_and_write,
+)
 from decm_mj.experiments.records import RunRecord, derived_metrics
 from decm_mj.experiments.suite import Experiment
 from decm_mj.params import DEFAULT_TIME_STEPS, get_task
@@ -212,17 +217,18 @@ def _expected_cost(experiment: Experiment) -> float:
     return duration * (DEFAULT_TIME_STEPS.control_dt / s.control_dt) ** 0.5
 
 
-def prepare_plans(experiments: Sequence[Experiment], *, jobs: int | None = None,
+def prepare_plans(experiments: Sequence[Experiment | RunSettings], *, jobs: int | None = None,
                   progress: bool = True) -> list[dict]:
-    """Load or compute every plan the runnable experiments need, one job per distinct
-    (task, learning, margin), so that parallel flights never plan the same trajectory at
-    the same time. Returns one dict per plan (:func:`ensure_plan` plus task, learning,
+    """Load or compute every plan the runnable experiments (or run settings) need, one job
+    per distinct (task, learning, margin), so that parallel flights never plan the same
+    trajectory at the same time. Returns one dict per plan (:func:`ensure_plan` plus task, learning,
     margin)."""
     jobs = check_jobs(jobs)
     os.environ.update(WORKER_ENV)
-    missing = missing_learning_cases(e.settings.learning for e in experiments)
-    plans = sorted({(e.settings.task, e.settings.learning, e.settings.margin)
-                    for e in experiments if e.settings.learning not in missing}, key=str)
+    settings = [getattr(e, "settings", e) for e in experiments]
+    missing = missing_learning_cases(s.learning for s in settings)
+    plans = sorted({(s.task, s.learning, s.margin)
+                    for s in settings if s.learning not in missing}, key=str)
     results = _pool_map(ensure_plan, plans, min(jobs, max(1, len(plans))), "plans", progress,
                         on_crash=_crashed_plan)
     return [{"task": t, "learning": lc, "margin": m, **r}

@@ -1,0 +1,10 @@
+#!/bin/sh
+# The reliability campaign (docs/reliability.md): every spec of this directory, in order,
+# on the local pool at low priority. Rerunning skips the flights already finished.
+set -u
+OUT=${OUT:-results/campaigns}
+JOBS=${JOBS:-2}
+for spec in reliability-deccm faults-delay faults-noise faults-mismatch faults-eeb reliability-baselines; do
+  nice -n 10 python -m decm_mj.cli sweep "campaigns/$spec.toml" --out "$OUT/$spec" --jobs "$JOBS" --quiet
+  echo "$spec: exit $?"
+done

@@ -1,0 +1,196 @@
+"""Where a campaign's flights run: a local process pool (default) or Ray.
+
+Both executors take jobs ``(key, args)`` for :func:`~decm_mj.experiments.campaign.flights.fly`
+and call ``on_result(key, result)`` in the driver as each flight finishes, so the driver
+writes every finished flight at once and an interrupted campaign keeps them.
+
+* :func:`run_local`: ``jobs`` spawned worker processes with
+  :data:`~decm_mj.experiments.pool.WORKER_ENV` (one thread per BLAS / numba pool);
+  workers ignore SIGINT, so Ctrl-C reaches the driver only, which terminates its own
+  workers and re-raises KeyboardInterrupt. A worker that dies breaks the pool: the
+  unfinished flights are retried in a new pool, and a flight that was in flight during
+  :data:`ATTEMPTS` breaks gets a crashed result.
+* :func:`run_ray`: ``--ray local`` starts a local Ray instance (stopped at the end),
+  ``--ray auto`` or ``--ray HOST:PORT`` joins a running cluster (``ray start --head`` on the
+  head node, ``ray start --address=HEAD:6379`` on the others). Every task gets
+  WORKER_ENV through the job's runtime environment; an unreachable address is a
+  :class:`RayUnavailable` error within :data:`RAY_CONNECT_TIMEOUT_S`.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import threading
+from collections import Counter, deque
+from collections.abc import Callable, Sequence
+
+from decm_mj.experiments.campaign.flights import crashed_result, fly
+from decm_mj.experiments.pool import WORKER_ENV
+
+#: Pool breaks a flight may be caught in before it gets a crashed result.
+ATTEMPTS = 3
+#: Seconds within which joining a Ray cluster succeeds or fails.
+RAY_CONNECT_TIMEOUT_S = 25.0
+
+Job = tuple[object, tuple]
+OnResult = Callable[[object, dict], None]
+
+
+class RayUnavailable(ConnectionError):
+    """Ray cannot be used: not installed, or the cluster cannot be reached (one line)."""
+
+
+def _local_worker_init() -> None:
+    os.environ.update(WORKER_ENV)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _terminate(pool) -> None:
+    for process in list(getattr(pool, "_processes", {}).values()):
+        if process.is_alive():
+            process.terminate()
+    for process in list(getattr(pool, "_processes", {}).values()):
+        process.join(timeout=5)
+
+
+def run_local(jobs: Sequence[Job], workers: int, on_result: OnResult) -> None:
+    """Run the jobs in ``workers`` spawned processes (see the module docstring)."""
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    os.environ.update(WORKER_ENV)  # inherited by the spawned workers
+    ctx = multiprocessing.get_context("spawn")
+    pending: deque[Job] = deque(jobs)
+    breaks: Counter = Counter()
+    while pending:
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                   initializer=_local_worker_init)
+        futures: dict = {}
+        broken = False
+        try:
+            while (pending or futures) and not broken:
+                while pending and len(futures) < 2 * workers:
+                    key, args = pending.popleft()
+                    futures[pool.submit(fly, *args)] = (key, args)
+                done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                for future in done:
+                    key, args = futures.pop(future)
+                    try:
+                        result = future.result()
+                    except BrokenProcessPool as exc:
+                        broken = True
+                        breaks[key] += 1
+                        if breaks[key] >= ATTEMPTS:
+                            on_result(key, crashed_result(exc))
+                        else:
+                            pending.appendleft((key, args))
+                    else:
+                        on_result(key, result)
+            if broken:  # the rest of the in-flight jobs went down with the pool
+                for key, args in futures.values():
+                    breaks[key] += 1
+                    pending.appendleft((key, args))
+        except BaseException:
+            _terminate(pool)
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
+
+
+def _ray():
+    try:
+        import ray
+    except ImportError as exc:  # pinned with the project; a stripped install lacks it
+        raise RayUnavailable(f"Ray is not installed ({exc}); pip install ray") from None
+    return ray
+
+
+def _check_reachable(address: str) -> None:
+    text = address.removeprefix("ray://")
+    host, _, port = text.rpartition(":")
+    if not host:
+        host, port = text, "10001" if address.startswith("ray://") else "6379"
+    try:
+        port_number = int(port)
+    except ValueError:
+        raise RayUnavailable(f"bad Ray address {address!r} (expected HOST:PORT, auto or "
+                             f"local)") from None
+    try:
+        with socket.create_connection((host, port_number), timeout=5.0):
+            pass
+    except OSError as exc:
+        raise RayUnavailable(f"cannot reach the Ray cluster at {address} ({exc}); start it "
+                             f"with `ray start --head` or pass --ray local") from None
+
+
+def connect_ray(address: str, num_cpus: int | None = None) -> bool:
+    """Start (``local``) or join (``auto`` / an address) Ray; True when this call started a
+    local instance (the caller shuts it down)."""
+    ray = _ray()
+    runtime_env = {"env_vars": dict(WORKER_ENV)}
+    if ray.is_initialized():
+        return False
+    if address == "local":
+        ray.init(num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False,
+                 runtime_env=runtime_env, log_to_driver=False, configure_logging=False)
+        return True
+    if address != "auto":
+        _check_reachable(address)
+    outcome: dict = {}
+
+    def join() -> None:
+        try:
+            ray.init(address=address, runtime_env=runtime_env, log_to_driver=False,
+                     configure_logging=False)
+            outcome["ok"] = True
+        except Exception as exc:
+            outcome["error"] = exc
+
+    thread = threading.Thread(target=join, daemon=True)
+    thread.start()
+    thread.join(RAY_CONNECT_TIMEOUT_S)
+    if "ok" in outcome:
+        return False
+    reason = outcome.get("error") or f"no answer within {RAY_CONNECT_TIMEOUT_S:.0f} s"
+    first = str(reason).strip().splitlines()[0] if str(reason).strip() else type(reason).__name__
+    raise RayUnavailable(f"cannot join the Ray cluster at {address}: {first}")
+
+
+def run_ray(jobs: Sequence[Job], address: str, on_result: OnResult, *,
+            num_cpus: int | None = None, plan_files: dict | None = None) -> None:
+    """Run the jobs as Ray tasks (one CPU each); ``plan_files`` (the driver's plans, bytes)
+    go to every task once through the object store."""
+    ray = _ray()
+    started = connect_ray(address, num_cpus)
+    in_flight: dict = {}
+    try:
+        remote = ray.remote(num_cpus=1, max_retries=ATTEMPTS - 1)(fly)
+        plans_ref = ray.put(plan_files or {})
+        limit = max(2, 2 * int(ray.cluster_resources().get("CPU", 1)))
+        pending: deque[Job] = deque(jobs)
+        while pending or in_flight:
+            while pending and len(in_flight) < limit:
+                key, args = pending.popleft()
+                in_flight[remote.remote(*args, plans_ref)] = key
+            ready, _ = ray.wait(list(in_flight), num_returns=1)
+            for ref in ready:
+                key = in_flight.pop(ref)
+                try:
+                    result = ray.get(ref)
+                except Exception as exc:  # a task whose worker died ATTEMPTS times
+                    result = crashed_result(exc)
+                on_result(key, result)
+    except BaseException:
+        for ref in in_flight:
+            ray.cancel(ref, force=True)
+        raise
+    finally:
+        if started:
+            ray.shutdown()
+
+
+__all__ = ["ATTEMPTS", "RAY_CONNECT_TIMEOUT_S", "RayUnavailable", "connect_ray", "run_local",
+           "run_ray"]

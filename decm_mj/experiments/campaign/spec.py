@@ -1,0 +1,335 @@
+"""A campaign's SPEC: a TOML file (or the same dict) expanded into the list of its flights.
+
+Tables (every key of ``base``, ``grid`` and ``random`` is a :class:`RunSettings` field name,
+as in the summary's ``settings`` block; ``progress`` is the engine's, not a setting):
+
+* ``[base]``: settings shared by every flight (``key = value``);
+* ``[grid]``: axes, each a list of values (or ``{range = [start, stop]}`` for the integers
+  start..stop-1); the campaign is their cartesian product, in the order the axes are
+  written (the last axis varies fastest);
+* ``[random]`` (optional): ``samples`` (draws per grid point, default 1) and
+  ``sampling_seed`` (the seed of the draws, required), then per setting either ``[lo, hi]``
+  (a float setting: uniform in [lo, hi]; an integer setting: uniform on lo..hi inclusive;
+  ``seed`` is drawn without replacement, so every flight's seed is distinct) or
+  ``{choice = [v1, v2, ...]}``; ``shared_across = ["controller"]`` gives the flights that
+  differ only in those grid axes the same draws (controllers compared on the same random
+  starts). Each setting is drawn from its own stream (``sampling_seed`` and the setting's
+  name), sample-major over the grid points, so a SPEC with fewer samples draws a prefix of
+  the same values;
+* optional top-level ``name`` and ``description`` (strings).
+
+TOML has no null: the string ``"none"`` means None for a setting that accepts None
+(``filter_kf``, ``duration``, ``mismatch``, ``measurement_noise``). A setting whose type is a
+dataclass (``mismatch``) takes an inline table of its fields, e.g. ``{mass = 1.2}``.
+
+Everything is checked before any flight: an unknown key or table, a value of the wrong
+type, an empty grid or axis, a key given twice, a campaign larger than ``max_runs``, and
+each flight's :class:`RunSettings` (its own ValueError). A problem raises
+:class:`SpecError` (a ValueError) whose one-line message names it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import tomllib
+import types
+import typing
+import zlib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+
+from decm_mj.experiments.flight import RunSettings
+
+#: Default upper bound on the number of flights of one campaign (``--max-runs``).
+DEFAULT_MAX_RUNS = 10_000
+#: RunSettings fields a SPEC may not set (the engine sets them).
+ENGINE_FIELDS = ("progress",)
+_TOP_KEYS = ("base", "grid", "random", "name", "description")
+_RANDOM_KEYS = ("samples", "sampling_seed", "shared_across")
+
+
+class SpecError(ValueError):
+    """A SPEC that cannot be run; the message is one line naming the problem."""
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """An expanded SPEC: ``flights`` in campaign order, ``axes`` the names of the grid and
+    random settings (the columns that vary), ``spec`` the parsed SPEC (a plain dict)."""
+
+    name: str
+    description: str
+    flights: tuple[RunSettings, ...]
+    axes: tuple[str, ...]
+    spec: dict
+
+    def __len__(self) -> int:
+        return len(self.flights)
+
+
+@cache
+def setting_types() -> dict[str, object]:
+    """{RunSettings field name: its resolved type annotation}."""
+    hints = typing.get_type_hints(RunSettings)
+    return {f.name: hints[f.name] for f in dataclasses.fields(RunSettings)
+            if f.name not in ENGINE_FIELDS}
+
+
+def _options(tp) -> tuple[list, bool]:
+    """(the non-None member types of tp, whether None is allowed)."""
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        args = list(typing.get_args(tp))
+    else:
+        args = [tp]
+    allows_none = type(None) in args
+    return [a for a in args if a is not type(None)], allows_none
+
+
+def _type_name(tp) -> str:
+    members, allows_none = _options(tp)
+    names = []
+    for m in members:
+        if typing.get_origin(m) is typing.Literal:
+            names.append(" or ".join(repr(a) for a in typing.get_args(m)))
+        else:
+            names.append({float: "a number", int: "an integer", str: "a string",
+                          bool: "true or false"}.get(m, getattr(m, "__name__", str(m))))
+    return " or ".join(names + (['"none"'] if allows_none else []))
+
+
+def convert_value(key: str, value, where: str):
+    """A TOML value converted to the type of setting ``key`` (SpecError when it cannot be)."""
+    tp = setting_types()[key]
+    members, allows_none = _options(tp)
+    if allows_none and isinstance(value, str) and value.lower() == "none":
+        return None
+    for m in members:
+        if m is bool and isinstance(value, bool):
+            return value
+        if m is int and isinstance(value, int) and not isinstance(value, bool):
+            return value
+        if m is float and isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value)
+        if m is str and isinstance(value, str):
+            return value
+        if typing.get_origin(m) is typing.Literal and value in typing.get_args(m):
+            return value
+        if dataclasses.is_dataclass(m) and isinstance(value, Mapping):
+            names = {f.name for f in dataclasses.fields(m)}
+            unknown = sorted(set(value) - names)
+            if unknown:
+                raise SpecError(f"{where}: unknown field {unknown[0]!r} of {key} "
+                                f"(valid: {', '.join(sorted(names))})")
+            try:
+                return m(**{k: float(v) if isinstance(v, int) and not isinstance(v, bool)
+                            else v for k, v in value.items()})
+            except (TypeError, ValueError) as exc:
+                raise SpecError(f"{where}: {exc}") from None
+    raise SpecError(f"{where}: {key} must be {_type_name(tp)}, got {value!r}")
+
+
+def _check_key(key: str, table: str) -> None:
+    if key in ENGINE_FIELDS:
+        raise SpecError(f"[{table}] {key}: set by the campaign engine, not a SPEC setting")
+    if key not in setting_types():
+        raise SpecError(f"[{table}] unknown setting {key!r}; valid: "
+                        f"{', '.join(sorted(setting_types()))}")
+
+
+def _axis_values(key: str, raw) -> list:
+    where = f"[grid] {key}"
+    if isinstance(raw, Mapping):
+        if set(raw) != {"range"}:
+            raise SpecError(f"{where}: an axis is a list or {{range = [start, stop]}}, "
+                            f"got {raw!r}")
+        bounds = raw["range"]
+        if not (isinstance(bounds, list) and len(bounds) == 2
+                and all(isinstance(b, int) and not isinstance(b, bool) for b in bounds)):
+            raise SpecError(f"{where}: range must be [start, stop] integers, got {bounds!r}")
+        raw = list(range(bounds[0], bounds[1]))
+    if not isinstance(raw, list):
+        raise SpecError(f"{where}: an axis must be a list of values, got {raw!r}")
+    if not raw:
+        raise SpecError(f"{where}: empty axis (the grid would have no flights)")
+    return [convert_value(key, v, f"{where}[{i}]") for i, v in enumerate(raw)]
+
+
+def _ints(lo: int, hi: int, distinct: bool):
+    """Integers uniform on lo..hi drawn one at a time (so the first m of n draws do not depend
+    on n); ``distinct`` rejects repeats (every flight's seed differs)."""
+    def draw(rng, n):
+        out, seen = [], set()
+        while len(out) < n:
+            v = int(rng.integers(lo, hi + 1))
+            if distinct and v in seen:
+                continue
+            seen.add(v)
+            out.append(v)
+        return out
+    return draw
+
+
+def _choice(values: list):
+    """One of ``values`` per draw, uniformly (drawn one at a time, like :func:`_ints`)."""
+    index = _ints(0, len(values) - 1, False)
+    return lambda rng, n: [values[i] for i in index(rng, n)]
+
+
+def _random_draws(table: dict, n_points: int) -> tuple[int, dict]:
+    """(samples, {seed, shared, draws {key: fn(rng, count) -> list of values}}) of the
+    [random] table; n_points bounds the number of distinct draws (for the seed check)."""
+    samples = table.get("samples", 1)
+    if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
+        raise SpecError(f"[random] samples must be a positive integer, got {samples!r}")
+    seed = table.get("sampling_seed")
+    shared = table.get("shared_across", [])
+    if not (isinstance(shared, list) and all(isinstance(a, str) for a in shared)):
+        raise SpecError(f"[random] shared_across must be a list of grid axis names, "
+                        f"got {shared!r}")
+    keys = [k for k in table if k not in _RANDOM_KEYS]
+    if keys and (isinstance(seed, bool) or not isinstance(seed, int)):
+        raise SpecError(f"[random] sampling_seed must be an integer (the seed of the draws), "
+                        f"got {seed!r}")
+    draws = {}
+    for key in keys:
+        _check_key(key, "random")
+        raw, where = table[key], f"[random] {key}"
+        members, _ = _options(setting_types()[key])
+        if isinstance(raw, Mapping):
+            if set(raw) != {"choice"} or not isinstance(raw["choice"], list) or not raw["choice"]:
+                raise SpecError(f"{where}: expected [lo, hi] or {{choice = [...]}}, got {raw!r}")
+            values = [convert_value(key, v, f"{where}.choice[{i}]")
+                      for i, v in enumerate(raw["choice"])]
+            draws[key] = _choice(values)
+            continue
+        if not (isinstance(raw, list) and len(raw) == 2
+                and all(isinstance(v, int | float) and not isinstance(v, bool) for v in raw)):
+            raise SpecError(f"{where}: a range is [lo, hi] (numbers), got {raw!r}")
+        lo, hi = raw
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise SpecError(f"{where}: need finite lo <= hi, got {raw!r}")
+        if int in members and float not in members:
+            if not (isinstance(lo, int) and isinstance(hi, int)):
+                raise SpecError(f"{where}: {key} is an integer setting; bounds must be "
+                                f"integers, got {raw!r}")
+            if key == "seed" and hi - lo + 1 < samples * n_points:
+                raise SpecError(f"{where}: {samples * n_points} distinct seeds need a range of "
+                                f"at least that many integers, got {raw!r}")
+            draws[key] = _ints(lo, hi, key == "seed")
+        elif float in members:
+            draws[key] = (lambda a, b: lambda rng, n: [
+                float(v) for v in rng.uniform(a, b, n)])(float(lo), float(hi))
+        else:
+            raise SpecError(f"{where}: {key} ({_type_name(setting_types()[key])}) takes "
+                            f"{{choice = [...]}}, not a range")
+    return samples, {"seed": seed, "shared": shared, "draws": draws}
+
+
+def read_spec(spec: str | os.PathLike | Mapping) -> dict:
+    """The SPEC as a dict: a mapping is copied, a path is read as TOML (SpecError when it is
+    unreadable or not TOML)."""
+    if isinstance(spec, Mapping):
+        return {k: (dict(v) if isinstance(v, Mapping) else v) for k, v in spec.items()}
+    path = Path(spec)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(f"cannot read SPEC {path}: {exc}") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SpecError(f"SPEC {path} is not valid TOML: {exc}") from None
+
+
+def expand(spec: str | os.PathLike | Mapping, *, max_runs: int = DEFAULT_MAX_RUNS) -> Campaign:
+    """Validate a SPEC (path or dict) and expand it into its flights (see the module doc)."""
+    if isinstance(max_runs, bool) or not isinstance(max_runs, int) or max_runs < 1:
+        raise SpecError(f"max_runs must be a positive integer, got {max_runs!r}")
+    data = read_spec(spec)
+    unknown = sorted(set(data) - set(_TOP_KEYS))
+    if unknown:
+        raise SpecError(f"unknown SPEC entry {unknown[0]!r}; valid: {', '.join(_TOP_KEYS)}")
+    for key in ("name", "description"):
+        if key in data and not isinstance(data[key], str):
+            raise SpecError(f"{key} must be a string, got {data[key]!r}")
+    tables = {}
+    for table in ("base", "grid", "random"):
+        value = data.get(table, {})
+        if not isinstance(value, Mapping):
+            raise SpecError(f"[{table}] must be a table, got {value!r}")
+        tables[table] = dict(value)
+    base = {}
+    for key, value in tables["base"].items():
+        _check_key(key, "base")
+        base[key] = convert_value(key, value, f"[base] {key}")
+    grid = {}
+    for key, raw in tables["grid"].items():
+        _check_key(key, "grid")
+        grid[key] = _axis_values(key, raw)
+    random_keys = [k for k in tables["random"] if k not in _RANDOM_KEYS]
+    if not grid and not random_keys:
+        raise SpecError("empty grid: [grid] has no axes (and [random] none either)")
+    for a, b in (("base", "grid"), ("base", "random"), ("grid", "random")):
+        both = sorted(set(tables[a]) & set(tables[b]) - set(_RANDOM_KEYS))
+        if both:
+            raise SpecError(f"setting {both[0]!r} is given in both [{a}] and [{b}]")
+    n_points = math.prod(len(v) for v in grid.values())
+    samples, random = _random_draws(tables["random"], n_points)
+    total = n_points * samples
+    if total > max_runs:
+        raise SpecError(f"campaign has {total} flights, more than --max-runs {max_runs}")
+    keys = list(grid)
+    unknown_shared = sorted(set(random["shared"]) - set(keys))
+    if unknown_shared:
+        raise SpecError(f"[random] shared_across: {unknown_shared[0]!r} is not a grid axis")
+    points = []
+    for p in range(n_points):
+        point, rem = {}, p
+        for key in reversed(keys):
+            values = grid[key]
+            point[key] = values[rem % len(values)]
+            rem //= len(values)
+        points.append({k: point[k] for k in keys})
+    # draws are indexed sample-major over the grid points without the shared axes, so the
+    # flights that differ only in a shared axis get the same draws, and a SPEC with fewer
+    # samples draws a prefix of the same values
+    own = [tuple(repr(pt[k]) for k in keys if k not in random["shared"]) for pt in points]
+    ranks = {key: r for r, key in enumerate(dict.fromkeys(own))}
+    n_draws = len(ranks) * samples
+    drawn = {k: fn(np.random.default_rng([random["seed"], zlib.crc32(k.encode())]), n_draws)
+             for k, fn in sorted(random["draws"].items())}
+    flights = []
+    for i in range(total):
+        p, j = divmod(i, samples)
+        u = j * len(ranks) + ranks[own[p]]
+        kw = {**base, **points[p], **{k: v[u] for k, v in drawn.items()}}
+        try:
+            flights.append(RunSettings(**kw))
+        except (TypeError, ValueError) as exc:
+            shown = ", ".join(f"{k}={kw[k]!r}" for k in (*keys, *drawn))
+            raise SpecError(f"flight {i} ({shown}): {exc}") from None
+    return Campaign(name=data.get("name", "campaign"), description=data.get("description", ""),
+                    flights=tuple(flights), axes=(*keys, *sorted(drawn)), spec=data)
+
+
+def settings_from_dict(data: Mapping) -> RunSettings:
+    """The inverse of ``RunSettings.to_dict()`` (dataclass-valued settings rebuilt)."""
+    types_ = setting_types()
+    kw = {}
+    for key, value in data.items():
+        if key in ENGINE_FIELDS:
+            continue
+        members, _ = _options(types_[key])
+        cls = next((m for m in members if dataclasses.is_dataclass(m)), None)
+        kw[key] = cls(**value) if cls is not None and isinstance(value, Mapping) else value
+    return RunSettings(**kw)
+
+
+__all__ = ["DEFAULT_MAX_RUNS", "Campaign", "SpecError", "convert_value", "expand", "read_spec",
+           "setting_types", "settings_from_dict"]

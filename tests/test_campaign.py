@@ -1,0 +1,328 @@
+"""Campaigns: the SPEC's validation and expansion, content addresses, the results table,
+resuming and Ctrl-C (engine with a stand-in executor), the CLI's exit codes, and (slow) the
+acceptance run: the same 6-row table on the local pool and on Ray."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from decm_mj.experiments.campaign import CampaignInterrupted, SpecError, expand, run_campaign
+from decm_mj.experiments.campaign import engine as engine_mod
+from decm_mj.experiments.campaign.flights import flight_hash, load_finished, wants_recording
+from decm_mj.experiments.campaign.report import group_stats, worst_flights
+from decm_mj.experiments.campaign.table import build_table, comparable_columns, flatten
+from decm_mj.experiments.flight import RunSettings
+from decm_mj.simulation.mjcf import PlantMismatch
+
+ROOT = Path(__file__).resolve().parent.parent
+BASE = {"task": "task1", "controller": "de-ccm", "duration": 1.0}
+
+
+def _spec(**tables) -> dict:
+    """BASE plus the tables (base keys that are axes are left out of [base])."""
+    axes = set(tables.get("grid", {})) | set(tables.get("random", {}))
+    spec = {"base": {k: v for k, v in BASE.items() if k not in axes}}
+    spec.update(tables)
+    return spec
+
+
+# ------------------------------------------------------------------ SPEC
+def test_grid_is_the_cartesian_product_in_written_order():
+    c = expand(_spec(grid={"seed": [0, 1, 2], "delay_ms": [0, 5]}))
+    assert len(c) == 6
+    assert [(f.seed, f.delay_ms) for f in c.flights] == [
+        (0, 0.0), (0, 5.0), (1, 0.0), (1, 5.0), (2, 0.0), (2, 5.0)]
+    assert all(f.task == "task1" and f.duration == 1.0 for f in c.flights)
+    assert isinstance(c.flights[1].delay_ms, float)  # TOML integer -> float setting
+    assert c.axes == ("seed", "delay_ms")
+
+
+def test_range_none_and_dataclass_values():
+    c = expand(_spec(grid={"seed": {"range": [3, 6]}, "filter_kf": ["none", 30],
+                           "mismatch": [{"mass": 1.2}, "none"]}))
+    assert sorted({f.seed for f in c.flights}) == [3, 4, 5]
+    assert {f.filter_kf for f in c.flights} == {None, 30.0}
+    assert {f.mismatch for f in c.flights} == {PlantMismatch(mass=1.2), None}
+
+
+@pytest.mark.parametrize(("spec", "needle"), [
+    (_spec(grid={"sede": [1]}), "unknown setting 'sede'"),
+    (_spec(grid={"seed": [0, "one"]}), "seed[1]: seed must be an integer, got 'one'"),
+    (_spec(grid={"seed": [True]}), "seed must be an integer"),
+    (_spec(grid={"delay_ms": ["5"]}), "delay_ms must be a number"),
+    (_spec(grid={}), "empty grid"),
+    (_spec(grid={"seed": []}), "empty axis"),
+    (_spec(grid={"seed": 3}), "must be a list"),
+    ({"base": {"duration": 1.0}, "grid": {"duration": [1.0]}}, "both [base] and [grid]"),
+    (_spec(grid={"seed": [0]}, extra={}), "unknown SPEC entry 'extra'"),
+    (_spec(grid={"progress": [True]}), "set by the campaign engine"),
+    (_spec(grid={"mismatch": [{"mas": 1.2}]}), "unknown field 'mas' of mismatch"),
+    (_spec(grid={"delay_ms": [-1.0]}), "flight 0 (delay_ms=-1.0): delay must be >= 0"),
+    (_spec(grid={"learning": ["bad"]}), "unknown learning case 'bad'"),
+    (_spec(grid={"seed": [0]}, random={"start_noise": [0, 0.5]}), "sampling_seed"),
+    (_spec(grid={"seed": [0]}, random={"sampling_seed": 1, "eeb": [0.2, 0.1]}), "lo <= hi"),
+    (_spec(grid={"task": ["task1"]}, random={"sampling_seed": 1, "samples": 5,
+                                             "seed": [0, 3]}), "5 distinct seeds"),
+])
+def test_bad_specs_name_the_problem(spec, needle):
+    with pytest.raises(SpecError) as info:
+        expand(spec)
+    assert needle in str(info.value)
+    assert "\n" not in str(info.value)
+
+
+def test_max_runs_is_checked_before_expanding():
+    spec = _spec(grid={"seed": {"range": [0, 1000]}, "eeb": [0.1] * 1000})
+    tic = time.perf_counter()
+    with pytest.raises(SpecError, match="1000000 flights, more than --max-runs 10000"):
+        expand(spec)
+    assert time.perf_counter() - tic < 1.0
+    assert len(expand(_spec(grid={"seed": [0, 1, 2]}), max_runs=3)) == 3
+    with pytest.raises(SpecError, match="more than --max-runs 2"):
+        expand(_spec(grid={"seed": [0, 1, 2]}), max_runs=2)
+
+
+def test_unreadable_and_invalid_toml(tmp_path):
+    with pytest.raises(SpecError, match="cannot read SPEC"):
+        expand(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[grid\nseed = [1]\n")
+    with pytest.raises(SpecError, match="not valid TOML"):
+        expand(bad)
+
+
+def test_random_draws_are_seeded_distinct_and_prefix_stable():
+    random = {"sampling_seed": 7, "samples": 20, "seed": [0, 10**6], "start_noise": [0.1, 0.5]}
+    a = expand(_spec(grid={"task": ["task1", "task2"]}, random=random))
+    b = expand(_spec(grid={"task": ["task1", "task2"]}, random=random))
+    assert a.flights == b.flights and len(a) == 40
+    seeds = [f.seed for f in a.flights]
+    assert len(set(seeds)) == 40
+    assert all(0.1 <= f.start_noise <= 0.5 for f in a.flights)
+    assert len({f.start_noise for f in a.flights}) == 40
+    other = expand(_spec(grid={"task": ["task1", "task2"]}, random={**random, "sampling_seed": 8}))
+    assert [f.seed for f in other.flights] != seeds
+    # fewer samples: the first samples of each task are the same flights
+    fewer = expand(_spec(grid={"task": ["task1", "task2"]}, random={**random, "samples": 5}))
+    assert [f for f in fewer.flights if f.task == "task2"] == [
+        f for f in a.flights if f.task == "task2"][:5]
+    # shared_across: the controllers fly the same starts
+    shared = expand(_spec(grid={"task": ["task1", "task2"], "controller": ["rccm", "ccm"]},
+                          random={**random, "samples": 5, "shared_across": ["controller"]}))
+    for controller in ("rccm", "ccm"):
+        mine = [(f.task, f.seed, f.start_noise) for f in shared.flights
+                if f.controller == controller]
+        assert mine == [(f.task, f.seed, f.start_noise) for f in fewer.flights]
+
+
+def test_committed_campaign_specs_expand():
+    sizes = {p.stem: len(expand(p)) for p in sorted((ROOT / "campaigns").glob("*.toml"))}
+    assert sizes["reliability-deccm"] >= 300
+    assert all(n >= 30 for n in sizes.values())
+    deccm = expand(ROOT / "campaigns" / "reliability-deccm.toml")
+    assert len({f.seed for f in deccm.flights}) == len(deccm)
+    assert {f.task for f in deccm.flights} == {"task1", "task2", "task3"}
+
+
+# ------------------------------------------------------------------ addresses and table
+def test_flight_hash_covers_every_setting():
+    a = RunSettings(task="task1", seed=1)
+    assert flight_hash(a) == flight_hash(RunSettings(task="task1", seed=1))
+    assert flight_hash(a) != flight_hash(RunSettings(task="task1", seed=2))
+    assert flight_hash(a) != flight_hash(RunSettings(task="task1", seed=1, log_dt=0.004))
+    assert flight_hash(a) == flight_hash(RunSettings(task="task1", seed=1, progress=True))
+
+
+def test_flatten_and_mixed_columns():
+    flat = flatten({"a": 1, "certificate": {"held": True, "x": {"y": 2.0}}, "v": [1, 2],
+                    "long": list(range(20)), "settings": {"seed": 3}})
+    assert flat == {"a": 1, "certificate.held": True, "certificate.x.y": 2.0, "v.0": 1,
+                    "v.1": 2, "settings.seed": 3}
+    table = build_table([{"margin": "body", "n": 1, "x": None},
+                         {"margin": 0.3, "n": 2.5, "x": None}])
+    assert table["margin"].to_pylist() == ["body", "0.3"]
+    assert table["n"].to_pylist() == [1.0, 2.5]
+    assert comparable_columns(["cost_J", "wall_time_s", "realtime_factor", "provenance.x",
+                               "geodesic_median_us", "status"]) == ["cost_J", "status"]
+
+
+def test_recording_modes():
+    assert not wants_recording("none", "crashed", "boom")
+    assert wants_recording("failed", "crashed", None) and not wants_recording("failed", "ok", None)
+    assert wants_recording("all", "ok", None)
+    with pytest.raises(ValueError, match="record must be one of"):
+        wants_recording("some", "ok", None)
+
+
+def test_group_stats_and_worst_flights():
+    rows = [{"status": "ok", "final_position_error_m": e, "energy_bound_ratio_max": r,
+             "certificate.held": h, "index": i}
+            for i, (e, r, h) in enumerate([(0.01, 0.5, True), (0.03, 0.9, True),
+                                           (0.02, 2.0, False)])]
+    rows.append({"status": "crashed", "final_position_error_m": 0.001, "index": 3})
+    s = group_stats(rows)
+    assert s["flights"] == 4 and s["verdicts"] == {"ok": 3, "crashed": 1}
+    assert s["final_error_median_m"] == pytest.approx(0.015)
+    assert s["energy_ratio_max"] == 2.0
+    assert s["certificate_held_share"] == pytest.approx(2 / 3)
+    assert [r["index"] for r in worst_flights(rows, 3)] == [3, 1, 2]
+
+
+# ------------------------------------------------------------------ engine (stand-in executor)
+def _fake_result(settings: dict) -> dict:
+    status = "ok" if settings["seed"] % 2 == 0 else "crashed"
+    summary = {"status": status, "cost_J": 10.0 + settings["seed"],
+               "final_position_error_m": 0.1 * settings["seed"],
+               "certificate": {"held": status == "ok"}, "wall_time_s": 0.5,
+               "settings": settings}
+    return {"summary": summary, "error": None, "files": {"summary.json": b"{}"},
+            "code_version": None, "worker": "test", "wall_time_s": 0.5}
+
+
+@pytest.fixture
+def fake_executor(monkeypatch):
+    """run_local replaced by an in-process stand-in; ``calls`` records the flights flown,
+    ``interrupt_after`` raises KeyboardInterrupt after that many flights."""
+    state = {"calls": [], "interrupt_after": None}
+
+    def run_local(jobs, workers, on_result):
+        for key, (settings, _record) in jobs:
+            if state["interrupt_after"] is not None and len(state["calls"]) >= \
+                    state["interrupt_after"]:
+                raise KeyboardInterrupt
+            state["calls"].append(settings["seed"])
+            if settings["seed"] == 3:
+                on_result(key, {"summary": None, "error": "ValueError: boom", "files": {},
+                                "code_version": None, "worker": "test", "wall_time_s": 0.0})
+            else:
+                on_result(key, _fake_result(settings))
+
+    from decm_mj.experiments.campaign import executors
+
+    monkeypatch.setattr(executors, "run_local", run_local)
+    monkeypatch.setattr(engine_mod, "prepare_plans", lambda flights, **kw: [])
+    return state
+
+
+def test_engine_table_resume_and_interrupt(tmp_path, fake_executor):
+    spec = _spec(grid={"seed": [0, 1, 2, 3]})
+    fake_executor["interrupt_after"] = 2
+    with pytest.raises(CampaignInterrupted) as info:
+        run_campaign(spec, tmp_path, jobs=1, progress=False, log=lambda *_: None)
+    assert info.value.table.num_rows == 2  # the finished flights are kept
+    assert (tmp_path / "results.parquet").exists()
+    fake_executor["interrupt_after"] = None
+    table = run_campaign(spec, tmp_path, jobs=1, progress=False, log=lambda *_: None)
+    assert fake_executor["calls"] == [0, 1, 2, 3]  # the rerun flew only the missing ones
+    rows = table.to_pylist()
+    assert [r["seed"] for r in rows] == [0, 1, 2, 3]
+    assert [r["status"] for r in rows] == ["ok", "crashed", "ok", "error"]
+    assert [r["flown"] for r in rows] == [True, True, True, False]
+    assert rows[3]["error"] == "ValueError: boom" and rows[0]["error"] is None
+    assert rows[0]["certificate.held"] is True and rows[1]["cost_J"] == 11.0
+    assert "settings.seed" not in table.column_names
+    for name in ("results.parquet", "results.csv", "README.md", "campaign.json"):
+        assert (tmp_path / name).is_file()
+    readme = (tmp_path / "README.md").read_text()
+    assert "4 flights (1 could not be run)" in readme
+    assert "figures/verdicts_per_axis.png" in readme
+    assert (tmp_path / "figures" / "verdicts_per_axis.png").read_bytes()[:4] == b"\x89PNG"
+    # a flight that could not be run is retried next time; flown ones are not
+    flights = expand(spec).flights
+    assert load_finished(tmp_path, flight_hash(flights[3])) is None
+    assert load_finished(tmp_path, flight_hash(flights[0]))["status"] == "ok"
+    run_campaign(spec, tmp_path, jobs=1, progress=False, log=lambda *_: None)
+    assert fake_executor["calls"] == [0, 1, 2, 3, 3]
+    csv = (tmp_path / "results.csv").read_text().splitlines()
+    assert len(csv) == 5 and csv[0].startswith('"index","flight","status"')
+
+
+# ------------------------------------------------------------------ command line
+def _cli(*args, timeout=60):
+    return subprocess.run([sys.executable, "-m", "decm_mj.cli", *args], capture_output=True,
+                          text=True, cwd=ROOT, timeout=timeout,
+                          env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+
+
+def test_cli_bad_input_is_one_line_and_exit_2(tmp_path):
+    spec = tmp_path / "s.toml"
+    spec.write_text('[base]\ntask = "task1"\n[grid]\nseed = [0, 1, 2]\n')
+    out = tmp_path / "out"
+    cases = [
+        ([str(tmp_path / "nope.toml")], "cannot read SPEC"),
+        ([str(spec), "--max-runs", "2"], "3 flights, more than --max-runs 2"),
+        ([str(spec), "--jobs", "0"], "jobs must be a positive integer"),
+    ]
+    for extra, needle in cases:
+        proc = _cli("sweep", *extra, "--out", str(out))
+        assert proc.returncode == 2, proc.stderr
+        assert needle in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not (out / "runs").exists()  # nothing ran
+
+
+def test_cli_unreachable_ray_address_fails_fast(tmp_path):
+    spec = tmp_path / "s.toml"
+    spec.write_text('[base]\ntask = "task1"\nduration = 0.1\n[grid]\nseed = [0]\n')
+    tic = time.perf_counter()
+    proc = _cli("sweep", str(spec), "--out", str(tmp_path / "o"), "--ray", "127.0.0.1:9",
+                timeout=60)
+    assert time.perf_counter() - tic < 30
+    assert proc.returncode == 2
+    assert "cannot reach the Ray cluster at 127.0.0.1:9" in proc.stderr
+    assert not list((tmp_path / "o").glob("runs/*/row.json"))
+
+
+# ------------------------------------------------------------------ acceptance (real flights)
+ACCEPTANCE = """name = "acceptance"
+[base]
+task = "task1"
+controller = "de-ccm"
+duration = 1.0
+start_noise = 0.3
+[grid]
+seed = [0, 1, 2]
+delay_ms = [0, 5]
+"""
+
+
+@pytest.mark.slow
+def test_pool_and_ray_give_the_same_table_and_rerun_is_fast(tmp_path):
+    spec = tmp_path / "acceptance.toml"
+    spec.write_text(ACCEPTANCE)
+    pool_dir, ray_dir = tmp_path / "pool", tmp_path / "ray"
+    tic = time.perf_counter()
+    first = _cli("sweep", str(spec), "--out", str(pool_dir), "--jobs", "2", "--quiet",
+                 timeout=600)
+    first_s = time.perf_counter() - tic
+    assert first.returncode == 0, first.stderr
+    ray = _cli("sweep", str(spec), "--out", str(ray_dir), "--ray", "local", "--jobs", "2",
+               "--quiet", timeout=600)
+    assert ray.returncode == 0, ray.stderr
+    tic = time.perf_counter()
+    again = _cli("sweep", str(spec), "--out", str(pool_dir), "--jobs", "2", "--quiet",
+                 timeout=600)
+    again_s = time.perf_counter() - tic
+    assert again.returncode == 0 and "6 finished earlier, 0 to fly" in again.stdout
+    assert again_s < 0.6 * first_s, (again_s, first_s)
+
+    import pyarrow.parquet as pq
+
+    a, b = pq.read_table(pool_dir / "results.parquet"), pq.read_table(ray_dir / "results.parquet")
+    assert a.num_rows == b.num_rows == 6
+    assert a.column_names == b.column_names
+    cols = comparable_columns(a.column_names)
+    assert {"status", "cost_J", "final_position_error_m", "seed", "delay_ms"} <= set(cols)
+    for c in cols:
+        assert a[c].to_pylist() == b[c].to_pylist(), c
+    assert len(set(a["final_position_error_m"].to_pylist())) == 6  # seeds differ
+    assert a["worker"].to_pylist() != b["worker"].to_pylist()
+    for d in (pool_dir, ray_dir):
+        assert (d / "results.csv").is_file() and (d / "README.md").is_file()
+        rows = json.loads((d / "campaign.json").read_text())
+        assert rows["flights"] == 6
