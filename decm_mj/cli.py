@@ -166,6 +166,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="results")
     p.add_argument("--quick", action="store_true")
     p.add_argument("--jobs", type=int, default=None)
+    p.add_argument("--ray", default=None, metavar="local|auto|ADDRESS",
+                   help="run the flights on Ray: a local instance, or join a cluster")
     return parser
 
 
@@ -214,7 +216,7 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "paper":
         from decm_mj.commands.paper import paper_command
 
-        return paper_command(args.out, quick=args.quick, jobs=args.jobs)
+        return paper_command(args.out, quick=args.quick, jobs=args.jobs, ray=args.ray)
     raise UsageError(f"unknown command {args.command!r}")
 
 

@@ -326,3 +326,27 @@ def test_pool_and_ray_give_the_same_table_and_rerun_is_fast(tmp_path):
         assert (d / "results.csv").is_file() and (d / "README.md").is_file()
         rows = json.loads((d / "campaign.json").read_text())
         assert rows["flights"] == 6
+
+
+@pytest.mark.slow
+def test_paper_suite_runs_on_ray_with_the_pools_numbers(tmp_path):
+    """The suite's flights on Ray: same records as on the local pool (timing aside)."""
+    from decm_mj.experiments.pool import run_experiments
+    from decm_mj.experiments.suite import Experiment
+
+    experiments = [
+        Experiment("tiny/de-ccm", RunSettings(task="task1", duration=0.3), ("tracking",)),
+        Experiment("tiny/rccm", RunSettings(task="task1", controller="rccm", duration=0.3),
+                   ("tracking",), recording=False),
+    ]
+    pool = run_experiments(experiments, tmp_path / "pool", jobs=2, progress=False)
+    ray = run_experiments(experiments, tmp_path / "ray", jobs=2, progress=False, ray="local")
+    for a, b in zip(pool, ray, strict=True):
+        assert a.status == b.status and a.status in ("ok", "failed")
+        keys = comparable_columns(a.summary)
+        assert {k: a.summary[k] for k in keys if k != "recording"} == \
+            {k: b.summary[k] for k in keys if k != "recording"}
+        assert a.derived == b.derived
+        assert (tmp_path / "ray" / b.directory / "rollout.npz").exists()
+    assert (tmp_path / "ray" / "runs/tiny/de-ccm/recording.rrd").exists()
+    assert not (tmp_path / "ray" / "runs/tiny/rccm/recording.rrd").exists()

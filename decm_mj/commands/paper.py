@@ -24,13 +24,14 @@ from decm_mj.simulation.rollout import Rollout
 
 def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
                   jobs: int | None = None, *, config: SuiteConfig | None = None,
-                  progress: bool = True) -> int:
+                  progress: bool = True, ray: str | None = None) -> int:
     """``decm-mj paper``: run the suite, write figures, tables, claims and README.md.
 
     Returns 0, or 1 if a run raised without writing a summary (status "error") or a claim's
     computation failed (a claim that is "not reproduced" is a finding, not a failure).
-    The workers are spawned processes: a script calling this must guard its entry point with
-    ``if __name__ == "__main__":``.
+    The flights run on the campaign engine: ``jobs`` spawned local workers (a script calling
+    this must guard its entry point with ``if __name__ == "__main__":``), or Ray when ``ray``
+    is "local", "auto" or a cluster address.
     """
     tic = time.perf_counter()
     jobs = check_jobs(jobs)
@@ -38,14 +39,16 @@ def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     experiments = build_experiments(cfg)
-    print(f"decm-mj paper ({cfg.name}): {len(experiments)} runs on {jobs} worker(s) -> "
+    where = f"Ray ({ray})" if ray else f"{jobs} worker(s)"
+    print(f"decm-mj paper ({cfg.name}): {len(experiments)} runs on {where} -> "
           f"{out.resolve()}", flush=True)
     plans = prepare_plans(experiments, jobs=jobs, progress=progress)
     plans_wall = time.perf_counter() - tic
-    records = run_experiments(experiments, out, jobs=jobs, progress=progress, prepare=False)
+    records = run_experiments(experiments, out, jobs=jobs, progress=progress, prepare=False,
+                              ray=ray)
     runs_wall = time.perf_counter() - tic
     claims = check_claims(records)
-    meta = {"suite": cfg.name, "jobs": jobs, "cpu_count": os.cpu_count(),
+    meta = {"suite": cfg.name, "jobs": jobs, "ray": ray, "cpu_count": os.cpu_count(),
             "runs_wall_time_s": runs_wall, "plans_wall_time_s": plans_wall, "plans": plans,
             "config": asdict(cfg),
             "started": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(time.time() - runs_wall))}

@@ -2,10 +2,11 @@
 
 :func:`run_experiments` computes the plans missing from the cache first
 (:func:`prepare_plans`, one job per distinct plan, so parallel flights never plan the same
-trajectory twice), then flies the experiments in a ``ProcessPoolExecutor`` (spawned
-workers, one thread per BLAS / numba pool, :data:`WORKER_ENV`) with a tqdm progress bar.
-Each flight writes summary.json, rollout.npz (and recording.rrd) into its directory; a
-failed flight (status "failed") is a result. Experiments that need a learned model that
+trajectory twice), then flies the experiments on the campaign engine's executors (a pool of
+spawned workers, one thread per BLAS / numba pool, :data:`WORKER_ENV`; or Ray) with a tqdm
+progress bar. The workers return each flight's files and this process writes
+summary.json, rollout.npz (and recording.rrd) into its directory; a failed flight (status
+"failed") is a result. Experiments that need a learned model that
 does not exist yet are recorded as "skipped" with the command that makes it.
 """
 
@@ -19,6 +20,7 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
+from decm_mj.experiments.campaign.executors import WORKER_ENV
 from decm_mj.experiments.flight import (
     RunSettings,
     learned_models,
@@ -27,12 +29,9 @@ from decm_mj.experiments.flight import (
 )
 from decm_mj.experiments.records import RunRecord, derived_metrics
 from decm_mj.experiments.suite import Experiment
+from decm_mj.fileio import json_default
 from decm_mj.params import DEFAULT_TIME_STEPS, get_task
 from decm_mj.simulation.rollout import Rollout
-
-#: Environment of every worker process (one thread per BLAS / numba pool).
-WORKER_ENV = {"OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-              "MKL_NUM_THREADS": "1", "MUJOCO_GL": "egl"}
 
 
 # ------------------------------------------------------------------ artifacts
@@ -188,14 +187,6 @@ def _pool_map(fn: Callable, jobs_args: Sequence[tuple], jobs: int, desc: str,
         bar.close()
 
 
-def _crashed_record(args: tuple, exc: BaseException) -> RunRecord:
-    experiment = args[0]
-    return RunRecord(name=experiment.name, groups=experiment.groups,
-                     directory=str(Path("runs") / experiment.name),
-                     settings=experiment.settings.to_dict(), status="error",
-                     reason=f"the worker process died ({type(exc).__name__}: {exc})")
-
-
 def _crashed_plan(args: tuple, exc: BaseException) -> dict:
     return {"status": "error", "hit": False, "wall_time_s": 0.0,
             "reason": f"the worker process died ({type(exc).__name__}: {exc})"}
@@ -235,31 +226,81 @@ def prepare_plans(experiments: Sequence[Experiment | RunSettings], *, jobs: int 
             for (t, lc, m), r in zip(plans, results, strict=True)]
 
 
+def store_experiment(results_dir: str | os.PathLike, experiment: Experiment, result: dict,
+                     ) -> RunRecord:
+    """Write a worker's result (:func:`decm_mj.experiments.campaign.flights.fly`) into
+    ``results_dir/runs/<name>`` and return the experiment's record (status "ok" or "failed"
+    from its summary, "error" when the flight produced none)."""
+    directory = Path("runs") / experiment.name
+    out = Path(results_dir) / directory
+    out.mkdir(parents=True, exist_ok=True)
+    files = dict(result.get("files") or {})
+    for name, blob in files.items():
+        if name != "summary.json":
+            (out / name).write_bytes(blob)
+    summary, reason = result.get("summary"), result.get("error")
+    derived: dict = {}
+    if summary is None:
+        status = "error"
+    else:
+        summary = dict(summary)
+        summary["recording"] = (str(out / "recording.rrd") if "recording.rrd" in files
+                                else None)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default))
+        status = "ok" if summary.get("status") == "ok" else "failed"
+        reason = summary.get("reason") or reason
+        if "rollout.npz" in files:
+            derived = derived_metrics(Rollout.load(out / "rollout.npz"), summary)
+    return RunRecord(name=experiment.name, groups=experiment.groups, directory=str(directory),
+                     settings=experiment.settings.to_dict(), status=status, summary=summary,
+                     derived=derived, reason=reason, wall_time_s=result.get("wall_time_s") or 0.0)
+
+
 def run_experiments(experiments: Sequence[Experiment], results_dir: str | os.PathLike, *,
-                    jobs: int | None = None, progress: bool = True, prepare: bool = True
-                    ) -> list[RunRecord]:
+                    jobs: int | None = None, progress: bool = True, prepare: bool = True,
+                    ray: str | None = None) -> list[RunRecord]:
     """Run every experiment (after :func:`prepare_plans` unless ``prepare`` is False) and
     return the records in list order. Experiments needing an unavailable learned model are
-    "skipped" (the reason names the command that makes it)."""
-    jobs = check_jobs(jobs)
+    "skipped" (the reason names the command that makes it).
+
+    The flights run on the campaign engine's executors
+    (:mod:`decm_mj.experiments.campaign.executors`): ``jobs`` local worker processes, or Ray
+    when ``ray`` is "local", "auto" or a cluster address (then ``jobs`` is the CPU count of a
+    local instance); the workers return each flight's files and this process writes them."""
+    from decm_mj.experiments.campaign.executors import run_local, run_ray
+    from decm_mj.experiments.campaign.flights import ROLLOUT_ONLY, driver_plan_files
+
+    workers = check_jobs(jobs)
     os.environ.update(WORKER_ENV)  # inherited by the spawned workers
     results_dir = Path(results_dir)
     if prepare:
-        prepare_plans(experiments, jobs=jobs, progress=progress)
+        prepare_plans(experiments, jobs=workers, progress=progress)
     missing = missing_learning_cases(e.settings.learning for e in experiments)
     runnable = [e for e in experiments if e.settings.learning not in missing]
     order = sorted(range(len(runnable)), key=lambda i: -_expected_cost(runnable[i]))
+    by_name: dict[str, RunRecord] = {}
+    bar = _progress(len(runnable), "flights", progress)
 
-    def note(record: RunRecord, bar) -> None:
+    def on_result(i: int, result: dict) -> None:
+        record = store_experiment(results_dir, runnable[i], result)
+        by_name[record.name] = record
         bar.set_postfix_str(f"{record.name}: {record.status}", refresh=False)
+        bar.update(1)
 
-    args = [(runnable[i], str(results_dir)) for i in order]
-    done = _pool_map(run_experiment, args, jobs, "flights", progress, note,
-                     on_crash=_crashed_record)
-    by_name = {r.name: r for r in done}
+    jobs_ = [(i, (runnable[i].settings.to_dict(), "all" if runnable[i].recording
+                  else ROLLOUT_ONLY)) for i in order]
+    try:
+        if ray is None:
+            run_local(jobs_, max(1, min(workers, len(jobs_))), on_result)
+        else:
+            run_ray(jobs_, ray, on_result, num_cpus=jobs,
+                    plan_files=driver_plan_files([e.settings for e in runnable]))
+    finally:
+        bar.close()
     return [by_name[e.name] if e.name in by_name
             else skipped_record(e, missing[e.settings.learning]) for e in experiments]
 
 
 __all__ = ["POOL_ATTEMPTS", "WORKER_ENV", "check_jobs", "ensure_plan", "missing_learning_cases",
-           "prepare_plans", "run_experiment", "run_experiments", "skipped_record"]
+           "prepare_plans", "run_experiment", "run_experiments", "skipped_record",
+           "store_experiment"]

@@ -8,8 +8,21 @@
 (:mod:`~decm_mj.experiments.campaign.report`). The user's guide: docs/campaigns.md.
 """
 
-from decm_mj.experiments.campaign.engine import CampaignInterrupted, run_campaign
-from decm_mj.experiments.campaign.spec import DEFAULT_MAX_RUNS, Campaign, SpecError, expand
+from __future__ import annotations
+
+import importlib
+
+# lazy, so that importing one submodule (a worker imports ``flights``) loads only that one
+_NAMES = {"CampaignInterrupted": "engine", "run_campaign": "engine", "DEFAULT_MAX_RUNS": "spec",
+          "Campaign": "spec", "SpecError": "spec", "expand": "spec"}
+
+
+def __getattr__(name: str):
+    if name in _NAMES:
+        module = importlib.import_module(f"decm_mj.experiments.campaign.{_NAMES[name]}")
+        return getattr(module, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["DEFAULT_MAX_RUNS", "Campaign", "CampaignInterrupted", "SpecError", "expand",
            "run_campaign"]

@@ -27,6 +27,7 @@ from pathlib import Path
 from decm_mj.experiments.campaign.flights import (
     RECORD_MODES,
     code_version,
+    driver_plan_files,
     flight_hash,
     load_finished,
     store_result,
@@ -43,28 +44,6 @@ class CampaignInterrupted(KeyboardInterrupt):
     def __init__(self, table) -> None:
         super().__init__("campaign interrupted")
         self.table = table
-
-
-def _plan_files(campaign_flights) -> dict[str, bytes]:
-    """{file name: bytes} of the cached plans the flights use (for workers elsewhere)."""
-    from decm_mj.experiments.flight import learned_models, planner_settings
-    from decm_mj.params import get_task
-    from decm_mj.planning.cache import default_cache, plan_key
-
-    cache = default_cache()
-    files: dict[str, bytes] = {}
-    for task, learning, margin in sorted({(s.task, s.learning, s.margin)
-                                          for s in campaign_flights}, key=str):
-        try:
-            _, model, _ = learned_models(learning)
-        except Exception:  # the flights report it themselves
-            continue
-        spec = get_task(task)
-        path = cache.find(plan_key(spec.planned_start, spec.target, model,
-                                   planner_settings(margin)))
-        if path is not None:
-            files[path.name] = path.read_bytes()
-    return files
 
 
 def _counts_text(counts: Counter) -> str:
@@ -135,7 +114,7 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
                 from decm_mj.experiments.campaign.executors import run_ray
 
                 run_ray(jobs_, ray, on_result, num_cpus=jobs,
-                        plan_files=_plan_files(flights))
+                        plan_files=driver_plan_files(flights))
         except KeyboardInterrupt:
             interrupted = True
         finally:

@@ -5,7 +5,7 @@ and call ``on_result(key, result)`` in the driver as each flight finishes, so th
 writes every finished flight at once and an interrupted campaign keeps them.
 
 * :func:`run_local`: ``jobs`` spawned worker processes with
-  :data:`~decm_mj.experiments.pool.WORKER_ENV` (one thread per BLAS / numba pool);
+  :data:`WORKER_ENV` (one thread per BLAS / numba pool);
   workers ignore SIGINT, so Ctrl-C reaches the driver only, which terminates its own
   workers and re-raises KeyboardInterrupt. A worker that dies breaks the pool: the
   unfinished flights are retried in a new pool, and a flight that was in flight during
@@ -27,7 +27,10 @@ from collections import Counter, deque
 from collections.abc import Callable, Sequence
 
 from decm_mj.experiments.campaign.flights import crashed_result, fly
-from decm_mj.experiments.pool import WORKER_ENV
+
+#: Environment of every worker process (one thread per BLAS / numba pool).
+WORKER_ENV = {"OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+              "MKL_NUM_THREADS": "1", "MUJOCO_GL": "egl"}
 
 #: Pool breaks a flight may be caught in before it gets a crashed result.
 ATTEMPTS = 3
@@ -192,5 +195,5 @@ def run_ray(jobs: Sequence[Job], address: str, on_result: OnResult, *,
             ray.shutdown()
 
 
-__all__ = ["ATTEMPTS", "RAY_CONNECT_TIMEOUT_S", "RayUnavailable", "connect_ray", "run_local",
-           "run_ray"]
+__all__ = ["ATTEMPTS", "RAY_CONNECT_TIMEOUT_S", "WORKER_ENV", "RayUnavailable", "connect_ray",
+           "run_local", "run_ray"]

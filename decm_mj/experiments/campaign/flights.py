@@ -32,6 +32,8 @@ from decm_mj.fileio import PACKAGE_DATA_DIR, PACKAGE_DIR, json_default, sha256_f
 from decm_mj.version import __version__
 
 RECORD_MODES = ("none", "failed", "all")
+#: The suite's mode (``decm-mj paper``): keep rollout.npz of every flight, no recording.
+ROLLOUT_ONLY = "rollout"
 #: Files a worker may return (the run contract's files).
 FLIGHT_FILES = ("summary.json", "rollout.npz", "recording.rrd")
 #: Package sources outside these layers never change a flight's numbers: the code version
@@ -112,8 +114,31 @@ def install_plans(plan_files: Mapping[str, bytes] | None) -> None:
             os.replace(tmp, target)
 
 
+def driver_plan_files(flights) -> dict[str, bytes]:
+    """{file name: bytes} of the cached plans the flights use (for workers elsewhere)."""
+    from decm_mj.experiments.flight import learned_models, planner_settings
+    from decm_mj.params import get_task
+    from decm_mj.planning.cache import default_cache, plan_key
+
+    cache = default_cache()
+    files: dict[str, bytes] = {}
+    for task, learning, margin in sorted({(s.task, s.learning, s.margin)
+                                          for s in flights}, key=str):
+        try:
+            _, model, _ = learned_models(learning)
+        except Exception:  # the flights report it themselves
+            continue
+        spec = get_task(task)
+        path = cache.find(plan_key(spec.planned_start, spec.target, model,
+                                   planner_settings(margin)))
+        if path is not None:
+            files[path.name] = path.read_bytes()
+    return files
+
+
 def fly(settings: dict, record: str, plan_files: Mapping[str, bytes] | None = None) -> dict:
-    """The worker's job: fly one flight and return {summary (dict or None), error (str or
+    """The worker's job: fly one flight (``record``: a RECORD_MODES value, or ROLLOUT_ONLY)
+    and return {summary (dict or None), error (str or
     None), files {name: bytes}, code_version, worker, wall_time_s}. Never raises for a
     failing flight: an exception becomes ``error`` (with the summary when the run wrote
     one)."""
@@ -129,10 +154,13 @@ def fly(settings: dict, record: str, plan_files: Mapping[str, bytes] | None = No
         if result.error is not None:
             error = f"{type(result.error).__name__}: {result.error}"
         status = result.summary.get("status")
-        keep = wants_recording(record, status, error)
+        rollout_only = record == ROLLOUT_ONLY
+        keep = not rollout_only and wants_recording(record, status, error)
         with tempfile.TemporaryDirectory(prefix="decm-mj-flight-") as tmp:
             summary = write_outputs(result, tmp, recording=keep)
-            names = FLIGHT_FILES if keep else ("summary.json",)
+            summary["total_wall_time_s"] = time.perf_counter() - tic
+            names = (FLIGHT_FILES if keep else ("summary.json", "rollout.npz") if rollout_only
+                     else ("summary.json",))
             files = {n: (Path(tmp) / n).read_bytes() for n in names if (Path(tmp) / n).exists()}
     except Exception as exc:
         error = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=8)}"
@@ -198,6 +226,19 @@ def load_finished(out_dir: str | os.PathLike, address: str) -> dict | None:
     return row if row.get("flown") and row.get("flight") == address else None
 
 
-__all__ = ["FLIGHT_FILES", "RECORD_MODES", "artifact_hashes", "code_version", "crashed_result",
-           "flight_dir", "flight_hash", "fly", "install_plans", "load_finished", "store_result",
-           "wants_recording"]
+__all__ = [
+    "FLIGHT_FILES",
+    "RECORD_MODES",
+    "ROLLOUT_ONLY",
+    "artifact_hashes",
+    "code_version",
+    "crashed_result",
+    "driver_plan_files",
+    "flight_dir",
+    "flight_hash",
+    "fly",
+    "install_plans",
+    "load_finished",
+    "store_result",
+    "wants_recording",
+]
