@@ -350,3 +350,33 @@ def test_paper_suite_runs_on_ray_with_the_pools_numbers(tmp_path):
         assert (tmp_path / "ray" / b.directory / "rollout.npz").exists()
     assert (tmp_path / "ray" / "runs/tiny/de-ccm/recording.rrd").exists()
     assert not (tmp_path / "ray" / "runs/tiny/rccm/recording.rrd").exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_keeps_finished_flights_and_the_rerun_resumes(tmp_path):
+    import os
+    import signal
+
+    spec = tmp_path / "s.toml"
+    spec.write_text('[base]\ntask = "task1"\nduration = 1.0\nstart_noise = 0.2\n'
+                    '[grid]\nseed = [0, 1, 2, 3, 4, 5]\n')
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "decm_mj.cli", "sweep", str(spec), "--out",
+                             str(out), "--jobs", "1", "--quiet"], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+    deadline = time.time() + 300
+    while not list(out.glob("runs/*/row.json")) and time.time() < deadline:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr
+    finished = len(list(out.glob("runs/*/row.json")))
+    assert 1 <= finished < 6 and "interrupted" in stdout
+    import pyarrow.parquet as pq
+
+    assert pq.read_table(out / "results.parquet").num_rows == finished
+    again = _cli("sweep", str(spec), "--out", str(out), "--jobs", "1", "--quiet", timeout=600)
+    assert again.returncode == 0
+    assert f"{finished} finished earlier, {6 - finished} to fly" in again.stdout
+    assert pq.read_table(out / "results.parquet").num_rows == 6
