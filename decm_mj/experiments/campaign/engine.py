@@ -89,36 +89,11 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
     _write_meta(out, campaign, ray=ray, jobs=workers, record=record)
     interrupted = False
     if todo:
-        flights = [campaign.flights[i] for i in todo]
-        plans = prepare_plans(flights, jobs=workers if ray is None else 1, progress=progress)
-        for p in plans:
-            if p["status"] != "ok":
-                log(f"plan {p['task']}/{p['learning']}/{p['margin']} failed: {p['reason']}")
-        counts = Counter(r["status"] for r in rows.values())
-        bar = _bar(len(todo), progress)
-        bar.set_postfix_str(_counts_text(counts))
-
-        def on_result(i: int, result: dict) -> None:
-            rows[i] = store_result(out, i, addresses[i], campaign.flights[i], result)
-            counts[rows[i]["status"]] += 1
-            bar.set_postfix_str(_counts_text(counts), refresh=False)
-            bar.update(1)
-
-        jobs_ = [(i, (campaign.flights[i].to_dict(), record)) for i in todo]
         try:
-            if ray is None:
-                from decm_mj.experiments.campaign.executors import run_local
-
-                run_local(jobs_, min(workers, len(jobs_)), on_result)
-            else:
-                from decm_mj.experiments.campaign.executors import run_ray
-
-                run_ray(jobs_, ray, on_result, num_cpus=jobs,
-                        plan_files=driver_plan_files(flights))
+            _fly(campaign, todo, addresses, rows, out, workers=workers, jobs=jobs, ray=ray,
+                 record=record, progress=progress, log=log)
         except KeyboardInterrupt:
             interrupted = True
-        finally:
-            bar.close()
     table = build_table([rows[i] for i in sorted(rows)])
     write_table(table, out)
     if report:
@@ -132,6 +107,43 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
     if interrupted:
         raise CampaignInterrupted(table)
     return table
+
+
+def _fly(campaign: Campaign, todo: list[int], addresses: list[str], rows: dict, out: Path, *,
+         workers: int, jobs: int | None, ray: str | None, record: str, progress: bool,
+         log) -> None:
+    """Plan and fly the flights ``todo`` (indices), storing each row into ``rows`` as it
+    finishes. Ray is joined first, so an unreachable cluster fails before any planning."""
+    from decm_mj.experiments.campaign import executors
+
+    started_ray = executors.connect_ray(ray, jobs) if ray is not None else False
+    bar = None
+    try:
+        flights = [campaign.flights[i] for i in todo]
+        for p in prepare_plans(flights, jobs=workers, progress=progress):
+            if p["status"] != "ok":
+                log(f"plan {p['task']}/{p['learning']}/{p['margin']} failed: {p['reason']}")
+        counts = Counter(r["status"] for r in rows.values())
+        bar = _bar(len(todo), progress)
+        bar.set_postfix_str(_counts_text(counts))
+
+        def on_result(i: int, result: dict) -> None:
+            rows[i] = store_result(out, i, addresses[i], campaign.flights[i], result)
+            counts[rows[i]["status"]] += 1
+            bar.set_postfix_str(_counts_text(counts), refresh=False)
+            bar.update(1)
+
+        jobs_ = [(i, (campaign.flights[i].to_dict(), record)) for i in todo]
+        if ray is None:
+            executors.run_local(jobs_, min(workers, len(jobs_)), on_result)
+        else:
+            executors.run_ray(jobs_, ray, on_result, num_cpus=jobs,
+                              plan_files=driver_plan_files(flights))
+    finally:
+        if bar is not None:
+            bar.close()
+        if started_ray:
+            executors.shutdown_ray()
 
 
 def _bar(total: int, enabled: bool):

@@ -162,6 +162,11 @@ def connect_ray(address: str, num_cpus: int | None = None) -> bool:
     raise RayUnavailable(f"cannot join the Ray cluster at {address}: {first}")
 
 
+def shutdown_ray() -> None:
+    """Stop the Ray instance this process started (or leave the cluster it joined)."""
+    _ray().shutdown()
+
+
 def run_ray(jobs: Sequence[Job], address: str, on_result: OnResult, *,
             num_cpus: int | None = None, plan_files: dict | None = None) -> None:
     """Run the jobs as Ray tasks (one CPU each); ``plan_files`` (the driver's plans, bytes)
@@ -196,4 +201,4 @@ def run_ray(jobs: Sequence[Job], address: str, on_result: OnResult, *,
 
 
 __all__ = ["ATTEMPTS", "RAY_CONNECT_TIMEOUT_S", "WORKER_ENV", "RayUnavailable", "connect_ray",
-           "run_local", "run_ray"]
+           "run_local", "run_ray", "shutdown_ray"]
