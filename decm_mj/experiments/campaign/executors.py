@@ -137,8 +137,12 @@ def connect_ray(address: str, num_cpus: int | None = None) -> bool:
     if ray.is_initialized():
         return False
     if address == "local":
+        # Ray renices its workers by +15 by default: on a shared machine they would then
+        # starve behind every other process, so the local instance's workers keep the
+        # driver's priority, like the pool's
         ray.init(num_cpus=num_cpus or os.cpu_count() or 1, include_dashboard=False,
-                 runtime_env=runtime_env, log_to_driver=False, configure_logging=False)
+                 runtime_env=runtime_env, log_to_driver=False, configure_logging=False,
+                 _system_config={"worker_niceness": 0})
         return True
     if address != "auto":
         _check_reachable(address)
