@@ -173,8 +173,13 @@ def _figures(rows: list[Mapping], axes: Sequence[str], fig_dir: Path) -> dict[st
         fig, grid = plt.subplots(1, len(dists), figsize=(4.5 * len(dists), 3.2), squeeze=False)
         for ax, (c, label) in zip(grid[0], dists, strict=True):
             values = finite(r.get(c) for r in rows)
-            if values:
-                ax.hist(values, bins=min(40, max(5, len(values) // 3)))
+            bins = min(40, max(5, len(values) // 3))
+            if values and min(values) > 0 and max(values) > 100 * min(values):
+                # errors spanning decades (mm tracking beside a crash): log bins
+                ax.hist(values, bins=np.geomspace(min(values), max(values), bins + 1))
+                ax.set_xscale("log")
+            elif values:
+                ax.hist(values, bins=bins)
             ax.set_xlabel(label)
             ax.set_ylabel("flights")
         fig.tight_layout()
