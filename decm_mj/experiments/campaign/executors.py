@@ -19,6 +19,7 @@ writes every finished flight at once and an interrupted campaign keeps them.
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import socket
@@ -149,12 +150,19 @@ def connect_ray(address: str, num_cpus: int | None = None) -> bool:
     outcome: dict = {}
 
     def join() -> None:
+        # ray.init off the main thread warns that it cannot set its SIGTERM handler: the
+        # driver keeps its own, so the warning is noise
+        quiet = logging.getLogger("ray._private.worker")
+        level = quiet.level
+        quiet.setLevel(logging.ERROR)
         try:
             ray.init(address=address, runtime_env=runtime_env, log_to_driver=False,
                      configure_logging=False)
             outcome["ok"] = True
         except Exception as exc:
             outcome["error"] = exc
+        finally:
+            quiet.setLevel(level)
 
     thread = threading.Thread(target=join, daemon=True)
     thread.start()
