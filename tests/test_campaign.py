@@ -175,13 +175,16 @@ def test_group_stats_and_worst_flights():
 
 
 # ------------------------------------------------------------------ engine (stand-in executor)
-def _fake_result(settings: dict) -> dict:
+def _fake_result(settings: dict, record: str) -> dict:
     status = "ok" if settings["seed"] % 2 == 0 else "crashed"
+    files = {"summary.json": b"{}"}
+    if wants_recording(record, status, None):
+        files["recording.rrd"] = b"rrd"
     summary = {"status": status, "cost_J": 10.0 + settings["seed"],
                "final_position_error_m": 0.1 * settings["seed"],
                "certificate": {"held": status == "ok"}, "wall_time_s": 0.5,
                "settings": settings}
-    return {"summary": summary, "error": None, "files": {"summary.json": b"{}"},
+    return {"summary": summary, "error": None, "files": files,
             "code_version": None, "worker": "test", "wall_time_s": 0.5}
 
 
@@ -192,7 +195,7 @@ def fake_executor(monkeypatch):
     state = {"calls": [], "interrupt_after": None}
 
     def run_local(jobs, workers, on_result):
-        for key, (settings, _record) in jobs:
+        for key, (settings, record) in jobs:
             if state["interrupt_after"] is not None and len(state["calls"]) >= \
                     state["interrupt_after"]:
                 raise KeyboardInterrupt
@@ -201,7 +204,7 @@ def fake_executor(monkeypatch):
                 on_result(key, {"summary": None, "error": "ValueError: boom", "files": {},
                                 "code_version": None, "worker": "test", "wall_time_s": 0.0})
             else:
-                on_result(key, _fake_result(settings))
+                on_result(key, _fake_result(settings, record))
 
     from decm_mj.experiments.campaign import executors
 
@@ -239,6 +242,13 @@ def test_engine_table_resume_and_interrupt(tmp_path, fake_executor):
     assert load_finished(tmp_path, flight_hash(flights[0]))["status"] == "ok"
     run_campaign(spec, tmp_path, jobs=1, progress=False, log=lambda *_: None)
     assert fake_executor["calls"] == [0, 1, 2, 3, 3]
+    assert table["recording"].to_pylist() == [None, f"{rows[1]['directory']}/recording.rrd",
+                                              None, None]
+    # --record all: the finished flights without a recording fly again to record it
+    table = run_campaign(spec, tmp_path, jobs=1, progress=False, record="all",
+                         log=lambda *_: None)
+    assert fake_executor["calls"] == [0, 1, 2, 3, 3, 0, 2, 3]
+    assert [r is not None for r in table["recording"].to_pylist()] == [True, True, True, False]
     csv = (tmp_path / "results.csv").read_text().splitlines()
     assert len(csv) == 5 and csv[0].startswith('"index","flight","status"')
 

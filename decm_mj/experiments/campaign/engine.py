@@ -6,7 +6,8 @@ or the same dict, :mod:`~decm_mj.experiments.campaign.spec`) and returns the res
 
 1. expand and validate the SPEC (every problem before any flight: :class:`SpecError`);
 2. address every flight (:func:`~decm_mj.experiments.campaign.flights.flight_hash`) and
-   skip those already finished in ``DIR/runs/`` (a rerun resumes an interrupted campaign);
+   skip those already finished in ``DIR/runs/`` (a rerun resumes an interrupted campaign),
+   unless ``record`` asks for a recording the finished flight does not have;
 3. make the plans the remaining flights need, once, in the driver
    (:func:`decm_mj.experiments.pool.prepare_plans`);
 4. fly them on the local pool or on Ray (:mod:`~decm_mj.experiments.campaign.executors`),
@@ -31,6 +32,7 @@ from decm_mj.experiments.campaign.flights import (
     flight_hash,
     load_finished,
     store_result,
+    wants_recording,
 )
 from decm_mj.experiments.campaign.spec import DEFAULT_MAX_RUNS, Campaign, SpecError, expand
 from decm_mj.experiments.campaign.table import build_table, write_table
@@ -80,7 +82,10 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
     rows: dict[int, dict] = {}
     for i, address in enumerate(addresses):
         row = load_finished(out, address)
-        if row is not None:
+        # a finished flight whose recording this --record asks for but that has none (it
+        # ran under a narrower --record) flies again, to record it
+        if row is not None and (row.get("recording") or not wants_recording(
+                record, row.get("status"), row.get("error"))):
             rows[i] = {**row, "index": i}
     todo = [i for i in range(len(campaign)) if i not in rows]
     executor = f"Ray ({ray})" if ray else f"{workers} local worker(s)"
