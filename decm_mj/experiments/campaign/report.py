@@ -238,7 +238,8 @@ def write_report(out_dir: str | os.PathLike, table, axes: Sequence[str], *,
     rows = table.to_pylist()
     cols = list(table.column_names)
     axes = axis_columns(axes, rows, cols)
-    made = _figures(rows, axes, out / "figures")
+    # a seed is an identifier, not a physical axis: its values are not plotted
+    made = _figures(rows, [a for a in axes if a != "seed"], out / "figures")
     lines = [f"# Campaign: {title}", ""]
     if description:
         lines += [description, ""]
