@@ -214,7 +214,7 @@ def fake_executor(monkeypatch):
 
 
 def test_engine_table_resume_and_interrupt(tmp_path, fake_executor):
-    spec = _spec(grid={"seed": [0, 1, 2, 3]})
+    spec = _spec(grid={"seed": [0, 1, 2, 3], "eeb": [0.1]})
     fake_executor["interrupt_after"] = 2
     with pytest.raises(CampaignInterrupted) as info:
         run_campaign(spec, tmp_path, jobs=1, progress=False, log=lambda *_: None)
@@ -234,7 +234,7 @@ def test_engine_table_resume_and_interrupt(tmp_path, fake_executor):
         assert (tmp_path / name).is_file()
     readme = (tmp_path / "README.md").read_text()
     assert "4 flights (1 could not be run)" in readme
-    assert "figures/verdicts_per_axis.png" in readme
+    assert "figures/verdicts_per_axis.png" in readme  # for eeb; seeds are not plotted
     assert (tmp_path / "figures" / "verdicts_per_axis.png").read_bytes()[:4] == b"\x89PNG"
     # a flight that could not be run is retried next time; flown ones are not
     flights = expand(spec).flights
