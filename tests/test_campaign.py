@@ -222,7 +222,9 @@ def test_engine_table_resume_and_interrupt(tmp_path, fake_executor):
     assert (tmp_path / "results.parquet").exists()
     fake_executor["interrupt_after"] = None
     table = run_campaign(spec, tmp_path, jobs=1, progress=False, log=lambda *_: None)
-    assert fake_executor["calls"] == [0, 1, 2, 3]  # the rerun flew only the missing ones
+    # the rerun flew only the missing ones, then recorded the worst flights without a
+    # recording for the report (2 and 0: "crashed" 1 has its recording, 3 never flew)
+    assert fake_executor["calls"] == [0, 1, 2, 3, 2, 0]
     rows = table.to_pylist()
     assert [r["seed"] for r in rows] == [0, 1, 2, 3]
     assert [r["status"] for r in rows] == ["ok", "crashed", "ok", "error"]
@@ -241,14 +243,17 @@ def test_engine_table_resume_and_interrupt(tmp_path, fake_executor):
     assert load_finished(tmp_path, flight_hash(flights[3])) is None
     assert load_finished(tmp_path, flight_hash(flights[0]))["status"] == "ok"
     run_campaign(spec, tmp_path, jobs=1, progress=False, log=lambda *_: None)
-    assert fake_executor["calls"] == [0, 1, 2, 3, 3]
-    assert table["recording"].to_pylist() == [None, f"{rows[1]['directory']}/recording.rrd",
-                                              None, None]
-    # --record all: the finished flights without a recording fly again to record it
+    assert fake_executor["calls"] == [0, 1, 2, 3, 2, 0, 3]
+    assert table["recording"].to_pylist() == [f"{r['directory']}/recording.rrd" for r in rows[:3]
+                                              ] + [None]
+    assert "[recording](runs/" in readme
+    # --record all: every finished flight has its recording: only 3 flies again
     table = run_campaign(spec, tmp_path, jobs=1, progress=False, record="all",
                          log=lambda *_: None)
-    assert fake_executor["calls"] == [0, 1, 2, 3, 3, 0, 2, 3]
-    assert [r is not None for r in table["recording"].to_pylist()] == [True, True, True, False]
+    assert fake_executor["calls"] == [0, 1, 2, 3, 2, 0, 3, 3]
+    # --record none never re-flies for a recording
+    run_campaign(spec, tmp_path, jobs=1, progress=False, record="none", log=lambda *_: None)
+    assert fake_executor["calls"] == [0, 1, 2, 3, 2, 0, 3, 3, 3]
     csv = (tmp_path / "results.csv").read_text().splitlines()
     assert len(csv) == 5 and csv[0].startswith('"index","flight","status"')
 
@@ -390,3 +395,17 @@ def test_ctrl_c_keeps_finished_flights_and_the_rerun_resumes(tmp_path):
     assert again.returncode == 0
     assert f"{finished} finished earlier, {6 - finished} to fly" in again.stdout
     assert pq.read_table(out / "results.parquet").num_rows == 6
+
+
+def test_wider_record_reflies_flights_without_recording(tmp_path, fake_executor, monkeypatch):
+    from decm_mj.experiments.campaign import report
+
+    monkeypatch.setattr(report, "WORST_FLIGHTS", 1)
+    spec = _spec(grid={"seed": [0, 2, 4, 1]})  # statuses ok, ok, ok, crashed
+    run_campaign(spec, tmp_path, jobs=1, progress=False, log=lambda *_: None)
+    # the worst flight (crashed seed 1) is recorded under --record failed: nothing re-flown
+    assert fake_executor["calls"] == [0, 2, 4, 1]
+    table = run_campaign(spec, tmp_path, jobs=1, progress=False, record="all",
+                         log=lambda *_: None)
+    assert fake_executor["calls"] == [0, 2, 4, 1, 0, 2, 4]
+    assert all(table["recording"].to_pylist())

@@ -12,7 +12,9 @@ or the same dict, :mod:`~decm_mj.experiments.campaign.spec`) and returns the res
    (:func:`decm_mj.experiments.pool.prepare_plans`);
 4. fly them on the local pool or on Ray (:mod:`~decm_mj.experiments.campaign.executors`),
    writing each flight as it finishes, with one progress bar (ETA and counts per verdict);
-5. write ``results.parquet``, ``results.csv`` and the report ``README.md`` (also after
+5. record the five worst flights when they have no recording yet (unless ``record`` is
+   "none"), so the report can link them;
+6. write ``results.parquet``, ``results.csv`` and the report ``README.md`` (also after
    Ctrl-C, for the flights that finished; then :class:`CampaignInterrupted` is raised).
 """
 
@@ -99,6 +101,20 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
                  record=record, progress=progress, log=log)
         except KeyboardInterrupt:
             interrupted = True
+    if report and record != "none" and not interrupted:
+        # the report links the worst flights' recordings: record those that have none (a
+        # few flights, on local workers; deterministic, so their rows do not change)
+        from decm_mj.experiments.campaign.report import WORST_FLIGHTS, worst_flights
+
+        worst = [r["index"] for r in worst_flights(list(rows.values()), WORST_FLIGHTS)
+                 if r.get("flown") and not r.get("recording")]
+        if worst:
+            log(f"recording the {len(worst)} worst flights for the report")
+            try:
+                _fly(campaign, worst, addresses, rows, out, workers=min(workers, len(worst)),
+                     jobs=jobs, ray=None, record="all", progress=progress, log=log)
+            except KeyboardInterrupt:
+                interrupted = True
     table = build_table([rows[i] for i in sorted(rows)])
     write_table(table, out)
     if report:

@@ -31,6 +31,8 @@ ENERGY_RATIO = ("energy_bound_ratio_max", "certificate.energy_bound_ratio_max")
 CLEARANCE = ("min_clearance_m", "clearance_min_m")
 HELD = ("certificate.held", "certificate_held")
 MAX_CATEGORIES = 12
+#: How many of the worst flights the report lists (and the engine records).
+WORST_FLIGHTS = 5
 
 
 def pick(columns: Sequence[str], candidates: Sequence[str]) -> str | None:
@@ -269,7 +271,7 @@ def write_report(out_dir: str | os.PathLike, table, axes: Sequence[str], *,
     lines += ["## The five worst flights", "",
               "| # | status | " + " | ".join(axes) + f" | {err or 'final error'} | files |",
               "|---|---|" + "---|" * len(axes) + "---|---|"]
-    for r in worst_flights(rows):
+    for r in worst_flights(rows, WORST_FLIGHTS):
         rec = r.get("recording")
         link = (f"[recording]({rec})" if rec else f"[{r.get('directory')}]({r.get('directory')})"
                 " (not recorded)")
@@ -285,4 +287,4 @@ def write_report(out_dir: str | os.PathLike, table, axes: Sequence[str], *,
     return path
 
 
-__all__ = ["group_stats", "pick", "stats_table", "worst_flights", "write_report"]
+__all__ = ["WORST_FLIGHTS", "group_stats", "pick", "stats_table", "worst_flights", "write_report"]
