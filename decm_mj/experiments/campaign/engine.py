@@ -112,7 +112,7 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
             log(f"recording the {len(worst)} worst flights for the report")
             try:
                 _fly(campaign, worst, addresses, rows, out, workers=min(workers, len(worst)),
-                     jobs=jobs, ray=None, record="all", progress=progress, log=log)
+                     jobs=jobs, ray=None, record="all", progress=False, log=log)
             except KeyboardInterrupt:
                 interrupted = True
     table = build_table([rows[i] for i in sorted(rows)])
@@ -141,10 +141,16 @@ def _fly(campaign: Campaign, todo: list[int], addresses: list[str], rows: dict, 
     bar = None
     try:
         flights = [campaign.flights[i] for i in todo]
-        for p in prepare_plans(flights, jobs=workers, progress=progress):
+        plans = prepare_plans(flights, jobs=workers, progress=False)  # one bar: the flights'
+        made = [p for p in plans if p["status"] == "ok" and not p["hit"]]
+        if made:
+            log(f"planned {len(made)} trajectories in "
+                f"{sum(p['wall_time_s'] for p in made):.1f} s (cached for the next campaigns)")
+        for p in plans:
             if p["status"] != "ok":
                 log(f"plan {p['task']}/{p['learning']}/{p['margin']} failed: {p['reason']}")
-        counts = Counter(r["status"] for r in rows.values())
+        redo = set(todo)
+        counts = Counter(r["status"] for i, r in rows.items() if i not in redo)
         bar = _bar(len(todo), progress)
         bar.set_postfix_str(_counts_text(counts))
 
