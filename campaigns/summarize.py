@@ -17,7 +17,8 @@ from pathlib import Path
 from decm_mj.experiments.campaign.report import stats_table
 from decm_mj.experiments.campaign.table import read_table
 
-FAULTS = (("faults-delay", "delay_ms", "input delay (ms)"),
+FAULTS = (("faults-delay", "delay_ms", "input delay (ms), no filter"),
+          ("faults-delay-kf30", "delay_ms", "input delay (ms), filter k_f = 30 rad/s"),
           ("faults-noise", "measurement_noise", "measurement noise std"),
           ("faults-mismatch", None, "plant mismatch"),
           ("faults-eeb", "eeb", "EEB (N)"))

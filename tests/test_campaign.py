@@ -171,6 +171,10 @@ def test_group_stats_and_worst_flights():
     assert s["final_error_median_m"] == pytest.approx(0.015)
     assert s["energy_ratio_max"] == 2.0
     assert s["certificate_held_share"] == pytest.approx(2 / 3)
+    assert s["collided"] is None
+    rows[3]["collided"] = True
+    rows[0]["collided"] = False
+    assert group_stats(rows)["collided"] == 1
     assert [r["index"] for r in worst_flights(rows, 3)] == [3, 1, 2]
 
 

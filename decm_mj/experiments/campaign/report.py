@@ -9,7 +9,7 @@ flights (not "ok" first, then the largest final error) with links to their recor
 Columns are found by name in the results table; a column the summary does not have
 (yet) is skipped with a note, never an error. :func:`group_stats` is the statistics block
 the reliability documents use (flights, verdict counts, median and p95 final error,
-energy-ratio percentiles, the share with the certificate held).
+energy-ratio percentiles, the share with the certificate held, contacts).
 """
 
 from __future__ import annotations
@@ -45,12 +45,14 @@ def _pct(values: Sequence[float], q: float) -> float | None:
 
 def group_stats(rows: Sequence[Mapping]) -> dict:
     """Statistics of a set of rows: flights, verdict counts, final error median / p95,
-    energy ratio p50 / p95 / max, share with the certificate held (None when absent)."""
+    energy ratio p50 / p95 / max, share with the certificate held, flights with a contact
+    (``collided``; None when the column is absent)."""
     cols = set().union(*(r.keys() for r in rows)) if rows else set()
     err, ratio, held = pick(cols, FINAL_ERROR), pick(cols, ENERGY_RATIO), pick(cols, HELD)
     errors = finite(r.get(err) for r in rows) if err else []
     ratios = finite(r.get(ratio) for r in rows) if ratio else []
     helds = [r.get(held) for r in rows if held and isinstance(r.get(held), bool)]
+    collided = [r.get("collided") for r in rows if isinstance(r.get("collided"), bool)]
     return {
         "flights": len(rows),
         "verdicts": dict(Counter(str(r.get("status")) for r in rows).most_common()),
@@ -58,6 +60,7 @@ def group_stats(rows: Sequence[Mapping]) -> dict:
         "energy_ratio_p50": _pct(ratios, 50), "energy_ratio_p95": _pct(ratios, 95),
         "energy_ratio_max": max(ratios) if ratios else None,
         "certificate_held_share": (sum(helds) / len(helds)) if helds else None,
+        "collided": sum(collided) if collided else None,
     }
 
 
@@ -73,15 +76,16 @@ def _fmt(value, digits: int = 3) -> str:
 
 def stats_table(groups: Mapping[str, Sequence[Mapping]]) -> list[str]:
     """Markdown lines: one row of :func:`group_stats` per named group."""
-    lines = ["| group | flights | verdicts | final error median / p95 (m) | "
+    lines = ["| group | flights | verdicts | collided | final error median / p95 (m) | "
              "energy ratio p50 / p95 / max | certificate held |",
-             "|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|"]
     for name, rows in groups.items():
         s = group_stats(rows)
         verdicts = ", ".join(f"{k} {v}" for k, v in s["verdicts"].items())
         held = s["certificate_held_share"]
         lines.append(
-            f"| {name} | {s['flights']} | {verdicts} | {_fmt(s['final_error_median_m'])} / "
+            f"| {name} | {s['flights']} | {verdicts} | {_fmt(s['collided'])} | "
+            f"{_fmt(s['final_error_median_m'])} / "
             f"{_fmt(s['final_error_p95_m'])} | {_fmt(s['energy_ratio_p50'])} / "
             f"{_fmt(s['energy_ratio_p95'])} / {_fmt(s['energy_ratio_max'])} | "
             f"{'-' if held is None else f'{100 * held:.0f} %'} |")
