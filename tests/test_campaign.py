@@ -238,6 +238,9 @@ def test_engine_table_resume_and_interrupt(tmp_path, fake_executor):
     assert "settings.seed" not in table.column_names
     for name in ("results.parquet", "results.csv", "README.md", "campaign.json"):
         assert (tmp_path / name).is_file()
+    history = json.loads((tmp_path / "campaign.json").read_text())["history"]
+    assert [(h["to_fly"], h["finished"]) for h in history] == [(4, 2), (2, 4)]
+    assert history[0]["interrupted"] and not history[1]["interrupted"]
     readme = (tmp_path / "README.md").read_text()
     assert "4 flights (1 could not be run)" in readme
     assert "figures/verdicts_per_axis.png" in readme  # for eeb; seeds are not plotted

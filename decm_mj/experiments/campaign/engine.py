@@ -124,7 +124,11 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
                      description=campaign.description)
     wall = time.perf_counter() - tic
     _write_meta(out, campaign, ray=ray, jobs=workers, record=record, wall_time_s=wall,
-                finished=len(rows), interrupted=interrupted)
+                finished=len(rows), interrupted=interrupted,
+                invocation={"started": time.strftime("%Y-%m-%dT%H:%M:%S",
+                                                     time.gmtime(time.time() - wall)),
+                            "to_fly": len(todo), "finished": len(rows), "wall_time_s": wall,
+                            "executor": executor, "interrupted": interrupted})
     if interrupted:
         raise CampaignInterrupted(table)
     return table
@@ -180,10 +184,21 @@ def _bar(total: int, enabled: bool):
                 dynamic_ncols=True)
 
 
-def _write_meta(out: Path, campaign: Campaign, **fields) -> None:
+def _write_meta(out: Path, campaign: Campaign, invocation: dict | None = None,
+                **fields) -> None:
+    """Write DIR/campaign.json: the campaign, this run's fields, and ``history``: one entry
+    per invocation (start time UTC, flights to fly, flights finished after it, wall time,
+    executor)."""
+    history = []
+    try:
+        history = json.loads((out / "campaign.json").read_text()).get("history", [])
+    except (OSError, ValueError):
+        pass
+    if invocation is not None:
+        history = [*history, invocation]
     meta = {"name": campaign.name, "description": campaign.description,
             "flights": len(campaign), "axes": list(campaign.axes), "spec": campaign.spec,
-            "code_version": code_version(), **fields}
+            "code_version": code_version(), **fields, "history": history}
     tmp = out / ".campaign.json.tmp"
     tmp.write_text(json.dumps(meta, indent=2, default=json_default))
     os.replace(tmp, out / "campaign.json")
