@@ -27,15 +27,16 @@ from decm_mj.simulation.rollout import Rollout
 
 def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
                   jobs: int | None = None, *, config: SuiteConfig | None = None,
-                  progress: bool = True) -> int:
+                  progress: bool = True, ray: str | None = None) -> int:
     """``decm-mj paper``: run the suite, write figures, tables, claims and README.md.
 
     Returns 0, or 1 if a run raised without writing a summary (status "error") or a claim's
     computation failed (a claim that is "not reproduced" is a finding, not a failure), or
     130 after Ctrl-C (the finished flights are kept; a rerun resumes: flights finished in
     ``out/runs/<name>`` with the same settings are not flown again).
-    The workers are spawned processes: a script calling this must guard its entry point with
-    ``if __name__ == "__main__":``.
+    The flights run on the campaign engine: ``jobs`` spawned local workers (a script calling
+    this must guard its entry point with ``if __name__ == "__main__":``), or Ray when ``ray``
+    is "local", "auto" or a cluster address.
     """
     tic = time.perf_counter()
     jobs = check_jobs(jobs)
@@ -44,11 +45,13 @@ def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
     out.mkdir(parents=True, exist_ok=True)
     experiments = build_experiments(cfg)
     resumed = sum(finished_flight(out / "runs" / e.name) is not None for e in experiments)
-    print(f"decm-mj paper ({cfg.name}): {len(experiments)} runs on {jobs} worker(s) -> "
+    where = f"Ray ({ray})" if ray else f"{jobs} worker(s)"
+    print(f"decm-mj paper ({cfg.name}): {len(experiments)} runs on {where} -> "
           f"{out.resolve()}", flush=True)
     plans = prepare_plans(experiments, jobs=jobs, progress=progress)
     plans_wall = time.perf_counter() - tic
-    records = run_experiments(experiments, out, jobs=jobs, progress=progress, prepare=False)
+    records = run_experiments(experiments, out, jobs=jobs, progress=progress, prepare=False,
+                              ray=ray)
     runs_wall = time.perf_counter() - tic
     if interrupt_requested():
         meta = {"suite": cfg.name, "jobs": jobs, "interrupted": True, "config": asdict(cfg)}
@@ -58,7 +61,7 @@ def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
               f"and kept in {out / 'runs'}; rerun the same command to resume", file=sys.stderr)
         return 130
     claims = check_claims(records)
-    meta = {"suite": cfg.name, "jobs": jobs, "cpu_count": os.cpu_count(),
+    meta = {"suite": cfg.name, "jobs": jobs, "ray": ray, "cpu_count": os.cpu_count(),
             "runs_wall_time_s": runs_wall, "plans_wall_time_s": plans_wall, "plans": plans,
             "config": asdict(cfg),
             "started": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(time.time() - runs_wall))}

@@ -2,12 +2,18 @@
 
 :func:`run_experiments` computes the plans missing from the cache first
 (:func:`prepare_plans`, one job per distinct plan, so parallel flights never plan the same
-trajectory twice), then flies the experiments in a ``ProcessPoolExecutor`` (spawned
-workers, one thread per BLAS / numba pool, :data:`WORKER_ENV`) with a tqdm progress bar.
-Each flight writes summary.json, rollout.npz (and recording.rrd) into its directory; a
-flight that ended early (record status "failed": its summary's verdict is crashed, flipped,
-diverged, controller_failed or error) is a result. Experiments that need a learned model that
-does not exist yet are recorded as "skipped" with the command that makes it.
+trajectory twice), then flies the experiments on the campaign engine's executors (a pool of
+spawned workers, one thread per BLAS / numba pool, :data:`WORKER_ENV`; or Ray) with a tqdm
+progress bar. The workers return each flight's files and this process writes
+summary.json, rollout.npz (and recording.rrd) with a manifest into its directory; a flight
+that ended early (record status "failed": its summary's verdict is crashed, flipped,
+diverged, controller_failed or error) is a result. Experiments that need a learned model
+that does not exist yet are recorded as "skipped" with the command that makes it.
+
+Resuming: a flight already finished in its folder with the same settings is not flown
+again. Ctrl-C (the flag of :mod:`decm_mj.simulation.interrupt`, or a KeyboardInterrupt)
+stops the executor after the flights in progress; the unflown experiments get status
+"interrupted".
 """
 
 from __future__ import annotations
@@ -20,18 +26,20 @@ from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-from decm_mj.experiments.flight import learned_models, planner_settings, run_and_write
-from decm_mj.experiments.outputs import finished_flight, read_manifest
+from decm_mj.experiments.campaign.executors import WORKER_ENV
+from decm_mj.experiments.flight import (
+    RunSettings,
+    learned_models,
+    planner_settings,
+    run_and_write,
+)
+from decm_mj.experiments.outputs import finished_flight, read_manifest, write_manifest
 from decm_mj.experiments.records import RunRecord, derived_metrics
 from decm_mj.experiments.suite import Experiment
 from decm_mj.fileio import json_default
 from decm_mj.params import DEFAULT_TIME_STEPS, get_task
 from decm_mj.simulation.interrupt import install_handler, interrupt_requested
 from decm_mj.simulation.rollout import Rollout
-
-#: Environment of every worker process (one thread per BLAS / numba pool).
-WORKER_ENV = {"OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
-              "MKL_NUM_THREADS": "1", "MUJOCO_GL": "egl"}
 
 
 # ------------------------------------------------------------------ artifacts
@@ -214,22 +222,6 @@ def _pool_map(fn: Callable, jobs_args: Sequence[tuple], jobs: int, desc: str,
         bar.close()
 
 
-def _cancelled_record(args: tuple) -> RunRecord:
-    experiment = args[0]
-    return RunRecord(name=experiment.name, groups=experiment.groups,
-                     directory=str(Path("runs") / experiment.name),
-                     settings=experiment.settings.to_dict(), status="interrupted",
-                     reason="not flown: interrupted (Ctrl-C)")
-
-
-def _crashed_record(args: tuple, exc: BaseException) -> RunRecord:
-    experiment = args[0]
-    return RunRecord(name=experiment.name, groups=experiment.groups,
-                     directory=str(Path("runs") / experiment.name),
-                     settings=experiment.settings.to_dict(), status="error",
-                     reason=f"the worker process died ({type(exc).__name__}: {exc})")
-
-
 def _crashed_plan(args: tuple, exc: BaseException) -> dict:
     return {"status": "error", "hit": False, "wall_time_s": 0.0,
             "reason": f"the worker process died ({type(exc).__name__}: {exc})"}
@@ -256,48 +248,149 @@ def _expected_cost(experiment: Experiment) -> float:
     return duration * (DEFAULT_TIME_STEPS.control_dt / s.control_dt) ** 0.5
 
 
-def prepare_plans(experiments: Sequence[Experiment], *, jobs: int | None = None,
+def prepare_plans(experiments: Sequence[Experiment | RunSettings], *, jobs: int | None = None,
                   progress: bool = True) -> list[dict]:
-    """Load or compute every plan the runnable experiments need, one job per distinct
-    (task, learning, margin), so that parallel flights never plan the same trajectory at
-    the same time. Returns one dict per plan (:func:`ensure_plan` plus task, learning,
+    """Load or compute every plan the runnable experiments (or run settings) need, one job
+    per distinct (task, learning, margin), so that parallel flights never plan the same
+    trajectory at the same time. Returns one dict per plan (:func:`ensure_plan` plus task, learning,
     margin)."""
     jobs = check_jobs(jobs)
     os.environ.update(WORKER_ENV)
-    missing = missing_learning_cases(e.settings.learning for e in experiments)
-    plans = sorted({(e.settings.task, e.settings.learning, e.settings.margin)
-                    for e in experiments if e.settings.learning not in missing}, key=str)
+    settings = [getattr(e, "settings", e) for e in experiments]
+    missing = missing_learning_cases(s.learning for s in settings)
+    plans = sorted({(s.task, s.learning, s.margin)
+                    for s in settings if s.learning not in missing}, key=str)
     results = _pool_map(ensure_plan, plans, min(jobs, max(1, len(plans))), "plans", progress,
                         on_crash=_crashed_plan, on_cancel=_cancelled_plan)
     return [{"task": t, "learning": lc, "margin": m, **r}
             for (t, lc, m), r in zip(plans, results, strict=True)]
 
 
+def store_experiment(results_dir: str | os.PathLike, experiment: Experiment, result: dict,
+                     ) -> RunRecord:
+    """Write a worker's result (:func:`decm_mj.experiments.campaign.flights.fly`) into
+    ``results_dir/runs/<name>`` and return the experiment's record (status "ok" or "failed"
+    from its summary, "error" when the flight produced none)."""
+    directory = Path("runs") / experiment.name
+    out = Path(results_dir) / directory
+    out.mkdir(parents=True, exist_ok=True)
+    files = dict(result.get("files") or {})
+    for name, blob in files.items():
+        if name != "summary.json":
+            (out / name).write_bytes(blob)
+    summary, reason = result.get("summary"), result.get("error")
+    derived: dict = {}
+    if summary is None:
+        status = "error"
+    else:
+        summary = dict(summary)
+        summary["recording"] = (str(out / "recording.rrd") if "recording.rrd" in files
+                                else None)
+        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=json_default))
+        write_manifest(out, ["summary.json", *(n for n in files if n != "summary.json")],
+                       "decm-mj paper", settings=_settings_json(experiment))
+        status = summary.get("status")
+        status = status if status in ("ok", "interrupted") else "failed"
+        reason = summary.get("reason") or reason
+        if "rollout.npz" in files:
+            derived = derived_metrics(Rollout.load(out / "rollout.npz"), summary)
+    return RunRecord(name=experiment.name, groups=experiment.groups, directory=str(directory),
+                     settings=experiment.settings.to_dict(), status=status, summary=summary,
+                     derived=derived, reason=reason, wall_time_s=result.get("wall_time_s") or 0.0)
+
+
 def run_experiments(experiments: Sequence[Experiment], results_dir: str | os.PathLike, *,
-                    jobs: int | None = None, progress: bool = True, prepare: bool = True
-                    ) -> list[RunRecord]:
+                    jobs: int | None = None, progress: bool = True, prepare: bool = True,
+                    ray: str | None = None) -> list[RunRecord]:
     """Run every experiment (after :func:`prepare_plans` unless ``prepare`` is False) and
     return the records in list order. Experiments needing an unavailable learned model are
-    "skipped" (the reason names the command that makes it)."""
-    jobs = check_jobs(jobs)
+    "skipped" (the reason names the command that makes it).
+
+    The flights run on the campaign engine's executors
+    (:mod:`decm_mj.experiments.campaign.executors`): ``jobs`` local worker processes, or Ray
+    when ``ray`` is "local", "auto" or a cluster address (then ``jobs`` is the CPU count of a
+    local instance); the workers return each flight's files and this process writes them."""
+    from decm_mj.experiments.campaign.executors import run_local, run_ray
+    from decm_mj.experiments.campaign.flights import ROLLOUT_ONLY, driver_plan_files
+
+    workers = check_jobs(jobs)
     os.environ.update(WORKER_ENV)  # inherited by the spawned workers
     results_dir = Path(results_dir)
     if prepare:
-        prepare_plans(experiments, jobs=jobs, progress=progress)
+        prepare_plans(experiments, jobs=workers, progress=progress)
     missing = missing_learning_cases(e.settings.learning for e in experiments)
     runnable = [e for e in experiments if e.settings.learning not in missing]
     order = sorted(range(len(runnable)), key=lambda i: -_expected_cost(runnable[i]))
+    by_name: dict[str, RunRecord] = {}
+    todo = []
+    for i in order:  # resume: a flight finished with the same settings is not flown again
+        record = resumed_record(results_dir, runnable[i])
+        if record is None:
+            todo.append(i)
+        else:
+            by_name[record.name] = record
+    bar = _progress(len(todo), "flights", progress)
 
-    def note(record: RunRecord, bar) -> None:
+    def on_result(i: int, result: dict) -> None:
+        record = store_experiment(results_dir, runnable[i], result)
+        by_name[record.name] = record
         bar.set_postfix_str(f"{record.name}: {record.status}", refresh=False)
+        bar.update(1)
+        if interrupt_requested():  # Ctrl-C: stop the executor (it keeps what finished)
+            raise KeyboardInterrupt
 
-    args = [(runnable[i], str(results_dir)) for i in order]
-    done = _pool_map(run_experiment, args, jobs, "flights", progress, note,
-                     on_crash=_crashed_record, on_cancel=_cancelled_record)
-    by_name = {r.name: r for r in done}
-    return [by_name[e.name] if e.name in by_name
-            else skipped_record(e, missing[e.settings.learning]) for e in experiments]
+    jobs_ = [(i, (runnable[i].settings.to_dict(), "all" if runnable[i].recording
+                  else ROLLOUT_ONLY)) for i in todo]
+    try:
+        if not jobs_ or interrupt_requested():
+            pass
+        elif ray is None:
+            run_local(jobs_, max(1, min(workers, len(jobs_))), on_result)
+        else:
+            run_ray(jobs_, ray, on_result, num_cpus=jobs,
+                    plan_files=driver_plan_files([e.settings for e in runnable]))
+    except KeyboardInterrupt:
+        if not interrupt_requested():
+            raise  # a Ctrl-C outside the deferred-interrupt scope: the caller decides
+    finally:
+        bar.close()
+
+    def record_of(e: Experiment) -> RunRecord:
+        if e.name in by_name:
+            return by_name[e.name]
+        if e.settings.learning in missing:
+            return skipped_record(e, missing[e.settings.learning])
+        return RunRecord(name=e.name, groups=e.groups, directory=str(Path("runs") / e.name),
+                         settings=e.settings.to_dict(), status="interrupted",
+                         reason="not flown: interrupted (Ctrl-C)")
+
+    return [record_of(e) for e in experiments]
+
+
+def _settings_json(experiment: Experiment) -> dict:
+    return json.loads(json.dumps(experiment.settings.to_dict(), default=json_default))
+
+
+def resumed_record(results_dir: str | os.PathLike, experiment: Experiment) -> RunRecord | None:
+    """The record of ``experiment`` rebuilt from its folder when a flight with the same
+    settings finished there (its manifest and files complete), else None."""
+    directory = Path("runs") / experiment.name
+    out = Path(results_dir) / directory
+    summary = finished_flight(out)
+    if summary is None or (read_manifest(out) or {}).get("settings") != _settings_json(
+            experiment):
+        return None
+    status = summary.get("status")
+    rollout_path = out / "rollout.npz"
+    derived = (derived_metrics(Rollout.load(rollout_path), summary)
+               if rollout_path.exists() else {})
+    return RunRecord(name=experiment.name, groups=experiment.groups, directory=str(directory),
+                     settings=experiment.settings.to_dict(),
+                     status=status if status in ("ok", "interrupted") else "failed",
+                     summary=summary, derived=derived, reason=summary.get("reason"),
+                     wall_time_s=0.0)
 
 
 __all__ = ["POOL_ATTEMPTS", "WORKER_ENV", "check_jobs", "ensure_plan", "missing_learning_cases",
-           "prepare_plans", "run_experiment", "run_experiments", "skipped_record"]
+           "prepare_plans", "resumed_record", "run_experiment", "run_experiments",
+           "skipped_record", "store_experiment"]
