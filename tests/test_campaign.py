@@ -64,7 +64,7 @@ def test_range_none_and_dataclass_values():
     (_spec(grid={"progress": [True]}), "set by the campaign engine"),
     (_spec(grid={"mismatch": [{"mas": 1.2}]}), "unknown field 'mas' of mismatch"),
     (_spec(grid={"delay_ms": [-1.0]}), "flight 0 (delay_ms=-1.0): delay must be >= 0"),
-    (_spec(grid={"learning": ["bad"]}), "unknown learning case 'bad'"),
+    (_spec(grid={"learning": ["bad"]}), "unknown learned model 'bad'"),
     (_spec(grid={"seed": [0]}, random={"start_noise": [0, 0.5]}), "sampling_seed"),
     (_spec(grid={"seed": [0]}, random={"sampling_seed": 1, "eeb": [0.2, 0.1]}), "lo <= hi"),
     (_spec(grid={"task": ["task1"]}, random={"sampling_seed": 1, "samples": 5,
