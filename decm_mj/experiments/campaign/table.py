@@ -78,7 +78,8 @@ def flight_row(index: int, address: str, settings: RunSettings, summary: Mapping
 
 def _is_timing_or_provenance(name: str) -> bool:
     return (name.startswith("provenance.") or "wall_time" in name or "realtime" in name
-            or name.endswith("_us") or name in ("worker", "recording", "git_commit"))
+            or name.endswith("_us") or name in ("worker", "recording", "git_commit",
+                                                "hot_path_warmup_s"))
 
 
 def comparable_columns(names: Iterable[str]) -> list[str]:
