@@ -21,7 +21,9 @@ FAULTS = (("faults-delay", "delay_ms", "input delay (ms), no filter"),
           ("faults-delay-kf30", "delay_ms", "input delay (ms), filter k_f = 30 rad/s"),
           ("faults-noise", "measurement_noise", "measurement noise std"),
           ("faults-mismatch", None, "plant mismatch"),
-          ("faults-eeb", "eeb", "EEB (N)"))
+          ("faults-eeb", "eeb", "EEB (N)"),
+          ("faults-disturbance", "disturbance_scale", "disturbance scale"),
+          ("faults-motor-lag", "motor_tau", "motor lag (s), filter k_f = 30 rad/s"))
 
 
 def _rows(root: Path, name: str) -> list[dict] | None:
@@ -92,6 +94,13 @@ def main() -> None:
         groups = {"de-ccm (same starts)": _nominal(deccm, rows)}
         for controller in dict.fromkeys(r["controller"] for r in rows):
             groups[controller] = [r for r in rows if r["controller"] == controller]
+        print("\n".join(stats_table({k: v for k, v in groups.items() if v})) + "\n")
+    rows = _rows(root, "reliability-cancel")
+    print("## The cancel law on the randomized set (reliability-cancel)\n")
+    if rows is None:
+        print("not run\n")
+    else:
+        groups = {"de-ccm, min-norm (same starts)": _nominal(deccm, rows), "de-ccm, cancel": rows}
         print("\n".join(stats_table({k: v for k, v in groups.items() if v})) + "\n")
 
 
