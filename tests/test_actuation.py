@@ -15,7 +15,6 @@ import mujoco
 import numpy as np
 import pytest
 
-from decm_mj.ccm.metric import load_metric
 from decm_mj.cli import main
 from decm_mj.controllers.contraction import make_controller
 from decm_mj.dynamics.disturbance import PaperDisturbance
@@ -66,11 +65,6 @@ def test_step_response_is_the_analytic_first_order_lag(tau):
     if tau == TAU:  # 63.2 % of the step after one time constant (100 steps)
         frac = (force[99] - HOVER) / (target - HOVER)
         np.testing.assert_allclose(frac, 1 - math.exp(-1), atol=1e-12)
-
-
-@pytest.fixture(scope="module")
-def metric():
-    return load_metric()
 
 
 @pytest.fixture(scope="module")

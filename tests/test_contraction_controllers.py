@@ -9,7 +9,6 @@ E(0) exp(-2 lambda t), up to the sampled-data error of a 0.2 ms law.
 import numpy as np
 import pytest
 
-from decm_mj.ccm.metric import load_metric
 from decm_mj.controllers.contraction import (
     ContractionSettings,
     ad_ccm_regressor,
@@ -20,11 +19,6 @@ from decm_mj.planning.reference import climb_and_turn_reference
 from decm_mj.simulation.loop import simulate
 
 OFFSET = np.array([0.5, -0.4, 0.0, 0.0, 0.0, 0.0])  # 0.64 m start offset
-
-
-@pytest.fixture(scope="module")
-def metric():
-    return load_metric()
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,6 @@ import sys
 import numpy as np
 import pytest
 
-from decm_mj.ccm.metric import load_metric
 from decm_mj.controllers.contraction import ContractionSettings, make_controller
 from decm_mj.controllers.law import (
     LAW_CANCEL,
@@ -136,11 +135,6 @@ def test_saturation_is_reported_and_the_condition_re_evaluated():
 
 
 # ------------------------------------------------------------------ closed loop
-@pytest.fixture(scope="module")
-def metric():
-    return load_metric()
-
-
 @pytest.fixture(scope="module")
 def reference():
     return climb_and_turn_reference(duration=1.0)

@@ -14,7 +14,6 @@ import numba
 import numpy as np
 import pytest
 
-from decm_mj.ccm.metric import load_metric
 from decm_mj.controllers.contraction import _CHUNK, ContractionSettings, make_controller
 from decm_mj.controllers.law import law_code, min_norm_law, rre_terms
 from decm_mj.controllers.step_kernel import (
@@ -32,11 +31,6 @@ from decm_mj.planning.reference import climb_and_turn_reference
 
 DT = 2e-4
 OFFSET = np.array([0.3, -0.2, 0.0, 0.0, 0.0, 0.0])
-
-
-@pytest.fixture(scope="module")
-def metric():
-    return load_metric()
 
 
 @pytest.fixture(scope="module")

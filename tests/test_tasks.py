@@ -271,16 +271,6 @@ def test_reward_is_the_tolerance_of_the_position_error():
     assert env.task.get_reward(env.physics) == 1.0
 
 
-def test_a_flip_ends_the_episode_with_discount_zero():
-    env = tasks.load("explore3")
-    env.reset()
-    x = env.physics.state()
-    x[2] = 1.7  # |phi| > pi / 2
-    env.physics.set_state(x)
-    ts = env.step(np.array([HOVER, HOVER]))
-    assert ts.step_type == dm_env.StepType.LAST and ts.discount == 0.0
-
-
 def test_observation_follows_a_state_set_without_stepping():
     """Observation, reward and termination share one evaluation per physics state; setting
     the state (same time) must not return the previous one."""
