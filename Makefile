@@ -22,7 +22,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check decm_mj tasks tests benchmarks
+	$(VENV)/bin/ruff check decm_mj tasks tests benchmarks examples campaigns
 
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py

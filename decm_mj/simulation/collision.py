@@ -78,7 +78,9 @@ class CollisionAudit:
         # radius plus the vehicle geoms' bounding radius plus their offset from the centre
         reach = max(float(model.geom_rbound[g]) + float(np.linalg.norm(model.geom_pos[g]))
                     for g in self.vehicle_geoms)
-        self._circles = tuple(
+        #: (x m, z m, reach m, obstacle index) per obstacle: a vehicle centre farther than
+        #: ``reach`` from (x, z) cannot touch that obstacle (the loop's prefilter too)
+        self.prefilter_circles: tuple[tuple[float, float, float, int], ...] = tuple(
             (float(model.geom_pos[g][0]), float(model.geom_pos[g][2]),
              float(model.geom_size[g][0]) + reach, k)
             for k, g in enumerate(self.obstacle_geoms))
@@ -146,7 +148,7 @@ class CollisionAudit:
         sample far from every obstacle costs three distance computations.
         """
         placed = False
-        for ox, oz, reach, k in self._circles:
+        for ox, oz, reach, k in self.prefilter_circles:
             if math.hypot(px - ox, pz - oz) <= reach:
                 if not placed:
                     self._place((px, pz, phi))

@@ -318,7 +318,7 @@ class _Loop:
         v2_max = bounds.max_speed ** 2
         # the ODE backend (or MuJoCo without contacts) tests for an overlap at every control
         # sample; the prefilter circles of the audit skip the MuJoCo call far from obstacles
-        circles = self.audit._circles if self.geometric_crash_test else ()
+        circles = self.audit.prefilter_circles if self.geometric_crash_test else ()
         contact_obstacle = self.audit.contact_obstacle
         plant_data = getattr(plant, "data", None)
         hit = None  # obstacle index of a MuJoCo contact seen in the latest control period
@@ -471,7 +471,7 @@ class _Loop:
                 converged = out.geodesic_converged
                 energies.append(energy)
                 sat_flags.append(saturated)
-                states.append(xl)  # with the other per-sample lists (a step may raise)
+                states.extend(xl)  # with the other per-sample lists (a step may raise)
                 t_rel = t - t0
                 t_rels.append(t_rel)
                 ratio_ok.append(converged and not saturated)

@@ -12,9 +12,11 @@ are reported as None so the dict is valid JSON.
 from __future__ import annotations
 
 import math
+from array import array
 
 import numpy as np
 
+from decm_mj.params import STATE_DIM
 from decm_mj.simulation.certificate import CertificateSettings, certificate
 
 #: Relative floor of the energy bound: E(t) / (E(0) (exp(-2 lambda t) + ENERGY_FLOOR)).
@@ -31,9 +33,10 @@ def _json_float(value: float) -> float | None:
 class RunStatistics:
     """Accumulator for one run. The simulation loop appends one entry per control sample to
     the lists ``energy``, ``t_rel`` (s since t0), ``valid_for_ratio`` (not saturated and
-    geodesic converged), ``saturated_flags``, ``states`` (the true state, 6 floats) and
-    ``command_us``, and updates the counters in place (the hot loop avoids method calls);
-    :meth:`add` and :meth:`add_applied` do the same for other users. ``has_eeb``: whether
+    geodesic converged), ``saturated_flags``, ``states`` (the true states, 6 floats each,
+    flat in one float array: no per-sample Python object for the garbage collector to
+    traverse) and ``command_us``, and updates the counters in place (the hot loop avoids
+    method calls); :meth:`add` and :meth:`add_applied` do the same for other users. ``has_eeb``: whether
     the controller reported an estimation error bound; ``first_eeb_violation_t``: s since t0
     of the first sample with ||d_est - d|| > EEB (nan if none)."""
 
@@ -47,7 +50,7 @@ class RunStatistics:
         self.t_rel: list[float] = []
         self.valid_for_ratio: list[bool] = []
         self.saturated_flags: list[bool] = []
-        self.states: list[list[float]] = []
+        self.states = array("d")
         self.command_us: list[float] = []
         self.has_eeb = False
         self.first_eeb_violation_t = math.nan
@@ -76,7 +79,7 @@ class RunStatistics:
         self.valid_for_ratio.append((not saturated) and geodesic_converged)
         self.saturated_flags.append(bool(saturated))
         if state is not None:
-            self.states.append([float(v) for v in state])
+            self.states.extend([float(v) for v in state])
         self.has_eeb = self.has_eeb or bool(has_eeb)
         if eeb_violated and not self.eeb_violations:
             self.first_eeb_violation_t = t_rel
@@ -127,12 +130,12 @@ class RunStatistics:
     def certificate_fields(self) -> dict:
         """The summary's certificate block (:func:`decm_mj.simulation.certificate.certificate`)
         from the accumulated samples (times in simulation time)."""
-        n = len(self.states)
+        n = len(self.states) // STATE_DIM
         t = self.t0 + np.asarray(self.t_rel[:n], dtype=float)
         ratio_t, ratio = self.energy_ratios()
         first_eeb = self.t0 + self.first_eeb_violation_t if math.isfinite(
             self.first_eeb_violation_t) else None
-        return certificate(t, np.asarray(self.states, dtype=float).reshape(n, 6),
+        return certificate(t, np.frombuffer(self.states, dtype=float).reshape(n, STATE_DIM),
                            np.asarray(self.saturated_flags[:n], dtype=bool), self.t0,
                            self.control_dt, self.t0 + ratio_t, ratio,
                            self.eeb_violations if self.has_eeb else None, first_eeb,
