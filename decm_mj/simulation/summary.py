@@ -36,9 +36,10 @@ class RunStatistics:
     geodesic converged), ``saturated_flags``, ``states`` (the true states, 6 floats each,
     flat in one float array: no per-sample Python object for the garbage collector to
     traverse) and ``command_us``, and updates the counters in place (the hot loop avoids
-    method calls); :meth:`add` and :meth:`add_applied` do the same for other users. ``has_eeb``: whether
-    the controller reported an estimation error bound; ``first_eeb_violation_t``: s since t0
-    of the first sample with ||d_est - d|| > EEB (nan if none)."""
+    method calls); :meth:`add` and :meth:`add_applied` do the same for other users.
+    ``has_eeb``: whether the controller reported an estimation error bound;
+    ``first_eeb_violation_t``: s since t0 of the first sample with ||d_est - d|| > EEB (nan
+    if none)."""
 
     def __init__(self, control_dt: float, rate: float, t0: float = 0.0,
                  certificate_settings: CertificateSettings | None = None) -> None:
