@@ -402,16 +402,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     flies = args.command in FLYING_COMMANDS
     try:
         with deferred_interrupts() if flies else nullcontext():
-            return _dispatch(args)
-    except (UsageError, ValueError, FileNotFoundError, ConnectionError) as exc:
-        # Bad input and invalid settings: one clear line, no traceback.
-        print(f"decm-mj {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+            code = _dispatch(args)
+            sys.stdout.flush()  # a closed pipe shows here, not at the interpreter's exit
+            return code
     except BrokenPipeError:
         # the reader of the output went away (e.g. `decm-mj run ... | head`): stop quietly;
         # files written so far stay, stdout is pointed at /dev/null for the interpreter's exit
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 1
+    except (UsageError, ValueError, FileNotFoundError, ConnectionError) as exc:
+        # Bad input and invalid settings: one clear line, no traceback.
+        print(f"decm-mj {args.command}: error: {exc}", file=sys.stderr)
+        return 2
     except Exception as exc:
         from decm_mj.planning.planner import PlanningError
 

@@ -92,3 +92,19 @@ def test_plan_says_when_it_came_from_the_cache(tmp_path, capsys):
     assert cli.main(["plan", "--task", "task1", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "from the plan cache" in out and "solve " not in out
+
+
+def test_a_closed_pipe_ends_quietly(tmp_path):
+    """`decm-mj run ... | head -1`: no traceback and no error line when the reader leaves."""
+    import subprocess
+    import sys
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "decm_mj.cli", "run", "--duration", "0.2", "--quiet",
+         "--no-recording", "--out", str(tmp_path / "x")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # the reader goes away before the summary is printed
+    err = proc.stderr.read().decode()
+    proc.wait(timeout=120)
+    assert "Traceback" not in err and "error" not in err, err
+    assert (tmp_path / "x" / "summary.json").exists()
