@@ -59,7 +59,8 @@ def test_cost_is_the_integral_of_the_applied_input_plus_time(short_run):
 def test_a_failing_run_writes_its_partial_results_and_exits_1(tmp_path, monkeypatch):
     # a 40 N upward push on both rotors throws the vehicle far outside X (v_z about 22 m/s
     # at 0.3 s), where the metric W is no longer positive definite: the controller fails
-    monkeypatch.setattr(runner, "PaperDisturbance", lambda sign: ConstantDisturbance((20., 20.)))
+    monkeypatch.setattr(runner, "PaperDisturbance",
+                        lambda sign, scale: ConstantDisturbance((20., 20.)))
     code = cli.main(["run", "--task", "task1", "--duration", "3.0", "--out", str(tmp_path),
                      "--quiet", "--no-recording"])
     assert code == 1
@@ -82,7 +83,7 @@ class _FieldThatBreaks:
 
 def test_a_flight_that_raises_is_status_error_and_exit_1_not_bad_input(tmp_path, monkeypatch,
                                                                        capsys):
-    monkeypatch.setattr(runner, "PaperDisturbance", lambda sign: _FieldThatBreaks())
+    monkeypatch.setattr(runner, "PaperDisturbance", lambda sign, scale: _FieldThatBreaks())
     code = cli.main(["run", "--task", "task1", "--duration", "1.0", "--out", str(tmp_path),
                      "--quiet", "--no-recording"])
     err = capsys.readouterr().err

@@ -112,7 +112,8 @@ def warm_up(settings: RunSettings, build, reference, x0) -> float | None:
         simulate(build(), reference, x0=x0, duration=2 * settings.control_dt,
                  sim_dt=settings.sim_dt, control_dt=settings.control_dt,
                  log_dt=settings.control_dt, backend=settings.backend,
-                 disturbance=PaperDisturbance(settings.disturbance_sign))
+                 disturbance=PaperDisturbance(settings.disturbance_sign,
+                                              settings.disturbance_scale))
     finally:
         if timer is not None:
             timer.cancel()
@@ -172,9 +173,7 @@ def run_flight(settings: RunSettings) -> RunResult:
     }
     kwargs = dict(
         reference=reference, x0=spec.state(spec.actual_start),
-        disturbance=(PaperDisturbance(settings.disturbance_sign)
-                     if settings.disturbance_scale == 1.0 else
-                     PaperDisturbance(settings.disturbance_sign, settings.disturbance_scale)),
+        disturbance=PaperDisturbance(settings.disturbance_sign, settings.disturbance_scale),
         duration=duration,
         sim_dt=settings.sim_dt, control_dt=settings.control_dt, log_dt=settings.log_dt,
         delay=settings.delay_ms * 1e-3, backend=settings.backend, seed=settings.seed,

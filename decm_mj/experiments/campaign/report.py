@@ -132,6 +132,12 @@ def _figures(rows: list[Mapping], axes: Sequence[str], fig_dir: Path) -> dict[st
 
     fig_dir.mkdir(parents=True, exist_ok=True)
     made: dict[str, str] = {}
+
+    def save(fig, key: str, filename: str) -> None:
+        fig.tight_layout()
+        fig.savefig(fig_dir / filename, dpi=110)
+        plt.close(fig)
+        made[key] = f"figures/{filename}"
     cols = set().union(*(r.keys() for r in rows)) if rows else set()
     statuses = [s for s, _ in Counter(str(r.get("status")) for r in rows).most_common()]
     if axes:
@@ -150,10 +156,7 @@ def _figures(rows: list[Mapping], axes: Sequence[str], fig_dir: Path) -> dict[st
             ax.set_ylabel("flights")
             ax.tick_params(axis="x", rotation=45, labelsize=7)
         grid[0][0].legend(fontsize=7)
-        fig.tight_layout()
-        fig.savefig(fig_dir / "verdicts_per_axis.png", dpi=110)
-        plt.close(fig)
-        made["verdicts"] = "figures/verdicts_per_axis.png"
+        save(fig, "verdicts", "verdicts_per_axis.png")
         numeric_axes = [a for a in axes if _numeric([r.get(a) for r in rows])]
         if numeric_axes:
             fig, grid = plt.subplots(1, len(numeric_axes), figsize=(4.2 * len(numeric_axes), 3.2),
@@ -169,10 +172,7 @@ def _figures(rows: list[Mapping], axes: Sequence[str], fig_dir: Path) -> dict[st
                 ax.set_title(name)
                 ax.set_ylabel("success rate (ok)")
                 ax.tick_params(axis="x", rotation=45, labelsize=7)
-            fig.tight_layout()
-            fig.savefig(fig_dir / "success_rate.png", dpi=110)
-            plt.close(fig)
-            made["success"] = "figures/success_rate.png"
+            save(fig, "success", "success_rate.png")
     cost, err = pick(cols, COST), pick(cols, FINAL_ERROR)
     dists = [(c, label) for c, label in ((cost, "cost J"), (err, "final position error (m)")) if c]
     if dists:
@@ -188,10 +188,7 @@ def _figures(rows: list[Mapping], axes: Sequence[str], fig_dir: Path) -> dict[st
                 ax.hist(values, bins=bins)
             ax.set_xlabel(label)
             ax.set_ylabel("flights")
-        fig.tight_layout()
-        fig.savefig(fig_dir / "distributions.png", dpi=110)
-        plt.close(fig)
-        made["distributions"] = "figures/distributions.png"
+        save(fig, "distributions", "distributions.png")
     ratio = pick(cols, ENERGY_RATIO)
     if ratio:
         values = np.sort(finite(r.get(ratio) for r in rows))
@@ -203,10 +200,7 @@ def _figures(rows: list[Mapping], axes: Sequence[str], fig_dir: Path) -> dict[st
         ax.axvline(1.0, color="k", lw=0.8, ls="--")
         ax.set_xlabel(f"{ratio} (1 = the bound)")
         ax.set_ylabel("fraction of flights")
-        fig.tight_layout()
-        fig.savefig(fig_dir / "energy_ratio_cdf.png", dpi=110)
-        plt.close(fig)
-        made["energy"] = "figures/energy_ratio_cdf.png"
+        save(fig, "energy", "energy_ratio_cdf.png")
     clearance = pick(cols, CLEARANCE)
     if clearance:
         values = finite(r.get(clearance) for r in rows)
@@ -216,10 +210,7 @@ def _figures(rows: list[Mapping], axes: Sequence[str], fig_dir: Path) -> dict[st
         ax.axvline(0.0, color="r", lw=0.8)
         ax.set_xlabel("minimum clearance (m; < 0 = contact)")
         ax.set_ylabel("flights")
-        fig.tight_layout()
-        fig.savefig(fig_dir / "clearance.png", dpi=110)
-        plt.close(fig)
-        made["clearance"] = "figures/clearance.png"
+        save(fig, "clearance", "clearance.png")
     return made
 
 
