@@ -58,6 +58,7 @@ from decm_mj.planning.planner import (
     plan_task,
     plan_trajectory,
     resolve_margin,
+    state_box,
 )
 from decm_mj.planning.trajectory import Trajectory
 
@@ -542,6 +543,85 @@ def test_learning_cases_resolve():
     assert name == "true" and model.fingerprint() == "paper-disturbance(sign=+1)"
     with pytest.raises(ValueError, match="unknown learning case"):
         resolve_learning("excellent")
+
+
+# ------------------------------------------------------------------ state margin
+def test_a_fresh_default_plan_is_bitwise_the_committed_one(task1_plan, committed_results):
+    """The planner's transcription is deterministic: replanning task1 with the defaults
+    reproduces the committed plan's arrays exactly (not only its cost)."""
+    committed = committed_results[("task1", "body")]
+    for name, arr in committed.trajectory.arrays().items():
+        np.testing.assert_array_equal(getattr(task1_plan.trajectory, name), arr, err_msg=name)
+    assert task1_plan.cost_J == committed.cost_J
+
+
+def test_state_margin_validation():
+    assert PlannerSettings().state_margin == 0.0
+    assert PlannerSettings(state_margin=0.25).state_margin == 0.25
+    for bad in (-0.01, 0.5, 0.7, float("nan"), float("inf"), True, "0.1", None):
+        with pytest.raises(ValueError, match="state margin"):
+            PlannerSettings(state_margin=bad)
+
+
+def test_state_box_shrinks_the_attitude_and_velocity_intervals():
+    assert state_box(0.0) is STATE_SET
+    box = state_box(0.1)
+    lo, hi = np.array(STATE_SET.lo), np.array(STATE_SET.hi)
+    width = hi - lo
+    np.testing.assert_array_equal(box.lo[:2], lo[:2])   # positions keep their bounds
+    np.testing.assert_array_equal(box.hi[:2], hi[:2])
+    np.testing.assert_allclose(box.lo[2:], lo[2:] + 0.1 * width[2:], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(box.hi[2:], hi[2:] - 0.1 * width[2:], rtol=0, atol=1e-15)
+    assert box.hi[4] == pytest.approx(0.8) and box.hi[3] == pytest.approx(1.6)
+
+
+def test_state_margin_has_its_own_plan_key():
+    spec = get_task("task1")
+    base = plan_key(spec.planned_start, spec.target, None, PlannerSettings())
+    zero = plan_key(spec.planned_start, spec.target, None, PlannerSettings(state_margin=0.0))
+    keys = {plan_key(spec.planned_start, spec.target, None, PlannerSettings(state_margin=f))
+            for f in (0.05, 0.1)}
+    assert zero == base and base not in keys and len(keys) == 2
+
+
+@pytest.fixture(scope="module")
+def task1_margin_plan():
+    return plan_task("task1", settings=PlannerSettings(state_margin=0.1))
+
+
+def test_plan_with_a_state_margin_stays_in_the_shrunk_box(task1_margin_plan, task1_plan):
+    r = task1_margin_plan
+    assert r.status == "Solve_Succeeded"
+    box = state_box(0.1)
+    # Tolerance: Ipopt relaxes every bound by its bound_relax_factor (default 1e-8) times
+    # max(1, |bound|); the largest bound here is pi/3. Between the knots the state is the
+    # segment's Hermite cubic, which lies in the convex hull of the Bezier control points
+    # that the planner bounds (hull_bounds), so the 1 ms samples obey the same tolerance.
+    tol = 1e-8 * max(1.0, float(np.max(np.abs(np.r_[box.lo[2:], box.hi[2:]])))) + 1e-12
+    _, xd, _ = r.trajectory.dense(1e-3)
+    for name, x in (("knots", r.trajectory.x), ("1 ms samples", xd)):
+        assert np.all(x >= np.asarray(box.lo) - tol), name
+        assert np.all(x <= np.asarray(box.hi) + tol), name
+    # the margin is active: the margin-0 plan rides the edge of X where the margin plan
+    # may not go (v_z reaches +-1 m/s in the paper's plan), and the detour costs
+    assert np.max(np.abs(task1_plan.trajectory.x[:, 4])) > box.hi[4] + 0.05
+    assert np.max(np.abs(r.trajectory.x[:, 4])) == pytest.approx(box.hi[4], abs=1e-6)
+    assert r.cost_J > task1_plan.cost_J
+    # the feasibility report checks against the shrunk box, not X
+    assert r.feasibility.bounds_ok and max(r.feasibility.state_bound_excess) <= tol
+
+
+def test_a_state_margin_plan_round_trips_through_the_cache(tmp_path, task1_margin_plan,
+                                                           monkeypatch):
+    store = PlanCache((tmp_path,), tmp_path)
+    s = PlannerSettings(state_margin=0.1)
+    spec = get_task("task1")
+    key = plan_key(spec.planned_start, spec.target, None, s)
+    store.put(key, task1_margin_plan, "task1-none-body-sm")
+    monkeypatch.setattr(plan_cache, "plan_trajectory", None)  # a miss would fail
+    back, hit_key, hit = cached_plan("task1", settings=s, cache=store)
+    assert hit and hit_key == key and back.settings == s
+    assert back.cost_J == task1_margin_plan.cost_J
 
 
 # --------------------------------------------------------------------- slow sweep

@@ -66,6 +66,15 @@ def user_cache_dir() -> Path:
     return _user_root("plans")
 
 
+def _key_settings(settings: PlannerSettings) -> dict:
+    """The settings as keyed: a zero state margin is left out, so the plans made before
+    that setting existed (the committed ones) keep their keys; any other margin is keyed."""
+    data = settings.to_dict()
+    if data["state_margin"] == 0.0:
+        del data["state_margin"]
+    return data
+
+
 def plan_key(start, goal, model: DisturbanceModel | None, settings: PlannerSettings,
              params: QuadrotorParams | None = None,
              obstacles: Sequence[Obstacle] = OBSTACLES) -> str:
@@ -76,7 +85,7 @@ def plan_key(start, goal, model: DisturbanceModel | None, settings: PlannerSetti
         "start": [float(v) for v in start],
         "goal": [float(v) for v in goal],
         "model": as_model(model).fingerprint(),
-        "settings": settings.to_dict(),
+        "settings": _key_settings(settings),
         "params": asdict(p),
         "obstacles": [[o.name, o.center_x, o.center_z, o.radius] for o in obstacles],
         "state_set": [list(STATE_SET.lower), list(STATE_SET.upper)],

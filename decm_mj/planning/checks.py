@@ -48,7 +48,8 @@ class FeasibilityReport:
     nearest circle (``nearest_obstacle``), ``min_vehicle_clearance_m`` of the rotor-arm
     rectangle, ``clearance_margin_m`` demanded by the planner and ``clearance_ok``
     (point clearance >= margin - ``CLEARANCE_TOLERANCE``).
-    Bounds: the largest excursion of the dense states beyond X per component
+    Bounds: the largest excursion of the dense states beyond X (or the planner's shrunk
+    X, see ``PlannerSettings.state_margin``) per component
     (``state_bound_excess`` (6,)) and of the inputs beyond U (``input_bound_excess_N``),
     ``bounds_ok`` within ``BOUND_TOLERANCE``; ``final_input_N`` and ``hold_input_N`` (the
     input that keeps the goal at rest under the planning model).
@@ -164,9 +165,11 @@ def check_plan(traj: Trajectory, margin: float, model: DisturbanceModel | None =
                params: QuadrotorParams | None = None,
                obstacles: Sequence[Obstacle] = OBSTACLES, *, dense_dt: float = 1e-3,
                integration_dt: float = 1e-3, input_box: Box | None = None,
-               hold_input: np.ndarray | None = None) -> FeasibilityReport:
+               hold_input: np.ndarray | None = None,
+               state_box: Box | None = None) -> FeasibilityReport:
     """The :class:`FeasibilityReport` of a plan made with ``margin`` (m) and ``model``.
 
+    ``state_box`` defaults to X (the planner passes X shrunk by its state margin);
     ``input_box`` defaults to U; ``hold_input`` (2,) is recorded as given (the planner
     passes hover - d_hat(goal)).
     """
@@ -189,7 +192,7 @@ def check_plan(traj: Trajectory, margin: float, model: DisturbanceModel | None =
     vehicle = min(float(np.min(rectangle_circle_distance(
         xd[:, :3], VEHICLE.half_length, VEHICLE.half_height, o.center, o.radius)))
         for o in obstacles)
-    state_excess = _excess(xd, STATE_SET)
+    state_excess = _excess(xd, state_box or STATE_SET)
     input_excess = float(np.max(_excess(ud, input_box or input_set(p))))
     hold = np.full(2, np.nan) if hold_input is None else np.asarray(hold_input, float)
     return FeasibilityReport(

@@ -38,7 +38,7 @@ from typing import Protocol, runtime_checkable
 import casadi as ca
 import numpy as np
 
-from decm_mj.dynamics.disturbance import DEFAULT_SIGN
+from decm_mj.dynamics.disturbance import DEFAULT_SIGN, PaperDisturbance
 from decm_mj.learning import LEARNING_CASES, load_learned_model
 from decm_mj.params import INPUT_DIM, STATE_DIM, QuadrotorParams
 
@@ -80,8 +80,7 @@ class PaperDisturbanceModel:
     sign: float = DEFAULT_SIGN
 
     def __post_init__(self) -> None:
-        if self.sign not in (-1.0, 1.0):
-            raise ValueError(f"disturbance sign must be +1 or -1, got {self.sign!r}")
+        PaperDisturbance(sign=self.sign)  # the plant's own check of the sign (+1 or -1)
 
     def casadi_expression(self, x_sym):
         px, pz, vx, vz = x_sym[0, :], x_sym[1, :], x_sym[3, :], x_sym[4, :]

@@ -86,6 +86,9 @@ BODY_MARGIN = VEHICLE.circumradius + TRACKING_TUBE
 
 _SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
+#: The coordinates of x (phi, v_x, v_z, phidot) whose interval the state margin shrinks.
+STATE_MARGIN_COORDINATES = (2, 3, 4, 5)
+
 
 class PlanningError(RuntimeError):
     """Ipopt did not return a solution; ``status`` is Ipopt's return status."""
@@ -122,6 +125,15 @@ def resolve_margin(spec: str | float) -> float:
     if not (math.isfinite(value) and value >= 0):
         raise ValueError(f"margin must be a finite number of metres >= 0, got {value!r}")
     return value
+
+
+def _check_state_margin(value) -> float:
+    """The state margin as a float; ValueError unless a number with 0 <= value < 0.5."""
+    if not (isinstance(value, (int, float)) and not isinstance(value, bool)
+            and math.isfinite(value) and 0.0 <= value < 0.5):
+        raise ValueError(f"state margin must be a share of each interval of phi, v_x, v_z, "
+                         f"phidot with 0 <= F < 0.5, got {value!r}")
+    return float(value)
 
 
 @dataclass(frozen=True)
@@ -189,7 +201,11 @@ class PlannerSettings:
     the input held beyond T does not hold the goal) or ``"hold"`` (u(0) and u(T) equal
     the input that holds the rest state, hover - d_hat: a reference consistent before
     and after the plan, about 0.6 % costlier; the roll manoeuvres then crowd into the
-    first segment and the open-loop deviation at 60 segments grows to about 10 cm).
+    first segment and the open-loop deviation at 60 segments grows to about 10 cm);
+    state_margin: share F in [0, 0.5) of each interval of phi, v_x, v_z, phidot by which
+    X is shrunk on both sides for the plan (:func:`state_box`; 0 = X itself, the paper's
+    plans; a plan near the edge of X leaves the executed state outside X for much of a
+    flight, a margin keeps the tracked state inside at a higher cost J).
     """
 
     segments: int = 60
@@ -206,8 +222,10 @@ class PlannerSettings:
     max_iter: int = 1000
     expand: bool | str = "auto"
     end_inputs: str = "free"
+    state_margin: float = 0.0
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "state_margin", _check_state_margin(self.state_margin))
         if not (isinstance(self.segments, int) and self.segments >= 2):
             raise ValueError(f"segments must be an integer >= 2, got {self.segments!r}")
         if not (math.isfinite(self.t_min) and math.isfinite(self.t_max)
@@ -366,6 +384,161 @@ def _initial_guess(start, goal, settings: PlannerSettings, n: int):
     return x_knot, x_mid, t_guess
 
 
+def state_box(state_margin: float = 0.0) -> Box:
+    """X shrunk by ``state_margin`` (share of each interval, in [0, 0.5)) on phi, v_x, v_z
+    and phidot (the positions keep their bounds: the obstacles and the tasks' ends use the
+    whole square); X itself for 0."""
+    f = _check_state_margin(state_margin)
+    if f == 0.0:
+        return STATE_SET
+    lo, hi = np.array(STATE_SET.lo, float), np.array(STATE_SET.hi, float)
+    width = hi - lo
+    idx = list(STATE_MARGIN_COORDINATES)
+    lo[idx] += f * width[idx]
+    hi[idx] -= f * width[idx]
+    return Box(tuple(float(v) for v in lo), tuple(float(v) for v in hi))
+
+
+@dataclass(frozen=True)
+class _Request:
+    """A checked planning request: ends (m), input box U (tightened), hold input (2,) N,
+    state box (X or X shrunk by the state margin)."""
+
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    u_box: Box
+    u_hold: np.ndarray
+    x_box: Box
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """The transcribed NLP: casadi Opti and its variables (knots X (6, N+1), U (2, N+1),
+    midpoints Xm (6, N), Um (2, N), arrival time T), the dynamics at the knots F and the
+    segment length h = T / N (one expression shared by every constraint)."""
+
+    opti: ca.Opti
+    X: ca.MX
+    Xm: ca.MX
+    U: ca.MX
+    Um: ca.MX
+    T: ca.MX
+    F: ca.MX
+    h: ca.MX
+
+
+def _check_request(start, goal, m: DisturbanceModel, s: PlannerSettings, p: QuadrotorParams,
+                   obstacles: Sequence[Obstacle]) -> _Request:
+    """The checks before solving (ValueError / InfeasibleSettingsError)."""
+    start = _position("start", start)
+    goal = _position("goal", goal)
+    _check_clear("start", start, s.margin, obstacles)
+    _check_clear("goal", goal, s.margin, obstacles)
+    _check_horizon(start, goal, s)
+    u_box = s.tightening.apply(input_set(p))
+    u_hold = _hold_input(m, goal, p)
+    _check_hold_input(u_hold, u_box, s.tightening)
+    return _Request(start, goal, u_box, u_hold, state_box(s.state_margin))
+
+
+def _add_dynamics(opti: ca.Opti, m: DisturbanceModel, s: PlannerSettings,
+                  p: QuadrotorParams, req: _Request) -> _Problem:
+    """Variables, Hermite-Simpson defects, end conditions and the bound on T."""
+    n = s.segments
+    X = opti.variable(6, n + 1)
+    Xm = opti.variable(6, n)
+    U = opti.variable(2, n + 1)
+    Um = opti.variable(2, n)
+    T = opti.variable()
+    h = T / n
+    # all collocation points in one batched expression: a network's layers become a few
+    # matrix products over the 2 N + 1 points instead of 2 N + 1 copies of the network
+    F_all = rhs_expression(m, ca.horzcat(X, Xm), ca.horzcat(U, Um), p)
+    F, Fm = F_all[:, : n + 1], F_all[:, n + 1:]
+    opti.subject_to(Xm == 0.5 * (X[:, :-1] + X[:, 1:]) + h / 8 * (F[:, :-1] - F[:, 1:]))
+    opti.subject_to(X[:, 1:] - X[:, :-1] == h / 6 * (F[:, :-1] + 4 * Fm + F[:, 1:]))
+    opti.subject_to(X[:, 0] == np.array([req.start[0], req.start[1], 0, 0, 0, 0]))
+    opti.subject_to(X[:, n] == np.array([req.goal[0], req.goal[1], 0, 0, 0, 0]))
+    if s.end_inputs == "hold":
+        opti.subject_to(U[:, 0] == _hold_input(m, req.start, p))
+        opti.subject_to(U[:, n] == req.u_hold)
+    opti.subject_to(opti.bounded(s.t_min, T, s.t_max))
+    return _Problem(opti, X, Xm, U, Um, T, F, h)
+
+
+def _add_bounds(pr: _Problem, s: PlannerSettings, req: _Request) -> None:
+    """State and input bounds at the knots, midpoints and (hull_bounds) the Bezier control
+    points of each segment's polynomials: the cubic and the quadratic lie in the convex
+    hull of their control points, so the bounds then hold at every time, not only at the
+    collocation points. The state box is X, or X shrunk by the state margin."""
+    opti, X, U, F, h = pr.opti, pr.X, pr.U, pr.F, pr.h
+    states, inputs = [X, pr.Xm], [U, pr.Um]
+    if s.hull_bounds:
+        states += [X[:, :-1] + h / 3 * F[:, :-1], X[:, 1:] - h / 3 * F[:, 1:]]
+        inputs.append(2 * pr.Um - 0.5 * (U[:, :-1] + U[:, 1:]))
+    xs, us = ca.horzcat(*states), ca.horzcat(*inputs)
+    for i in range(6):
+        opti.subject_to(opti.bounded(req.x_box.lo[i], xs[i, :], req.x_box.hi[i]))
+    for i in range(2):
+        opti.subject_to(opti.bounded(req.u_box.lo[i], us[i, :], req.u_box.hi[i]))
+
+
+def _add_obstacles_and_cost(pr: _Problem, s: PlannerSettings,
+                            obstacles: Sequence[Obstacle]) -> None:
+    """Obstacles at the knots, the midpoints and the other obstacle fractions; the cost
+    (Simpson's rule for int ||u||^2 dt, plus time_weight T)."""
+    opti, X, h = pr.opti, pr.X, pr.h
+    points = [X[0:2, :], pr.Xm[0:2, :]]
+    points += [_hermite_state(X, pr.F, h, tau, slice(0, 2)) for tau in s.obstacle_fractions]
+    ps = ca.horzcat(*points)
+    for o in obstacles:
+        dist2 = (ps[0, :] - o.center_x) ** 2 + (ps[1, :] - o.center_z) ** 2
+        opti.subject_to(dist2 >= (o.radius + s.margin) ** 2)
+    effort = ca.sum1(pr.U ** 2)
+    effort_mid = ca.sum1(pr.Um ** 2)
+    running = h / 6 * (ca.sum2(effort[:, :-1] + effort[:, 1:]) + 4 * ca.sum2(effort_mid))
+    opti.minimize(running + s.time_weight * pr.T)
+
+
+def _transcribe(m: DisturbanceModel, s: PlannerSettings, p: QuadrotorParams,
+                obstacles: Sequence[Obstacle], req: _Request) -> _Problem:
+    """The whole NLP with its initial guess and Ipopt's options."""
+    n = s.segments
+    pr = _add_dynamics(ca.Opti(), m, s, p, req)
+    _add_bounds(pr, s, req)
+    _add_obstacles_and_cost(pr, s, obstacles)
+    opti = pr.opti
+    x_knot, x_mid, t_guess = _initial_guess(req.start, req.goal, s, n)
+    opti.set_initial(pr.X, x_knot)
+    opti.set_initial(pr.Xm, x_mid)
+    opti.set_initial(pr.U, np.full((2, n + 1), p.hover_thrust))
+    opti.set_initial(pr.Um, np.full((2, n), p.hover_thrust))
+    opti.set_initial(pr.T, t_guess)
+    opti.solver("ipopt", {"expand": _expand(m, s), "print_time": False},
+                {"print_level": 0, "sb": "yes", "tol": s.ipopt_tol, "max_iter": s.max_iter})
+    return pr
+
+
+def _solve(pr: _Problem, req: _Request):
+    """Run Ipopt: (solution, status, wall time s); PlanningError without a solution."""
+    t_solve = time.perf_counter()
+    try:
+        sol = pr.opti.solve()
+    except RuntimeError as exc:
+        stats = pr.opti.stats()
+        error = PlanningError(  # casadi's multi-line text is kept as the exception's note
+            f"Ipopt found no plan from {req.start} to {req.goal}",
+            str(stats.get("return_status", "unknown")), stats.get("iter_count"))
+        error.add_note(str(exc))
+        raise error from None
+    solve_time = time.perf_counter() - t_solve
+    status = str(sol.stats().get("return_status", "unknown"))
+    if status not in _SUCCESS_STATUSES:
+        raise PlanningError(f"Ipopt found no plan from {req.start} to {req.goal}", status,
+                            sol.stats().get("iter_count"))
+    return sol, status, solve_time
+
+
 def plan_trajectory(start, goal, model: DisturbanceModel | None = None,
                     settings: PlannerSettings | None = None,
                     params: QuadrotorParams | None = None,
@@ -380,109 +553,33 @@ def plan_trajectory(start, goal, model: DisturbanceModel | None = None,
     s = settings or PlannerSettings()
     p = params or QuadrotorParams()
     m = as_model(model)
-    start = _position("start", start)
-    goal = _position("goal", goal)
-    _check_clear("start", start, s.margin, obstacles)
-    _check_clear("goal", goal, s.margin, obstacles)
-    _check_horizon(start, goal, s)
-    u_box = s.tightening.apply(input_set(p))
-    u_hold = _hold_input(m, goal, p)
-    _check_hold_input(u_hold, u_box, s.tightening)
-
+    req = _check_request(start, goal, m, s, p, obstacles)
     t_build = time.perf_counter()
-    n = s.segments
-    opti = ca.Opti()
-    X = opti.variable(6, n + 1)
-    Xm = opti.variable(6, n)
-    U = opti.variable(2, n + 1)
-    Um = opti.variable(2, n)
-    T = opti.variable()
-    h = T / n
-    # all collocation points in one batched expression: a network's layers become a few
-    # matrix products over the 2 N + 1 points instead of 2 N + 1 copies of the network
-    F_all = rhs_expression(m, ca.horzcat(X, Xm), ca.horzcat(U, Um), p)
-    F, Fm = F_all[:, : n + 1], F_all[:, n + 1:]
-    opti.subject_to(Xm == 0.5 * (X[:, :-1] + X[:, 1:]) + h / 8 * (F[:, :-1] - F[:, 1:]))
-    opti.subject_to(X[:, 1:] - X[:, :-1] == h / 6 * (F[:, :-1] + 4 * Fm + F[:, 1:]))
-    opti.subject_to(X[:, 0] == np.array([start[0], start[1], 0, 0, 0, 0]))
-    opti.subject_to(X[:, n] == np.array([goal[0], goal[1], 0, 0, 0, 0]))
-    if s.end_inputs == "hold":
-        opti.subject_to(U[:, 0] == _hold_input(m, start, p))
-        opti.subject_to(U[:, n] == u_hold)
-    opti.subject_to(opti.bounded(s.t_min, T, s.t_max))
-    # state and input bounds at the knots, midpoints and (hull_bounds) the Bezier control
-    # points of each segment's polynomials: the cubic and the quadratic lie in the convex
-    # hull of their control points, so the bounds then hold at every time, not only at the
-    # collocation points.
-    states, inputs = [X, Xm], [U, Um]
-    if s.hull_bounds:
-        states += [X[:, :-1] + h / 3 * F[:, :-1], X[:, 1:] - h / 3 * F[:, 1:]]
-        inputs.append(2 * Um - 0.5 * (U[:, :-1] + U[:, 1:]))
-    xs, us = ca.horzcat(*states), ca.horzcat(*inputs)
-    for i in range(6):
-        opti.subject_to(opti.bounded(STATE_SET.lo[i], xs[i, :], STATE_SET.hi[i]))
-    for i in range(2):
-        opti.subject_to(opti.bounded(u_box.lo[i], us[i, :], u_box.hi[i]))
-    # obstacles at the knots, the midpoints and the other obstacle fractions
-    points = [X[0:2, :], Xm[0:2, :]]
-    points += [_hermite_state(X, F, h, tau, slice(0, 2)) for tau in s.obstacle_fractions]
-    ps = ca.horzcat(*points)
-    for o in obstacles:
-        dist2 = (ps[0, :] - o.center_x) ** 2 + (ps[1, :] - o.center_z) ** 2
-        opti.subject_to(dist2 >= (o.radius + s.margin) ** 2)
-    effort = ca.sum1(U ** 2)
-    effort_mid = ca.sum1(Um ** 2)
-    running = h / 6 * (ca.sum2(effort[:, :-1] + effort[:, 1:]) + 4 * ca.sum2(effort_mid))
-    opti.minimize(running + s.time_weight * T)
-
-    x_knot, x_mid, t_guess = _initial_guess(start, goal, s, n)
-    opti.set_initial(X, x_knot)
-    opti.set_initial(Xm, x_mid)
-    opti.set_initial(U, np.full((2, n + 1), p.hover_thrust))
-    opti.set_initial(Um, np.full((2, n), p.hover_thrust))
-    opti.set_initial(T, t_guess)
-    opti.solver("ipopt", {"expand": _expand(m, s), "print_time": False},
-                {"print_level": 0, "sb": "yes", "tol": s.ipopt_tol, "max_iter": s.max_iter})
+    pr = _transcribe(m, s, p, obstacles, req)
     build_time = time.perf_counter() - t_build
+    sol, status, solve_time = _solve(pr, req)
 
-    t_solve = time.perf_counter()
-    try:
-        sol = opti.solve()
-    except RuntimeError as exc:
-        stats = opti.stats()
-        error = PlanningError(  # casadi's multi-line text is kept as the exception's note
-            f"Ipopt found no plan from {start} to {goal}",
-            str(stats.get("return_status", "unknown")), stats.get("iter_count"))
-        error.add_note(str(exc))
-        raise error from None
-    solve_time = time.perf_counter() - t_solve
-    stats = sol.stats()
-    status = str(stats.get("return_status", "unknown"))
-    if status not in _SUCCESS_STATUSES:
-        raise PlanningError(f"Ipopt found no plan from {start} to {goal}", status,
-                            stats.get("iter_count"))
-
-    t_final = float(sol.value(T))
-    xk = np.asarray(sol.value(X)).T
-    uk = np.asarray(sol.value(U)).T
-    um = np.asarray(sol.value(Um)).T
-    fk = np.asarray(sol.value(F)).T
-    traj = Trajectory(t=np.linspace(0.0, t_final, n + 1), x=xk, u=uk, xdot=fk, u_mid=um)
-    report = check_plan(traj, s.margin, m, p, obstacles, input_box=u_box, hold_input=u_hold)
+    n = s.segments
+    t_final = float(sol.value(pr.T))
+    traj = Trajectory(t=np.linspace(0.0, t_final, n + 1), x=np.asarray(sol.value(pr.X)).T,
+                      u=np.asarray(sol.value(pr.U)).T, xdot=np.asarray(sol.value(pr.F)).T,
+                      u_mid=np.asarray(sol.value(pr.Um)).T)
+    report = check_plan(traj, s.margin, m, p, obstacles, input_box=req.u_box,
+                        hold_input=req.u_hold, state_box=req.x_box)
     return PlanResult(
         trajectory=traj,
         cost_J=traj.input_energy() + s.time_weight * t_final,
-        solver_cost_J=float(sol.value(opti.f)),
+        solver_cost_J=float(sol.value(pr.opti.f)),
         arrival_time_s=t_final,
         status=status,
-        iterations=int(stats.get("iter_count", -1)),
+        iterations=int(sol.stats().get("iter_count", -1)),
         solve_time_s=solve_time,
         build_time_s=build_time,
         margin_m=s.margin,
         settings=s,
         model=m.fingerprint(),
-        start=start,
-        goal=goal,
+        start=req.start,
+        goal=req.goal,
         feasibility=report,
     )
 
@@ -496,7 +593,7 @@ def plan_task(task: TaskSpec | str, model: DisturbanceModel | None = None,
 
 
 __all__ = [
-    "BODY_MARGIN", "PLANNER_VERSION", "TRACKING_TUBE", "InfeasibleSettingsError",
-    "InputTightening", "PlanResult", "PlannerSettings", "PlanningError", "plan_task",
-    "plan_trajectory", "resolve_margin",
+    "BODY_MARGIN", "PLANNER_VERSION", "STATE_MARGIN_COORDINATES", "TRACKING_TUBE",
+    "InfeasibleSettingsError", "InputTightening", "PlanResult", "PlannerSettings",
+    "PlanningError", "plan_task", "plan_trajectory", "resolve_margin", "state_box",
 ]
