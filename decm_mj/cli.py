@@ -283,7 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="which model (required)")
     p.add_argument("--seed", type=_seed, default=0, help="training seed, integer (default: 0)")
     p.add_argument("--out", default=None, metavar="PATH.npz",
-                   help="artifact path (default: models/MODEL.npz in the user cache, "
+                   help="artifact path (default: learned/MODEL.npz in the user cache, "
                         "$DECM_MJ_CACHE_DIR or ~/.cache/decm-mj)")
     p.add_argument("--dataset", default=None, metavar="PATH.npz",
                    help="exploration dataset for poor / moderate (default: the shipped one)")
@@ -291,7 +291,7 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="N", help="cap on training epochs, count (default: the recipe's, "
                                      "150)")
     p.add_argument("--to-package", action="store_true",
-                   help="developer only: replace the shipped model in decm_mj/data/models")
+                   help="developer only: replace the shipped model in decm_mj/data/learned")
 
     p = sub.add_parser("explore", help="fly the nine exploration tasks and write a dataset")
     p.add_argument("--out", default=None, metavar="PATH.npz",

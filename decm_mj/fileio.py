@@ -1,7 +1,8 @@
 """File I/O shared by every layer: package data, atomic writes, JSON, provenance.
 
-- :data:`PACKAGE_DATA_DIR`: the shipped artifacts (MJCF, metric, learned models, plans,
-  datasets), read-only at run time: no command writes there unless given the
+- :data:`PACKAGE_DATA_DIR`: the shipped artifacts (metric, learned models in ``learned/``,
+  plans, datasets; the MuJoCo scenes live in the repository's top-level ``models/``, see
+  :mod:`decm_mj.simulation.mjcf`), read-only at run time: no command writes there unless given the
   developer-only flag ``--to-package`` (``synth-ccm``, ``train``, ``explore``) or run as
   ``python -m decm_mj.planning.cache --rebuild-committed``.
 - :func:`user_cache_dir`: where commands put what they make when no ``--out`` is given
@@ -25,7 +26,7 @@ import numpy as np
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 PACKAGE_DATA_DIR = PACKAGE_DIR / "data"
-#: Environment variable that moves the user cache (plans, metrics, models, datasets).
+#: Environment variable that moves the user cache (plans, metrics, learned models, datasets).
 CACHE_ENV = "DECM_MJ_CACHE_DIR"
 
 
@@ -34,7 +35,8 @@ def user_cache_dir(*parts: str) -> Path:
 
     ``$DECM_MJ_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/decm-mj``, else
     ``~/.cache/decm-mj``. Subdirectories: ``plans/`` (the plan cache), ``metric.npz``
-    (``decm-mj synth-ccm``), ``models/`` (``decm-mj train``), ``datasets/``
+    (``decm-mj synth-ccm``), ``learned/`` (``decm-mj train``; ``models/`` before the rename,
+    still read by :func:`decm_mj.learning.user_learned_model`), ``datasets/``
     (``decm-mj explore``).
     """
     root = os.environ.get(CACHE_ENV)

@@ -12,7 +12,7 @@ from decm_mj import cli
 from decm_mj.ccm.metric import AUTHORS_METRIC_PATH, DEFAULT_METRIC_PATH
 from decm_mj.experiments import flight as runner
 from decm_mj.fileio import sha256_file
-from decm_mj.learning import MODELS_DIR, ExportedMLP, load_learned_model
+from decm_mj.learning import LEARNED_DIR, ExportedMLP, load_learned_model
 from decm_mj.params import get_task
 from decm_mj.planning import cache as plan_cache
 
@@ -109,7 +109,7 @@ def test_the_plan_key_follows_the_learned_weights(tmp_path):
         return plan_cache.plan_key(spec.planned_start, spec.target, model, settings)
 
     copy = tmp_path / "poor-copy.npz"
-    copy.write_bytes((MODELS_DIR / "poor.npz").read_bytes())
+    copy.write_bytes((LEARNED_DIR / "poor.npz").read_bytes())
     other = _scaled_copy(load_learned_model("poor"), 0.5, tmp_path / "half.npz")
     assert key(str(copy)) == key("poor")  # the same function plans the same trajectory
     assert key(str(other)) != key("poor")

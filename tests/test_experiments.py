@@ -189,7 +189,7 @@ def test_derived_metrics_on_a_synthetic_rollout():
 def test_pool_runs_two_short_flights_and_skips_a_missing_model(tmp_path, monkeypatch):
     import decm_mj.learning as learning
 
-    monkeypatch.setattr(learning, "MODELS_DIR", tmp_path / "no-models")
+    monkeypatch.setattr(learning, "LEARNED_DIR", tmp_path / "no-models")
     experiments = [
         Experiment("tiny/de-ccm", RunSettings(task="task1", duration=0.5), ("tracking",)),
         Experiment("tiny/ccm", RunSettings(task="task1", controller="ccm", duration=0.5),
@@ -221,7 +221,7 @@ def test_pool_runs_two_short_flights_and_skips_a_missing_model(tmp_path, monkeyp
 def test_missing_learning_cases_names_the_command(tmp_path, monkeypatch):
     import decm_mj.learning as learning
 
-    monkeypatch.setattr(learning, "MODELS_DIR", tmp_path)
+    monkeypatch.setattr(learning, "LEARNED_DIR", tmp_path)
     missing = missing_learning_cases(["none", "poor", "good", "good"])
     assert set(missing) == {"poor", "good"}
     assert "decm-mj train --model poor" in missing["poor"]

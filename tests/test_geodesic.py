@@ -7,7 +7,7 @@ import numba
 import numpy as np
 import pytest
 
-from decm_mj.ccm.metric import DEFAULT_METRIC_PATH, Metric, feature_values, load_metric
+from decm_mj.ccm.metric import Metric, feature_values, load_metric
 from decm_mj.geodesic import energy_kernels as ek
 from decm_mj.geodesic import kernels as gk
 from decm_mj.geodesic import linalg_kernels as lk
@@ -469,7 +469,6 @@ def test_accuracy_on_1000_random_pairs(metric):
     assert_accuracy(check_accuracy(metric, 1000, seed=7))
 
 
-@pytest.mark.skipif(not DEFAULT_METRIC_PATH.exists(), reason="no synthesized metric yet")
 def test_accuracy_on_1000_random_pairs_with_the_synthesized_metric():
     assert_accuracy(check_accuracy(load_metric(), 1000, seed=8))
 

@@ -34,7 +34,7 @@ from decm_mj.learning.network import (
     NetworkConfig,
     softplus,
 )
-from decm_mj.learning.recipes import RECIPES, held_out_rmse, model_path
+from decm_mj.learning.recipes import RECIPES, held_out_rmse
 from decm_mj.learning.train import TrainingConfig, train_network
 from decm_mj.learning.ueb import (
     cone_field_value,
@@ -530,9 +530,8 @@ def test_good_recipe_uses_true_labels():
     assert np.array_equal(ds.labels, true_disturbance(ds.x)) and ds.label_error_bound == 0
 
 
-# ----- the cached good model (the learned-model acceptance) --------------------------------------
+# ----- the shipped good model (the learned-model acceptance; a missing file fails) ---------------
 
-@pytest.mark.skipif(not model_path("good").exists(), reason="run `decm-mj train --model good`")
 def test_cached_good_model_meets_the_acceptance_numbers():
     good = load_learned_model("good")
     held = held_out_rmse(good, n=20_000, seed=4242)         # a sample it has never seen
@@ -544,7 +543,6 @@ def test_cached_good_model_meets_the_acceptance_numbers():
     assert held["max_abs_error"] * math.sqrt(2) <= ueb["value"]
 
 
-@pytest.mark.skipif(not model_path("good").exists(), reason="run `decm-mj train --model good`")
 def test_cached_good_model_evaluators_agree(rng):
     import casadi as ca
 

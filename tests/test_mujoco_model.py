@@ -10,13 +10,22 @@ import pytest
 
 from decm_mj.dynamics.disturbance import PaperDisturbance
 from decm_mj.dynamics.model import PlanarQuadrotor
-from decm_mj.params import STATE_SET, VEHICLE, QuadrotorParams, input_set
+from decm_mj.params import STATE_SET, VEHICLE, QuadrotorParams, get_task, input_set
 from decm_mj.simulation import mjcf
 from decm_mj.simulation import state as ms
 from decm_mj.simulation.callback import PropellerCallback, installed_control_callback
 
 N_STATES = 2000
-XML = mjcf.MODEL_PATH.read_text()
+
+
+def self_contained_scene() -> str:
+    """scene.xml with the quad2d.xml it includes inlined: one file the tests mutate as text."""
+    scene = mjcf.MODEL_PATH.read_text()
+    world = scene.split("<worldbody>")[1].split("</worldbody>")[0].strip("\n")
+    return mjcf.VEHICLE_PATH.read_text().replace("  </worldbody>", world + "\n  </worldbody>")
+
+
+XML = self_contained_scene()
 
 
 def random_states_and_inputs(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -208,3 +217,86 @@ def test_compile_model_works_while_a_python_callback_is_installed_and_keeps_it()
         assert mujoco.get_mjcb_control() is callback
     assert model.nq == 3
     assert mujoco.get_mjcb_control() is None
+
+
+# ------------------------------------------------------------------ the scenes in models/
+def _model_arrays(model: mujoco.MjModel) -> dict[str, np.ndarray]:
+    """The numeric arrays of a compiled model, without the name tables."""
+    out = {}
+    for k in dir(model):
+        v = getattr(model, k, None) if not k.startswith("_") else None
+        if isinstance(v, np.ndarray) and not k.startswith("name"):
+            out[k] = v
+    return out
+
+
+def test_the_repository_reads_its_top_level_models_folder():
+    assert mjcf.MODELS_DIR == mjcf.SOURCE_MODELS_DIR
+    assert mjcf.MODELS_DIR == Path(__file__).resolve().parent.parent / "models"
+    assert mjcf.MODEL_PATH.parent == mjcf.VEHICLE_PATH.parent == mjcf.MODELS_DIR
+
+
+def test_the_generated_scenes_are_current():
+    stale = mjcf.stale_scenes()
+    assert not stale, (f"stale scenes in models/: {stale}; run "
+                       "python -m decm_mj.simulation.mjcf write-scenes")
+    on_disk = {p.name for p in mjcf.MODELS_DIR.glob("*.xml")}
+    assert on_disk == {"quad2d.xml", *mjcf.scene_files()}, "unexpected files in models/"
+
+
+def test_a_stale_scene_is_detected_and_rewritten(tmp_path):
+    for p in mjcf.MODELS_DIR.glob("*.xml"):
+        (tmp_path / p.name).write_text(p.read_text())
+    assert mjcf.stale_scenes(tmp_path) == []
+    text = (tmp_path / "task2.xml").read_text()
+    (tmp_path / "task2.xml").write_text(text.replace('pos="6.9 0 6"', 'pos="7.0 0 6"'))
+    (tmp_path / "explore3.xml").unlink()
+    assert mjcf.stale_scenes(tmp_path) == ["task2.xml", "explore3.xml"]
+    assert mjcf.main(["check-scenes", "--dir", str(tmp_path)]) == 1
+    assert mjcf.main(["write-scenes", "--dir", str(tmp_path)]) == 0
+    assert mjcf.stale_scenes(tmp_path) == []
+    assert (tmp_path / "task2.xml").read_text() == text
+
+
+@pytest.mark.parametrize("name", sorted(mjcf.scene_files()))
+def test_every_scene_loads_in_mujoco_and_follows_the_conventions(name):
+    path = mjcf.MODELS_DIR / name
+    model = mujoco.MjModel.from_xml_path(str(path))  # what `python -m mujoco.viewer` does
+    mjcf.validate_model(model, str(path))
+    # the same plant as the simulation's model (names aside; a task's marker sites come
+    # before the rotor sites, which shifts the motors' site ids)
+    reference = _model_arrays(mjcf.compile_model(validate=False, sim_dt=model.opt.timestep))
+    got = _model_arrays(model)
+    assert mjcf.plant_params(model) == QuadrotorParams()
+    for key, value in reference.items():
+        if key.startswith(("site_", "key_")) or key == "actuator_trnid":
+            continue
+        np.testing.assert_array_equal(got[key], value, err_msg=key)
+    if name == "scene.xml":
+        assert model.nkey == 0
+        return
+    spec = get_task(name.removesuffix(".xml"))
+    np.testing.assert_array_equal(model.site("planned_start").pos,
+                                  [spec.planned_start[0], 0.0, spec.planned_start[1]])
+    np.testing.assert_array_equal(model.site("target").pos, [spec.target[0], 0.0, spec.target[1]])
+    np.testing.assert_array_equal(model.key("start").qpos,
+                                  [spec.actual_start[0], spec.actual_start[1], 0.0])
+
+
+def test_the_vehicle_file_alone_is_a_valid_mjcf_without_obstacles():
+    model = mujoco.MjModel.from_xml_path(str(mjcf.VEHICLE_PATH))
+    assert model.nq == 3 and model.nu == 2 and model.ngeom == 1
+    with pytest.raises(mjcf.MjcfError, match="obstacle1"):
+        mjcf.validate_model(model)
+
+
+def test_the_inlined_text_compiles_to_the_simulations_model():
+    inlined = _model_arrays(mujoco.MjModel.from_xml_string(XML))
+    for key, value in _model_arrays(mujoco.MjModel.from_xml_path(str(mjcf.MODEL_PATH))).items():
+        np.testing.assert_array_equal(inlined[key], value, err_msg=key)
+
+
+def test_task_scene_path_names_the_task_file():
+    assert mjcf.task_scene_path("task3") == mjcf.MODELS_DIR / "task3.xml"
+    with pytest.raises(ValueError, match="task9"):
+        mjcf.task_scene_path("task9")

@@ -73,7 +73,7 @@ def test_slow_commands_leave_the_package_unchanged(tmp_path):
         res = run_cli(args, tmp_path, timeout=3600)
         assert res.returncode in (0, 1), (args, res.stderr[-2000:])
     assert_package_unchanged(before)
-    assert (tmp_path / "cache" / "models" / "poor.npz").is_file()
+    assert (tmp_path / "cache" / "learned" / "poor.npz").is_file()
     assert (tmp_path / "cache" / "datasets" / "exploration.npz").is_file()
 
 

@@ -1,9 +1,9 @@
 """``decm-mj train --model NAME``: train a learned disturbance model and print its record.
 
 The recipes and the training pipeline are :mod:`decm_mj.learning.recipes`. The artifact is
-written to ``--out`` (default ``models/NAME.npz`` in the user cache,
+written to ``--out`` (default ``learned/NAME.npz`` in the user cache,
 :func:`decm_mj.learning.recipes.user_model_path`); the shipped models in
-``decm_mj/data/models/`` are replaced only with the developer flag ``--to-package``.
+``decm_mj/data/learned/`` are replaced only with the developer flag ``--to-package``.
 """
 
 from __future__ import annotations

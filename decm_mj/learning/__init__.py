@@ -6,9 +6,12 @@
 planner, ``numba_params`` for :func:`~decm_mj.learning.export.mlp_forward` in compiled
 control loops, ``lipschitz_bound()`` and ``meta`` (provenance, metrics, the uniform error
 bound). "none" is the zero model. The trained models ship in
-``decm_mj/data/models/<name>.npz`` (read-only; ``decm-mj train --model NAME`` writes a new
-one to the user cache or ``--out``, load it with ``load_learned_model(NAME, path=...)``;
-only the developer flag ``--to-package`` replaces a shipped model).
+``decm_mj/data/learned/<name>.npz`` (:data:`LEARNED_DIR`, read-only; ``decm-mj train --model
+NAME`` writes a new one to ``learned/<name>.npz`` in the user cache or to ``--out``; load it
+with ``load_learned_model(NAME, path=...)``, :func:`user_learned_model` finds it in the cache,
+also under the folder name used before, ``models/``; only the developer flag
+``--to-package`` replaces a shipped model). "Models" alone means the MuJoCo scenes
+(``models/`` at the top of the repository).
 
 Importing this package does not import torch (only training does).
 """
@@ -17,7 +20,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from decm_mj.fileio import PACKAGE_DATA_DIR
+from decm_mj.fileio import PACKAGE_DATA_DIR, user_cache_dir
 from decm_mj.learning.dataset import Dataset, DatasetColumnsError, DatasetError, DatasetMissingError
 from decm_mj.learning.domain import INPUT_INDICES, LEARNING_DOMAIN
 from decm_mj.learning.export import (
@@ -29,7 +32,22 @@ from decm_mj.learning.export import (
 
 #: The learning cases: "none" (the zero model) and the three trained models.
 LEARNING_CASES = ("none", "poor", "moderate", "good")
-MODELS_DIR = PACKAGE_DATA_DIR / "models"
+#: The shipped learned models, ``decm_mj/data/learned/<name>.npz``.
+LEARNED_DIR = PACKAGE_DATA_DIR / "learned"
+#: The user-cache folder of ``decm-mj train`` (``learned/<name>.npz``) and the one it used
+#: before the rename (``models/<name>.npz``), still read.
+USER_LEARNED_DIR = "learned"
+LEGACY_USER_LEARNED_DIR = "models"
+
+
+def user_learned_model(name: str) -> Path | None:
+    """The model ``decm-mj train --model NAME`` wrote into the user cache: ``learned/<name>.npz``,
+    else ``models/<name>.npz`` (the folder's name before the rename), else None."""
+    for folder in (USER_LEARNED_DIR, LEGACY_USER_LEARNED_DIR):
+        path = user_cache_dir(folder, f"{name}.npz")
+        if path.is_file():
+            return path
+    return None
 
 
 def resolve_learning_path(learning: str | Path) -> Path | None:
@@ -39,7 +57,7 @@ def resolve_learning_path(learning: str | Path) -> Path | None:
     (a path has a suffix or a directory part, or exists).
     """
     if isinstance(learning, str) and learning in LEARNING_CASES:
-        return None if learning == "none" else MODELS_DIR / f"{learning}.npz"
+        return None if learning == "none" else LEARNED_DIR / f"{learning}.npz"
     path = Path(learning)
     if not path.exists() and isinstance(learning, str) and path.suffix == "" \
             and len(path.parts) == 1:
@@ -82,8 +100,11 @@ def load_learned_model(name: str | Path, path: str | Path | None = None) -> Expo
 
 __all__ = [
     "INPUT_INDICES",
+    "LEARNED_DIR",
     "LEARNING_CASES",
     "LEARNING_DOMAIN",
+    "LEGACY_USER_LEARNED_DIR",
+    "USER_LEARNED_DIR",
     "Dataset",
     "DatasetColumnsError",
     "DatasetError",
@@ -94,4 +115,5 @@ __all__ = [
     "load_learned_model",
     "mlp_forward",
     "resolve_learning_path",
+    "user_learned_model",
 ]

@@ -28,7 +28,7 @@ import torch
 
 from decm_mj.dynamics.disturbance import DEFAULT_SIGN, true_disturbance
 from decm_mj.fileio import sha256_file, user_cache_dir
-from decm_mj.learning import LEARNING_CASES, MODELS_DIR
+from decm_mj.learning import LEARNED_DIR, LEARNING_CASES, USER_LEARNED_DIR
 from decm_mj.learning.dataset import (
     DEFAULT_EXPLORATION_DATASET,
     Dataset,
@@ -49,18 +49,20 @@ EVALUATION_SEED = 20_261_213
 
 
 def model_path(name: str) -> Path:
-    """The shipped artifact of a trained model, ``decm_mj/data/models/<name>.npz`` (what
+    """The shipped artifact of a trained model, ``decm_mj/data/learned/<name>.npz`` (what
     ``load_learned_model(name)`` reads; written only by the developer command
     ``decm-mj train --model NAME --to-package``)."""
     check_model_name(name, TRAINED_MODEL_NAMES)
-    return MODELS_DIR / f"{name}.npz"
+    return LEARNED_DIR / f"{name}.npz"
 
 
 def user_model_path(name: str) -> Path:
     """Where ``decm-mj train --model NAME`` writes without ``--out``:
-    ``models/<name>.npz`` in the user cache (:func:`decm_mj.fileio.user_cache_dir`)."""
+    ``learned/<name>.npz`` in the user cache (:func:`decm_mj.fileio.user_cache_dir`; read
+    back, also from the old ``models/`` folder, by
+    :func:`decm_mj.learning.user_learned_model`)."""
     check_model_name(name, TRAINED_MODEL_NAMES)
-    return user_cache_dir("models", f"{name}.npz")
+    return user_cache_dir(USER_LEARNED_DIR, f"{name}.npz")
 
 
 def check_model_name(name: str, valid: tuple[str, ...] = LEARNING_CASES) -> str:
@@ -267,7 +269,7 @@ def describe(model: ExportedMLP, path: Path | None = None) -> str:
 
 
 __all__ = [
-    "DEFAULT_EXPLORATION_DATASET", "DEFAULT_NETWORK", "DEFAULT_TRAINING", "MODELS_DIR",
+    "DEFAULT_EXPLORATION_DATASET", "DEFAULT_NETWORK", "DEFAULT_TRAINING", "LEARNED_DIR",
     "RECIPES", "TRAINED_MODEL_NAMES", "ModelRecipe", "build_dataset",
     "check_model_name", "describe", "held_out_rmse", "model_path", "rmse_on_states",
     "train_model", "user_model_path",

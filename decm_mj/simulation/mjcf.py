@@ -1,4 +1,13 @@
-"""Load, adjust and compile the planar-quadrotor MJCF (package data ``data/quad2d.xml``).
+"""Find, generate, load, adjust and compile the planar-quadrotor MJCF scenes.
+
+The scenes live in the repository's top-level ``models/`` (:data:`MODELS_DIR`; an installed
+wheel carries a copy inside the package, see :func:`find_models_dir`): ``quad2d.xml`` is the
+vehicle (hand-written), ``scene.xml`` the vehicle and the obstacles (:data:`MODEL_PATH`, what
+the simulation compiles), ``<task>.xml`` one scene per task of ``params.ALL_TASKS`` with the
+obstacles, markers at the planned start and the target and a keyframe ``start`` at the actual
+start. The scenes are generated from ``decm_mj/params.py`` by :func:`write_scenes`
+(``python -m decm_mj.simulation.mjcf write-scenes``; ``check-scenes`` exits 1 when a file is
+stale) and include ``quad2d.xml``.
 
 The one place that turns the XML into a ``mujoco.MjModel``:
 
@@ -28,11 +37,42 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from decm_mj.fileio import PACKAGE_DATA_DIR
-from decm_mj.params import OBSTACLES, VEHICLE, QuadrotorParams, input_set
+from decm_mj.fileio import PACKAGE_DIR
+from decm_mj.params import (
+    ALL_TASKS,
+    OBSTACLES,
+    VEHICLE,
+    QuadrotorParams,
+    TaskSpec,
+    get_task,
+    input_set,
+)
 
-#: The packaged model file.
-MODEL_PATH = PACKAGE_DATA_DIR / "quad2d.xml"
+#: The folder of the scenes in an installed wheel (copied there by the build step of
+#: setup.py) and in the repository (the single source).
+PACKAGED_MODELS_DIR = PACKAGE_DIR / "models"
+SOURCE_MODELS_DIR = PACKAGE_DIR.parent / "models"
+
+
+def find_models_dir() -> Path:
+    """The scenes' folder: the wheel's copy inside the package if it exists, else the
+    repository's ``models/`` beside the package (a checkout or an editable install: a
+    ``pyproject.toml`` sits next to it); the packaged path when neither exists, so that
+    loading names the missing file."""
+    if (PACKAGED_MODELS_DIR / "quad2d.xml").is_file():
+        return PACKAGED_MODELS_DIR
+    if (SOURCE_MODELS_DIR / "quad2d.xml").is_file() \
+            and (SOURCE_MODELS_DIR.parent / "pyproject.toml").is_file():
+        return SOURCE_MODELS_DIR
+    return PACKAGED_MODELS_DIR
+
+
+#: Where the scenes are read from (see :func:`find_models_dir`).
+MODELS_DIR = find_models_dir()
+#: The vehicle alone.
+VEHICLE_PATH = MODELS_DIR / "quad2d.xml"
+#: The simulation's model: the vehicle and the obstacles.
+MODEL_PATH = MODELS_DIR / "scene.xml"
 
 JOINT_NAMES = ("px", "pz", "phi")
 ACTUATOR_NAMES = ("u1", "u2")
@@ -346,6 +386,84 @@ def validate_model(model: mujoco.MjModel, path: str = "<model>", arm_scale: floa
                f"geom {obstacle.name!r} is too short along y for planar distances")
 
 
+# ------------------------------------------------------------------ scene generation
+#: Half-length of the obstacle cylinders along y, m (> the frame's half-depth, so that the
+#: box-to-cylinder distance equals the planar one).
+OBSTACLE_HALF_LENGTH = 1.0
+_GENERATED = ("<!-- Generated from decm_mj/params.py by `python -m decm_mj.simulation.mjcf "
+              "write-scenes`: do not edit.\n     {what} -->")
+
+
+def _num(v: float) -> str:
+    return f"{float(v):.12g}"
+
+
+def _obstacle_lines() -> list[str]:
+    return [f'    <geom name="{o.name}" type="cylinder" pos="{_num(o.center_x)} 0 '
+            f'{_num(o.center_z)}" zaxis="0 1 0"\n          size="{_num(o.radius)} '
+            f'{_num(OBSTACLE_HALF_LENGTH)}" rgba="0.8 0.3 0.2 1"/>' for o in OBSTACLES]
+
+
+def scene_xml(task: TaskSpec | str | None = None) -> str:
+    """The text of ``scene.xml`` (None) or of a task's scene: ``quad2d.xml`` included, the
+    obstacles of ``params.OBSTACLES`` and, for a task, visual sites ``planned_start`` and
+    ``target`` (no collision) and a keyframe ``start`` (qpos at the actual start, level)."""
+    spec = get_task(task) if isinstance(task, str) else task
+    if spec is None:
+        head, name, extra, key = "The simulation's model: the vehicle and the obstacles.", \
+            "scene", [], []
+    else:
+        (sx, sz), (tx, tz), (ax, az) = spec.planned_start, spec.target, spec.actual_start
+        head = (f"Task {spec.name}: planned start ({_num(sx)}, {_num(sz)}), target "
+                f"({_num(tx)}, {_num(tz)}), actual start ({_num(ax)}, {_num(az)}) m; "
+                "load the keyframe start to put the vehicle there.")
+        name = spec.name
+        extra = [f'    <site name="planned_start" pos="{_num(sx)} 0 {_num(sz)}" size="0.08" '
+                 'rgba="0.9 0.8 0.1 0.6"/>',
+                 f'    <site name="target" pos="{_num(tx)} 0 {_num(tz)}" size="0.08" '
+                 'rgba="0.1 0.8 0.2 0.6"/>']
+        key = ["  <keyframe>", f'    <key name="start" qpos="{_num(ax)} {_num(az)} 0"/>',
+               "  </keyframe>"]
+    lines = [_GENERATED.format(what=head), f'<mujoco model="{name}">',
+             '  <include file="quad2d.xml"/>', "", "  <worldbody>", *_obstacle_lines(),
+             *extra, "  </worldbody>", *(["", *key] if key else []), "</mujoco>"]
+    return "\n".join(lines) + "\n"
+
+
+def scene_files() -> dict[str, str]:
+    """File name -> text of every generated scene (``scene.xml`` and one per task)."""
+    out = {"scene.xml": scene_xml(None)}
+    out.update({f"{name}.xml": scene_xml(spec) for name, spec in ALL_TASKS.items()})
+    return out
+
+
+def task_scene_path(task: TaskSpec | str) -> Path:
+    """The scene file of a task (``models/<task>.xml``); ValueError for an unknown task."""
+    spec = get_task(task) if isinstance(task, str) else task
+    return MODELS_DIR / f"{spec.name}.xml"
+
+
+def stale_scenes(directory: str | os.PathLike = SOURCE_MODELS_DIR) -> list[str]:
+    """The generated scene files in ``directory`` that are missing or differ from what
+    :func:`scene_files` generates now."""
+    d = Path(directory)
+    return [n for n, text in scene_files().items()
+            if not (d / n).is_file() or (d / n).read_text() != text]
+
+
+def write_scenes(directory: str | os.PathLike = SOURCE_MODELS_DIR) -> list[Path]:
+    """Write every generated scene into ``directory`` (the repository's ``models/``);
+    returns the paths written (only the stale ones)."""
+    d = Path(directory)
+    if not (d / "quad2d.xml").is_file():
+        raise MjcfError(f"no quad2d.xml in {str(d)!r}: the scenes include it")
+    written = []
+    for n in stale_scenes(d):
+        (d / n).write_text(scene_files()[n])
+        written.append(d / n)
+    return written
+
+
 def plant_params(model: mujoco.MjModel) -> QuadrotorParams:
     """m, J (about the hinge), l (rotor-site distance) and g of a compiled model."""
     ids = model_ids(model)
@@ -370,9 +488,36 @@ def nominal_ctrl_upper(params: QuadrotorParams | None = None) -> float:
 
 
 __all__ = [
-    "ACTUATOR_NAMES", "BODY_NAME", "FRAME_GEOM_NAME", "JOINT_NAMES", "MODEL_PATH",
-    "MOTOR_ACTEARLY", "OBSTACLE_GEOM_NAMES", "MjcfError", "PlantMismatch", "QuadModelIds",
+    "ACTUATOR_NAMES", "BODY_NAME", "FRAME_GEOM_NAME", "JOINT_NAMES", "MODELS_DIR", "MODEL_PATH",
+    "MOTOR_ACTEARLY", "OBSTACLE_GEOM_NAMES", "OBSTACLE_HALF_LENGTH", "PACKAGED_MODELS_DIR",
+    "SOURCE_MODELS_DIR", "VEHICLE_PATH", "MjcfError", "PlantMismatch", "QuadModelIds",
     "apply_mismatch", "apply_motor_lag", "check_motor_tau", "compile_model", "ctrl_guard",
-    "load_spec", "model_ids", "motor_time_constant", "nominal_ctrl_upper", "plant_params",
-    "set_motor_thrust", "validate_model",
+    "find_models_dir", "load_spec", "model_ids", "motor_time_constant", "nominal_ctrl_upper",
+    "plant_params", "scene_files", "scene_xml", "set_motor_thrust", "stale_scenes",
+    "task_scene_path", "validate_model", "write_scenes",
 ]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``write-scenes`` (regenerate the stale scenes in models/) or ``check-scenes``
+    (exit 1 naming the stale ones)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m decm_mj.simulation.mjcf",
+                                     description="the MuJoCo scenes in models/")
+    parser.add_argument("action", choices=("write-scenes", "check-scenes"))
+    parser.add_argument("--dir", default=str(SOURCE_MODELS_DIR),
+                        help="the models folder (default: the repository's models/)")
+    args = parser.parse_args(argv)
+    if args.action == "check-scenes":
+        stale = stale_scenes(args.dir)
+        for n in stale:
+            print(f"stale: {Path(args.dir) / n}")
+        return 1 if stale else 0
+    for path in write_scenes(args.dir):
+        print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -29,6 +29,8 @@ from pathlib import Path
 
 from decm_mj.experiments.flight import RunSettings
 from decm_mj.fileio import PACKAGE_DATA_DIR, PACKAGE_DIR, json_default, sha256_file
+from decm_mj.learning import resolve_learning_path
+from decm_mj.simulation.mjcf import MODEL_PATH, VEHICLE_PATH
 from decm_mj.version import __version__
 
 RECORD_MODES = ("none", "failed", "all")
@@ -64,12 +66,14 @@ def _shared_artifacts() -> tuple[tuple[str, str | None], ...]:
 
 
 def artifact_hashes(settings: RunSettings) -> dict[str, str | None]:
-    """{artifact name: SHA-256} of the files the flight reads: the package data's model and
-    metric files, its learned model, and a ``metric`` setting naming a file."""
+    """{artifact name: SHA-256} of the files the flight reads: the package data's metric
+    files, the MuJoCo scene (models/scene.xml and the quad2d.xml it includes), its learned
+    model, and a ``metric`` setting naming a file."""
     found = dict(_shared_artifacts())
     if settings.learning != "none":
-        found[f"models/{settings.learning}.npz"] = sha256_file(
-            PACKAGE_DATA_DIR / "models" / f"{settings.learning}.npz")
+        found[f"learned/{settings.learning}.npz"] = sha256_file(
+            resolve_learning_path(settings.learning))
+    found.update((f"models/{p.name}", sha256_file(p)) for p in (VEHICLE_PATH, MODEL_PATH))
     metric = getattr(settings, "metric", None)
     if isinstance(metric, str) and os.path.isfile(metric):
         found[f"metric:{metric}"] = sha256_file(metric)

@@ -1,7 +1,12 @@
 <!--
-  Planar quadrotor of the DE-CCM reference setup (docs/run-contract.md: parameters and conventions).
+  Planar quadrotor of the DE-CCM reference setup (docs/run-contract.md: parameters and conventions):
+  the vehicle alone. The scenes beside it include this file: scene.xml (the vehicle and the
+  obstacles, what the simulation compiles) and one scene per task (task1.xml, ..., explore9.xml:
+  the obstacles, the task's start and target markers and a keyframe "start" at its actual
+  start), generated from decm_mj/params.py by `python -m decm_mj.simulation.mjcf write-scenes`.
+  Open any of them with `python -m mujoco.viewer --mjcf=models/task1.xml`.
 
-  Conventions (binding, checked by decm_mj.mjcf.validate_model):
+  Conventions (binding, checked by decm_mj.simulation.mjcf.validate_model on the scene):
   * slide joints px (axis +x) and pz (axis +z), hinge phi with axis 0 -1 0 so that qpos[2]
     equals the paper's phi (positive phi turns body x toward world +z);
   * motors u1, u2: general actuators with unit gain and no bias (a <motor>), site
@@ -13,8 +18,9 @@
   * body quad: mass 0.486 kg, inertia J = 0.00383 kg m^2 about y (the mass matrix is
     diag(m, m, J)); collision box quad_frame spanning the rotor arms
     (half-sizes = decm_mj.params.VEHICLE: 0.25 along x, 0.05 along y, 0.03 along z);
-  * obstacle1..3: cylinders with axis along y at decm_mj.params.OBSTACLES, long enough
-    along y that the box-to-cylinder distance equals the planar rectangle-to-circle one;
+  * obstacle1..3 (in the scenes, not here): cylinders with axis along y at
+    decm_mj.params.OBSTACLES, long enough along y that the box-to-cylinder distance equals
+    the planar rectangle-to-circle one;
   * no floor, gravity -9.81 along z, Euler integrator (RK4 would call the control
     callback four times per step), timestep replaced by sim_dt at load time.
   The propeller disturbance is applied by the control callback through xfrc_applied.
@@ -41,13 +47,6 @@
       <site name="rotor1" pos="0.25 0 0" size="0.02"/>
       <site name="rotor2" pos="-0.25 0 0" size="0.02"/>
     </body>
-
-    <geom name="obstacle1" type="cylinder" pos="3.1 0 6" zaxis="0 1 0" size="0.6 1.0"
-          rgba="0.8 0.3 0.2 1"/>
-    <geom name="obstacle2" type="cylinder" pos="6.9 0 6" zaxis="0 1 0" size="0.6 1.0"
-          rgba="0.8 0.3 0.2 1"/>
-    <geom name="obstacle3" type="cylinder" pos="5 0 3" zaxis="0 1 0" size="0.6 1.0"
-          rgba="0.8 0.3 0.2 1"/>
   </worldbody>
 
   <actuator>
