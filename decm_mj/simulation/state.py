@@ -1,6 +1,6 @@
 """The ONE place that converts between MuJoCo's coordinates and the paper state.
 
-MuJoCo (decm_mj/data/quad2d.xml): qpos = [p_x, p_z, phi] (slide px, slide pz, hinge phi with axis
+MuJoCo (models/quad2d.xml): qpos = [p_x, p_z, phi] (slide px, slide pz, hinge phi with axis
 0 -1 0, so qpos[2] is the paper's phi), qvel = [p_x', p_z', phi'] (world-frame slide
 velocities). Paper: x = [p_x, p_z, phi, v_x, v_z, phidot] with *body-frame* velocities
 
