@@ -61,7 +61,13 @@ def test_ccm_without_learning_crashes_into_obstacle2_on_task1(tmp_path):
     s = json.loads((tmp_path / "summary.json").read_text())
     assert s["status"] == "crashed" and s["collided"]
     assert s["crash"]["obstacle"] == "obstacle2"
-    assert 6.7 < s["crash"]["time_s"] < 6.9 and s["end_time_s"] == s["crash"]["time_s"]
+    assert s["end_time_s"] == s["crash"]["time_s"]
+    # the crash time from an independent integration: RK4 on the analytic model (the ODE
+    # backend) with the geometric overlap test; the two plants agree to a few physics steps
+    ode = runner.run_flight(runner.RunSettings(task="task1", controller="ccm",
+                                               backend="ode")).summary
+    assert ode["crash"]["obstacle"] == "obstacle2"
+    assert s["crash"]["time_s"] == pytest.approx(ode["crash"]["time_s"], abs=5e-3)
     t, _ = read_scalar_series(tmp_path / "recording.rrd", "state/p_x")
     assert t[-1] == pytest.approx(s["end_time_s"], abs=2e-3)
     t_events, _ = read_scalar_series(tmp_path / "recording.rrd", "energy/events")
