@@ -7,7 +7,9 @@ MuJoCo calls ``mjcb_control(model, data)`` once inside every ``mj_step`` (and ev
 * the disturbance d(t, x) (N per rotor, matched: x' += B d) as an external wrench on body
   ``quad`` through ``data.xfrc_applied``: force (d1 + d2) along body z and torque
   l (d1 - d2) about the hinge axis (0, -1, 0). This is exactly B d for the paper's model, and
-  keeps ctrl free of d, so the ctrlrange guard never clips the disturbance.
+  keeps ctrl free of d, so the ctrlrange guard never clips the disturbance;
+* a field's body-force part (:mod:`decm_mj.dynamics.body_forces`: world-frame force (F_x, F_z)
+  and torque tau in the sense of positive phi), added to the same wrench.
 
 The callback is process-global in MuJoCo; install it only through
 :func:`installed_control_callback`, a context manager that restores the previous callback on
@@ -29,6 +31,7 @@ from contextlib import contextmanager
 import mujoco
 import numpy as np
 
+from decm_mj.dynamics.body_forces import checked_body, has_body_force
 from decm_mj.dynamics.disturbance import checked_value, evaluation_mode
 from decm_mj.params import INPUT_DIM
 from decm_mj.simulation.mjcf import model_ids
@@ -71,6 +74,8 @@ class PropellerCallback:
     ----------
     held_input : list [u1, u2] (N), zero-order hold of the plant's input; initially zeros.
     last_disturbance : list [d1, d2] (N), the disturbance applied in the latest step.
+    last_body_wrench : list [F_x, F_z, tau] (N, N, N m), the body-force part applied in the
+        latest step (zeros for a field without one).
     calls : number of callback invocations for this data.
     """
 
@@ -90,12 +95,14 @@ class PropellerCallback:
         self.apply_control = bool(apply_control)
         self.held_input = [0.0, 0.0]
         self.last_disturbance = [0.0, 0.0]
+        self.last_body_wrench = [0.0, 0.0, 0.0]
         self.calls = 0
         self.set_disturbance(disturbance)
 
     def set_disturbance(self, disturbance) -> None:
         """Replace the disturbance field (None = zero)."""
         self._mode = evaluation_mode(disturbance)
+        self._body = has_body_force(disturbance)
         self.disturbance = disturbance
 
     def set_input(self, u1: float, u2: float) -> None:
@@ -133,6 +140,13 @@ class PropellerCallback:
         wrench[0] = -_sin(phi) * total
         wrench[2] = _cos(phi) * total
         wrench[4] = -self._arm * (d1 - d2)
+        if self._body:  # world force and torque outside the matched channel
+            fx, fz, tau = checked_body(self.disturbance, float(data.time), np.array(x)).tolist()
+            body = self.last_body_wrench
+            body[0], body[1], body[2] = fx, fz, tau
+            wrench[0] += fx
+            wrench[2] += fz
+            wrench[4] -= tau  # the hinge axis is (0, -1, 0)
 
 
 def disturbance_wrench(phi: float, d: np.ndarray, arm: float) -> np.ndarray:

@@ -85,6 +85,11 @@ class MujocoPlant:
         """d (N per rotor) applied in the latest step, evaluated at its start."""
         return self.callback.last_disturbance
 
+    @property
+    def last_body_wrench(self) -> list[float]:
+        """The body-force part (F_x, F_z, tau) applied in the latest step (N, N, N m)."""
+        return self.callback.last_body_wrench
+
     def in_contact(self) -> bool:
         """Whether the latest step found a contact (the only collidable pairs in the scene are
         vehicle-obstacle; contacts have zero margin, so a contact means overlap)."""

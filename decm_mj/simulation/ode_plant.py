@@ -7,6 +7,8 @@ constant over a step (zero-order hold); the disturbance is evaluated at each RK4
 per stage). A motor time constant ``motor_tau > 0`` adds the same first-order thrust lag
 as the MuJoCo motors (``dyntype="filterexact"``, ``actearly``): per step the thrust first
 moves to f + (u - f)(1 - exp(-sim_dt / tau)), then is held over the RK4 step.
+A field's body-force part (:mod:`decm_mj.dynamics.body_forces`) is evaluated at each stage
+like the matched part and added as world-frame force and torque.
 There are no contacts: :meth:`OdePlant.in_contact` is always False (the
 clearance audit still uses the MuJoCo geometry).
 """
@@ -18,6 +20,7 @@ import math
 
 import numpy as np
 
+from decm_mj.dynamics.body_forces import body_acceleration, checked_body, has_body_force
 from decm_mj.dynamics.disturbance import checked_value, evaluation_mode
 from decm_mj.params import QuadrotorParams
 from decm_mj.simulation.mjcf import check_motor_tau
@@ -40,6 +43,8 @@ class OdePlant:
         self.sim_dt = float(sim_dt)
         self.disturbance = disturbance
         self._mode = evaluation_mode(disturbance)
+        self._body = has_body_force(disturbance)
+        self.last_body_wrench = [0.0, 0.0, 0.0]
         self._x = [0.0] * 6
         self._t0 = 0.0
         self._n = 0
@@ -96,9 +101,18 @@ class OdePlant:
         c, s = math.cos(phi), math.sin(phi)
         w1 = self._u[0] + d1
         w2 = self._u[1] + d2
-        return [vx * c - vz * s, vx * s + vz * c, w, vz * w - p.gravity * s,
-                -vx * w - p.gravity * c + (w1 + w2) / p.mass,
-                p.arm * (w1 - w2) / p.inertia], (d1, d2)
+        dx = [vx * c - vz * s, vx * s + vz * c, w, vz * w - p.gravity * s,
+              -vx * w - p.gravity * c + (w1 + w2) / p.mass,
+              p.arm * (w1 - w2) / p.inertia]
+        if self._body:
+            wrench = checked_body(self.disturbance, t, np.array(x))
+            if t == self.time:  # the first stage: the wrench applied in this step
+                self.last_body_wrench[:] = wrench.tolist()
+            ax, az, aw = body_acceleration(phi, wrench, p.mass, p.inertia)
+            dx[3] += ax
+            dx[4] += az
+            dx[5] += aw
+        return dx, (d1, d2)
 
     def step(self) -> None:
         if self.lagged:
