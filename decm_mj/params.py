@@ -168,11 +168,24 @@ OBSTACLES: tuple[Obstacle, ...] = (
 PAPER_MARGIN = 0.2
 
 
+#: The box (m) the vehicle's centre must stay in, (x_min, x_max, z_min, z_max): the
+#: position box of X with a 2 m margin (the built-in tasks start on its edge).
+DEFAULT_ARENA_BOX = (-2.0, 17.0, -2.0, 17.0)
+#: The planner's default mid-time waypoint of the initial guess (m) and horizon bounds (s).
+DEFAULT_GUESS_WAYPOINT = (5.0, 5.0)
+DEFAULT_HORIZON = (8.0, 18.0)
+
+
 @dataclass(frozen=True)
 class TaskSpec:
     """A navigation task: planned start and target positions (m) and the actual start.
 
-    All start and end states are at rest and level (phi = 0, velocities 0).
+    All start and end states are at rest and level (phi = 0, velocities 0). The scene:
+    obstacles (circles), the arena box (x_min, x_max, z_min, z_max) the centre must stay in,
+    the position box of X ((p_x lo, hi), (p_z lo, hi)) the plan keeps to; the planner's
+    horizon bounds (s) and the initial guess's mid-time waypoint (m, None = straight line).
+    Built-in tasks keep the reference setup's values; a task file (decm_mj.task_files) sets
+    its own, and ``source`` names that file.
     """
 
     name: str
@@ -180,6 +193,19 @@ class TaskSpec:
     target: tuple[float, float]
     actual_start: tuple[float, float]
     tags: tuple[str, ...] = field(default=())
+    obstacles: tuple[Obstacle, ...] = OBSTACLES
+    arena: tuple[float, float, float, float] = DEFAULT_ARENA_BOX
+    position_box: tuple[tuple[float, float], tuple[float, float]] = (
+        (STATE_SET.lower[0], STATE_SET.upper[0]), (STATE_SET.lower[1], STATE_SET.upper[1]))
+    horizon: tuple[float, float] = DEFAULT_HORIZON
+    guess_waypoint: tuple[float, float] | None = DEFAULT_GUESS_WAYPOINT
+    source: str | None = None
+
+    @property
+    def is_reference_scene(self) -> bool:
+        """Whether the task flies in the reference setup's scene (obstacles, arena, box)."""
+        return (self.obstacles == OBSTACLES and self.arena == DEFAULT_ARENA_BOX
+                and self.position_box == TaskSpec.__dataclass_fields__["position_box"].default)
 
     def state(self, position: tuple[float, float]) -> np.ndarray:
         """A rest, level state (6,) at the given position."""

@@ -1,0 +1,156 @@
+"""Task files: a navigation task in TOML, for flying one's own obstacle field.
+
+::
+
+    name = "four-posts"                  # optional; default: the file's stem
+    vehicle_start = [0.0, 0.0]           # where the vehicle really starts (m)
+    plan_start = [2.0, 0.0]              # where the plan starts (m); default: vehicle_start
+    goal = [8.0, 10.0]                   # m
+    horizon = [8.0, 18.0]                # bounds of the plan's free arrival time (s)
+    guess_waypoint = [5.0, 5.0]          # optional: the planner's initial guess passes here
+                                         # at mid-time (omit for a straight-line guess)
+    arena = { x = [-2.0, 17.0], z = [-2.0, 17.0] }   # the centre must stay in (m)
+    state_box = { x = [0.0, 15.0], z = [0.0, 15.0] } # the position box of X (m)
+
+    [[obstacles]]
+    name = "post1"
+    center = [3.1, 6.0]
+    radius = 0.6
+
+The built-in tasks keep the vehicle's start and the plan's start apart on purpose (the
+controller must pull a 2 m offset in); a task file may do the same. Every start and end is at
+rest and level. :func:`load_task_file` checks the geometry before anything is planned or
+flown and raises :class:`TaskFileError` (a ``ValueError``) naming the file and the problem:
+a start or the goal inside an obstacle (with the vehicle's extent), a point outside the arena
+or the state box, duplicate obstacle names, a guess waypoint inside an obstacle or outside the
+box, unknown keys.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+
+from decm_mj.params import (
+    DEFAULT_ARENA_BOX,
+    DEFAULT_HORIZON,
+    VEHICLE,
+    Obstacle,
+    TaskSpec,
+)
+
+_KEYS = {"name", "vehicle_start", "plan_start", "goal", "horizon", "guess_waypoint", "arena",
+         "state_box", "obstacles"}
+_DEFAULT_BOX = {"x": [0.0, 15.0], "z": [0.0, 15.0]}
+_DEFAULT_ARENA = {"x": list(DEFAULT_ARENA_BOX[:2]), "z": list(DEFAULT_ARENA_BOX[2:])}
+
+
+class TaskFileError(ValueError):
+    """A task file that cannot be read or describes an impossible task."""
+
+
+def _pair(path: Path, key: str, value) -> tuple[float, float]:
+    try:
+        pair = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        pair = ()
+    if len(pair) != 2 or not all(math.isfinite(v) for v in pair):
+        raise TaskFileError(f"{path}: {key} must be two finite numbers, got {value!r}")
+    return pair
+
+
+def _range(path: Path, key: str, value) -> tuple[float, float]:
+    lo, hi = _pair(path, key, value)
+    if not lo < hi:
+        raise TaskFileError(f"{path}: {key} = [{lo:g}, {hi:g}] must have lower < upper")
+    return lo, hi
+
+
+def _box(path: Path, key: str, table) -> tuple[tuple[float, float], tuple[float, float]]:
+    if not isinstance(table, dict) or set(table) != {"x", "z"}:
+        raise TaskFileError(f"{path}: {key} must be a table with x = [lo, hi] and z = [lo, hi], "
+                            f"got {table!r}")
+    return _range(path, f"{key}.x", table["x"]), _range(path, f"{key}.z", table["z"])
+
+
+def _obstacles(path: Path, entries) -> tuple[Obstacle, ...]:
+    if not isinstance(entries, list) or not entries:
+        raise TaskFileError(f"{path}: obstacles must be a non-empty list of [[obstacles]] "
+                            "tables (name, center, radius)")
+    obstacles, seen = [], set()
+    for i, entry in enumerate(entries):
+        if not isinstance(entry, dict) or set(entry) != {"name", "center", "radius"}:
+            raise TaskFileError(f"{path}: obstacle {i + 1} must have exactly name, center and "
+                                f"radius, got {entry!r}")
+        name = entry["name"]
+        if not isinstance(name, str) or not name.isidentifier():
+            raise TaskFileError(f"{path}: obstacle name {name!r} must be an identifier "
+                                "(letters, digits, underscores)")
+        if name in seen:
+            raise TaskFileError(f"{path}: duplicate obstacle name {name!r}")
+        seen.add(name)
+        cx, cz = _pair(path, f"obstacle {name!r} center", entry["center"])
+        radius = entry["radius"]
+        if not (isinstance(radius, (int, float)) and math.isfinite(radius) and radius > 0):
+            raise TaskFileError(f"{path}: obstacle {name!r} radius must be > 0, got {radius!r}")
+        obstacles.append(Obstacle(name, cx, cz, float(radius)))
+    return tuple(obstacles)
+
+
+def _check_point(path: Path, what: str, point, obstacles, box, arena, reach: float) -> None:
+    (x0, x1), (z0, z1) = box
+    if not (x0 <= point[0] <= x1 and z0 <= point[1] <= z1):
+        raise TaskFileError(f"{path}: {what} {list(point)} is outside the state box "
+                            f"[{x0:g}, {x1:g}] x [{z0:g}, {z1:g}] m")
+    if not (arena[0] <= point[0] <= arena[1] and arena[2] <= point[1] <= arena[3]):
+        raise TaskFileError(f"{path}: {what} {list(point)} is outside the arena")
+    for o in obstacles:
+        gap = math.hypot(point[0] - o.center_x, point[1] - o.center_z) - o.radius
+        if gap <= reach:
+            raise TaskFileError(f"{path}: {what} {list(point)} is inside obstacle {o.name!r} "
+                                f"(clearance {gap:.3g} m, the vehicle needs more than "
+                                f"{reach:.3g} m)")
+
+
+def load_task_file(path: str | Path) -> TaskSpec:
+    """Read and check a TOML task file; the :class:`TaskSpec` it describes (tag ``file``)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise TaskFileError(f"task file {path} does not exist") from None
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise TaskFileError(f"task file {path} cannot be read: {exc}") from None
+    unknown = sorted(set(data) - _KEYS)
+    if unknown:
+        raise TaskFileError(f"{path}: unknown keys {unknown}; valid: {sorted(_KEYS)}")
+    for key in ("vehicle_start", "goal", "obstacles"):
+        if key not in data:
+            raise TaskFileError(f"{path}: missing {key!r}")
+    name = data.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        raise TaskFileError(f"{path}: name must be a non-empty string, got {name!r}")
+    vehicle_start = _pair(path, "vehicle_start", data["vehicle_start"])
+    plan_start = _pair(path, "plan_start", data.get("plan_start", vehicle_start))
+    goal = _pair(path, "goal", data["goal"])
+    horizon = _range(path, "horizon", data.get("horizon", list(DEFAULT_HORIZON)))
+    if horizon[0] <= 0:
+        raise TaskFileError(f"{path}: horizon must be positive, got {list(horizon)}")
+    box = _box(path, "state_box", data.get("state_box", _DEFAULT_BOX))
+    arena_box = _box(path, "arena", data.get("arena", _DEFAULT_ARENA))
+    arena = (*arena_box[0], *arena_box[1])
+    obstacles = _obstacles(path, data["obstacles"])
+    reach = VEHICLE.circumradius
+    for what, point in (("vehicle_start", vehicle_start), ("plan_start", plan_start),
+                        ("goal", goal)):
+        _check_point(path, what, point, obstacles, box, arena, reach)
+    guess = data.get("guess_waypoint")
+    if guess is not None:
+        guess = _pair(path, "guess_waypoint", guess)
+        _check_point(path, "guess_waypoint", guess, obstacles, box, arena, 0.0)
+    return TaskSpec(name, plan_start, goal, vehicle_start, ("file",), obstacles, arena, box,
+                    horizon, guess, str(path.resolve()))
+
+
+__all__ = ["TaskFileError", "load_task_file"]

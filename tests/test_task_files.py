@@ -1,0 +1,69 @@
+"""TOML task files (decm_mj.task_files): the example file reads into a TaskSpec with its
+scene, and every impossible geometry is one error naming the file and the problem."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from decm_mj.params import VEHICLE, Obstacle
+from decm_mj.task_files import TaskFileError, load_task_file
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLE = ROOT / "examples" / "tasks" / "four_posts.toml"
+BASE = EXAMPLE.read_text()
+
+
+def test_the_example_task_file_reads_with_its_four_obstacles():
+    spec = load_task_file(EXAMPLE)
+    assert spec.name == "four-posts" and spec.tags == ("file",)
+    assert spec.actual_start == (0.0, 1.0) and spec.planned_start == (1.0, 1.0)
+    assert spec.target == (9.0, 9.0) and spec.horizon == (8.0, 18.0)
+    assert spec.obstacles[3] == Obstacle("post4", 4.2, 8.0, 0.4) and len(spec.obstacles) == 4
+    assert spec.arena == (-2.0, 12.0, -2.0, 12.0)
+    assert spec.position_box == ((0.0, 10.0), (0.0, 10.0))
+    assert spec.source == str(EXAMPLE.resolve()) and not spec.is_reference_scene
+
+
+def _variant(tmp_path, old, new):
+    assert old in BASE, old
+    path = tmp_path / "task.toml"
+    path.write_text(BASE.replace(old, new))
+    return path
+
+
+@pytest.mark.parametrize("old, new, fragment", [
+    ("vehicle_start = [0.0, 1.0]", "vehicle_start = [3.0, 5.2]", "vehicle_start [3.0, 5.2] "
+     "is inside obstacle 'post1'"),
+    ("goal = [9.0, 9.0]", "goal = [11.0, 9.0]", "goal [11.0, 9.0] is outside the state box"),
+    ("goal = [9.0, 9.0]", "goal = [9.0, 9.0]\nspeed = 3", "unknown keys ['speed']"),
+    ('name = "post2"', 'name = "post1"', "duplicate obstacle name 'post1'"),
+    ("guess_waypoint = [5.0, 5.0]", "guess_waypoint = [5.5, 3.1]",
+     "guess_waypoint [5.5, 3.1] is inside obstacle 'post2'"),
+    ("radius = 0.4", "radius = -0.4", "obstacle 'post4' radius must be > 0"),
+    ("horizon = [8.0, 18.0]", "horizon = [18.0, 8.0]", "horizon = [18, 8] must have lower"),
+    ("center = [7.0, 6.5]", "center = [7.0]", "obstacle 'post3' center must be two"),
+    ('arena = { x = [-2.0, 12.0], z = [-2.0, 12.0] }', 'arena = { x = [-2.0, 8.0], z = '
+     '[-2.0, 12.0] }', "goal [9.0, 9.0] is outside the arena"),
+    ("goal = [9.0, 9.0]", "", "missing 'goal'"),
+    ("[[obstacles]]", "[[obstacles]", "cannot be read"),
+])
+def test_impossible_task_files_are_one_error(tmp_path, old, new, fragment):
+    path = _variant(tmp_path, old, new)
+    with pytest.raises(TaskFileError) as info:
+        load_task_file(path)
+    assert fragment in str(info.value) and str(path) in str(info.value)
+
+
+def test_a_start_just_clear_of_the_vehicles_extent_is_accepted(tmp_path):
+    # post1 at (3, 5.5) radius 0.5: a start 0.5 + circumradius + 1 mm from its centre is clear
+    z = 5.5 - 0.5 - VEHICLE.circumradius - 1e-3
+    spec = load_task_file(_variant(tmp_path, "vehicle_start = [0.0, 1.0]",
+                                   f"vehicle_start = [3.0, {z!r}]"))
+    assert spec.actual_start == (3.0, z)
+
+
+def test_a_missing_file_is_named(tmp_path):
+    with pytest.raises(TaskFileError, match="does not exist"):
+        load_task_file(tmp_path / "none.toml")
