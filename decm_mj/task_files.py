@@ -33,12 +33,14 @@ import tomllib
 from pathlib import Path
 
 from decm_mj.params import (
+    ALL_TASKS,
     DEFAULT_ARENA_BOX,
     DEFAULT_HORIZON,
     VEHICLE,
     Obstacle,
     TaskSpec,
 )
+from decm_mj.plugins import PluginError, PluginSource, Registry
 
 _KEYS = {"name", "vehicle_start", "plan_start", "goal", "horizon", "guess_waypoint", "arena",
          "state_box", "obstacles"}
@@ -153,4 +155,40 @@ def load_task_file(path: str | Path) -> TaskSpec:
                     horizon, guess, str(path.resolve()))
 
 
-__all__ = ["TaskFileError", "load_task_file"]
+#: Tasks by name: the built-ins (resolved by :func:`resolve_task` without importing anything),
+#: the installed ``decm_mj.tasks`` entry points and ``module:attribute`` strings.
+TASKS = Registry("task", {name: f"decm_mj.params:ALL_TASKS.{name}" for name in ALL_TASKS})
+
+
+def _is_task_path(name: str) -> bool:
+    return name.endswith(".toml") or "/" in name or "\\" in name
+
+
+def resolve_task(name: str) -> tuple[TaskSpec, PluginSource | None]:
+    """The task a ``--task`` value names, and its plugin source (None for a built-in or a
+    task file, whose content is its identity).
+
+    A built-in name, the path of a TOML task file, an installed ``decm_mj.tasks`` entry point
+    or a ``module:attribute`` whose value is a TaskSpec, a task file's path or a function
+    returning either. Raises TaskFileError or PluginError (both ValueErrors).
+    """
+    if not isinstance(name, str) or not name:
+        raise PluginError(f"task must be a name or a path, got {name!r}")
+    if name in ALL_TASKS:
+        return ALL_TASKS[name], None
+    if _is_task_path(name):
+        return load_task_file(name), None
+    obj, source = TASKS.resolve(name)
+    if callable(obj) and not isinstance(obj, TaskSpec):
+        try:
+            obj = obj()
+        except Exception as exc:
+            raise PluginError(f"task {name!r} failed: {type(exc).__name__}: {exc}") from exc
+    if isinstance(obj, (str, Path)):
+        return load_task_file(obj), source
+    if not isinstance(obj, TaskSpec):
+        raise PluginError(f"task {name!r} is {obj!r}, not a TaskSpec or a task file's path")
+    return obj, source
+
+
+__all__ = ["TASKS", "TaskFileError", "load_task_file", "resolve_task"]

@@ -67,3 +67,32 @@ def test_a_start_just_clear_of_the_vehicles_extent_is_accepted(tmp_path):
 def test_a_missing_file_is_named(tmp_path):
     with pytest.raises(TaskFileError, match="does not exist"):
         load_task_file(tmp_path / "none.toml")
+
+
+def test_resolve_task_reads_names_paths_and_plugins(tmp_path, monkeypatch):
+    import sys
+
+    from decm_mj.params import get_task
+    from decm_mj.plugins import PluginError
+    from decm_mj.task_files import resolve_task
+
+    assert resolve_task("task2") == (get_task("task2"), None)
+    spec, source = resolve_task(str(EXAMPLE))
+    assert spec.name == "four-posts" and source is None
+    (tmp_path / "my_tasks.py").write_text(
+        "from decm_mj.params import get_task\n"
+        f"PATH = {str(EXAMPLE)!r}\n"
+        "SPEC = get_task('task3')\n"
+        "def from_file():\n    return PATH\n"
+        "NOT_A_TASK = 3\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        spec, source = resolve_task("my_tasks:SPEC")
+        assert spec.name == "task3" and source.origin == "import" and source.source_sha256
+        assert resolve_task("my_tasks:from_file")[0].name == "four-posts"
+        with pytest.raises(PluginError, match="not a TaskSpec"):
+            resolve_task("my_tasks:NOT_A_TASK")
+        with pytest.raises(PluginError, match="unknown task 'task9'"):
+            resolve_task("task9")
+    finally:
+        sys.modules.pop("my_tasks", None)
