@@ -1,4 +1,4 @@
-"""Record selection and verdict helpers shared by the claims and the report.
+"""Record selection helpers shared by the claims and the report.
 
 Common definitions: a run *tracks* (:func:`tracks`) when its status is "ok", it did not
 collide and its final position error is below :data:`TRACKING_FINAL_ERROR_M`. Run A is
@@ -26,9 +26,6 @@ from decm_mj.simulation.verdicts import CRASHED, ERROR, FAILURE_STATUSES
 TASK_NAMES = tuple(t.name for t in NAVIGATION_TASKS)
 #: Final position error below which a run counts as tracking (m).
 TRACKING_FINAL_ERROR_M = 0.05
-
-VERDICTS = ("reproduced", "partly reproduced", "not reproduced", "not checked", "error")
-
 
 class MissingRuns(LookupError):
     """The runs a claim needs are absent or skipped (the message says which and why)."""
@@ -110,16 +107,6 @@ def fmt(value, unit: str = "", digits: int = 3) -> str:
     if abs(v) >= 1e4 or (0 < abs(v) < 1e-3):
         return f"{v:.{digits}g}{(' ' + unit) if unit else ''}"
     return f"{v:.{digits}g}{(' ' + unit) if unit else ''}"
-
-
-def verdict_of(passed: Sequence[bool]) -> str:
-    if not passed:
-        return "not checked"
-    if all(passed):
-        return "reproduced"
-    if any(passed):
-        return "partly reproduced"
-    return "not reproduced"
 
 
 def has_collided(r: RunRecord) -> bool:
@@ -295,10 +282,10 @@ def kf_text(kf: float | None) -> str:
 
 __all__ = [
     "FAILURE_CLASSES", "TASK_NAMES", "TRACKING_FINAL_ERROR_M",
-    "VERDICTS", "MissingRuns", "available_runs", "case_label", "certificate_held",
+    "MissingRuns", "available_runs", "case_label", "certificate_held",
     "coverage_note", "diagnosis", "end_time", "failure_class", "first_flown", "fmt",
     "has_collided", "kf_text", "kf_value",
     "more_robust", "mujoco_case", "need", "optional", "require_runs", "robustness_key",
     "robustness_text", "select", "short_reason", "spearman", "status_text", "tracks",
-    "verdict", "verdict_of",
+    "verdict",
 ]

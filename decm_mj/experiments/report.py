@@ -1,11 +1,11 @@
 """``README.md`` and ``claims.json`` of a ``decm-mj paper`` results directory.
 
-:func:`write_report` turns the run records (``index.json``) and the claim verdicts into:
+:func:`write_report` turns the run records (``index.json``) and the claims' outcomes into:
 
-* ``figures/*.png`` (:mod:`decm_mj.experiments.report_figures`);
-* ``tables/*.csv`` and the same tables in markdown inside ``README.md``
-  (:mod:`decm_mj.experiments.report_tables`);
-* ``claims.json`` and ``README.md`` (claims with verdicts and numbers, figures, tables,
+* ``figures/*.png`` (each study's figures, drawn by :mod:`decm_mj.experiments.report_figures`);
+* ``tables/*.csv`` and the same tables in markdown inside ``README.md`` (each study's
+  tables, then those over all studies, :mod:`decm_mj.experiments.report_tables`);
+* ``claims.json`` and ``README.md`` (claims with outcomes and numbers, figures, tables,
   runs that failed or were skipped, and the index of every run directory).
 
 Every number in the generated text is computed from the records and the suite's meta data;
@@ -20,30 +20,47 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from decm_mj.experiments.claims import ClaimResult
 from decm_mj.experiments.records import STATUSES, TRANSIENT_S, RunRecord
-from decm_mj.experiments.report_figures import FIGURES, make_figures
+from decm_mj.experiments.report_figures import draw_figures
 from decm_mj.experiments.report_tables import (
     PRESENTATION_ORDER,
     Table,
-    build_tables,
     cell,
+    general_tables,
     md_cell,
 )
+from decm_mj.experiments.study import ClaimResult, StudyRegistry
+from decm_mj.experiments.suite import STUDIES
 from decm_mj.simulation.summary import ENERGY_FLOOR
+
+#: The figures of every study of the suite, in presentation order.
+FIGURES = STUDIES.figures()
+
+
+def make_figures(results_dir: str | os.PathLike, records: Sequence[RunRecord], rate: float,
+                 studies: StudyRegistry = STUDIES) -> dict[str, str | None]:
+    """Draw every study's figures into ``results_dir/figures`` (see
+    :func:`~decm_mj.experiments.report_figures.draw_figures`)."""
+    return draw_figures(results_dir, records, rate, studies.figures())
+
+
+def build_tables(records: Sequence[RunRecord], studies: StudyRegistry = STUDIES
+                 ) -> list[Table]:
+    """Every study's tables, then the tables over all studies."""
+    return [*studies.tables(records), *general_tables(records)]
 
 
 # ------------------------------------------------------------------ README
 def _claims_markdown(claims: Sequence[ClaimResult]) -> str:
-    lines = ["| id | claim | source | criterion | verdict | numbers |",
+    lines = ["| id | claim | source | criterion | outcome | numbers |",
              "|---|---|---|---|---|---|"]
     for c in claims:
-        cells = [c.claim_id, c.text, c.source, c.criterion, f"**{c.verdict}**", c.numbers]
+        cells = [c.claim_id, c.text, c.source, c.criterion, f"**{c.label}**", c.numbers]
         lines.append("| " + " | ".join(md_cell(x) for x in cells) + " |")
     return "\n".join(lines) + "\n"
 
 
-#: Where the claims that are not (fully) reproduced are investigated. The verdicts above
+#: Where the claims that are not (fully) reproduced are investigated. The outcomes above
 #: are computed from this suite's records; the investigations are a maintained page, so the
 #: generated text points to it instead of repeating any of its measurements.
 FINDINGS_PAGE = "docs/findings.md"
@@ -54,17 +71,17 @@ _INVESTIGATIONS = (
 
 
 def _suite_notes(meta: dict) -> list[str]:
-    """Caveats that follow from the suite's configuration (e.g. the quick horizons)."""
+    """Caveats that follow from the suite's configuration (e.g. the quick horizons): the
+    studies whose parameters set a duration."""
     cfg = meta.get("config") or {}
-    notes = []
-    if cfg.get("study_duration") is not None:
-        notes.append(f"Note: in this suite the delay and filter runs last "
-                     f"{cfg['study_duration']:g} s (the full suite flies the plan's whole "
-                     "horizon), so verdicts on them can differ from the full suite's.\n")
-    if cfg.get("tracking_duration") is not None:
-        notes.append(f"Note: tracking runs last {cfg['tracking_duration']:g} s, not the "
-                     "plan's horizon.\n")
-    return notes
+    short = {}
+    for name, params in cfg.get("studies") or ():
+        duration = params.get("duration") if isinstance(params, dict) else None
+        if duration is not None:
+            short.setdefault(float(duration), []).append(name)
+    return [f"Note: in this suite the {', '.join(names)} runs last {d:g} s (the full suite "
+            "flies the plan's whole horizon), so outcomes on them can differ from the full "
+            "suite's.\n" for d, names in short.items()]
 
 
 def _artifact_notes(records) -> list[str]:
@@ -86,11 +103,11 @@ def _artifact_notes(records) -> list[str]:
 
 
 def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
-            total_wall: float) -> str:
+            total_wall: float, specs=FIGURES) -> str:
     counts = {s: sum(r.status == s for r in records) for s in STATUSES}
-    verdicts = {}
+    outcomes: dict[str, int] = {}
     for c in claims:
-        verdicts[c.verdict] = verdicts.get(c.verdict, 0) + 1
+        outcomes[c.outcome] = outcomes.get(c.outcome, 0) + 1
     cmd = "decm-mj paper --out <dir>" + (" --quick" if meta.get("suite") == "quick" else "")
     out = [
         "# decm-mj: the paper's experiments\n",
@@ -103,23 +120,24 @@ def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
         "tables).\n",
         f"Runs: {len(records)} ({counts['ok']} ok, {counts['failed']} failed, "
         f"{counts['skipped']} skipped, {counts['error']} raised). Claims: " +
-        ", ".join(f"{n} {v}" for v, n in verdicts.items()) + ".\n",
+        ", ".join(f"{n} {v}" for v, n in outcomes.items()) + ".\n",
         "Every run directory below `runs/` holds `summary.json`, `rollout.npz` and (where "
         "recorded) `recording.rrd` (open with `rerun runs/<name>/recording.rrd`). "
         "`index.json` holds every record (settings, summary, derived metrics); "
-        "`claims.json` the verdicts; `tables/` the CSV tables; `figures/` the PNGs.\n",
+        "`claims.json` the claims' outcomes; `tables/` the CSV tables; `figures/` the PNGs.\n",
         *_suite_notes(meta),
         *_artifact_notes(records),
         "## Claims of the paper and of this testbed\n",
-        "Verdicts are computed from the summaries by `decm_mj.experiments.claims` "
-        "(criteria in the "
-        "table). A failed run is a result; \"not checked\" means its runs were not in "
-        "this suite or were skipped (the reason is given).\n",
+        "Outcomes are computed from the summaries by each study's claims "
+        "(`decm_mj.experiments.claims`; criteria in the table). A failed run is a result; "
+        "\"undecided (n of m cases flew)\" means the criterion held on the cases that flew "
+        "but some were not in this suite or were skipped; \"not checked\" that none flew "
+        "(the reasons are given).\n",
         _claims_markdown(claims),
         _INVESTIGATIONS,
         "## Figures\n",
     ]
-    for spec in FIGURES:
+    for spec in specs:
         rel = figures.get(spec.file)
         if rel is None:
             out.append(f"- {spec.caption} ({spec.paper}): not drawn (its runs are missing).")
@@ -162,13 +180,14 @@ def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
 
 def write_report(results_dir: str | os.PathLike, records: Sequence[RunRecord],
                  claims: Sequence[ClaimResult], meta: dict, *, rate: float,
-                 started_at: float | None = None, total_wall_s: float | None = None) -> float:
+                 started_at: float | None = None, total_wall_s: float | None = None,
+                 studies: StudyRegistry = STUDIES) -> float:
     """Write figures, tables (CSV), claims.json and README.md; returns the total wall time
     in s: since ``started_at`` (a time.perf_counter() value) if given, else
     ``total_wall_s`` (a rebuilt report keeps the original run's time), else 0."""
     root = Path(results_dir)
-    figures = make_figures(root, records, rate)
-    tables = build_tables(records)
+    figures = make_figures(root, records, rate, studies)
+    tables = build_tables(records, studies)
     (root / "tables").mkdir(parents=True, exist_ok=True)
     for t in tables:
         (root / "tables" / f"{t.name}.csv").write_text(t.csv())
@@ -177,7 +196,8 @@ def write_report(results_dir: str | os.PathLike, records: Sequence[RunRecord],
         total = time.perf_counter() - started_at
     else:
         total = float(total_wall_s or 0.0)
-    (root / "README.md").write_text(_readme(meta, records, claims, figures, tables, total))
+    (root / "README.md").write_text(_readme(meta, records, claims, figures, tables, total,
+                                            studies.figures()))
     return total
 
 

@@ -1,7 +1,8 @@
 """The figures of a ``decm-mj paper`` results directory, drawn from the rollouts.
 
-:data:`FIGURES` lists one counterpart per figure of the paper's section V and appendix,
-plus the studies beyond the paper; :func:`make_figures` draws them into ``figures/``. A
+:class:`FigureSpec` names a figure of a study (the studies, ``studies_*.py``, hold one
+counterpart per figure of the paper's section V and appendix, plus their own);
+:func:`draw_figures` draws them into ``figures/``. A
 figure whose runs are all missing is skipped; nothing here raises for a missing or failed
 run.
 """
@@ -69,7 +70,7 @@ def _failed_at(r: RunRecord) -> float | None:
 
 
 # ------------------------------------------------------------------ figures
-def _fig_tracking_tasks(out, records, store, rate):
+def fig_tracking_tasks(out, records, store, rate):
     panels = []
     for lc in LEARNING_CASES:
         paths = []
@@ -90,7 +91,7 @@ def _fig_tracking_tasks(out, records, store, rate):
                         "DE-CCM (fig:results-diff-learning, top)")
 
 
-def _fig_tracking_controllers(out, records, store, rate):
+def fig_tracking_controllers(out, records, store, rate):
     panels = []
     for lc in LEARNING_CASES:
         paths = []
@@ -111,7 +112,7 @@ def _fig_tracking_controllers(out, records, store, rate):
                         "(fig:results-diff-learning, bottom); x = run failed")
 
 
-def _fig_disturbance(out, records, store, rate):
+def fig_disturbance(out, records, store, rate):
     panels = []
     for lc in ("none", "good"):
         r = _one(records, "disturbance", **_mj(task="task1", controller="de-ccm", learning=lc))
@@ -131,7 +132,7 @@ def _fig_disturbance(out, records, store, rate):
                               "disturbance (fig:disturbance)")
 
 
-def _fig_energy(out, records, store, rate):
+def fig_energy(out, records, store, rate):
     energy, u1 = [], []
     for lc in ("none", "poor", "good"):
         r = _one(records, "energy", **_mj(task="task1", controller="de-ccm", learning=lc))
@@ -152,7 +153,7 @@ def _fig_energy(out, records, store, rate):
         title=f"Energy and u_1 (fig:energy); dotted: the bound, lambda = {rate:g}")
 
 
-def _fig_cost(out, records, store, rate):
+def fig_cost(out, records, store, rate):
     groups: dict[str, list] = {}
     for lc in LEARNING_CASES:
         vals = []
@@ -191,7 +192,7 @@ def _energy_panels(title: str, series: list[Series], t_end: float) -> list[Panel
     return [Panel(title, "E", tuple(series)), _zoom_panel(title, "E", series, t_end)]
 
 
-def _fig_delays(out, records, store, rate):
+def fig_delays(out, records, store, rate):
     panels = []
     for delay in (10.0, 30.0):
         series, t_end = [], 0.0
@@ -214,7 +215,7 @@ def _fig_delays(out, records, store, rate):
                               "vs RCCM (dashed) under input delay (fig:delays)")
 
 
-def _fig_filters(out, records, store, rate, delay_ms: float = 10.0, group: str = "filter"):
+def fig_filters(out, records, store, rate, delay_ms: float = 10.0, group: str = "filter"):
     runs = [r for r in select(records, group, task="task1", controller="de-ccm",
                               learning="none", delay_ms=delay_ms) if r.status in FLOWN]
     runs.sort(key=lambda r: math.inf if r.settings["filter_kf"] is None
@@ -240,8 +241,8 @@ def _fig_filters(out, records, store, rate, delay_ms: float = 10.0, group: str =
                               f"{delay_ms:g} ms delay, no learning (fig:filters); x = failed")
 
 
-def _fig_filters_nodelay(out, records, store, rate):
-    return _fig_filters(out, records, store, rate, delay_ms=0.0, group="filter-nodelay")
+def fig_filters_nodelay(out, records, store, rate):
+    return fig_filters(out, records, store, rate, delay_ms=0.0, group="filter-nodelay")
 
 
 def _colors(n: int) -> list:
@@ -251,7 +252,7 @@ def _colors(n: int) -> list:
     return [cmap(i / max(1, n - 1) * 0.9) for i in range(n)]
 
 
-def _fig_safe_explore(out, records, store, rate):
+def fig_safe_explore(out, records, store, rate):
     paths = []
     for i, r in enumerate(sorted(select(records, "exploration"), key=lambda r: r.name)):
         ro = store.get(r)
@@ -268,7 +269,7 @@ def _fig_safe_explore(out, records, store, rate):
                         title="Safe exploration (fig:safe_explore)")
 
 
-def _fig_montecarlo(out, records, store, rate):
+def fig_montecarlo(out, records, store, rate):
     panels = []
     for task in TASK_NAMES:
         for ctrl in CONTRACTION_CONTROLLERS:
@@ -298,7 +299,7 @@ def _legend_once(p: PathSeries, i: int) -> PathSeries:
     return PathSeries("starts" if i == 0 else "_nolegend_", p.xy, p.planned, p.color, p.failed)
 
 
-def _fig_control_dt(out, records, store, rate):
+def fig_control_dt(out, records, store, rate):
     runs = sorted((r for r in select(records, "control-dt") if r.status in FLOWN),
                   key=lambda r: (r.settings["control_dt"], r.settings["estimator_dt"]))
     energy, err = [], []
@@ -320,7 +321,7 @@ def _fig_control_dt(out, records, store, rate):
                               title="control_dt study, task 1, DE-CCM, no learning")
 
 
-def _fig_ode(out, records, store, rate):
+def fig_ode(out, records, store, rate):
     series = []
     for r in select(records, "ode", task="task1", learning="none"):
         mj = _one(records, "tracking", **_mj(task="task1", controller=r.settings["controller"],
@@ -338,7 +339,7 @@ def _fig_ode(out, records, store, rate):
                               title="Physics backends")
 
 
-def _fig_robustness(out, records, store, rate):
+def fig_robustness(out, records, store, rate):
     base = _one(records, "tracking", **_mj(task="task1", controller="de-ccm", learning="none"))
     cases = [("nominal", base)] + [(r.name.rsplit("/", 1)[-1], r)
                                    for r in select(records, "robustness")]
@@ -358,7 +359,7 @@ def _fig_robustness(out, records, store, rate):
                               title="Measurement noise and 10 % mass mismatch, task 1")
 
 
-def _fig_margin(out, records, store, rate):
+def fig_margin(out, records, store, rate):
     series = []
     for r in select(records, "margin-paper"):
         body = _one(records, "tracking", **_mj(task=r.settings["task"], controller="de-ccm",
@@ -378,50 +379,23 @@ def _fig_margin(out, records, store, rate):
 
 @dataclass(frozen=True)
 class FigureSpec:
+    """A figure of a study: its file below ``figures/``, caption, the paper's figure it
+    counts for, and ``make(out_path, records, store, rate) -> path | None``."""
+
     file: str
     caption: str
     paper: str
     make: Callable
 
 
-FIGURES: tuple[FigureSpec, ...] = (
-    FigureSpec("tracking_tasks.png", "Planned and executed paths of tasks 1-3 with DE-CCM "
-               "per learning case", "fig:results-diff-learning (top)", _fig_tracking_tasks),
-    FigureSpec("tracking_controllers.png", "Task 1 with DE-CCM, Ad-CCM, RCCM and CCM per "
-               "learning case", "fig:results-diff-learning (bottom)", _fig_tracking_controllers),
-    FigureSpec("safe_explore.png", "The nine exploration flights", "fig:safe_explore",
-               _fig_safe_explore),
-    FigureSpec("disturbance.png", "True, learned and estimated d_1, task 1, none and good",
-               "fig:disturbance", _fig_disturbance),
-    FigureSpec("energy.png", "Riemann energy with the bound E(0)e^(-2 lambda t) and u_1, "
-               "task 1, none / poor / good", "fig:energy", _fig_energy),
-    FigureSpec("cost.png", "Cost J of the executed trajectories per task and learning case",
-               "fig:cost_diff_learning", _fig_cost),
-    FigureSpec("delays.png", "Riemann energy of DE-CCM vs RCCM with 10 and 30 ms input delay",
-               "fig:delays", _fig_delays),
-    FigureSpec("filters.png", "Energy and u_1 of DE-CCM per filter bandwidth, 10 ms delay",
-               "fig:filters (appendix)", _fig_filters),
-    FigureSpec("filters_nodelay.png", "The filter sweep without input delay",
-               "appendix (text)", _fig_filters_nodelay),
-    FigureSpec("montecarlo.png", "Monte-Carlo starts per task and controller",
-               "beyond the paper", _fig_montecarlo),
-    FigureSpec("control_dt.png", "control_dt study", "beyond the paper", _fig_control_dt),
-    FigureSpec("backends.png", "MuJoCo vs ODE backend, task 1", "beyond the paper", _fig_ode),
-    FigureSpec("robustness.png", "Measurement noise and mass mismatch", "beyond the paper",
-               _fig_robustness),
-    FigureSpec("margin.png", "Clearance with the body margin and the authors' 0.2 m margin",
-               "beyond the paper", _fig_margin),
-)
-
-
-def make_figures(results_dir: str | os.PathLike, records: Sequence[RunRecord], rate: float
-                 ) -> dict[str, str | None]:
-    """Draw every figure of :data:`FIGURES` into ``results_dir/figures``; {file: path
-    relative to results_dir, or None when its runs are missing, or "error: ..."}."""
+def draw_figures(results_dir: str | os.PathLike, records: Sequence[RunRecord], rate: float,
+                 figures: Sequence[FigureSpec]) -> dict[str, str | None]:
+    """Draw ``figures`` (the studies' FigureSpecs) into ``results_dir/figures``; {file:
+    path relative to results_dir, or None when its runs are missing, or "error: ..."}."""
     root = Path(results_dir)
     store = RolloutStore(root)
     out: dict[str, str | None] = {}
-    for spec in FIGURES:
+    for spec in figures:
         try:
             path = spec.make(root / "figures" / spec.file, records, store, rate)
             out[spec.file] = None if path is None else str(Path(path).relative_to(root))
@@ -430,4 +404,7 @@ def make_figures(results_dir: str | os.PathLike, records: Sequence[RunRecord], r
     return out
 
 
-__all__ = ["FIGURES", "FigureSpec", "RolloutStore", "make_figures"]
+__all__ = ["FigureSpec", "RolloutStore", "draw_figures", "fig_control_dt", "fig_cost",
+           "fig_delays", "fig_disturbance", "fig_energy", "fig_filters", "fig_filters_nodelay",
+           "fig_margin", "fig_montecarlo", "fig_ode", "fig_robustness", "fig_safe_explore",
+           "fig_tracking_controllers", "fig_tracking_tasks"]

@@ -1,7 +1,8 @@
 """The tables of a ``decm-mj paper`` results directory (CSV files and README markdown).
 
-:func:`build_tables` turns the run records into :class:`Table` objects: one per study, the
-failure classes, the runs that did not complete and the index of every run directory.
+:class:`Table` and the table functions (records -> Table) of the studies (``studies_*.py``
+name theirs); :func:`general_tables` are the tables over all studies (the certificate per
+controller, the failure classes, the runs that did not complete, the index of every run).
 """
 
 from __future__ import annotations
@@ -130,7 +131,7 @@ def _sorted(records, *keys):
     return sorted(records, key=lambda r: tuple(_sort_key(r.settings.get(k)) for k in keys))
 
 
-def _tracking_table(records):
+def tracking_table(records):
     rs = _sorted(select(records, "tracking", include_skipped=True), "controller", "task",
                  "learning")
     return _table("tracking", "Tracking, MuJoCo (fig:results-diff-learning)", rs, [
@@ -138,7 +139,7 @@ def _tracking_table(records):
         ("learning", _setting("learning"), None), *_RUN_COLUMNS])
 
 
-def _cost_table(records):
+def cost_table(records):
     rows = []
     for task in TASK_NAMES:
         row = [task]
@@ -152,7 +153,7 @@ def _cost_table(records):
                  "J = sum ||u||^2 dt + 5 T over the executed run; empty = not run.")
 
 
-def _delay_table(records):
+def delay_table(records):
     rs = _sorted(select(records, "delay", include_skipped=True), "delay_ms", "learning",
                  "controller")
     return _table("delay", "Input delay, task 1, k_f = 30 (fig:delays)", rs, [
@@ -168,7 +169,7 @@ def _delay_table(records):
         "RCCM has no estimator: k_f does not affect it.")
 
 
-def _filter_table(records, group, title):
+def filter_table(records, group, title):
     rs = sorted(select(records, group, task="task1", controller="de-ccm", learning="none"),
                 key=lambda r: (r.settings["delay_ms"], math.inf if r.settings["filter_kf"] is None
                                else r.settings["filter_kf"]))
@@ -185,13 +186,13 @@ def _filter_table(records, group, title):
         ("collided", _value("collided"), None)])
 
 
-def _exploration_table(records):
+def exploration_table(records):
     rs = sorted(select(records, "exploration"), key=lambda r: r.name)
     return _table("exploration", "Safe exploration flights (fig:safe_explore)", rs, [
         ("task", _setting("task"), None), *_RUN_COLUMNS])
 
 
-def _mc_table(records):
+def mc_table(records):
     rows = []
     for task in TASK_NAMES:
         for ctrl in CONTRACTION_CONTROLLERS:
@@ -220,7 +221,7 @@ def _mc_table(records):
                                   "min clearance [mm]"), tuple(rows))
 
 
-def _ode_table(records):
+def ode_table(records):
     rows = []
     for r in _sorted(select(records, "ode", include_skipped=True), "controller", "task",
                      "learning"):
@@ -240,7 +241,7 @@ def _ode_table(records):
                   "max err after 1 s [mm]", "energy ratio", "collided"), tuple(rows))
 
 
-def _control_dt_table(records):
+def control_dt_table(records):
     rs = sorted(select(records, "control-dt"), key=lambda r: (r.settings["control_dt"],
                                                              r.settings["estimator_dt"]))
     return _table("control_dt", "control_dt study (task 1, DE-CCM, no learning)", rs, [
@@ -252,7 +253,7 @@ def _control_dt_table(records):
         "multiple of it (see the sim_dt column).")
 
 
-def _robustness_table(records):
+def robustness_table(records):
     base = _one(records, "tracking", **_mj(task="task1", controller="de-ccm", learning="none"))
     rs = ([base] if base is not None else []) + sorted(select(records, "robustness"),
                                                        key=lambda r: r.name)
@@ -264,7 +265,7 @@ def _robustness_table(records):
                        ("max |d_est - d| [N]", _value("d_est_error_max_N"), None)])
 
 
-def _margin_table(records):
+def margin_table(records):
     rs = []
     for r in sorted(select(records, "margin-paper"), key=lambda r: r.name):
         body = _one(records, "tracking", **_mj(task=r.settings["task"], controller="de-ccm",
@@ -275,7 +276,7 @@ def _margin_table(records):
         ("plan margin [m]", _value("plan_margin_m"), None), *_RUN_COLUMNS])
 
 
-def _certificate_table(records) -> Table:
+def certificate_table(records) -> Table:
     """On how many flights of each controller Theorem 1's promise held."""
     rows = []
     flown = [r for r in records if r.status in ("ok", "failed")]
@@ -299,7 +300,7 @@ def _certificate_table(records) -> Table:
                  "certificate); a flight can be broken by several.")
 
 
-def _failure_summary(records) -> Table:
+def failure_summary(records) -> Table:
     """Failed runs per verdict, with their earliest and latest end times."""
     rows = []
     for cls in FAILURE_CLASSES:
@@ -318,7 +319,7 @@ def _failure_summary(records) -> Table:
                  "controller_failed, error; the per-run diagnosis is in the problems table.")
 
 
-def _problem_table(records):
+def problem_table(records):
     rs = [r for r in records if r.status != "ok"]
     return _table("problems", "Runs that failed, were skipped or raised", rs, [
         ("run", lambda r: r.name, None), ("status", lambda r: r.status, None),
@@ -326,7 +327,7 @@ def _problem_table(records):
         ("diagnosis", diagnosis, None)])
 
 
-def _index_table(records):
+def index_table(records):
     return _table("runs", "Every run (directory below this README)", records, [
         ("run", lambda r: f"[{r.name}]({r.directory})", None),
         ("studies", lambda r: ", ".join(r.groups), None), ("status", status_text, None),
@@ -334,14 +335,14 @@ def _index_table(records):
         ("wall [s]", lambda r: r.wall_time_s, lambda v: cell(v, "{:.1f}"))])
 
 
-def build_tables(records: Sequence[RunRecord]) -> list[Table]:
-    return [_tracking_table(records), _cost_table(records), _delay_table(records),
-            _filter_table(records, "filter", "Filter ablation, 10 ms delay (fig:filters)"),
-            _filter_table(records, "filter-nodelay", "Filter sweep without delay"),
-            _exploration_table(records), _mc_table(records), _ode_table(records),
-            _control_dt_table(records), _robustness_table(records), _margin_table(records),
-            _certificate_table(records), _failure_summary(records), _problem_table(records),
-            _index_table(records)]
+def general_tables(records: Sequence[RunRecord]) -> list[Table]:
+    """The tables over all studies: the certificate per controller, the failure classes,
+    the runs that did not complete and the index of every run directory."""
+    return [certificate_table(records), failure_summary(records), problem_table(records),
+            index_table(records)]
 
 
-__all__ = ["PRESENTATION_ORDER", "Table", "build_tables", "cell", "md_cell"]
+__all__ = ["PRESENTATION_ORDER", "Table", "cell", "control_dt_table", "cost_table",
+           "delay_table", "exploration_table", "filter_table", "general_tables",
+           "margin_table", "mc_table", "md_cell", "ode_table", "robustness_table",
+           "tracking_table"]

@@ -1,23 +1,19 @@
 """The paper's experiment suite: which flights ``decm-mj paper`` runs.
 
-The experiment list (:func:`build_experiments`) is a tuple of :class:`Experiment`: a named
-:class:`~decm_mj.experiments.flight.RunSettings`, its output subdirectory ``runs/<name>``
-and the studies (groups) it belongs to. Runs with equal settings are merged (one flight
-serves several studies, e.g. task 1 / DE-CCM / none is a tracking, disturbance, energy and
-cost run).
+The suite is the registry :data:`STUDIES` (:class:`~decm_mj.experiments.study.Study`
+objects from the study modules, in presentation order): paper section V and the appendix
+(``tracking``, ``disturbance``, ``energy``, ``cost``, ``delay``, ``filter``,
+``filter-nodelay``, ``exploration``; tag "paper") and the studies beyond the paper
+(``montecarlo``, ``ode``, ``robustness``, ``control-dt``, ``margin-paper``; tag
+"beyond-paper"). A :class:`SuiteConfig` holds each study's parameters: :data:`FULL` the
+studies' full parameters, :data:`QUICK` their quick ones (``decm-mj paper --quick``).
 
-Studies (paper section V and the appendix), ``SuiteConfig`` fields:
-
-* ``tracking``: tasks x learning cases with DE-CCM, task 1 with CCM, RCCM and Ad-CCM under
-  each learning case (fig:results-diff-learning); the same runs feed ``disturbance``
-  (fig:disturbance), ``energy`` (fig:energy) and ``cost`` (fig:cost_diff_learning);
-* ``delay``: input delays x {DE-CCM, RCCM} x learning, k_f = 30 (fig:delays);
-* ``filter``: 10 ms delay, no learning, DE-CCM, k_f sweep and no filter (fig:filters);
-  ``filter-nodelay``: the same sweep without delay (the appendix's "no difference" remark);
-* ``exploration``: the nine exploration flights, DE-CCM, no learning (fig:safe_explore);
-* beyond the paper: ``montecarlo`` (seeded start perturbations), ``ode`` (the tracking runs
-  on the ODE backend), ``robustness`` (measurement noise, 10 % mass mismatch),
-  ``control-dt`` (control period study), ``margin-paper`` (the authors' 0.2 m margin).
+:func:`build_experiments` turns a configuration into a tuple of :class:`Experiment` (a
+named :class:`~decm_mj.experiments.flight.RunSettings`, its output subdirectory
+``runs/<name>`` and the studies it belongs to); runs with equal settings are merged (one
+flight serves several studies, e.g. task 1 / DE-CCM / none is a tracking, disturbance,
+energy and cost run). :func:`expectation_problems` compares a quick run with what the paper
+predicts for it (the studies' ``quick_verdicts`` and the claims' ``quick_outcome``).
 
 Running the list is :mod:`decm_mj.experiments.pool`; the records it produces are
 :mod:`decm_mj.experiments.records`; the ``paper`` command is :mod:`decm_mj.commands.paper`.
@@ -25,85 +21,59 @@ Running the list is :mod:`decm_mj.experiments.pool`; the records it produces are
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, replace
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
-from decm_mj.controllers.contraction import CONTRACTION_CONTROLLERS
+from decm_mj.experiments import studies_beyond, studies_delay, studies_learning, studies_tracking
 from decm_mj.experiments.flight import RunSettings
-from decm_mj.learning import LEARNING_CASES
-from decm_mj.params import DEFAULT_TIME_STEPS, EXPLORATION_TASKS, NAVIGATION_TASKS
-from decm_mj.simulation.mjcf import PlantMismatch
+from decm_mj.experiments.records import RunRecord
+from decm_mj.experiments.study import BASELINES, PROPOSED, ClaimResult, StudyRegistry
 
-_TASK_NAMES = tuple(t.name for t in NAVIGATION_TASKS)
-#: The proposed controller; the other contraction controllers are its baselines.
-PROPOSED = CONTRACTION_CONTROLLERS[0]
-BASELINES = tuple(c for c in CONTRACTION_CONTROLLERS if c != PROPOSED)
+#: Every study of the suite, in presentation order.
+STUDIES = StudyRegistry((*studies_tracking.STUDIES, *studies_learning.STUDIES,
+                         *studies_delay.STUDIES, *studies_beyond.STUDIES))
 
 
-# ------------------------------------------------------------------ the list
 @dataclass(frozen=True)
 class SuiteConfig:
-    """Which cases the experiment list contains (frozen; :data:`FULL` and :data:`QUICK`).
-
-    Durations in s (None = the plan's arrival time); delays in ms; k_f in rad/s (None = no
-    filter); control_dt_cases are (control_dt, estimator_dt, sim_dt) in s; montecarlo_runs
-    maps a controller to the number of seeds per task (seeds 0..N-1) with start_noise m.
-    Baselines fly task 1 under every case of baseline_learning (the paper's figure) and the
-    other baseline_tasks without learning (the tasks 1-3 acceptance table).
-    """
+    """Which studies a suite flies, each with its parameters (frozen; :data:`FULL` and
+    :data:`QUICK`): ``studies`` is (study name, parameters) pairs; ``record_all``: every run
+    writes recording.rrd (else only the first)."""
 
     name: str
-    tracking_tasks: tuple[str, ...] = _TASK_NAMES
-    learning: tuple[str, ...] = LEARNING_CASES
-    baselines: tuple[str, ...] = BASELINES
-    baseline_learning: tuple[str, ...] = LEARNING_CASES
-    baseline_tasks: tuple[str, ...] = _TASK_NAMES
-    tracking_duration: float | None = None
-    delays_ms: tuple[float, ...] = (10.0, 30.0)
-    delay_controllers: tuple[str, ...] = (PROPOSED, "rccm")
-    delay_learning: tuple[str, ...] = LEARNING_CASES
-    delay_filter_kf: float = 30.0
-    filter_delay_ms: float = 10.0
-    filter_kfs: tuple[float | None, ...] = (1.0, 5.0, 10.0, 30.0, 50.0, 100.0, 200.0, None)
-    filter_nodelay_kfs: tuple[float | None, ...] = (1.0, 30.0, 200.0, None)
-    study_duration: float | None = None
-    exploration: bool = True
-    montecarlo_tasks: tuple[str, ...] = _TASK_NAMES
-    montecarlo_runs: tuple[tuple[str, int], ...] = tuple(
-        (c, 20 if c == PROPOSED else 10) for c in CONTRACTION_CONTROLLERS)
-    start_noise: float = 0.5
-    ode_tracking: bool = True
-    ode_only_none: bool = False
-    robustness: bool = True
-    measurement_noise: float = 1e-3
-    mass_mismatch: float = 1.1
-    control_dt_cases: tuple[tuple[float, float, float], ...] = (
-        (1e-4, 2e-3, 1e-4), (2e-4, 2e-3, 2e-4), (5e-4, 2e-3, 1e-4), (1e-3, 2e-3, 2e-4),
-        (2e-3, 2e-3, 2e-4), (4e-3, 4e-3, 2e-4))
-    margin_paper_tasks: tuple[str, ...] = _TASK_NAMES
+    studies: tuple[tuple[str, Any], ...]
     record_all: bool = True
 
     def __post_init__(self) -> None:
-        for ctrl, n in self.montecarlo_runs:
-            if not (isinstance(n, int) and n >= 0):
-                raise ValueError(f"Monte-Carlo run count for {ctrl!r} must be an integer "
-                                 f">= 0, got {n!r}")
-        if not (math.isfinite(self.start_noise) and self.start_noise >= 0):
-            raise ValueError(f"start_noise must be >= 0 m, got {self.start_noise!r}")
+        names = [n for n, _ in self.studies]
+        if len(names) != len(set(names)):
+            raise ValueError(f"suite {self.name!r} names a study twice: {names}")
+
+    def params(self, study: str) -> Any | None:
+        """The parameters of ``study`` (None: not in this suite)."""
+        return dict(self.studies).get(study)
+
+    def with_params(self, study: str, params: Any) -> SuiteConfig:
+        """A copy with ``study``'s parameters replaced (or the study added; None drops it)."""
+        pairs = [(n, p) for n, p in self.studies if n != study]
+        if params is not None:
+            pairs.append((study, params))
+        return SuiteConfig(self.name, tuple(pairs), self.record_all)
+
+
+def suite_config(name: str, studies: StudyRegistry = STUDIES, *, quick: bool = False,
+                 record_all: bool = True) -> SuiteConfig:
+    """The suite of every study's full (or quick) parameters; studies without quick
+    parameters are left out of a quick suite."""
+    pairs = tuple((s.name, s.quick if quick else s.full) for s in studies.values())
+    return SuiteConfig(name, tuple((n, p) for n, p in pairs if p is not None), record_all)
 
 
 #: The full suite (``decm-mj paper``): sized for < 30 minutes on 2 cores.
-FULL = SuiteConfig(name="full")
+FULL = suite_config("full")
 #: ``decm-mj paper --quick``: task 1 without learning, shorter horizons (CI, < 5 minutes).
-QUICK = SuiteConfig(
-    name="quick", tracking_tasks=("task1",), learning=("none",), baselines=("ccm", "rccm"),
-    baseline_learning=("none",), baseline_tasks=("task1",), delays_ms=(10.0,),
-    delay_learning=("none",),
-    filter_kfs=(30.0, 200.0, None), filter_nodelay_kfs=(), study_duration=4.0,
-    exploration=False, montecarlo_tasks=("task1",), montecarlo_runs=(("de-ccm", 2),),
-    ode_only_none=True, robustness=False,
-    control_dt_cases=((2e-4, 2e-3, 2e-4), (2e-3, 2e-3, 2e-4)), margin_paper_tasks=(),
-    record_all=False)
+QUICK = suite_config("quick", quick=True, record_all=False)
 
 
 @dataclass(frozen=True)
@@ -121,92 +91,24 @@ class Experiment:
             raise ValueError(f"experiment name must be a relative path, got {self.name!r}")
 
 
-def _kf_name(kf: float | None) -> str:
-    """The k_f part of a filter run's directory name ("30", "none")."""
-    return "none" if kf is None else f"{kf:g}"
-
-
-def _ms(seconds: float) -> str:
-    return f"{seconds * 1e3:g}ms"
-
-
-def _study_entries(cfg: SuiteConfig) -> list[tuple[str, str, RunSettings]]:
-    """(group, name, settings) for every study, in presentation order (duplicates kept)."""
+def _study_entries(cfg: SuiteConfig, studies: StudyRegistry
+                   ) -> list[tuple[str, str, RunSettings]]:
+    """(study, name, settings) for every study of ``cfg``, in the registry's order
+    (duplicates kept)."""
+    unknown = [n for n, _ in cfg.studies if n not in studies]
+    if unknown:
+        raise ValueError(f"suite {cfg.name!r} names unknown studies {unknown}; known: "
+                         f"{tuple(studies)}")
     out: list[tuple[str, str, RunSettings]] = []
-    dur = cfg.tracking_duration
-    for task in cfg.tracking_tasks:
-        for learning in cfg.learning:
-            s = RunSettings(task=task, controller=PROPOSED, learning=learning, duration=dur)
-            out.append(("tracking", f"tracking/{task}-{PROPOSED}-{learning}", s))
-    for ctrl in cfg.baselines:
-        for task in cfg.baseline_tasks:
-            # task 1 under every learning case (the paper's figure), the others without
-            cases = cfg.baseline_learning if task == "task1" else ("none",)
-            for learning in cases:
-                s = RunSettings(task=task, controller=ctrl, learning=learning, duration=dur)
-                out.append(("tracking", f"tracking/{task}-{ctrl}-{learning}", s))
-    for learning in ("none", "good"):
-        if learning in cfg.learning:
-            s = RunSettings(task="task1", learning=learning, duration=dur)
-            out.append(("disturbance", f"tracking/task1-{PROPOSED}-{learning}", s))
-    for learning in ("none", "poor", "good"):
-        if learning in cfg.learning:
-            s = RunSettings(task="task1", learning=learning, duration=dur)
-            out.append(("energy", f"tracking/task1-{PROPOSED}-{learning}", s))
-    for task in cfg.tracking_tasks:
-        for learning in cfg.learning:
-            s = RunSettings(task=task, learning=learning, duration=dur)
-            out.append(("cost", f"tracking/{task}-{PROPOSED}-{learning}", s))
-    sdur = cfg.study_duration
-    for delay in cfg.delays_ms:
-        for ctrl in cfg.delay_controllers:
-            for learning in cfg.delay_learning:
-                s = RunSettings(task="task1", controller=ctrl, learning=learning,
-                                delay_ms=delay, filter_kf=cfg.delay_filter_kf, duration=sdur)
-                out.append(("delay", f"delay/{delay:g}ms-{ctrl}-{learning}", s))
-    for kf in cfg.filter_kfs:
-        s = RunSettings(task="task1", delay_ms=cfg.filter_delay_ms, filter_kf=kf, duration=sdur)
-        out.append(("filter", f"filter/{cfg.filter_delay_ms:g}ms-kf-{_kf_name(kf)}", s))
-    for kf in cfg.filter_nodelay_kfs:
-        s = RunSettings(task="task1", filter_kf=kf, duration=sdur)
-        out.append(("filter-nodelay", f"filter/0ms-kf-{_kf_name(kf)}", s))
-    if cfg.exploration:
-        for spec in EXPLORATION_TASKS:
-            s = RunSettings(task=spec.name)
-            out.append(("exploration", f"exploration/{spec.name}", s))
-    for ctrl, n in cfg.montecarlo_runs:
-        for task in cfg.montecarlo_tasks:
-            for seed in range(n):
-                s = RunSettings(task=task, controller=ctrl, seed=seed,
-                                start_noise=cfg.start_noise, duration=dur)
-                out.append(("montecarlo", f"montecarlo/{task}-{ctrl}-seed{seed}", s))
-    if cfg.ode_tracking:
-        for group, name, s in list(out):
-            if group == "tracking" and not (cfg.ode_only_none and s.learning != "none"):
-                out.append(("ode", name.replace("tracking/", "ode/", 1),
-                            replace(s, backend="ode")))
-    if cfg.robustness:
-        out.append(("robustness", "robustness/task1-measurement-noise",
-                    RunSettings(task="task1", measurement_noise=cfg.measurement_noise,
-                                duration=dur)))
-        out.append(("robustness", "robustness/task1-mass-mismatch",
-                    RunSettings(task="task1", mismatch=PlantMismatch(mass=cfg.mass_mismatch),
-                                duration=dur)))
-    for control_dt, estimator_dt, sim_dt in cfg.control_dt_cases:
-        # a multiple of control_dt for every case
-        log_dt = max(DEFAULT_TIME_STEPS.log_dt, control_dt)
-        s = RunSettings(task="task1", control_dt=control_dt, estimator_dt=estimator_dt,
-                        sim_dt=sim_dt, log_dt=log_dt, duration=dur)
-        name = f"control-dt/{_ms(control_dt)}-Ts{_ms(estimator_dt)}-sim{_ms(sim_dt)}"
-        out.append(("control-dt", name, s))
-    for task in cfg.margin_paper_tasks:
-        out.append(("margin-paper", f"margin-paper/{task}-{PROPOSED}-none",
-                    RunSettings(task=task, margin="paper", duration=dur)))
+    for study in studies.values():
+        params = cfg.params(study.name)
+        if params is not None:
+            out += [(study.name, name, s) for name, s in study.flights(params, tuple(out))]
     return out
 
 
-def build_experiments(config: SuiteConfig | None = None, *, quick: bool = False
-                      ) -> tuple[Experiment, ...]:
+def build_experiments(config: SuiteConfig | None = None, *, quick: bool = False,
+                      studies: StudyRegistry = STUDIES) -> tuple[Experiment, ...]:
     """The experiment list of ``config`` (default :data:`QUICK` if quick else :data:`FULL`).
 
     Entries with equal settings are merged into the first one (its name, union of groups).
@@ -215,7 +117,7 @@ def build_experiments(config: SuiteConfig | None = None, *, quick: bool = False
     cfg = config or (QUICK if quick else FULL)
     merged: dict[RunSettings, tuple[str, list[str]]] = {}
     names: dict[str, RunSettings] = {}
-    for group, name, settings in _study_entries(cfg):
+    for group, name, settings in _study_entries(cfg, studies):
         if settings in merged:
             groups = merged[settings][1]
             if group not in groups:
@@ -229,5 +131,31 @@ def build_experiments(config: SuiteConfig | None = None, *, quick: bool = False
                  for i, (settings, (name, groups)) in enumerate(merged.items()))
 
 
-__all__ = ["BASELINES", "FULL", "PROPOSED", "QUICK", "Experiment", "SuiteConfig",
-           "build_experiments"]
+def expectation_problems(records: Sequence[RunRecord], claims: Sequence[ClaimResult],
+                         studies: StudyRegistry = STUDIES) -> list[str]:
+    """What in a quick run differs from the paper's predictions: a flight of a study's
+    ``quick_verdicts`` with another verdict (or absent), a claim with a ``quick_outcome``
+    and another outcome. Empty when the run is as expected."""
+    by_name = {r.name: r for r in records}
+    problems = []
+    for study in studies.values():
+        for flight, expected in study.quick_verdicts:
+            r = by_name.get(flight)
+            got = None if r is None or r.summary is None else r.summary.get("status")
+            if got != expected:
+                problems.append(f"flight {flight}: verdict {got or (r and r.status)!r}, "
+                                f"expected {expected!r} ({study.name} study)")
+    results = {c.claim_id: c for c in claims}
+    for claim in studies.claims():
+        if claim.quick_outcome is None:
+            continue
+        got = results.get(claim.claim_id)
+        if got is None or got.outcome != claim.quick_outcome:
+            problems.append(f"claim {claim.claim_id} ({claim.name}): outcome "
+                            f"{None if got is None else got.label!r}, expected "
+                            f"{claim.quick_outcome!r}")
+    return problems
+
+
+__all__ = ["BASELINES", "FULL", "PROPOSED", "QUICK", "STUDIES", "Experiment", "SuiteConfig",
+           "build_experiments", "expectation_problems", "suite_config"]
