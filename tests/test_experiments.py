@@ -3,6 +3,7 @@ the claim checker (both outcomes) and the report."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from pathlib import Path
@@ -23,7 +24,17 @@ from decm_mj.experiments.records import (
     save_index,
 )
 from decm_mj.experiments.report import FIGURES, build_tables, make_figures, write_report
-from decm_mj.experiments.suite import FULL, QUICK, Experiment, SuiteConfig, build_experiments
+from decm_mj.experiments.studies_beyond import MonteCarloParams
+from decm_mj.experiments.study import Claim, Evidence, Study, StudyRegistry
+from decm_mj.experiments.suite import (
+    FULL,
+    QUICK,
+    STUDIES,
+    Experiment,
+    SuiteConfig,
+    build_experiments,
+    expectation_problems,
+)
 from decm_mj.recording.figures import (
     Panel,
     PathPanel,
@@ -37,6 +48,8 @@ from decm_mj.simulation.rollout import Rollout
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 LEARNING = ("none", "poor", "moderate", "good")
+TASKS = ("task1", "task2", "task3")
+BASELINES = ("ccm", "rccm", "ad-ccm")
 
 
 def _groups_of(experiments, **settings):
@@ -64,7 +77,8 @@ def test_full_list_has_every_study_of_the_paper(full):
         for task in ("task2", "task3"):  # the tasks 1-3 acceptance table for the baselines
             assert [e.settings.learning for e in _groups_of(tracking, task=task,
                                                             controller=ctrl)] == ["none"]
-    assert len(tracking) == 30
+    # DE-CCM on every task and case; each baseline on task 1 x every case and tasks 2-3 once
+    assert len(tracking) == len(TASKS) * len(LEARNING) + len(BASELINES) * (len(LEARNING) + 2)
     delay = [e for e in full if "delay" in e.groups]
     assert {(e.settings.delay_ms, e.settings.controller, e.settings.learning) for e in delay} \
         == {(d, c, lc) for d in (10.0, 30.0) for c in ("de-ccm", "rccm") for lc in LEARNING}
@@ -80,19 +94,20 @@ def test_full_list_has_every_study_of_the_paper(full):
         assert {e.settings.learning for e in runs} == lcs
         assert all(e.settings.task == "task1" and e.settings.controller == "de-ccm"
                    for e in runs)
-    assert len([e for e in full if "cost" in e.groups]) == 12
+    assert len([e for e in full if "cost" in e.groups]) == len(TASKS) * len(LEARNING)
 
 
 def test_full_list_has_the_studies_beyond_the_paper(full):
     mc = [e for e in full if "montecarlo" in e.groups]
-    for ctrl, n in FULL.montecarlo_runs:
+    for ctrl, n in FULL.params("montecarlo").runs:
         for task in ("task1", "task2", "task3"):
             seeds = sorted(e.settings.seed for e in mc
                            if e.settings.controller == ctrl and e.settings.task == task)
             assert seeds == list(range(n))
     assert all(e.settings.start_noise == 0.5 for e in mc)
     ode = [e for e in full if "ode" in e.groups]
-    assert len(ode) == 30 and all(e.settings.backend == "ode" for e in ode)
+    assert len(ode) == len([e for e in full if "tracking" in e.groups])  # each tracking run
+    assert all(e.settings.backend == "ode" for e in ode)
     rob = {e.name: e.settings for e in full if "robustness" in e.groups}
     assert any(s.measurement_noise for s in rob.values())
     assert any(s.mismatch is not None and s.mismatch.mass == pytest.approx(1.1)
@@ -137,9 +152,13 @@ def test_quick_list_is_small_short_and_keeps_one_recording():
 
 def test_bad_suite_settings_name_the_value():
     with pytest.raises(ValueError, match="-1"):
-        SuiteConfig(name="x", montecarlo_runs=(("de-ccm", -1),))
+        MonteCarloParams(runs=(("de-ccm", -1),))
     with pytest.raises(ValueError, match="start_noise"):
-        SuiteConfig(name="x", start_noise=-0.5)
+        MonteCarloParams(start_noise=-0.5)
+    with pytest.raises(ValueError, match="unknown studies"):
+        build_experiments(SuiteConfig("x", (("no-such-study", None),)))
+    with pytest.raises(ValueError, match="twice"):
+        SuiteConfig("x", (("ode", None), ("ode", None)))
     with pytest.raises(ValueError, match="relative"):
         Experiment("/abs/path", RunSettings(), ("tracking",))
     with pytest.raises(ValueError, match="jobs"):
@@ -279,15 +298,15 @@ def _check(claim_id, records):
 def test_tracking_claim_both_outcomes():
     good = [_record(f"tracking/{t}-{lc}", ["tracking"], task=t, learning=lc)
             for t in ("task1", "task2", "task3") for lc in LEARNING]
-    assert _check("P1", good).verdict == "reproduced"
+    assert _check("P1", good).outcome == "reproduced"
     bad = [_record(r.name, r.groups, final_position_error_m=0.2, task=r.settings["task"],
                    learning=r.settings["learning"]) for r in good]
-    assert _check("P1", bad).verdict == "not reproduced"
+    assert _check("P1", bad).outcome == "not reproduced"
     mixed = [*good[:-1], _record("tracking/x", ["tracking"], collided=True, task="task3",
                                  learning="good")]
     res = _check("P1", mixed)
-    assert res.verdict == "partly reproduced" and "does not track" in res.numbers
-    assert _check("P1", []).verdict == "not checked"
+    assert res.outcome == "partly reproduced" and "does not track" in res.numbers
+    assert _check("P1", []).outcome == "not checked"
 
 
 def test_cost_claims_both_outcomes():
@@ -295,19 +314,19 @@ def test_cost_claims_both_outcomes():
         return [_record(f"c/{t}-{lc}", ["cost"], task=t, learning=lc,
                         cost_J=(j_good if lc == "good" else 150.0 if lc == "none" else 160.0))
                 for t in ("task1", "task2", "task3") for lc in LEARNING]
-    assert _check("P9", suite(140.0)).verdict == "reproduced"
-    assert _check("P9", suite(155.0)).verdict == "not reproduced"
-    assert _check("P10", suite(140.0)).verdict == "reproduced"  # poor/moderate 160 > 150
+    assert _check("P9", suite(140.0)).outcome == "reproduced"
+    assert _check("P9", suite(155.0)).outcome == "not reproduced"
+    assert _check("P10", suite(140.0)).outcome == "reproduced"  # poor/moderate 160 > 150
     lower = [_record(r.name, r.groups, task=r.settings["task"], learning=r.settings["learning"],
                      cost_J=140.0 if r.settings["learning"] != "none" else 150.0)
              for r in suite(140.0)]
-    assert _check("P10", lower).verdict == "not reproduced"
+    assert _check("P10", lower).outcome == "not reproduced"
     # a run that ended early has no comparable cost: its task is not checked
     ended = [_record("c/task1-none", ["cost"], task="task1", learning="none"),
              _record("c/task1-good", ["cost"], status="failed", end_time_s=0.1,
                      cost_J=4.0, task="task1", learning="good")]
     res = _check("P9", ended)
-    assert res.verdict == "not checked" and "not comparable" in res.numbers
+    assert res.outcome == "not checked" and "not comparable" in res.numbers
 
 
 def test_skipped_runs_make_a_claim_not_checked_with_the_reason():
@@ -316,7 +335,7 @@ def test_skipped_runs_make_a_claim_not_checked_with_the_reason():
                         "make it with `decm-mj train --model good`")
     none = _record("c/task1-none", ["cost"], task="task1", learning="none")
     res = _check("P9", [none, skipped])
-    assert res.verdict == "not checked"
+    assert res.outcome == "not checked"
     assert "decm-mj train --model good" in res.numbers
 
 
@@ -344,18 +363,20 @@ def test_delay_claims_both_outcomes():
     de_better = [_delay(c, lc, d, mean=(0.1 if c == "de-ccm" else 0.4) * (0.5 if lc == "good"
                                                                           else 1.0))
                  for d in (10.0, 30.0) for c in ("de-ccm", "rccm") for lc in LEARNING]
-    assert _check("P11", de_better).verdict == "reproduced"
-    assert _check("P12", de_better).verdict == "reproduced"
+    assert _check("P11", de_better).outcome == "reproduced"
+    assert _check("P12", de_better).outcome == "reproduced"
     rccm_better = [_delay(c, lc, d, mean=0.4 if c == "de-ccm" else 0.1)
                    for d in (10.0, 30.0) for c in ("de-ccm", "rccm") for lc in LEARNING]
-    assert _check("P11", rccm_better).verdict == "not reproduced"
-    assert _check("P12", rccm_better).verdict == "not reproduced"  # equal: not more robust
+    assert _check("P11", rccm_better).outcome == "not reproduced"
+    assert _check("P12", rccm_better).outcome == "not reproduced"  # equal: not more robust
     res = _check("P11", [_delay("de-ccm", "none", 10.0),
                          _delay("rccm", "none", 10.0, "failed", t_fail=0.02)])
-    assert res.verdict == "reproduced" and "flipped at 0.02 s" in res.numbers
+    # one pair of the eight flew: it supports the claim, which stays open
+    assert res.outcome == "undecided" and "flipped at 0.02 s" in res.numbers
+    assert res.label == "undecided (1 of 8 cases flew)"
     both_fail = [_delay("de-ccm", "none", 10.0, "failed", t_fail=6.6),
                  _delay("rccm", "none", 10.0, "failed", t_fail=0.02)]
-    assert _check("P11", both_fail).verdict == "not reproduced"
+    assert _check("P11", both_fail).outcome == "not reproduced"
 
 
 def _filter(kf, status="ok", mean=0.1, t_fail=None, delay=10.0, group="filter", cost=150.0):
@@ -368,33 +389,36 @@ def _filter(kf, status="ok", mean=0.1, t_fail=None, delay=10.0, group="filter", 
 def test_filter_claims_both_outcomes():
     paper_like = [_filter(1.0, mean=0.1), _filter(30.0, mean=0.2), _filter(100.0, mean=0.3),
                   _filter(200.0, "failed", t_fail=2.0), _filter(None, "failed", t_fail=0.5)]
-    assert _check("P13", paper_like).verdict == "reproduced"
-    assert _check("P14", paper_like).verdict == "reproduced"
+    assert _check("P13", paper_like).outcome == "reproduced"
+    assert _check("P14", paper_like).outcome == "reproduced"
     reversed_ = [_filter(1.0, "failed", t_fail=0.5), _filter(30.0, "failed", t_fail=1.0),
                  _filter(100.0, "failed", t_fail=2.0), _filter(200.0, mean=0.1),
                  _filter(None, mean=0.05)]
-    assert _check("P13", reversed_).verdict == "not reproduced"
-    assert _check("P14", reversed_).verdict == "not reproduced"
+    assert _check("P13", reversed_).outcome == "not reproduced"
+    assert _check("P14", reversed_).outcome == "not reproduced"
     assert cl.spearman([1, 2, 3], [3, 2, 1]) == pytest.approx(-1.0)
     nodelay = [_filter(k, delay=0.0, group="filter-nodelay", cost=c)
                for k, c in ((1.0, 150.0), (30.0, 150.5), (None, 151.0))]
-    assert _check("P15", nodelay).verdict == "reproduced"
+    assert _check("P15", nodelay).outcome == "reproduced"
     spread = [*nodelay[:2], _filter(None, delay=0.0, group="filter-nodelay", cost=170.0)]
-    assert _check("P15", spread).verdict == "not reproduced"
+    assert _check("P15", spread).outcome == "not reproduced"
 
 
 def test_energy_and_estimation_claims_both_outcomes():
     runs = [_record(f"e/{lc}", ["energy", "disturbance"], learning=lc)
             for lc in ("none", "poor", "good")]
-    assert _check("P6", runs).verdict == "reproduced"
-    assert _check("P7", runs).verdict == "reproduced"
+    assert _check("P6", runs).outcome == "reproduced"
+    assert _check("P7", runs).outcome == "reproduced"
     flat = [_record(r.name, r.groups, learning=r.settings["learning"],
                     derived={"energy_final": 29.0, "d_est_error_max_N": 0.3}) for r in runs]
-    assert _check("P6", flat).verdict == "not reproduced"
-    assert _check("P7", flat).verdict == "not reproduced"
-    assert _check("T6", [_record("t", ["tracking"], energy_bound_ratio_max=0.9)]).verdict \
-        == "reproduced"
-    assert _check("T6", [_record("t", ["tracking"], energy_bound_ratio_max=6.2)]).verdict \
+    assert _check("P6", flat).outcome == "not reproduced"
+    assert _check("P7", flat).outcome == "not reproduced"
+    tracking = [_record(f"t/{t}-{lc}", ["tracking"], task=t, learning=lc,
+                        energy_bound_ratio_max=0.9) for t in TASKS for lc in LEARNING]
+    assert _check("T6", tracking).outcome == "reproduced"
+    one = _check("T6", tracking[:1])
+    assert one.outcome == "undecided" and one.label == "undecided (1 of 12 cases flew)"
+    assert _check("T6", [_record("t", ["tracking"], energy_bound_ratio_max=6.2)]).outcome \
         == "not reproduced"
 
 
@@ -406,11 +430,11 @@ def test_the_certificate_claim_counts_the_flights_whose_promise_held():
 
     all_held = [run(t, lc, True) for t in ("task1", "task2", "task3") for lc in LEARNING]
     res = _check("T7", all_held)
-    assert res.verdict == "reproduced" and res.numbers.startswith("held on 12 of 12 flights")
+    assert res.outcome == "reproduced" and res.numbers.startswith("held on 12 of 12 flights")
     some = [*all_held[:-2], run("task3", "moderate", False, ["X"]),
             run("task3", "good", False, ["X", "energy"])]
     res = _check("T7", some)
-    assert res.verdict == "partly reproduced"
+    assert res.outcome == "partly reproduced"
     assert "held on 10 of 12 flights (broken by: X 2, energy 1)" in res.numbers
     assert "task3/good: broken by X, energy at 2.2 s" in res.numbers
 
@@ -425,8 +449,8 @@ def test_backend_agreement_compares_verdicts_and_crash_obstacles():
                       crash={**crash, "obstacle": ode_crash}, collided=True, cost_J=127.0, **kw)
         return [mj, ode]
 
-    assert _check("T3", pair("obstacle2", "obstacle2")).verdict == "reproduced"
-    assert _check("T3", pair("obstacle2", "obstacle3")).verdict == "not reproduced"
+    assert _check("T3", pair("obstacle2", "obstacle2")).outcome == "reproduced"
+    assert _check("T3", pair("obstacle2", "obstacle3")).outcome == "not reproduced"
 
 
 def test_ccm_deviation_claim_both_outcomes():
@@ -437,18 +461,89 @@ def test_ccm_deviation_claim_both_outcomes():
                    derived={"position_error_after_transient_max_m": 0.06})
     crashed = _record("t/ccm", ["tracking"], controller="ccm", status="failed",
                       end_time_s=3.0)
-    assert _check("P2", [de, far]).verdict == "reproduced"
-    assert _check("P2", [de, crashed]).verdict == "reproduced"
-    assert _check("P2", [de, near]).verdict == "not reproduced"
+    assert _check("P2", [de, far]).outcome == "reproduced"
+    assert _check("P2", [de, crashed]).outcome == "reproduced"
+    assert _check("P2", [de, near]).outcome == "not reproduced"
 
 
 def test_a_raising_check_is_reported_as_error():
     def broken(records):
         raise ZeroDivisionError("bug")
-    res = cl.check_claims([], [cl.Claim("X", "x", "s", "c", broken)])[0]
-    assert res.verdict == "error" and "ZeroDivisionError" in res.numbers
-    with pytest.raises(ValueError, match="verdict"):
+    res = cl.check_claims([], [cl.Claim("X", "x", "text", "s", "c", broken)])[0]
+    assert res.outcome == "error" and "ZeroDivisionError" in res.numbers
+    with pytest.raises(ValueError, match="outcome"):
         cl.ClaimResult("X", "x", "s", "c", "maybe", "")
+    with pytest.raises(ValueError, match="threshold"):
+        cl.Claim("X", "x", "text", "s", "below {limit} m", broken)
+
+
+# ------------------------------------------------------------------ outcomes and the registry
+def test_an_outcome_says_when_cases_did_not_fly():
+    assert cl.outcome_of([True, True]) == "reproduced"
+    assert cl.outcome_of([True], ["task2 (not in this suite)"]) == "undecided"
+    assert cl.outcome_of([True, False], ["task3 (skipped)"]) == "partly reproduced"
+    assert cl.outcome_of([False], ["task3 (skipped)"]) == "not reproduced"
+    assert cl.outcome_of([]) == "not checked"
+    # no claim of the suite reads "reproduced" from a subset of its cases
+    runs = [_record("tracking/task1-de-ccm-none", ["tracking", "energy", "disturbance",
+                                                   "cost"], task="task1", learning="none")]
+    for res in cl.check_claims(runs):
+        if res.cases_total is not None and res.cases_flown < res.cases_total:
+            assert res.outcome != "reproduced", res
+            assert f"({res.cases_flown} of {res.cases_total} cases flew)" in res.label
+
+
+def _two_flights(params, earlier):
+    for kf in params:
+        yield f"extra/kf-{kf:g}", RunSettings(task="task1", filter_kf=kf, duration=1.0)
+
+
+def _lower_kf_lower_cost(records, *, margin):
+    runs = sorted(cl.select(records, "extra"), key=lambda r: r.settings["filter_kf"])
+    costs = [r.value("cost_J") for r in runs]
+    return Evidence([a + margin < b for a, b in itertools.pairwise(costs)], f"J {costs}",
+                    [r.name for r in runs])
+
+
+def test_a_study_and_its_claim_are_one_definition():
+    extra = Study("extra", "An extra study", _two_flights, full=(10.0, 30.0), quick=(10.0,),
+                  tags=("beyond-paper", "test"),
+                  claims=(Claim("T99", "lower-kf-lower-cost", "A lower k_f costs less",
+                                "a test", "J(k_f) + {margin:g} < J(next k_f)",
+                                _lower_kf_lower_cost, {"margin": 1.0}),))
+    registry = STUDIES.add(extra)
+    assert registry.tagged("test") == (extra,) and registry["extra"] is extra
+    assert registry.claim("lower-kf-lower-cost") is registry.claim("T99")
+    assert registry.claims()[-1].claim_id == "T99"  # after T7: ordered by number
+    from decm_mj.experiments.suite import suite_config
+
+    names = [e.name for e in build_experiments(suite_config("full", registry),
+                                               studies=registry)]
+    assert names[-2:] == ["extra/kf-10", "extra/kf-30"]
+    quick = build_experiments(suite_config("quick", registry, quick=True), studies=registry)
+    assert [e.name for e in quick if "extra" in e.groups] == ["extra/kf-10"]
+    records = [_record(f"extra/kf-{kf:g}", ["extra"], filter_kf=kf, cost_J=j)
+               for kf, j in ((10.0, 150.0), (30.0, 160.0))]
+    res = cl.check_claims(records, [registry.claim("T99")])[0]
+    assert res.outcome == "reproduced" and res.criterion == "J(k_f) + 1 < J(next k_f)"
+    with pytest.raises(ValueError, match="T99"):
+        registry.add(Study("extra2", "dup", _two_flights, full=(1.0,),
+                           claims=(registry.claim("T99"),)))
+    with pytest.raises(ValueError, match="twice"):
+        StudyRegistry((extra, extra))
+
+
+def test_quick_expectations_catch_flights_that_fail():
+    """The quick suite's expectations fail when its DE-CCM flights do not fly (every flight
+    failing used to pass)."""
+    failing = [_record(e.name, e.groups, status="failed", verdict="crashed", end_time_s=0.5,
+                       **{k: v for k, v in e.settings.to_dict().items()
+                          if k in ("task", "controller", "learning", "delay_ms",
+                                   "filter_kf", "seed", "start_noise", "backend")})
+               for e in build_experiments(QUICK)]
+    problems = expectation_problems(failing, cl.check_claims(failing))
+    assert any("tracking/task1-de-ccm-none" in p and "'ok'" in p for p in problems)
+    assert any(p.startswith("claim T4") for p in problems)
 
 
 # ------------------------------------------------------------------ the report
@@ -483,8 +578,9 @@ def test_report_from_synthetic_runs(tmp_path):
 
 
 def test_paper_quick_end_to_end(tmp_path):
-    """`decm-mj paper --quick` runs in CI (about 30 s here) and computes every claim it
-    covers without an error verdict."""
+    """`decm-mj paper --quick` runs in CI (about a minute on one core) with the flights'
+    verdicts and the claims' outcomes the paper predicts for the cases it flies (the
+    studies' quick_verdicts and the claims' quick_outcome, each with its source)."""
     status = paper_command(tmp_path, quick=True, progress=False)
     assert status == 0
     meta, records = load_index(tmp_path / "index.json")
@@ -492,7 +588,14 @@ def test_paper_quick_end_to_end(tmp_path):
     assert all(r.status in ("ok", "failed") for r in records)
     assert sum((tmp_path / r.directory / "recording.rrd").exists() for r in records) >= 1
     claims = json.loads((tmp_path / "claims.json").read_text())
-    assert {c["verdict"] for c in claims} <= set(cl.VERDICTS) - {"error"}
+    assert {c["outcome"] for c in claims} <= set(cl.OUTCOMES) - {"error"}
+    results = cl.check_claims(records)
+    assert expectation_problems(records, results) == []
+    # DE-CCM without input delay flies to the end (sec. V-B): tracking, Monte Carlo, ODE
+    for r in records:
+        if r.settings["controller"] == "de-ccm" and r.settings["delay_ms"] == 0.0 \
+                and r.settings["control_dt"] == 2e-4:
+            assert r.summary["status"] == "ok", r.name
     assert (tmp_path / "README.md").exists() and _is_png(tmp_path / "figures" / "energy.png")
 
 

@@ -4,6 +4,8 @@ conformance tests run on every task."""
 
 from __future__ import annotations
 
+import math
+
 import dm_env
 import numpy as np
 from absl.testing import absltest
@@ -11,7 +13,13 @@ from dm_env import test_utils
 
 import tasks
 from decm_mj.dynamics.disturbance import ConstantDisturbance
-from decm_mj.params import EXPLORATION_TASKS, NAVIGATION_TASKS, QuadrotorParams
+from decm_mj.params import (
+    EXPLORATION_TASKS,
+    NAVIGATION_TASKS,
+    OBSTACLES,
+    VEHICLE,
+    QuadrotorParams,
+)
 
 HOVER = QuadrotorParams().hover_thrust
 TASK_NAMES = tuple(t.name for t in NAVIGATION_TASKS + EXPLORATION_TASKS)
@@ -48,7 +56,14 @@ def test_a_flip_ends_the_episode_with_discount_zero_and_names_the_verdict():
 
 
 def test_hitting_an_obstacle_ends_the_episode_as_a_crash():
-    """Climb under obstacle 1 (centre (3.1, 6), radius 0.6) from (3.1, 4.0)."""
+    """Climb under obstacle 1 from (3.1, 4.0), level, 0.3 N above hover on each rotor and
+    no disturbance: a constant acceleration a = 2 (0.3 N) / m, so the top of the collision
+    box reaches the obstacle's lowest point, a distance d = z_c - r - h - 4.0 m above the
+    start, at t = sqrt(2 d / a) (1.49 s); the crash is found at the end of that control
+    sample, so within one control period after t."""
+    obstacle = next(o for o in OBSTACLES if o.name == "obstacle1")
+    d = obstacle.center_z - obstacle.radius - VEHICLE.half_height - 4.0
+    t_contact = math.sqrt(2.0 * d / (2 * 0.3 / QuadrotorParams().mass))
     env = tasks.load("task1", control_dt=0.002, time_limit=3.0,
                      disturbance=ConstantDisturbance((0.0, 0.0)))
     env.reset()
@@ -59,7 +74,8 @@ def test_hitting_an_obstacle_ends_the_episode_as_a_crash():
         n += 1
     assert ts.discount == 0.0 and env.task.status == "crashed"
     assert env.task.verdict.crash["obstacle"] == "obstacle1"
-    assert 1.45 < env.task.verdict.crash["time_s"] - env.task.reference.t0 < 1.52
+    t_crash = env.task.verdict.crash["time_s"] - env.task.reference.t0
+    assert t_contact - 1e-9 <= t_crash <= t_contact + 0.002 + 1e-9
     assert n < 3.0 / 0.002
 
 

@@ -107,10 +107,13 @@ def _p1(records):
                     missing)
 
 
+_DISPLAY = {"ccm": "CCM", "ad-ccm": "Ad-CCM"}
+
+
 def _deviation(records, ctrl: str, learning: str, factor: float, min_m: float):
     other = need(records, "tracking", **_mj(task="task1", controller=ctrl, learning=learning))
     de = need(records, "tracking", **_mj(task="task1", controller="de-ccm", learning=learning))
-    text = (f"{ctrl}/{learning}: {status_text(other)}, max error after {TRANSIENT_S:g} s "
+    text = (f"{_DISPLAY[ctrl]}/{learning}: {status_text(other)}, max error after {TRANSIENT_S:g} s "
             f"{fmt(steady_error(other), 'mm')}, final "
             f"{fmt(other.value('final_position_error_m'), 'mm')}, collided "
             f"{has_collided(other)}; DE-CCM/{learning}: {status_text(de)}, max error after "
