@@ -520,8 +520,13 @@ def test_a_study_and_its_claim_are_one_definition():
     names = [e.name for e in build_experiments(suite_config("full", registry),
                                                studies=registry)]
     assert names[-2:] == ["extra/kf-10", "extra/kf-30"]
-    quick = build_experiments(suite_config("quick", registry, quick=True), studies=registry)
+    quick_cfg = suite_config("quick", registry, quick=True)
+    quick = build_experiments(quick_cfg, studies=registry)
     assert [e.name for e in quick if "extra" in e.groups] == ["extra/kf-10"]
+    wider = build_experiments(quick_cfg.with_params("extra", (5.0,)), studies=registry)
+    assert [e.name for e in wider if "extra" in e.groups] == ["extra/kf-5"]
+    assert "extra" not in {g for e in build_experiments(quick_cfg.with_params("extra", None),
+                                                        studies=registry) for g in e.groups}
     records = [_record(f"extra/kf-{kf:g}", ["extra"], filter_kf=kf, cost_J=j)
                for kf, j in ((10.0, 150.0), (30.0, 160.0))]
     res = cl.check_claims(records, [registry.claim("T99")])[0]

@@ -17,6 +17,10 @@ Words: a flight's *verdict* is its summary's ``status`` (ok, crashed, ...); a cl
   result's label says how many: "undecided (1 of 12 cases flew)");
 * ``not checked``: none of the runs it needs flew (the reason is given);
 * ``error``: computing the outcome raised (a bug; ``decm-mj paper`` exits non-zero).
+
+Adding a claim is one more ``Claim(id, name, text, source, criterion, check, thresholds)``
+in its study's ``claims``; adding a study is one ``Study(...)`` in a study module's
+``STUDIES`` tuple (a new module is listed once in :data:`decm_mj.experiments.suite.STUDIES`).
 """
 
 from __future__ import annotations
