@@ -1,10 +1,14 @@
 """``decm-mj demo`` (``make demo``): tasks 1-3 with DE-CCM, a recording per task.
 
-The demo owns its folder (``--out``, default ``recordings``): each flight lands in
-``runs/<task>/`` (summary.json, rollout.npz, recording.rrd, manifest.json) and
-``<task>.rrd`` is a second name (hard link, or a copy across file systems) of that flight's
-recording. A rerun resumes: a task whose flight finished is not flown again (delete its
-``runs/<task>`` to fly it again); an interrupted one is flown again and replaced.
+The demo's folder (``--out``, default ``recordings``) is a store of flights like a
+campaign's (:mod:`decm_mj.experiments.campaign.store`): each flight in
+``runs/<address[:16]>/`` (summary.json, rollout.npz, recording.rrd, row.json written last),
+``results.parquet`` / ``results.csv``, ``names.json`` ({"task1": "runs/<address[:16]>",
+...}) and ``by-name/<task>`` links; ``<task>.rrd`` is a second name (hard link, or a copy
+across file systems) of that flight's recording, listed in ``manifest.json``. A rerun
+resumes by the store's rule: a flight whose ``row.json`` exists is not flown again; the
+address includes the flight code's hash, so after a code change the demo flies again.
+The flights run in this process, one after another, with their progress bars.
 """
 
 from __future__ import annotations
@@ -14,10 +18,16 @@ import shutil
 from pathlib import Path
 
 from decm_mj.commands.run import EXIT_INTERRUPTED, print_summary
-from decm_mj.experiments.flight import RunSettings, run_and_write
-from decm_mj.experiments.outputs import check_output_dir, finished_flight, write_manifest
+from decm_mj.experiments.campaign.flights import flight_hash, record_status
+from decm_mj.experiments.campaign.store import (
+    LINKS_DIR,
+    finished_rows,
+    run_store,
+    stored_summary,
+)
+from decm_mj.experiments.flight import RunSettings
+from decm_mj.experiments.outputs import check_output_dir, write_manifest
 from decm_mj.params import NAVIGATION_TASKS
-from decm_mj.simulation.interrupt import interrupt_requested
 
 
 def _link(source: Path, target: Path) -> None:
@@ -30,43 +40,55 @@ def _link(source: Path, target: Path) -> None:
     os.replace(tmp, target)
 
 
+def _readable(out: Path, task: str, row: dict) -> Path:
+    """The flight's folder by its readable name (``by-name/<task>``) once that link points
+    at it, else its addressed folder."""
+    link = out / LINKS_DIR / task
+    folder = out / row["directory"]
+    return link if link.is_dir() and link.resolve() == folder.resolve() else folder
+
+
 def demo_command(out: str | os.PathLike = "recordings", learning: str = "none",
                  progress: bool = True) -> int:
     """``make demo``: tasks 1-3 with DE-CCM, recordings in ``out/<task>.rrd``. Returns 0,
     1 if a flight did not end ok, 130 if interrupted."""
     out = check_output_dir(out)
     out.mkdir(parents=True, exist_ok=True)
-    status = 0
-    for spec in NAVIGATION_TASKS:
-        if interrupt_requested():
-            break
-        run_dir = out / "runs" / spec.name
-        target = out / f"{spec.name}.rrd"
-        summary = finished_flight(run_dir)
-        if summary is not None and summary.get("learning") == learning:
-            print(f"{spec.name}: already flown in {run_dir} (status {summary['status']}); "
-                  f"delete that folder to fly it again")
+    tasks = [spec.name for spec in NAVIGATION_TASKS]
+    flights = [RunSettings(task=t, controller="de-ccm", learning=learning) for t in tasks]
+    earlier = finished_rows(out, [flight_hash(s) for s in flights], ["all"] * len(flights))
+    for i, row in sorted(earlier.items()):
+        print(f"{tasks[i]}: already flown in {_readable(out, tasks[i], row)} (status "
+              f"{row['status']}); a change of its settings or of the flight code flies it "
+              "again")
+
+    def on_row(i: int, row: dict) -> None:
+        summary = stored_summary(out, row)
+        if summary is None:
+            print(f"{tasks[i]}: could not be flown: {str(row.get('error')).splitlines()[0]}")
         else:
-            settings = RunSettings(task=spec.name, controller="de-ccm", learning=learning,
-                                   progress=progress)
-            summary = run_and_write(settings, run_dir, overwrite=True,
-                                    written_by="decm-mj demo")
-            if summary.get("status") == "interrupted":
-                break
-            print_summary(summary, run_dir)
-        if (run_dir / "recording.rrd").is_file():
-            _link(run_dir / "recording.rrd", target)
-        status = max(status, 0 if summary.get("status") == "ok" else 1)
-    files = [f"{s.name}.rrd" for s in NAVIGATION_TASKS if (out / f"{s.name}.rrd").is_file()]
+            print_summary(summary, _readable(out, tasks[i], row))
+
+    run = run_store(flights, out, names=tasks, record="all", jobs=1, inline=True,
+                    progress=progress, on_row=on_row)
+    status = 0
+    for i, task in enumerate(tasks):
+        row = run.rows.get(i)
+        recording = None if row is None else out / row["directory"] / "recording.rrd"
+        if recording is not None and recording.is_file():
+            _link(recording, out / f"{task}.rrd")
+        summary = None if row is None else stored_summary(out, row)
+        if row is not None and record_status(summary) != "ok":
+            status = 1
+    files = [f"{t}.rrd" for t in tasks if (out / f"{t}.rrd").is_file()]
     write_manifest(out, files, "decm-mj demo",
-                   folders=[f"runs/{s.name}" for s in NAVIGATION_TASKS
-                            if (out / "runs" / s.name).is_dir()])
-    if interrupt_requested():
+                   folders=sorted({str(r["directory"]) for r in run.rows.values()}))
+    if run.interrupted:
         print(f"decm-mj demo: interrupted; finished flights are kept in {out}/runs, rerun "
               "the same command to resume")
         return EXIT_INTERRUPTED
     print(f"\nRecordings written to {out.resolve()}/task{{1,2,3}}.rrd "
-          f"(summaries and rollouts in {out}/runs/)")
+          f"(summaries and rollouts in {out}/runs/, by task in {out}/by-name/)")
     print(f"Open one with:  .venv/bin/rerun {out}/task1.rrd")
     print("No display (a server, ssh)? See docs/viewing-recordings.md: the web viewer "
           "(rerun --web-viewer) and `rerun rrd stats` / `rerun rrd print`.")

@@ -1,9 +1,12 @@
 """``decm-mj paper --out results/ [--quick]``: the paper's experiments from one command.
 
-:func:`paper_command` builds the experiment list (:mod:`decm_mj.experiments.suite`), runs
-it (:mod:`decm_mj.experiments.pool`), checks the claims (:mod:`decm_mj.experiments.claims`)
-and writes figures, tables and ``README.md`` (:mod:`decm_mj.experiments.report`);
-:func:`rebuild_report` redoes the last three for an existing results directory.
+:func:`paper_command` builds the experiment list (:mod:`decm_mj.experiments.suite`), flies
+it through the one store of flights (:mod:`decm_mj.experiments.pool`, on
+:mod:`decm_mj.experiments.campaign.store`: ``runs/<address>/``, ``results.parquet``,
+``names.json`` and ``by-name/<experiment name>``), checks the claims
+(:mod:`decm_mj.experiments.claims`) and writes figures, tables and ``README.md``
+(:mod:`decm_mj.experiments.report`); :func:`rebuild_report` redoes the last three for an
+existing results directory.
 """
 
 from __future__ import annotations
@@ -16,8 +19,8 @@ from pathlib import Path
 
 from decm_mj.ccm.metric import load_metric
 from decm_mj.experiments.claims import check_claims
-from decm_mj.experiments.outputs import check_output_dir, finished_flight
-from decm_mj.experiments.pool import check_jobs, prepare_plans, run_experiments
+from decm_mj.experiments.outputs import check_output_dir
+from decm_mj.experiments.pool import check_jobs, count_finished, prepare_plans, run_experiments
 from decm_mj.experiments.records import STATUSES, derived_metrics, load_index, save_index
 from decm_mj.experiments.report import write_report
 from decm_mj.experiments.suite import FULL, QUICK, SuiteConfig, build_experiments
@@ -32,8 +35,9 @@ def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
 
     Returns 0, or 1 if a run raised without writing a summary (status "error") or a claim's
     computation failed (a claim that is "not reproduced" is a finding, not a failure), or
-    130 after Ctrl-C (the finished flights are kept; a rerun resumes: flights finished in
-    ``out/runs/<name>`` with the same settings are not flown again).
+    130 after Ctrl-C (the finished flights are kept; a rerun resumes: a flight whose
+    ``out/runs/<address>/row.json`` exists is not flown again, and the address includes the
+    flight code's hash, so after a code change every flight flies again).
     The flights run on the campaign engine: ``jobs`` spawned local workers (a script calling
     this must guard its entry point with ``if __name__ == "__main__":``), or Ray when ``ray``
     is "local", "auto" or a cluster address.
@@ -44,7 +48,7 @@ def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
     out = check_output_dir(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     experiments = build_experiments(cfg)
-    resumed = sum(finished_flight(out / "runs" / e.name) is not None for e in experiments)
+    resumed = count_finished(experiments, out)
     where = f"Ray ({ray})" if ray else f"{jobs} worker(s)"
     print(f"decm-mj paper ({cfg.name}): {len(experiments)} runs on {where} -> "
           f"{out.resolve()}", flush=True)

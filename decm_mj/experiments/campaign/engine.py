@@ -6,10 +6,11 @@ or the same dict, :mod:`~decm_mj.experiments.campaign.spec`) and returns the res
 
 1. expand and validate the SPEC (every problem before any flight: :class:`SpecError`);
 2. address every flight (:func:`~decm_mj.experiments.campaign.flights.flight_hash`) and
-   skip those already finished in ``DIR/runs/`` (a rerun resumes an interrupted campaign),
-   unless ``record`` asks for a recording the finished flight does not have;
-3. make the plans the remaining flights need, once, in the driver
-   (:func:`decm_mj.experiments.pool.prepare_plans`);
+   skip those already finished in ``DIR/runs/`` (the store's one resume rule,
+   :mod:`~decm_mj.experiments.campaign.store`), unless ``record`` asks for a recording the
+   finished flight does not have;
+3. make the plans the remaining flights need, once, on the same executors
+   (:func:`~decm_mj.experiments.campaign.plans.prepare_plans`);
 4. fly them on the local pool or on Ray (:mod:`~decm_mj.experiments.campaign.executors`),
    writing each flight as it finishes, with one progress bar (ETA and counts per verdict);
 5. record the five worst flights when they have no recording yet (unless ``record`` is
@@ -23,22 +24,13 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections import Counter
 from collections.abc import Mapping
 from pathlib import Path
 
-from decm_mj.experiments.campaign.flights import (
-    RECORD_MODES,
-    code_version,
-    driver_plan_files,
-    flight_hash,
-    load_finished,
-    store_result,
-    wants_recording,
-)
+from decm_mj.experiments.campaign.flights import RECORD_MODES, code_version, flight_hash
+from decm_mj.experiments.campaign.plans import check_jobs
 from decm_mj.experiments.campaign.spec import DEFAULT_MAX_RUNS, Campaign, SpecError, expand
-from decm_mj.experiments.campaign.table import build_table, write_table
-from decm_mj.experiments.pool import check_jobs, prepare_plans
+from decm_mj.experiments.campaign.store import finished_rows, fly_into, write_results
 from decm_mj.fileio import json_default
 
 
@@ -48,10 +40,6 @@ class CampaignInterrupted(KeyboardInterrupt):
     def __init__(self, table) -> None:
         super().__init__("campaign interrupted")
         self.table = table
-
-
-def _counts_text(counts: Counter) -> str:
-    return " ".join(f"{k}={v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
 
 
 def check_executor(jobs: int | None, ray: str | None, record: str) -> int:
@@ -81,14 +69,9 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
     out.mkdir(parents=True, exist_ok=True)
     tic = time.perf_counter()
     addresses = [flight_hash(s) for s in campaign.flights]
-    rows: dict[int, dict] = {}
-    for i, address in enumerate(addresses):
-        row = load_finished(out, address)
-        # a finished flight whose recording this --record asks for but that has none (it
-        # ran under a narrower --record) flies again, to record it
-        if row is not None and (row.get("recording") or not wants_recording(
-                record, row.get("status"), row.get("error"))):
-            rows[i] = {**row, "index": i}
+    # a finished flight whose recording this --record asks for but that has none (it ran
+    # under a narrower --record) flies again, to record it
+    rows = finished_rows(out, addresses, [record] * len(campaign))
     todo = [i for i in range(len(campaign)) if i not in rows]
     executor = f"Ray ({ray})" if ray else f"{workers} local worker(s)"
     log(f"campaign {campaign.name}: {len(campaign)} flights, {len(rows)} finished earlier, "
@@ -97,8 +80,9 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
     interrupted = False
     if todo:
         try:
-            _fly(campaign, todo, addresses, rows, out, workers=workers, jobs=jobs, ray=ray,
-                 record=record, progress=progress, log=log)
+            fly_into(out, campaign.flights, addresses, todo, rows,
+                     records=[record] * len(campaign), workers=workers, jobs=jobs, ray=ray,
+                     progress=progress, log=log)
         except KeyboardInterrupt:
             interrupted = True
     if report and record != "none" and not interrupted:
@@ -111,12 +95,12 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
         if worst:
             log(f"recording the {len(worst)} worst flights for the report")
             try:
-                _fly(campaign, worst, addresses, rows, out, workers=min(workers, len(worst)),
-                     jobs=jobs, ray=None, record="all", progress=False, log=log)
+                fly_into(out, campaign.flights, addresses, worst, rows,
+                         records=["all"] * len(campaign), workers=min(workers, len(worst)),
+                         progress=False, log=log)
             except KeyboardInterrupt:
                 interrupted = True
-    table = build_table([rows[i] for i in sorted(rows)])
-    write_table(table, out)
+    table = write_results(out, rows, [None] * len(campaign), log=log)
     if report:
         from decm_mj.experiments.campaign.report import write_report
 
@@ -132,56 +116,6 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
     if interrupted:
         raise CampaignInterrupted(table)
     return table
-
-
-def _fly(campaign: Campaign, todo: list[int], addresses: list[str], rows: dict, out: Path, *,
-         workers: int, jobs: int | None, ray: str | None, record: str, progress: bool,
-         log) -> None:
-    """Plan and fly the flights ``todo`` (indices), storing each row into ``rows`` as it
-    finishes. Ray is joined first, so an unreachable cluster fails before any planning."""
-    from decm_mj.experiments.campaign import executors
-
-    started_ray = executors.connect_ray(ray, jobs) if ray is not None else False
-    bar = None
-    try:
-        flights = [campaign.flights[i] for i in todo]
-        plans = prepare_plans(flights, jobs=workers, progress=False)  # one bar: the flights'
-        made = [p for p in plans if p["status"] == "ok" and not p["hit"]]
-        if made:
-            log(f"planned {len(made)} trajectories in "
-                f"{sum(p['wall_time_s'] for p in made):.1f} s (cached for the next campaigns)")
-        for p in plans:
-            if p["status"] != "ok":
-                log(f"plan {p['task']}/{p['learning']}/{p['margin']} failed: {p['reason']}")
-        redo = set(todo)
-        counts = Counter(r["status"] for i, r in rows.items() if i not in redo)
-        bar = _bar(len(todo), progress)
-        bar.set_postfix_str(_counts_text(counts))
-
-        def on_result(i: int, result: dict) -> None:
-            rows[i] = store_result(out, i, addresses[i], campaign.flights[i], result)
-            counts[rows[i]["status"]] += 1
-            bar.set_postfix_str(_counts_text(counts), refresh=False)
-            bar.update(1)
-
-        jobs_ = [(i, (campaign.flights[i].to_dict(), record)) for i in todo]
-        if ray is None:
-            executors.run_local(jobs_, min(workers, len(jobs_)), on_result)
-        else:
-            executors.run_ray(jobs_, ray, on_result, num_cpus=jobs,
-                              plan_files=driver_plan_files(flights))
-    finally:
-        if bar is not None:
-            bar.close()
-        if started_ray:
-            executors.shutdown_ray()
-
-
-def _bar(total: int, enabled: bool):
-    from tqdm import tqdm
-
-    return tqdm(total=total, desc="flights", unit="flight", disable=not enabled or total == 0,
-                dynamic_ncols=True)
 
 
 def _write_meta(out: Path, campaign: Campaign, invocation: dict | None = None,

@@ -1,8 +1,13 @@
 """Where a campaign's flights run: a local process pool (default) or Ray.
 
-Both executors take jobs ``(key, args)`` for :func:`~decm_mj.experiments.campaign.flights.fly`
-and call ``on_result(key, result)`` in the driver as each flight finishes, so the driver
-writes every finished flight at once and an interrupted campaign keeps them.
+The executors take jobs ``(key, args)`` for a job function (by default
+:func:`~decm_mj.experiments.campaign.flights.fly`; plan preparation passes its own,
+:mod:`~decm_mj.experiments.campaign.plans`) and call ``on_result(key, result)`` in the
+driver as each job finishes, so the driver writes every finished flight at once and an
+interrupted campaign keeps them.
+
+* :func:`run_inline`: the jobs one after another in this process (``decm-mj demo``: the
+  flight's own progress bar, and Ctrl-C ends the flight at its next control sample).
 
 * :func:`run_local`: ``jobs`` spawned worker processes with
   :data:`WORKER_ENV` (one thread per BLAS / numba pool);
@@ -28,6 +33,7 @@ from collections import Counter, deque
 from collections.abc import Callable, Sequence
 
 from decm_mj.experiments.campaign.flights import crashed_result, fly
+from decm_mj.simulation.interrupt import interrupt_requested
 
 #: Environment of every worker process (one thread per BLAS / numba pool).
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
@@ -40,6 +46,8 @@ RAY_CONNECT_TIMEOUT_S = 25.0
 
 Job = tuple[object, tuple]
 OnResult = Callable[[object, dict], None]
+#: The result of a job whose worker died (the exception in, a result out).
+OnCrash = Callable[[BaseException], dict]
 
 
 class RayUnavailable(ConnectionError):
@@ -59,8 +67,20 @@ def _terminate(pool) -> None:
         process.join(timeout=5)
 
 
-def run_local(jobs: Sequence[Job], workers: int, on_result: OnResult) -> None:
-    """Run the jobs in ``workers`` spawned processes (see the module docstring)."""
+def run_inline(jobs: Sequence[Job], on_result: OnResult, fn: Callable = fly) -> None:
+    """Run the jobs in this process, in order; after Ctrl-C (the flag of
+    :mod:`decm_mj.simulation.interrupt`) no further job starts (KeyboardInterrupt)."""
+    os.environ.update(WORKER_ENV)
+    for key, args in jobs:
+        if interrupt_requested():
+            raise KeyboardInterrupt
+        on_result(key, fn(*args))
+
+
+def run_local(jobs: Sequence[Job], workers: int, on_result: OnResult, fn: Callable = fly,
+              crashed: OnCrash = crashed_result) -> None:
+    """Run the jobs ``fn(*args)`` in ``workers`` spawned processes (see the module
+    docstring); a job caught in :data:`ATTEMPTS` pool breaks gets ``crashed(exc)``."""
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -78,7 +98,7 @@ def run_local(jobs: Sequence[Job], workers: int, on_result: OnResult) -> None:
             while (pending or futures) and not broken:
                 while pending and len(futures) < 2 * workers:
                     key, args = pending.popleft()
-                    futures[pool.submit(fly, *args)] = (key, args)
+                    futures[pool.submit(fn, *args)] = (key, args)
                 done, _ = wait(futures, return_when=FIRST_COMPLETED)
                 for future in done:
                     key, args = futures.pop(future)
@@ -88,7 +108,7 @@ def run_local(jobs: Sequence[Job], workers: int, on_result: OnResult) -> None:
                         broken = True
                         breaks[key] += 1
                         if breaks[key] >= ATTEMPTS:
-                            on_result(key, crashed_result(exc))
+                            on_result(key, crashed(exc))
                         else:
                             pending.appendleft((key, args))
                     else:
@@ -213,4 +233,4 @@ def run_ray(jobs: Sequence[Job], address: str, on_result: OnResult, *,
 
 
 __all__ = ["ATTEMPTS", "RAY_CONNECT_TIMEOUT_S", "WORKER_ENV", "RayUnavailable", "connect_ray",
-           "run_local", "run_ray", "shutdown_ray"]
+           "run_inline", "run_local", "run_ray", "shutdown_ray"]

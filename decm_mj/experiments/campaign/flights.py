@@ -1,13 +1,18 @@
 """One campaign flight: its content address, the worker's job, the driver's files.
 
-A flight's address (:func:`flight_hash`) is the SHA-256 of the canonical JSON of its full
+This is the one store of flights: ``decm-mj sweep``, ``decm-mj paper`` and ``decm-mj demo``
+write through it (:mod:`~decm_mj.experiments.campaign.store`). A flight's address
+(:func:`flight_hash`) is the SHA-256 of the canonical JSON of its full
 settings, the hashes of the artifacts it reads (the MJCF, the metric files shipped in the
 package data, its learned model) and the code version (:func:`code_version`: the hash of
 the package's Python sources that take part in a flight; the campaign engine, reports and
 command line are not among them). Its files live in
 ``DIR/runs/<address[:16]>/``: ``summary.json`` always, ``rollout.npz`` and ``recording.rrd``
 when recorded (``--record``), and ``row.json`` (its row of the results table) written last,
-so a flight is finished exactly when ``row.json`` exists.
+so a flight is finished exactly when ``row.json`` exists (the one resume rule,
+:func:`load_finished`; a flight that Ctrl-C stopped gets no ``row.json``). A change of the
+flight code changes every address, so the next run flies everything again; plans are cached
+by their own key and are reused.
 
 :func:`fly` runs in the worker (a process of the local pool or a Ray task): it flies into a
 temporary directory and returns the summary and the files as bytes, so the driver alone
@@ -85,12 +90,25 @@ def flight_hash(settings: RunSettings) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
+def record_status(summary: Mapping | None) -> str:
+    """The one mapping of a flight's verdict to the suite's record status: "error" without a
+    summary (the flight could not run), "ok" and "interrupted" as they are, every other
+    verdict (crashed, flipped, diverged, controller_failed, error, ...) "failed"."""
+    if summary is None:
+        return "error"
+    status = summary.get("status")
+    return status if status in ("ok", "interrupted") else "failed"
+
+
 def flight_dir(out_dir: str | os.PathLike, address: str) -> Path:
     return Path(out_dir) / "runs" / address[:16]
 
 
 def wants_recording(record: str, status: str | None, error: str | None) -> bool:
-    """Whether a flight with this status keeps its rollout and recording."""
+    """Whether a flight with this status keeps its rollout and recording (ROLLOUT_ONLY:
+    never a recording)."""
+    if record == ROLLOUT_ONLY:
+        return False
     if record not in RECORD_MODES:
         raise ValueError(f"record must be one of {', '.join(RECORD_MODES)}, got {record!r}")
     return record == "all" or (record == "failed" and (status != "ok" or error is not None))
@@ -136,9 +154,11 @@ def driver_plan_files(flights) -> dict[str, bytes]:
     return files
 
 
-def fly(settings: dict, record: str, plan_files: Mapping[str, bytes] | None = None) -> dict:
-    """The worker's job: fly one flight (``record``: a RECORD_MODES value, or ROLLOUT_ONLY)
-    and return {summary (dict or None), error (str or
+def fly(settings: dict, record: str, plan_files: Mapping[str, bytes] | None = None, *,
+        progress: bool = False) -> dict:
+    """The worker's job: fly one flight (``record``: a RECORD_MODES value, or ROLLOUT_ONLY;
+    ``progress``: the flight's progress bar, for a flight in the driver's process) and
+    return {summary (dict or None), error (str or
     None), files {name: bytes}, code_version, worker, wall_time_s}. Never raises for a
     failing flight: an exception becomes ``error`` (with the summary when the run wrote
     one)."""
@@ -150,6 +170,10 @@ def fly(settings: dict, record: str, plan_files: Mapping[str, bytes] | None = No
     try:
         install_plans(plan_files)
         run = settings_from_dict(settings)
+        if progress:
+            from dataclasses import replace
+
+            run = replace(run, progress=True)
         result = run_flight(run)
         if result.error is not None:
             error = f"{type(result.error).__name__}: {result.error}"
@@ -215,7 +239,8 @@ def store_result(out_dir: str | os.PathLike, index: int, address: str, settings:
 
 
 def load_finished(out_dir: str | os.PathLike, address: str) -> dict | None:
-    """The stored row of a finished flight (one that got a verdict), else None."""
+    """The stored row of a finished flight (its ``row.json``, written last; one that got a
+    verdict), else None: the one resume rule of the store."""
     path = flight_dir(out_dir, address) / "row.json"
     if not path.is_file():
         return None
@@ -224,6 +249,16 @@ def load_finished(out_dir: str | os.PathLike, address: str) -> dict | None:
     except (OSError, ValueError):
         return None
     return row if row.get("flown") and row.get("flight") == address else None
+
+
+def has_files_for(out_dir: str | os.PathLike, row: Mapping, record: str) -> bool:
+    """Whether a finished flight kept the files ``record`` asks for: its recording (a
+    RECORD_MODES value; "failed" asks for it when the flight did not end ok) or its
+    rollout (ROLLOUT_ONLY). A finished flight without them flies again, to keep them."""
+    if record == ROLLOUT_ONLY:
+        return (Path(out_dir) / str(row.get("directory")) / "rollout.npz").is_file()
+    return bool(row.get("recording")) or not wants_recording(record, row.get("status"),
+                                                             row.get("error"))
 
 
 __all__ = [
@@ -237,8 +272,10 @@ __all__ = [
     "flight_dir",
     "flight_hash",
     "fly",
+    "has_files_for",
     "install_plans",
     "load_finished",
+    "record_status",
     "store_result",
     "wants_recording",
 ]

@@ -1,14 +1,17 @@
-"""The results table of a campaign: one row per flight, settings columns plus the summary's
-scalar fields, written as ``DIR/results.parquet`` (pyarrow) and ``DIR/results.csv``.
+"""The results table of a store (a campaign, the paper suite, the demo): one row per
+flight, settings columns plus the summary's scalar fields, written as
+``DIR/results.parquet`` (pyarrow) and ``DIR/results.csv``.
 
-Columns, in order: ``index`` (the flight's place in the campaign), ``flight`` (its content
-address), ``status`` (the summary's verdict, an opaque string; "error" when the flight
-produced no summary), ``flown`` (it has a summary), ``error`` (the exception text, if any),
-``directory``; then every run setting (dataclass-valued ones flattened: ``mismatch.mass``);
-then every summary field that is a scalar, nested tables flattened with dots
-(``certificate.held``, ``provenance.plan_key``) and short lists of scalars indexed
-(``start_state.0``); the summary's own ``settings`` block is the settings columns already.
-A column whose values mix strings and numbers is stored as strings.
+Columns, in order: ``index`` (the flight's place in the flight list), ``name`` (its
+readable name in the store's ``names.json``: the demo's task, the paper's experiment name;
+null for a campaign's flights), ``flight`` (its content address), ``status`` (the summary's
+verdict, an opaque string; "error" when the flight produced no summary), ``flown`` (it has
+a summary), ``error`` (the exception text, if any), ``directory``; then every run setting
+(dataclass-valued ones flattened: ``mismatch.mass``); then every summary field that is a
+scalar, nested tables flattened with dots (``certificate.held``, ``provenance.plan_key``)
+and short lists of scalars indexed (``start_state.0``); the summary's own ``settings``
+block is the settings columns already. A column whose values mix strings and numbers is
+stored as strings.
 
 :func:`comparable_columns` drops the timing and provenance columns: two executors of the
 same campaign give equal tables on the rest, value for value.
@@ -25,7 +28,7 @@ from pathlib import Path
 from decm_mj.experiments.flight import RunSettings
 from decm_mj.fileio import json_default
 
-LEAD_COLUMNS = ("index", "flight", "status", "flown", "error", "directory")
+LEAD_COLUMNS = ("index", "name", "flight", "status", "flown", "error", "directory")
 #: Summary keys not copied into the table (the settings columns hold them).
 _SKIPPED_SUMMARY_KEYS = ("settings",)
 _MAX_LIST = 8
