@@ -213,7 +213,9 @@ def fake_executor(monkeypatch):
     from decm_mj.experiments.campaign import executors
 
     monkeypatch.setattr(executors, "run_local", run_local)
-    monkeypatch.setattr(engine_mod, "prepare_plans", lambda flights, **kw: [])
+    from decm_mj.experiments.campaign import store
+
+    monkeypatch.setattr(store, "prepare_plans", lambda flights, **kw: [])
     return state
 
 
@@ -262,7 +264,8 @@ def test_engine_table_resume_and_interrupt(tmp_path, fake_executor):
     run_campaign(spec, tmp_path, jobs=1, progress=False, record="none", log=lambda *_: None)
     assert fake_executor["calls"] == [0, 1, 2, 3, 2, 0, 3, 3, 3]
     csv = (tmp_path / "results.csv").read_text().splitlines()
-    assert len(csv) == 5 and csv[0].startswith('"index","flight","status"')
+    assert len(csv) == 5 and csv[0].startswith('"index","name","flight","status"')
+    assert not (tmp_path / "names.json").exists()  # a campaign's flights have no names
 
 
 # ------------------------------------------------------------------ command line
@@ -370,8 +373,9 @@ def test_paper_suite_runs_on_ray_with_the_pools_numbers(tmp_path):
             {k: b.summary[k] for k in keys if k != "recording"}
         assert a.derived == b.derived
         assert (tmp_path / "ray" / b.directory / "rollout.npz").exists()
-    assert (tmp_path / "ray" / "runs/tiny/de-ccm/recording.rrd").exists()
-    assert not (tmp_path / "ray" / "runs/tiny/rccm/recording.rrd").exists()
+    assert (tmp_path / "ray" / "by-name/tiny/de-ccm/recording.rrd").exists()
+    assert not (tmp_path / "ray" / "by-name/tiny/rccm/recording.rrd").exists()
+    assert a.directory == b.directory  # the same content address on both executors
 
 
 @pytest.mark.slow
@@ -416,3 +420,45 @@ def test_wider_record_reflies_flights_without_recording(tmp_path, fake_executor,
                          log=lambda *_: None)
     assert fake_executor["calls"] == [0, 2, 4, 1, 0, 2, 4]
     assert all(table["recording"].to_pylist())
+
+
+# ------------------------------------------------------------------ executors
+def _square_or_die(value: int) -> int:
+    """A job: value**2, or the worker process dies for a negative value."""
+    if value < 0:
+        import os
+
+        os._exit(3)
+    return value * value
+
+
+def test_local_executor_runs_any_job_and_survives_a_dying_worker():
+    """Plan preparation uses the flights' executor with its own job function: a worker that
+    dies breaks the pool, the others are retried, the dying job gets ``crashed``."""
+    from decm_mj.experiments.campaign.executors import ATTEMPTS, run_local
+
+    results, crashes = {}, []
+
+    def crashed(exc):
+        crashes.append(type(exc).__name__)
+        return "crashed"
+
+    run_local([(0, (2,)), (1, (-1,)), (2, (3,))], 2, results.__setitem__,
+              fn=_square_or_die, crashed=crashed)
+    assert results == {0: 4, 1: "crashed", 2: 9}
+    assert crashes == ["BrokenProcessPool"] and ATTEMPTS >= 3
+
+
+def test_plans_are_looked_up_in_the_driver_and_only_missing_ones_are_made(monkeypatch):
+    from decm_mj.experiments.campaign import executors, plans
+
+    made = []
+    monkeypatch.setattr(plans, "_cached", lambda task, learning, margin: task == "task1")
+    monkeypatch.setattr(executors, "run_inline", lambda jobs, on_result, fn: [
+        made.append(args) or on_result(i, {"status": "ok", "hit": False, "wall_time_s": 1.0,
+                                           "reason": None}) for i, args in jobs])
+    flights = [RunSettings(task="task1"), RunSettings(task="task2", seed=1),
+               RunSettings(task="task2", seed=2)]
+    result = plans.prepare_plans(flights, jobs=1, progress=False)
+    assert made == [("task2", "none", "body")]  # one job per distinct plan, misses only
+    assert [(p["task"], p["hit"]) for p in result] == [("task1", True), ("task2", False)]

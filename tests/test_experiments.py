@@ -496,25 +496,6 @@ def test_paper_quick_end_to_end(tmp_path):
     assert (tmp_path / "README.md").exists() and _is_png(tmp_path / "figures" / "energy.png")
 
 
-def _square_or_die(value: int) -> int:
-    """A pool job: value**2, or the worker process dies for a negative value."""
-    if value < 0:
-        import os
-
-        os._exit(3)
-    return value * value
-
-
-def test_pool_survives_a_dying_worker():
-    from decm_mj.experiments.pool import POOL_ATTEMPTS, _pool_map
-
-    calls = []
-    results = _pool_map(_square_or_die, [(2,), (-1,), (3,)], 2, "test", False,
-                        on_crash=lambda args, exc: calls.append(args) or "crashed")
-    assert results == [4, "crashed", 9]
-    assert calls == [(-1,)] and POOL_ATTEMPTS >= 3
-
-
 def test_every_full_experiment_has_valid_simulation_timing(full):
     from decm_mj.simulation.loop import SimulationConfig
 

@@ -215,19 +215,18 @@ def test_ctrl_c_during_paper_then_a_rerun_resumes(tmp_path):
                             text=True, start_new_session=True)
     deadline = time.time() + 900
     while time.time() < deadline and proc.poll() is None:  # wait for two finished flights
-        if len(list((out / "runs").rglob("manifest.json"))) >= 2:
+        if len(list(out.glob("runs/*/row.json"))) >= 2:
             break
         time.sleep(0.5)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 130, err[-3000:]
     assert "Traceback" not in err
-    finished = {}
-    for manifest in (out / "runs").rglob("manifest.json"):
-        summary = json.loads((manifest.parent / "summary.json").read_text())
-        if summary["status"] != "interrupted":
-            finished[manifest.parent] = digest(manifest.parent)
+    # a flight is finished when its row.json exists (Ctrl-C stops one without it)
+    finished = {row.parent: digest(row.parent) for row in out.glob("runs/*/row.json")}
     assert len(finished) >= 2
+    assert all(json.loads((f / "summary.json").read_text())["status"] != "interrupted"
+               for f in finished)
     index = json.loads((out / "index.json").read_text())
     statuses = [r["status"] for r in index["runs"]]
     assert "interrupted" in statuses
@@ -285,16 +284,22 @@ def test_demo_links_recordings_resumes_and_names_a_working_viewer(tmp_path, monk
     assert demo.demo_command(out, progress=False) == 0
     printed = capsys.readouterr().out
     assert ".venv/bin/rerun" in printed and "docs/viewing-recordings.md" in printed
+    names = json.loads((out / "names.json").read_text())
+    assert sorted(names) == ["task1", "task2", "task3"]
     for task in ("task1", "task2", "task3"):
-        run_dir = out / "runs" / task
+        run_dir = out / names[task]
         summary = json.loads((run_dir / "summary.json").read_text())
-        # the summary names its own recording; <task>.rrd is the same file
-        assert summary["recording"] == str(run_dir / "recording.rrd")
+        assert summary["task"] == task
+        # the summary names its own recording (relative to the store); <task>.rrd and
+        # by-name/<task>/recording.rrd are the same file
+        assert summary["recording"] == f"{names[task]}/recording.rrd"
         assert (out / f"{task}.rrd").samefile(run_dir / "recording.rrd")
+        assert (out / "by-name" / task / "recording.rrd").samefile(run_dir / "recording.rrd")
+        assert f"-> {out / 'by-name' / task}" in printed
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["files"] == ["task1.rrd", "task2.rrd", "task3.rrd"]
-    before = digest(out / "runs" / "task2")
+    before = digest(out / names["task2"])
     assert demo.demo_command(out, progress=False) == 0  # resumes: nothing flown again
     assert printed.count("already flown") == 0
     assert capsys.readouterr().out.count("already flown") == 3
-    assert digest(out / "runs" / "task2") == before
+    assert digest(out / names["task2"]) == before

@@ -46,6 +46,7 @@ from decm_mj.experiments.campaign.flights import (
 from decm_mj.experiments.campaign.plans import check_jobs, prepare_plans
 from decm_mj.experiments.campaign.table import build_table, write_table
 from decm_mj.experiments.flight import RunSettings
+from decm_mj.params import DEFAULT_TIME_STEPS
 from decm_mj.simulation.interrupt import interrupt_requested
 
 #: The store's index of readable names, and the folder of links beside ``runs/``.
@@ -108,6 +109,13 @@ def finished_rows(out: Path, addresses: Sequence[str], records: Sequence[str]) -
         if row is not None and has_files_for(out, row, records[i]):
             rows[i] = {**row, "index": i}
     return rows
+
+
+def expected_cost(settings: RunSettings) -> float:
+    """A scheduling key (longest first): the simulated duration (s, 12 s when the plan
+    decides it) times the square root of the control rate against the default."""
+    duration = settings.duration if settings.duration is not None else 12.0
+    return duration * (DEFAULT_TIME_STEPS.control_dt / settings.control_dt) ** 0.5
 
 
 def _counts_text(counts: Counter) -> str:
@@ -200,10 +208,10 @@ def _link(target: Path, link: Path) -> bool:
 
 def write_names(out: Path, rows: Mapping[int, Mapping], names: Sequence[str | None],
                 log=print) -> dict[str, str]:
-    """Write ``names.json`` ({name: "runs/<address[:16]>"}, the finished named flights) and
+    """Write ``names.json`` ({name: "runs/<address[:16]>"}, the named flights that flew) and
     the links ``by-name/<name>``; returns the mapping."""
     index = {names[i]: str(row["directory"]) for i, row in sorted(rows.items())
-             if names[i] is not None}
+             if names[i] is not None and row.get("flown")}
     if not index:
         return index
     _atomic_text(out / NAMES_FILE, json.dumps(index, indent=1) + "\n")
@@ -244,12 +252,20 @@ def run_store(flights: Sequence[RunSettings], out_dir: str | os.PathLike, *,
     addresses = [flight_hash(s) for s in flights]
     rows = finished_rows(out, addresses, records)
     run = StoreRun(rows=rows, addresses=addresses, resumed=set(rows))
-    todo = [i for i in range(len(flights)) if i not in rows]
+    todo = sorted((i for i in range(len(flights)) if i not in rows),
+                  key=lambda i: -expected_cost(flights[i]))
+
+    def linked(i: int, row: dict) -> None:  # the readable name as soon as it is flown
+        if names[i] is not None and row.get("flown"):
+            _link(out / str(row["directory"]), out / LINKS_DIR / names[i])
+        if on_row is not None:
+            on_row(i, row)
+
     if todo:
         try:
             run.plans = fly_into(out, flights, addresses, todo, rows, records=records,
                                  workers=workers, jobs=jobs, ray=ray, inline=inline,
-                                 progress=progress, log=log, on_row=on_row)
+                                 progress=progress, log=log, on_row=linked)
         except KeyboardInterrupt:
             run.interrupted = True
     run.flown = set(rows) - run.resumed
@@ -266,6 +282,6 @@ def stored_summary(out_dir: str | os.PathLike, row: Mapping) -> dict | None:
         return None
 
 
-__all__ = ["LINKS_DIR", "NAMES_FILE", "ROLLOUT_ONLY", "StoreRun", "check_names",
+__all__ = ["LINKS_DIR", "NAMES_FILE", "ROLLOUT_ONLY", "StoreRun", "check_names", "expected_cost",
            "finished_rows", "fly_into", "records_of", "run_store",
            "stored_summary", "write_names", "write_results"]
