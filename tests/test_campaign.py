@@ -13,7 +13,6 @@ from pathlib import Path
 import pytest
 
 from decm_mj.experiments.campaign import CampaignInterrupted, SpecError, expand, run_campaign
-from decm_mj.experiments.campaign import engine as engine_mod
 from decm_mj.experiments.campaign.flights import flight_hash, load_finished, wants_recording
 from decm_mj.experiments.campaign.report import group_stats, worst_flights
 from decm_mj.experiments.campaign.table import build_table, comparable_columns, flatten

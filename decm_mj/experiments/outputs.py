@@ -117,22 +117,6 @@ def check_flight_dir(path: str | os.PathLike, overwrite: bool, flag: str = "--ou
     return path
 
 
-def finished_flight(folder: str | os.PathLike) -> dict | None:
-    """The summary of a finished flight in ``folder`` (its manifest and every listed file
-    present, status not "interrupted"), else None: what commands that resume skip."""
-    folder = Path(folder)
-    manifest = read_manifest(folder) if folder.is_dir() else None
-    if manifest is None or "summary.json" not in manifest["files"]:
-        return None
-    if not all((folder / name).is_file() for name in manifest["files"]):
-        return None
-    try:
-        summary = json.loads((folder / "summary.json").read_text())
-    except ValueError:
-        return None
-    return None if summary.get("status") == "interrupted" else summary
-
-
 def remove_listed(folder: str | os.PathLike) -> list[str]:
     """Delete the files the folder's manifest lists, and the manifest; returns their names.
     Files the manifest does not list are left alone."""
@@ -192,5 +176,5 @@ def land(staged: str | os.PathLike, target: str | os.PathLike, overwrite: bool) 
 
 
 __all__ = ["FLIGHT_FILES", "MANIFEST", "check_flight_dir", "check_output_dir",
-           "check_output_file", "finished_flight", "land", "read_manifest", "remove_listed",
+           "check_output_file", "land", "read_manifest", "remove_listed",
            "staging_dir", "write_manifest"]
