@@ -173,3 +173,33 @@ def test_make_demo_leaves_the_three_recordings(tmp_path):
         rrd = out / f"{task}.rrd"
         assert rrd.is_file() and rrd.read_bytes()[:4] == b"RRF2"
         assert rrd.samefile(out / names[task] / "recording.rrd")
+
+
+def test_ctrl_c_in_the_demo_keeps_the_finished_flights_and_the_rerun_resumes(tmp_path,
+                                                                             monkeypatch,
+                                                                             capsys):
+    from decm_mj.commands import demo
+    from decm_mj.simulation import interrupt
+
+    monkeypatch.setattr(demo, "RunSettings", partial(RunSettings, duration=SHORT))
+    printed = []
+
+    def summary_then_ctrl_c(summary, out_dir):  # Ctrl-C right after the first flight
+        printed.append(summary["task"])
+        interrupt.request_interrupt()
+
+    monkeypatch.setattr(demo, "print_summary", summary_then_ctrl_c)
+    out = tmp_path / "recordings"
+    try:
+        assert demo.demo_command(out, progress=False) == 130
+    finally:
+        interrupt.clear_interrupt()
+    assert printed == ["task1"]
+    assert list(json.loads((out / "names.json").read_text())) == ["task1"]
+    assert (out / "task1.rrd").is_file() and not (out / "task2.rrd").exists()
+    monkeypatch.setattr(demo, "print_summary", lambda summary, out_dir: printed.append(
+        summary["task"]))
+    assert demo.demo_command(out, progress=False) == 0
+    assert printed == ["task1", "task2", "task3"]  # task1 was not flown again
+    assert "task1: already flown" in capsys.readouterr().out
+    assert all((out / f"task{i}.rrd").is_file() for i in (1, 2, 3))
