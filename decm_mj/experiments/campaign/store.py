@@ -243,7 +243,8 @@ def run_store(flights: Sequence[RunSettings], out_dir: str | os.PathLike, *,
     finished ones, plan and fly the rest (``inline``: in this process, one after another;
     else ``jobs`` local workers, or Ray at ``ray``), then write the results table and the
     names' index. ``record``: a RECORD_MODES value or ROLLOUT_ONLY, for all flights or one
-    per flight. Ctrl-C: the finished flights are written and ``interrupted`` is set."""
+    per flight. Ctrl-C: the finished flights are written and ``interrupted`` is set.
+    ``table`` is None when nothing flew and the table on disk already holds these flights."""
     workers = check_jobs(jobs)
     names = check_names(names, len(flights))
     records = records_of(record, len(flights))
@@ -269,8 +270,24 @@ def run_store(flights: Sequence[RunSettings], out_dir: str | os.PathLike, *,
         except KeyboardInterrupt:
             run.interrupted = True
     run.flown = set(rows) - run.resumed
+    if not run.flown and _unchanged(out, rows, names):
+        return run  # a rerun that flew nothing: the table and names on disk are current
     run.table = write_results(out, rows, names, log=log)
     return run
+
+
+def _unchanged(out: Path, rows: Mapping[int, Mapping], names: Sequence[str | None]) -> bool:
+    """Whether the store's table and names already describe exactly these rows: every
+    flight named and finished, ``names.json`` equal to theirs, the table present (then
+    pyarrow need not even be imported)."""
+    if len(rows) != len(names) or None in names or not (out / "results.parquet").is_file():
+        return False
+    try:
+        on_disk = json.loads((out / NAMES_FILE).read_text())
+    except (OSError, ValueError):
+        return False
+    return on_disk == {names[i]: str(row["directory"]) for i, row in sorted(rows.items())
+                       if row.get("flown")}
 
 
 def stored_summary(out_dir: str | os.PathLike, row: Mapping) -> dict | None:
