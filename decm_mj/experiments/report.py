@@ -122,7 +122,7 @@ def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
         f"{counts['skipped']} skipped, {counts['error']} raised). Claims: " +
         ", ".join(f"{n} {v}" for v, n in outcomes.items()) + ".\n",
         "Every run directory below `runs/` holds `summary.json`, `rollout.npz` and (where "
-        "recorded) `recording.rrd` (open with `rerun runs/<name>/recording.rrd`). "
+        "recorded) `recording.rrd` (open with `rerun by-name/<name>/recording.rrd`). "
         "`index.json` holds every record (settings, summary, derived metrics); "
         "`claims.json` the claims' outcomes; `tables/` the CSV tables; `figures/` the PNGs.\n",
         *_suite_notes(meta),

@@ -9,8 +9,8 @@ objects from the study modules, in presentation order): paper section V and the 
 studies' full parameters, :data:`QUICK` their quick ones (``decm-mj paper --quick``).
 
 :func:`build_experiments` turns a configuration into a tuple of :class:`Experiment` (a
-named :class:`~decm_mj.experiments.flight.RunSettings`, its output subdirectory
-``runs/<name>`` and the studies it belongs to); runs with equal settings are merged (one
+named :class:`~decm_mj.experiments.flight.RunSettings`, readable in the store as
+``by-name/<name>``, and the studies it belongs to); runs with equal settings are merged (one
 flight serves several studies, e.g. task 1 / DE-CCM / none is a tracking, disturbance,
 energy and cost run). :func:`expectation_problems` compares a quick run with what the paper
 predicts for it (the studies' ``quick_verdicts`` and the claims' ``quick_outcome``).
