@@ -18,11 +18,9 @@ import os
 import sys
 from collections.abc import Sequence
 
-from decm_mj.controllers import CONTROLLER_NAMES, DEFAULT_ADAPTATION_GAIN
-from decm_mj.estimation.estimator import DEFAULT_EEB
-from decm_mj.learning import LEARNING_CASES
-from decm_mj.params import ALL_TASKS, DEFAULT_TIME_STEPS
-from decm_mj.simulation.config import BACKENDS
+from decm_mj.experiments.setting_kinds import plain as _plain  # noqa: F401 (tested name)
+from decm_mj.experiments.settings import add_setting_argument, add_setting_arguments
+from decm_mj.learning.recipes import TRAINED_MODEL_NAMES
 
 #: Subcommands that fly: Ctrl-C ends their flight at the next control sample (exit 130).
 FLYING_COMMANDS = ("run", "demo", "paper", "explore")
@@ -48,14 +46,6 @@ class _Parser(argparse.ArgumentParser):
 def _numeric(parse):
     parse.numeric = True  # tested: every numeric flag's help states a default and a unit
     return parse
-
-
-def _plain(value) -> str:
-    """A number as the user typed it: plain float (never np.float64(...)), ints as ints."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return str(value)
-    return repr(float(value)) if isinstance(value, float) or not float(value).is_integer() \
-        else str(int(value))
 
 
 def _float_parser(name: str, *, allow_zero: bool):
@@ -104,145 +94,18 @@ def _seed(text: str) -> int:
         raise argparse.ArgumentTypeError(f"--seed must be a whole number, got {text!r}") from None
 
 
-@_numeric
-def _filter_kf(text: str) -> float | None:
-    if text.lower() == "none":
-        return None
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(
-            f"--filter-kf accepts none or a bandwidth in rad/s > 0, got {text!r}")
-    return value
-
-
-@_numeric
-def _margin(text: str) -> str | float:
-    if text in ("body", "paper"):
-        return text
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(
-            f"--margin accepts body, paper or a distance in metres >= 0, got {text!r}")
-    return value
-
-
-@_numeric
-def _sign(text: str) -> float:
-    message = f"--disturbance-sign must be -1 or 1, got {text!r}"
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(message) from None
-    if value not in (-1.0, 1.0):
-        raise argparse.ArgumentTypeError(message)
-    return value
-
-
-def _task_name(text: str) -> str:
-    if text not in ALL_TASKS:
-        raise argparse.ArgumentTypeError(
-            f"unknown task {text!r}; valid tasks: {', '.join(ALL_TASKS)}")
-    return text
-
-
-#: One line per controller for ``--help`` (docs/run-contract.md).
-CONTROLLER_HELP = ("de-ccm (the paper's method: CCM with disturbance estimation), ccm, rccm, "
-                   "ad-ccm (the paper's baselines), lqr (a simple baseline: LQR about hover "
-                   "along the plan, no metric, no disturbance compensation)")
+#: The output flags of ``decm-mj run``: how the run is written and shown, not what is flown
+#: (the run settings' flags come from :class:`decm_mj.experiments.settings.RunSettings`).
+OUTPUT_FLAGS = ("--out", "--no-recording", "--overwrite", "--quiet")
 
 
 def add_run_arguments(p: argparse.ArgumentParser) -> None:
-    """The flags of ``decm-mj run`` (docs/run-contract.md)."""
-    steps = DEFAULT_TIME_STEPS
-    p.add_argument("--task", type=_task_name, default="task1", metavar="TASK",
-                   help=f"one of {', '.join(ALL_TASKS)} (default: task1)")
-    p.add_argument("--controller", choices=CONTROLLER_NAMES, default="de-ccm",
-                   help=f"{CONTROLLER_HELP} (default: de-ccm)")
-    p.add_argument("--learning", default="none", metavar="NAME|PATH",
-                   help=f"learned disturbance model: {', '.join(LEARNING_CASES)} or the path "
-                        "of a learned-model file written by `decm-mj train --out` "
-                        "(default: none)")
-    p.add_argument("--metric", default="own", metavar="NAME|PATH",
-                   help="contraction metric: own (the project's synthesized metric), authors "
-                        "(the paper authors' published metric) or the path of a metric file "
-                        "written by `decm-mj synth-ccm` (default: own)")
+    """The flags of ``decm-mj run`` (docs/run-contract.md): one per run setting, generated
+    from the settings' declarations, then the output flags."""
+    add_setting_arguments(p)
     p.add_argument("--out", required=True, metavar="DIR",
                    help="results folder (required); refused if it holds another flight "
                         "unless --overwrite")
-    p.add_argument("--delay-ms", type=_nonnegative_float("--delay-ms"), default=0.0,
-                   metavar="MS", help="input delay, ms (default: 0)")
-    p.add_argument("--filter-kf", type=_filter_kf, default=None, metavar="K|none",
-                   help="bandwidth k_f of the estimate's low-pass filter k_f/(s + k_f), "
-                        "rad/s, or none (default: none)")
-    p.add_argument("--eeb", type=_nonnegative_float("--eeb"), default=DEFAULT_EEB,
-                   metavar="N", help="estimation error bound used after the first "
-                                     f"estimator period, N (default: {_plain(DEFAULT_EEB)})")
-    p.add_argument("--seed", type=_seed, default=0,
-                   help="random seed of --start-noise and measurement noise, integer "
-                        "(default: 0)")
-    p.add_argument("--start-noise", type=_nonnegative_float("--start-noise"), default=0.0,
-                   metavar="M", help="half-width of the uniform perturbation of the start "
-                                     "position, m (default: 0)")
-    p.add_argument("--duration", type=_positive_float("--duration"), default=None,
-                   metavar="S", help="simulated time, s (default: the plan's arrival time)")
-    p.add_argument("--sim-dt", type=_positive_float("--sim-dt"), default=steps.sim_dt,
-                   metavar="S", help=f"physics step, s (default: {_plain(steps.sim_dt)})")
-    p.add_argument("--control-dt", type=_positive_float("--control-dt"),
-                   default=steps.control_dt, metavar="S",
-                   help="control period (zero-order hold), a multiple of --sim-dt, s "
-                        f"(default: {_plain(steps.control_dt)})")
-    p.add_argument("--estimator-dt", type=_positive_float("--estimator-dt"),
-                   default=steps.estimator_dt, metavar="S",
-                   help="estimator period T_s (de-ccm), a multiple of --control-dt, s "
-                        f"(default: {_plain(steps.estimator_dt)})")
-    p.add_argument("--log-dt", type=_positive_float("--log-dt"), default=steps.log_dt,
-                   metavar="S", help="logging period of rollout.npz and the recording, a "
-                                     f"multiple of --control-dt, s (default: "
-                                     f"{_plain(steps.log_dt)})")
-    p.add_argument("--margin", type=_margin, default="body", metavar="body|paper|M",
-                   help="planner clearance beyond each obstacle radius: body (the vehicle's "
-                        "extent plus a tube, 0.4018 m), paper (0.2 m) or a distance in m "
-                        "(default: body)")
-    p.add_argument("--disturbance-sign", type=_sign, default=-1.0, metavar="-1|1",
-                   help="sign of the paper's disturbance field, dimensionless: -1 (the "
-                        "authors' code) or 1 (the paper's text) (default: -1)")
-    p.add_argument("--backend", choices=BACKENDS, default="mujoco",
-                   help="mujoco (mj_step) or ode (RK4 on the analytic model) "
-                        "(default: mujoco)")
-    p.add_argument("--adaptation-gain", type=_positive_float("--adaptation-gain"),
-                   default=DEFAULT_ADAPTATION_GAIN, metavar="G",
-                   help="Ad-CCM's Gamma (times I), dimensionless (default: "
-                        f"{_plain(DEFAULT_ADAPTATION_GAIN)})")
-    p.add_argument("--law", default="min-norm", metavar="min-norm|cancel",
-                   help="control law of the contraction controllers: min-norm (the paper's) "
-                        "or cancel (docs/control-laws.md) (default: min-norm)")
-    p.add_argument("--motor-tau", type=_nonnegative_float("--motor-tau"), default=0.0,
-                   metavar="S",
-                   help="first-order thrust lag of each rotor, s (default: 0 = ideal thrust)")
-    p.add_argument("--measurement-noise", default=None, metavar="STD[,STD...]",
-                   help="std of the Gaussian noise on the measured state: one value or 6 "
-                        "comma-separated, in state units (m, rad, m/s, rad/s), seeded by "
-                        "--seed (default: none)")
-    p.add_argument("--mass-scale", type=_positive_float("--mass-scale"), default=1.0,
-                   metavar="F",
-                   help="plant mass / the controller's model mass, dimensionless (default: 1)")
-    p.add_argument("--inertia-scale", type=_positive_float("--inertia-scale"), default=1.0,
-                   metavar="F",
-                   help="plant inertia / the controller's model inertia, dimensionless "
-                        "(default: 1)")
-    p.add_argument("--arm-scale", type=_positive_float("--arm-scale"), default=1.0,
-                   metavar="F",
-                   help="plant arm length / the controller's model arm length, "
-                        "dimensionless (default: 1)")
-    p.add_argument("--disturbance-scale", type=_positive_float("--disturbance-scale"),
-                   default=1.0, metavar="F",
-                   help="factor on the paper's disturbance field, dimensionless (default: 1)")
     p.add_argument("--no-recording", action="store_true",
                    help="write no recording.rrd (default: write it)")
     p.add_argument("--overwrite", action="store_true",
@@ -253,6 +116,9 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from decm_mj.experiments.campaign.flights import RECORD_MODES
+    from decm_mj.experiments.campaign.spec import DEFAULT_MAX_RUNS
+
     parser = _Parser(
         prog="decm-mj", description="MuJoCo testbed for DE-CCM under learned dynamics. "
         "What each command writes: docs/run-contract.md.")
@@ -261,13 +127,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_run_arguments(sub.add_parser("run", help="fly one task with one controller"))
 
     p = sub.add_parser("plan", help="plan a trajectory with the (learned) dynamics")
-    p.add_argument("--task", type=_task_name, default="task1", metavar="TASK",
-                   help=f"one of {', '.join(ALL_TASKS)} (default: task1)")
-    p.add_argument("--learning", choices=LEARNING_CASES, default="none",
-                   help="learned model in the planning dynamics (default: none)")
-    p.add_argument("--margin", type=_margin, default="body", metavar="body|paper|M",
-                   help="clearance beyond each obstacle radius: body (0.4018 m), paper "
-                        "(0.2 m) or a distance in m (default: body)")
+    add_setting_argument(p, "task")
+    add_setting_argument(p, "learning", help="learned model in the planning dynamics: "
+                         "{choices} or the path of a learned-model file written by "
+                         "`decm-mj train --out`")
+    add_setting_argument(p, "margin", help="clearance beyond each obstacle radius: body "
+                         "(0.4018 m), paper (0.2 m) or a distance in m")
     p.add_argument("--out", required=True, metavar="DIR",
                    help="folder for plan.npz, trajectory.npz, plan.json, plan.png (required)")
 
@@ -279,7 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("bounds", help="print the paper's bounds for the reference setup")
 
     p = sub.add_parser("train", help="train a learned disturbance model")
-    p.add_argument("--model", choices=("poor", "moderate", "good"), required=True,
+    p.add_argument("--model", choices=TRAINED_MODEL_NAMES, required=True,
                    help="which model (required)")
     p.add_argument("--seed", type=_seed, default=0, help="training seed, integer (default: 0)")
     p.add_argument("--out", default=None, metavar="PATH.npz",
@@ -306,8 +171,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="fly tasks 1-3 with DE-CCM and write recordings")
     p.add_argument("--out", default="recordings", metavar="DIR",
                    help="folder the demo owns and resumes in (default: recordings)")
-    p.add_argument("--learning", choices=LEARNING_CASES, default="none",
-                   help="learned model (default: none)")
+    add_setting_argument(p, "learning")
+    add_setting_argument(p, "metric")
 
     p = sub.add_parser("sweep", help="run a campaign of flights from a TOML SPEC")
     p.add_argument("spec", metavar="SPEC.toml")
@@ -316,9 +181,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="local worker processes (default: the CPU count)")
     p.add_argument("--ray", default=None, metavar="local|auto|ADDRESS",
                    help="run on Ray: a local instance, or join a cluster")
-    p.add_argument("--record", choices=("none", "failed", "all"), default="failed",
-                   help="which flights keep rollout.npz and recording.rrd")
-    p.add_argument("--max-runs", type=int, default=10_000)
+    p.add_argument("--record", choices=RECORD_MODES, default="failed",
+                   help="which flights keep rollout.npz and recording.rrd (default: failed)")
+    p.add_argument("--max-runs", type=_positive_int("--max-runs"), default=DEFAULT_MAX_RUNS,
+                   metavar="N", help="refuse a campaign of more flights, count (default: "
+                                     f"{DEFAULT_MAX_RUNS})")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("paper", help="run the paper's experiments")
@@ -376,7 +243,9 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "demo":
         from decm_mj.commands.demo import demo_command
 
-        return demo_command(args.out, learning=args.learning)
+        # the metric only when given: the demo's DE-CCM flies the default one otherwise
+        extra = {} if args.metric == "own" else {"metric": args.metric}
+        return demo_command(args.out, learning=args.learning, **extra)
     if args.command == "sweep":
         from decm_mj.commands.sweep import sweep_command
 

@@ -3,15 +3,18 @@
 The contraction-metric family (:mod:`decm_mj.controllers.contraction`): ``de-ccm`` (the
 paper's DE-CCM), ``ccm``, ``rccm`` and ``ad-ccm`` (adaptive CCM); and ``lqr``
 (:mod:`decm_mj.controllers.hover`), a linear-quadratic regulator about hover that tracks
-the reference: a simple baseline without any guarantee under the disturbance.
+the reference: a simple baseline without any guarantee under the disturbance. Each one is
+declared in :mod:`decm_mj.controllers.registry` (how it is built, what applies to it).
 """
 
 from __future__ import annotations
 
+from decm_mj.controllers.registry import CONTROLLERS, controller_names
+
+#: Every controller name accepted by ``decm-mj run --controller`` (the declared ones).
+CONTROLLER_NAMES = controller_names()
 #: The contraction-metric controllers, in the order the experiments report them.
-CONTRACTION_CONTROLLERS = ("de-ccm", "ccm", "rccm", "ad-ccm")
-#: Every controller name accepted by ``decm-mj run --controller``.
-CONTROLLER_NAMES = (*CONTRACTION_CONTROLLERS, "lqr")
+CONTRACTION_CONTROLLERS = tuple(spec.name for spec in CONTROLLERS if spec.uses_metric)
 #: Ad-CCM's default adaptation gain Gamma (times I), chosen by the gain sweep of
 #: docs/findings.md (the authors' script uses 100).
 DEFAULT_ADAPTATION_GAIN = 1.0

@@ -17,15 +17,12 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from decm_mj.ccm.metric import Metric, load_metric, resolve_metric_path
-from decm_mj.dynamics.disturbance import PaperDisturbance
-from decm_mj.estimation.estimator import EstimatorSettings
+from decm_mj.controllers.registry import BuildContext, controller_spec
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.fileio import git_commit, json_default, sha256_file
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
-from decm_mj.params import DisturbanceBounds, get_task
+from decm_mj.params import get_task
 from decm_mj.planning.reference import held_at_goal
 from decm_mj.simulation.certificate import certificate_events
 from decm_mj.simulation.rollout import Rollout
@@ -66,11 +63,19 @@ def learned_models(learning: str):
     return model, as_network_model(model, name=f"learned-{name}"), path
 
 
-def planner_settings(margin):
-    """The planner settings of a run (the default settings with that clearance margin)."""
+def planner_settings(margin, state_margin: float = 0.0):
+    """The planner settings of a run: the default settings with that clearance margin and,
+    when nonzero, that share of the state bounds' intervals kept free (``state_margin``;
+    0 leaves the settings, and so the plan's cache key, as they were)."""
     from decm_mj.planning.planner import PlannerSettings
 
-    return PlannerSettings(margin=margin)
+    if not state_margin:
+        return PlannerSettings(margin=margin)
+    try:
+        return PlannerSettings(margin=margin, state_margin=state_margin)
+    except TypeError:
+        raise ValueError(f"state margin {state_margin!r}: this planner has no state margin "
+                         "(use 0)") from None
 
 
 #: Seconds after which the warm-up is taken to be compiling (and says so on the terminal).
@@ -91,10 +96,11 @@ def warm_up(settings: RunSettings, build, reference, x0) -> float | None:
     """
     import threading
 
-    from decm_mj.simulation.loop import simulate
+    from decm_mj.simulation.config import SimulationConfig, SimulationOptions
+    from decm_mj.simulation.loop import run_simulation
 
     key = (settings.controller, settings.learning != "none", settings.filter_kf is None,
-           settings.delay_ms > 0, settings.backend)
+           settings.delay_ms > 0, settings.backend, settings.predictor)
     if key in _WARM:
         return None
     noticed = threading.Event()
@@ -109,11 +115,12 @@ def warm_up(settings: RunSettings, build, reference, x0) -> float | None:
     if timer is not None:
         timer.start()
     try:
-        simulate(build(), reference, x0=x0, duration=2 * settings.control_dt,
-                 sim_dt=settings.sim_dt, control_dt=settings.control_dt,
-                 log_dt=settings.control_dt, backend=settings.backend,
-                 disturbance=PaperDisturbance(settings.disturbance_sign,
-                                              settings.disturbance_scale))
+        _, options = settings.simulation(2 * settings.control_dt)
+        config = SimulationConfig(duration=2 * settings.control_dt, sim_dt=settings.sim_dt,
+                                  control_dt=settings.control_dt, log_dt=settings.control_dt,
+                                  backend=settings.backend)
+        run_simulation(build(), config, SimulationOptions(disturbance=options.disturbance),
+                       x0=x0, t0=float(reference.t0))
     finally:
         if timer is not None:
             timer.cancel()
@@ -127,36 +134,30 @@ def warm_up(settings: RunSettings, build, reference, x0) -> float | None:
 
 def run_flight(settings: RunSettings) -> RunResult:
     """Load the metric and the learned model, plan (or load the cached plan), build the
-    controller and fly the task. A bad metric or learned-model file raises its ValueError
-    before anything is planned or flown.
+    controller its declaration (:mod:`decm_mj.controllers.registry`) describes and fly the
+    task. A bad metric or learned-model file raises its ValueError before anything is
+    planned or flown.
 
-    Exceptions from user code propagate with ``exc.run_result`` attached (partial results).
+    An exception raised by user code inside the flight propagates with the partial rollout
+    attached (``exc.partial_rollout``).
     """
     from decm_mj.planning.cache import cached_plan
-    from decm_mj.simulation.loop import simulate
+    from decm_mj.simulation.loop import run_simulation
 
     spec = get_task(settings.task)
-    metric_path = None if settings.controller == "lqr" else resolve_metric_path(settings.metric)
+    declared = settings_controller(settings)
+    metric_path = resolve_metric_path(settings.metric) if declared.uses_metric else None
     metric = None if metric_path is None else load_metric(metric_path)
     learned, planner_model, model_path = learned_models(settings.learning)
-    plan, plan_key, _ = cached_plan(spec, planner_model, planner_settings(settings.margin))
+    plan, plan_key, _ = cached_plan(spec, planner_model,
+                                    planner_settings(settings.margin, settings.state_margin))
     reference = held_at_goal(plan.trajectory, learned)
-    if settings.controller == "lqr":
-        from decm_mj.controllers.hover import LqrController
+    context = BuildContext(settings, metric, reference, learned,
+                           settings.controller_options())
 
-        def build():
-            return LqrController(reference=reference)
-    else:
-        from decm_mj.controllers.contraction import make_controller
+    def build():
+        return declared.build(context)
 
-        estimator = EstimatorSettings(sample_time=settings.estimator_dt,
-                                      filter_kf=settings.filter_kf, eeb=settings.eeb)
-
-        def build():
-            return make_controller(settings.controller, metric, reference,
-                                   learned_model=learned, estimator=estimator,
-                                   adaptation_gain=settings.adaptation_gain,
-                                   law=settings.law)
     warmup_s = warm_up(settings, build, reference, spec.state(spec.actual_start))
     controller = build()
     duration = settings.duration if settings.duration is not None else (
@@ -171,45 +172,29 @@ def run_flight(settings: RunSettings) -> RunResult:
         "plan_key": plan_key,
         "python": sys.version.split()[0],
     }
-    kwargs = dict(
-        reference=reference, x0=spec.state(spec.actual_start),
-        disturbance=PaperDisturbance(settings.disturbance_sign, settings.disturbance_scale),
-        duration=duration,
-        sim_dt=settings.sim_dt, control_dt=settings.control_dt, log_dt=settings.log_dt,
-        delay=settings.delay_ms * 1e-3, backend=settings.backend, seed=settings.seed,
-        start_noise=settings.start_noise, mismatch=settings.mismatch,
-        measurement_noise=settings.measurement_noise, progress=settings.progress,
-        motor_tau=settings.motor_tau)
-    if settings.controller == "de-ccm":
-        kwargs["estimator_dt"] = settings.estimator_dt
+    config, options = settings.simulation(duration)
     error = None
     try:
-        rollout = simulate(controller, **kwargs)
+        rollout = run_simulation(controller, config, options,
+                                 x0=spec.state(spec.actual_start), t0=float(reference.t0))
     except Exception as exc:  # user code failed: keep the partial rollout, then re-raise
         rollout = getattr(exc, "partial_rollout", None)
         if rollout is None:
             raise
         error = exc
-    _add_controller_fields(rollout, controller)
+    rollout.summary.update(declared.summary_fields(controller, settings))
     rollout.summary["hot_path_warmup_s"] = warmup_s
     result = RunResult(settings, rollout, plan, metric, provenance, error)
     return result
 
 
-def _add_controller_fields(rollout: Rollout, controller) -> None:
-    s = rollout.summary
-    us = np.asarray(getattr(controller, "geodesic_us", []), dtype=float)
-    s["geodesic_median_us"] = float(np.median(us)) if us.size else None
-    s["geodesic_p99_us"] = float(np.percentile(us, 99)) if us.size else None
-    theta = getattr(controller, "theta", None)
-    if theta is not None and np.size(theta):
-        s["adaptive_theta_final"] = [float(v) for v in np.ravel(theta)]
+def settings_controller(settings: RunSettings):
+    """The declaration of the run's controller."""
+    return controller_spec(settings.controller)
 
 
 #: Version of the layout of summary.json (CHANGELOG.md lists the changes).
 SUMMARY_SCHEMA_VERSION = 2
-#: Controllers that use an estimation error bound (eeb_violations applies to them only).
-EEB_CONTROLLERS = ("de-ccm", "rccm")
 #: Keys of the simulation's summary that write_outputs states once elsewhere (provenance,
 #: or the settings at the top of the file).
 _STATED_ELSEWHERE = ("package_version", "git_commit", "controller", "backend", "sim_dt",
@@ -219,33 +204,41 @@ _STATED_ELSEWHERE = ("package_version", "git_commit", "controller", "backend", "
 
 def flight_summary(result: RunResult) -> dict:
     """The content of summary.json (docs/run-contract.md): each quantity once, null where it
-    does not apply, ``schema_version`` first."""
+    does not apply (a setting or monitor its controller's declaration does not use),
+    ``schema_version`` first."""
     s = result.settings
+    spec = settings_controller(s)
     sim = {k: v for k, v in result.rollout.summary.items() if k not in _STATED_ELSEWHERE}
-    # the bound in use: DE-CCM's EEB setting, RCCM's b_d (ContractionSettings.rccm_eeb)
-    eeb = {"de-ccm": s.eeb, "rccm": DisturbanceBounds().bound}
+    stated = {"assumed_delay_ms": None if s.predictor == "none" else s.assumed_delay() * 1e3,
+              **spec.setting_values(s)}
+
+    def setting(name: str):
+        if not spec.applies(name):
+            return None
+        return stated[name] if name in stated else getattr(s, name)
+
     summary = {
         "schema_version": SUMMARY_SCHEMA_VERSION,
         "task": s.task, "controller": s.controller,
-        "law": None if s.controller == "lqr" else s.law, "learning": s.learning,
-        "metric": None if s.controller == "lqr" else s.metric,
-        "delay_ms": s.delay_ms, "filter_kf": s.filter_kf if s.controller == "de-ccm" else None,
-        "eeb": eeb.get(s.controller), "seed": s.seed, "start_noise_m": s.start_noise,
+        "law": setting("law"), "learning": s.learning, "metric": setting("metric"),
+        "delay_ms": s.delay_ms, "filter_kf": setting("filter_kf"),
+        "eeb": setting("eeb"), "seed": s.seed, "start_noise_m": s.start_noise,
         "sim_dt": s.sim_dt, "control_dt": s.control_dt,
-        "estimator_dt": s.estimator_dt if s.controller == "de-ccm" else None,
-        "log_dt": s.log_dt, "margin": s.margin, "disturbance_sign": s.disturbance_sign,
-        "disturbance_scale": s.disturbance_scale,
+        "estimator_dt": setting("estimator_dt"),
+        "log_dt": s.log_dt, "margin": s.margin, "state_margin": s.state_margin,
+        "disturbance_sign": s.disturbance_sign, "disturbance_scale": s.disturbance_scale,
         "backend": s.backend,
-        "adaptation_gain": s.adaptation_gain if s.controller == "ad-ccm" else None,
+        "adaptation_gain": setting("adaptation_gain"),
+        "predictor": setting("predictor"), "assumed_delay_ms": setting("assumed_delay_ms"),
         "plan_cost_J": result.plan.cost_J,
         "arrival_time_s": result.plan.arrival_time_s,
         "plan_margin_m": result.plan.margin_m,
         **sim,
         "provenance": result.provenance,
     }
-    if s.controller not in EEB_CONTROLLERS:
+    if not spec.uses_eeb:
         summary["eeb_violations"] = None
-    if s.controller == "lqr":
+    if not spec.uses_metric:
         for key in ("rre_violations", "geodesic_failures"):
             summary[key] = None
     return summary

@@ -1,117 +1,396 @@
-"""The settings of one flight (:class:`RunSettings`): every flag of ``decm-mj run``, with
-its default from the one place that owns it (controllers, learning, estimation, time steps)
-and its validation (a ValueError naming the bad value)."""
+"""The settings of one flight (:class:`RunSettings`): the one definition of every run setting.
+
+Each field carries its declaration (:class:`decm_mj.experiments.setting_kinds.Setting` in
+the field's metadata): help text, unit, the kind of value (parsing and checking, with the
+choices taken from the registry that owns them: controllers, learning cases, metrics, laws,
+backends, tasks, predictors) and its glossary entry. Its default comes from the module that
+owns the quantity (controllers, learning, estimation, time steps, the disturbance field).
+Generated from the declarations: the flags of ``decm-mj run`` (:func:`add_setting_arguments`,
+:func:`settings_from_namespace`), the keys of a campaign SPEC
+(:mod:`decm_mj.experiments.campaign.spec`) and the glossary rows of the settings in
+docs/run-contract.md (:func:`glossary_rows`). :meth:`RunSettings.simulation` is the one
+translation into the simulation's configuration.
+"""
 
 from __future__ import annotations
 
-import math
-from dataclasses import asdict, dataclass
+import argparse
+import dataclasses
+from dataclasses import asdict, dataclass, field
 
-import numpy as np
-
-from decm_mj.ccm.metric import resolve_metric_path
-from decm_mj.controllers import CONTROLLER_NAMES, DEFAULT_ADAPTATION_GAIN
+from decm_mj.ccm.metric import METRIC_NAMES, resolve_metric_path
+from decm_mj.controllers import DEFAULT_ADAPTATION_GAIN
+from decm_mj.controllers.law import LAWS
+from decm_mj.controllers.registry import (
+    PREDICTORS,
+    controller_help,
+    controller_names,
+    controller_spec,
+    controllers_where,
+)
+from decm_mj.dynamics.disturbance import DEFAULT_SIGN, PaperDisturbance
 from decm_mj.estimation.estimator import DEFAULT_EEB
-from decm_mj.learning import resolve_learning_path
-from decm_mj.params import DEFAULT_TIME_STEPS, get_task
+from decm_mj.experiments.setting_kinds import (
+    Choice,
+    Composite,
+    Integer,
+    Margin,
+    NameOrPath,
+    Number,
+    Part,
+    Setting,
+    Sign,
+    StateStd,
+    plain,
+)
+from decm_mj.learning import LEARNING_CASES, resolve_learning_path
+from decm_mj.params import ALL_TASKS, DEFAULT_TIME_STEPS
+from decm_mj.simulation.config import BACKENDS, SimulationConfig, SimulationOptions
 from decm_mj.simulation.mjcf import PlantMismatch, check_motor_tau
+
+_STEPS = DEFAULT_TIME_STEPS
+_POSITIVE = Number(lo=0.0, lo_open=True)
+_NONNEGATIVE = Number(lo=0.0)
+
+
+def _nominal_or(**factors) -> PlantMismatch | None:
+    mismatch = PlantMismatch(**factors)
+    return None if mismatch.is_nominal else mismatch
+
+
+_MISMATCH = Composite(PlantMismatch, (
+    Part("mass", "--mass-scale", "plant mass / the controller's model mass, dimensionless"),
+    Part("inertia", "--inertia-scale",
+         "plant inertia / the controller's model inertia, dimensionless"),
+    Part("arm", "--arm-scale",
+         "plant arm length / the controller's model arm length, dimensionless"),
+), _nominal_or)
+
+
+def _setting(default, **declaration):
+    return field(default=default, metadata={"setting": Setting(**declaration)})
 
 
 @dataclass(frozen=True)
 class RunSettings:
-    """Everything that defines one run (the flags of ``decm-mj run``).
+    """Everything that defines one run (the flags of ``decm-mj run``); each field's
+    declaration (help, unit, kind, glossary) is in its metadata, see :func:`declaration`.
+    ``progress`` is not a run setting: it says whether the run shows a progress bar."""
 
-    Times in seconds (delay_ms in milliseconds); margin "body", "paper" or metres;
-    filter_kf rad/s or None; eeb N; duration None = the plan's arrival time;
-    adaptation_gain: Ad-CCM's Gamma (scalar times I);
-    learning: a learning case (none, poor, moderate, good) or the path of a learned-model
-    file written by ``decm-mj train --out``; metric: ``own`` (the project's synthesized
-    metric), ``authors`` (the paper authors' published metric) or the path of a metric file
-    written by ``decm-mj synth-ccm``;
-    law: the contraction controllers' control law (``decm_mj.controllers.law.LAWS``,
-    default "min-norm", the paper's; docs/control-laws.md);
-    motor_tau: the rotors' first-order thrust lag (s, 0 = ideal thrust; modelled in MuJoCo);
-    measurement_noise: std of the Gaussian noise on the state the controller sees (one
-    value or 6, state units; seeded by ``seed``); mismatch: the plant's mass / inertia / arm
-    scale factors against the controller's nominal model; disturbance_scale: factor on the
-    paper's disturbance field (> 0).
-    """
-
-    task: str = "task1"
-    controller: str = "de-ccm"
-    learning: str = "none"
-    delay_ms: float = 0.0
-    filter_kf: float | None = None
-    eeb: float = DEFAULT_EEB
-    seed: int = 0
-    start_noise: float = 0.0
-    duration: float | None = None
-    sim_dt: float = DEFAULT_TIME_STEPS.sim_dt
-    control_dt: float = DEFAULT_TIME_STEPS.control_dt
-    estimator_dt: float = DEFAULT_TIME_STEPS.estimator_dt
-    log_dt: float = DEFAULT_TIME_STEPS.log_dt
-    margin: str | float = "body"
-    disturbance_sign: float = -1.0
-    backend: str = "mujoco"
-    mismatch: PlantMismatch | None = None
-    measurement_noise: float | tuple[float, ...] | None = None
-    progress: bool = False
-    adaptation_gain: float = DEFAULT_ADAPTATION_GAIN
-    metric: str = "own"
-    law: str = "min-norm"
-    motor_tau: float = 0.0
-    disturbance_scale: float = 1.0
+    task: str = _setting(
+        "task1", help="one of {choices}", unit="-", label="task", metavar="TASK",
+        kind=Choice(lambda: ALL_TASKS, "task", listed=False),
+        meaning="task name: `task1..3`, `explore1..9`")
+    controller: str = _setting(
+        controller_names()[0], help="{controllers}", unit="-", label="controller",
+        kind=Choice(controller_names, "controller"),
+        meaning="`de-ccm` (the paper's method), `ccm`, `rccm`, `ad-ccm` (its baselines), "
+                "`lqr` (a simple baseline: an LQR about hover tracking the plan, no metric, "
+                "no energy, no disturbance compensation)")
+    learning: str = _setting(
+        LEARNING_CASES[0], unit="-", label="learning", metavar="NAME|PATH",
+        help="learned disturbance model: {choices} or the path of a learned-model file "
+             "written by `decm-mj train --out`",
+        kind=NameOrPath(lambda: LEARNING_CASES, resolve_learning_path),
+        meaning="learned model: `none`, `poor`, `moderate`, `good`, or the path given to "
+                "`--learning` (a file written by `decm-mj train --out`)")
+    delay_ms: float = _setting(
+        0.0, help="input delay, ms", unit="ms", label="delay (ms)", metavar="MS",
+        kind=_NONNEGATIVE, meaning="input delay between commanded and applied input")
+    filter_kf: float | None = _setting(
+        None, unit="rad/s", label="filter bandwidth k_f", metavar="K|none",
+        help="bandwidth k_f of the estimate's low-pass filter k_f/(s + k_f), rad/s, or none",
+        kind=Number(lo=0.0, lo_open=True, none=True), null="no filter", default_text="none",
+        meaning="bandwidth k_f of the estimate filter k_f/(s + k_f)")
+    eeb: float = _setting(
+        DEFAULT_EEB, unit="N", label="EEB", metavar="N", kind=_NONNEGATIVE,
+        help="estimation error bound used after the first estimator period, N",
+        meaning="estimation error bound in use after the first estimator period (`de-ccm`: "
+                "`--eeb`; `rccm`: b_d = 3.536)")
+    seed: int = _setting(
+        0, help="random seed of --start-noise and measurement noise, integer", unit="-",
+        label="seed", kind=Integer(),
+        meaning="random seed (start noise, measurement noise)")
+    start_noise: float = _setting(
+        0.0, unit="m", label="start noise", metavar="M", kind=_NONNEGATIVE,
+        summary_key="start_noise_m",
+        help="half-width of the uniform perturbation of the start position, m",
+        meaning="half-width of the uniform start perturbation of p_x, p_z")
+    duration: float | None = _setting(
+        None, help="simulated time, s", unit="s", label="duration", metavar="S",
+        kind=Number(lo=0.0, lo_open=True, none=True), default_text="the plan's arrival time",
+        summary_key="requested_duration_s",
+        meaning="duration asked for (`--duration`, else the plan's T_a)")
+    sim_dt: float = _setting(
+        _STEPS.sim_dt, help="physics step, s", unit="s", label="sim_dt", metavar="S",
+        kind=_POSITIVE, meaning="physics step")
+    control_dt: float = _setting(
+        _STEPS.control_dt, unit="s", label="control_dt", metavar="S", kind=_POSITIVE,
+        help="control period (zero-order hold), a multiple of --sim-dt, s",
+        meaning="control period (zero-order hold)")
+    estimator_dt: float = _setting(
+        _STEPS.estimator_dt, unit="s", label="estimator_dt", metavar="S", kind=_POSITIVE,
+        help="estimator period T_s (de-ccm), a multiple of --control-dt, s",
+        meaning="estimator period T_s")
+    log_dt: float = _setting(
+        _STEPS.log_dt, unit="s", label="log_dt", metavar="S", kind=_POSITIVE,
+        help="logging period of rollout.npz and the recording, a multiple of --control-dt, s",
+        meaning="logging period of `rollout.npz`")
+    margin: str | float = _setting(
+        "body", unit="- or m", label="margin", metavar="body|paper|M", kind=Margin(),
+        help="planner clearance beyond each obstacle radius: body (the vehicle's extent plus "
+             "a tube, 0.4018 m), paper (0.2 m) or a distance in m",
+        meaning="obstacle clearance margin of the planner: `\"body\"`, `\"paper\"` or metres")
+    disturbance_sign: float = _setting(
+        DEFAULT_SIGN, unit="-", label="disturbance sign", metavar="-1|1", kind=Sign(),
+        help="sign of the paper's disturbance field, dimensionless: -1 (the authors' code) "
+             "or 1 (the paper's text)",
+        meaning="sign s of the paper's field (-1: the authors' code, +1: the paper's text)")
+    backend: str = _setting(
+        BACKENDS[0], help="mujoco (mj_step) or ode (RK4 on the analytic model)", unit="-",
+        label="backend", kind=Choice(lambda: BACKENDS, "backend"),
+        meaning="`mujoco` (`mj_step`) or `ode` (RK4 on the analytic model)")
+    mismatch: PlantMismatch | None = _setting(  # noqa: RUF009 (a field() with metadata)
+        None, help="plant scale factors", unit="-", label="mismatch", kind=_MISMATCH,
+        summary_key="mismatch.mass, mismatch.inertia, mismatch.arm",
+        meaning="plant scale factors (1.0 = nominal; `--mass-scale`, `--inertia-scale`, "
+                "`--arm-scale`: the MJCF plant against the controller's nominal model)")
+    measurement_noise: float | tuple[float, ...] | None = _setting(
+        None, unit="state units", label="measurement noise", metavar="STD[,STD...]",
+        kind=StateStd(), null="none", default_text="none",
+        help="std of the Gaussian noise on the measured state: one value or 6 "
+             "comma-separated, in state units (m, rad, m/s, rad/s), seeded by --seed",
+        meaning="std of the Gaussian noise on the state the controller sees, 6 values")
+    progress: bool = _setting(False, help="", unit="-", label="progress", kind=None,
+                              output=True)
+    adaptation_gain: float = _setting(
+        DEFAULT_ADAPTATION_GAIN, help="Ad-CCM's Gamma (times I), dimensionless", unit="-",
+        label="adaptation gain", metavar="G", kind=_POSITIVE,
+        meaning="Ad-CCM's Gamma (times I)")
+    metric: str = _setting(
+        "own", unit="-", label="metric", metavar="NAME|PATH",
+        kind=NameOrPath(lambda: tuple(METRIC_NAMES), resolve_metric_path),
+        help="contraction metric: own (the project's synthesized metric), authors (the paper "
+             "authors' published metric) or the path of a metric file written by "
+             "`decm-mj synth-ccm`",
+        meaning="contraction metric: `own` (`decm_mj/data/metric.npz`, the default), "
+                "`authors` (`decm_mj/data/metric_authors.npz`, see "
+                "[authors-metric.md](authors-metric.md)), or the path given to `--metric` "
+                "(a file written by `decm-mj synth-ccm`)")
+    law: str = _setting(
+        LAWS[0], unit="-", label="law", metavar="min-norm|cancel",
+        kind=Choice(lambda: LAWS, "control law"),
+        help="control law of the contraction controllers: min-norm (the paper's) or cancel "
+             "(docs/control-laws.md)",
+        meaning="control law of the contraction controllers (`--law`): `min-norm` (the "
+                "paper's eq:qp, default) or `cancel` (docs/control-laws.md)")
+    motor_tau: float = _setting(
+        0.0, help="first-order thrust lag of each rotor, s", unit="s", label="motor_tau",
+        metavar="S", kind=Number(lo=0.0, owner=check_motor_tau),
+        default_text="0 = ideal thrust", summary_key="motor_tau_s",
+        meaning="the rotors' first-order thrust lag (`--motor-tau`; 0 = ideal thrust). "
+                "Modelled in MuJoCo: general actuators with `dyntype=\"filterexact\"`, "
+                "`actearly` true (the force of a step uses the activation after that step's "
+                "update), thrust state starting at the hover thrust m g / 2; the ODE backend "
+                "applies the same filter")
+    disturbance_scale: float = _setting(
+        1.0, help="factor on the paper's disturbance field, dimensionless", unit="-",
+        label="disturbance scale", metavar="F", kind=_POSITIVE,
+        meaning="factor on the paper's disturbance field (`--disturbance-scale`, > 0)")
+    state_margin: float = _setting(
+        0.0, unit="-", label="state margin", metavar="F", kind=Number(lo=0.0, hi=0.5),
+        help="shrink the planner's state bounds X by this share of each interval (phi, v_x, "
+             "v_z, phidot), dimensionless; 0 = the paper's plans",
+        meaning="share of each interval of phi, v_x, v_z, phidot by which the planner's "
+                "state bounds X are shrunk (`--state-margin`; 0 = the paper's plans)")
+    predictor: str = _setting(
+        PREDICTORS[0], unit="-", label="predictor", kind=Choice(lambda: PREDICTORS,
+                                                                "predictor"),
+        help="delay compensation of the contraction controllers: none, or model (predict "
+             "the state at the delayed command's arrival with the controller's model)",
+        meaning="delay compensation of the contraction controllers (`--predictor`): "
+                "`none` or `model`")
+    assumed_delay_ms: float | None = _setting(
+        None, unit="ms", label="assumed delay (ms)", metavar="MS|none",
+        kind=Number(lo=0.0, none=True), default_text="none = --delay-ms",
+        null="`predictor` is `none`",
+        help="input delay the predictor compensates, ms, or none (the plant's --delay-ms)",
+        meaning="input delay the predictor compensates (`--assumed-delay-ms`, default the "
+                "plant's `delay_ms`)")
 
     def __post_init__(self) -> None:
-        # numpy scalars (e.g. from a sweep's arrays) as plain Python numbers: equal values,
-        # plain in messages and in JSON
-        for name in ("delay_ms", "filter_kf", "eeb", "start_noise", "duration", "sim_dt",
-                     "control_dt", "estimator_dt", "log_dt", "margin", "disturbance_sign",
-                     "adaptation_gain", "measurement_noise", "motor_tau",
-                     "disturbance_scale"):
+        for f in dataclasses.fields(self):
+            s = f.metadata["setting"]
+            if s.kind is not None:
+                # numpy scalars as plain Python numbers: equal values, plain in messages
+                # and in JSON; ValueError naming a bad value
+                object.__setattr__(self, f.name, s.kind.check(getattr(self, f.name),
+                                                              s.label))
+        spec = controller_spec(self.controller)
+        for name in ("law", "predictor", "assumed_delay_ms"):
             value = getattr(self, name)
-            if isinstance(value, np.floating | np.integer):
-                object.__setattr__(self, name, float(value))
-        if isinstance(self.seed, np.integer):
-            object.__setattr__(self, "seed", int(self.seed))
-        check_motor_tau(self.motor_tau)
-        if not (isinstance(self.disturbance_scale, (int, float))
-                and math.isfinite(self.disturbance_scale) and self.disturbance_scale > 0):
-            raise ValueError(f"disturbance scale must be positive and finite, got "
-                             f"{self.disturbance_scale!r}")
-        if self.measurement_noise is not None:
-            std = np.atleast_1d(np.asarray(self.measurement_noise, dtype=float))
-            if std.shape not in ((1,), (6,)) or not (np.all(np.isfinite(std))
-                                                     and np.all(std >= 0)):
-                raise ValueError(f"measurement noise std must be one value or 6 values, each "
-                                 f">= 0 and finite, got {self.measurement_noise!r}")
-        if self.mismatch is not None and not isinstance(self.mismatch, PlantMismatch):
-            raise ValueError(f"mismatch must be a PlantMismatch, got {self.mismatch!r}")
-        from decm_mj.controllers.law import law_code
-
-        law_code(self.law)  # ValueError naming an unknown law
-        if self.controller == "lqr" and self.law != "min-norm":
-            raise ValueError(f"law {self.law!r} applies to the contraction controllers only, "
-                             "not to lqr")
-        get_task(self.task)  # ValueError listing the valid tasks
-        if self.controller not in CONTROLLER_NAMES:
-            raise ValueError(
-                f"unknown controller {self.controller!r}; valid: {', '.join(CONTROLLER_NAMES)}")
-        resolve_learning_path(self.learning)  # ValueError for an unknown name
-        resolve_metric_path(self.metric)  # MetricError (a ValueError) for an unknown name
-        if not (math.isfinite(self.delay_ms) and self.delay_ms >= 0):
-            raise ValueError(f"delay must be >= 0 ms, got {self.delay_ms!r}")
-        if self.filter_kf is not None and not (math.isfinite(self.filter_kf)
-                                               and self.filter_kf > 0):
-            raise ValueError(f"filter bandwidth k_f must be positive, got {self.filter_kf!r}")
-        if not (math.isfinite(self.eeb) and self.eeb >= 0):
-            raise ValueError(f"EEB must be >= 0, got {self.eeb!r}")
-        if not (math.isfinite(self.adaptation_gain) and self.adaptation_gain > 0):
-            raise ValueError(f"adaptation gain must be positive, got {self.adaptation_gain!r}")
-        if self.disturbance_sign not in (-1.0, 1.0):
-            raise ValueError(f"disturbance sign must be -1 or 1, got {self.disturbance_sign!r}")
+            if not spec.applies(name) and value != RunSettings.__dataclass_fields__[
+                    name].default:
+                raise ValueError(f"{name} {value!r} applies to "
+                                 f"{', '.join(controllers_where(name))} only, not to "
+                                 f"{self.controller}")
+        if self.assumed_delay_ms is not None and self.predictor == "none":
+            raise ValueError(f"assumed delay {plain(self.assumed_delay_ms)} ms applies with a "
+                             "predictor only (predictor 'model')")
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["mismatch"] = None if self.mismatch is None else asdict(self.mismatch)
         return d
+
+    def assumed_delay(self) -> float | None:
+        """The delay (s) the predictor compensates; None without a predictor."""
+        if self.predictor == "none":
+            return None
+        ms = self.delay_ms if self.assumed_delay_ms is None else self.assumed_delay_ms
+        return ms * 1e-3
+
+    def controller_options(self) -> dict:
+        """The extra keyword arguments of the controller's builder (only set ones)."""
+        if self.predictor == "none":
+            return {}
+        return {"predictor": self.predictor, "assumed_delay": self.assumed_delay()}
+
+    def simulation(self, duration: float) -> tuple[SimulationConfig, SimulationOptions]:
+        """The simulation's configuration of this run, ``duration`` s long: the clocks and
+        plant options (:class:`SimulationConfig`; estimator_dt is checked for a
+        controller whose estimator runs at it) and the inputs (:class:`SimulationOptions`:
+        the disturbance field, the seed, the progress bar)."""
+        config = SimulationConfig(
+            duration=duration, sim_dt=self.sim_dt, control_dt=self.control_dt,
+            log_dt=self.log_dt,
+            estimator_dt=(self.estimator_dt if controller_spec(self.controller).uses_estimator
+                          else None),
+            delay=self.delay_ms * 1e-3, backend=self.backend, start_noise=self.start_noise,
+            measurement_noise=self.measurement_noise,
+            mismatch=self.mismatch or PlantMismatch(), motor_tau=self.motor_tau)
+        options = SimulationOptions(
+            disturbance=PaperDisturbance(self.disturbance_sign, self.disturbance_scale),
+            seed=self.seed, progress=self.progress)
+        return config, options
+
+
+def declaration(name: str) -> Setting:
+    """The declaration of RunSettings field ``name``."""
+    return RunSettings.__dataclass_fields__[name].metadata["setting"]
+
+
+def setting_names(*, output: bool = False) -> tuple[str, ...]:
+    """The names of the run settings in field order (``output=True``: the output ones)."""
+    return tuple(f.name for f in dataclasses.fields(RunSettings)
+                 if f.metadata["setting"].output == output)
+
+
+def flag(name: str) -> str:
+    """The command-line flag of a (non-composite) run setting."""
+    return "--" + name.replace("_", "-")
+
+
+def setting_flags(name: str) -> tuple[str, ...]:
+    """The flags that set run setting ``name`` (several for a composite one)."""
+    kind = declaration(name).kind
+    if isinstance(kind, Composite):
+        return tuple(part.flag for part in kind.parts)
+    return (flag(name),)
+
+
+def _argtype(kind, flag_: str):
+    """An argparse type from a kind: its ValueError becomes argparse's one-line error."""
+    def parse(text: str):
+        try:
+            return kind.parse(text, flag_)
+        except ValueError as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+    parse.numeric = kind.numeric  # tested: every numeric flag's help states a unit
+    return parse
+
+
+def _help(name: str, setting: Setting, default) -> str:
+    kind = setting.kind
+    names = kind.choices() if hasattr(kind, "choices") else None
+    if names is None and hasattr(kind, "names"):
+        names = kind.names()
+    text = setting.help.format(choices=", ".join(names or ()), controllers=controller_help())
+    shown = setting.default_text if setting.default_text is not None else _shown(default)
+    return f"{text} (default: {shown})"
+
+
+def _shown(value) -> str:
+    """A default as ``--help`` shows it: whole floats as integers (-1, 0, 1)."""
+    if isinstance(value, float) and value.is_integer():
+        return str(int(value))
+    return plain(value)
+
+
+def add_setting_argument(parser: argparse.ArgumentParser, name: str, *,
+                         help: str | None = None) -> None:
+    """The flag(s) of run setting ``name`` (a composite setting: one flag per part), from
+    its declaration; ``help`` replaces the declared help text (another command's words,
+    same kind, default and choices)."""
+    setting, default = declaration(name), RunSettings.__dataclass_fields__[name].default
+    if help is not None:
+        setting = dataclasses.replace(setting, help=help)
+    kind = setting.kind
+    if isinstance(kind, Composite):
+        for part in kind.parts:
+            parser.add_argument(part.flag, type=_argtype(part.kind, part.flag),
+                                default=part.default, metavar=part.metavar,
+                                help=f"{part.help} (default: {_shown(part.default)})")
+        return
+    options = dict(dest=name, default=default, metavar=setting.metavar,
+                   help=_help(name, setting, default))
+    if isinstance(kind, Choice) and kind.listed:
+        options["choices"] = kind.choices()
+    else:
+        options["type"] = _argtype(kind, flag(name))
+    parser.add_argument(flag(name), **options)
+
+
+def add_setting_arguments(parser: argparse.ArgumentParser) -> None:
+    """One flag per run setting, generated from the declarations (the flags of
+    ``decm-mj run`` without its output flags)."""
+    for name in setting_names():
+        add_setting_argument(parser, name)
+
+
+def settings_from_namespace(args: argparse.Namespace, **extra) -> RunSettings:
+    """RunSettings from the flags of :func:`add_setting_arguments` (plus ``extra`` fields,
+    e.g. ``progress``); ValueError naming a bad value."""
+    kw = {}
+    for name in setting_names():
+        kind = declaration(name).kind
+        if isinstance(kind, Composite):
+            kw[name] = kind.build(**{part.field: getattr(args, part.flag[2:].replace("-", "_"))
+                                     for part in kind.parts})
+        else:
+            kw[name] = getattr(args, name)
+    return RunSettings(**kw, **extra)
+
+
+def glossary_rows() -> list[str]:
+    """The rows of the run settings in the summary.json glossary of docs/run-contract.md
+    (``| field | unit | meaning | null / notes |``); a setting that applies to some
+    controllers only is null for the others (from the controllers' declarations)."""
+    rows = []
+    for name in setting_names():
+        s = declaration(name)
+        keys = s.summary_key or name
+        field_cell = ", ".join(f"`{k.strip()}`" for k in keys.split(","))
+        others = [c for c in controller_names() if c not in controllers_where(name)]
+        nulls = [s.null] if s.null else []
+        if others:
+            nulls.append("a controller it does not apply to ("
+                         + ", ".join(f"`{c}`" for c in others) + ")")
+        note = f"null: {', or '.join(nulls)}" if nulls else ""
+        rows.append(f"| {field_cell} | {s.unit} | {s.meaning} | {note} |".replace("|  |", "| |"))
+    return rows
+
+
+__all__ = ["RunSettings", "add_setting_argument", "add_setting_arguments", "declaration",
+           "flag", "glossary_rows", "setting_flags", "setting_names",
+           "settings_from_namespace"]

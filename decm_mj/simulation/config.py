@@ -9,13 +9,15 @@ whole multiple of sim_dt.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from decm_mj.dynamics.disturbance import DEFAULT_SIGN, PaperDisturbance
 from decm_mj.fileio import git_commit
 from decm_mj.params import DEFAULT_TIME_STEPS, STATE_DIM, whole_multiple
-from decm_mj.simulation.mjcf import PlantMismatch, check_motor_tau
+from decm_mj.simulation.mjcf import MODEL_PATH, PlantMismatch, check_motor_tau
 from decm_mj.simulation.verdicts import (
     DEFAULT_ARENA,
     DEFAULT_BOUNDS,
@@ -34,6 +36,8 @@ CRASH_DETECTION = {
 
 #: The plants a flight can run on: MuJoCo (``mj_step``) or RK4 on the analytic model.
 BACKENDS = ("mujoco", "ode")
+#: The default disturbance field: the paper's d(x) with the authors' sign.
+DEFAULT_DISTURBANCE = PaperDisturbance(DEFAULT_SIGN)
 
 
 def _check_positive(name: str, value) -> float:
@@ -88,7 +92,10 @@ class SimulationConfig:
         if not (isinstance(self.start_noise, (int, float)) and math.isfinite(self.start_noise)
                 and self.start_noise >= 0):
             raise ValueError(f"start_noise must be >= 0 m, got {self.start_noise!r}")
-        if self.measurement_noise is not None:
+        if self.measurement_noise is not None:  # a float or a tuple of floats
+            object.__setattr__(self, "measurement_noise", (
+                float(self.measurement_noise) if np.ndim(self.measurement_noise) == 0
+                else tuple(float(v) for v in self.measurement_noise)))
             std = np.broadcast_to(np.asarray(self.measurement_noise, float), (STATE_DIM,))
             if not (np.all(np.isfinite(std)) and np.all(std >= 0)):
                 raise ValueError(f"measurement_noise must be >= 0 (scalar or 6 values), got "
@@ -143,3 +150,40 @@ class SimulationConfig:
                                                and self.contacts else "geometric"],
             "arena": self.arena.to_dict(), "physical_bounds": self.bounds.to_dict(),
         }
+
+
+@dataclass(frozen=True)
+class SimulationOptions:
+    """The inputs of one run besides its clocks and plant options: the disturbance field
+    d(t, x) (None: none), the seed of the random source (start perturbation, measurement
+    noise; None: fresh entropy), whether a progress bar is shown (runs longer than 1 s) and
+    the MJCF file of the plant."""
+
+    disturbance: object = DEFAULT_DISTURBANCE
+    seed: int | None = None
+    progress: bool = False
+    model_path: str | os.PathLike = MODEL_PATH
+
+    def __post_init__(self) -> None:
+        if self.disturbance is not None and not callable(self.disturbance):
+            raise TypeError(f"disturbance field must be callable d(t, x) or None, got "
+                            f"{self.disturbance!r}")
+
+
+def build_plant(config: SimulationConfig, options: SimulationOptions):
+    """(plant, collision audit, input guard) of a run: the MJCF compiled with the
+    configuration's time step, mismatch, contacts and motor lag; the MuJoCo plant
+    (``mj_step``) or the ODE plant (RK4 on the same parameters), with the disturbance."""
+    from decm_mj.simulation.collision import CollisionAudit
+    from decm_mj.simulation.mjcf import compile_model, ctrl_guard, plant_params
+    from decm_mj.simulation.mujoco_plant import MujocoPlant
+    from decm_mj.simulation.ode_plant import OdePlant
+
+    model = compile_model(options.model_path, config.sim_dt, config.mismatch, config.contacts,
+                          motor_tau=config.motor_tau)
+    if config.backend == "mujoco":
+        plant = MujocoPlant(model, options.disturbance)
+    else:
+        plant = OdePlant(plant_params(model), config.sim_dt, options.disturbance,
+                         motor_tau=config.motor_tau)
+    return plant, CollisionAudit(model), ctrl_guard(model)

@@ -62,7 +62,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from decm_mj.dynamics.disturbance import PaperDisturbance
 from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.params import (
     DEFAULT_TIME_STEPS,
@@ -71,18 +70,19 @@ from decm_mj.params import (
     whole_multiple,
 )
 from decm_mj.simulation.collision import CollisionAudit
-from decm_mj.simulation.config import BACKENDS, SimulationConfig
+from decm_mj.simulation.config import (
+    BACKENDS,
+    DEFAULT_DISTURBANCE,
+    SimulationConfig,
+    SimulationOptions,
+    build_plant,
+)
 from decm_mj.simulation.delay import InputDelayBuffer
 from decm_mj.simulation.interrupt import INTERRUPT_FLAG
 from decm_mj.simulation.mjcf import (
     MODEL_PATH,
     PlantMismatch,
-    compile_model,
-    ctrl_guard,
-    plant_params,
 )
-from decm_mj.simulation.mujoco_plant import MujocoPlant
-from decm_mj.simulation.ode_plant import OdePlant
 from decm_mj.simulation.rollout import Rollout, RolloutLog
 from decm_mj.simulation.summary import MAX_ERROR_AFTER_S, RunStatistics
 from decm_mj.simulation.verdicts import (
@@ -100,8 +100,6 @@ from decm_mj.simulation.verdicts import (
 )
 from decm_mj.types import ControllerFailure, Reference
 
-#: The default disturbance field: the paper's d(x) with the authors' sign -1.
-DEFAULT_DISTURBANCE = PaperDisturbance(-1.0)
 #: Consecutive non-converged geodesics that end a run.
 GEODESIC_FAILURE_LIMIT = 5
 _MAX_ERROR_AFTER = MAX_ERROR_AFTER_S - 1e-12
@@ -140,6 +138,9 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
              model_path: str | os.PathLike = MODEL_PATH, motor_tau: float = 0.0) -> Rollout:
     """Fly ``controller`` in closed loop and return the logged :class:`Rollout`.
 
+    The keywords make a :class:`SimulationConfig` and :class:`SimulationOptions` (defaults
+    plus the ones given), flown by :func:`run_simulation`.
+
     Parameters
     ----------
     controller : a :class:`decm_mj.types.Controller` (``reset(t0, x0, control_dt)``,
@@ -174,13 +175,8 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
     Raises ValueError for invalid settings (naming the value) and for a start outside the
     arena; user-code exceptions propagate with ``exc.partial_rollout`` attached.
     """
-    wall_start = time.perf_counter()
-    if not (callable(getattr(controller, "command", None))
-            and callable(getattr(controller, "reset", None))):
-        raise TypeError(f"controller {controller!r} lacks command(t, x) / reset(t0, x0, dt)")
-    if disturbance is not None and not callable(disturbance):
-        raise TypeError(f"disturbance field must be callable d(t, x) or None, got "
-                        f"{disturbance!r}")
+    options = SimulationOptions(disturbance=disturbance, seed=seed, progress=progress,
+                                model_path=model_path)
     if t0 is None:
         t0 = float(reference.t0) if reference is not None else 0.0
     if duration is None:
@@ -191,32 +187,35 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         if reference is None:
             raise ValueError("give a start state x0 (or a reference to take it from)")
         x0 = np.asarray(reference.sample(np.array([t0]))[0][0], dtype=float)
-    x0 = np.array(x0, dtype=float)
-    if x0.shape != (STATE_DIM,) or not np.all(np.isfinite(x0)):
-        raise ValueError(f"x0 must be a finite state of shape (6,), got {x0!r}")
     config = SimulationConfig(
         duration=duration, sim_dt=sim_dt, control_dt=control_dt, log_dt=log_dt,
         estimator_dt=estimator_dt, delay=delay, backend=backend, start_noise=start_noise,
-        measurement_noise=None if measurement_noise is None else (
-            float(measurement_noise) if np.ndim(measurement_noise) == 0
-            else tuple(float(v) for v in measurement_noise)),
+        measurement_noise=measurement_noise,
         mismatch=mismatch or PlantMismatch(), contacts=contacts, arena=arena, bounds=bounds,
         motor_tau=motor_tau)
+    return run_simulation(controller, config, options, x0=x0, t0=t0, rng=rng)
+
+
+def run_simulation(controller, config: SimulationConfig,
+                   options: SimulationOptions | None = None, *, x0: Sequence[float],
+                   t0: float = 0.0, rng: np.random.Generator | None = None) -> Rollout:
+    """Fly ``controller`` from ``x0`` at ``t0`` (s) with a validated configuration (see
+    :func:`simulate`, whose keyword arguments build ``config`` and ``options``); ``rng``
+    wins over ``options.seed``."""
+    wall_start = time.perf_counter()
+    options = options or SimulationOptions()
+    if not (callable(getattr(controller, "command", None))
+            and callable(getattr(controller, "reset", None))):
+        raise TypeError(f"controller {controller!r} lacks command(t, x) / reset(t0, x0, dt)")
+    x0 = np.array(x0, dtype=float)
+    if x0.shape != (STATE_DIM,) or not np.all(np.isfinite(x0)):
+        raise ValueError(f"x0 must be a finite state of shape (6,), got {x0!r}")
     controller_estimator_dt = getattr(controller, "estimator_dt", None)
     if controller_estimator_dt is not None:
         whole_multiple("controller estimator_dt", float(controller_estimator_dt), "control_dt",
                   config.control_dt)
-    rng = rng if rng is not None else np.random.default_rng(seed)
-
-    model = compile_model(model_path, config.sim_dt, config.mismatch, config.contacts,
-                          motor_tau=config.motor_tau)
-    if config.backend == "mujoco":
-        plant = MujocoPlant(model, disturbance)
-    else:
-        plant = OdePlant(plant_params(model), config.sim_dt, disturbance,
-                         motor_tau=config.motor_tau)
-    audit = CollisionAudit(model)
-    guard = ctrl_guard(model)
+    rng = rng if rng is not None else np.random.default_rng(options.seed)
+    plant, audit, guard = build_plant(config, options)
 
     x_start = x0.copy()
     if config.start_noise > 0:
@@ -228,12 +227,13 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         controller=getattr(controller, "name", type(controller).__name__),
         estimator_dt=(config.estimator_dt if config.estimator_dt is not None
                       else controller_estimator_dt),
-        seed=seed, start_state=x_start, noise_std=noise_std, disturbance=disturbance)
+        seed=options.seed, start_state=x_start, noise_std=noise_std,
+        disturbance=options.disturbance)
     loop = _Loop(controller, plant, audit, guard, config, t0, x_start, rng, noise_std,
                  QuadrotorParams())
     try:
         with plant.activate():
-            loop.run(progress)
+            loop.run(options.progress)
     except BaseException as exc:
         if isinstance(exc, KeyboardInterrupt):
             verdict = Verdict(INTERRUPTED, "interrupted by the user (Ctrl-C)",
@@ -597,4 +597,4 @@ def _progress_bar(enabled: bool, total_s: float):
 
 
 __all__ = ["BACKENDS", "DEFAULT_DISTURBANCE", "GEODESIC_FAILURE_LIMIT", "SimulationConfig",
-           "simulate"]
+           "SimulationOptions", "run_simulation", "simulate"]

@@ -56,6 +56,7 @@ from __future__ import annotations
 import collections
 import math
 import os
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -65,7 +66,7 @@ from dm_control.rl import control
 from dm_control.utils import containers, rewards
 from dm_env import specs
 
-from decm_mj.dynamics.disturbance import PaperDisturbance
+from decm_mj.dynamics.disturbance import DEFAULT_SIGN, PaperDisturbance
 from decm_mj.params import (
     DEFAULT_TIME_STEPS,
     EXPLORATION_TASKS,
@@ -323,8 +324,36 @@ def planned_reference(spec: TaskSpec) -> Reference:
     return held_at_goal(cached_plan(spec)[0].trajectory)
 
 
+@dataclass(frozen=True)
+class EnvironmentSettings:
+    """The settings of one environment (the keyword arguments of :func:`make_environment`,
+    which see): reference, disturbance field or sign, clocks (s), time limit (s), start
+    perturbation, plant mismatch and motor lag, MJCF file, reward shaping, observation."""
+
+    reference: Reference | str | None = None
+    disturbance: object = None
+    disturbance_sign: float = DEFAULT_SIGN
+    sim_dt: float = DEFAULT_SIM_DT
+    control_dt: float = DEFAULT_CONTROL_DT
+    time_limit: float | None = None
+    start_noise: float = 0.0
+    random: object = None
+    mismatch: PlantMismatch | None = None
+    motor_tau: float = 0.0
+    model_path: str | os.PathLike = MODEL_PATH
+    reward_bounds: float = 0.05
+    reward_margin: float = 1.0
+    flat_observation: bool = False
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.control_dt, (int, float)) and math.isfinite(self.control_dt)
+                and self.control_dt > 0):
+            raise ValueError(f"control_dt must be a positive number of seconds, got "
+                             f"{self.control_dt!r}")
+
+
 def make_environment(spec: TaskSpec, *, reference: Reference | str | None = None,
-                     disturbance=None, disturbance_sign: float = -1.0,
+                     disturbance=None, disturbance_sign: float = DEFAULT_SIGN,
                      sim_dt: float = DEFAULT_SIM_DT, control_dt: float = DEFAULT_CONTROL_DT,
                      time_limit: float | None = None, start_noise: float = 0.0, random=None,
                      mismatch: PlantMismatch | None = None, motor_tau: float = 0.0,
@@ -341,13 +370,25 @@ def make_environment(spec: TaskSpec, *, reference: Reference | str | None = None
     multiple of sim_dt); time_limit: s (default the reference's duration); start_noise,
     random: see :class:`Quad2DTracking`; mismatch: plant-parameter scale factors;
     motor_tau: the rotors' first-order thrust lag (s, 0 = ideal thrust);
-    model_path: the MJCF file.
+    model_path: the MJCF file. The arguments make an :class:`EnvironmentSettings`
+    (:func:`environment_from_settings`).
     """
-    if not (isinstance(control_dt, (int, float)) and math.isfinite(control_dt)
-            and control_dt > 0):
-        raise ValueError(f"control_dt must be a positive number of seconds, got {control_dt!r}")
-    model = compile_model(model_path, sim_dt=sim_dt, mismatch=mismatch, motor_tau=motor_tau)
-    n_sub_steps = whole_multiple("control_dt", control_dt, "sim_dt", sim_dt)
+    return environment_from_settings(spec, EnvironmentSettings(
+        reference=reference, disturbance=disturbance, disturbance_sign=disturbance_sign,
+        sim_dt=sim_dt, control_dt=control_dt, time_limit=time_limit, start_noise=start_noise,
+        random=random, mismatch=mismatch, motor_tau=motor_tau, model_path=model_path,
+        reward_bounds=reward_bounds, reward_margin=reward_margin,
+        flat_observation=flat_observation))
+
+
+def environment_from_settings(spec: TaskSpec, settings: EnvironmentSettings
+                              ) -> control.Environment:
+    """The environment of task ``spec`` with these settings."""
+    s = settings
+    model = compile_model(s.model_path, sim_dt=s.sim_dt, mismatch=s.mismatch,
+                          motor_tau=s.motor_tau)
+    n_sub_steps = whole_multiple("control_dt", s.control_dt, "sim_dt", s.sim_dt)
+    reference = s.reference
     if reference is None or (isinstance(reference, str) and reference == "plan"):
         reference = planned_reference(spec)
     elif isinstance(reference, str) and reference == "straight":
@@ -356,19 +397,21 @@ def make_environment(spec: TaskSpec, *, reference: Reference | str | None = None
     elif isinstance(reference, str):
         raise ValueError(f"unknown reference {reference!r}; valid: 'plan', 'straight' or a "
                          "Reference object")
+    disturbance = s.disturbance
     if disturbance is None:
-        disturbance = PaperDisturbance(disturbance_sign)
+        disturbance = PaperDisturbance(s.disturbance_sign)
     physics = Physics.from_model(wrapper.MjModel(model))
     physics.set_disturbance(disturbance)
-    task = Quad2DTracking(spec, reference, start_noise=start_noise, random=random,
-                          reward_bounds=reward_bounds, reward_margin=reward_margin)
+    task = Quad2DTracking(spec, reference, start_noise=s.start_noise, random=s.random,
+                          reward_bounds=s.reward_bounds, reward_margin=s.reward_margin)
+    time_limit = s.time_limit
     if time_limit is None:
         time_limit = float(reference.t_final) - float(reference.t0)
     if not (math.isfinite(time_limit) and time_limit > 0):
         raise ValueError(f"time_limit must be a positive number of seconds, got {time_limit!r}")
     return control.Environment(physics, task, time_limit=time_limit,
                                n_sub_steps=n_sub_steps,
-                               flat_observation=flat_observation, legacy_step=False)
+                               flat_observation=s.flat_observation, legacy_step=False)
 
 
 def _register(spec: TaskSpec) -> None:
@@ -386,5 +429,6 @@ for _spec in NAVIGATION_TASKS + EXPLORATION_TASKS:
     _register(_spec)
 del _spec
 
-__all__ = ["DEFAULT_CONTROL_DT", "DEFAULT_SIM_DT", "OBSERVATION_KEYS", "SUITE", "Physics",
-           "Quad2DTracking", "make_environment"]
+__all__ = ["DEFAULT_CONTROL_DT", "DEFAULT_SIM_DT", "OBSERVATION_KEYS", "SUITE",
+           "EnvironmentSettings", "Physics", "Quad2DTracking", "environment_from_settings",
+           "make_environment"]
