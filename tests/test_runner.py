@@ -9,6 +9,7 @@ import pytest
 from decm_mj import cli
 from decm_mj.dynamics.disturbance import ConstantDisturbance
 from decm_mj.experiments import flight as runner
+from decm_mj.experiments import settings as run_settings
 from decm_mj.recording.rrd import list_entities, read_scalar_series
 from decm_mj.simulation.rollout import Rollout
 
@@ -59,7 +60,8 @@ def test_cost_is_the_integral_of_the_applied_input_plus_time(short_run):
 def test_a_failing_run_writes_its_partial_results_and_exits_1(tmp_path, monkeypatch):
     # a 40 N upward push on both rotors throws the vehicle far outside X (v_z about 22 m/s
     # at 0.3 s), where the metric W is no longer positive definite: the controller fails
-    monkeypatch.setattr(runner, "PaperDisturbance",
+    # (RunSettings.simulation builds the run's disturbance field)
+    monkeypatch.setattr(run_settings, "PaperDisturbance",
                         lambda sign, scale: ConstantDisturbance((20., 20.)))
     code = cli.main(["run", "--task", "task1", "--duration", "3.0", "--out", str(tmp_path),
                      "--quiet", "--no-recording"])
@@ -83,7 +85,7 @@ class _FieldThatBreaks:
 
 def test_a_flight_that_raises_is_status_error_and_exit_1_not_bad_input(tmp_path, monkeypatch,
                                                                        capsys):
-    monkeypatch.setattr(runner, "PaperDisturbance", lambda sign, scale: _FieldThatBreaks())
+    monkeypatch.setattr(run_settings, "PaperDisturbance", lambda sign, scale: _FieldThatBreaks())
     code = cli.main(["run", "--task", "task1", "--duration", "1.0", "--out", str(tmp_path),
                      "--quiet", "--no-recording"])
     err = capsys.readouterr().err
@@ -128,14 +130,14 @@ def test_run_settings_validate_names():
 
 
 def test_adaptation_gain_reaches_the_ad_ccm_controller(monkeypatch):
-    import decm_mj.controllers.contraction as contraction
-    real, built = contraction.make_controller, []
+    import decm_mj.controllers.builders as builders
+    real, built = builders.make_controller, []
 
     def spy(*args, **kwargs):
         built.append(real(*args, **kwargs))
         return built[-1]
 
-    monkeypatch.setattr(contraction, "make_controller", spy)
+    monkeypatch.setattr(builders, "make_controller", spy)
     r = runner.run_flight(runner.RunSettings(controller="ad-ccm", adaptation_gain=3.0,
                                              duration=0.01))
     # (the first flight of a process also builds a throwaway controller for the warm-up)

@@ -14,6 +14,7 @@ This is the interface a user's own controller will declare itself with; keep it 
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -59,8 +60,9 @@ class ControllerSpec:
     """The declaration of one controller.
 
     name: the ``--controller`` value; description: its words in ``--help`` (an empty one
-    shares the next controller's);
-    build(context) -> a :class:`decm_mj.types.Controller`; uses_metric: needs the run's
+    shares the next controller's); builder: ``"module:function"`` of its builder,
+    function(context) -> a :class:`decm_mj.types.Controller` (imported when a controller
+    is built, see :meth:`build`); uses_metric: needs the run's
     contraction metric (``--metric``; without it the energy monitors ``rre_violations`` and
     ``geodesic_failures`` are null); uses_estimator: its disturbance estimator runs every
     ``estimator_dt`` (validated by the simulation); uses_eeb: it assumes an estimation error
@@ -73,7 +75,7 @@ class ControllerSpec:
 
     name: str
     description: str
-    build: Callable[[BuildContext], Any]
+    builder: str
     uses_metric: bool = True
     uses_estimator: bool = False
     uses_eeb: bool = False
@@ -87,27 +89,15 @@ class ControllerSpec:
             raise ValueError(f"controller {self.name!r} declares unknown settings {unknown}; "
                              f"valid: {', '.join(CONTROLLER_SETTINGS)}")
 
+    def build(self, context: BuildContext):
+        """A new controller for ``context`` (the builder imported on first use)."""
+        module, _, function = self.builder.partition(":")
+        return getattr(importlib.import_module(module), function)(context)
+
     def applies(self, setting: str) -> bool:
         """Whether the run setting ``setting`` applies to this controller (settings outside
         :data:`CONTROLLER_SETTINGS` apply to every controller)."""
         return setting not in CONTROLLER_SETTINGS or setting in self.settings
-
-
-def _contraction(context: BuildContext):
-    from decm_mj.controllers.contraction import make_controller
-    from decm_mj.estimation.estimator import EstimatorSettings
-
-    s = context.settings
-    estimator = EstimatorSettings(sample_time=s.estimator_dt, filter_kf=s.filter_kf, eeb=s.eeb)
-    return make_controller(s.controller, context.metric, context.reference,
-                           learned_model=context.learned_model, estimator=estimator,
-                           adaptation_gain=s.adaptation_gain, law=s.law, **context.options)
-
-
-def _lqr(context: BuildContext):
-    from decm_mj.controllers.hover import LqrController
-
-    return LqrController(reference=context.reference)
 
 
 def _geodesic_fields(controller, settings) -> dict:
@@ -122,25 +112,26 @@ def _geodesic_fields(controller, settings) -> dict:
     return out
 
 
+_CONTRACTION = "decm_mj.controllers.builders:contraction"
 _METRIC_SETTINGS = frozenset({"law", "metric", "predictor", "assumed_delay_ms"})
 
 CONTROLLERS: tuple[ControllerSpec, ...] = (
     ControllerSpec("de-ccm", "the paper's method: CCM with disturbance estimation",
-                   _contraction, uses_estimator=True, uses_eeb=True,
+                   _CONTRACTION, uses_estimator=True, uses_eeb=True,
                    settings=_METRIC_SETTINGS | {"filter_kf", "eeb", "estimator_dt"},
                    summary_fields=_geodesic_fields),
-    ControllerSpec("ccm", "", _contraction, settings=_METRIC_SETTINGS,
+    ControllerSpec("ccm", "", _CONTRACTION, settings=_METRIC_SETTINGS,
                    summary_fields=_geodesic_fields),
     # RCCM's bound is b_d (ContractionSettings.rccm_eeb), not the --eeb setting
-    ControllerSpec("rccm", "", _contraction, uses_eeb=True, settings=_METRIC_SETTINGS | {"eeb"},
+    ControllerSpec("rccm", "", _CONTRACTION, uses_eeb=True, settings=_METRIC_SETTINGS | {"eeb"},
                    setting_values=lambda settings: {"eeb": DisturbanceBounds().bound},
                    summary_fields=_geodesic_fields),
-    ControllerSpec("ad-ccm", "the paper's baselines", _contraction,
+    ControllerSpec("ad-ccm", "the paper's baselines", _CONTRACTION,
                    settings=_METRIC_SETTINGS | {"adaptation_gain"},
                    summary_fields=_geodesic_fields),
     ControllerSpec("lqr", "a simple baseline: LQR about hover along the plan, no metric, no "
-                   "disturbance compensation", _lqr, uses_metric=False,
-                   summary_fields=_geodesic_fields),
+                   "disturbance compensation", "decm_mj.controllers.builders:lqr",
+                   uses_metric=False, summary_fields=_geodesic_fields),
 )
 
 

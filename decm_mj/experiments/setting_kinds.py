@@ -25,6 +25,14 @@ def plain(value) -> str:
         else str(int(value))
 
 
+def shown(value) -> str:
+    """A value as ``--help`` and the bounds in messages show it: whole floats as integers
+    (-1, 0, 1), other numbers as :func:`plain`."""
+    if isinstance(value, float) and value.is_integer():
+        return str(int(value))
+    return plain(value)
+
+
 def _is_number(value) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
         value, (bool, np.bool_))
@@ -50,9 +58,9 @@ class Number:
         elif self.lo == 0 and self.lo_open and self.hi is None:
             text = "positive"
         else:
-            text = f"{'>' if self.lo_open else '>='} {plain(self.lo)}"
+            text = f"{'>' if self.lo_open else '>='} {shown(self.lo)}"
         if self.hi is not None:
-            text += f" and < {plain(self.hi)}"
+            text += f" and < {shown(self.hi)}"
         return f"none or {text}" if self.none else text
 
     def _ok(self, v: float) -> bool:
@@ -305,4 +313,4 @@ class Setting:
 
 
 __all__ = ["Choice", "Composite", "Integer", "Margin", "NameOrPath", "Number", "Part",
-           "Setting", "Sign", "StateStd", "plain"]
+           "Setting", "Sign", "StateStd", "plain", "shown"]

@@ -42,6 +42,7 @@ from decm_mj.experiments.setting_kinds import (
     Sign,
     StateStd,
     plain,
+    shown,
 )
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
 from decm_mj.params import ALL_TASKS, DEFAULT_TIME_STEPS
@@ -316,15 +317,8 @@ def _help(name: str, setting: Setting, default) -> str:
     if names is None and hasattr(kind, "names"):
         names = kind.names()
     text = setting.help.format(choices=", ".join(names or ()), controllers=controller_help())
-    shown = setting.default_text if setting.default_text is not None else _shown(default)
-    return f"{text} (default: {shown})"
-
-
-def _shown(value) -> str:
-    """A default as ``--help`` shows it: whole floats as integers (-1, 0, 1)."""
-    if isinstance(value, float) and value.is_integer():
-        return str(int(value))
-    return plain(value)
+    text_default = setting.default_text if setting.default_text is not None else shown(default)
+    return f"{text} (default: {text_default})"
 
 
 def add_setting_argument(parser: argparse.ArgumentParser, name: str, *,
@@ -340,7 +334,7 @@ def add_setting_argument(parser: argparse.ArgumentParser, name: str, *,
         for part in kind.parts:
             parser.add_argument(part.flag, type=_argtype(part.kind, part.flag),
                                 default=part.default, metavar=part.metavar,
-                                help=f"{part.help} (default: {_shown(part.default)})")
+                                help=f"{part.help} (default: {shown(part.default)})")
         return
     options = dict(dest=name, default=default, metavar=setting.metavar,
                    help=_help(name, setting, default))

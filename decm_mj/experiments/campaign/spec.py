@@ -1,7 +1,8 @@
 """A campaign's SPEC: a TOML file (or the same dict) expanded into the list of its flights.
 
-Tables (every key of ``base``, ``grid`` and ``random`` is a :class:`RunSettings` field name,
-as in the summary's ``settings`` block; ``progress`` is the engine's, not a setting):
+Tables (every key of ``base``, ``grid`` and ``random`` is the name of a run setting, a
+:class:`RunSettings` field, as in the manifest's ``settings`` block; ``progress`` is an output
+field, set by the engine, not a setting):
 
 * ``[base]``: settings shared by every flight (``key = value``);
 * ``[grid]``: axes, each a list of values (or ``{range = [start, stop]}`` for the integers
@@ -19,8 +20,9 @@ as in the summary's ``settings`` block; ``progress`` is the engine's, not a sett
 * optional top-level ``name`` and ``description`` (strings).
 
 TOML has no null: the string ``"none"`` means None for a setting that accepts None
-(``filter_kf``, ``duration``, ``mismatch``, ``measurement_noise``). A setting whose type is a
-dataclass (``mismatch``) takes an inline table of its fields, e.g. ``{mass = 1.2}``.
+(``filter_kf``, ``duration``, ``mismatch``, ``measurement_noise``, ``assumed_delay_ms``). A
+setting whose type is a dataclass (``mismatch``) takes an inline table of its fields, e.g.
+``{mass = 1.2}``.
 
 Everything is checked before any flight: an unknown key or table, a value of the wrong
 type, an empty grid or axis, a key given twice, a campaign larger than ``max_runs``, and
@@ -45,11 +47,12 @@ from pathlib import Path
 import numpy as np
 
 from decm_mj.experiments.flight import RunSettings
+from decm_mj.experiments.settings import setting_names
 
 #: Default upper bound on the number of flights of one campaign (``--max-runs``).
 DEFAULT_MAX_RUNS = 10_000
-#: RunSettings fields a SPEC may not set (the engine sets them).
-ENGINE_FIELDS = ("progress",)
+#: RunSettings fields a SPEC may not set: the output ones (the engine sets them).
+ENGINE_FIELDS = setting_names(output=True)
 _TOP_KEYS = ("base", "grid", "random", "name", "description")
 _RANDOM_KEYS = ("samples", "sampling_seed", "shared_across")
 
@@ -75,10 +78,10 @@ class Campaign:
 
 @cache
 def setting_types() -> dict[str, object]:
-    """{RunSettings field name: its resolved type annotation}."""
+    """{run setting name: its resolved type annotation}: the SPEC keys, one per run setting
+    declared by :class:`RunSettings` (:func:`decm_mj.experiments.settings.setting_names`)."""
     hints = typing.get_type_hints(RunSettings)
-    return {f.name: hints[f.name] for f in dataclasses.fields(RunSettings)
-            if f.name not in ENGINE_FIELDS}
+    return {name: hints[name] for name in setting_names()}
 
 
 def _options(tp) -> tuple[list, bool]:
