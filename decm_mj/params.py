@@ -41,6 +41,9 @@ class TimeSteps:
 
 #: The default clocks (every layer reads its defaults from here).
 DEFAULT_TIME_STEPS = TimeSteps()
+#: The rotors' first-order thrust lag time constant by default, s: 0 = ideal thrust (the
+#: paper's model; every layer reads this default from here).
+DEFAULT_MOTOR_TAU = 0.0
 
 _MULTIPLE_TOL = 1e-9
 

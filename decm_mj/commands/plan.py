@@ -24,7 +24,7 @@ from decm_mj.dynamics.disturbance import DEFAULT_SIGN
 from decm_mj.fileio import json_default
 from decm_mj.params import get_task
 from decm_mj.planning.cache import PlanCache, cached_plan, default_cache
-from decm_mj.planning.model import DisturbanceModel, resolve_learning
+from decm_mj.planning.model import PLAN_MODELS, DisturbanceModel, resolve_learning
 from decm_mj.planning.planner import (
     PLANNER_VERSION,
     PlannerSettings,
@@ -42,7 +42,9 @@ def plan_command(task: str, learning: str | DisturbanceModel | None, out_dir: st
                  use_cache: bool = True, cache: PlanCache | None = None,
                  disturbance_sign: float = DEFAULT_SIGN,
                  with_hit: bool = False) -> PlanResult | tuple[PlanResult, bool]:
-    """Plan ``task`` with the ``learning`` case's model and write the plan files.
+    """Plan ``task`` with the ``learning`` case's model (a case name, the path of a
+    learned-model file written by ``decm-mj train --out``, or a model object) and write the
+    plan files.
 
     ``margin``: ``body`` (default), ``paper`` or metres; it overrides ``settings.margin``.
     ``use_cache=False`` always replans (and stores nothing); ``with_hit=True`` returns
@@ -55,6 +57,12 @@ def plan_command(task: str, learning: str | DisturbanceModel | None, out_dir: st
 
     out = check_output_dir(out_dir)  # before planning: a bad --out is bad input
     spec = get_task(task)
+    if isinstance(learning, str) and learning.strip().lower() not in PLAN_MODELS:
+        from decm_mj.experiments.flight import learned_models
+
+        # the path of a learned-model file (as in `decm-mj run --learning PATH`); an unknown
+        # name or a bad file is a ValueError naming it
+        _, learning, _ = learned_models(learning)
     case, model = resolve_learning(learning, disturbance_sign)
     margin_m = resolve_margin(margin)
     s = dataclasses.replace(settings or PlannerSettings(), margin=margin_m)

@@ -45,7 +45,7 @@ from decm_mj.experiments.setting_kinds import (
     shown,
 )
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
-from decm_mj.params import ALL_TASKS, DEFAULT_TIME_STEPS
+from decm_mj.params import ALL_TASKS, DEFAULT_MOTOR_TAU, DEFAULT_TIME_STEPS
 from decm_mj.simulation.config import BACKENDS, SimulationConfig, SimulationOptions
 from decm_mj.simulation.mjcf import PlantMismatch, check_motor_tau
 
@@ -186,8 +186,8 @@ class RunSettings:
         meaning="control law of the contraction controllers (`--law`): `min-norm` (the "
                 "paper's eq:qp, default) or `cancel` (docs/control-laws.md)")
     motor_tau: float = _setting(
-        0.0, help="first-order thrust lag of each rotor, s", unit="s", label="motor_tau",
-        metavar="S", kind=Number(lo=0.0, owner=check_motor_tau),
+        DEFAULT_MOTOR_TAU, help="first-order thrust lag of each rotor, s", unit="s",
+        label="motor_tau", metavar="S", kind=Number(lo=0.0, owner=check_motor_tau),
         default_text="0 = ideal thrust", summary_key="motor_tau_s",
         meaning="the rotors' first-order thrust lag (`--motor-tau`; 0 = ideal thrust). "
                 "Modelled in MuJoCo: general actuators with `dyntype=\"filterexact\"`, "

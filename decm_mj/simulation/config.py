@@ -16,7 +16,7 @@ import numpy as np
 
 from decm_mj.dynamics.disturbance import DEFAULT_SIGN, PaperDisturbance
 from decm_mj.fileio import git_commit
-from decm_mj.params import DEFAULT_TIME_STEPS, STATE_DIM, whole_multiple
+from decm_mj.params import DEFAULT_MOTOR_TAU, DEFAULT_TIME_STEPS, STATE_DIM, whole_multiple
 from decm_mj.simulation.mjcf import MODEL_PATH, PlantMismatch, check_motor_tau
 from decm_mj.simulation.verdicts import (
     DEFAULT_ARENA,
@@ -69,7 +69,7 @@ class SimulationConfig:
     contacts: bool = True
     arena: Arena = DEFAULT_ARENA
     bounds: PhysicalBounds = DEFAULT_BOUNDS
-    motor_tau: float = 0.0
+    motor_tau: float = DEFAULT_MOTOR_TAU
 
     def __post_init__(self) -> None:
         _check_positive("duration", self.duration)

@@ -64,6 +64,7 @@ import numpy as np
 
 from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.params import (
+    DEFAULT_MOTOR_TAU,
     DEFAULT_TIME_STEPS,
     STATE_DIM,
     QuadrotorParams,
@@ -134,8 +135,8 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
              start_noise: float = 0.0, mismatch: PlantMismatch | None = None,
              measurement_noise: float | Sequence[float] | None = None, t0: float | None = None,
              progress: bool = False, contacts: bool = True, arena: Arena = DEFAULT_ARENA,
-             bounds: PhysicalBounds = DEFAULT_BOUNDS,
-             model_path: str | os.PathLike = MODEL_PATH, motor_tau: float = 0.0) -> Rollout:
+             bounds: PhysicalBounds = DEFAULT_BOUNDS, model_path: str | os.PathLike = MODEL_PATH,
+             motor_tau: float = DEFAULT_MOTOR_TAU) -> Rollout:
     """Fly ``controller`` in closed loop and return the logged :class:`Rollout`.
 
     The keywords make a :class:`SimulationConfig` and :class:`SimulationOptions` (defaults
@@ -197,13 +198,12 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
 
 
 def run_simulation(controller, config: SimulationConfig,
-                   options: SimulationOptions | None = None, *, x0: Sequence[float],
+                   options: SimulationOptions, *, x0: Sequence[float],
                    t0: float = 0.0, rng: np.random.Generator | None = None) -> Rollout:
     """Fly ``controller`` from ``x0`` at ``t0`` (s) with a validated configuration (see
     :func:`simulate`, whose keyword arguments build ``config`` and ``options``); ``rng``
     wins over ``options.seed``."""
     wall_start = time.perf_counter()
-    options = options or SimulationOptions()
     if not (callable(getattr(controller, "command", None))
             and callable(getattr(controller, "reset", None))):
         raise TypeError(f"controller {controller!r} lacks command(t, x) / reset(t0, x0, dt)")

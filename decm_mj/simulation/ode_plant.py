@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from decm_mj.dynamics.disturbance import checked_value, evaluation_mode
-from decm_mj.params import QuadrotorParams
+from decm_mj.params import DEFAULT_MOTOR_TAU, QuadrotorParams
 from decm_mj.simulation.mjcf import check_motor_tau
 
 
@@ -29,7 +29,7 @@ class OdePlant:
     backend = "ode"
 
     def __init__(self, params: QuadrotorParams, sim_dt: float, disturbance=None,
-                 motor_tau: float = 0.0) -> None:
+                 motor_tau: float = DEFAULT_MOTOR_TAU) -> None:
         if not (math.isfinite(sim_dt) and sim_dt > 0):
             raise ValueError(f"sim_dt must be positive, got {sim_dt!r}")
         self.motor_tau = check_motor_tau(motor_tau)

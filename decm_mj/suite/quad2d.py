@@ -68,6 +68,7 @@ from dm_env import specs
 
 from decm_mj.dynamics.disturbance import DEFAULT_SIGN, PaperDisturbance
 from decm_mj.params import (
+    DEFAULT_MOTOR_TAU,
     DEFAULT_TIME_STEPS,
     EXPLORATION_TASKS,
     INPUT_DIM,
@@ -339,7 +340,7 @@ class EnvironmentSettings:
     start_noise: float = 0.0
     random: object = None
     mismatch: PlantMismatch | None = None
-    motor_tau: float = 0.0
+    motor_tau: float = DEFAULT_MOTOR_TAU
     model_path: str | os.PathLike = MODEL_PATH
     reward_bounds: float = 0.05
     reward_margin: float = 1.0
@@ -356,7 +357,7 @@ def make_environment(spec: TaskSpec, *, reference: Reference | str | None = None
                      disturbance=None, disturbance_sign: float = DEFAULT_SIGN,
                      sim_dt: float = DEFAULT_SIM_DT, control_dt: float = DEFAULT_CONTROL_DT,
                      time_limit: float | None = None, start_noise: float = 0.0, random=None,
-                     mismatch: PlantMismatch | None = None, motor_tau: float = 0.0,
+                     mismatch: PlantMismatch | None = None, motor_tau: float = DEFAULT_MOTOR_TAU,
                      model_path: str | os.PathLike = MODEL_PATH,
                      reward_bounds: float = 0.05, reward_margin: float = 1.0,
                      flat_observation: bool = False) -> control.Environment:
