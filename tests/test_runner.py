@@ -130,14 +130,14 @@ def test_run_settings_validate_names():
 
 
 def test_adaptation_gain_reaches_the_ad_ccm_controller(monkeypatch):
-    import decm_mj.controllers.builders as builders
-    real, built = builders.make_controller, []
+    import decm_mj.controllers.contraction as contraction
+    real, built = contraction.make_controller, []
 
     def spy(*args, **kwargs):
         built.append(real(*args, **kwargs))
         return built[-1]
 
-    monkeypatch.setattr(builders, "make_controller", spy)
+    monkeypatch.setattr(contraction, "make_controller", spy)
     r = runner.run_flight(runner.RunSettings(controller="ad-ccm", adaptation_gain=3.0,
                                              duration=0.01))
     # (the first flight of a process also builds a throwaway controller for the warm-up)

@@ -232,7 +232,8 @@ def test_the_flight_does_not_branch_on_controller_names():
     ({"controller": "lqr", "predictor": "model"}, "predictor 'model' applies to de-ccm"),
     ({"controller": "lqr", "law": "cancel"}, "law 'cancel' applies to de-ccm"),
     ({"assumed_delay_ms": 5.0}, "applies with a predictor only"),
-    ({"predictor": "model", "assumed_delay_ms": -1.0}, "assumed delay (ms) must be none or"),
+    ({"predictor": "model", "assumed_delay_ms": -1.0},
+     "assumed delay must be none or >= 0, got -1"),
 ])
 def test_bad_values_of_the_new_settings_are_named(kwargs, fragment):
     with pytest.raises(ValueError) as exc:

@@ -4,7 +4,7 @@ as ``"module:function"``, the form of an entry point): each takes a
 
 from __future__ import annotations
 
-from decm_mj.controllers.contraction import make_controller
+from decm_mj.controllers import contraction as _contraction
 from decm_mj.controllers.hover import LqrController
 from decm_mj.estimation.estimator import EstimatorSettings
 
@@ -15,9 +15,18 @@ def contraction(context):
     extra options."""
     s = context.settings
     estimator = EstimatorSettings(sample_time=s.estimator_dt, filter_kf=s.filter_kf, eeb=s.eeb)
-    return make_controller(s.controller, context.metric, context.reference,
-                           learned_model=context.learned_model, estimator=estimator,
-                           adaptation_gain=s.adaptation_gain, law=s.law, **context.options)
+    # looked up at each call (not bound at import), so a spy on the factory sees every build
+    try:
+        return _contraction.make_controller(
+            s.controller, context.metric, context.reference,
+            learned_model=context.learned_model, estimator=estimator,
+            adaptation_gain=s.adaptation_gain, law=s.law, **context.options)
+    except TypeError as exc:  # an option the controllers do not have yet: bad input
+        unsupported = [name for name in context.options if repr(name) in str(exc)]
+        if not unsupported:
+            raise
+        raise ValueError(f"{', '.join(unsupported)}: not supported by the contraction "
+                         "controllers of this version") from None
 
 
 def lqr(context) -> LqrController:

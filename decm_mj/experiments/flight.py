@@ -209,8 +209,7 @@ def flight_summary(result: RunResult) -> dict:
     s = result.settings
     spec = settings_controller(s)
     sim = {k: v for k, v in result.rollout.summary.items() if k not in _STATED_ELSEWHERE}
-    stated = {"assumed_delay_ms": None if s.predictor == "none" else s.assumed_delay() * 1e3,
-              **spec.setting_values(s)}
+    stated = {"assumed_delay_ms": s.assumed_delay_in_effect_ms(), **spec.setting_values(s)}
 
     def setting(name: str):
         if not spec.applies(name):

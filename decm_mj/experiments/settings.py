@@ -96,7 +96,7 @@ class RunSettings:
         meaning="learned model: `none`, `poor`, `moderate`, `good`, or the path given to "
                 "`--learning` (a file written by `decm-mj train --out`)")
     delay_ms: float = _setting(
-        0.0, help="input delay, ms", unit="ms", label="delay (ms)", metavar="MS",
+        0.0, help="input delay, ms", unit="ms", label="delay", metavar="MS",
         kind=_NONNEGATIVE, meaning="input delay between commanded and applied input")
     filter_kf: float | None = _setting(
         None, unit="rad/s", label="filter bandwidth k_f", metavar="K|none",
@@ -212,7 +212,7 @@ class RunSettings:
         meaning="delay compensation of the contraction controllers (`--predictor`): "
                 "`none` or `model`")
     assumed_delay_ms: float | None = _setting(
-        None, unit="ms", label="assumed delay (ms)", metavar="MS|none",
+        None, unit="ms", label="assumed delay", metavar="MS|none",
         kind=Number(lo=0.0, none=True), default_text="none = --delay-ms",
         null="`predictor` is `none`",
         help="input delay the predictor compensates, ms, or none (the plant's --delay-ms)",
@@ -244,12 +244,17 @@ class RunSettings:
         d["mismatch"] = None if self.mismatch is None else asdict(self.mismatch)
         return d
 
-    def assumed_delay(self) -> float | None:
-        """The delay (s) the predictor compensates; None without a predictor."""
+    def assumed_delay_in_effect_ms(self) -> float | None:
+        """The delay (ms) the predictor compensates (``assumed_delay_ms``, default the
+        plant's ``delay_ms``); None without a predictor."""
         if self.predictor == "none":
             return None
-        ms = self.delay_ms if self.assumed_delay_ms is None else self.assumed_delay_ms
-        return ms * 1e-3
+        return self.delay_ms if self.assumed_delay_ms is None else self.assumed_delay_ms
+
+    def assumed_delay(self) -> float | None:
+        """The delay (s) the predictor compensates; None without a predictor."""
+        ms = self.assumed_delay_in_effect_ms()
+        return None if ms is None else ms * 1e-3
 
     def controller_options(self) -> dict:
         """The extra keyword arguments of the controller's builder (only set ones)."""
