@@ -49,13 +49,15 @@ def _readable(out: Path, task: str, row: dict) -> Path:
 
 
 def demo_command(out: str | os.PathLike = "recordings", learning: str = "none",
-                 progress: bool = True) -> int:
-    """``make demo``: tasks 1-3 with DE-CCM, recordings in ``out/<task>.rrd``. Returns 0,
-    1 if a flight did not end ok, 130 if interrupted."""
+                 progress: bool = True, metric: str = "own") -> int:
+    """``make demo``: tasks 1-3 with DE-CCM, recordings in ``out/<task>.rrd``; ``learning`` and
+    ``metric`` a name or a file path as for ``decm-mj run``. Returns 0, 1 if a flight did not
+    end ok, 130 if interrupted."""
     out = check_output_dir(out)
     out.mkdir(parents=True, exist_ok=True)
     tasks = [spec.name for spec in NAVIGATION_TASKS]
-    flights = [RunSettings(task=t, controller="de-ccm", learning=learning) for t in tasks]
+    flights = [RunSettings(task=t, controller="de-ccm", learning=learning, metric=metric)
+               for t in tasks]
     earlier = finished_rows(out, [flight_hash(s) for s in flights], ["all"] * len(flights))
     for i, row in sorted(earlier.items()):
         print(f"{tasks[i]}: already flown in {_readable(out, tasks[i], row)} (status "

@@ -40,6 +40,8 @@ import numpy as np
 from decm_mj.fileio import PACKAGE_DIR
 from decm_mj.params import (
     ALL_TASKS,
+    DEFAULT_MOTOR_TAU,
+    DEFAULT_TIME_STEPS,
     OBSTACLES,
     VEHICLE,
     QuadrotorParams,
@@ -234,9 +236,11 @@ def set_motor_thrust(model: mujoco.MjModel, data: mujoco.MjData, u1: float,
             data.act[adr] = float(value)
 
 
-def compile_model(path: str | os.PathLike = MODEL_PATH, sim_dt: float = 2e-4,
+def compile_model(path: str | os.PathLike = MODEL_PATH,
+                  sim_dt: float = DEFAULT_TIME_STEPS.sim_dt,
                   mismatch: PlantMismatch | None = None, contacts: bool = True,
-                  validate: bool = True, motor_tau: float = 0.0) -> mujoco.MjModel:
+                  validate: bool = True, motor_tau: float = DEFAULT_MOTOR_TAU
+                  ) -> mujoco.MjModel:
     """Compile the quadrotor model with physics step ``sim_dt`` (s).
 
     motor_tau: the rotors' first-order thrust lag time constant (s, :func:`apply_motor_lag`;

@@ -144,15 +144,16 @@ def driver_plan_files(flights) -> dict[str, bytes]:
 
     cache = default_cache()
     files: dict[str, bytes] = {}
-    for task, learning, margin in sorted({(s.task, s.learning, s.margin)
-                                          for s in flights}, key=str):
+    for task, learning, margin, state_margin in sorted({(s.task, s.learning, s.margin,
+                                                        s.state_margin)
+                                                        for s in flights}, key=str):
         try:
             _, model, _ = learned_models(learning)
         except Exception:  # the flights report it themselves
             continue
         spec = get_task(task)
         path = cache.find(plan_key(spec.planned_start, spec.target, model,
-                                   planner_settings(margin)))
+                                   planner_settings(margin, state_margin)))
         if path is not None:
             files[path.name] = path.read_bytes()
     return files

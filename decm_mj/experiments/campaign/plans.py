@@ -46,8 +46,9 @@ def missing_learning_cases(cases: Iterable[str]) -> dict[str, str]:
     return missing
 
 
-def ensure_plan(task: str, learning: str, margin) -> dict:
-    """Load or compute (and cache) the plan a run of (task, learning, margin) uses, exactly
+def ensure_plan(task: str, learning: str, margin, state_margin: float = 0.0) -> dict:
+    """Load or compute (and cache) the plan a run of (task, learning, margin, state margin)
+    uses, exactly
     as :func:`decm_mj.experiments.flight.run_flight` requests it. Returns {status, hit,
     wall_time_s, reason} (an exception is recorded, never raised: the flights that need the
     plan report it too)."""
@@ -56,7 +57,8 @@ def ensure_plan(task: str, learning: str, margin) -> dict:
         from decm_mj.planning.cache import cached_plan
 
         _, planner_model, _ = learned_models(learning)
-        _, _, hit = cached_plan(get_task(task), planner_model, planner_settings(margin))
+        _, _, hit = cached_plan(get_task(task), planner_model,
+                                planner_settings(margin, state_margin))
         return {"status": "ok", "hit": bool(hit), "wall_time_s": time.perf_counter() - tic,
                 "reason": None}
     except Exception as exc:
@@ -64,8 +66,8 @@ def ensure_plan(task: str, learning: str, margin) -> dict:
                 "reason": f"{type(exc).__name__}: {exc}"}
 
 
-def _cached(task: str, learning: str, margin) -> bool:
-    """Whether the plan of (task, learning, margin) is in the cache (looked up in the
+def _cached(task: str, learning: str, margin, state_margin: float = 0.0) -> bool:
+    """Whether the plan of (task, learning, margins) is in the cache (looked up in the
     driver, without loading it)."""
     from decm_mj.planning.cache import default_cache, plan_key
 
@@ -74,7 +76,8 @@ def _cached(task: str, learning: str, margin) -> bool:
     except Exception:  # ensure_plan reports it
         return False
     spec = get_task(task)
-    key = plan_key(spec.planned_start, spec.target, model, planner_settings(margin))
+    key = plan_key(spec.planned_start, spec.target, model,
+                   planner_settings(margin, state_margin))
     return default_cache().find(key) is not None
 
 
@@ -95,7 +98,7 @@ def prepare_plans(flights: Sequence[RunSettings], *, jobs: int | None = None,
     workers = check_jobs(jobs)
     settings = [getattr(f, "settings", f) for f in flights]
     missing = missing_learning_cases(s.learning for s in settings)
-    plans = sorted({(s.task, s.learning, s.margin)
+    plans = sorted({(s.task, s.learning, s.margin, s.state_margin)
                     for s in settings if s.learning not in missing}, key=str)
     results: dict[int, dict] = {}
     todo = []
