@@ -452,12 +452,13 @@ def test_plans_are_looked_up_in_the_driver_and_only_missing_ones_are_made(monkey
     from decm_mj.experiments.campaign import executors, plans
 
     made = []
-    monkeypatch.setattr(plans, "_cached", lambda task, learning, margin: task == "task1")
+    monkeypatch.setattr(plans, "_cached",
+                        lambda task, learning, margin, state_margin: task == "task1")
     monkeypatch.setattr(executors, "run_inline", lambda jobs, on_result, fn: [
         made.append(args) or on_result(i, {"status": "ok", "hit": False, "wall_time_s": 1.0,
                                            "reason": None}) for i, args in jobs])
     flights = [RunSettings(task="task1"), RunSettings(task="task2", seed=1),
                RunSettings(task="task2", seed=2)]
     result = plans.prepare_plans(flights, jobs=1, progress=False)
-    assert made == [("task2", "none", "body")]  # one job per distinct plan, misses only
+    assert made == [("task2", "none", "body", 0.0)]  # one job per distinct plan, misses only
     assert [(p["task"], p["hit"]) for p in result] == [("task1", True), ("task2", False)]

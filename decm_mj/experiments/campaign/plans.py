@@ -125,8 +125,8 @@ def prepare_plans(flights: Sequence[RunSettings], *, jobs: int | None = None,
                                     crashed=_crashed_plan)
         finally:
             bar.close()
-    return [{"task": t, "learning": lc, "margin": m, **results[i]}
-            for i, (t, lc, m) in enumerate(plans)]
+    return [{"task": t, "learning": lc, "margin": m, "state_margin": sm, **results[i]}
+            for i, (t, lc, m, sm) in enumerate(plans)]
 
 
 __all__ = ["check_jobs", "ensure_plan", "missing_learning_cases", "prepare_plans"]
