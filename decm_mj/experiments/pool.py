@@ -138,10 +138,10 @@ def skipped_record(experiment: Experiment, reason: str) -> RunRecord:
 
 
 def _progress(total: int, desc: str, enabled: bool):
-    from tqdm import tqdm
+    from decm_mj.simulation.progress import NullProgress, progress_bar
 
-    return tqdm(total=total, desc=desc, unit="run", disable=not enabled or total == 0,
-                dynamic_ncols=True)
+    bar = progress_bar(total, desc=desc, unit="run", enabled=enabled, dynamic_ncols=True)
+    return NullProgress() if bar is None else bar
 
 
 #: Attempts per job when a worker process dies. Rounds 1 and 2 share a pool among the

@@ -178,10 +178,11 @@ def _fly(campaign: Campaign, todo: list[int], addresses: list[str], rows: dict, 
 
 
 def _bar(total: int, enabled: bool):
-    from tqdm import tqdm
+    from decm_mj.simulation.progress import NullProgress, progress_bar
 
-    return tqdm(total=total, desc="flights", unit="flight", disable=not enabled or total == 0,
-                dynamic_ncols=True)
+    bar = progress_bar(total, desc="flights", unit="flight", enabled=enabled,
+                       dynamic_ncols=True)
+    return NullProgress() if bar is None else bar
 
 
 def _write_meta(out: Path, campaign: Campaign, invocation: dict | None = None,
