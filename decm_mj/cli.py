@@ -259,6 +259,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     add_run_arguments(sub.add_parser("run", help="fly one task with one controller"))
+    add_data_commands(sub)  # results as data: the block at the end of this module
 
     p = sub.add_parser("plan", help="plan a trajectory with the (learned) dynamics")
     p.add_argument("--task", type=_task_name, default="task1", metavar="TASK",
@@ -336,6 +337,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _dispatch(args: argparse.Namespace) -> int:
+    if args.command in DATA_COMMANDS:  # the block at the end of this module
+        return _dispatch_data(args)
     if args.command == "run":
         from decm_mj.commands.run import run_command
 
@@ -426,6 +429,48 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:  # a second Ctrl-C, or one outside a flight
         print(f"decm-mj {args.command}: interrupted", file=sys.stderr)
         return 130
+
+
+# ---------------------------------------------------------------------------------------
+# Results as data: `timeseries` (rollouts as one Parquet table) and `recordings` (the
+# recordings as one Rerun dataset on a loopback catalog server, queried to Arrow).
+DATA_COMMANDS = ("timeseries", "recordings")
+_WHERE_HELP = ("SQL condition on the results table selecting the flights, e.g. "
+               "\"status = 'crashed'\" (default: every flight)")
+
+
+def add_data_commands(sub) -> None:
+    p = sub.add_parser("timeseries", help="the logged series of a campaign or run folder as "
+                       "one Parquet table (one row per sample per flight)")
+    p.add_argument("folder", metavar="DIR", help="a campaign folder (results.parquet) or a run "
+                   "folder (summary.json)")
+    p.add_argument("--out", help="the Parquet file (default: DIR/timeseries.parquet)")
+    p.add_argument("--where", help=_WHERE_HELP)
+    p = sub.add_parser("recordings", help="serve a folder's recordings as one Rerun dataset "
+                       "and query it")
+    p.add_argument("folder", metavar="DIR", help="a campaign folder (results.parquet) or a run "
+                   "folder (summary.json)")
+    p.add_argument("--entity", action="append", metavar="PATH",
+                   help="entity path or expression, repeatable (default: /energy/E)")
+    p.add_argument("--component", default="Scalars:scalars",
+                   help="component to keep, or 'all' (default: Scalars:scalars)")
+    p.add_argument("--time", metavar="T0:T1", help="time range on sim_time, s, both ends "
+                   "included (default: the whole flight)")
+    p.add_argument("--where", help=_WHERE_HELP)
+    p.add_argument("--out", metavar="FILE", help="write the result (.parquet or .csv) "
+                   "(default: print the rows per flight)")
+    p.add_argument("--serve", action="store_true", help="keep the server running after the "
+                   "query until Ctrl-C (default: stop)")
+
+
+def _dispatch_data(args: argparse.Namespace) -> int:
+    from decm_mj.commands.data import recordings_command, timeseries_command
+
+    if args.command == "timeseries":
+        return timeseries_command(args.folder, args.out, args.where)
+    return recordings_command(args.folder, args.entity or ["/energy/E"],
+                              None if args.component == "all" else args.component,
+                              args.time, args.where, args.out, args.serve)
 
 
 if __name__ == "__main__":

@@ -99,7 +99,8 @@ def select_flights(index: pa.Table, where: str | None) -> pa.Table:
         con.register("flights", index)
         return con.sql(f"SELECT * FROM flights WHERE {where}").to_arrow_table()
     except duckdb.Error as exc:
-        raise FolderError(f"bad flight filter {where!r}: {exc}") from exc
+        text = " ".join(str(exc).split())  # one line
+        raise FolderError(f"bad flight filter {where!r}: {text}") from exc
     finally:
         con.close()
 
