@@ -264,3 +264,45 @@ def test_reading_errors_name_the_problem(recorded, tmp_path):
         rec.read_scalar_series(tmp_path / "missing.rrd", "energy/E")
     with pytest.raises(rec.RecordingError, match="energy/nothing"):
         rec.read_scalar_series(path, "energy/nothing")
+
+
+# ------------------------------------------------------------------ default views
+@pytest.mark.parametrize("task", ["task1", "task2", "task3"])
+def test_scene_view_bounds_contain_start_goal_and_obstacles(task, tmp_path):
+    """A real short flight of each task: the default blueprint stored in its recording opens
+    the scene on a box that holds the actual and planned starts, the goal and every
+    obstacle disc (with the padding to spare)."""
+    from decm_mj.experiments.flight import RunSettings, run_and_write
+    from decm_mj.params import get_task
+    from decm_mj.recording.blueprint import SCENE_PADDING_M, read_view_bounds
+
+    run_and_write(RunSettings(task=task, duration=0.05), tmp_path)
+    bounds = read_view_bounds(tmp_path / "recording.rrd")
+    spec = get_task(task)
+    for point in (spec.actual_start, spec.planned_start, spec.target):
+        assert bounds.contains(*point[:2], radius=SCENE_PADDING_M - 1e-9), (point, bounds)
+    for o in OBSTACLES:
+        assert bounds.contains(*o.center, radius=o.radius + SCENE_PADDING_M - 1e-9), o.name
+
+
+def test_scene_bounds_contain_extra_points_and_a_view_without_bounds(tmp_path):
+    from decm_mj.recording.blueprint import read_view_bounds, scene_bounds
+
+    ro = synthetic_rollout(20)
+    far = np.array([[-7.0, 15.0]])
+    path = rec.write_recording(tmp_path / "r.rrd", ro, None, rate=RATE, alpha1=ALPHA1,
+                               scene_points=far)
+    assert read_view_bounds(path).contains(-7.0, 15.0)
+    assert not scene_bounds([ro.x[:, :2]], OBSTACLES).contains(-7.0, 15.0)
+    with pytest.raises(ValueError, match="no view named"):
+        read_view_bounds(path, "no such view")
+
+
+def test_log10_energy_series_beside_e(recorded):
+    path, ro = recorded
+    _, log_e = rec.read_scalar_series(path, "energy/log10/E")
+    np.testing.assert_allclose(log_e, np.log10(ro.energy), rtol=0, atol=1e-12)
+    _, log_bound = rec.read_scalar_series(path, "energy/log10/bound")
+    np.testing.assert_allclose(log_bound, np.log10(rec.energy_bound(ro.t, ro.energy[0], RATE)),
+                               rtol=0, atol=1e-12)
+    assert np.isnan(rec.log10_or_nan(np.array([0.0, -1.0, np.nan, np.inf]))).all()

@@ -1,6 +1,7 @@
 """The Rerun recording of a run (``recording.rrd``, entities in docs/run-contract.md).
 
-The only module that imports rerun. :func:`write_recording` turns a
+The module that writes recordings (rerun is imported only here and in the other modules of
+:mod:`decm_mj.recording`: blueprint, dataset). :func:`write_recording` turns a
 :class:`decm_mj.rollout.Rollout` (arrays sampled every ``log_dt``) plus the planned path into
 an ``.rrd`` file, headless, through a per-call :class:`rerun.RecordingStream` (no global
 recording state). Every per-sample series goes through ``send_columns`` (one call per
@@ -34,6 +35,9 @@ Entities (all positions in the paper's (p_x, p_z) plane, metres):
 ``energy/E``                      Riemann energy E(t).
 ``energy/bound``                  E(t0) exp(-2 lambda (t - t0)).
 ``energy/tube_radius``            the tube radius r(t) (m).
+``energy/log10/E``                log10 E(t) (NaN where E <= 0 or undefined): the decay over
+                                  the whole flight (Rerun 0.41's plots have no log axis).
+``energy/log10/bound``            log10 of the bound E(t0) exp(-2 lambda (t - t0)).
 ``disturbance/true/{1,2}``        d(x) on the plant, N.
 ``disturbance/learned/{1,2}``     d_hat(x), N.
 ``disturbance/estimated/{1,2}``   the estimate the controller used, N.
@@ -77,11 +81,11 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 from rerun.chunk import RrdReader
 from rerun.error_utils import RerunWarning
 
 from decm_mj.params import OBSTACLES, STATE_NAMES, VEHICLE, Obstacle, VehicleShape
+from decm_mj.recording.blueprint import default_blueprint, scene_bounds
 from decm_mj.simulation.rollout import Rollout
 
 TIMELINE = "sim_time"
@@ -125,25 +129,6 @@ def energy_bound(t: np.ndarray, energy0: float, rate: float) -> np.ndarray:
     """E(t0) exp(-2 rate (t - t[0])) for times t (T,) s."""
     t = np.asarray(t, dtype=float)
     return energy0 * np.exp(-2.0 * rate * (t - t[0]))
-
-
-def default_blueprint() -> rrb.Blueprint:
-    """Scene (2-D view of world/ and the geodesic) beside energy, disturbance, control and
-    state time series."""
-    scene = rrb.Vertical(
-        rrb.Spatial2DView(name="scene", origin="/", contents=["+ /world/**", "+ /geodesic"]),
-        rrb.TextLogView(name="events", origin="/events"), row_shares=[5, 1])
-    series = rrb.Vertical(
-        rrb.TimeSeriesView(name="energy", origin="/energy"),
-        rrb.TimeSeriesView(name="disturbance", origin="/disturbance"),
-        rrb.TimeSeriesView(name="control", origin="/control"),
-        rrb.Tabs(*(rrb.TimeSeriesView(name=name, origin="/",
-                                      contents=[f"+ /state/{name}", f"+ /state_ref/{name}"])
-                   for name in STATE_NAMES),
-                 rrb.TimeSeriesView(name="audit", origin="/audit")),
-    )
-    return rrb.Blueprint(rrb.Horizontal(scene, series, column_shares=[3, 2]),
-                         collapse_panels=True)
 
 
 def _circle(center: np.ndarray, radius: float, n: int) -> np.ndarray:
@@ -209,7 +194,18 @@ def _log_static_scene(rec: rr.RecordingStream, planned: np.ndarray, actual: np.n
 _SERIES_STYLES = {
     "energy/E": ("E", _BLUE), "energy/bound": ("E(0) exp(-2 lambda t)", _RED),
     "energy/tube_radius": ("tube radius (m)", _GREEN), "disturbance/eeb": ("EEB", _GREY),
+    "energy/log10/E": ("log10 E", _BLUE),
+    "energy/log10/bound": ("log10 E(0) exp(-2 lambda t)", _RED),
 }
+
+
+def log10_or_nan(values: np.ndarray) -> np.ndarray:
+    """log10 of ``values`` (T,), NaN where a value is not positive and finite."""
+    v = np.asarray(values, dtype=float)
+    out = np.full(v.shape, np.nan)
+    good = np.isfinite(v) & (v > 0)
+    out[good] = np.log10(v[good])
+    return out
 
 
 def _style(rec: rr.RecordingStream, entity: str) -> None:
@@ -232,6 +228,7 @@ def write_recording(
     vehicle: VehicleShape = VEHICLE,
     scene_dt: float | None = 0.01,
     circle_points: int = 48,
+    scene_points: np.ndarray | None = None,
 ) -> Path:
     """Write the Rerun recording of one run to ``path`` and return the path.
 
@@ -245,7 +242,10 @@ def write_recording(
     scene_dt: decimation of the per-sample scene data (tube circles, geodesic strips and
     samples): logged every max(1, round(scene_dt / dt)) samples, dt the median log interval
     (None: every sample); the scalar series are never decimated. circle_points: vertices of
-    the circles drawn for obstacles and the tube.
+    the circles drawn for obstacles and the tube. scene_points: extra positions (N, 2) the
+    scene view's initial bounds must contain (e.g. the task's start and goal); the bounds
+    always contain the planned and flown paths, the reference and the obstacles
+    (:func:`decm_mj.recording.blueprint.scene_bounds`).
 
     The file is written to a temporary name beside ``path`` and moved into place when
     complete (with its footer), so a reader never sees a partial file. Data that rerun
@@ -285,7 +285,10 @@ def write_recording(
         with warnings.catch_warnings():
             warnings.simplefilter("error", RerunWarning)
             try:
-                rec.save(tmp, default_blueprint=default_blueprint())
+                bounds = scene_bounds(
+                    [planned, rollout.x[:, :2], rollout.x_ref[:, :2],
+                     np.zeros((0, 2)) if scene_points is None else scene_points], obstacles)
+                rec.save(tmp, default_blueprint=default_blueprint(bounds))
                 _log_all(rec, rollout, planned, rate, alpha1, metadata, obstacles, vehicle,
                          stride, circle_points)
                 _log_events(rec, rollout, events)
@@ -324,10 +327,15 @@ def _log_all(rec: rr.RecordingStream, ro: Rollout, planned: np.ndarray, rate: fl
     # energy, its bound and the tube
     w.scalars("energy/E", ro.energy)
     _style(rec, "energy/E")
+    w.scalars("energy/log10/E", log10_or_nan(ro.energy))
+    _style(rec, "energy/log10/E")
     e0 = float(ro.energy[0])
     if math.isfinite(e0) and e0 >= 0 and math.isfinite(rate):
-        w.scalars("energy/bound", energy_bound(t, e0, rate))
+        bound = energy_bound(t, e0, rate)
+        w.scalars("energy/bound", bound)
         _style(rec, "energy/bound")
+        w.scalars("energy/log10/bound", log10_or_nan(bound))
+        _style(rec, "energy/log10/bound")
         if alpha1 is not None:
             radius = tube_radius(t, e0, rate, alpha1)
             w.scalars("energy/tube_radius", radius)
@@ -482,7 +490,7 @@ def _existing(path: str | os.PathLike) -> Path:
 
 __all__ = [
     "APPLICATION_ID", "REQUIRED_ENTITIES", "TIMELINE", "RecordingError", "default_blueprint",
-    "energy_bound", "list_entities", "read_component", "read_scalar_series", "read_static",
+    "energy_bound", "list_entities", "log10_or_nan", "read_component", "read_scalar_series", "read_static",
     "tube_radius",
     "write_recording",
 ]
