@@ -490,7 +490,7 @@ def _existing(path: str | os.PathLike) -> Path:
 
 __all__ = [
     "APPLICATION_ID", "REQUIRED_ENTITIES", "TIMELINE", "RecordingError", "default_blueprint",
-    "energy_bound", "list_entities", "log10_or_nan", "read_component", "read_scalar_series", "read_static",
-    "tube_radius",
+    "energy_bound", "list_entities", "log10_or_nan", "read_component", "read_scalar_series",
+    "read_static", "tube_radius",
     "write_recording",
 ]

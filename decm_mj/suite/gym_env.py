@@ -38,6 +38,8 @@ Stepping after the end of an episode (without ``reset``) is refused with a Runti
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import gymnasium
 import numpy as np
 from gymnasium import spaces
@@ -73,7 +75,7 @@ class Quad2DEnv(gymnasium.Env):
     physics step; other keyword arguments: :func:`decm_mj.suite.quad2d.make_environment`.
     """
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict] = {"render_modes": []}
 
     def __init__(self, task: str = "task1", *, control_dt: float = DEFAULT_GYM_CONTROL_DT,
                  **kwargs):
