@@ -19,6 +19,10 @@ from decm_mj.suite.gym_env import (
 )
 
 HOVER = QuadrotorParams().hover_thrust
+# the action space is the thrusts in N, as in the dm_control suite (not [-1, 1]); the
+# observations are unbounded: two of the checker's advisory warnings, by design
+pytestmark = pytest.mark.filterwarnings(
+    "ignore:.*(symmetric and normalized|infinity):UserWarning")
 U = input_set()
 
 

@@ -91,3 +91,15 @@ def test_run_to_a_file_writes_few_plain_progress_lines(tmp_path):
     progress = [ln for ln in text.splitlines() if ln.startswith("simulate:")]
     assert 1 <= len(progress) < 20, text
     assert "status" in text and "cost_J" in text  # the summary is unchanged
+
+
+def test_campaign_and_pool_bars_are_plain_off_a_terminal():
+    """The campaign's and the experiment pool's bars go through the same factory (stderr is
+    captured here, not a terminal)."""
+    from decm_mj.experiments import pool
+    from decm_mj.experiments.campaign import engine
+
+    assert isinstance(engine._bar(300, True), PlainProgress)
+    assert isinstance(pool._progress(300, "flights", True), PlainProgress)
+    assert isinstance(engine._bar(300, False), NullProgress)
+    assert isinstance(engine._bar(0, True), NullProgress)

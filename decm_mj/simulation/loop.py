@@ -589,13 +589,10 @@ class _Loop:
 
 
 def _progress_bar(enabled: bool, total_s: float):
-    """A bar on a terminal, plain lines in a log (decm_mj.simulation.progress)."""
     if not enabled or total_s <= 1.0:
         return None
-    from decm_mj.simulation.progress import progress_bar
-    return progress_bar(round(total_s, 3), desc="simulate", unit="sim s", fmt="{:.2f}".format,
-                        leave=False,
-                        bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}]")
+    from decm_mj.simulation.progress import simulation_bar  # plain lines off a terminal
+    return simulation_bar(round(total_s, 3))
 
 
 __all__ = ["BACKENDS", "DEFAULT_DISTURBANCE", "GEODESIC_FAILURE_LIMIT", "SimulationConfig",

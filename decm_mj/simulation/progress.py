@@ -134,4 +134,12 @@ def progress_bar(total: float, *, desc: str, unit: str, enabled: bool = True,
                          min_interval_s=min_interval_s)
 
 
-__all__ = ["DEFAULT_MIN_INTERVAL_S", "NullProgress", "PlainProgress", "is_terminal", "progress_bar"]
+def simulation_bar(total_s: float):
+    """The bar of one simulated flight over ``total_s`` s of simulated time."""
+    return progress_bar(total_s, desc="simulate", unit="sim s", fmt="{:.2f}".format,
+                        leave=False,
+                        bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}]")
+
+
+__all__ = ["DEFAULT_MIN_INTERVAL_S", "NullProgress", "PlainProgress", "is_terminal",
+           "progress_bar", "simulation_bar"]
