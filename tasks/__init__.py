@@ -1,7 +1,9 @@
 """The planar-quadrotor task suite as a top-level package: ``tasks.load("task1")``.
 
 A thin entry point; the suite itself is :mod:`decm_mj.suite` (tasks, observations, reward,
-stepping and the callback design: :mod:`decm_mj.suite.quad2d`).
+stepping and the callback design: :mod:`decm_mj.suite.quad2d`). The same tasks as Gymnasium
+environments (``decm_mj/Task1-v0`` ..., 10 ms actions): :mod:`decm_mj.suite.gym_env`
+(docs/gymnasium.md).
 """
 
 from decm_mj.suite import (

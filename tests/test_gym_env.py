@@ -105,3 +105,14 @@ def test_reset_seed_reproduces_the_start_and_seeds_differ():
     assert not np.array_equal(a, c)
     with pytest.raises(ValueError, match="reset\\(seed"):
         Quad2DEnv("task1", random=0)
+
+
+def test_the_docs_example_runs(capsys):
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parent.parent / "docs" / "gymnasium.md").read_text()
+    (block,) = re.findall(r"```python\n(.*?)```", text, re.S)
+    exec(compile(block, "docs/gymnasium.md", "exec"), {})
+    out = capsys.readouterr().out
+    assert re.search(r"\d+ steps, return [\d.]+, status \w+", out), out
