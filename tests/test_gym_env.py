@@ -50,10 +50,8 @@ def test_same_observations_as_the_dm_control_suite(control_dt):
     """Same control_dt, seed and actions: the observations agree to 1e-12 (both run the same
     MuJoCo steps; only the adapter's translation could differ)."""
     seed, n = 11, 60
-    env = gymnasium.make("decm_mj/Task1-v0", control_dt=control_dt, reference="straight",
-                         start_noise=0.2)
-    dm = tasks.load("task1", control_dt=control_dt, reference="straight", start_noise=0.2,
-                    random=seed)
+    env = gymnasium.make("decm_mj/Task1-v0", control_dt=control_dt, start_noise=0.2)
+    dm = tasks.load("task1", control_dt=control_dt, start_noise=0.2, random=seed)
     obs, _ = env.reset(seed=seed)
     ts = dm.reset()
     assert np.max(np.abs(obs - flat_observation(ts.observation))) <= 1e-12
