@@ -20,25 +20,7 @@ x_{k+1} - x_k = h / 6 (F_k + 4 F_m,k + F_{k+1}); the running cost is integrated 
 Simpson's rule. The solution defines the cubic-state / quadratic-input polynomials of
 :class:`decm_mj.trajectory.Trajectory`.
 
-Clearance margins (``resolve_margin``): ``"paper"`` = 0.2 m (params.PAPER_MARGIN, the
-authors' point-vehicle margin); ``"body"`` (default) = the vehicle's circumradius
-(0.2518 m, covers the rotor-arm rectangle at any attitude) plus a tracking tube of
-``TRACKING_TUBE`` = 0.15 m, i.e. 0.4018 m; or a number of metres.
-The tube: the obstacle constraint is on the planned centre; the executed vehicle deviates
-from it by the tracking error. 0.15 m is a chosen value (not derived from a bound): it is
-30 times the 5 mm a DE-CCM prototype tracked to at 0.2 ms control, leaves room for the
-baselines and the delay study (deviations of order 0.1 m in the paper's figures), and
-still leaves gaps of 1.8 m (obstacles 1-2) and 1.55 m (1-3, 2-3) between the enlarged
-circles, so every task keeps its route. With the ``paper`` margin a rotor arm of the
-task1/task2 plans overlaps obstacle 2 (obstacle 1 for task2) by about 1 cm even under
-perfect tracking (rectangle clearance -9.7 mm).
-
-Input tightening (``InputTightening``): ``none`` (default, the authors' final setup),
-``margin`` (U shrunk by a fixed amount per rotor, e.g. the authors' optional 1 N), and
-``paper`` (U minus D minus the feedback budget, eq:u-traj-condition-for-feasibility and
-eq:ustar-bardeltauL-condition): with b_d = 3.54 N that set is [3.536, 3.616] N per rotor
-and excludes the hover thrust 2.384 N that holds the goal at rest, so the planner reports
-it infeasible (the theorem's preconditions cannot hold in this example).
+Margins, input tightening, the state margin and the settings: :mod:`decm_mj.planning.settings`.
 """
 
 from __future__ import annotations
@@ -46,7 +28,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
@@ -54,12 +36,9 @@ import numpy as np
 from decm_mj.geometry import point_clearance
 from decm_mj.params import (
     OBSTACLES,
-    PAPER_MARGIN,
     STATE_NAMES,
     STATE_SET,
-    VEHICLE,
     Box,
-    DisturbanceBounds,
     Obstacle,
     QuadrotorParams,
     TaskSpec,
@@ -74,17 +53,24 @@ from decm_mj.planning.model import (
     as_model,
     rhs_expression,
 )
+from decm_mj.planning.settings import (
+    BODY_MARGIN,
+    STATE_MARGIN_COORDINATES,
+    TRACKING_TUBE,
+    InfeasibleSettingsError,
+    InputTightening,
+    PlannerSettings,
+    resolve_margin,
+    state_box,
+)
 from decm_mj.planning.trajectory import Trajectory
 
 #: Version of the transcription; part of every cache key (bump when results change).
 PLANNER_VERSION = "hermite-simpson-2"
 
-#: Tracking tube added to the vehicle's extent by the default ``body`` margin, m.
-TRACKING_TUBE = 0.15
-#: The default clearance margin beyond each obstacle radius, m (circumradius + tube).
-BODY_MARGIN = VEHICLE.circumradius + TRACKING_TUBE
 
 _SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
 
 
 class PlanningError(RuntimeError):
@@ -94,148 +80,6 @@ class PlanningError(RuntimeError):
         super().__init__(f"{message} (Ipopt status: {status})")
         self.status = status
         self.iterations = iterations
-
-
-class InfeasibleSettingsError(ValueError):
-    """The requested problem cannot have a solution (empty input set, horizon too short)."""
-
-
-def resolve_margin(spec: str | float) -> float:
-    """Clearance margin in metres from ``"body"``, ``"paper"`` or a number (string or float).
-
-    ValueError naming the value for anything else, negative or non-finite margins.
-    """
-    if isinstance(spec, str):
-        key = spec.strip().lower()
-        if key == "body":
-            return BODY_MARGIN
-        if key == "paper":
-            return PAPER_MARGIN
-        try:
-            value = float(key)
-        except ValueError:
-            raise ValueError(
-                f"margin must be body, paper or a distance in metres >= 0, got {spec!r}"
-            ) from None
-    else:
-        value = float(spec)
-    if not (math.isfinite(value) and value >= 0):
-        raise ValueError(f"margin must be a finite number of metres >= 0, got {value!r}")
-    return value
-
-
-@dataclass(frozen=True)
-class InputTightening:
-    """How the planner shrinks U (N per rotor).
-
-    kind: ``"none"``; ``"margin"`` (U shrunk by ``margin`` on each side); ``"paper"``
-    (U minus D minus the feedback budget: shrunk by ``disturbance_bound`` (b_d, N) plus
-    ``feedback_budget`` (delta_u^L, N); the box erosion by a Euclidean ball of radius r
-    shrinks each side by r).
-    """
-
-    kind: str = "none"
-    margin: float = 0.0
-    feedback_budget: float = 0.0
-    disturbance_bound: float = DisturbanceBounds().bound
-
-    def __post_init__(self) -> None:
-        if self.kind not in ("none", "margin", "paper"):
-            raise ValueError(
-                f"input tightening must be 'none', 'margin' or 'paper', got {self.kind!r}")
-        for name in ("margin", "feedback_budget", "disturbance_bound"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"input tightening {name} must be finite and >= 0, got {v!r}")
-
-    @property
-    def shrink(self) -> float:
-        """Amount removed from each side of U, N."""
-        if self.kind == "margin":
-            return self.margin
-        if self.kind == "paper":
-            return self.disturbance_bound + self.feedback_budget
-        return 0.0
-
-    def apply(self, box: Box) -> Box:
-        """The tightened box; InfeasibleSettingsError if it is empty."""
-        lo, hi = box.lo + self.shrink, box.hi - self.shrink
-        if np.any(lo > hi):
-            raise InfeasibleSettingsError(
-                f"input tightening {self.kind!r} shrinks U = [{box.lo[0]:.4g}, "
-                f"{box.hi[0]:.4g}] N by {self.shrink:.4g} N per side: the set is empty")
-        return Box(tuple(lo), tuple(hi))
-
-
-@dataclass(frozen=True)
-class PlannerSettings:
-    """Settings of the collocation problem (defaults: the reference setup, body margin).
-
-    segments: number of collocation segments N; t_min, t_max: bounds on the arrival time
-    T (s); time_weight: weight of T in the cost (N^2); margin: clearance beyond each
-    obstacle radius (m); obstacle_fractions: fractions of each segment in (0, 1) where
-    the obstacle constraints are imposed besides the knots and the midpoints, which always
-    carry them (the quarter points keep the dense path within a millimetre of the margin);
-    hull_bounds: also bound the Bezier control points of each segment's state cubic and
-    input quadratic, which makes X and U hold at every time (without it, only at knots and
-    midpoints as in OptimTraj, and a roll-rate cubic can bulge 0.14 rad/s past an active
-    bound between them); tightening: input-set tightening; guess_waypoint: position (m)
-    the initial guess passes at mid-time (None: straight line); guess_time: T of the
-    initial guess (s); ipopt_tol, max_iter: Ipopt's; expand: expand the casadi graph to
-    SX (True/False, or "auto": yes for analytic models, no for networks, whose dense
-    layers are faster as matrix operations); end_inputs: ``"free"`` (the authors' setup:
-    only the end states are fixed; the optimum then puts an impulse into the first and
-    last segments, e.g. task1 starts at 5.2 N per rotor and arrives with u*(T) = 0, so
-    the input held beyond T does not hold the goal) or ``"hold"`` (u(0) and u(T) equal
-    the input that holds the rest state, hover - d_hat: a reference consistent before
-    and after the plan, about 0.6 % costlier; the roll manoeuvres then crowd into the
-    first segment and the open-loop deviation at 60 segments grows to about 10 cm).
-    """
-
-    segments: int = 60
-    t_min: float = 8.0
-    t_max: float = 18.0
-    time_weight: float = 5.0
-    margin: float = BODY_MARGIN
-    obstacle_fractions: tuple[float, ...] = (0.25, 0.75)
-    hull_bounds: bool = True
-    tightening: InputTightening = field(default_factory=InputTightening)
-    guess_waypoint: tuple[float, float] | None = (5.0, 5.0)
-    guess_time: float = 10.0
-    ipopt_tol: float = 1e-8
-    max_iter: int = 1000
-    expand: bool | str = "auto"
-    end_inputs: str = "free"
-
-    def __post_init__(self) -> None:
-        if not (isinstance(self.segments, int) and self.segments >= 2):
-            raise ValueError(f"segments must be an integer >= 2, got {self.segments!r}")
-        if not (math.isfinite(self.t_min) and math.isfinite(self.t_max)
-                and 0 < self.t_min <= self.t_max):
-            raise InfeasibleSettingsError(
-                f"horizon bounds must satisfy 0 < t_min <= t_max (finite), got "
-                f"t_min={self.t_min!r}, t_max={self.t_max!r}")
-        if not (math.isfinite(self.time_weight) and self.time_weight >= 0):
-            raise ValueError(f"time_weight must be finite and >= 0, got {self.time_weight!r}")
-        object.__setattr__(self, "margin", resolve_margin(self.margin))
-        fr = tuple(float(f) for f in self.obstacle_fractions)
-        if any(not 0.0 < f < 1.0 for f in fr):
-            raise ValueError(
-                f"obstacle_fractions must lie in (0, 1), got {self.obstacle_fractions!r}")
-        object.__setattr__(self, "obstacle_fractions", tuple(sorted(set(fr) - {0.5})))
-        if self.end_inputs not in ("free", "hold"):
-            raise ValueError(f"end_inputs must be 'free' or 'hold', got {self.end_inputs!r}")
-        if self.expand not in (True, False, "auto"):
-            raise ValueError(f"expand must be True, False or 'auto', got {self.expand!r}")
-        if not (math.isfinite(self.guess_time) and self.guess_time > 0):
-            raise ValueError(f"guess_time must be positive, got {self.guess_time!r}")
-        if not (self.ipopt_tol > 0 and isinstance(self.max_iter, int) and self.max_iter > 0):
-            raise ValueError(
-                f"ipopt_tol must be > 0 and max_iter a positive integer, got "
-                f"{self.ipopt_tol!r}, {self.max_iter!r}")
-
-    def to_dict(self) -> dict:
-        return asdict(self)
 
 
 @dataclass(frozen=True, eq=False)
@@ -366,6 +210,146 @@ def _initial_guess(start, goal, settings: PlannerSettings, n: int):
     return x_knot, x_mid, t_guess
 
 
+@dataclass(frozen=True)
+class _Request:
+    """A checked planning request: ends (m), input box U (tightened), hold input (2,) N,
+    state box (X or X shrunk by the state margin)."""
+
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    u_box: Box
+    u_hold: np.ndarray
+    x_box: Box
+
+
+@dataclass(frozen=True)
+class _Problem:
+    """The transcribed NLP: casadi Opti and its variables (knots X (6, N+1), U (2, N+1),
+    midpoints Xm (6, N), Um (2, N), arrival time T), the dynamics at the knots F and the
+    segment length h = T / N (one expression shared by every constraint)."""
+
+    opti: ca.Opti
+    X: ca.MX
+    Xm: ca.MX
+    U: ca.MX
+    Um: ca.MX
+    T: ca.MX
+    F: ca.MX
+    h: ca.MX
+
+
+def _check_request(start, goal, m: DisturbanceModel, s: PlannerSettings, p: QuadrotorParams,
+                   obstacles: Sequence[Obstacle]) -> _Request:
+    """The checks before solving (ValueError / InfeasibleSettingsError)."""
+    start = _position("start", start)
+    goal = _position("goal", goal)
+    _check_clear("start", start, s.margin, obstacles)
+    _check_clear("goal", goal, s.margin, obstacles)
+    _check_horizon(start, goal, s)
+    u_box = s.tightening.apply(input_set(p))
+    u_hold = _hold_input(m, goal, p)
+    _check_hold_input(u_hold, u_box, s.tightening)
+    return _Request(start, goal, u_box, u_hold, state_box(s.state_margin))
+
+
+def _add_dynamics(opti: ca.Opti, m: DisturbanceModel, s: PlannerSettings,
+                  p: QuadrotorParams, req: _Request) -> _Problem:
+    """Variables, Hermite-Simpson defects, end conditions and the bound on T."""
+    n = s.segments
+    X = opti.variable(6, n + 1)
+    Xm = opti.variable(6, n)
+    U = opti.variable(2, n + 1)
+    Um = opti.variable(2, n)
+    T = opti.variable()
+    h = T / n
+    # all collocation points in one batched expression: a network's layers become a few
+    # matrix products over the 2 N + 1 points instead of 2 N + 1 copies of the network
+    F_all = rhs_expression(m, ca.horzcat(X, Xm), ca.horzcat(U, Um), p)
+    F, Fm = F_all[:, : n + 1], F_all[:, n + 1:]
+    opti.subject_to(Xm == 0.5 * (X[:, :-1] + X[:, 1:]) + h / 8 * (F[:, :-1] - F[:, 1:]))
+    opti.subject_to(X[:, 1:] - X[:, :-1] == h / 6 * (F[:, :-1] + 4 * Fm + F[:, 1:]))
+    opti.subject_to(X[:, 0] == np.array([req.start[0], req.start[1], 0, 0, 0, 0]))
+    opti.subject_to(X[:, n] == np.array([req.goal[0], req.goal[1], 0, 0, 0, 0]))
+    if s.end_inputs == "hold":
+        opti.subject_to(U[:, 0] == _hold_input(m, req.start, p))
+        opti.subject_to(U[:, n] == req.u_hold)
+    opti.subject_to(opti.bounded(s.t_min, T, s.t_max))
+    return _Problem(opti, X, Xm, U, Um, T, F, h)
+
+
+def _add_bounds(pr: _Problem, s: PlannerSettings, req: _Request) -> None:
+    """State and input bounds at the knots, midpoints and (hull_bounds) the Bezier control
+    points of each segment's polynomials: the cubic and the quadratic lie in the convex
+    hull of their control points, so the bounds then hold at every time, not only at the
+    collocation points. The state box is X, or X shrunk by the state margin."""
+    opti, X, U, F, h = pr.opti, pr.X, pr.U, pr.F, pr.h
+    states, inputs = [X, pr.Xm], [U, pr.Um]
+    if s.hull_bounds:
+        states += [X[:, :-1] + h / 3 * F[:, :-1], X[:, 1:] - h / 3 * F[:, 1:]]
+        inputs.append(2 * pr.Um - 0.5 * (U[:, :-1] + U[:, 1:]))
+    xs, us = ca.horzcat(*states), ca.horzcat(*inputs)
+    for i in range(6):
+        opti.subject_to(opti.bounded(req.x_box.lo[i], xs[i, :], req.x_box.hi[i]))
+    for i in range(2):
+        opti.subject_to(opti.bounded(req.u_box.lo[i], us[i, :], req.u_box.hi[i]))
+
+
+def _add_obstacles_and_cost(pr: _Problem, s: PlannerSettings,
+                            obstacles: Sequence[Obstacle]) -> None:
+    """Obstacles at the knots, the midpoints and the other obstacle fractions; the cost
+    (Simpson's rule for int ||u||^2 dt, plus time_weight T)."""
+    opti, X, h = pr.opti, pr.X, pr.h
+    points = [X[0:2, :], pr.Xm[0:2, :]]
+    points += [_hermite_state(X, pr.F, h, tau, slice(0, 2)) for tau in s.obstacle_fractions]
+    ps = ca.horzcat(*points)
+    for o in obstacles:
+        dist2 = (ps[0, :] - o.center_x) ** 2 + (ps[1, :] - o.center_z) ** 2
+        opti.subject_to(dist2 >= (o.radius + s.margin) ** 2)
+    effort = ca.sum1(pr.U ** 2)
+    effort_mid = ca.sum1(pr.Um ** 2)
+    running = h / 6 * (ca.sum2(effort[:, :-1] + effort[:, 1:]) + 4 * ca.sum2(effort_mid))
+    opti.minimize(running + s.time_weight * pr.T)
+
+
+def _transcribe(m: DisturbanceModel, s: PlannerSettings, p: QuadrotorParams,
+                obstacles: Sequence[Obstacle], req: _Request) -> _Problem:
+    """The whole NLP with its initial guess and Ipopt's options."""
+    n = s.segments
+    pr = _add_dynamics(ca.Opti(), m, s, p, req)
+    _add_bounds(pr, s, req)
+    _add_obstacles_and_cost(pr, s, obstacles)
+    opti = pr.opti
+    x_knot, x_mid, t_guess = _initial_guess(req.start, req.goal, s, n)
+    opti.set_initial(pr.X, x_knot)
+    opti.set_initial(pr.Xm, x_mid)
+    opti.set_initial(pr.U, np.full((2, n + 1), p.hover_thrust))
+    opti.set_initial(pr.Um, np.full((2, n), p.hover_thrust))
+    opti.set_initial(pr.T, t_guess)
+    opti.solver("ipopt", {"expand": _expand(m, s), "print_time": False},
+                {"print_level": 0, "sb": "yes", "tol": s.ipopt_tol, "max_iter": s.max_iter})
+    return pr
+
+
+def _solve(pr: _Problem, req: _Request):
+    """Run Ipopt: (solution, status, wall time s); PlanningError without a solution."""
+    t_solve = time.perf_counter()
+    try:
+        sol = pr.opti.solve()
+    except RuntimeError as exc:
+        stats = pr.opti.stats()
+        error = PlanningError(  # casadi's multi-line text is kept as the exception's note
+            f"Ipopt found no plan from {req.start} to {req.goal}",
+            str(stats.get("return_status", "unknown")), stats.get("iter_count"))
+        error.add_note(str(exc))
+        raise error from None
+    solve_time = time.perf_counter() - t_solve
+    status = str(sol.stats().get("return_status", "unknown"))
+    if status not in _SUCCESS_STATUSES:
+        raise PlanningError(f"Ipopt found no plan from {req.start} to {req.goal}", status,
+                            sol.stats().get("iter_count"))
+    return sol, status, solve_time
+
+
 def plan_trajectory(start, goal, model: DisturbanceModel | None = None,
                     settings: PlannerSettings | None = None,
                     params: QuadrotorParams | None = None,
@@ -380,109 +364,33 @@ def plan_trajectory(start, goal, model: DisturbanceModel | None = None,
     s = settings or PlannerSettings()
     p = params or QuadrotorParams()
     m = as_model(model)
-    start = _position("start", start)
-    goal = _position("goal", goal)
-    _check_clear("start", start, s.margin, obstacles)
-    _check_clear("goal", goal, s.margin, obstacles)
-    _check_horizon(start, goal, s)
-    u_box = s.tightening.apply(input_set(p))
-    u_hold = _hold_input(m, goal, p)
-    _check_hold_input(u_hold, u_box, s.tightening)
-
+    req = _check_request(start, goal, m, s, p, obstacles)
     t_build = time.perf_counter()
-    n = s.segments
-    opti = ca.Opti()
-    X = opti.variable(6, n + 1)
-    Xm = opti.variable(6, n)
-    U = opti.variable(2, n + 1)
-    Um = opti.variable(2, n)
-    T = opti.variable()
-    h = T / n
-    # all collocation points in one batched expression: a network's layers become a few
-    # matrix products over the 2 N + 1 points instead of 2 N + 1 copies of the network
-    F_all = rhs_expression(m, ca.horzcat(X, Xm), ca.horzcat(U, Um), p)
-    F, Fm = F_all[:, : n + 1], F_all[:, n + 1:]
-    opti.subject_to(Xm == 0.5 * (X[:, :-1] + X[:, 1:]) + h / 8 * (F[:, :-1] - F[:, 1:]))
-    opti.subject_to(X[:, 1:] - X[:, :-1] == h / 6 * (F[:, :-1] + 4 * Fm + F[:, 1:]))
-    opti.subject_to(X[:, 0] == np.array([start[0], start[1], 0, 0, 0, 0]))
-    opti.subject_to(X[:, n] == np.array([goal[0], goal[1], 0, 0, 0, 0]))
-    if s.end_inputs == "hold":
-        opti.subject_to(U[:, 0] == _hold_input(m, start, p))
-        opti.subject_to(U[:, n] == u_hold)
-    opti.subject_to(opti.bounded(s.t_min, T, s.t_max))
-    # state and input bounds at the knots, midpoints and (hull_bounds) the Bezier control
-    # points of each segment's polynomials: the cubic and the quadratic lie in the convex
-    # hull of their control points, so the bounds then hold at every time, not only at the
-    # collocation points.
-    states, inputs = [X, Xm], [U, Um]
-    if s.hull_bounds:
-        states += [X[:, :-1] + h / 3 * F[:, :-1], X[:, 1:] - h / 3 * F[:, 1:]]
-        inputs.append(2 * Um - 0.5 * (U[:, :-1] + U[:, 1:]))
-    xs, us = ca.horzcat(*states), ca.horzcat(*inputs)
-    for i in range(6):
-        opti.subject_to(opti.bounded(STATE_SET.lo[i], xs[i, :], STATE_SET.hi[i]))
-    for i in range(2):
-        opti.subject_to(opti.bounded(u_box.lo[i], us[i, :], u_box.hi[i]))
-    # obstacles at the knots, the midpoints and the other obstacle fractions
-    points = [X[0:2, :], Xm[0:2, :]]
-    points += [_hermite_state(X, F, h, tau, slice(0, 2)) for tau in s.obstacle_fractions]
-    ps = ca.horzcat(*points)
-    for o in obstacles:
-        dist2 = (ps[0, :] - o.center_x) ** 2 + (ps[1, :] - o.center_z) ** 2
-        opti.subject_to(dist2 >= (o.radius + s.margin) ** 2)
-    effort = ca.sum1(U ** 2)
-    effort_mid = ca.sum1(Um ** 2)
-    running = h / 6 * (ca.sum2(effort[:, :-1] + effort[:, 1:]) + 4 * ca.sum2(effort_mid))
-    opti.minimize(running + s.time_weight * T)
-
-    x_knot, x_mid, t_guess = _initial_guess(start, goal, s, n)
-    opti.set_initial(X, x_knot)
-    opti.set_initial(Xm, x_mid)
-    opti.set_initial(U, np.full((2, n + 1), p.hover_thrust))
-    opti.set_initial(Um, np.full((2, n), p.hover_thrust))
-    opti.set_initial(T, t_guess)
-    opti.solver("ipopt", {"expand": _expand(m, s), "print_time": False},
-                {"print_level": 0, "sb": "yes", "tol": s.ipopt_tol, "max_iter": s.max_iter})
+    pr = _transcribe(m, s, p, obstacles, req)
     build_time = time.perf_counter() - t_build
+    sol, status, solve_time = _solve(pr, req)
 
-    t_solve = time.perf_counter()
-    try:
-        sol = opti.solve()
-    except RuntimeError as exc:
-        stats = opti.stats()
-        error = PlanningError(  # casadi's multi-line text is kept as the exception's note
-            f"Ipopt found no plan from {start} to {goal}",
-            str(stats.get("return_status", "unknown")), stats.get("iter_count"))
-        error.add_note(str(exc))
-        raise error from None
-    solve_time = time.perf_counter() - t_solve
-    stats = sol.stats()
-    status = str(stats.get("return_status", "unknown"))
-    if status not in _SUCCESS_STATUSES:
-        raise PlanningError(f"Ipopt found no plan from {start} to {goal}", status,
-                            stats.get("iter_count"))
-
-    t_final = float(sol.value(T))
-    xk = np.asarray(sol.value(X)).T
-    uk = np.asarray(sol.value(U)).T
-    um = np.asarray(sol.value(Um)).T
-    fk = np.asarray(sol.value(F)).T
-    traj = Trajectory(t=np.linspace(0.0, t_final, n + 1), x=xk, u=uk, xdot=fk, u_mid=um)
-    report = check_plan(traj, s.margin, m, p, obstacles, input_box=u_box, hold_input=u_hold)
+    n = s.segments
+    t_final = float(sol.value(pr.T))
+    traj = Trajectory(t=np.linspace(0.0, t_final, n + 1), x=np.asarray(sol.value(pr.X)).T,
+                      u=np.asarray(sol.value(pr.U)).T, xdot=np.asarray(sol.value(pr.F)).T,
+                      u_mid=np.asarray(sol.value(pr.Um)).T)
+    report = check_plan(traj, s.margin, m, p, obstacles, input_box=req.u_box,
+                        hold_input=req.u_hold, state_box=req.x_box)
     return PlanResult(
         trajectory=traj,
         cost_J=traj.input_energy() + s.time_weight * t_final,
-        solver_cost_J=float(sol.value(opti.f)),
+        solver_cost_J=float(sol.value(pr.opti.f)),
         arrival_time_s=t_final,
         status=status,
-        iterations=int(stats.get("iter_count", -1)),
+        iterations=int(sol.stats().get("iter_count", -1)),
         solve_time_s=solve_time,
         build_time_s=build_time,
         margin_m=s.margin,
         settings=s,
         model=m.fingerprint(),
-        start=start,
-        goal=goal,
+        start=req.start,
+        goal=req.goal,
         feasibility=report,
     )
 
@@ -496,7 +404,7 @@ def plan_task(task: TaskSpec | str, model: DisturbanceModel | None = None,
 
 
 __all__ = [
-    "BODY_MARGIN", "PLANNER_VERSION", "TRACKING_TUBE", "InfeasibleSettingsError",
-    "InputTightening", "PlanResult", "PlannerSettings", "PlanningError", "plan_task",
-    "plan_trajectory", "resolve_margin",
+    "BODY_MARGIN", "PLANNER_VERSION", "STATE_MARGIN_COORDINATES", "TRACKING_TUBE",
+    "InfeasibleSettingsError", "InputTightening", "PlanResult", "PlannerSettings",
+    "PlanningError", "plan_task", "plan_trajectory", "resolve_margin", "state_box",
 ]
