@@ -591,9 +591,8 @@ class _Loop:
 def _progress_bar(enabled: bool, total_s: float):
     if not enabled or total_s <= 1.0:
         return None
-    from tqdm import tqdm
-    return tqdm(total=round(total_s, 3), unit="sim s", desc="simulate", leave=False,
-                bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}]")
+    from decm_mj.simulation.progress import simulation_bar  # plain lines off a terminal
+    return simulation_bar(round(total_s, 3))
 
 
 __all__ = ["BACKENDS", "DEFAULT_DISTURBANCE", "GEODESIC_FAILURE_LIMIT", "SimulationConfig",

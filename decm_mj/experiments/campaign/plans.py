@@ -108,10 +108,10 @@ def prepare_plans(flights: Sequence[RunSettings], *, jobs: int | None = None,
         else:
             todo.append((i, plan))
     if todo:
-        from tqdm import tqdm
+        from decm_mj.simulation.progress import NullProgress, progress_bar
 
-        bar = tqdm(total=len(todo), desc="plans", unit="plan", disable=not progress,
-                   dynamic_ncols=True)
+        bar = progress_bar(len(todo), desc="plans", unit="plan", enabled=progress,
+                           dynamic_ncols=True) or NullProgress()
 
         def on_result(i: int, result: dict) -> None:
             results[i] = result

@@ -147,10 +147,10 @@ def fly_into(out: Path, flights: Sequence[RunSettings], addresses: Sequence[str]
                 log(f"plan {p['task']}/{p['learning']}/{p['margin']} failed: {p['reason']}")
         redo = set(todo)
         counts = Counter(r["status"] for i, r in rows.items() if i not in redo)
-        from tqdm import tqdm
+        from decm_mj.simulation.progress import NullProgress, progress_bar
 
-        bar = tqdm(total=len(todo), desc="flights", unit="flight", dynamic_ncols=True,
-                   disable=not progress or inline or not todo)
+        bar = progress_bar(len(todo), desc="flights", unit="flight", dynamic_ncols=True,
+                           enabled=progress and not inline) or NullProgress()
         bar.set_postfix_str(_counts_text(counts))
 
         def on_result(i: int, result: dict) -> None:
