@@ -14,7 +14,7 @@ This is the interface a user's own controller will declare itself with; keep it 
 
 from __future__ import annotations
 
-import importlib
+import functools
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from decm_mj.params import DisturbanceBounds
+from decm_mj.plugins import BUILT_IN, PluginError, PluginSource, Registry, load_target
 
 #: The run settings that apply to some controllers only, in the order summary.json writes
 #: them (a setting that does not apply to the flight's controller is written as null).
@@ -71,6 +72,9 @@ class ControllerSpec:
     summary.json states for some of them when they are not the run setting itself (RCCM's
     bound b_d); summary_fields(controller, settings) -> the fields it adds to the summary's
     results after the flight.
+    user_context: the builder is a user's factory, called with the frozen
+    :class:`~decm_mj.controllers.plugin.ControllerContext` instead of the BuildContext;
+    uses_learning: a user factory's context carries the learned model.
     """
 
     name: str
@@ -82,6 +86,8 @@ class ControllerSpec:
     settings: frozenset[str] = frozenset()
     setting_values: Callable[[Any], dict] = _no_values
     summary_fields: Callable[[Any, Any], dict] = _no_fields
+    user_context: bool = False
+    uses_learning: bool = False
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.settings) - set(CONTROLLER_SETTINGS))
@@ -90,9 +96,15 @@ class ControllerSpec:
                              f"valid: {', '.join(CONTROLLER_SETTINGS)}")
 
     def build(self, context: BuildContext):
-        """A new controller for ``context`` (the builder imported on first use)."""
-        module, _, function = self.builder.partition(":")
-        return getattr(importlib.import_module(module), function)(context)
+        """A new controller for ``context`` (the builder imported on first use; a user's
+        factory gets the frozen ControllerContext and its result is checked: PluginError
+        for a factory that raises, rejects an option or returns no controller)."""
+        builder = load_target("controller", self.builder)
+        if not self.user_context:
+            return builder(context)
+        from decm_mj.controllers.plugin import build_user_controller
+
+        return build_user_controller(self, builder, context)
 
     def applies(self, setting: str) -> bool:
         """Whether the run setting ``setting`` applies to this controller (settings outside
@@ -115,37 +127,75 @@ def _geodesic_fields(controller, settings) -> dict:
 _CONTRACTION = "decm_mj.controllers.builders:contraction"
 _METRIC_SETTINGS = frozenset({"law", "metric", "predictor", "assumed_delay_ms"})
 
-CONTROLLERS: tuple[ControllerSpec, ...] = (
-    ControllerSpec("de-ccm", "the paper's method: CCM with disturbance estimation",
-                   _CONTRACTION, uses_estimator=True, uses_eeb=True,
-                   settings=_METRIC_SETTINGS | {"filter_kf", "eeb", "estimator_dt"},
-                   summary_fields=_geodesic_fields),
-    ControllerSpec("ccm", "", _CONTRACTION, settings=_METRIC_SETTINGS,
-                   summary_fields=_geodesic_fields),
+def _rccm_values(settings) -> dict:
     # RCCM's bound is b_d (ContractionSettings.rccm_eeb), not the --eeb setting
-    ControllerSpec("rccm", "", _CONTRACTION, uses_eeb=True, settings=_METRIC_SETTINGS | {"eeb"},
-                   setting_values=lambda settings: {"eeb": DisturbanceBounds().bound},
-                   summary_fields=_geodesic_fields),
-    ControllerSpec("ad-ccm", "the paper's baselines", _CONTRACTION,
-                   settings=_METRIC_SETTINGS | {"adaptation_gain"},
-                   summary_fields=_geodesic_fields),
-    ControllerSpec("lqr", "a simple baseline: LQR about hover along the plan, no metric, no "
-                   "disturbance compensation", "decm_mj.controllers.builders:lqr",
-                   uses_metric=False, summary_fields=_geodesic_fields),
-)
+    return {"eeb": DisturbanceBounds().bound}
+
+
+# The built-in declarations, each a module attribute so that the plugin rule names them as
+# any plugin ("decm_mj.controllers.registry:DE_CCM"): the paper's baselines have no path of
+# their own.
+DE_CCM = ControllerSpec("de-ccm", "the paper's method: CCM with disturbance estimation",
+                        _CONTRACTION, uses_estimator=True, uses_eeb=True,
+                        settings=_METRIC_SETTINGS | {"filter_kf", "eeb", "estimator_dt"},
+                        summary_fields=_geodesic_fields)
+CCM = ControllerSpec("ccm", "", _CONTRACTION, settings=_METRIC_SETTINGS,
+                     summary_fields=_geodesic_fields)
+RCCM = ControllerSpec("rccm", "", _CONTRACTION, uses_eeb=True,
+                      settings=_METRIC_SETTINGS | {"eeb"}, setting_values=_rccm_values,
+                      summary_fields=_geodesic_fields)
+AD_CCM = ControllerSpec("ad-ccm", "the paper's baselines", _CONTRACTION,
+                        settings=_METRIC_SETTINGS | {"adaptation_gain"},
+                        summary_fields=_geodesic_fields)
+LQR = ControllerSpec("lqr", "a simple baseline: LQR about hover along the plan, no metric, "
+                     "no disturbance compensation", "decm_mj.controllers.builders:lqr",
+                     uses_metric=False, summary_fields=_geodesic_fields)
+
+CONTROLLERS: tuple[ControllerSpec, ...] = (DE_CCM, CCM, RCCM, AD_CCM, LQR)
+_BUILTIN_ATTRS = {"de-ccm": "DE_CCM", "ccm": "CCM", "rccm": "RCCM", "ad-ccm": "AD_CCM",
+                  "lqr": "LQR"}
+#: The controller plugins: the built-ins above, the ``decm_mj.controllers`` entry points and
+#: ``module:attribute`` strings (:mod:`decm_mj.plugins`).
+CONTROLLER_PLUGINS = Registry("controller", {
+    spec.name: f"decm_mj.controllers.registry:{_BUILTIN_ATTRS[spec.name]}"
+    for spec in CONTROLLERS})
 
 
 def controller_names() -> tuple[str, ...]:
-    """The names of the declared controllers, in :data:`CONTROLLERS` order."""
+    """The names of the built-in controllers, in :data:`CONTROLLERS` order (the installed
+    entry points and import strings are resolved by :func:`controller_spec`)."""
     return tuple(spec.name for spec in CONTROLLERS)
 
 
+@functools.lru_cache(maxsize=64)
+def _resolve(name: str) -> tuple[ControllerSpec, PluginSource]:
+    obj, source = CONTROLLER_PLUGINS.resolve(name)
+    if source.origin == BUILT_IN:
+        return obj, source
+    from decm_mj.controllers.plugin import plugin_spec
+
+    return plugin_spec(name, obj, source), source
+
+
 def controller_spec(name: str) -> ControllerSpec:
-    """The declaration of controller ``name``; ValueError listing the valid names."""
+    """The declaration of controller ``name``: a built-in's, or a plugin's (an entry point
+    or ``module:attribute`` giving a ControllerSpec or a factory, see
+    :mod:`decm_mj.controllers.plugin`); ValueError (PluginError) listing the valid names."""
     for spec in CONTROLLERS:
         if spec.name == name:
             return spec
-    raise ValueError(f"unknown controller {name!r}; valid: {', '.join(controller_names())}")
+    if not isinstance(name, str) or not CONTROLLER_PLUGINS.is_known(name):
+        raise PluginError(f"unknown controller {name!r}; valid: "
+                          f"{', '.join(CONTROLLER_PLUGINS.names())} or module:attribute")
+    return _resolve(name)[0]
+
+
+def controller_source(name: str) -> PluginSource | None:
+    """The PluginSource of a plugin controller (None for a built-in)."""
+    if name in controller_names():
+        return None
+    controller_spec(name)
+    return _resolve(name)[1]
 
 
 def controller_help() -> str:
@@ -167,6 +217,7 @@ def controllers_where(setting: str) -> tuple[str, ...]:
     return tuple(spec.name for spec in CONTROLLERS if spec.applies(setting))
 
 
-__all__ = ["CONTROLLERS", "CONTROLLER_SETTINGS", "PREDICTORS", "BuildContext",
-           "ControllerSpec", "controller_help", "controller_names", "controller_spec",
+__all__ = ["AD_CCM", "CCM", "CONTROLLERS", "CONTROLLER_PLUGINS", "CONTROLLER_SETTINGS",
+           "DE_CCM", "LQR", "PREDICTORS", "RCCM", "BuildContext", "ControllerSpec",
+           "controller_help", "controller_names", "controller_source", "controller_spec",
            "controllers_where"]

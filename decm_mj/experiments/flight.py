@@ -149,12 +149,14 @@ def run_flight(settings: RunSettings) -> RunResult:
                                     planner_settings(settings.margin, settings.state_margin))
     reference = held_at_goal(plan.trajectory, learned)
     context = BuildContext(settings, metric, reference, learned,
-                           settings.controller_options())
+                           settings.builder_options())
 
     def build():
         return declared.build(context)
 
-    warmup_s = warm_up(settings, build, reference, spec.state(spec.actual_start))
+    # a user's controller has no numba hot path to compile
+    warmup_s = None if declared.user_context else warm_up(settings, build, reference,
+                                                          spec.state(spec.actual_start))
     controller = build()
     duration = settings.duration if settings.duration is not None else (
         reference.t_final - reference.t0)
@@ -166,6 +168,7 @@ def run_flight(settings: RunSettings) -> RunResult:
         "learned_model_file": None if model_path is None else str(model_path),
         "learned_model_sha256": sha256_file(model_path),
         "plan_key": plan_key,
+        "plugins": settings.plugin_sources(),
         "python": sys.version.split()[0],
     }
     config, options = settings.simulation(duration)
@@ -182,6 +185,14 @@ def run_flight(settings: RunSettings) -> RunResult:
     rollout.summary["hot_path_warmup_s"] = warmup_s
     result = RunResult(settings, rollout, plan, metric, provenance, error)
     return result
+
+
+def disturbance_matched(settings: RunSettings) -> bool:
+    """Whether the flight's disturbance field is matched (through the rotors only, the
+    paper's model): False when it has a body-force part (``body(t, x)``), a disturbance
+    outside Theorem 1's model."""
+    field_, _ = settings.disturbance_field()
+    return not callable(getattr(field_, "body", None))
 
 
 def settings_controller(settings: RunSettings):
@@ -221,7 +232,11 @@ def flight_summary(result: RunResult) -> dict:
         "sim_dt": s.sim_dt, "control_dt": s.control_dt,
         "estimator_dt": setting("estimator_dt"),
         "log_dt": s.log_dt, "margin": s.margin, "state_margin": s.state_margin,
-        "disturbance_sign": s.disturbance_sign, "disturbance_scale": s.disturbance_scale,
+        "disturbance_name": s.disturbance, "disturbance_options": dict(s.disturbance_options),
+        "disturbance_matched": disturbance_matched(s),
+        "disturbance_sign": s.disturbance_sign if s.disturbance == "paper" else None,
+        "disturbance_scale": s.disturbance_scale,
+        "controller_options": dict(s.controller_options),
         "backend": s.backend,
         "adaptation_gain": setting("adaptation_gain"),
         "predictor": setting("predictor"), "assumed_delay_ms": setting("assumed_delay_ms"),

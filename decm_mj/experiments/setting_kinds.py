@@ -11,7 +11,7 @@ when a parser or a message is built, so a registry that grows is followed).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -159,6 +159,84 @@ class NameOrPath:
             raise ValueError(f"{label} must be a name or a path, got {value!r}")
         self.resolve(value)
         return value
+
+
+@dataclass(frozen=True)
+class Plugin:
+    """A plugin name (:mod:`decm_mj.plugins`): a built-in of ``names()``, an installed entry
+    point or ``module:attribute`` (or what else the owner accepts); ``resolve(value)``
+    raises the owner's ValueError (PluginError) for a name it cannot load."""
+
+    names: Callable[[], tuple[str, ...]]
+    resolve: Callable[[str], object]
+    what: str
+    numeric = False
+
+    def choices(self):
+        return None
+
+    def parse(self, text: str, flag: str) -> str:
+        return text
+
+    def check(self, value, label: str) -> str:
+        if not isinstance(value, str) or not value:
+            raise ValueError(f"{label} must be a name or module:attribute, got {value!r}")
+        self.resolve(value)
+        return value
+
+
+class FrozenOptions(dict):
+    """A plugin's options: a read-only, hashable dict (str keys; JSON-like values)."""
+
+    def _readonly(self, *args, **kwargs):
+        raise TypeError("plugin options are read-only")
+
+    __setitem__ = __delitem__ = clear = pop = popitem = setdefault = update = _readonly
+
+    def __hash__(self) -> int:  # settings are frozen dataclasses: hashable values
+        return hash(repr(sorted(self.items(), key=lambda kv: kv[0])))
+
+    def __reduce__(self):  # pickled to the workers as a plain mapping
+        return (FrozenOptions, (dict(self),))
+
+
+def _option_value(text: str):
+    """The value of ``KEY=VALUE``: a TOML value (number, true/false, [list], "string") or,
+    when it is not one, the text as a string."""
+    import tomllib
+
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+@dataclass(frozen=True)
+class Options:
+    """A plugin's options: ``KEY=VALUE`` flags (repeatable; VALUE read as a TOML value, else
+    a string), a SPEC table, or a mapping; stored as :class:`FrozenOptions`."""
+
+    numeric = False
+    repeated = True
+
+    def choices(self):
+        return None
+
+    def parse(self, text: str, flag: str) -> tuple[str, object]:
+        key, sep, value = text.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ValueError(f"{flag} takes KEY=VALUE, got {text!r}")
+        return key, _option_value(value.strip())
+
+    def check(self, value, label: str) -> FrozenOptions:
+        if value is None:
+            return FrozenOptions()
+        if isinstance(value, (list, tuple)):  # the (key, value) pairs of repeated flags
+            value = dict(value)
+        if not isinstance(value, Mapping) or not all(isinstance(k, str) for k in value):
+            raise ValueError(f"{label} must be a table of KEY = VALUE, got {value!r}")
+        return FrozenOptions(value)
 
 
 @dataclass(frozen=True)
@@ -312,5 +390,5 @@ class Setting:
     output: bool = False
 
 
-__all__ = ["Choice", "Composite", "Integer", "Margin", "NameOrPath", "Number", "Part",
-           "Setting", "Sign", "StateStd", "plain", "shown"]
+__all__ = ["Choice", "Composite", "FrozenOptions", "Integer", "Margin", "NameOrPath", "Number",
+           "Options", "Part", "Plugin", "Setting", "Sign", "StateStd", "plain", "shown"]

@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
+from typing import Any
 
 from decm_mj.ccm.metric import METRIC_NAMES, resolve_metric_path
 from decm_mj.controllers import DEFAULT_ADAPTATION_GAIN
@@ -28,16 +30,20 @@ from decm_mj.controllers.registry import (
     controller_spec,
     controllers_where,
 )
-from decm_mj.dynamics.disturbance import DEFAULT_SIGN, PaperDisturbance
+from decm_mj.dynamics.catalog import DEFAULT_DISTURBANCE_NAME, DISTURBANCES, make_disturbance
+from decm_mj.dynamics.disturbance import DEFAULT_SIGN
 from decm_mj.estimation.estimator import DEFAULT_EEB
 from decm_mj.experiments.setting_kinds import (
     Choice,
     Composite,
+    FrozenOptions,
     Integer,
     Margin,
     NameOrPath,
     Number,
+    Options,
     Part,
+    Plugin,
     Setting,
     Sign,
     StateStd,
@@ -45,6 +51,7 @@ from decm_mj.experiments.setting_kinds import (
     shown,
 )
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
+from decm_mj.plugins import BUILT_IN
 from decm_mj.params import ALL_TASKS, DEFAULT_MOTOR_TAU, DEFAULT_TIME_STEPS
 from decm_mj.simulation.config import BACKENDS, SimulationConfig, SimulationOptions
 from decm_mj.simulation.mjcf import PlantMismatch, check_motor_tau
@@ -83,11 +90,14 @@ class RunSettings:
         kind=Choice(lambda: ALL_TASKS, "task", listed=False),
         meaning="task name: `task1..3`, `explore1..9`")
     controller: str = _setting(
-        controller_names()[0], help="{controllers}", unit="-", label="controller",
-        kind=Choice(controller_names, "controller"),
+        controller_names()[0], unit="-", label="controller", metavar="NAME|MODULE:ATTR",
+        help="{controllers}; or an installed plugin's name (decm-mj plugins) or "
+             "module:attribute of a user's controller (docs/plugins.md)",
+        kind=Plugin(controller_names, controller_spec, "controller"),
         meaning="`de-ccm` (the paper's method), `ccm`, `rccm`, `ad-ccm` (its baselines), "
                 "`lqr` (a simple baseline: an LQR about hover tracking the plan, no metric, "
-                "no energy, no disturbance compensation)")
+                "no energy, no disturbance compensation), or a plugin: an entry point's name "
+                "or `module:attribute` ([plugins.md](plugins.md))")
     learning: str = _setting(
         LEARNING_CASES[0], unit="-", label="learning", metavar="NAME|PATH",
         help="learned disturbance model: {choices} or the path of a learned-model file "
@@ -195,9 +205,10 @@ class RunSettings:
                 "update), thrust state starting at the hover thrust m g / 2; the ODE backend "
                 "applies the same filter")
     disturbance_scale: float = _setting(
-        1.0, help="factor on the paper's disturbance field, dimensionless", unit="-",
-        label="disturbance scale", metavar="F", kind=_POSITIVE,
-        meaning="factor on the paper's disturbance field (`--disturbance-scale`, > 0)")
+        1.0, help="factor on the disturbance field (matched and body parts), dimensionless",
+        unit="-", label="disturbance scale", metavar="F", kind=_POSITIVE,
+        meaning="factor on the disturbance field, matched and body parts "
+                "(`--disturbance-scale`, > 0)")
     state_margin: float = _setting(
         0.0, unit="-", label="state margin", metavar="F", kind=Number(lo=0.0, hi=0.5),
         help="shrink the planner's state bounds X by this share of each interval (phi, v_x, "
@@ -219,6 +230,31 @@ class RunSettings:
         meaning="input delay the predictor compensates (`--assumed-delay-ms`, default the "
                 "plant's `delay_ms`)")
 
+    controller_options: Mapping[str, Any] = _setting(  # noqa: RUF009 (a field() with metadata)
+        FrozenOptions(), unit="-", label="controller options", metavar="KEY=VALUE",
+        kind=Options(), default_text="none", summary_key="controller_options",
+        help="an option of a plugin controller's factory (repeatable; VALUE a TOML value "
+             "or a string), in its context's options",
+        meaning="the options of a plugin controller's factory (`--controller-option "
+                "KEY=VALUE`, a SPEC's `controller_options` table); `{}` for none")
+    disturbance: str = _setting(
+        DEFAULT_DISTURBANCE_NAME, unit="-", label="disturbance", metavar="NAME|MODULE:ATTR",
+        summary_key="disturbance_name",
+        kind=Plugin(lambda: DISTURBANCES.builtin_names, DISTURBANCES.is_known,
+                    "disturbance"),
+        help="the disturbance field: {choices}, an installed plugin's name or "
+             "module:attribute (docs/plugins.md)",
+        meaning="the disturbance field (`--disturbance`): `paper` (the paper's matched "
+                "field), `none`, `gust` (a seeded Dryden gust force on the airframe), `push` "
+                "(a force pulse, body or matched), `constant`, or a plugin")
+    disturbance_options: Mapping[str, Any] = _setting(  # noqa: RUF009
+        FrozenOptions(), unit="-", label="disturbance options", metavar="KEY=VALUE",
+        kind=Options(), default_text="none",
+        help="an option of the disturbance field's factory (repeatable; VALUE a TOML value "
+             "or a string), e.g. sigma=0.5",
+        meaning="the options of the disturbance field's factory (`--disturbance-option "
+                "KEY=VALUE`, a SPEC's `disturbance_options` table); `{}` for none")
+
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             s = f.metadata["setting"]
@@ -238,6 +274,29 @@ class RunSettings:
         if self.assumed_delay_ms is not None and self.predictor == "none":
             raise ValueError(f"assumed delay {plain(self.assumed_delay_ms)} ms applies with a "
                              "predictor only (predictor 'model')")
+        if self.controller_options and not spec.user_context:
+            raise ValueError(f"controller options {dict(self.controller_options)} apply to a "
+                             f"plugin controller's factory, not to {self.controller}")
+        self.disturbance_field()  # an unknown field, a rejected option: ValueError now
+
+    def disturbance_field(self):
+        """The flight's disturbance field (:func:`decm_mj.dynamics.catalog.make_disturbance`
+        with this run's options, sign, scale and seed) and its PluginSource."""
+        return make_disturbance(self.disturbance, self.disturbance_options,
+                                sign=self.disturbance_sign, scale=self.disturbance_scale,
+                                seed=self.seed)
+
+    def plugin_sources(self) -> dict:
+        """{kind: PluginSource as a dict} of the run's plugins (controller, disturbance,
+        task) that are not built in: their source hash, distribution and version are part of
+        a flight's identity and provenance."""
+        from decm_mj.controllers.registry import controller_source
+        from decm_mj.task_files import resolve_task
+
+        found = {"controller": controller_source(self.controller),
+                 "disturbance": self.disturbance_field()[1], "task": resolve_task(self.task)[1]}
+        return {kind: source.to_dict() for kind, source in found.items()
+                if source is not None and source.origin != BUILT_IN}
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -256,7 +315,7 @@ class RunSettings:
         ms = self.assumed_delay_in_effect_ms()
         return None if ms is None else ms * 1e-3
 
-    def controller_options(self) -> dict:
+    def builder_options(self) -> dict:
         """The extra keyword arguments of the controller's builder (only set ones)."""
         if self.predictor == "none":
             return {}
@@ -275,9 +334,8 @@ class RunSettings:
             delay=self.delay_ms * 1e-3, backend=self.backend, start_noise=self.start_noise,
             measurement_noise=self.measurement_noise,
             mismatch=self.mismatch or PlantMismatch(), motor_tau=self.motor_tau)
-        options = SimulationOptions(
-            disturbance=PaperDisturbance(self.disturbance_sign, self.disturbance_scale),
-            seed=self.seed, progress=self.progress)
+        options = SimulationOptions(disturbance=self.disturbance_field()[0], seed=self.seed,
+                                    progress=self.progress)
         return config, options
 
 
@@ -293,7 +351,10 @@ def setting_names(*, output: bool = False) -> tuple[str, ...]:
 
 
 def flag(name: str) -> str:
-    """The command-line flag of a (non-composite) run setting."""
+    """The command-line flag of a (non-composite) run setting (an options table: its
+    singular, ``--controller-option KEY=VALUE``)."""
+    if isinstance(declaration(name).kind, Options):
+        name = name.removesuffix("s")
     return "--" + name.replace("_", "-")
 
 
@@ -345,6 +406,8 @@ def add_setting_argument(parser: argparse.ArgumentParser, name: str, *,
                    help=_help(name, setting, default))
     if isinstance(kind, Choice) and kind.listed:
         options["choices"] = kind.choices()
+    elif isinstance(kind, Options):  # KEY=VALUE, repeatable
+        options.update(action="append", default=None, type=_argtype(kind, flag(name)))
     else:
         options["type"] = _argtype(kind, flag(name))
     parser.add_argument(flag(name), **options)

@@ -90,6 +90,9 @@ def flight_hash(settings: RunSettings) -> str:
     d = settings.to_dict()
     d.pop("progress", None)
     payload = {"settings": d, "artifacts": artifact_hashes(settings), "code": code_version()}
+    plugins = settings.plugin_sources()
+    if plugins:  # a plugin's source hash, distribution and version: an edit flies again
+        payload["plugins"] = plugins
     blob = json.dumps(payload, sort_keys=True, separators=(",", ":"), default=json_default)
     return hashlib.sha256(blob.encode()).hexdigest()
 
