@@ -189,6 +189,11 @@ def build_parser() -> argparse.ArgumentParser:
                                      f"{DEFAULT_MAX_RUNS})")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
+    p = sub.add_parser("plugins", help="list the controllers, disturbance fields and tasks "
+                                       "a flight can name, and where each comes from")
+    p.add_argument("--kind", choices=("controller", "disturbance", "task"), default=None,
+                   help="list one kind only (default: all three)")
+
     p = sub.add_parser("paper", help="run the paper's experiments")
     p.add_argument("--out", default="results", metavar="DIR",
                    help="folder the suite owns and resumes in (default: results)")
@@ -253,6 +258,10 @@ def _dispatch(args: argparse.Namespace) -> int:
         return sweep_command(args.spec, args.out, jobs=args.jobs, ray=args.ray,
                              record=args.record, max_runs=args.max_runs,
                              progress=not args.quiet)
+    if args.command == "plugins":
+        from decm_mj.commands.plugins import plugins_command
+
+        return plugins_command(args.kind)
     if args.command == "paper":
         from decm_mj.commands.paper import paper_command
 

@@ -239,11 +239,11 @@ def test_bad_values_of_the_new_settings_are_named(kwargs, fragment):
 
 
 def test_the_predictor_reaches_the_builder_only_when_set():
-    assert RunSettings().controller_options() == {}
+    assert RunSettings().builder_options() == {}
     s = RunSettings(predictor="model", delay_ms=10.0)
-    assert s.controller_options() == {"predictor": "model", "assumed_delay": 0.01}
+    assert s.builder_options() == {"predictor": "model", "assumed_delay": 0.01}
     s = RunSettings(predictor="model", delay_ms=10.0, assumed_delay_ms=4.0)
-    assert s.controller_options() == {"predictor": "model", "assumed_delay": 0.004}
+    assert s.builder_options() == {"predictor": "model", "assumed_delay": 0.004}
 
 
 def test_a_zero_state_margin_keeps_the_planner_settings_and_the_plan_key():

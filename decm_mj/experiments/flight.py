@@ -128,6 +128,32 @@ def warm_up(settings: RunSettings, build, reference, x0) -> float | None:
     return elapsed
 
 
+def flight_context(settings: RunSettings):
+    """(task spec, controller declaration, BuildContext, (metric path, learned-model path,
+    plan, plan key)) of a flight: the metric and learned model loaded, the plan made or
+    loaded from the cache."""
+    from decm_mj.planning.cache import cached_plan
+
+    spec = get_task(settings.task)
+    declared = settings_controller(settings)
+    metric_path = resolve_metric_path(settings.metric) if declared.uses_metric else None
+    metric = None if metric_path is None else load_metric(metric_path)
+    learned, planner_model, model_path = learned_models(settings.learning)
+    plan, plan_key, _ = cached_plan(spec, planner_model,
+                                    planner_settings(settings.margin, settings.state_margin))
+    reference = held_at_goal(plan.trajectory, learned)
+    context = BuildContext(settings, metric, reference, learned, settings.builder_options())
+    return spec, declared, context, (metric_path, model_path, plan, plan_key)
+
+
+def check_controller(settings: RunSettings):
+    """Build the flight's controller once without flying (a campaign's check of its plugins
+    before any flight); returns it. PluginError for a factory that raises, rejects an
+    option or returns no controller."""
+    _, declared, context, _ = flight_context(settings)
+    return declared.build(context)
+
+
 def run_flight(settings: RunSettings) -> RunResult:
     """Load the metric and the learned model, plan (or load the cached plan), build the
     controller its declaration (:mod:`decm_mj.controllers.registry`) describes and fly the
@@ -140,16 +166,11 @@ def run_flight(settings: RunSettings) -> RunResult:
     from decm_mj.planning.cache import cached_plan
     from decm_mj.simulation.loop import run_simulation
 
-    spec = get_task(settings.task)
-    declared = settings_controller(settings)
-    metric_path = resolve_metric_path(settings.metric) if declared.uses_metric else None
-    metric = None if metric_path is None else load_metric(metric_path)
-    learned, planner_model, model_path = learned_models(settings.learning)
-    plan, plan_key, _ = cached_plan(spec, planner_model,
-                                    planner_settings(settings.margin, settings.state_margin))
-    reference = held_at_goal(plan.trajectory, learned)
-    context = BuildContext(settings, metric, reference, learned,
-                           settings.builder_options())
+    from decm_mj.simulation.loop import run_simulation
+
+    spec, declared, context, (metric_path, model_path, plan, plan_key) = flight_context(
+        settings)
+    metric, reference = context.metric, context.reference
 
     def build():
         return declared.build(context)

@@ -54,6 +54,16 @@ class RayUnavailable(ConnectionError):
     """Ray cannot be used: not installed, or the cluster cannot be reached (one line)."""
 
 
+def worker_env() -> dict[str, str]:
+    """WORKER_ENV plus the driver's PYTHONPATH (a plugin on it is importable by every Ray
+    worker of this machine; on other nodes the plugin must be installed, or be on the same
+    path there)."""
+    env = dict(WORKER_ENV)
+    if os.environ.get("PYTHONPATH"):
+        env["PYTHONPATH"] = os.environ["PYTHONPATH"]
+    return env
+
+
 def _local_worker_init() -> None:
     os.environ.update(WORKER_ENV)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -154,7 +164,7 @@ def connect_ray(address: str, num_cpus: int | None = None) -> bool:
     """Start (``local``) or join (``auto`` / an address) Ray; True when this call started a
     local instance (the caller shuts it down)."""
     ray = _ray()
-    runtime_env = {"env_vars": dict(WORKER_ENV)}
+    runtime_env = {"env_vars": worker_env()}
     if ray.is_initialized():
         return False
     if address == "local":

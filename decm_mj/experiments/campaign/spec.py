@@ -121,6 +121,8 @@ def convert_value(key: str, value, where: str):
             return float(value)
         if m is str and isinstance(value, str):
             return value
+        if typing.get_origin(m) is Mapping and isinstance(value, Mapping):
+            return dict(value)  # a plugin's options table (the setting checks its keys)
         if typing.get_origin(m) is typing.Literal and value in typing.get_args(m):
             return value
         if dataclasses.is_dataclass(m) and isinstance(value, Mapping):

@@ -122,6 +122,30 @@ def _counts_text(counts: Counter) -> str:
     return " ".join(f"{k}={v}" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
 
 
+def check_plugins(flights: Sequence[RunSettings]) -> None:
+    """Call each plugin controller's factory once per distinct option set, with the first
+    matching flight's context, before any flight (the plugins were imported when the SPEC
+    was expanded): a factory that raises, rejects an option or returns no controller is
+    one SpecError (exit 2), not a row of errors per flight."""
+    from decm_mj.controllers.registry import controller_spec
+    from decm_mj.experiments.campaign.spec import SpecError
+    from decm_mj.experiments.flight import check_controller
+    from decm_mj.plugins import PluginError
+
+    seen = set()
+    for s in flights:
+        key = (s.controller, s.controller_options)
+        if key in seen or not controller_spec(s.controller).user_context:
+            continue
+        seen.add(key)
+        try:
+            check_controller(s)
+        except PluginError as exc:
+            raise SpecError(str(exc)) from None
+        except Exception:  # not the plugin's (e.g. a failed plan): the flight reports it
+            continue
+
+
 def fly_into(out: Path, flights: Sequence[RunSettings], addresses: Sequence[str],
              todo: Sequence[int], rows: dict, *, records: Sequence[str], workers: int,
              jobs: int | None = None, ray: str | None = None, inline: bool = False,
@@ -138,6 +162,7 @@ def fly_into(out: Path, flights: Sequence[RunSettings], addresses: Sequence[str]
     try:
         todo_flights = [flights[i] for i in todo]
         plans = prepare_plans(todo_flights, jobs=workers, progress=False, inline=inline)
+        check_plugins(todo_flights)
         made = [p for p in plans if p["status"] == "ok" and not p["hit"]]
         if made:
             log(f"planned {len(made)} trajectories in "

@@ -1,0 +1,220 @@
+"""A user's controller through the whole testbed: ``decm-mj run --controller module:attr``
+with ``--controller-option``, the same controller by an entry point's name, ``decm-mj
+sweep`` on the local pool (and, slow, on Ray local), the one-line exit-2 errors of bad
+plugins before any flight, and a plugin raising mid-flight (status error, the campaign goes
+on). The controller is tests/plugin_fixtures/fixture_controller.py, not imported by decm_mj."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from decm_mj.cli import main
+from decm_mj.controllers.registry import CONTROLLER_PLUGINS, controller_spec
+
+FIXTURES = Path(__file__).parent / "plugin_fixtures"
+ROOT = Path(__file__).resolve().parents[1]
+TRACKER = "fixture_controller:make_tracker"
+
+
+@pytest.fixture
+def on_path(monkeypatch):
+    monkeypatch.syspath_prepend(str(FIXTURES))
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(
+        [str(FIXTURES), str(ROOT), os.environ.get("PYTHONPATH", "")]))
+
+
+def _env(*extra: Path) -> dict:
+    return {**os.environ, "MUJOCO_GL": "egl", "PYTHONPATH": os.pathsep.join(
+        [*(str(p) for p in extra), str(FIXTURES), str(ROOT)])}
+
+
+def test_run_flies_an_outside_controller_with_its_options(tmp_path, on_path, capsys):
+    out = tmp_path / "run"
+    code = main(["run", "--controller", TRACKER, "--controller-option", "gain_scale=1.5",
+                 "--duration", "1.5", "--out", str(out), "--quiet"])
+    assert code == 0, capsys.readouterr().err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "ok" and summary["controller"] == TRACKER
+    assert summary["controller_options"] == {"gain_scale": 1.5}
+    # its own declared fields: the option reached the factory, command ran every sample
+    assert summary["fixture_gain_scale"] == 1.5
+    assert summary["fixture_commands"] == pytest.approx(1.5 / summary_control_dt(summary), abs=2)
+    assert summary["collided"] is False and "certificate" in summary
+    assert summary["rre_violations"] is None  # no metric declared: null, not zero
+    source = summary["provenance"]["plugins"]["controller"]
+    assert source["origin"] == "import" and len(source["source_sha256"]) == 64
+    assert (out / "recording.rrd").stat().st_size > 0
+
+
+def summary_control_dt(summary) -> float:
+    from decm_mj.experiments.settings import RunSettings
+
+    return RunSettings().control_dt
+
+
+BAD = [
+    ("nosuch_module_x:make", "no module named 'nosuch_module_x'"),
+    ("fixture_controller:missing", "has no attribute 'missing'"),
+    ("fixture_controller:raising_factory", "this factory always fails"),
+    ("fixture_controller:no_command_factory", "no command(t, x) method"),
+    ("fixture_controller:NOT_A_FACTORY", "neither a ControllerSpec nor a factory"),
+]
+
+
+@pytest.mark.parametrize(("value", "message"), BAD)
+def test_bad_plugins_are_one_line_exit_2_before_flying(tmp_path, on_path, capsys, value,
+                                                       message):
+    out = tmp_path / "bad"
+    assert main(["run", "--controller", value, "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
+    assert not (out / "summary.json").exists()
+
+
+def test_a_rejected_option_is_one_line_exit_2(tmp_path, on_path, capsys):
+    assert main(["run", "--controller", TRACKER, "--controller-option", "bogus=1",
+                 "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "unknown option 'bogus'" in err and len(err.splitlines()) == 1
+
+
+def test_options_for_a_built_in_controller_are_refused(tmp_path, capsys):
+    assert main(["run", "--controller-option", "a=1", "--out", str(tmp_path / "o")]) == 2
+    assert "apply to a plugin controller" in capsys.readouterr().err
+
+
+def test_a_plugin_raising_mid_flight_ends_with_status_error(tmp_path, on_path, capsys):
+    out = tmp_path / "mid"
+    code = main(["run", "--controller", TRACKER, "--controller-option", "fail_at=0.5",
+                 "--duration", "1.0", "--out", str(out), "--quiet"])
+    assert code == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "error" and "fixture failure at t = 0.500" in summary["reason"]
+
+
+SWEEP = """name = "plugin-sweep"
+[base]
+task = "task1"
+controller = "fixture_controller:make_tracker"
+duration = 0.8
+[grid]
+controller_options = [{gain_scale = 1.0}, {gain_scale = 2.0}, {fail_at = 0.3}]
+"""
+
+
+def _sweep(tmp_path, text, *args, env=None):
+    spec = tmp_path / "spec.toml"
+    spec.write_text(text)
+    out = tmp_path / "campaign"
+    proc = subprocess.run([sys.executable, "-m", "decm_mj.cli", "sweep", str(spec), "--out",
+                           str(out), "--quiet", "--record", "all", *args],
+                          capture_output=True, text=True, timeout=600, env=env or _env())
+    return proc, out
+
+
+def _rows(out: Path) -> list[dict]:
+    import pyarrow.parquet as pq
+
+    return pq.read_table(out / "results.parquet").to_pylist()
+
+
+def _check_sweep_rows(out: Path) -> None:
+    rows = _rows(out)
+    assert [r["status"] for r in rows] == ["ok", "ok", "error"]
+    summaries = [json.loads((out / r["directory"] / "summary.json").read_text()) for r in rows]
+    assert [s["fixture_gain_scale"] for s in summaries[:2]] == [1.0, 2.0]
+    assert "fixture failure" in summaries[2]["reason"]
+    assert all((out / r["directory"] / "recording.rrd").exists() for r in rows)
+
+
+def test_sweep_on_the_local_pool(tmp_path):
+    proc, out = _sweep(tmp_path, SWEEP, "--jobs", "2")
+    assert proc.returncode == 0, proc.stderr
+    _check_sweep_rows(out)
+
+
+@pytest.mark.slow
+def test_sweep_on_ray_local(tmp_path):
+    proc, out = _sweep(tmp_path, SWEEP, "--ray", "local", "--jobs", "2")
+    assert proc.returncode == 0, proc.stderr
+    _check_sweep_rows(out)
+
+
+@pytest.mark.parametrize(("options", "message"), [
+    ('{bogus = 1}', "unknown option 'bogus'"),
+    ('{gain_scale = -1.0}', "gain_scale must be > 0"),
+])
+def test_sweep_checks_each_factory_once_before_flying(tmp_path, options, message):
+    text = SWEEP.replace("{fail_at = 0.3}", options)
+    proc, out = _sweep(tmp_path, text, "--jobs", "1")
+    assert proc.returncode == 2
+    assert message in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not list(out.glob("runs/*/row.json"))
+
+
+def test_sweep_with_an_unimportable_plugin_is_exit_2(tmp_path):
+    proc, out = _sweep(tmp_path, SWEEP.replace("fixture_controller:", "nosuch_mod_y:"))
+    assert proc.returncode == 2 and "no module named 'nosuch_mod_y'" in proc.stderr
+
+
+def _write_dist_info(site: Path) -> None:
+    """The distribution metadata of an installed package registering the fixture's
+    controller under an entry point (what pip writes on install)."""
+    info = site / "fixture_plugins-0.3.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: fixture-plugins\n"
+                                   "Version: 0.3\n")
+    (info / "entry_points.txt").write_text(
+        f"[decm_mj.controllers]\nfixture-tracker = {TRACKER}\n")
+    (info / "top_level.txt").write_text("fixture_controller\n")
+    (info / "RECORD").write_text("fixture_controller.py,,\n")
+
+
+def test_the_same_controller_by_entry_point_name(tmp_path, capsys):
+    site = tmp_path / "site"
+    _write_dist_info(site)
+    env = _env(site)
+    listed = subprocess.run([sys.executable, "-m", "decm_mj.cli", "plugins", "--kind",
+                             "controller"], capture_output=True, text=True, env=env,
+                            timeout=120)
+    assert listed.returncode == 0, listed.stderr
+    assert "fixture-tracker" in listed.stdout and "fixture-plugins 0.3" in listed.stdout
+    out = tmp_path / "ep"
+    run = subprocess.run([sys.executable, "-m", "decm_mj.cli", "run", "--controller",
+                          "fixture-tracker", "--controller-option", "gain_scale=1.2",
+                          "--duration", "0.5", "--out", str(out), "--quiet",
+                          "--no-recording"], capture_output=True, text=True, env=env,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fixture_gain_scale"] == 1.2
+    assert summary["provenance"]["plugins"]["controller"]["origin"] == "entry point"
+
+
+def test_built_ins_are_registered_through_the_plugin_rule():
+    for row in CONTROLLER_PLUGINS.listing():
+        obj, source = CONTROLLER_PLUGINS.resolve(row.name)
+        assert obj is controller_spec(row.name) and source.origin == "built-in"
+
+
+def test_the_plugin_source_is_part_of_the_flight_address(tmp_path, on_path, monkeypatch):
+    """An edit of the plugin's source changes its hash and so the flight's address."""
+    from decm_mj.controllers import registry
+    from decm_mj.experiments.campaign.flights import flight_hash
+    from decm_mj.experiments.settings import RunSettings
+
+    module = tmp_path / "edited_plugin.py"
+    module.write_text(FIXTURES.joinpath("fixture_controller.py").read_text())
+    monkeypatch.syspath_prepend(str(tmp_path))
+    first = flight_hash(RunSettings(controller="edited_plugin:make_tracker"))
+    module.write_text(module.read_text() + "\n# edited\n")
+    registry._resolve.cache_clear()
+    second = flight_hash(RunSettings(controller="edited_plugin:make_tracker"))
+    registry._resolve.cache_clear()
+    assert first != second
