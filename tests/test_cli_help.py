@@ -63,7 +63,7 @@ def test_every_flag_of_every_command_has_help():
 @pytest.mark.parametrize("argv, expected", [
     (["run", "--margin", "foo", "--out", "x"], "--margin accepts body, paper or a distance"),
     (["run", "--margin", "-1", "--out", "x"], "got '-1'"),
-    (["run", "--controller", "mpc", "--out", "x"], "--controller: invalid choice: 'mpc'"),
+    (["run", "--controller", "mpc", "--out", "x"], "--controller: unknown controller 'mpc'"),
     (["run", "--task", "task9", "--out", "x"], "valid tasks: task1"),
     (["run", "--delay-ms", "-3", "--out", "x"], "--delay-ms must be >= 0, got -3"),
     (["paper", "--jobs", "0"], "--jobs must be at least 1"),

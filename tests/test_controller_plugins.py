@@ -22,6 +22,14 @@ ROOT = Path(__file__).resolve().parents[1]
 TRACKER = "fixture_controller:make_tracker"
 
 
+def _code(argv: list[str]) -> int:
+    """decm-mj's exit status in this process (argparse's errors exit with 2)."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return int(exc.code)
+
+
 @pytest.fixture
 def on_path(monkeypatch):
     monkeypatch.syspath_prepend(str(FIXTURES))
@@ -71,21 +79,21 @@ BAD = [
 def test_bad_plugins_are_one_line_exit_2_before_flying(tmp_path, on_path, capsys, value,
                                                        message):
     out = tmp_path / "bad"
-    assert main(["run", "--controller", value, "--out", str(out), "--quiet"]) == 2
+    assert _code(["run", "--controller", value, "--out", str(out), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
     assert not (out / "summary.json").exists()
 
 
 def test_a_rejected_option_is_one_line_exit_2(tmp_path, on_path, capsys):
-    assert main(["run", "--controller", TRACKER, "--controller-option", "bogus=1",
+    assert _code(["run", "--controller", TRACKER, "--controller-option", "bogus=1",
                  "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert "unknown option 'bogus'" in err and len(err.splitlines()) == 1
 
 
 def test_options_for_a_built_in_controller_are_refused(tmp_path, capsys):
-    assert main(["run", "--controller-option", "a=1", "--out", str(tmp_path / "o")]) == 2
+    assert _code(["run", "--controller-option", "a=1", "--out", str(tmp_path / "o")]) == 2
     assert "apply to a plugin controller" in capsys.readouterr().err
 
 
@@ -159,7 +167,7 @@ def test_sweep_checks_each_factory_once_before_flying(tmp_path, options, message
 
 
 def test_sweep_with_an_unimportable_plugin_is_exit_2(tmp_path):
-    proc, out = _sweep(tmp_path, SWEEP.replace("fixture_controller:", "nosuch_mod_y:"))
+    proc, _out = _sweep(tmp_path, SWEEP.replace("fixture_controller:", "nosuch_mod_y:"))
     assert proc.returncode == 2 and "no module named 'nosuch_mod_y'" in proc.stderr
 
 
@@ -218,3 +226,37 @@ def test_the_plugin_source_is_part_of_the_flight_address(tmp_path, on_path, monk
     second = flight_hash(RunSettings(controller="edited_plugin:make_tracker"))
     registry._resolve.cache_clear()
     assert first != second
+
+
+def test_the_example_package_installs_offline_and_registers_its_three_plugins(tmp_path):
+    """pip installs examples/plugin_package without network or build isolation into a
+    temporary target; its controller, disturbance and task are listed by name and flown."""
+    import shutil
+
+    source = tmp_path / "src"
+    shutil.copytree(ROOT / "examples" / "plugin_package", source)  # pip builds in place
+    site = tmp_path / "site"
+    pip = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps",
+                          "--no-build-isolation", "--no-index", "--target", str(site),
+                          str(source)], capture_output=True, text=True, timeout=300)
+    assert pip.returncode == 0, pip.stderr
+    env = _env(site)
+    listed = subprocess.run([sys.executable, "-m", "decm_mj.cli", "plugins"],
+                            capture_output=True, text=True, env=env, timeout=120)
+    assert listed.returncode == 0, listed.stderr
+    for name in ("pd-tracker", "sine-wind", "four-posts"):
+        line = next(ln for ln in listed.stdout.splitlines() if f" {name} " in ln)
+        assert "entry point" in line and "decm-mj-example 0.1.0" in line
+    out = tmp_path / "pd"
+    run = subprocess.run([sys.executable, "-m", "decm_mj.cli", "run", "--controller",
+                          "pd-tracker", "--controller-option", "kp=6", "--disturbance",
+                          "sine-wind", "--duration", "0.5", "--out", str(out), "--quiet",
+                          "--no-recording"], capture_output=True, text=True, env=env,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["disturbance_matched"] is False  # sine-wind is a body force
+    assert summary["pd_max_position_error_m"] > 0
+    plugins = summary["provenance"]["plugins"]
+    assert {plugins[k]["distribution"] for k in ("controller", "disturbance")} == {
+        "decm-mj-example"}

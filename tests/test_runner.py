@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from decm_mj import cli
-from decm_mj.dynamics.disturbance import ConstantDisturbance
 from decm_mj.experiments import flight as runner
 from decm_mj.experiments import settings as run_settings
 from decm_mj.recording.rrd import list_entities, read_scalar_series
@@ -60,10 +59,8 @@ def test_cost_is_the_integral_of_the_applied_input_plus_time(short_run):
 def test_a_failing_run_writes_its_partial_results_and_exits_1(tmp_path, monkeypatch):
     # a 40 N upward push on both rotors throws the vehicle far outside X (v_z about 22 m/s
     # at 0.3 s), where the metric W is no longer positive definite: the controller fails
-    # (RunSettings.simulation builds the run's disturbance field)
-    monkeypatch.setattr(run_settings, "PaperDisturbance",
-                        lambda sign, scale: ConstantDisturbance((20., 20.)))
     code = cli.main(["run", "--task", "task1", "--duration", "3.0", "--out", str(tmp_path),
+                     "--disturbance", "constant", "--disturbance-option", "value=[20.0, 20.0]",
                      "--quiet", "--no-recording"])
     assert code == 1
     summary = json.loads((tmp_path / "summary.json").read_text())
@@ -85,7 +82,9 @@ class _FieldThatBreaks:
 
 def test_a_flight_that_raises_is_status_error_and_exit_1_not_bad_input(tmp_path, monkeypatch,
                                                                        capsys):
-    monkeypatch.setattr(run_settings, "PaperDisturbance", lambda sign, scale: _FieldThatBreaks())
+    # (RunSettings.disturbance_field builds the run's disturbance field)
+    monkeypatch.setattr(run_settings, "make_disturbance",
+                        lambda *args, **kwargs: (_FieldThatBreaks(), None))
     code = cli.main(["run", "--task", "task1", "--duration", "1.0", "--out", str(tmp_path),
                      "--quiet", "--no-recording"])
     err = capsys.readouterr().err

@@ -208,8 +208,9 @@ def test_the_cli_copies_no_registry_by_hand():
 def test_the_controller_choices_come_from_the_declarations():
     from decm_mj.controllers import CONTROLLER_NAMES
 
-    choices = next(a for a in run_parser()._actions if a.dest == "controller").choices
-    assert tuple(choices) == CONTROLLER_NAMES == tuple(s.name for s in CONTROLLERS)
+    action = next(a for a in run_parser()._actions if a.dest == "controller")
+    assert CONTROLLER_NAMES == tuple(s.name for s in CONTROLLERS)
+    assert all(name in action.help for name in CONTROLLER_NAMES)  # plugins: not a choice list
     with pytest.raises(ValueError, match="unknown controller 'pid'"):
         controller_spec("pid")
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from decm_mj.params import QuadrotorParams, TaskSpec
-from decm_mj.plugins import PluginError, PluginSource
+from decm_mj.plugins import PluginError
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ class ControllerContext:
     settings: Any = None
 
 
-def _summary_fields(controller, settings) -> dict:
+def summary_fields(controller, settings) -> dict:
     fields = getattr(controller, "summary_fields", None)
     if not callable(fields):
         return {}
@@ -70,26 +70,6 @@ def _summary_fields(controller, settings) -> dict:
         raise PluginError(f"controller {settings.controller!r}: summary_fields() returned "
                           f"{out!r}, not a dict")
     return dict(out)
-
-
-def plugin_spec(name: str, obj, source: PluginSource):
-    """The ControllerSpec of a resolved plugin object (a ControllerSpec, renamed to the name
-    it was given by, or a factory); PluginError for anything else."""
-    from dataclasses import replace
-
-    from decm_mj.controllers.registry import ControllerSpec
-
-    if isinstance(obj, ControllerSpec):
-        return replace(obj, name=name)
-    if not callable(obj):
-        raise PluginError(f"controller {name!r} is {obj!r}: neither a ControllerSpec nor a "
-                          "factory(context) -> controller")
-    return ControllerSpec(
-        name, str(getattr(obj, "description", "") or f"user controller {source.target}"),
-        source.target, uses_metric=bool(getattr(obj, "uses_metric", False)),
-        settings=frozenset({"metric"}) if getattr(obj, "uses_metric", False) else frozenset(),
-        summary_fields=_summary_fields, user_context=True,
-        uses_learning=bool(getattr(obj, "uses_learning", False)))
 
 
 def controller_context(spec, context) -> ControllerContext:
@@ -130,4 +110,4 @@ def build_user_controller(spec, factory, context):
     return controller
 
 
-__all__ = ["ControllerContext", "build_user_controller", "controller_context", "plugin_spec"]
+__all__ = ["ControllerContext", "build_user_controller", "controller_context", "summary_fields"]

@@ -167,14 +167,32 @@ def controller_names() -> tuple[str, ...]:
     return tuple(spec.name for spec in CONTROLLERS)
 
 
+def _plugin_spec(name: str, obj, source: PluginSource):
+    """The ControllerSpec of a resolved plugin object (a ControllerSpec, renamed to the name
+    it was given by, or a factory); PluginError for anything else."""
+    from dataclasses import replace
+
+    from decm_mj.controllers.plugin import summary_fields
+
+    if isinstance(obj, ControllerSpec):
+        return replace(obj, name=name)
+    if not callable(obj):
+        raise PluginError(f"controller {name!r} is {obj!r}: neither a ControllerSpec nor a "
+                          "factory(context) -> controller")
+    return ControllerSpec(
+        name, str(getattr(obj, "description", "") or f"user controller {source.target}"),
+        source.target, uses_metric=bool(getattr(obj, "uses_metric", False)),
+        settings=frozenset({"metric"}) if getattr(obj, "uses_metric", False) else frozenset(),
+        summary_fields=summary_fields, user_context=True,
+        uses_learning=bool(getattr(obj, "uses_learning", False)))
+
+
 @functools.lru_cache(maxsize=64)
 def _resolve(name: str) -> tuple[ControllerSpec, PluginSource]:
     obj, source = CONTROLLER_PLUGINS.resolve(name)
     if source.origin == BUILT_IN:
         return obj, source
-    from decm_mj.controllers.plugin import plugin_spec
-
-    return plugin_spec(name, obj, source), source
+    return _plugin_spec(name, obj, source), source
 
 
 def controller_spec(name: str) -> ControllerSpec:

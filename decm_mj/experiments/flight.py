@@ -163,9 +163,6 @@ def run_flight(settings: RunSettings) -> RunResult:
     An exception raised by user code inside the flight propagates with the partial rollout
     attached (``exc.partial_rollout``).
     """
-    from decm_mj.planning.cache import cached_plan
-    from decm_mj.simulation.loop import run_simulation
-
     from decm_mj.simulation.loop import run_simulation
 
     spec, declared, context, (metric_path, model_path, plan, plan_key) = flight_context(

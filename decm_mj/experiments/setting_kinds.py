@@ -176,7 +176,7 @@ class Plugin:
         return None
 
     def parse(self, text: str, flag: str) -> str:
-        return text
+        return self.check(text, flag)
 
     def check(self, value, label: str) -> str:
         if not isinstance(value, str) or not value:

@@ -51,8 +51,8 @@ from decm_mj.experiments.setting_kinds import (
     shown,
 )
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
-from decm_mj.plugins import BUILT_IN
 from decm_mj.params import ALL_TASKS, DEFAULT_MOTOR_TAU, DEFAULT_TIME_STEPS
+from decm_mj.plugins import BUILT_IN
 from decm_mj.simulation.config import BACKENDS, SimulationConfig, SimulationOptions
 from decm_mj.simulation.mjcf import PlantMismatch, check_motor_tau
 
@@ -154,6 +154,7 @@ class RunSettings:
         meaning="obstacle clearance margin of the planner: `\"body\"`, `\"paper\"` or metres")
     disturbance_sign: float = _setting(
         DEFAULT_SIGN, unit="-", label="disturbance sign", metavar="-1|1", kind=Sign(),
+        null="a field other than `paper`",
         help="sign of the paper's disturbance field, dimensionless: -1 (the authors' code) "
              "or 1 (the paper's text)",
         meaning="sign s of the paper's field (-1: the authors' code, +1: the paper's text)")
@@ -230,7 +231,7 @@ class RunSettings:
         meaning="input delay the predictor compensates (`--assumed-delay-ms`, default the "
                 "plant's `delay_ms`)")
 
-    controller_options: Mapping[str, Any] = _setting(  # noqa: RUF009 (a field() with metadata)
+    controller_options: Mapping[str, Any] = _setting(
         FrozenOptions(), unit="-", label="controller options", metavar="KEY=VALUE",
         kind=Options(), default_text="none", summary_key="controller_options",
         help="an option of a plugin controller's factory (repeatable; VALUE a TOML value "
@@ -247,7 +248,7 @@ class RunSettings:
         meaning="the disturbance field (`--disturbance`): `paper` (the paper's matched "
                 "field), `none`, `gust` (a seeded Dryden gust force on the airframe), `push` "
                 "(a force pulse, body or matched), `constant`, or a plugin")
-    disturbance_options: Mapping[str, Any] = _setting(  # noqa: RUF009
+    disturbance_options: Mapping[str, Any] = _setting(
         FrozenOptions(), unit="-", label="disturbance options", metavar="KEY=VALUE",
         kind=Options(), default_text="none",
         help="an option of the disturbance field's factory (repeatable; VALUE a TOML value "
