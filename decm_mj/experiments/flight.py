@@ -22,7 +22,6 @@ from decm_mj.controllers.registry import BuildContext, controller_spec
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.fileio import git_commit, json_default, sha256_file
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
-from decm_mj.params import get_task
 from decm_mj.planning.reference import held_at_goal
 from decm_mj.simulation.certificate import certificate_events
 from decm_mj.simulation.rollout import Rollout
@@ -63,15 +62,42 @@ def learned_models(learning: str):
     return model, as_network_model(model, name=f"learned-{name}"), path
 
 
-def planner_settings(margin, state_margin: float = 0.0):
+def planner_settings(margin, state_margin: float = 0.0, task=None):
     """The planner settings of a run: the default settings with that clearance margin and,
     when nonzero, that share of the state bounds' intervals kept free (``state_margin``;
-    0 leaves the settings, and so the plan's cache key, as they were)."""
+    0 leaves the settings, and so the plan's cache key, as they were); for a ``task``
+    (TaskSpec) whose horizon bounds or guess waypoint differ from the defaults, the
+    task's."""
+    from decm_mj.planning.cache import for_task
     from decm_mj.planning.planner import PlannerSettings
 
-    if not state_margin:
-        return PlannerSettings(margin=margin)
-    return PlannerSettings(margin=margin, state_margin=state_margin)
+    s = (PlannerSettings(margin=margin) if not state_margin
+         else PlannerSettings(margin=margin, state_margin=state_margin))
+    return s if task is None else for_task(s, task)
+
+
+def flight_task(settings):
+    """The TaskSpec of a run's ``task`` (a built-in name, a task file or a task plugin)."""
+    from decm_mj.task_files import resolve_task
+
+    return resolve_task(settings.task)[0]
+
+
+def scene_options(spec, options, config):
+    """The simulation's options and configuration for the task's scene: a task with its own
+    obstacles flies in its generated MJCF scene (validated against them) and its arena."""
+    from dataclasses import replace
+
+    from decm_mj.params import DEFAULT_ARENA_BOX
+    from decm_mj.simulation.mjcf import scene_for
+    from decm_mj.simulation.verdicts import Arena
+
+    if spec.is_reference_scene:
+        return options, config
+    options = replace(options, model_path=scene_for(spec), obstacles=tuple(spec.obstacles))
+    if tuple(spec.arena) != DEFAULT_ARENA_BOX:
+        config = replace(config, arena=Arena(*spec.arena))
+    return options, config
 
 
 #: Seconds after which the warm-up is taken to be compiling (and says so on the terminal).
@@ -134,13 +160,13 @@ def flight_context(settings: RunSettings):
     loaded from the cache."""
     from decm_mj.planning.cache import cached_plan
 
-    spec = get_task(settings.task)
+    spec = flight_task(settings)
     declared = settings_controller(settings)
     metric_path = resolve_metric_path(settings.metric) if declared.uses_metric else None
     metric = None if metric_path is None else load_metric(metric_path)
     learned, planner_model, model_path = learned_models(settings.learning)
-    plan, plan_key, _ = cached_plan(spec, planner_model,
-                                    planner_settings(settings.margin, settings.state_margin))
+    plan, plan_key, _ = cached_plan(spec, planner_model, planner_settings(
+        settings.margin, settings.state_margin, spec))
     reference = held_at_goal(plan.trajectory, learned)
     context = BuildContext(settings, metric, reference, learned, settings.builder_options())
     return spec, declared, context, (metric_path, model_path, plan, plan_key)
@@ -190,6 +216,7 @@ def run_flight(settings: RunSettings) -> RunResult:
         "python": sys.version.split()[0],
     }
     config, options = settings.simulation(duration)
+    options, config = scene_options(spec, options, config)
     error = None
     try:
         rollout = run_simulation(controller, config, options,
@@ -303,7 +330,8 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
             alpha1 = None if metric is None else 1.0 / metric.w_upper
             rate = float("nan") if metric is None else metric.rate
             write_recording(staged / "recording.rrd", rollout, result.plan.trajectory.x,
-                            rate=rate, alpha1=alpha1, events=certificate_events(summary),
+                            obstacles=flight_task(s).obstacles, rate=rate, alpha1=alpha1,
+                            events=certificate_events(summary),
                             metadata={k: v for k, v in summary.items()
                                       if not isinstance(v, dict)})
             summary["recording"] = str(out / "recording.rrd")

@@ -75,6 +75,19 @@ _MISMATCH = Composite(PlantMismatch, (
 ), _nominal_or)
 
 
+def _resolve_task(name: str):
+    from decm_mj.plugins import PluginError
+    from decm_mj.task_files import TASKS, resolve_task
+
+    try:
+        return resolve_task(name)
+    except PluginError as exc:
+        if not str(exc).startswith("unknown task"):
+            raise
+        raise PluginError(f"unknown task {name!r}; valid tasks: {', '.join(TASKS.names())}, "
+                          "the path of a TOML task file or module:attribute") from None
+
+
 def _setting(default, **declaration):
     return field(default=default, metadata={"setting": Setting(**declaration)})
 
@@ -86,9 +99,12 @@ class RunSettings:
     ``progress`` is not a run setting: it says whether the run shows a progress bar."""
 
     task: str = _setting(
-        "task1", help="one of {choices}", unit="-", label="task", metavar="TASK",
-        kind=Choice(lambda: ALL_TASKS, "task", listed=False),
-        meaning="task name: `task1..3`, `explore1..9`")
+        "task1", unit="-", label="task", metavar="TASK|PATH",
+        help="one of {choices}, the path of a TOML task file (docs/plugins.md) or a task "
+             "plugin's name or module:attribute",
+        kind=Plugin(lambda: tuple(ALL_TASKS), _resolve_task, "task"),
+        meaning="task: `task1..3`, `explore1..9`, the path of a TOML task file, or a task "
+                "plugin ([plugins.md](plugins.md))")
     controller: str = _setting(
         controller_names()[0], unit="-", label="controller", metavar="NAME|MODULE:ATTR",
         help="{controllers}; or an installed plugin's name (decm-mj plugins) or "

@@ -177,22 +177,37 @@ def default_cache() -> PlanCache:
     return PlanCache((COMMITTED_PLAN_DIR, user), user)
 
 
+def for_task(settings: PlannerSettings, task: TaskSpec) -> PlannerSettings:
+    """``settings`` with the task's horizon bounds (s) and guess waypoint (m) where they
+    differ from them (a built-in task's are the defaults: its settings, and so its plan's
+    key, stay as they are)."""
+    from dataclasses import replace
+
+    own = {"t_min": float(task.horizon[0]), "t_max": float(task.horizon[1]),
+           "guess_waypoint": None if task.guess_waypoint is None
+           else tuple(float(v) for v in task.guess_waypoint)}
+    changed = {k: v for k, v in own.items() if getattr(settings, k) != v}
+    return replace(settings, **changed) if changed else settings
+
+
 def cached_plan(task: TaskSpec | str, model: DisturbanceModel | None = None,
                 settings: PlannerSettings | None = None,
                 params: QuadrotorParams | None = None, *, cache: PlanCache | None = None,
                 label: str | None = None) -> tuple[PlanResult, str, bool]:
     """The plan of ``task`` from the cache, planning (and storing) it on a miss.
 
-    Returns (result, key, hit). ``label`` names the file (default ``<task>-<model>``).
+    Returns (result, key, hit). ``label`` names the file (default ``<task>-<model>``). The
+    task's obstacles are part of the key (a task file's own obstacle field is planned around
+    and cached by its content).
     """
     spec = get_task(task) if isinstance(task, str) else task
     s = settings or PlannerSettings()
     store = cache or default_cache()
-    key = plan_key(spec.planned_start, spec.target, model, s, params)
+    key = plan_key(spec.planned_start, spec.target, model, s, params, spec.obstacles)
     hit = store.get(key)
     if hit is not None:
         return hit, key, True
-    result = plan_trajectory(spec.planned_start, spec.target, model, s, params)
+    result = plan_trajectory(spec.planned_start, spec.target, model, s, params, spec.obstacles)
     store.put(key, result, label or f"{spec.name}-{as_model(model).fingerprint()}")
     return result, key, False
 
@@ -235,7 +250,8 @@ def build_committed_plans(directory: Path = COMMITTED_PLAN_DIR) -> list[tuple[st
 
 __all__ = [
     "CACHE_ENV", "COMMITTED_PLANS", "COMMITTED_PLAN_DIR", "PlanCache", "build_committed_plans",
-    "cached_plan", "committed_cache", "default_cache", "load_plan", "plan_key", "save_plan",
+    "cached_plan", "committed_cache", "default_cache", "for_task", "load_plan", "plan_key",
+    "save_plan",
     "user_cache_dir",
 ]
 

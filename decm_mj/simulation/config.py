@@ -16,7 +16,13 @@ import numpy as np
 
 from decm_mj.dynamics.disturbance import DEFAULT_SIGN, PaperDisturbance
 from decm_mj.fileio import git_commit
-from decm_mj.params import DEFAULT_MOTOR_TAU, DEFAULT_TIME_STEPS, STATE_DIM, whole_multiple
+from decm_mj.params import (
+    DEFAULT_MOTOR_TAU,
+    DEFAULT_TIME_STEPS,
+    OBSTACLES,
+    STATE_DIM,
+    whole_multiple,
+)
 from decm_mj.simulation.mjcf import MODEL_PATH, PlantMismatch, check_motor_tau
 from decm_mj.simulation.verdicts import (
     DEFAULT_ARENA,
@@ -156,13 +162,15 @@ class SimulationConfig:
 class SimulationOptions:
     """The inputs of one run besides its clocks and plant options: the disturbance field
     d(t, x) (None: none), the seed of the random source (start perturbation, measurement
-    noise; None: fresh entropy), whether a progress bar is shown (runs longer than 1 s) and
-    the MJCF file of the plant."""
+    noise; None: fresh entropy), whether a progress bar is shown (runs longer than 1 s),
+    the MJCF file of the plant and the obstacles it is validated against (a task file's
+    scene has its own)."""
 
     disturbance: object = DEFAULT_DISTURBANCE
     seed: int | None = None
     progress: bool = False
     model_path: str | os.PathLike = MODEL_PATH
+    obstacles: tuple = OBSTACLES
 
     def __post_init__(self) -> None:
         if self.disturbance is not None and not callable(self.disturbance):
@@ -180,7 +188,7 @@ def build_plant(config: SimulationConfig, options: SimulationOptions):
     from decm_mj.simulation.ode_plant import OdePlant
 
     model = compile_model(options.model_path, config.sim_dt, config.mismatch, config.contacts,
-                          motor_tau=config.motor_tau)
+                          motor_tau=config.motor_tau, obstacles=options.obstacles)
     if config.backend == "mujoco":
         plant = MujocoPlant(model, options.disturbance)
     else:

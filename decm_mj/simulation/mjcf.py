@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,6 +45,7 @@ from decm_mj.params import (
     DEFAULT_TIME_STEPS,
     OBSTACLES,
     VEHICLE,
+    Obstacle,
     QuadrotorParams,
     TaskSpec,
     get_task,
@@ -139,7 +141,8 @@ class QuadModelIds:
 
     qpos_adr / dof_adr: addresses of px, pz, phi in qpos / qvel (3,) each;
     actuators: ids of u1, u2; body: id of ``quad``; frame_geom: id of ``quad_frame``;
-    obstacle_geoms: ids of obstacle1..3.
+    obstacle_geoms: ids of the obstacles: the world body's cylinder geoms, in model order
+    (obstacle1..3 in the reference scene; a task file's named circles in its scene).
     """
 
     qpos_adr: tuple[int, int, int]
@@ -239,8 +242,8 @@ def set_motor_thrust(model: mujoco.MjModel, data: mujoco.MjData, u1: float,
 def compile_model(path: str | os.PathLike = MODEL_PATH,
                   sim_dt: float = DEFAULT_TIME_STEPS.sim_dt,
                   mismatch: PlantMismatch | None = None, contacts: bool = True,
-                  validate: bool = True, motor_tau: float = DEFAULT_MOTOR_TAU
-                  ) -> mujoco.MjModel:
+                  validate: bool = True, motor_tau: float = DEFAULT_MOTOR_TAU,
+                  obstacles: Sequence[Obstacle] = OBSTACLES) -> mujoco.MjModel:
     """Compile the quadrotor model with physics step ``sim_dt`` (s).
 
     motor_tau: the rotors' first-order thrust lag time constant (s, :func:`apply_motor_lag`;
@@ -249,7 +252,8 @@ def compile_model(path: str | os.PathLike = MODEL_PATH,
     mismatch scales the plant (see :class:`PlantMismatch`); ``contacts=False`` disables
     contact forces (collision detection for the audit is unaffected: it uses
     ``mj_geomDistance`` and ``mj_collision`` on its own data). With ``validate`` the compiled
-    model is checked against the conventions (:func:`validate_model`).
+    model is checked against the conventions (:func:`validate_model`, with ``obstacles``:
+    the scene's, default ``params.OBSTACLES``).
     Raises MjcfError for a missing/malformed/inconsistent file, ValueError for a bad sim_dt.
     """
     if not (isinstance(sim_dt, (int, float)) and math.isfinite(sim_dt) and sim_dt > 0):
@@ -265,7 +269,7 @@ def compile_model(path: str | os.PathLike = MODEL_PATH,
     except ValueError as exc:
         raise MjcfError(f"MJCF file {str(path)!r} does not compile: {exc}") from exc
     if validate:
-        validate_model(model, str(path), (mismatch or PlantMismatch()).arm)
+        validate_model(model, str(path), (mismatch or PlantMismatch()).arm, obstacles)
     return model
 
 
@@ -284,8 +288,8 @@ def model_ids(model: mujoco.MjModel, path: str = "<model>") -> QuadModelIds:
             for n in ACTUATOR_NAMES]
     body = _named_id(model, mujoco.mjtObj.mjOBJ_BODY, BODY_NAME, "body", path)
     frame = _named_id(model, mujoco.mjtObj.mjOBJ_GEOM, FRAME_GEOM_NAME, "geom", path)
-    obstacles = [_named_id(model, mujoco.mjtObj.mjOBJ_GEOM, n, "geom", path)
-                 for n in OBSTACLE_GEOM_NAMES]
+    obstacles = [g for g in range(model.ngeom) if int(model.geom_bodyid[g]) == 0
+                 and int(model.geom_type[g]) == int(mujoco.mjtGeom.mjGEOM_CYLINDER)]
     return QuadModelIds(
         qpos_adr=tuple(int(model.jnt_qposadr[j]) for j in joints),
         dof_adr=tuple(int(model.jnt_dofadr[j]) for j in joints),
@@ -297,14 +301,16 @@ def _check(condition: bool, path: str, message: str) -> None:
         raise MjcfError(f"MJCF {path!r} violates the conventions: {message}")
 
 
-def validate_model(model: mujoco.MjModel, path: str = "<model>", arm_scale: float = 1.0) -> None:
+def validate_model(model: mujoco.MjModel, path: str = "<model>", arm_scale: float = 1.0,
+                   obstacles: Sequence[Obstacle] = OBSTACLES) -> None:
     """Check a compiled model against the MJCF conventions; MjcfError naming the first problem.
 
     Checks: joint types and axes, qpos layout [px, pz, phi] with nothing else, joint
     armature/damping/stiffness zero, motors on the rotor sites along body z with gear 1 and
     the rotors symmetric about the centre (u1 at body +x), the body's centre of mass at the
     joint origin, gravity, the integrator (not RK4), obstacles as y-axis cylinders at
-    ``params.OBSTACLES`` and the frame box with ``params.VEHICLE``'s half-sizes (half-length
+    ``obstacles`` (default ``params.OBSTACLES``; a task file's scene: its own) and the frame
+    box with ``params.VEHICLE``'s half-sizes (half-length
     times ``arm_scale``).
     """
     ids = model_ids(model, path)
@@ -371,7 +377,10 @@ def validate_model(model: mujoco.MjModel, path: str = "<model>", arm_scale: floa
            and np.allclose(frame_size, want, atol=_GEOMETRY_TOL), path,
            f"geom {FRAME_GEOM_NAME!r} must be a box with half-sizes {want}, got "
            f"{frame_size.tolist()}")
-    for gid, obstacle in zip(ids.obstacle_geoms, OBSTACLES, strict=True):
+    names = [model.geom(g).name for g in ids.obstacle_geoms]
+    _check(names == [o.name for o in obstacles], path,
+           f"obstacle geoms {names}, expected {[o.name for o in obstacles]}")
+    for gid, obstacle in zip(ids.obstacle_geoms, obstacles, strict=True):
         g = model.geom(gid)
         zaxis = np.empty(9)
         mujoco.mju_quat2Mat(zaxis, model.geom_quat[gid])
@@ -402,10 +411,10 @@ def _num(v: float) -> str:
     return f"{float(v):.12g}"
 
 
-def _obstacle_lines() -> list[str]:
+def _obstacle_lines(obstacles: Sequence[Obstacle] = OBSTACLES) -> list[str]:
     return [f'    <geom name="{o.name}" type="cylinder" pos="{_num(o.center_x)} 0 '
             f'{_num(o.center_z)}" zaxis="0 1 0"\n          size="{_num(o.radius)} '
-            f'{_num(OBSTACLE_HALF_LENGTH)}" rgba="0.8 0.3 0.2 1"/>' for o in OBSTACLES]
+            f'{_num(OBSTACLE_HALF_LENGTH)}" rgba="0.8 0.3 0.2 1"/>' for o in obstacles]
 
 
 def scene_xml(task: TaskSpec | str | None = None) -> str:
@@ -429,7 +438,8 @@ def scene_xml(task: TaskSpec | str | None = None) -> str:
         key = ["  <keyframe>", f'    <key name="start" qpos="{_num(ax)} {_num(az)} 0"/>',
                "  </keyframe>"]
     lines = [_GENERATED.format(what=head), f'<mujoco model="{name}">',
-             '  <include file="quad2d.xml"/>', "", "  <worldbody>", *_obstacle_lines(),
+             '  <include file="quad2d.xml"/>', "", "  <worldbody>",
+             *_obstacle_lines(OBSTACLES if spec is None else spec.obstacles),
              *extra, "  </worldbody>", *(["", *key] if key else []), "</mujoco>"]
     return "\n".join(lines) + "\n"
 
@@ -439,6 +449,30 @@ def scene_files() -> dict[str, str]:
     out = {"scene.xml": scene_xml(None)}
     out.update({f"{name}.xml": scene_xml(spec) for name, spec in ALL_TASKS.items()})
     return out
+
+
+def scene_for(task: TaskSpec) -> Path:
+    """The MJCF file a task flies in: ``models/scene.xml`` for a task of the reference scene
+    (its obstacles), else the task's generated scene (its own obstacles, start and target
+    markers), written once per content into a folder of the temporary directory with the
+    vehicle's ``quad2d.xml`` next to it (content-addressed: a changed task is another file)."""
+    import hashlib
+    import tempfile
+
+    if task.obstacles == OBSTACLES:
+        return MODEL_PATH
+    text = scene_xml(task)
+    vehicle = VEHICLE_PATH.read_bytes()
+    digest = hashlib.sha256(text.encode() + b"\0" + vehicle).hexdigest()[:16]
+    folder = Path(tempfile.gettempdir()) / "decm-mj-scenes" / digest
+    target = folder / "scene.xml"
+    if not target.is_file():
+        folder.mkdir(parents=True, exist_ok=True)
+        for name, blob in (("quad2d.xml", vehicle), ("scene.xml", text.encode())):
+            tmp = folder / f".{name}.{os.getpid()}.tmp"
+            tmp.write_bytes(blob)
+            os.replace(tmp, folder / name)
+    return target
 
 
 def task_scene_path(task: TaskSpec | str) -> Path:
@@ -497,7 +531,7 @@ __all__ = [
     "SOURCE_MODELS_DIR", "VEHICLE_PATH", "MjcfError", "PlantMismatch", "QuadModelIds",
     "apply_mismatch", "apply_motor_lag", "check_motor_tau", "compile_model", "ctrl_guard",
     "find_models_dir", "load_spec", "model_ids", "motor_time_constant", "nominal_ctrl_upper",
-    "plant_params", "scene_files", "scene_xml", "set_motor_thrust", "stale_scenes",
+    "plant_params", "scene_files", "scene_for", "scene_xml", "set_motor_thrust", "stale_scenes",
     "task_scene_path", "validate_model", "write_scenes",
 ]
 

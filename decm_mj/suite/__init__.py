@@ -25,11 +25,20 @@ TAGS: tuple[str, ...] = tuple(SUITE.tags())
 
 
 def load(task_name: str, **kwargs) -> control.Environment:
-    """The environment of ``task_name``; keyword arguments go to
+    """The environment of ``task_name`` (a built-in task, the path of a TOML task file, or a
+    task plugin: an entry point's name or ``module:attribute``); keyword arguments go to
     :func:`decm_mj.suite.quad2d.make_environment`. ValueError listing the valid names otherwise."""
-    if task_name not in SUITE:
-        raise ValueError(f"unknown task {task_name!r}; valid tasks: {', '.join(ALL_TASKS)}")
-    return SUITE[task_name](**kwargs)
+    if task_name in SUITE:
+        return SUITE[task_name](**kwargs)
+    from decm_mj.task_files import resolve_task
+
+    try:
+        spec, _ = resolve_task(task_name)
+    except ValueError as exc:
+        raise ValueError(f"unknown task {task_name!r} ({exc}); valid tasks: "
+                         f"{', '.join(ALL_TASKS)}, a task file's path or a task plugin"
+                         ) from None
+    return quad2d.make_environment(spec, **kwargs)
 
 
 __all__ = ["ALL_TASKS", "EXPLORATION_TASKS", "NAVIGATION_TASKS", "SUITE", "TAGS",

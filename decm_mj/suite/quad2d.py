@@ -57,6 +57,7 @@ import collections
 import math
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -68,6 +69,7 @@ from dm_env import specs
 
 from decm_mj.dynamics.disturbance import DEFAULT_SIGN, PaperDisturbance
 from decm_mj.params import (
+    DEFAULT_ARENA_BOX,
     DEFAULT_MOTOR_TAU,
     DEFAULT_TIME_STEPS,
     EXPLORATION_TASKS,
@@ -86,6 +88,7 @@ from decm_mj.simulation.mjcf import (
     PlantMismatch,
     compile_model,
     motor_time_constant,
+    scene_for,
     set_motor_thrust,
 )
 from decm_mj.simulation.state import StateView
@@ -93,6 +96,7 @@ from decm_mj.simulation.verdicts import (
     DEFAULT_ARENA,
     DEFAULT_BOUNDS,
     OK,
+    Arena,
     Verdict,
     crash_verdict,
     state_verdict,
@@ -205,6 +209,8 @@ class Quad2DTracking(control.Task):
             raise ValueError(f"reward_margin must be a positive number of metres, got "
                              f"{reward_margin!r}")
         self.spec = spec
+        self.arena = (DEFAULT_ARENA if tuple(spec.arena) == DEFAULT_ARENA_BOX
+                      else Arena(*spec.arena))
         self.reference = reference
         self.start_noise = float(start_noise)
         self.random = _as_generator(random)
@@ -237,7 +243,7 @@ class Quad2DTracking(control.Task):
     def initialize_episode(self, physics: Physics) -> None:
         physics.data.time = float(self.reference.t0)
         x0 = self.initial_state()
-        DEFAULT_ARENA.check_start(x0)
+        self.arena.check_start(x0)
         self.verdict = None
         physics.set_state(x0)
         physics.set_thrust(np.zeros(INPUT_DIM))
@@ -301,7 +307,7 @@ class Quad2DTracking(control.Task):
             return 0.0
         x, _ = self._state_and_reference(physics)
         t = float(physics.data.time)
-        verdict = state_verdict(x, t, DEFAULT_ARENA, DEFAULT_BOUNDS)
+        verdict = state_verdict(x, t, self.arena, DEFAULT_BOUNDS)
         if verdict is None:
             audit = self._collision_audit(physics)
             hit = audit.contact_obstacle(physics.data.ptr)
@@ -319,10 +325,12 @@ class Quad2DTracking(control.Task):
 def planned_reference(spec: TaskSpec) -> Reference:
     """The task's nominal plan (the committed cache; planned on a miss), held at the goal
     with the hover input after its arrival time."""
-    from decm_mj.planning.cache import cached_plan
+    from decm_mj.planning.cache import cached_plan, for_task
+    from decm_mj.planning.planner import PlannerSettings
     from decm_mj.planning.reference import held_at_goal
 
-    return held_at_goal(cached_plan(spec)[0].trajectory)
+    return held_at_goal(cached_plan(spec, settings=for_task(PlannerSettings(), spec))[0]
+                        .trajectory)
 
 
 @dataclass(frozen=True)
@@ -386,8 +394,11 @@ def environment_from_settings(spec: TaskSpec, settings: EnvironmentSettings
                               ) -> control.Environment:
     """The environment of task ``spec`` with these settings."""
     s = settings
-    model = compile_model(s.model_path, sim_dt=s.sim_dt, mismatch=s.mismatch,
-                          motor_tau=s.motor_tau)
+    model_path, obstacles = s.model_path, spec.obstacles
+    if Path(model_path) == Path(MODEL_PATH) and not spec.is_reference_scene:
+        model_path = scene_for(spec)  # a task file's own obstacle field
+    model = compile_model(model_path, sim_dt=s.sim_dt, mismatch=s.mismatch,
+                          motor_tau=s.motor_tau, obstacles=obstacles)
     n_sub_steps = whole_multiple("control_dt", s.control_dt, "sim_dt", s.sim_dt)
     reference = s.reference
     if reference is None or (isinstance(reference, str) and reference == "plan"):

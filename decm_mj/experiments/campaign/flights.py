@@ -79,6 +79,9 @@ def artifact_hashes(settings: RunSettings) -> dict[str, str | None]:
         found[f"learned/{settings.learning}.npz"] = sha256_file(
             resolve_learning_path(settings.learning))
     found.update((f"models/{p.name}", sha256_file(p)) for p in (VEHICLE_PATH, MODEL_PATH))
+    task = getattr(settings, "task", None)
+    if isinstance(task, str) and os.path.isfile(task):  # a task file: its content flies
+        found[f"task:{task}"] = sha256_file(task)
     metric = getattr(settings, "metric", None)
     if isinstance(metric, str) and os.path.isfile(metric):
         found[f"metric:{metric}"] = sha256_file(metric)
@@ -142,8 +145,8 @@ def install_plans(plan_files: Mapping[str, bytes] | None) -> None:
 def driver_plan_files(flights) -> dict[str, bytes]:
     """{file name: bytes} of the cached plans the flights use (for workers elsewhere)."""
     from decm_mj.experiments.flight import learned_models, planner_settings
-    from decm_mj.params import get_task
     from decm_mj.planning.cache import default_cache, plan_key
+    from decm_mj.task_files import resolve_task
 
     cache = default_cache()
     files: dict[str, bytes] = {}
@@ -154,9 +157,10 @@ def driver_plan_files(flights) -> dict[str, bytes]:
             _, model, _ = learned_models(learning)
         except Exception:  # the flights report it themselves
             continue
-        spec = get_task(task)
+        spec = resolve_task(task)[0]
         path = cache.find(plan_key(spec.planned_start, spec.target, model,
-                                   planner_settings(margin, state_margin)))
+                                   planner_settings(margin, state_margin, spec),
+                                   obstacles=spec.obstacles))
         if path is not None:
             files[path.name] = path.read_bytes()
     return files

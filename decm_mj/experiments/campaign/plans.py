@@ -17,7 +17,7 @@ import time
 from collections.abc import Iterable, Sequence
 
 from decm_mj.experiments.flight import RunSettings, learned_models, planner_settings
-from decm_mj.params import get_task
+from decm_mj.experiments.flight import flight_task as _flight_task
 
 
 def check_jobs(jobs: int | None) -> int:
@@ -46,6 +46,11 @@ def missing_learning_cases(cases: Iterable[str]) -> dict[str, str]:
     return missing
 
 
+def flight_task_spec(task: str):
+    """The TaskSpec of a ``task`` setting (built-in, task file or plugin)."""
+    return _flight_task(type("TaskSetting", (), {"task": task})())
+
+
 def ensure_plan(task: str, learning: str, margin, state_margin: float = 0.0) -> dict:
     """Load or compute (and cache) the plan a run of (task, learning, margin, state margin)
     uses, exactly
@@ -57,8 +62,9 @@ def ensure_plan(task: str, learning: str, margin, state_margin: float = 0.0) -> 
         from decm_mj.planning.cache import cached_plan
 
         _, planner_model, _ = learned_models(learning)
-        _, _, hit = cached_plan(get_task(task), planner_model,
-                                planner_settings(margin, state_margin))
+        spec = flight_task_spec(task)
+        _, _, hit = cached_plan(spec, planner_model,
+                                planner_settings(margin, state_margin, spec))
         return {"status": "ok", "hit": bool(hit), "wall_time_s": time.perf_counter() - tic,
                 "reason": None}
     except Exception as exc:
@@ -75,9 +81,12 @@ def _cached(task: str, learning: str, margin, state_margin: float = 0.0) -> bool
         _, model, _ = learned_models(learning)
     except Exception:  # ensure_plan reports it
         return False
-    spec = get_task(task)
+    try:
+        spec = flight_task_spec(task)
+    except ValueError:  # ensure_plan reports it
+        return False
     key = plan_key(spec.planned_start, spec.target, model,
-                   planner_settings(margin, state_margin))
+                   planner_settings(margin, state_margin, spec), obstacles=spec.obstacles)
     return default_cache().find(key) is not None
 
 
