@@ -94,12 +94,15 @@ def print_summary(summary: dict, out_dir) -> None:
         if k in summary:
             print(f"  {k:30s} {format_value(summary[k])}")
     block = summary.get("certificate") or {}
-    if block:
-        broken = ", ".join(block.get("broken_by") or [])
-        first = block.get("first_break_time_s")
-        at = f" at t = {format_value(first)} s" if first is not None else ""
-        print(f"  {'certificate_held':30s} {block.get('held')}"
-              + (f" (broken by {broken}{at})" if broken else ""))
+    if block:  # the certificate (decm_mj.simulation.certificate)
+        c = block.get("conclusion") or {}
+        first = c.get("first_violation_s")
+        at = (f", first violation at t = {format_value(first)} s (ratio "
+              f"{format_value(c.get('first_violation_ratio'))})") if first is not None else ""
+        x_share = ((block.get("hypotheses") or {}).get("H_X") or {}).get("share")
+        print(f"  {'certificate_held':30s} {block.get('held')} (hypotheses held on "
+              f"{format_value(block.get('applicable_fraction'))} of the samples{at}; "
+              f"inside X on {format_value(x_share)})")
     warmup = summary.get("hot_path_warmup_s")
     if warmup is not None and warmup >= 1.0:
         print(f"  {'hot_path_warmup_s':30s} {warmup:.1f}  (compilation, not in wall_time_s)")

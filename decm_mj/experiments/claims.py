@@ -49,11 +49,7 @@ from decm_mj.experiments.claim_helpers import (
 )
 from decm_mj.experiments.records import TRANSIENT_S, RunRecord
 from decm_mj.params import DEFAULT_TIME_STEPS
-from decm_mj.simulation.certificate import (
-    DEFAULT_ENERGY_TOLERANCE,
-    DEFAULT_SETTLE_S,
-    DEFAULT_SLACK_FRACTION,
-)
+from decm_mj.simulation.certificate import DEFAULT_FLOOR_M, DEFAULT_TOLERANCE
 from decm_mj.simulation.summary import ENERGY_FLOOR
 
 
@@ -170,9 +166,10 @@ CLAIMS: tuple[Claim, ...] = (
           "non-converged samples excluded)"),
     _claim("T7", "Theorem 1's promise holds on the DE-CCM tracking flights (tasks 1-3, every "
           "learning case)", "Theorem 1 (the summary's certificate block, docs/run-contract.md)",
-          f"certificate held: after the first {DEFAULT_SETTLE_S:g} s the state stays in X "
-          f"enlarged by {100 * DEFAULT_SLACK_FRACTION:g} % of each interval, the input never "
-          f"saturates, the energy ratio stays <= 1 + {DEFAULT_ENERGY_TOLERANCE:g}"),
+          "certificate held: on every span where the input is unsaturated, the RRE condition "
+          "and the EEB hold and the geodesic converged, E(t) + E_f <= (1 + "
+          f"{DEFAULT_TOLERANCE:g}) (min_s E(s) e^(-2 lambda (t - s)) + E_f), E_f the energy "
+          f"of a {DEFAULT_FLOOR_M * 1e3:g} mm offset"),
 )
 
 

@@ -70,6 +70,7 @@ from decm_mj.params import (
     QuadrotorParams,
     whole_multiple,
 )
+from decm_mj.simulation.certificate import static_hypotheses
 from decm_mj.simulation.collision import CollisionAudit
 from decm_mj.simulation.config import BACKENDS, SimulationConfig
 from decm_mj.simulation.delay import InputDelayBuffer
@@ -263,7 +264,8 @@ class _Loop:
         n = config.n_control
         self.log = RolloutLog(n // config.controls_per_log + 3)
         rate = float(getattr(controller, "rate", math.nan))
-        self.stats = RunStatistics(config.control_dt, rate, t0)
+        self.stats = RunStatistics(config.control_dt, rate, t0, static=static_hypotheses(
+            config, controller, noise_std))  # H5: certificate
         self.hover = PlanarQuadrotor(nominal).hover_input()
         #: the verdict that ended the flight early (None while it goes on / flew the horizon)
         self.verdict: Verdict | None = None
@@ -324,9 +326,8 @@ class _Loop:
         hit = None  # obstacle index of a MuJoCo contact seen in the latest control period
         hit_speed = math.nan  # the speed at the sample before that contact (m/s)
         states, sat_flags = stats.states, stats.saturated_flags
-        noise = self.noise_std
-        rng = self.rng
-        t0 = self.t0
+        monitors = stats.monitors.append  # H5: certificate (rre, geodesic, ||d_est - d||, eeb)
+        noise, rng, t0 = self.noise_std, self.rng, self.t0
         lagged = bool(getattr(plant, "lagged", False))
         if lagged:  # the motors' thrust state starts at the initial (hover) thrust
             plant.reset(t0, self.x0, tuple(self.hover))
@@ -345,10 +346,7 @@ class _Loop:
         in_contact, last_d = plant.in_contact, plant.last_disturbance
         command = controller.command
         pending_audit = self.pending_audit.append
-        array = np.array
-        nan = math.nan
-        isfinite = math.isfinite
-        hypot = math.hypot
+        array, nan, isfinite, hypot = np.array, math.nan, math.isfinite, math.hypot
         max_error_after = _MAX_ERROR_AFTER
         log_next = 0  # the next sample index logged on schedule (k % L == 0)
         u_ref = u_cmd = _NAN2
@@ -483,9 +481,11 @@ class _Loop:
                 if not out.rre_satisfied:
                     rre_violations += 1
                 d_est_raw, eeb = out.d_est, out.eeb
+                err = nan if d_est_raw is None else hypot(d_est_raw[0] - d1, d_est_raw[1] - d2)
+                monitors((out.rre_satisfied, converged, err, eeb))  # H5: certificate
                 if estimates and d_est_raw is not None and eeb == eeb:
                     has_eeb = True
-                    if hypot(d_est_raw[0] - d1, d_est_raw[1] - d2) > eeb:
+                    if err > eeb:
                         if not eeb_violations:
                             stats.first_eeb_violation_t = t_rel
                         eeb_violations += 1
@@ -507,7 +507,7 @@ class _Loop:
                             _as_vector(out.d_learned, 2, "d_learned"),
                             _as_vector(d_est_raw, 2, "d_est"), float(eeb), nan,
                             bool(saturated), bool(converged),
-                            getattr(controller, "last_geodesic", None))
+                            getattr(controller, "last_geodesic", None), out.rre_satisfied)
                     # the clearance of this row: audited in one batch by result() (the state
                     # passed the verdict checks, so it is finite)
                     if isfinite(px) and isfinite(pz):

@@ -3,7 +3,8 @@
 Arrays are sampled every ``log_dt``; T is the number of logged samples:
 t (T,) s; x, x_ref (T, 6); u (applied to the plant), u_cmd (commanded), u_ref (T, 2) N;
 energy (T,); d_true, d_learned, d_est (T, 2) N; eeb (T,) N; clearance (T,) m;
-saturated, geodesic_converged (T,) bool. ``geodesic`` optionally holds the geodesic
+saturated, geodesic_converged, rre_satisfied (T,) bool (rre_satisfied: the law's (robust)
+Riemann energy condition held for the returned input). ``geodesic`` optionally holds the geodesic
 samples at each logged time, (T, S, 6).
 """
 
@@ -32,8 +33,9 @@ ROLLOUT_FIELDS: dict[str, tuple[int, ...]] = {
     "clearance": (),
     "saturated": (),
     "geodesic_converged": (),
+    "rre_satisfied": (),
 }
-_BOOL_FIELDS = {"saturated", "geodesic_converged"}
+_BOOL_FIELDS = {"saturated", "geodesic_converged", "rre_satisfied"}
 
 
 @dataclass
@@ -54,6 +56,7 @@ class Rollout:
     clearance: np.ndarray
     saturated: np.ndarray
     geodesic_converged: np.ndarray
+    rre_satisfied: np.ndarray
     geodesic: np.ndarray | None = None
     summary: dict = field(default_factory=dict)
 
@@ -115,7 +118,7 @@ class RolloutLog:
         self.capacity = n
 
     def row(self, t, x, x_ref, u, u_cmd, u_ref, energy, d_true, d_learned, d_est, eeb,
-            clearance, saturated, converged, geodesic) -> None:
+            clearance, saturated, converged, geodesic, rre_satisfied=False) -> None:
         i, r = self.n, self.rollout
         r.t[i] = t
         r.x[i] = x
@@ -131,6 +134,7 @@ class RolloutLog:
         r.clearance[i] = clearance
         r.saturated[i] = saturated
         r.geodesic_converged[i] = converged
+        r.rre_satisfied[i] = rre_satisfied
         if geodesic is not None:
             g = np.asarray(geodesic, dtype=float)
             if self.geodesic is None and i == 0 and g.ndim == 2 and g.shape[1] == 6:

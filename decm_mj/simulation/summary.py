@@ -17,7 +17,11 @@ from array import array
 import numpy as np
 
 from decm_mj.params import STATE_DIM
-from decm_mj.simulation.certificate import CertificateSettings, certificate
+from decm_mj.simulation.certificate import (
+    CertificateSettings,
+    StaticHypotheses,
+    certificate,
+)
 
 #: Relative floor of the energy bound: E(t) / (E(0) (exp(-2 lambda t) + ENERGY_FLOOR)).
 ENERGY_FLOOR = 1e-4
@@ -42,11 +46,16 @@ class RunStatistics:
     if none)."""
 
     def __init__(self, control_dt: float, rate: float, t0: float = 0.0,
-                 certificate_settings: CertificateSettings | None = None) -> None:
+                 certificate_settings: CertificateSettings | None = None,
+                 static: StaticHypotheses | None = None) -> None:
         self.control_dt = control_dt
         self.rate = rate
         self.t0 = t0
         self.certificate_settings = certificate_settings or CertificateSettings()
+        self.static = static or StaticHypotheses()
+        #: per control sample (rre_satisfied, geodesic_converged, ||d_check - d_true|| N or
+        #: nan, the bound the law used N or nan): the certificate's hypotheses
+        self.monitors: list[tuple[bool, bool, float, float]] = []
         self.energy: list[float] = []
         self.t_rel: list[float] = []
         self.valid_for_ratio: list[bool] = []
@@ -92,6 +101,8 @@ class RunStatistics:
         self.geodesic_failures += not geodesic_converged
         self.rre_violations += not rre_satisfied
         self.eeb_violations += bool(eeb_violated)
+        self.monitors.append((bool(rre_satisfied), bool(geodesic_converged), math.nan,
+                              math.nan))
 
     def add_applied(self, u1: float, u2: float, clipped: bool) -> None:
         """Record the input applied over one control period (for cost_J)."""
@@ -128,19 +139,28 @@ class RunStatistics:
         t = np.asarray(self.t_rel)[use]
         return t, e[use] / (e[0] * (np.exp(-2.0 * self.rate * t) + ENERGY_FLOOR))
 
+    def per_sample(self) -> dict[str, np.ndarray]:
+        """The arrays of the control samples (N of them, the shortest of the per-sample
+        records): t_rel (s since t0), energy, saturated, rre_ok (the law's RRE condition
+        held for the returned input), geodesic_ok (bool), estimation_error
+        (||d_check - d_true|| N, nan where no estimate), eeb (the bound the law used, N,
+        nan if none), x (N, 6)."""
+        n = min(len(self.energy), len(self.saturated_flags), len(self.monitors),
+                len(self.states) // STATE_DIM)
+        mon = np.array(self.monitors[:n], dtype=float).reshape(n, 4)
+        return {"t_rel": np.asarray(self.t_rel[:n], dtype=float),
+                "energy": np.asarray(self.energy[:n], dtype=float),
+                "saturated": np.asarray(self.saturated_flags[:n], dtype=bool),
+                "rre_ok": mon[:, 0] != 0, "geodesic_ok": mon[:, 1] != 0,
+                "estimation_error": mon[:, 2], "eeb": mon[:, 3],
+                "x": np.frombuffer(self.states, dtype=float)[:n * STATE_DIM].reshape(
+                    n, STATE_DIM).copy()}
+
     def certificate_fields(self) -> dict:
         """The summary's certificate block (:func:`decm_mj.simulation.certificate.certificate`)
         from the accumulated samples (times in simulation time)."""
-        n = len(self.states) // STATE_DIM
-        t = self.t0 + np.asarray(self.t_rel[:n], dtype=float)
-        ratio_t, ratio = self.energy_ratios()
-        first_eeb = self.t0 + self.first_eeb_violation_t if math.isfinite(
-            self.first_eeb_violation_t) else None
-        return certificate(t, np.frombuffer(self.states, dtype=float).reshape(n, STATE_DIM),
-                           np.asarray(self.saturated_flags[:n], dtype=bool), self.t0,
-                           self.control_dt, self.t0 + ratio_t, ratio,
-                           self.eeb_violations if self.has_eeb else None, first_eeb,
-                           self.certificate_settings)
+        return certificate(self.per_sample(), self.t0, self.control_dt, self.rate,
+                           self.certificate_settings, self.static)
 
     def fields(self, simulated_s: float) -> dict:
         """The summary fields computed from the accumulated samples."""
@@ -162,11 +182,7 @@ class RunStatistics:
             "controller_p99_us": float(np.percentile(us, 99)) if us.size else None,
         }
         out.update(self.energy_fields())
-        block = self.certificate_fields()
-        # stated once: the energy ratio and the EEB count are the top-level fields above
-        for key in ("energy_bound_ratio_max", "eeb_violations"):
-            del block[key]
-        out["certificate"] = block
+        out["certificate"] = self.certificate_fields()
         return out
 
 
