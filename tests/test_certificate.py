@@ -194,7 +194,7 @@ def test_events_are_sorted_and_name_the_crash():
                                "conclusion": {"first_violation_s": 1.4,
                                               "first_violation_ratio": 1.31}}}
     assert certificate_events(summary) == [
-        (0.2, "first exit from X"), (1.4, "certificate conclusion violated (ratio 1.31)"),
+        (0.2, "first exit from X"), (1.4, "certificate broken (ratio 1.31)"),
         (6.8, "crash into obstacle2 at 1.3 m/s")]
     flipped = {"status": "flipped", "end_time_s": 0.35, "reason": "the vehicle flipped",
                "crash": None, "certificate": {}}
@@ -287,3 +287,20 @@ def test_the_block_agrees_with_a_plain_recomputation_from_the_rollout(tmp_path, 
 
 def test_state_set_is_the_params_one():
     assert CertificateSettings().state_set == STATE_SET
+
+
+def test_the_recording_has_the_ratio_and_the_failed_spans(tmp_path):
+    ro = Rollout.empty(50)
+    ro.t[:] = 0.01 * np.arange(50)
+    ro.energy[:] = 2.0 * np.exp(-2 * RATE * ro.t)
+    ro.rre_satisfied[:] = True
+    ro.geodesic_converged[:] = True
+    ro.eeb[:] = 0.1
+    ro.saturated[20:25] = True
+    tr = certificate_trace(rollout_per_sample(ro), 0.0, RATE)
+    path = rrd.write_recording(tmp_path / "r.rrd", ro, rate=RATE, alpha1=None, certificate=tr)
+    t, r = rrd.read_scalar_series(path, "certificate/ratio")
+    assert len(t) == 50 - 2 - 5  # the first sample of each of the two spans is not checked
+    np.testing.assert_allclose(r.ravel(), 1.0, atol=1e-12)
+    t, f = rrd.read_scalar_series(path, "certificate/hypotheses_failed")
+    np.testing.assert_array_equal(np.flatnonzero(f.ravel()), np.arange(20, 25))

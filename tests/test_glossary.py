@@ -76,7 +76,7 @@ def test_not_applicable_quantities_are_null(summaries):
 
 def test_each_quantity_is_stated_once(summaries):
     s = summaries["de-ccm"]
-    assert s["schema_version"] == 2 and next(iter(s)) == "schema_version"
+    assert s["schema_version"] == 3 and next(iter(s)) == "schema_version"
     assert "settings" not in s and "start_noise" not in s and "max_position_error_m" not in s
     assert "git_commit" not in s and "package_version" not in s  # in provenance only
     # no quantity both at the top level and inside a block (coordinate names such as

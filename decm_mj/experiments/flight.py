@@ -27,7 +27,12 @@ from decm_mj.fileio import git_commit, json_default, sha256_file
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
 from decm_mj.params import DisturbanceBounds, get_task
 from decm_mj.planning.reference import held_at_goal
-from decm_mj.simulation.certificate import certificate_events
+from decm_mj.simulation.certificate import (
+    CertificateSettings,
+    certificate_events,
+    certificate_trace,
+    rollout_per_sample,
+)
 from decm_mj.simulation.rollout import Rollout
 from decm_mj.version import __version__
 
@@ -179,7 +184,8 @@ def run_flight(settings: RunSettings) -> RunResult:
         delay=settings.delay_ms * 1e-3, backend=settings.backend, seed=settings.seed,
         start_noise=settings.start_noise, mismatch=settings.mismatch,
         measurement_noise=settings.measurement_noise, progress=settings.progress,
-        motor_tau=settings.motor_tau)
+        motor_tau=settings.motor_tau,
+        certificate=CertificateSettings(floor_m=settings.certificate_floor_m))  # H5
     if settings.controller == "de-ccm":
         kwargs["estimator_dt"] = settings.estimator_dt
     error = None
@@ -207,7 +213,7 @@ def _add_controller_fields(rollout: Rollout, controller) -> None:
 
 
 #: Version of the layout of summary.json (CHANGELOG.md lists the changes).
-SUMMARY_SCHEMA_VERSION = 2
+SUMMARY_SCHEMA_VERSION = 3
 #: Controllers that use an estimation error bound (eeb_violations applies to them only).
 EEB_CONTROLLERS = ("de-ccm", "rccm")
 #: Keys of the simulation's summary that write_outputs states once elsewhere (provenance,
@@ -251,6 +257,15 @@ def flight_summary(result: RunResult) -> dict:
     return summary
 
 
+def _certificate_trace(settings: RunSettings, rollout: Rollout, summary: dict) -> dict:
+    """H5 (certificate): the conclusion's ratio and the span hypotheses at the logged
+    samples, for the recording."""
+    rate = ((summary.get("certificate") or {}).get("conclusion") or {}).get("rate")
+    return certificate_trace(rollout_per_sample(rollout), float(rollout.t[0]) if len(rollout)
+                             else 0.0, float("nan") if rate is None else float(rate),
+                             CertificateSettings(floor_m=settings.certificate_floor_m))
+
+
 def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
                   recording: bool = True, overwrite: bool = False,
                   written_by: str = "decm-mj run") -> dict:
@@ -283,6 +298,7 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
             rate = float("nan") if metric is None else metric.rate
             write_recording(staged / "recording.rrd", rollout, result.plan.trajectory.x,
                             rate=rate, alpha1=alpha1, events=certificate_events(summary),
+                            certificate=_certificate_trace(result.settings, rollout, summary),
                             metadata={k: v for k, v in summary.items()
                                       if not isinstance(v, dict)})
             summary["recording"] = str(out / "recording.rrd")

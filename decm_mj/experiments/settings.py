@@ -14,6 +14,7 @@ from decm_mj.controllers import CONTROLLER_NAMES, DEFAULT_ADAPTATION_GAIN
 from decm_mj.estimation.estimator import DEFAULT_EEB
 from decm_mj.learning import resolve_learning_path
 from decm_mj.params import DEFAULT_TIME_STEPS, get_task
+from decm_mj.simulation.certificate import DEFAULT_FLOOR_M, CertificateSettings
 from decm_mj.simulation.mjcf import PlantMismatch, check_motor_tau
 
 
@@ -61,6 +62,9 @@ class RunSettings:
     law: str = "min-norm"
     motor_tau: float = 0.0
     disturbance_scale: float = 1.0
+    # H5 (certificate): the floor of the certificate's conclusion, a position offset at
+    # hover (m; decm_mj.simulation.certificate.CertificateSettings.floor_m)
+    certificate_floor_m: float = DEFAULT_FLOOR_M
 
     def __post_init__(self) -> None:
         # numpy scalars (e.g. from a sweep's arrays) as plain Python numbers: equal values,
@@ -68,13 +72,14 @@ class RunSettings:
         for name in ("delay_ms", "filter_kf", "eeb", "start_noise", "duration", "sim_dt",
                      "control_dt", "estimator_dt", "log_dt", "margin", "disturbance_sign",
                      "adaptation_gain", "measurement_noise", "motor_tau",
-                     "disturbance_scale"):
+                     "disturbance_scale", "certificate_floor_m"):
             value = getattr(self, name)
             if isinstance(value, np.floating | np.integer):
                 object.__setattr__(self, name, float(value))
         if isinstance(self.seed, np.integer):
             object.__setattr__(self, "seed", int(self.seed))
         check_motor_tau(self.motor_tau)
+        CertificateSettings(floor_m=self.certificate_floor_m)  # H5: ValueError naming it
         if not (isinstance(self.disturbance_scale, (int, float))
                 and math.isfinite(self.disturbance_scale) and self.disturbance_scale > 0):
             raise ValueError(f"disturbance scale must be positive and finite, got "

@@ -50,6 +50,8 @@ Entities (all positions in the paper's (p_x, p_z) plane, metres):
                                   crash or other early end), from the ``events`` argument.
 ``energy/events``                 the same events as points on the energy plot (E at the
                                   logged sample nearest each event).
+``certificate/ratio``             the certificate's conclusion ratio where checked, and
+``certificate/hypotheses_failed`` 1 where a span hypothesis failed (logged samples).
 ``metadata``                      static TextDocument (JSON of the metadata argument).
 ================================  ==========================================================
 
@@ -228,6 +230,7 @@ def write_recording(
     recording_id: str | None = None,
     metadata: Mapping | None = None,
     events: Sequence[tuple[float, str]] = (),
+    certificate: Mapping | None = None,
     obstacles: Sequence[Obstacle] = OBSTACLES,
     vehicle: VehicleShape = VEHICLE,
     scene_dt: float | None = 0.01,
@@ -242,6 +245,9 @@ def write_recording(
     metadata: JSON-able dict shown as the ``metadata`` document (task, controller, ...);
     events: (time s, label) pairs logged on the timeline as ``events`` (TextLog) and as
     points ``energy/events`` (e.g. :func:`decm_mj.simulation.certificate.certificate_events`);
+    certificate: the certificate's trace at the logged samples (``t``, ``ratio``,
+    ``applicable``: :func:`decm_mj.simulation.certificate.certificate_trace`), logged as
+    ``certificate/ratio`` and ``certificate/hypotheses_failed``; None to skip;
     scene_dt: decimation of the per-sample scene data (tube circles, geodesic strips and
     samples): logged every max(1, round(scene_dt / dt)) samples, dt the median log interval
     (None: every sample); the scalar series are never decimated. circle_points: vertices of
@@ -289,6 +295,7 @@ def write_recording(
                 _log_all(rec, rollout, planned, rate, alpha1, metadata, obstacles, vehicle,
                          stride, circle_points)
                 _log_events(rec, rollout, events)
+                _log_certificate(rec, certificate)
                 rec.flush()
             except RerunWarning as exc:
                 raise RecordingError(f"rerun rejected data for {path}: {exc}") from exc
@@ -386,6 +393,22 @@ def _log_events(rec: rr.RecordingStream, ro: Rollout, events: Sequence[tuple[flo
     rec.log("energy/events", rr.SeriesPoints(names="events", colors=[(0, 0, 0)], marker_sizes=6.0),
             static=True)
     rec.send_columns("energy/events", indexes=index, columns=rr.Scalars.columns(scalars=energy))
+
+
+def _log_certificate(rec: rr.RecordingStream, trace: Mapping | None) -> None:
+    """The certificate's trace (certificate_trace): its conclusion ratio where checked and
+    1 where a span hypothesis failed (0 elsewhere), on the logged samples."""
+    if not trace or not len(trace["t"]):
+        return
+    t, ratio = np.asarray(trace["t"], float), np.asarray(trace["ratio"], float)
+    ok = np.isfinite(ratio)
+    if ok.any():
+        rec.send_columns("certificate/ratio", indexes=[rr.TimeColumn(TIMELINE, duration=t[ok])],
+                         columns=rr.Scalars.columns(scalars=ratio[ok]))
+    failed = 1.0 - np.asarray(trace["applicable"], dtype=float)
+    rec.send_columns("certificate/hypotheses_failed",
+                     indexes=[rr.TimeColumn(TIMELINE, duration=t)],
+                     columns=rr.Scalars.columns(scalars=failed))
 
 
 def _entity_path(entity: str) -> str:

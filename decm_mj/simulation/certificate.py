@@ -295,7 +295,8 @@ def certificate_trace(per_sample: dict, t0: float, rate: float,
                       settings: CertificateSettings | None = None) -> dict:
     """For the recording: t (N,) simulation times, ratio (N,) the conclusion's ratio (nan
     where not checked) and failed_spans [(start s, end s, "H_U, H_EEB"), ...] the runs of
-    samples where a span hypothesis failed (names of those that failed in the run)."""
+    samples where a span hypothesis failed (names of those that failed in the run),
+    applicable (N,) bool where the span hypotheses held."""
     s = settings or CertificateSettings()
     t_rel = np.asarray(per_sample["t_rel"], dtype=float)
     hyp = span_hypotheses(per_sample)
@@ -310,7 +311,7 @@ def certificate_trace(per_sample: dict, t0: float, rate: float,
         for a, b in zip(starts, ends, strict=True):
             names = [k for k, ok in hyp.items() if not ok[a:b + 1].all()]
             spans.append((float(t0 + t_rel[a]), float(t0 + t_rel[b]), ", ".join(names)))
-    return {"t": t0 + t_rel, "ratio": ratio, "failed_spans": spans}
+    return {"t": t0 + t_rel, "ratio": ratio, "applicable": applicable, "failed_spans": spans}
 
 
 def certificate_events(summary: dict) -> list[tuple[float, str]]:
@@ -327,8 +328,8 @@ def certificate_events(summary: dict) -> list[tuple[float, str]]:
             events.append((float(h["first_failure_s"]), labels.get(name, name)))
     c = block.get("conclusion") or {}
     if c.get("first_violation_s") is not None:
-        events.append((float(c["first_violation_s"]), "certificate conclusion violated "
-                       f"(ratio {float(c.get('first_violation_ratio') or 0.0):.3g})"))
+        events.append((float(c["first_violation_s"]), "certificate broken (ratio "
+                       f"{float(c.get('first_violation_ratio') or 0.0):.3g})"))
     crash = summary.get("crash")
     if isinstance(crash, dict) and crash.get("time_s") is not None:
         events.append((float(crash["time_s"]), f"crash into {crash.get('obstacle')} at "

@@ -70,7 +70,7 @@ from decm_mj.params import (
     QuadrotorParams,
     whole_multiple,
 )
-from decm_mj.simulation.certificate import static_hypotheses
+from decm_mj.simulation.certificate import CertificateSettings, static_hypotheses
 from decm_mj.simulation.collision import CollisionAudit
 from decm_mj.simulation.config import BACKENDS, SimulationConfig
 from decm_mj.simulation.delay import InputDelayBuffer
@@ -107,7 +107,6 @@ DEFAULT_DISTURBANCE = PaperDisturbance(-1.0)
 GEODESIC_FAILURE_LIMIT = 5
 _MAX_ERROR_AFTER = MAX_ERROR_AFTER_S - 1e-12
 
-
 _NAN2 = np.full(2, np.nan)
 _NAN6 = np.full(STATE_DIM, np.nan)
 _ZERO = {2: np.zeros(2), STATE_DIM: np.zeros(STATE_DIM)}
@@ -138,7 +137,8 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
              measurement_noise: float | Sequence[float] | None = None, t0: float | None = None,
              progress: bool = False, contacts: bool = True, arena: Arena = DEFAULT_ARENA,
              bounds: PhysicalBounds = DEFAULT_BOUNDS,
-             model_path: str | os.PathLike = MODEL_PATH, motor_tau: float = 0.0) -> Rollout:
+             model_path: str | os.PathLike = MODEL_PATH, motor_tau: float = 0.0,
+             certificate: CertificateSettings | None = None) -> Rollout:
     """Fly ``controller`` in closed loop and return the logged :class:`Rollout`.
 
     Parameters
@@ -170,6 +170,7 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         (:mod:`decm_mj.simulation.verdicts`).
     motor_tau : the rotors' first-order thrust lag time constant (s; 0 = ideal thrust),
         modelled in MuJoCo (and the same filter on the ODE backend); see step 3 above.
+    certificate : the settings of the summary's certificate block (floor, tolerance).
 
     Returns the Rollout (arrays of docs/run-contract.md, ``summary`` a JSON-able dict).
     Raises ValueError for invalid settings (naming the value) and for a start outside the
@@ -218,7 +219,6 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
                          motor_tau=config.motor_tau)
     audit = CollisionAudit(model)
     guard = ctrl_guard(model)
-
     x_start = x0.copy()
     if config.start_noise > 0:
         x_start[:2] += rng.uniform(-config.start_noise, config.start_noise, size=2)
@@ -232,6 +232,8 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         seed=seed, start_state=x_start, noise_std=noise_std, disturbance=disturbance)
     loop = _Loop(controller, plant, audit, guard, config, t0, x_start, rng, noise_std,
                  QuadrotorParams())
+    loop.stats.static = static_hypotheses(config, controller, noise_std)  # H5: certificate
+    loop.stats.certificate_settings = certificate or CertificateSettings()  # H5
     try:
         with plant.activate():
             loop.run(progress)
@@ -264,14 +266,12 @@ class _Loop:
         n = config.n_control
         self.log = RolloutLog(n // config.controls_per_log + 3)
         rate = float(getattr(controller, "rate", math.nan))
-        self.stats = RunStatistics(config.control_dt, rate, t0, static=static_hypotheses(
-            config, controller, noise_std))  # H5: certificate
+        self.stats = RunStatistics(config.control_dt, rate, t0)
         self.hover = PlanarQuadrotor(nominal).hover_input()
         #: the verdict that ended the flight early (None while it goes on / flew the horizon)
         self.verdict: Verdict | None = None
         self.geometric_crash_test = config.backend != "mujoco" or not config.contacts
-        self.simulated = 0.0
-        self.physics_steps = 0
+        self.simulated, self.physics_steps = 0.0, 0
         #: logged rows whose clearance is still to be audited (see :meth:`_audit_pending`)
         self.pending_audit: list[int] = []
 
