@@ -304,3 +304,14 @@ def test_the_recording_has_the_ratio_and_the_failed_spans(tmp_path):
     np.testing.assert_allclose(r.ravel(), 1.0, atol=1e-12)
     t, f = rrd.read_scalar_series(path, "certificate/hypotheses_failed")
     np.testing.assert_array_equal(np.flatnonzero(f.ravel()), np.arange(20, 25))
+
+
+def test_violations_close_together_are_one_episode():
+    t = DT * np.arange(N)
+    e = 30.0 * np.exp(-2 * RATE * t)
+    e[200:210:2] *= 1.2  # every other sample for 0.1 s: one episode (gaps 0.02 s)
+    e[350] *= 1.3  # a second one 1.4 s later
+    k = block(energy=e)["conclusion"]
+    assert [[round(a - T0, 6), round(b - T0, 6)] for a, b, _ in k["violation_episodes"]] == [
+        [2.0, 2.08], [3.5, 3.5]]
+    assert k["violation_episodes"][1][2] == pytest.approx(1.3, rel=1e-3)

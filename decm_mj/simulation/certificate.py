@@ -37,12 +37,14 @@ from decm_mj.params import STATE_NAMES, STATE_SET, Box
 
 #: Tolerance on the conclusion's ratio: it holds at a sample while the ratio <= 1 + this.
 DEFAULT_TOLERANCE = 0.05
-#: The floor of the conclusion, as a position offset at hover (m). The testbed's reference
-#: is a trajectory of the dynamics only to about 0.1-0.2 mm per collocation segment (the
-#: open-loop deviation from a knot to the next under u*, tasks 1-3: 0.13 / 0.13 / 0.22 mm),
-#: and such an inconsistency re-enters the tracking error every segment while the error
-#: decays over 1 / lambda (about 7-9 segments): an offset of about 1 mm is what the testbed
-#: cannot attribute to the controller (docs/findings.md, *The certificate's floor*).
+#: The floor of the conclusion, as a position offset at hover (m): what the testbed cannot
+#: resolve. The plan is a trajectory of the dynamics only to 0.13 / 0.13 / 0.22 mm per
+#: collocation segment (tasks 1-3: open loop under u* from each knot to the next); the
+#: sample-and-hold at the 0.2 ms control step leaves a residual of 0.34-0.56 mm (the lowest
+#: level of a `cancel` flight's energy after 2 s, tasks 1-3; 0.19-0.47 mm at 0.1 ms); the
+#: geodesic's tolerance is relative (1e-8 E) and the estimation error is the theorem's own
+#: hypothesis (H_EEB). Together about 0.6-0.8 mm: rounded up, 1 mm (docs/findings.md,
+#: *The certificate's floor*).
 DEFAULT_FLOOR_M = 1e-3
 #: Riemann energy per squared metre of a position offset at hover: the p-block of M(0)
 #: of the default metric is diag(8.212, 8.201) (M depends on phi and v_x only, so the
@@ -53,8 +55,10 @@ MIN_APPLICABLE_FRACTION = 0.5
 #: H_X also reports the share of the samples from this time after t0 on (s): the start
 #: offsets of the tasks carry the state out of X on purpose in the first seconds.
 DEFAULT_X_AFTER_S = 2.0
-#: At most this many episodes of consecutive violating samples are listed in the block.
+#: At most this many episodes of violations are listed in the block; violating samples
+#: less than EPISODE_GAP_S (s) apart are one episode.
 MAX_EPISODES = 20
+EPISODE_GAP_S = 0.05
 #: The span hypotheses (those that cut the check), in order.
 SPAN_HYPOTHESES = ("H_U", "H_RRE", "H_EEB", "H_geo")
 
@@ -191,13 +195,15 @@ def conclusion_ratio(t_rel: np.ndarray, energy: np.ndarray, applicable: np.ndarr
 
 
 def _episodes(t: np.ndarray, over: np.ndarray, ratio: np.ndarray) -> list[list[float]]:
-    """[start s, end s, largest ratio] of each run of consecutive violating samples."""
-    if not over.any():
+    """[start s, end s, largest ratio] of each episode: violating samples less than
+    EPISODE_GAP_S apart belong to one episode (a ratio that crosses 1 + tol at every other
+    sample is one episode, not one per sample)."""
+    idx = np.flatnonzero(over)
+    if not idx.size:
         return []
-    starts = np.flatnonzero(over & ~np.r_[False, over[:-1]])
-    ends = np.flatnonzero(over & ~np.r_[over[1:], False])
-    return [[float(t[a]), float(t[b]), float(np.max(ratio[a:b + 1]))]
-            for a, b in zip(starts[:MAX_EPISODES], ends[:MAX_EPISODES], strict=True)]
+    cut = np.flatnonzero(np.diff(t[idx]) > EPISODE_GAP_S) + 1
+    groups = np.split(idx, cut)[:MAX_EPISODES]
+    return [[float(t[g[0]]), float(t[g[-1]]), float(np.max(ratio[g]))] for g in groups]
 
 
 def _x_block(t: np.ndarray, t_rel: np.ndarray, x: np.ndarray, control_dt: float,
