@@ -99,10 +99,13 @@ def print_summary(summary: dict, out_dir) -> None:
         first = c.get("first_violation_s")
         at = (f", first violation at t = {format_value(first)} s (ratio "
               f"{format_value(c.get('first_violation_ratio'))})") if first is not None else ""
-        x_share = ((block.get("hypotheses") or {}).get("H_X") or {}).get("share")
+        hx = (block.get("hypotheses") or {}).get("H_X") or {}
+        late = hx.get("share_after_s")
+        late = "" if late is None else (f", {format_value(late)} after "
+                                        f"{format_value(hx.get('after_s'))} s")
         print(f"  {'certificate_held':30s} {block.get('held')} (hypotheses held on "
               f"{format_value(block.get('applicable_fraction'))} of the samples{at}; "
-              f"inside X on {format_value(x_share)})")
+              f"inside X on {format_value(hx.get('share'))}{late})")
     warmup = summary.get("hot_path_warmup_s")
     if warmup is not None and warmup >= 1.0:
         print(f"  {'hot_path_warmup_s':30s} {warmup:.1f}  (compilation, not in wall_time_s)")
