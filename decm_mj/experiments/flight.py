@@ -24,7 +24,12 @@ from decm_mj.fileio import git_commit, json_default, sha256_file
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
 from decm_mj.params import get_task
 from decm_mj.planning.reference import held_at_goal
-from decm_mj.simulation.certificate import certificate_events
+from decm_mj.simulation.certificate import (
+    CertificateSettings,
+    certificate_events,
+    certificate_trace,
+    rollout_per_sample,
+)
 from decm_mj.simulation.rollout import Rollout
 from decm_mj.version import __version__
 
@@ -190,7 +195,7 @@ def settings_controller(settings: RunSettings):
 
 
 #: Version of the layout of summary.json (CHANGELOG.md lists the changes).
-SUMMARY_SCHEMA_VERSION = 2
+SUMMARY_SCHEMA_VERSION = 3
 #: Keys of the simulation's summary that write_outputs states once elsewhere (provenance,
 #: or the settings at the top of the file).
 _STATED_ELSEWHERE = ("package_version", "git_commit", "controller", "backend", "sim_dt",
@@ -239,6 +244,15 @@ def flight_summary(result: RunResult) -> dict:
     return summary
 
 
+def _certificate_trace(settings: RunSettings, rollout: Rollout, summary: dict) -> dict:
+    """The certificate's conclusion ratio and span hypotheses at the logged samples, for the
+    recording."""
+    rate = ((summary.get("certificate") or {}).get("conclusion") or {}).get("rate")
+    return certificate_trace(rollout_per_sample(rollout), float(rollout.t[0]) if len(rollout)
+                             else 0.0, float("nan") if rate is None else float(rate),
+                             CertificateSettings(floor_m=settings.certificate_floor_m))
+
+
 def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
                   recording: bool = True, overwrite: bool = False,
                   written_by: str = "decm-mj run") -> dict:
@@ -271,6 +285,7 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
             rate = float("nan") if metric is None else metric.rate
             write_recording(staged / "recording.rrd", rollout, result.plan.trajectory.x,
                             rate=rate, alpha1=alpha1, events=certificate_events(summary),
+                            certificate=_certificate_trace(result.settings, rollout, summary),
                             metadata={k: v for k, v in summary.items()
                                       if not isinstance(v, dict)})
             summary["recording"] = str(out / "recording.rrd")

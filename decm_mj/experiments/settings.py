@@ -46,6 +46,7 @@ from decm_mj.experiments.setting_kinds import (
 )
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
 from decm_mj.params import ALL_TASKS, DEFAULT_MOTOR_TAU, DEFAULT_TIME_STEPS
+from decm_mj.simulation.certificate import DEFAULT_FLOOR_M, CertificateSettings
 from decm_mj.simulation.config import BACKENDS, SimulationConfig, SimulationOptions
 from decm_mj.simulation.mjcf import PlantMismatch, check_motor_tau
 
@@ -204,6 +205,13 @@ class RunSettings:
              "v_z, phidot), dimensionless; 0 = the paper's plans",
         meaning="share of each interval of phi, v_x, v_z, phidot by which the planner's "
                 "state bounds X are shrunk (`--state-margin`; 0 = the paper's plans)")
+    certificate_floor_m: float = _setting(
+        DEFAULT_FLOOR_M, unit="m", label="certificate floor", metavar="M",
+        kind=Number(lo=0.0),
+        help="floor of the certificate's energy-decay check, as a position offset at hover, "
+             "m (the energy of that offset is added to both sides of the decay bound)",
+        meaning="the certificate's energy floor as a position offset at hover "
+                "(`--certificate-floor-m`; docs/run-contract.md, *The certificate*)")
     predictor: str = _setting(
         PREDICTORS[0], unit="-", label="predictor", kind=Choice(lambda: PREDICTORS,
                                                                 "predictor"),
@@ -277,7 +285,8 @@ class RunSettings:
             mismatch=self.mismatch or PlantMismatch(), motor_tau=self.motor_tau)
         options = SimulationOptions(
             disturbance=PaperDisturbance(self.disturbance_sign, self.disturbance_scale),
-            seed=self.seed, progress=self.progress)
+            seed=self.seed, progress=self.progress,
+            certificate=CertificateSettings(floor_m=self.certificate_floor_m))
         return config, options
 
 

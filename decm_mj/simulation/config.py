@@ -17,6 +17,7 @@ import numpy as np
 from decm_mj.dynamics.disturbance import DEFAULT_SIGN, PaperDisturbance
 from decm_mj.fileio import git_commit
 from decm_mj.params import DEFAULT_MOTOR_TAU, DEFAULT_TIME_STEPS, STATE_DIM, whole_multiple
+from decm_mj.simulation.certificate import CertificateSettings
 from decm_mj.simulation.mjcf import MODEL_PATH, PlantMismatch, check_motor_tau
 from decm_mj.simulation.verdicts import (
     DEFAULT_ARENA,
@@ -156,13 +157,15 @@ class SimulationConfig:
 class SimulationOptions:
     """The inputs of one run besides its clocks and plant options: the disturbance field
     d(t, x) (None: none), the seed of the random source (start perturbation, measurement
-    noise; None: fresh entropy), whether a progress bar is shown (runs longer than 1 s) and
-    the MJCF file of the plant."""
+    noise; None: fresh entropy), whether a progress bar is shown (runs longer than 1 s),
+    the MJCF file of the plant and the settings of the certificate's check
+    (:class:`decm_mj.simulation.certificate.CertificateSettings`)."""
 
     disturbance: object = DEFAULT_DISTURBANCE
     seed: int | None = None
     progress: bool = False
     model_path: str | os.PathLike = MODEL_PATH
+    certificate: CertificateSettings = field(default_factory=CertificateSettings)
 
     def __post_init__(self) -> None:
         if self.disturbance is not None and not callable(self.disturbance):

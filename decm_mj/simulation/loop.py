@@ -70,6 +70,7 @@ from decm_mj.params import (
     QuadrotorParams,
     whole_multiple,
 )
+from decm_mj.simulation.certificate import CertificateSettings, static_hypotheses
 from decm_mj.simulation.collision import CollisionAudit
 from decm_mj.simulation.config import (
     BACKENDS,
@@ -105,7 +106,6 @@ from decm_mj.types import ControllerFailure, Reference
 GEODESIC_FAILURE_LIMIT = 5
 _MAX_ERROR_AFTER = MAX_ERROR_AFTER_S - 1e-12
 
-
 _NAN2 = np.full(2, np.nan)
 _NAN6 = np.full(STATE_DIM, np.nan)
 _ZERO = {2: np.zeros(2), STATE_DIM: np.zeros(STATE_DIM)}
@@ -136,7 +136,8 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
              measurement_noise: float | Sequence[float] | None = None, t0: float | None = None,
              progress: bool = False, contacts: bool = True, arena: Arena = DEFAULT_ARENA,
              bounds: PhysicalBounds = DEFAULT_BOUNDS, model_path: str | os.PathLike = MODEL_PATH,
-             motor_tau: float = DEFAULT_MOTOR_TAU) -> Rollout:
+             motor_tau: float = DEFAULT_MOTOR_TAU,
+             certificate: CertificateSettings | None = None) -> Rollout:
     """Fly ``controller`` in closed loop and return the logged :class:`Rollout`.
 
     The keywords make a :class:`SimulationConfig` and :class:`SimulationOptions` (defaults
@@ -171,13 +172,15 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         (:mod:`decm_mj.simulation.verdicts`).
     motor_tau : the rotors' first-order thrust lag time constant (s; 0 = ideal thrust),
         modelled in MuJoCo (and the same filter on the ODE backend); see step 3 above.
+    certificate : the settings of the summary's certificate block (floor, tolerance).
 
     Returns the Rollout (arrays of docs/run-contract.md, ``summary`` a JSON-able dict).
     Raises ValueError for invalid settings (naming the value) and for a start outside the
     arena; user-code exceptions propagate with ``exc.partial_rollout`` attached.
     """
     options = SimulationOptions(disturbance=disturbance, seed=seed, progress=progress,
-                                model_path=model_path)
+                                model_path=model_path,
+                                certificate=certificate or CertificateSettings())
     if t0 is None:
         t0 = float(reference.t0) if reference is not None else 0.0
     if duration is None:
@@ -231,6 +234,8 @@ def run_simulation(controller, config: SimulationConfig,
         disturbance=options.disturbance)
     loop = _Loop(controller, plant, audit, guard, config, t0, x_start, rng, noise_std,
                  QuadrotorParams())
+    loop.stats.static = static_hypotheses(config, controller, noise_std)
+    loop.stats.certificate_settings = options.certificate
     try:
         with plant.activate():
             loop.run(options.progress)
@@ -268,8 +273,7 @@ class _Loop:
         #: the verdict that ended the flight early (None while it goes on / flew the horizon)
         self.verdict: Verdict | None = None
         self.geometric_crash_test = config.backend != "mujoco" or not config.contacts
-        self.simulated = 0.0
-        self.physics_steps = 0
+        self.simulated, self.physics_steps = 0.0, 0
         #: logged rows whose clearance is still to be audited (see :meth:`_audit_pending`)
         self.pending_audit: list[int] = []
 
@@ -324,9 +328,8 @@ class _Loop:
         hit = None  # obstacle index of a MuJoCo contact seen in the latest control period
         hit_speed = math.nan  # the speed at the sample before that contact (m/s)
         states, sat_flags = stats.states, stats.saturated_flags
-        noise = self.noise_std
-        rng = self.rng
-        t0 = self.t0
+        monitors = stats.monitors.append  # H5: certificate (rre, geodesic, ||d_est - d||, eeb)
+        noise, rng, t0 = self.noise_std, self.rng, self.t0
         lagged = bool(getattr(plant, "lagged", False))
         if lagged:  # the motors' thrust state starts at the initial (hover) thrust
             plant.reset(t0, self.x0, tuple(self.hover))
@@ -345,10 +348,7 @@ class _Loop:
         in_contact, last_d = plant.in_contact, plant.last_disturbance
         command = controller.command
         pending_audit = self.pending_audit.append
-        array = np.array
-        nan = math.nan
-        isfinite = math.isfinite
-        hypot = math.hypot
+        array, nan, isfinite, hypot = np.array, math.nan, math.isfinite, math.hypot
         max_error_after = _MAX_ERROR_AFTER
         log_next = 0  # the next sample index logged on schedule (k % L == 0)
         u_ref = u_cmd = _NAN2
@@ -483,9 +483,11 @@ class _Loop:
                 if not out.rre_satisfied:
                     rre_violations += 1
                 d_est_raw, eeb = out.d_est, out.eeb
+                err = nan if d_est_raw is None else hypot(d_est_raw[0] - d1, d_est_raw[1] - d2)
+                monitors((out.rre_satisfied, converged, err, eeb))  # H5: certificate
                 if estimates and d_est_raw is not None and eeb == eeb:
                     has_eeb = True
-                    if hypot(d_est_raw[0] - d1, d_est_raw[1] - d2) > eeb:
+                    if err > eeb:
                         if not eeb_violations:
                             stats.first_eeb_violation_t = t_rel
                         eeb_violations += 1
@@ -507,7 +509,7 @@ class _Loop:
                             _as_vector(out.d_learned, 2, "d_learned"),
                             _as_vector(d_est_raw, 2, "d_est"), float(eeb), nan,
                             bool(saturated), bool(converged),
-                            getattr(controller, "last_geodesic", None))
+                            getattr(controller, "last_geodesic", None), out.rre_satisfied)
                     # the clearance of this row: audited in one batch by result() (the state
                     # passed the verdict checks, so it is finite)
                     if isfinite(px) and isfinite(pz):
