@@ -127,7 +127,10 @@ KNOWN_DEFAULTS = [
       for step in ("sim_dt", "control_dt", "estimator_dt", "log_dt")],
 ]
 #: Known remaining copies, in modules this change does not own (each one to go).
-KNOWN_COPIES: set[tuple[str, str]] = set()
+KNOWN_COPIES: set[tuple[str, str]] = {
+    # not the run setting's default: the lag the controller does not model (zero when none)
+    ("decm_mj/simulation/certificate.py", "unmodelled_motor_tau_s"),
+}
 
 
 def _number(node) -> float | None:

@@ -211,7 +211,8 @@ class RunSettings:
         help="floor of the certificate's energy-decay check, as a position offset at hover, "
              "m (the energy of that offset is added to both sides of the decay bound)",
         meaning="the certificate's energy floor as a position offset at hover "
-                "(`--certificate-floor-m`; docs/run-contract.md, *The certificate*)")
+                "(`--certificate-floor-m`; see *The certificate*)",
+        summary_key="certificate.conclusion.floor_m")
     predictor: str = _setting(
         PREDICTORS[0], unit="-", label="predictor", kind=Choice(lambda: PREDICTORS,
                                                                 "predictor"),
