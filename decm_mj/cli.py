@@ -225,6 +225,18 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--motor-tau", type=_nonnegative_float("--motor-tau"), default=0.0,
                    metavar="S",
                    help="first-order thrust lag of each rotor, s (default: 0 = ideal thrust)")
+    # -- predictor feedback and the actuation preset ---------------------------------
+    p.add_argument("--predictor", default="none", metavar="none|model",
+                   help="the contraction controllers' delay compensation: none, or model "
+                        "(predict the state the assumed delay ahead with the controller's "
+                        "model; docs/control-laws.md) (default: none)")
+    p.add_argument("--assumed-delay-ms", type=_nonnegative_float("--assumed-delay-ms"),
+                   default=None, metavar="MS",
+                   help="the delay the predictor assumes, ms (default: --delay-ms)")
+    p.add_argument("--actuation", default=None, metavar="PRESET",
+                   help="a named actuation preset that sets --motor-tau and --delay-ms: "
+                        "slow-motors (72 ms motor lag, 20 ms input latency) "
+                        "(default: none)")
     p.add_argument("--measurement-noise", default=None, metavar="STD[,STD...]",
                    help="std of the Gaussian noise on the measured state: one value or 6 "
                         "comma-separated, in state units (m, rad, m/s, rad/s), seeded by "

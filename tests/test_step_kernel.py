@@ -251,7 +251,7 @@ class DirectCall:
         code = control_step_kernel(x, c._tab_x[i], c._tab_u[i], c._tab_xdot[i], c._zeros2,
                                    c._tab_dref[i], k,
                                    sv.coef, sv.factor, sv.work, sv.out, sv.istate, est,
-                                   c._step.fbuf, c._step.ibuf, u, d)
+                                   c._step.fbuf, c._step.ibuf, u, d, c._pbuf)
         assert code >= 0
         return u, d, c._step.res.copy(), code
 
@@ -293,7 +293,8 @@ def test_a_short_state_is_refused_before_anything_changes(metric, reference):
     coef = ctrl.solver.coef.copy()
     u, d = np.empty(2), np.empty(2)
     code = control_step_kernel(x[:5].copy(), ctrl._tab_x[0], ctrl._tab_u[0], ctrl._tab_xdot[0],
-                               ctrl._zeros2, ctrl._tab_dref[0], 0, *ctrl._step_state, u, d)
+                               ctrl._zeros2, ctrl._tab_dref[0], 0, *ctrl._step_state, u, d,
+                               ctrl._pbuf)
     assert code == STEP_BAD_ENDPOINT
     assert ctrl.solver.coef.tobytes() == coef.tobytes()  # nothing changed
 

@@ -56,9 +56,21 @@ def settings_from_args(args) -> RunSettings:
                for name in ("mass", "inertia", "arm")}
     mismatch = PlantMismatch(**factors)
     disturbance_scale = _mismatch_factor("--disturbance-scale", args.disturbance_scale)
+    delay_ms = args.delay_ms
+    if getattr(args, "actuation", None) is not None:
+        from decm_mj.simulation.delay import actuation_preset
+
+        preset = actuation_preset(args.actuation)
+        if delay_ms != 0.0 or motor_tau != 0.0:
+            raise ValueError(f"--actuation {args.actuation} sets --delay-ms and --motor-tau; "
+                             "give either the preset or those flags")
+        motor_tau, delay_ms = preset.motor_tau_s, preset.delay_ms
+    predictor = {"predictor": getattr(args, "predictor", "none"),
+                 "assumed_delay_ms": getattr(args, "assumed_delay_ms", None)}
     return RunSettings(
+        **predictor,
         task=args.task, controller=args.controller, learning=args.learning,
-        delay_ms=args.delay_ms, filter_kf=args.filter_kf, eeb=args.eeb, seed=args.seed,
+        delay_ms=delay_ms, filter_kf=args.filter_kf, eeb=args.eeb, seed=args.seed,
         start_noise=args.start_noise, duration=args.duration, sim_dt=args.sim_dt,
         control_dt=args.control_dt, estimator_dt=args.estimator_dt, log_dt=args.log_dt,
         margin=args.margin, disturbance_sign=args.disturbance_sign, backend=args.backend,

@@ -61,10 +61,19 @@ import numpy as np
 from decm_mj.ccm.metric import Metric
 from decm_mj.controllers import DEFAULT_ADAPTATION_GAIN
 from decm_mj.controllers.law import LAWS, clip_to_box, law_code
+from decm_mj.controllers.predictor import (
+    P_RING,
+    P_X,
+    PREDICTORS,
+    delay_samples,
+    make_predictor_buffer,
+    samples_per_step,
+)
 from decm_mj.controllers.step_kernel import (
     STEP_BAD_ENDPOINT,
     STEP_BAD_ESTIMATOR_INPUT,
     STEP_FLAGS,
+    I_PRED_HEAD,
     StepBuffers,
     add_curve_line,
     control_step_kernel,
@@ -97,7 +106,10 @@ class ContractionSettings:
     two samples ago, whichever has the closer endpoints: fewer Newton steps under the
     min-norm law's period-2 chattering) or "previous" (always the last sample's curve; the
     two agree within the solver's tolerance, not bitwise); enforce_input_set: clip to U;
-    law: the control law, one of :data:`decm_mj.controllers.law.LAWS` (default "min-norm").
+    law: the control law, one of :data:`decm_mj.controllers.law.LAWS` (default "min-norm");
+    predictor: "none" (default) or "model" (predictor feedback for an input delay,
+    :mod:`decm_mj.controllers.predictor`); assumed_delay: the delay the predictor assumes
+    (s, a whole number of control periods; required with "model").
     """
 
     kind: str = "de-ccm"
@@ -112,9 +124,20 @@ class ContractionSettings:
     geodesic_warm_start: str = "closer"
     enforce_input_set: bool = True
     law: str = LAWS[0]
+    predictor: str = "none"
+    assumed_delay: float | None = None
 
     def __post_init__(self) -> None:
         law_code(self.law)  # ValueError naming an unknown law
+        if self.predictor not in PREDICTORS:
+            raise ValueError(
+                f"unknown predictor {self.predictor!r}; valid: {', '.join(PREDICTORS)}")
+        if self.predictor != "none" and self.assumed_delay is None:
+            raise ValueError("predictor 'model' needs the assumed delay (s), got None")
+        if self.assumed_delay is not None and not (
+                isinstance(self.assumed_delay, (int, float)) and math.isfinite(self.assumed_delay)
+                and self.assumed_delay >= 0):
+            raise ValueError(f"assumed delay must be >= 0 s, got {self.assumed_delay!r}")
         if self.kind not in CONTRACTION_CONTROLLERS:
             raise ValueError(
                 f"unknown controller {self.kind!r}; valid: {', '.join(CONTRACTION_CONTROLLERS)}")
@@ -196,16 +219,34 @@ class ContractionController:
             self.estimator_dt = self.settings.estimator.sample_time
         self.theta = np.zeros(0)
         self._control_dt = float("nan")
+        self._delay = 0  # predictor: D control periods (set at reset)
+        self._pbuf = np.zeros(P_RING)
+        #: the input delay this controller models (s; 0: it predicts nothing)
+        self.modelled_delay_s = 0.0
+        #: the motor lag time constant this controller models (s; 0: none)
+        self.modelled_motor_tau_s = 0.0
 
     # -- reference tabulation ------------------------------------------------------------
     def _tabulate(self, start: int) -> None:
+        """Tables of the reference from sample ``start`` on: the present rows (``_now_x``,
+        ``_now_u``, returned in the ControlOutput) and the rows the law uses (``_tab_*``,
+        tau ahead with a predictor, else the same arrays)."""
         k = np.arange(start, start + _CHUNK)
         t = self._t0 + k * self._control_dt
         x_ref, u_ref = self.reference.sample(t)
-        self._tab_x = np.array(x_ref, dtype=float)
-        self._tab_u = np.array(u_ref, dtype=float)
-        self._tab_x.setflags(write=False)
-        self._tab_u.setflags(write=False)
+        self._now_x = np.array(x_ref, dtype=float)
+        self._now_u = np.array(u_ref, dtype=float)
+        self._now_x.setflags(write=False)
+        self._now_u.setflags(write=False)
+        if self._delay:
+            t = self._t0 + (k + self._delay) * self._control_dt
+            x_ref, u_ref = self.reference.sample(t)
+            self._tab_x = np.array(x_ref, dtype=float)
+            self._tab_u = np.array(u_ref, dtype=float)
+            self._tab_x.setflags(write=False)
+            self._tab_u.setflags(write=False)
+        else:
+            self._tab_x, self._tab_u = self._now_x, self._now_u
         # d_hat(x*): the learned disturbance the reference already accounts for (cancel law)
         self._tab_dref = (np.zeros((_CHUNK, 2)) if self.learned_model is None
                           else np.ascontiguousarray(self.learned_model(self._tab_x), dtype=float))
@@ -229,6 +270,13 @@ class ContractionController:
         self._t0 = float(t0)
         self._control_dt = float(control_dt)
         self._inv_dt = 1.0 / self._control_dt
+        s = self.settings
+        self._delay = (delay_samples(float(s.assumed_delay), self._control_dt)
+                       if s.predictor == "model" else 0)
+        self.modelled_delay_s = self._delay * self._control_dt
+        self._pbuf = make_predictor_buffer(self._delay, self._control_dt,
+                                           self.plant.hover_input())
+        per_step = samples_per_step(self._control_dt)
         self._tabulate(0)
         self.solver.reset()
         self.geodesic_us: list[float] = []
@@ -242,9 +290,10 @@ class ContractionController:
             est_state = self.estimator.kernel_state
             est = self.settings.estimator
             self._step.configure(self.solver, self.rate, self.estimator, est.initial_eeb,
-                                 est.eeb, warm_two_back)
+                                 est.eeb, warm_two_back, self._delay, per_step)
         else:
-            self._step.configure(self.solver, self.rate, warm_two_back=warm_two_back)
+            self._step.configure(self.solver, self.rate, warm_two_back=warm_two_back,
+                                 delay=self._delay, per_step=per_step)
         if self.name == "ad-ccm":
             p = 1 if self.settings.regressor == "true" else 9
             self.theta = np.zeros(p)
@@ -269,18 +318,20 @@ class ContractionController:
         x_ref = self._tab_x[i]
         code = control_step_kernel(x, x_ref, self._tab_u[i], self._tab_xdot[i], d_hat_x,
                                    self._tab_dref[i], k,
-                                   *self._step_state, u, d_out)
+                                   *self._step_state, u, d_out, self._pbuf)
         if code < 0:
             self._raise_step_error(code, t, x, x_ref, d_hat_x)
         energy, eeb, geodesic_us = self._res.tolist()
         self.geodesic_us.append(geodesic_us)
-        self._last_endpoints = (x_ref, x)
+        x_law = self._pbuf[P_X:P_X + 6].copy() if self._delay else x
+        self._last_endpoints = (x_ref, x_law)
         converged, saturated, satisfied = STEP_FLAGS[code]
         if self._adaptive:
-            u, saturated = self._adapt(x, u, saturated)
-        # x_ref, u_ref are rows of read-only tables; d_est is fresh or the learned value
-        return ControlOutput(u, x_ref, self._tab_u[i], energy, d_est, d_hat_x, eeb, converged,
-                             satisfied, saturated)
+            u, saturated = self._adapt(x_law, u, saturated)
+        # x_ref, u_ref are rows of read-only tables; d_est is fresh or the learned value;
+        # the reference returned is the present one (the law's is tau ahead with a predictor)
+        return ControlOutput(u, self._now_x[i], self._now_u[i], energy, d_est, d_hat_x, eeb,
+                             converged, satisfied, saturated)
 
     def _adapt(self, x: np.ndarray, u: np.ndarray, saturated: bool) -> tuple[np.ndarray, bool]:
         """Ad-CCM: u - Phi(x) theta_hat (clipped to U), and the adaptation step
@@ -291,12 +342,19 @@ class ContractionController:
             phi.T @ (self._B.T @ self._step.Mgs1))
         if self.settings.enforce_input_set:
             u, saturated = clip_to_box(u, self._u_min, self._u_max)
+        if self._delay:  # the ring holds what the plant will get: the final command in U
+            slot = P_RING + 2 * ((int(self._step.ibuf[I_PRED_HEAD]) - 1) % self._delay)
+            self._pbuf[slot:slot + 2] = np.clip(u, self._u_min, self._u_max)
         return u, saturated
 
     def _raise_step_error(self, code: int, t: float, x: np.ndarray, x_ref: np.ndarray,
                           d_hat: np.ndarray) -> None:
         """Raise the error a negative step-kernel code stands for, naming the values."""
         if code == STEP_BAD_ENDPOINT:
+            if self._delay and np.all(np.isfinite(x)):
+                raise ControllerFailure(
+                    f"the predicted state {self._pbuf[P_X:P_X + 6]} is not finite "
+                    f"(x = {x}, t = {t:.4f})")
             self.solver.solve(x_ref, x)  # raises GeodesicInputError naming the bad values
         if code == STEP_BAD_ESTIMATOR_INPUT:
             raise ValueError(f"estimator inputs must be finite: x = {x}, d_hat = {d_hat} "

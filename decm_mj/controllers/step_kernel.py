@@ -46,6 +46,7 @@ from numba.extending import intrinsic
 
 from decm_mj.ccm.metric import feature_values
 from decm_mj.controllers.law import clip_to_box, law_correction, rre_terms
+from decm_mj.controllers.predictor import P_RING, P_X, predict_kernel
 from decm_mj.estimation.estimator import (
     CONST_SIZE,
     planar_drift_kernel,
@@ -113,6 +114,8 @@ _I, I_FIXED = _slots((
     ("max_factor_age", 1), ("line_check", 1), ("first_update", 1), ("has_prev", 1),
     ("features", 1), ("nodes", 1), ("free", 1),
     ("warm_two_back", 1), ("history", 1), ("law", 1),
+    # predictor feedback (decm_mj.controllers.predictor): D periods, ring head, q per step
+    ("pred_samples", 1), ("pred_head", 1), ("pred_per_step", 1),
 ))
 I_METRIC_KIND, I_CONTROLLER, I_CLIP = _I["metric_kind"], _I["controller"], _I["clip"]
 I_MAX_ITER, I_MAX_FACTOR_AGE, I_LINE_CHECK = (_I["max_iter"], _I["max_factor_age"],
@@ -120,6 +123,8 @@ I_MAX_ITER, I_MAX_FACTOR_AGE, I_LINE_CHECK = (_I["max_iter"], _I["max_factor_age
 I_FIRST_UPDATE, I_HAS_PREV = _I["first_update"], _I["has_prev"]
 I_FEATURES, I_NODES, I_FREE = _I["features"], _I["nodes"], _I["free"]
 I_WARM_TWO_BACK, I_HISTORY, I_LAW = _I["warm_two_back"], _I["history"], _I["law"]
+I_PRED_SAMPLES, I_PRED_HEAD, I_PRED_PER_STEP = (_I["pred_samples"], _I["pred_head"],
+                                                _I["pred_per_step"])
 
 
 @intrinsic
@@ -248,19 +253,74 @@ def _warm_start_two_back(x_ref, x, coef, out, history, ibuf) -> None:
 # ---------------------------------------------------------------------------- the step
 
 @numba.njit(cache=True)
+def _disturbance_terms(controller, est_state, fbuf, B, x, d_hat, d_out, k, ibuf):
+    """d_check (written to fbuf[F_D_CHECK:]) and the EEB of this controller: DE-CCM's
+    estimator step (fed fbuf[F_U_PREV:], the input of the period that just ended) and the
+    EEB schedule (Lemma 3: b_d until the first update after t = T_s); the learned value
+    d_hat(x) and 0 / b_d for the others. Returns (ok, eeb); ok False: the estimator
+    rejected its inputs."""
+    d_check = fbuf[F_D_CHECK:F_D_CHECK + 2]
+    if controller == _DE_CCM:
+        ok = planar_estimator_step(est_state, fbuf[F_EST_CONSTS:F_EST_CONSTS + CONST_SIZE], B,
+                          fbuf[F_B_PINV:F_B_PINV + 12].reshape((2, 6)), x,
+                          fbuf[F_U_PREV:F_U_PREV + 2], d_hat, d_out,
+                          fbuf[F_EST_RAW:F_EST_RAW + 2], fbuf[F_GRAVITY],
+                          fbuf[F_EST_FX:F_EST_FX + 6])
+        if not ok:
+            return False, 0.0
+        d_check[0] = d_out[0]
+        d_check[1] = d_out[1]
+        eeb = fbuf[F_EEB_INITIAL] if k < ibuf[I_FIRST_UPDATE] else fbuf[F_EEB]
+    else:
+        d_check[0] = d_hat[0]
+        d_check[1] = d_hat[1]
+        eeb = fbuf[F_RCCM_EEB] if controller == _RCCM else 0.0
+    return True, eeb
+
+
+@numba.njit(cache=True)
+def _record_command(u, fbuf, ibuf, pbuf) -> None:
+    """The estimator's input for the next sample, and (predictor) the command into the ring:
+    without a delay model the command itself; with D > 0 the ring's oldest entry (the
+    command issued D periods ago, or the hover input: what the plant gets over the next
+    period), then the new command clipped to U replaces it."""
+    delay = ibuf[I_PRED_SAMPLES]
+    if delay == 0:
+        fbuf[F_U_PREV] = u[0]
+        fbuf[F_U_PREV + 1] = u[1]
+        return
+    head = ibuf[I_PRED_HEAD]
+    slot = P_RING + 2 * head
+    fbuf[F_U_PREV] = pbuf[slot]
+    fbuf[F_U_PREV + 1] = pbuf[slot + 1]
+    for j in range(2):
+        lo = fbuf[F_U_MIN + j]
+        hi = fbuf[F_U_MAX + j]
+        pbuf[slot + j] = lo if u[j] < lo else (hi if u[j] > hi else u[j])
+    ibuf[I_PRED_HEAD] = head + 1 if head + 1 < delay else 0
+
+
+@numba.njit(cache=True)
 def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, d_ref, k, coef, factor, work, out,
-                        istate, est_state, fbuf, ibuf, u_out, d_out) -> int:
+                        istate, est_state, fbuf, ibuf, u_out, d_out, pbuf) -> int:
     """One control sample (see the module docstring).
 
     Per sample: x (6,) measured state; x_ref, u_ref, xdot_ref the reference row (6,),
-    (2,), (6,); d_hat (2,) the learned value d_hat(x) (N); d_ref (2,) the learned value at
-    the reference d_hat(x*) (N, zeros without learning; used by the cancel law); k the
-    sample index since reset
+    (2,), (6,) (tau ahead with a predictor); d_hat (2,) the learned value d_hat(x) (N);
+    d_ref (2,) the learned value at the reference d_hat(x*) (N, zeros without learning;
+    used by the cancel law); k the sample index since reset
     (selects the EEB). State: the geodesic solver's coef, factor, work, out, istate; the
     estimator's state array (any array for the other controllers); fbuf, ibuf
-    (:class:`StepBuffers`). Outputs: u_out (2,) the law's input (before Ad-CCM's term),
+    (:class:`StepBuffers`); pbuf the predictor's buffer
+    (:func:`decm_mj.controllers.predictor.make_predictor_buffer`, any float array when
+    ibuf[I_PRED_SAMPLES] = 0). Outputs: u_out (2,) the law's input (before Ad-CCM's term),
     d_out (2,) the estimate (DE-CCM only), fbuf[F_RES:F_RES + 3] = energy, eeb and the
-    geodesic solve time (us), fbuf[F_MGS1:F_MGS1 + 6] = M(x) gamma_s(1).
+    geodesic solve time (us), fbuf[F_MGS1:F_MGS1 + 6] = M(x) gamma_s(1); with a predictor
+    pbuf[P_X:P_X + 6] = the predicted state the geodesic and the law used.
+
+    With ibuf[I_PRED_SAMPLES] = D > 0 the estimator runs first (at the measured x, fed the
+    input applied over the last period), then the state D periods ahead is predicted with
+    the estimate held, and the geodesic and the law use it in place of x.
     """
     K = ibuf[I_FEATURES]
     N = ibuf[I_NODES]
@@ -276,14 +336,30 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, d_ref, k, coef, factor
     law_work = fbuf[o:o + LAW_WORK + 3 * K]
     o += LAW_WORK + 3 * K
     kind = ibuf[I_METRIC_KIND]
+    B = fbuf[F_B:F_B + 12].reshape((6, 2))
+    controller = ibuf[I_CONTROLLER]
+    delay = ibuf[I_PRED_SAMPLES]
+
+    # 0. (predictor) the estimate at the measured state, then the state tau ahead
+    x_law = x
+    eeb = 0.0
+    if delay > 0:
+        if not np.all(np.isfinite(x)):
+            return STEP_BAD_ENDPOINT
+        ok, eeb = _disturbance_terms(controller, est_state, fbuf, B, x, d_hat, d_out, k, ibuf)
+        if not ok:
+            return STEP_BAD_ESTIMATOR_INPUT
+        predict_kernel(x, fbuf[F_D_CHECK:F_D_CHECK + 2], B, fbuf[F_GRAVITY], pbuf,
+                       ibuf[I_PRED_HEAD], delay, ibuf[I_PRED_PER_STEP])
+        x_law = pbuf[P_X:P_X + 6]
 
     # 1. the geodesic, warm-started; a failed solve falls back to the last converged one
     tic = monotonic_ns()
     if ibuf[I_WARM_TWO_BACK] != 0:
-        if not np.all(np.isfinite(x)):
+        if not np.all(np.isfinite(x_law)):
             return STEP_BAD_ENDPOINT  # before the history changes
-        _warm_start_two_back(x_ref, x, coef, out, fbuf[o:o + 2 * (6 * m + 12)], ibuf)
-    code = _solve_geodesic(kind, exps, sym_coeffs, disc, x_ref, x, fbuf[F_TOL],
+        _warm_start_two_back(x_ref, x_law, coef, out, fbuf[o:o + 2 * (6 * m + 12)], ibuf)
+    code = _solve_geodesic(kind, exps, sym_coeffs, disc, x_ref, x_law, fbuf[F_TOL],
                            ibuf[I_MAX_ITER], ibuf[I_MAX_FACTOR_AGE], ibuf[I_LINE_CHECK] != 0,
                            coef, factor, work, out, istate)
     fbuf[F_RES + 2] = (monotonic_ns() - tic) * 1e-3
@@ -305,30 +381,16 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, d_ref, k, coef, factor
         gs0 = fbuf[F_PREV_GS0:F_PREV_GS0 + 6]
         gs1 = fbuf[F_PREV_GS1:F_PREV_GS1 + 6]
 
-    # 2. d_check and the EEB of this controller
-    B = fbuf[F_B:F_B + 12].reshape((6, 2))
-    d_check = fbuf[F_D_CHECK:F_D_CHECK + 2]
-    controller = ibuf[I_CONTROLLER]
-    if controller == _DE_CCM:
-        ok = planar_estimator_step(est_state, fbuf[F_EST_CONSTS:F_EST_CONSTS + CONST_SIZE], B,
-                          fbuf[F_B_PINV:F_B_PINV + 12].reshape((2, 6)), x,
-                          fbuf[F_U_PREV:F_U_PREV + 2], d_hat, d_out,
-                          fbuf[F_EST_RAW:F_EST_RAW + 2], fbuf[F_GRAVITY],
-                          fbuf[F_EST_FX:F_EST_FX + 6])
+    # 2. d_check and the EEB of this controller (done in step 0 with a predictor)
+    if delay == 0:
+        ok, eeb = _disturbance_terms(controller, est_state, fbuf, B, x, d_hat, d_out, k, ibuf)
         if not ok:
             return STEP_BAD_ESTIMATOR_INPUT
-        d_check[0] = d_out[0]
-        d_check[1] = d_out[1]
-        # EEB schedule (Lemma 3): b_d until the first update after t = T_s
-        eeb = fbuf[F_EEB_INITIAL] if k < ibuf[I_FIRST_UPDATE] else fbuf[F_EEB]
-    else:
-        d_check[0] = d_hat[0]
-        d_check[1] = d_hat[1]
-        eeb = fbuf[F_RCCM_EEB] if controller == _RCCM else 0.0
+    d_check = fbuf[F_D_CHECK:F_D_CHECK + 2]
 
     # 3. the law (min-norm or cancel)
     law_out = fbuf[F_LAW_OUT:F_LAW_OUT + LAW_OUT]
-    if not contraction_law_kernel(kind, exps, coeffs, B, fbuf[F_GRAVITY], x, x_ref, u_ref,
+    if not contraction_law_kernel(kind, exps, coeffs, B, fbuf[F_GRAVITY], x_law, x_ref, u_ref,
                                   xdot_ref, gs0, gs1, energy, d_check, eeb, fbuf[F_RATE],
                                   fbuf[F_U_MIN:F_U_MIN + 2], fbuf[F_U_MAX:F_U_MAX + 2],
                                   ibuf[I_CLIP] != 0,
@@ -336,8 +398,7 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, d_ref, k, coef, factor
         return STEP_METRIC_NOT_PD
     u_out[0] = law_out[0]
     u_out[1] = law_out[1]
-    fbuf[F_U_PREV] = law_out[0]
-    fbuf[F_U_PREV + 1] = law_out[1]
+    _record_command(u_out, fbuf, ibuf, pbuf)
     fbuf[F_RES] = energy
     fbuf[F_RES + 1] = eeb
     return ((1 if converged else 0) | (2 if law_out[3] != 0.0 else 0)
@@ -399,12 +460,15 @@ class StepBuffers:
         self.Mgs1 = f[F_MGS1:F_MGS1 + 6]
 
     def configure(self, solver, rate: float, estimator=None, eeb_initial: float = 0.0,
-                  eeb: float = 0.0, warm_two_back: bool = False) -> None:
+                  eeb: float = 0.0, warm_two_back: bool = False, delay: int = 0,
+                  per_step: int = 1) -> None:
         """Settings of a run, and a fresh start: no previous geodesic, previous command 0.
         estimator: the DE-CCM :class:`~decm_mj.estimation.estimator.DisturbanceEstimator`
         (its kernel constants, B^+ and samples per update are copied), or None; warm_two_back: warm
         start each solve from two samples ago when that is closer (otherwise from the
-        last sample, the solver's own warm start)."""
+        last sample, the solver's own warm start); delay: the predictor's D control periods
+        (0: no predictor), per_step: its control periods per RK4 step (the ring head starts
+        at 0)."""
         f, i = self.fbuf, self.ibuf
         i[I_WARM_TWO_BACK] = int(bool(warm_two_back))
         i[I_HISTORY] = 0
@@ -420,12 +484,15 @@ class StepBuffers:
             f[F_B_PINV:F_B_PINV + 12] = estimator.B_pinv.ravel()
             i[I_FIRST_UPDATE] = estimator.samples_per_update
         i[I_HAS_PREV] = 0
+        i[I_PRED_SAMPLES] = int(delay)
+        i[I_PRED_HEAD] = 0
+        i[I_PRED_PER_STEP] = int(per_step)
         f[F_U_PREV:F_U_PREV + 2] = 0.0
         f[F_RES:F_RES + 3] = np.nan
 
 
 __all__ = [
-    "CONTROLLER_CODES", "STEP_BAD_ENDPOINT", "STEP_BAD_ESTIMATOR_INPUT", "STEP_FLAGS",
+    "CONTROLLER_CODES", "I_PRED_HEAD", "STEP_BAD_ENDPOINT", "STEP_BAD_ESTIMATOR_INPUT", "STEP_FLAGS",
     "STEP_METRIC_NOT_PD", "StepBuffers", "add_curve_line", "contraction_law_kernel",
     "control_step_kernel", "metric_solve", "monotonic_ns",
 ]

@@ -152,11 +152,15 @@ def run_flight(settings: RunSettings) -> RunResult:
         estimator = EstimatorSettings(sample_time=settings.estimator_dt,
                                       filter_kf=settings.filter_kf, eeb=settings.eeb)
 
+        predictor = ({} if settings.predictor == "none" else
+                     {"predictor": settings.predictor,
+                      "assumed_delay": settings.predictor_delay_s})
+
         def build():
             return make_controller(settings.controller, metric, reference,
                                    learned_model=learned, estimator=estimator,
                                    adaptation_gain=settings.adaptation_gain,
-                                   law=settings.law)
+                                   law=settings.law, **predictor)
     warmup_s = warm_up(settings, build, reference, spec.state(spec.actual_start))
     controller = build()
     duration = settings.duration if settings.duration is not None else (

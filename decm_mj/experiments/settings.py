@@ -61,8 +61,14 @@ class RunSettings:
     law: str = "min-norm"
     motor_tau: float = 0.0
     disturbance_scale: float = 1.0
+    # -- predictor feedback (stand-in until the settings scheme declares them) ----------
+    #: "none" or "model" (decm_mj.controllers.predictor); assumed_delay_ms: the delay the
+    #: predictor assumes (ms, None = the plant's delay_ms)
+    predictor: str = "none"
+    assumed_delay_ms: float | None = None
 
     def __post_init__(self) -> None:
+        self._check_predictor()
         # numpy scalars (e.g. from a sweep's arrays) as plain Python numbers: equal values,
         # plain in messages and in JSON
         for name in ("delay_ms", "filter_kf", "eeb", "start_noise", "duration", "sim_dt",
@@ -110,6 +116,24 @@ class RunSettings:
             raise ValueError(f"adaptation gain must be positive, got {self.adaptation_gain!r}")
         if self.disturbance_sign not in (-1.0, 1.0):
             raise ValueError(f"disturbance sign must be -1 or 1, got {self.disturbance_sign!r}")
+
+    def _check_predictor(self) -> None:
+        from decm_mj.controllers.predictor import PREDICTORS
+
+        if self.predictor not in PREDICTORS:
+            raise ValueError(f"unknown predictor {self.predictor!r}; valid: "
+                             f"{', '.join(PREDICTORS)}")
+        if self.predictor != "none" and self.controller == "lqr":
+            raise ValueError("predictor applies to the contraction controllers only, not lqr")
+        a = self.assumed_delay_ms
+        if a is not None and not (isinstance(a, (int, float)) and math.isfinite(a) and a >= 0):
+            raise ValueError(f"assumed delay must be >= 0 ms, got {a!r}")
+
+    @property
+    def predictor_delay_s(self) -> float:
+        """The delay the predictor assumes (s): assumed_delay_ms, else the plant's."""
+        ms = self.delay_ms if self.assumed_delay_ms is None else self.assumed_delay_ms
+        return float(ms) * 1e-3
 
     def to_dict(self) -> dict:
         d = asdict(self)

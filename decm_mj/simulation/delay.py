@@ -13,6 +13,7 @@ The buffer keeps both sides: :attr:`InputDelayBuffer.commanded` (latest command)
 from __future__ import annotations
 
 from collections import deque
+from dataclasses import dataclass
 
 
 class InputDelayBuffer:
@@ -49,4 +50,39 @@ class InputDelayBuffer:
         return len(self._queue)
 
 
-__all__ = ["InputDelayBuffer"]
+@dataclass(frozen=True)
+class ActuationPreset:
+    """Named actuation numbers of a class of real vehicles (only these: not their mass or
+    size, the vehicle stays the project's planar quadrotor).
+
+    motor_tau_s: first-order thrust lag time constant of each rotor (s);
+    delay_ms: input latency (ms), the plant's input delay.
+    """
+
+    name: str
+    motor_tau_s: float
+    delay_ms: float
+    source: str
+
+
+#: The actuation presets by name (``--actuation``). slow-motors: a 72 ms motor time
+#: constant, the order identified from flight data for small (tens of grams) research
+#: quadrotors, and 20 ms input latency, a radio link plus motion capture on common research
+#: platforms. The numbers are borrowed as actuation figures only.
+ACTUATION_PRESETS = {
+    "slow-motors": ActuationPreset(
+        "slow-motors", 0.072, 20.0,
+        "motor time constant of the order identified for small research quadrotors; "
+        "radio plus motion-capture latency of common research platforms"),
+}
+
+
+def actuation_preset(name: str) -> ActuationPreset:
+    """The preset by name; ValueError listing the valid names otherwise."""
+    if name not in ACTUATION_PRESETS:
+        raise ValueError(f"unknown actuation preset {name!r}; valid: "
+                         f"{', '.join(ACTUATION_PRESETS)}")
+    return ACTUATION_PRESETS[name]
+
+
+__all__ = ["ACTUATION_PRESETS", "ActuationPreset", "InputDelayBuffer", "actuation_preset"]
