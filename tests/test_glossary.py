@@ -72,6 +72,9 @@ def test_not_applicable_quantities_are_null(summaries):
     assert lqr["geodesic_failures"] is None and lqr["rre_violations"] is None
     for s in summaries.values():  # 0.05 s: no sample after the first second
         assert s["max_position_error_after_1s_m"] is None
+        assert s["max_position_error_after_4s_m"] is None
+    assert ccm["predictor"] == "none" and ccm["assumed_delay_ms"] is None
+    assert lqr["predictor"] is None
 
 
 def test_each_quantity_is_stated_once(summaries):

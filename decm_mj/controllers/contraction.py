@@ -70,10 +70,10 @@ from decm_mj.controllers.predictor import (
     samples_per_step,
 )
 from decm_mj.controllers.step_kernel import (
+    I_PRED_HEAD,
     STEP_BAD_ENDPOINT,
     STEP_BAD_ESTIMATOR_INPUT,
     STEP_FLAGS,
-    I_PRED_HEAD,
     StepBuffers,
     add_curve_line,
     control_step_kernel,

@@ -60,7 +60,7 @@ def delay_samples(assumed_delay: float, control_dt: float) -> int:
 
 def samples_per_step(control_dt: float) -> int:
     """q: control periods per RK4 step of the predictor (PREDICTOR_STEP_S rounded, >= 1)."""
-    return max(1, int(round(PREDICTOR_STEP_S / control_dt)))
+    return max(1, round(PREDICTOR_STEP_S / control_dt))
 
 
 def make_predictor_buffer(delay: int, control_dt: float, hover: np.ndarray) -> np.ndarray:
@@ -134,5 +134,14 @@ def predict_kernel(x, d, B, gravity, pbuf, head, delay, per_step) -> None:
         j += n
 
 
-__all__ = ["P_RING", "P_X", "PREDICTORS", "PREDICTOR_STEP_S", "delay_samples",
-           "make_predictor_buffer", "predict_kernel", "rk4_step", "samples_per_step"]
+__all__ = [
+    "PREDICTORS",
+    "PREDICTOR_STEP_S",
+    "P_RING",
+    "P_X",
+    "delay_samples",
+    "make_predictor_buffer",
+    "predict_kernel",
+    "rk4_step",
+    "samples_per_step",
+]

@@ -492,7 +492,8 @@ class StepBuffers:
 
 
 __all__ = [
-    "CONTROLLER_CODES", "I_PRED_HEAD", "STEP_BAD_ENDPOINT", "STEP_BAD_ESTIMATOR_INPUT", "STEP_FLAGS",
+    "CONTROLLER_CODES", "I_PRED_HEAD", "STEP_BAD_ENDPOINT", "STEP_BAD_ESTIMATOR_INPUT",
+    "STEP_FLAGS",
     "STEP_METRIC_NOT_PD", "StepBuffers", "add_curve_line", "contraction_law_kernel",
     "control_step_kernel", "metric_solve", "monotonic_ns",
 ]

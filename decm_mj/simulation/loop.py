@@ -25,8 +25,7 @@ Per control sample k at t_k = t0 + k control_dt:
 4. the plant steps control_dt / sim_dt times; the disturbance d(t, x) is applied in every
    physics step (MuJoCo: by the control callback as an external wrench; ODE: inside RK4).
 
-Backends: ``"mujoco"`` (``mj_step``, Euler) and ``"ode"`` (RK4 on the analytic model with the
-same plant parameters), same loop.
+Backends: ``"mujoco"`` (``mj_step``, Euler), ``"ode"`` (RK4 on the analytic model), same loop.
 
 A verdict ends the run early and keeps everything computed so far: the physical ones of
 step 1, and ``controller_failed`` (the controller raised
@@ -84,7 +83,7 @@ from decm_mj.simulation.mjcf import (
 from decm_mj.simulation.mujoco_plant import MujocoPlant
 from decm_mj.simulation.ode_plant import OdePlant
 from decm_mj.simulation.rollout import Rollout, RolloutLog
-from decm_mj.simulation.summary import MAX_ERROR_AFTER_S, RunStatistics
+from decm_mj.simulation.summary import MAX_ERROR_AFTER_S, SETTLED_AFTER_S, RunStatistics
 from decm_mj.simulation.verdicts import (
     CONTROLLER_FAILED,
     DEFAULT_ARENA,
@@ -105,7 +104,6 @@ DEFAULT_DISTURBANCE = PaperDisturbance(-1.0)
 #: Consecutive non-converged geodesics that end a run.
 GEODESIC_FAILURE_LIMIT = 5
 _MAX_ERROR_AFTER = MAX_ERROR_AFTER_S - 1e-12
-
 
 _NAN2 = np.full(2, np.nan)
 _NAN6 = np.full(STATE_DIM, np.nan)
@@ -350,6 +348,7 @@ class _Loop:
         isfinite = math.isfinite
         hypot = math.hypot
         max_error_after = _MAX_ERROR_AFTER
+        settled_after, settled = SETTLED_AFTER_S - 1e-12, stats.max_settled_error
         log_next = 0  # the next sample index logged on schedule (k % L == 0)
         u_ref = u_cmd = _NAN2
         x_ref = _NAN6
@@ -478,6 +477,7 @@ class _Loop:
                 final_error = hypot(px - xr[0], pz - xr[1])
                 if t_rel >= max_error_after and final_error > max_error:
                     max_error = final_error
+                settled = max(settled, final_error) if t_rel >= settled_after else settled
                 if saturated:
                     saturations += 1
                 if not out.rre_satisfied:
@@ -522,7 +522,7 @@ class _Loop:
                 simulated = (step_index // S) * dt_c
             stats.cost_input = cost_input
             stats.final_position_error = final_error
-            stats.max_position_error = max_error
+            stats.max_position_error, stats.max_settled_error = max_error, settled
             stats.contact_samples += contacts
             stats.guard_clipped_samples += clipped
             stats.saturated_samples += saturations

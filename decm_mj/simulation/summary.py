@@ -24,6 +24,9 @@ ENERGY_FLOOR = 1e-4
 #: Position errors before this time after t0 are excluded from
 #: max_position_error_after_1s_m (s; the name states this value).
 MAX_ERROR_AFTER_S = 1.0
+#: The start transient excluded from max_position_error_after_4s_m (s): the tracking error
+#: once the deliberate start offset has decayed (lambda = 1/s: E falls by e^-8 in 4 s).
+SETTLED_AFTER_S = 4.0
 
 
 def _json_float(value: float) -> float | None:
@@ -57,6 +60,7 @@ class RunStatistics:
         self.first_eeb_violation_t = math.nan
         self.cost_input = 0.0
         self.max_position_error = 0.0
+        self.max_settled_error = 0.0  # max error at t - t0 >= SETTLED_AFTER_S
         self.final_position_error = math.nan
         self.saturated_samples = 0
         self.rre_violations = 0
@@ -88,6 +92,8 @@ class RunStatistics:
         self.final_position_error = position_error
         if t_rel >= MAX_ERROR_AFTER_S - 1e-12 and position_error > self.max_position_error:
             self.max_position_error = position_error
+        if t_rel >= SETTLED_AFTER_S - 1e-12 and position_error > self.max_settled_error:
+            self.max_settled_error = position_error
         self.saturated_samples += bool(saturated)
         self.geodesic_failures += not geodesic_converged
         self.rre_violations += not rre_satisfied
@@ -152,6 +158,10 @@ class RunStatistics:
             "max_position_error_after_1s_m": (
                 float(self.max_position_error)
                 if self.t_rel and self.t_rel[-1] >= MAX_ERROR_AFTER_S - 1e-12 else None),
+            # null when no control sample reached t - t0 >= SETTLED_AFTER_S
+            "max_position_error_after_4s_m": (
+                float(self.max_settled_error)
+                if self.t_rel and self.t_rel[-1] >= SETTLED_AFTER_S - 1e-12 else None),
             "saturated_samples": int(self.saturated_samples),
             "rre_violations": int(self.rre_violations),
             "eeb_violations": int(self.eeb_violations) if self.has_eeb else None,
@@ -170,4 +180,4 @@ class RunStatistics:
         return out
 
 
-__all__ = ["ENERGY_FLOOR", "MAX_ERROR_AFTER_S", "RunStatistics"]
+__all__ = ["ENERGY_FLOOR", "MAX_ERROR_AFTER_S", "SETTLED_AFTER_S", "RunStatistics"]
