@@ -88,6 +88,8 @@ CONTRACTION_CONTROLLERS = ("de-ccm", "ccm", "rccm", "ad-ccm")
 AD_CCM_REGRESSORS = ("true", "poly")
 GEODESIC_WARM_STARTS = ("previous", "closer")
 _CHUNK = 4096
+#: The lag-aware predictor's shaping time t_s (s): the command is T + (tau_m / t_s)(u - T).
+DEFAULT_LAG_SHAPING_TIME = 0.01
 _F64 = np.dtype(np.float64)
 _ndarray, _empty, _ascontiguousarray = np.ndarray, np.empty, np.ascontiguousarray
 
@@ -109,7 +111,10 @@ class ContractionSettings:
     law: the control law, one of :data:`decm_mj.controllers.law.LAWS` (default "min-norm");
     predictor: "none" (default) or "model" (predictor feedback for an input delay,
     :mod:`decm_mj.controllers.predictor`); assumed_delay: the delay the predictor assumes
-    (s, a whole number of control periods; required with "model").
+    (s, a whole number of control periods; required with "model"); assumed_motor_tau: the
+    first-order motor lag the predictor models (s, 0 = none; the thrusts become states of
+    the prediction and the command is shaped through the lag with the gain
+    assumed_motor_tau / lag_shaping_time, docs/control-laws.md).
     """
 
     kind: str = "de-ccm"
@@ -126,6 +131,8 @@ class ContractionSettings:
     law: str = LAWS[0]
     predictor: str = "none"
     assumed_delay: float | None = None
+    assumed_motor_tau: float = 0.0
+    lag_shaping_time: float = DEFAULT_LAG_SHAPING_TIME
 
     def __post_init__(self) -> None:
         law_code(self.law)  # ValueError naming an unknown law
@@ -134,6 +141,14 @@ class ContractionSettings:
                 f"unknown predictor {self.predictor!r}; valid: {', '.join(PREDICTORS)}")
         if self.predictor != "none" and self.assumed_delay is None:
             raise ValueError("predictor 'model' needs the assumed delay (s), got None")
+        for name in ("assumed_motor_tau", "lag_shaping_time"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be >= 0 s, got {v!r}")
+        if self.assumed_motor_tau > 0 and (self.predictor == "none" or self.kind == "ad-ccm"
+                                           or not self.lag_shaping_time > 0):
+            raise ValueError("a modelled motor lag needs predictor 'model', a positive "
+                             "shaping time and a controller other than ad-ccm")
         if self.assumed_delay is not None and not (
                 isinstance(self.assumed_delay, (int, float)) and math.isfinite(self.assumed_delay)
                 and self.assumed_delay >= 0):
@@ -220,6 +235,7 @@ class ContractionController:
         self.theta = np.zeros(0)
         self._control_dt = float("nan")
         self._delay = 0  # predictor: D control periods (set at reset)
+        self._predicting = False
         self._pbuf = np.zeros(P_RING)
         #: the input delay this controller models (s; 0: it predicts nothing)
         self.modelled_delay_s = 0.0
@@ -274,8 +290,12 @@ class ContractionController:
         self._delay = (delay_samples(float(s.assumed_delay), self._control_dt)
                        if s.predictor == "model" else 0)
         self.modelled_delay_s = self._delay * self._control_dt
+        self._predicting = bool(self._delay) or (s.predictor == "model"
+                                                 and s.assumed_motor_tau > 0)
+        lag = s.assumed_motor_tau if s.predictor == "model" else 0.0
+        self.modelled_motor_tau_s = float(lag)
         self._pbuf = make_predictor_buffer(self._delay, self._control_dt,
-                                           self.plant.hover_input())
+                                           self.plant.hover_input(), lag, s.lag_shaping_time)
         per_step = samples_per_step(self._control_dt)
         self._tabulate(0)
         self.solver.reset()
@@ -290,10 +310,10 @@ class ContractionController:
             est_state = self.estimator.kernel_state
             est = self.settings.estimator
             self._step.configure(self.solver, self.rate, self.estimator, est.initial_eeb,
-                                 est.eeb, warm_two_back, self._delay, per_step)
+                                 est.eeb, warm_two_back, self._delay, per_step, lag > 0)
         else:
             self._step.configure(self.solver, self.rate, warm_two_back=warm_two_back,
-                                 delay=self._delay, per_step=per_step)
+                                 delay=self._delay, per_step=per_step, lag=lag > 0)
         if self.name == "ad-ccm":
             p = 1 if self.settings.regressor == "true" else 9
             self.theta = np.zeros(p)
@@ -323,7 +343,7 @@ class ContractionController:
             self._raise_step_error(code, t, x, x_ref, d_hat_x)
         energy, eeb, geodesic_us = self._res.tolist()
         self.geodesic_us.append(geodesic_us)
-        x_law = self._pbuf[P_X:P_X + 6].copy() if self._delay else x
+        x_law = self._pbuf[P_X:P_X + 6].copy() if self._predicting else x
         self._last_endpoints = (x_ref, x_law)
         converged, saturated, satisfied = STEP_FLAGS[code]
         if self._adaptive:
@@ -351,7 +371,7 @@ class ContractionController:
                           d_hat: np.ndarray) -> None:
         """Raise the error a negative step-kernel code stands for, naming the values."""
         if code == STEP_BAD_ENDPOINT:
-            if self._delay and np.all(np.isfinite(x)):
+            if self._predicting and np.all(np.isfinite(x)):
                 raise ControllerFailure(
                     f"the predicted state {self._pbuf[P_X:P_X + 6]} is not finite "
                     f"(x = {x}, t = {t:.4f})")

@@ -33,6 +33,8 @@ Buffer ``pbuf`` (float64), layout ``P_*``: the control period h (s), the predict
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
@@ -46,9 +48,17 @@ PREDICTORS = ("none", "model")
 
 P_DT = 0
 P_X = 1
-P_WORK = 7
-P_U = P_WORK + 30
-P_RING = P_U + 2
+P_WORK = 7  # RK4 scratch: 5 x 8 (the lag-aware prediction integrates 8 states)
+P_U = P_WORK + 40
+# motor-lag model (tau_m > 0): 1 / tau_m, the per-period blend 1 - exp(-h / tau_m), the
+# shaping gain tau_m / t_s, the modelled thrust now (2) and the predicted thrust (2)
+P_LAG_INV_TAU = P_U + 2
+P_LAG_BLEND = P_LAG_INV_TAU + 1
+P_LAG_GAIN = P_LAG_BLEND + 1
+P_THRUST = P_LAG_GAIN + 1
+P_THRUST_PRED = P_THRUST + 2
+P_Z = P_THRUST_PRED + 2  # the lag-aware prediction's state (x, T) (8)
+P_RING = P_Z + 8
 
 
 def delay_samples(assumed_delay: float, control_dt: float) -> int:
@@ -63,11 +73,20 @@ def samples_per_step(control_dt: float) -> int:
     return max(1, round(PREDICTOR_STEP_S / control_dt))
 
 
-def make_predictor_buffer(delay: int, control_dt: float, hover: np.ndarray) -> np.ndarray:
+def make_predictor_buffer(delay: int, control_dt: float, hover: np.ndarray,
+                          motor_tau: float = 0.0, shaping_time: float = 0.0) -> np.ndarray:
     """A fresh ``pbuf`` for D = ``delay`` periods of ``control_dt`` s, the ring filled with
-    the hover input (2,) N (what the plant gets before the first delayed command)."""
+    the hover input (2,) N (what the plant gets before the first delayed command); with a
+    modelled motor lag ``motor_tau`` > 0 (s) the thrust state starts at hover (as the
+    plant's) and commands are shaped with the gain motor_tau / shaping_time."""
     pbuf = np.zeros(P_RING + 2 * max(delay, 0))
     pbuf[P_DT] = control_dt
+    pbuf[P_THRUST:P_THRUST + 2] = hover
+    pbuf[P_THRUST_PRED:P_THRUST_PRED + 2] = hover
+    if motor_tau > 0:
+        pbuf[P_LAG_INV_TAU] = 1.0 / motor_tau
+        pbuf[P_LAG_BLEND] = -math.expm1(-control_dt / motor_tau)
+        pbuf[P_LAG_GAIN] = motor_tau / shaping_time
     for j in range(delay):
         pbuf[P_RING + 2 * j:P_RING + 2 * j + 2] = hover
     return pbuf
@@ -107,6 +126,75 @@ def rk4_step(x, u, d, B, gravity, h, work, x_out) -> None:
 
 
 @numba.njit(cache=True)
+def _lag_deriv(z, u, d, B, gravity, inv_tau, out) -> None:
+    """out = (f(x) + B (T + d), (u - T) / tau_m) (8,) for z = (x, T) (8,)."""
+    planar_drift_kernel(z[0:6], gravity, out[0:6])
+    a0 = z[6] + d[0]
+    a1 = z[7] + d[1]
+    for i in range(6):
+        out[i] += B[i, 0] * a0 + B[i, 1] * a1
+    out[6] = (u[0] - z[6]) * inv_tau
+    out[7] = (u[1] - z[7]) * inv_tau
+
+
+@numba.njit(cache=True)
+def rk4_lag_step(z, u, d, B, gravity, inv_tau, h, work) -> None:
+    """One RK4 step, in place, of the state with the thrusts z = (x, T) (8,) through the
+    first-order lag T' = (u - T) / tau_m, u and d held. work (>= 40,) scratch."""
+    k1 = work[0:8]
+    k2 = work[8:16]
+    k3 = work[16:24]
+    k4 = work[24:32]
+    zt = work[32:40]
+    _lag_deriv(z, u, d, B, gravity, inv_tau, k1)
+    for i in range(8):
+        zt[i] = z[i] + 0.5 * h * k1[i]
+    _lag_deriv(zt, u, d, B, gravity, inv_tau, k2)
+    for i in range(8):
+        zt[i] = z[i] + 0.5 * h * k2[i]
+    _lag_deriv(zt, u, d, B, gravity, inv_tau, k3)
+    for i in range(8):
+        zt[i] = z[i] + h * k3[i]
+    _lag_deriv(zt, u, d, B, gravity, inv_tau, k4)
+    for i in range(8):
+        z[i] = z[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@numba.njit(cache=True)
+def predict_lag_kernel(x, d, B, gravity, pbuf, head, delay, per_step) -> None:
+    """The lag-aware prediction: (x, T) ``delay`` periods ahead from x and the
+    modelled thrust pbuf[P_THRUST:], the ring's commands through the lag; writes
+    pbuf[P_X:] and pbuf[P_THRUST_PRED:]. Steps as in :func:`predict_kernel`."""
+    dt = pbuf[P_DT]
+    work = pbuf[P_WORK:P_WORK + 40]
+    u = pbuf[P_U:P_U + 2]
+    z = pbuf[P_Z:P_Z + 8]
+    for i in range(6):
+        z[i] = x[i]
+    z[6] = pbuf[P_THRUST]
+    z[7] = pbuf[P_THRUST + 1]
+    j = 0
+    while j < delay:
+        n = per_step if delay - j >= per_step else delay - j
+        s0 = 0.0
+        s1 = 0.0
+        for m in range(n):
+            slot = head + j + m
+            if slot >= delay:
+                slot -= delay
+            s0 += pbuf[P_RING + 2 * slot]
+            s1 += pbuf[P_RING + 2 * slot + 1]
+        u[0] = s0 / n
+        u[1] = s1 / n
+        rk4_lag_step(z, u, d, B, gravity, pbuf[P_LAG_INV_TAU], n * dt, work)
+        j += n
+    for i in range(6):
+        pbuf[P_X + i] = z[i]
+    pbuf[P_THRUST_PRED] = z[6]
+    pbuf[P_THRUST_PRED + 1] = z[7]
+
+
+@numba.njit(cache=True)
 def predict_kernel(x, d, B, gravity, pbuf, head, delay, per_step) -> None:
     """pbuf[P_X:P_X + 6] = the state ``delay`` control periods ahead of x (6,) under the
     ring's commands (oldest at ``head``) and the disturbance d (2,) N held; RK4 steps of
@@ -137,11 +225,16 @@ def predict_kernel(x, d, B, gravity, pbuf, head, delay, per_step) -> None:
 __all__ = [
     "PREDICTORS",
     "PREDICTOR_STEP_S",
+    "P_LAG_BLEND",
+    "P_LAG_GAIN",
     "P_RING",
+    "P_THRUST",
+    "P_THRUST_PRED",
     "P_X",
     "delay_samples",
     "make_predictor_buffer",
     "predict_kernel",
+    "predict_lag_kernel",
     "rk4_step",
     "samples_per_step",
 ]

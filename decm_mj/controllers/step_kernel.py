@@ -46,7 +46,16 @@ from numba.extending import intrinsic
 
 from decm_mj.ccm.metric import feature_values
 from decm_mj.controllers.law import clip_to_box, law_correction, rre_terms
-from decm_mj.controllers.predictor import P_RING, P_X, predict_kernel
+from decm_mj.controllers.predictor import (
+    P_LAG_BLEND,
+    P_LAG_GAIN,
+    P_RING,
+    P_THRUST,
+    P_THRUST_PRED,
+    P_X,
+    predict_kernel,
+    predict_lag_kernel,
+)
 from decm_mj.estimation.estimator import (
     CONST_SIZE,
     planar_drift_kernel,
@@ -115,7 +124,7 @@ _I, I_FIXED = _slots((
     ("features", 1), ("nodes", 1), ("free", 1),
     ("warm_two_back", 1), ("history", 1), ("law", 1),
     # predictor feedback (decm_mj.controllers.predictor): D periods, ring head, q per step
-    ("pred_samples", 1), ("pred_head", 1), ("pred_per_step", 1),
+    ("pred_samples", 1), ("pred_head", 1), ("pred_per_step", 1), ("pred_lag", 1),
 ))
 I_METRIC_KIND, I_CONTROLLER, I_CLIP = _I["metric_kind"], _I["controller"], _I["clip"]
 I_MAX_ITER, I_MAX_FACTOR_AGE, I_LINE_CHECK = (_I["max_iter"], _I["max_factor_age"],
@@ -125,6 +134,7 @@ I_FEATURES, I_NODES, I_FREE = _I["features"], _I["nodes"], _I["free"]
 I_WARM_TWO_BACK, I_HISTORY, I_LAW = _I["warm_two_back"], _I["history"], _I["law"]
 I_PRED_SAMPLES, I_PRED_HEAD, I_PRED_PER_STEP = (_I["pred_samples"], _I["pred_head"],
                                                 _I["pred_per_step"])
+I_PRED_LAG = _I["pred_lag"]
 
 
 @intrinsic
@@ -280,24 +290,46 @@ def _disturbance_terms(controller, est_state, fbuf, B, x, d_hat, d_out, k, ibuf)
 
 @numba.njit(cache=True)
 def _record_command(u, fbuf, ibuf, pbuf) -> None:
-    """The estimator's input for the next sample, and (predictor) the command into the ring:
-    without a delay model the command itself; with D > 0 the ring's oldest entry (the
-    command issued D periods ago, or the hover input: what the plant gets over the next
-    period), then the new command clipped to U replaces it."""
+    """The estimator's input for the next sample, and (predictor) the command into the ring.
+
+    Without a predictor: the command itself. With a modelled motor lag the law's u is the
+    thrust it wants at the predicted time; the command is shaped through the lag,
+    u <- clip(T_p + (tau_m / t_s) (u - T_p)) (T_p the predicted thrust), and the estimator
+    is fed the modelled thrust over the next period (the exact filter of the applied input).
+    With D > 0 the applied input of the next period is the ring's oldest entry (the command
+    issued D periods ago, or the hover input), and the new command clipped to U replaces it.
+    """
     delay = ibuf[I_PRED_SAMPLES]
+    lag = ibuf[I_PRED_LAG] != 0
+    if lag:
+        g = pbuf[P_LAG_GAIN]
+        for j in range(2):
+            tp = pbuf[P_THRUST_PRED + j]
+            v = tp + g * (u[j] - tp)
+            lo = fbuf[F_U_MIN + j]
+            hi = fbuf[F_U_MAX + j]
+            u[j] = lo if v < lo else (hi if v > hi else v)
     if delay == 0:
-        fbuf[F_U_PREV] = u[0]
-        fbuf[F_U_PREV + 1] = u[1]
-        return
-    head = ibuf[I_PRED_HEAD]
-    slot = P_RING + 2 * head
-    fbuf[F_U_PREV] = pbuf[slot]
-    fbuf[F_U_PREV + 1] = pbuf[slot + 1]
-    for j in range(2):
-        lo = fbuf[F_U_MIN + j]
-        hi = fbuf[F_U_MAX + j]
-        pbuf[slot + j] = lo if u[j] < lo else (hi if u[j] > hi else u[j])
-    ibuf[I_PRED_HEAD] = head + 1 if head + 1 < delay else 0
+        a0 = u[0]
+        a1 = u[1]
+    else:
+        head = ibuf[I_PRED_HEAD]
+        slot = P_RING + 2 * head
+        a0 = pbuf[slot]
+        a1 = pbuf[slot + 1]
+        for j in range(2):
+            lo = fbuf[F_U_MIN + j]
+            hi = fbuf[F_U_MAX + j]
+            pbuf[slot + j] = lo if u[j] < lo else (hi if u[j] > hi else u[j])
+        ibuf[I_PRED_HEAD] = head + 1 if head + 1 < delay else 0
+    if lag:
+        b = pbuf[P_LAG_BLEND]
+        pbuf[P_THRUST] = pbuf[P_THRUST] + (a0 - pbuf[P_THRUST]) * b
+        pbuf[P_THRUST + 1] = pbuf[P_THRUST + 1] + (a1 - pbuf[P_THRUST + 1]) * b
+        a0 = pbuf[P_THRUST]
+        a1 = pbuf[P_THRUST + 1]
+    fbuf[F_U_PREV] = a0
+    fbuf[F_U_PREV + 1] = a1
 
 
 @numba.njit(cache=True)
@@ -339,18 +371,23 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, d_ref, k, coef, factor
     B = fbuf[F_B:F_B + 12].reshape((6, 2))
     controller = ibuf[I_CONTROLLER]
     delay = ibuf[I_PRED_SAMPLES]
+    predicting = delay > 0 or ibuf[I_PRED_LAG] != 0
 
     # 0. (predictor) the estimate at the measured state, then the state tau ahead
     x_law = x
     eeb = 0.0
-    if delay > 0:
+    if predicting:
         if not np.all(np.isfinite(x)):
             return STEP_BAD_ENDPOINT
         ok, eeb = _disturbance_terms(controller, est_state, fbuf, B, x, d_hat, d_out, k, ibuf)
         if not ok:
             return STEP_BAD_ESTIMATOR_INPUT
-        predict_kernel(x, fbuf[F_D_CHECK:F_D_CHECK + 2], B, fbuf[F_GRAVITY], pbuf,
-                       ibuf[I_PRED_HEAD], delay, ibuf[I_PRED_PER_STEP])
+        if ibuf[I_PRED_LAG] != 0:
+            predict_lag_kernel(x, fbuf[F_D_CHECK:F_D_CHECK + 2], B, fbuf[F_GRAVITY], pbuf,
+                               ibuf[I_PRED_HEAD], delay, ibuf[I_PRED_PER_STEP])
+        else:
+            predict_kernel(x, fbuf[F_D_CHECK:F_D_CHECK + 2], B, fbuf[F_GRAVITY], pbuf,
+                           ibuf[I_PRED_HEAD], delay, ibuf[I_PRED_PER_STEP])
         x_law = pbuf[P_X:P_X + 6]
 
     # 1. the geodesic, warm-started; a failed solve falls back to the last converged one
@@ -382,7 +419,7 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, d_ref, k, coef, factor
         gs1 = fbuf[F_PREV_GS1:F_PREV_GS1 + 6]
 
     # 2. d_check and the EEB of this controller (done in step 0 with a predictor)
-    if delay == 0:
+    if not predicting:
         ok, eeb = _disturbance_terms(controller, est_state, fbuf, B, x, d_hat, d_out, k, ibuf)
         if not ok:
             return STEP_BAD_ESTIMATOR_INPUT
@@ -461,14 +498,14 @@ class StepBuffers:
 
     def configure(self, solver, rate: float, estimator=None, eeb_initial: float = 0.0,
                   eeb: float = 0.0, warm_two_back: bool = False, delay: int = 0,
-                  per_step: int = 1) -> None:
+                  per_step: int = 1, lag: bool = False) -> None:
         """Settings of a run, and a fresh start: no previous geodesic, previous command 0.
         estimator: the DE-CCM :class:`~decm_mj.estimation.estimator.DisturbanceEstimator`
         (its kernel constants, B^+ and samples per update are copied), or None; warm_two_back: warm
         start each solve from two samples ago when that is closer (otherwise from the
         last sample, the solver's own warm start); delay: the predictor's D control periods
         (0: no predictor), per_step: its control periods per RK4 step (the ring head starts
-        at 0)."""
+        at 0), lag: the predictor models a motor lag."""
         f, i = self.fbuf, self.ibuf
         i[I_WARM_TWO_BACK] = int(bool(warm_two_back))
         i[I_HISTORY] = 0
@@ -487,6 +524,7 @@ class StepBuffers:
         i[I_PRED_SAMPLES] = int(delay)
         i[I_PRED_HEAD] = 0
         i[I_PRED_PER_STEP] = int(per_step)
+        i[I_PRED_LAG] = int(bool(lag))
         f[F_U_PREV:F_U_PREV + 2] = 0.0
         f[F_RES:F_RES + 3] = np.nan
 

@@ -154,7 +154,8 @@ def run_flight(settings: RunSettings) -> RunResult:
 
         predictor = ({} if settings.predictor == "none" else
                      {"predictor": settings.predictor,
-                      "assumed_delay": settings.predictor_delay_s})
+                      "assumed_delay": settings.predictor_delay_s,
+                      "assumed_motor_tau": settings.assumed_motor_tau})
 
         def build():
             return make_controller(settings.controller, metric, reference,

@@ -66,6 +66,8 @@ class RunSettings:
     #: predictor assumes (ms, None = the plant's delay_ms)
     predictor: str = "none"
     assumed_delay_ms: float | None = None
+    #: the motor lag the predictor models (s; 0 = none)
+    assumed_motor_tau: float = 0.0
 
     def __post_init__(self) -> None:
         self._check_predictor()
