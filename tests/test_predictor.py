@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from decm_mj.controllers.contraction import make_controller
-from decm_mj.controllers.predictor import P_X, PREDICTOR_STEP_S, samples_per_step
+from decm_mj.controllers.predictor import P_THRUST, P_X, PREDICTOR_STEP_S, samples_per_step
 from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.planning.reference import climb_and_turn_reference
 from decm_mj.simulation.loop import simulate
@@ -166,3 +166,93 @@ def test_bad_predictor_settings_are_named(metric):
     ctrl = make_controller("ccm", metric, ref, predictor="model", assumed_delay=0.0101)
     with pytest.raises(ValueError, match=r"assumed delay = 0\.0101 s is not a whole multiple"):
         ctrl.reset(0.0, ref.sample(np.array([0.0]))[0][0], DT)
+
+
+LAG = 0.05
+
+
+@pytest.fixture(scope="module")
+def lag_flight(metric):
+    """CCM with the lag-aware predictor (30 ms delay, 50 ms motor lag modelled exactly) on
+    the lagged ODE plant, d = 0; records the modelled thrust after each command."""
+    ref = climb_and_turn_reference(duration=1.5)
+    ctrl = make_controller("ccm", metric, ref, predictor="model", assumed_delay=DELAY,
+                           assumed_motor_tau=LAG)
+    rec = Recorder(ctrl)
+    thrust, thrust0 = [], []
+    command = rec.command
+
+    def recording_command(t, x):
+        thrust0.append(ctrl._pbuf[P_THRUST:P_THRUST + 2].copy())  # T_k before the step
+        out = command(t, x)
+        thrust.append(ctrl._pbuf[P_THRUST:P_THRUST + 2].copy())  # T_{k+1}
+        return out
+
+    rec.command = recording_command
+    x0 = ref.sample(np.array([ref.t0]))[0][0] + OFFSET
+    ro = simulate(rec, reference=ref, x0=x0, disturbance=None, duration=0.4, delay=DELAY,
+                  backend="ode", sim_dt=DT, control_dt=DT, log_dt=DT, motor_tau=LAG)
+    assert ro.summary["status"] == "ok"
+    return ctrl, ro, np.array(rec.x), np.array(rec.u), np.array(rec.pred), \
+        np.array(thrust0), np.array(thrust)
+
+
+def test_the_modelled_thrust_is_the_lagged_plant_thrust(lag_flight):
+    ctrl, ro, *_, thrust = lag_flight
+    assert ctrl.modelled_motor_tau_s == LAG and ctrl.modelled_delay_s == pytest.approx(DELAY)
+    n = min(len(ro.u), len(thrust)) - 1
+    # the same exact filter from the same hover start (the ODE plant's u is the thrust of
+    # each period's first step); equal up to rounding
+    np.testing.assert_allclose(thrust[:n], ro.u[:n], rtol=0, atol=1e-9)
+
+
+def test_the_lag_prediction_equals_a_separate_rk4_integration(lag_flight):
+    _, _, xs, us, preds, thrust0, _ = lag_flight
+    model = PlanarQuadrotor()
+    hover = model.hover_input()
+    B = model.B_const
+    q = samples_per_step(DT)
+
+    def zdot(z, u):
+        return np.concatenate([model.f(z[:6]) + B @ z[6:], (u - z[6:]) / LAG])
+
+    worst = 0.0
+    for k in range(0, len(xs), 11):
+        z = np.concatenate([xs[k], thrust0[k]])
+        inputs = _applied(us, hover, k)
+        for j in range(0, D, q):
+            u = inputs[j:j + q].mean(axis=0)
+            h = len(inputs[j:j + q]) * DT
+            k1 = zdot(z, u)
+            k2 = zdot(z + 0.5 * h * k1, u)
+            k3 = zdot(z + 0.5 * h * k2, u)
+            k4 = zdot(z + h * k3, u)
+            z = z + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        worst = max(worst, float(np.max(np.abs(preds[k] - z[:6]))))
+    assert worst <= 1e-9, worst
+
+
+def test_a_motor_lag_model_needs_the_predictor(metric):
+    ref = climb_and_turn_reference(duration=1.0)
+    with pytest.raises(ValueError, match="modelled motor lag needs predictor 'model'"):
+        make_controller("ccm", metric, ref, assumed_motor_tau=0.05)
+
+
+def test_the_run_flags_of_the_predictor_and_the_actuation_preset():
+    from decm_mj.cli import build_parser
+    from decm_mj.commands.run import settings_from_args
+
+    def settings(*flags):
+        return settings_from_args(build_parser().parse_args(["run", "--out", "x", *flags]))
+
+    s = settings("--actuation", "slow-motors", "--law", "cancel", "--predictor", "model")
+    assert (s.motor_tau, s.delay_ms, s.predictor) == (0.072, 20.0, "model")
+    assert s.predictor_delay_s == pytest.approx(0.02) and s.assumed_delay_ms is None
+    s = settings("--delay-ms", "30", "--predictor", "model", "--assumed-delay-ms", "15")
+    assert s.predictor_delay_s == pytest.approx(0.015)
+    with pytest.raises(ValueError, match="unknown actuation preset 'fast'"):
+        settings("--actuation", "fast")
+    with pytest.raises(ValueError, match="sets --delay-ms and --motor-tau"):
+        settings("--actuation", "slow-motors", "--delay-ms", "5")
+    with pytest.raises(ValueError, match="unknown predictor 'smith'"):
+        settings("--predictor", "smith")
