@@ -233,6 +233,10 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--assumed-delay-ms", type=_nonnegative_float("--assumed-delay-ms"),
                    default=None, metavar="MS",
                    help="the delay the predictor assumes, ms (default: --delay-ms)")
+    p.add_argument("--assumed-motor-tau", type=_nonnegative_float("--assumed-motor-tau"),
+                   default=0.0, metavar="S",
+                   help="the motor lag the predictor models (needs --predictor model), s "
+                        "(default: 0 = none)")
     p.add_argument("--actuation", default=None, metavar="PRESET",
                    help="a named actuation preset that sets --motor-tau and --delay-ms: "
                         "slow-motors (72 ms motor lag, 20 ms input latency) "

@@ -66,7 +66,8 @@ def settings_from_args(args) -> RunSettings:
                              "give either the preset or those flags")
         motor_tau, delay_ms = preset.motor_tau_s, preset.delay_ms
     predictor = {"predictor": getattr(args, "predictor", "none"),
-                 "assumed_delay_ms": getattr(args, "assumed_delay_ms", None)}
+                 "assumed_delay_ms": getattr(args, "assumed_delay_ms", None),
+                 "assumed_motor_tau": getattr(args, "assumed_motor_tau", 0.0)}
     return RunSettings(
         **predictor,
         task=args.task, controller=args.controller, learning=args.learning,

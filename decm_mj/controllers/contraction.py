@@ -36,7 +36,13 @@ control rate (theta_hat is held over a control period), theta_hat(0) = 0. Regres
 v_z, v_z^2] for the learned model's error.
 
 The estimator is fed the input this controller *commanded* (the run contract,
-docs/run-contract.md: ``u_cmd``, not the delayed input the plant receives).
+docs/run-contract.md: ``u_cmd``, not the delayed input the plant receives), except with
+predictor feedback (``predictor="model"``, :mod:`decm_mj.controllers.predictor`): then it is
+fed the input the plant applies (the command sent the assumed delay earlier, the hover
+input before the first one; with a modelled motor lag the modelled thrust), the geodesic
+and the law are evaluated at the state predicted the assumed delay ahead against the
+reference that far ahead, and the energy reported is that one; the ControlOutput's x_ref,
+u_ref stay the present reference (the logged tracking error).
 
 The reference's derivative. dE/dt contains -2 gamma_s(0)^T M(x*) xdot*, where xdot* is the
 time derivative of the reference that is actually tracked. The paper writes F_l(x*, u*),

@@ -8,7 +8,10 @@ the fallback to the previous converged curve, the disturbance estimator
 and the control law (:func:`contraction_law_kernel`, built from
 :mod:`decm_mj.controllers.law`).
 It calls exactly those kernels in the same order with the same operands, so its results
-are bitwise those of calling them one by one (tests/test_step_kernel.py). What it saves is
+are bitwise those of calling them one by one (tests/test_step_kernel.py). With predictor feedback
+(:mod:`decm_mj.controllers.predictor`, ``ibuf[I_PRED_SAMPLES]`` > 0 or a modelled motor
+lag) the estimator runs first, then the prediction, and the geodesic and the law use the
+predicted state; without it the order and the operands are those above. What it saves is
 the Python side: numba unboxes every argument of every call (about 55 ns per array), and
 the three separate calls took about 50 arguments per sample.
 

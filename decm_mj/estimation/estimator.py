@@ -17,7 +17,8 @@ The control loop calls :meth:`DisturbanceEstimator.step` once per control sample
 ``t_k = k h`` (``h = control_dt``) with the measured state ``x_k``, the input ``u_{k-1}``
 it *commanded* over ``[t_{k-1}, t_k)`` (the run contract, docs/run-contract.md: the
 commanded input ``u_cmd``, not the delayed one the plant receives) and the learned value
-``d_hat(x_k)``. ``T = T_s`` is an
+``d_hat(x_k)`` (a controller with predictor feedback feeds the input the plant applied
+instead, :mod:`decm_mj.controllers.predictor`). ``T = T_s`` is an
 integer multiple ``N h``; sigma_hat is updated at the samples ``k = 0, N, 2N, ...``.
 
 Exact propagation over one control step

@@ -236,6 +236,7 @@ def flight_summary(result: RunResult) -> dict:
         # predictor feedback (null for lqr; assumed delay null without a predictor)
         "predictor": None if s.controller == "lqr" else s.predictor,
         "assumed_delay_ms": None if s.predictor == "none" else s.predictor_delay_s * 1e3,
+        "assumed_motor_tau_s": None if s.predictor == "none" else s.assumed_motor_tau,
         "metric": None if s.controller == "lqr" else s.metric,
         "delay_ms": s.delay_ms, "filter_kf": s.filter_kf if s.controller == "de-ccm" else None,
         "eeb": eeb.get(s.controller), "seed": s.seed, "start_noise_m": s.start_noise,

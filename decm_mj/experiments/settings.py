@@ -127,6 +127,12 @@ class RunSettings:
                              f"{', '.join(PREDICTORS)}")
         if self.predictor != "none" and self.controller == "lqr":
             raise ValueError("predictor applies to the contraction controllers only, not lqr")
+        m = self.assumed_motor_tau
+        if not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
+            raise ValueError(f"assumed motor tau must be >= 0 s, got {m!r}")
+        if m > 0 and (self.predictor == "none" or self.controller == "ad-ccm"):
+            raise ValueError("--assumed-motor-tau needs --predictor model and a controller "
+                             "other than ad-ccm")
         a = self.assumed_delay_ms
         if a is not None and not (isinstance(a, (int, float)) and math.isfinite(a) and a >= 0):
             raise ValueError(f"assumed delay must be >= 0 ms, got {a!r}")
