@@ -26,7 +26,7 @@ from decm_mj.params import DisturbanceBounds
 #: The run settings that apply to some controllers only, in the order summary.json writes
 #: them (a setting that does not apply to the flight's controller is written as null).
 CONTROLLER_SETTINGS = ("law", "metric", "filter_kf", "eeb", "estimator_dt", "adaptation_gain",
-                       "predictor", "assumed_delay_ms")
+                       "predictor", "assumed_delay_ms", "assumed_motor_tau")
 #: Delay predictors of the contraction controllers: none, or a model-based prediction of
 #: the state when the delayed command arrives.
 PREDICTORS = ("none", "model")
@@ -114,16 +114,19 @@ def _geodesic_fields(controller, settings) -> dict:
 
 _CONTRACTION = "decm_mj.controllers.builders:contraction"
 _METRIC_SETTINGS = frozenset({"law", "metric", "predictor", "assumed_delay_ms"})
+#: the predictor's motor-lag model (not for Ad-CCM, whose adaptation has no lag model)
+_LAG_MODEL = frozenset({"assumed_motor_tau"})
 
 CONTROLLERS: tuple[ControllerSpec, ...] = (
     ControllerSpec("de-ccm", "the paper's method: CCM with disturbance estimation",
                    _CONTRACTION, uses_estimator=True, uses_eeb=True,
-                   settings=_METRIC_SETTINGS | {"filter_kf", "eeb", "estimator_dt"},
+                   settings=_METRIC_SETTINGS | _LAG_MODEL | {"filter_kf", "eeb", "estimator_dt"},
                    summary_fields=_geodesic_fields),
-    ControllerSpec("ccm", "", _CONTRACTION, settings=_METRIC_SETTINGS,
+    ControllerSpec("ccm", "", _CONTRACTION, settings=_METRIC_SETTINGS | _LAG_MODEL,
                    summary_fields=_geodesic_fields),
     # RCCM's bound is b_d (ContractionSettings.rccm_eeb), not the --eeb setting
-    ControllerSpec("rccm", "", _CONTRACTION, uses_eeb=True, settings=_METRIC_SETTINGS | {"eeb"},
+    ControllerSpec("rccm", "", _CONTRACTION, uses_eeb=True,
+                   settings=_METRIC_SETTINGS | _LAG_MODEL | {"eeb"},
                    setting_values=lambda settings: {"eeb": DisturbanceBounds().bound},
                    summary_fields=_geodesic_fields),
     ControllerSpec("ad-ccm", "the paper's baselines", _CONTRACTION,

@@ -230,6 +230,9 @@ def flight_summary(result: RunResult) -> dict:
         "backend": s.backend,
         "adaptation_gain": setting("adaptation_gain"),
         "predictor": setting("predictor"), "assumed_delay_ms": setting("assumed_delay_ms"),
+        "assumed_motor_tau_s": (setting("assumed_motor_tau") if s.predictor != "none"
+                                else None),
+        "actuation": s.actuation,
         "plan_cost_J": result.plan.cost_J,
         "arrival_time_s": result.plan.arrival_time_s,
         "plan_margin_m": result.plan.margin_m,

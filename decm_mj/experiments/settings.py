@@ -38,6 +38,7 @@ from decm_mj.experiments.setting_kinds import (
     NameOrPath,
     Number,
     Part,
+    Preset,
     Setting,
     Sign,
     StateStd,
@@ -48,6 +49,7 @@ from decm_mj.learning import LEARNING_CASES, resolve_learning_path
 from decm_mj.params import ALL_TASKS, DEFAULT_MOTOR_TAU, DEFAULT_TIME_STEPS
 from decm_mj.simulation.certificate import DEFAULT_FLOOR_M, CertificateSettings
 from decm_mj.simulation.config import BACKENDS, SimulationConfig, SimulationOptions
+from decm_mj.simulation.delay import ACTUATION_PRESETS, actuation_preset
 from decm_mj.simulation.mjcf import PlantMismatch, check_motor_tau
 
 _STEPS = DEFAULT_TIME_STEPS
@@ -67,6 +69,12 @@ _MISMATCH = Composite(PlantMismatch, (
     Part("arm", "--arm-scale",
          "plant arm length / the controller's model arm length, dimensionless"),
 ), _nominal_or)
+
+
+def _actuation_values(name: str) -> dict:
+    """The run settings an actuation preset sets (decm_mj.simulation.delay)."""
+    preset = actuation_preset(name)
+    return {"motor_tau": preset.motor_tau_s, "delay_ms": preset.delay_ms}
 
 
 def _setting(default, **declaration):
@@ -228,6 +236,24 @@ class RunSettings:
         meaning="input delay the predictor compensates (`--assumed-delay-ms`, default the "
                 "plant's `delay_ms`)")
 
+    assumed_motor_tau: float = _setting(
+        DEFAULT_MOTOR_TAU, unit="s", label="assumed motor tau", metavar="S",
+        kind=Number(lo=0.0), default_text="0 = none", summary_key="assumed_motor_tau_s",
+        null="`predictor` is `none`",
+        help="the motor lag the predictor models (needs --predictor model), s",
+        meaning="the rotors' first-order lag the predictor models (`--assumed-motor-tau`; "
+                "0 = none)")
+    actuation: str | None = _setting(
+        None, unit="-", label="actuation", metavar="PRESET|none",
+        kind=Preset(lambda: tuple(ACTUATION_PRESETS), _actuation_values,
+                    ("motor_tau", "delay_ms"), "actuation preset"),
+        default_text="none",
+        null="no preset",
+        help="a named actuation preset that sets --motor-tau and --delay-ms: slow-motors "
+             "(72 ms motor lag, 20 ms input latency), or none",
+        meaning="the actuation preset that set `motor_tau_s` and `delay_ms` "
+                "(`--actuation`; docs/control-laws.md)")
+
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             s = f.metadata["setting"]
@@ -236,8 +262,9 @@ class RunSettings:
                 # and in JSON; ValueError naming a bad value
                 object.__setattr__(self, f.name, s.kind.check(getattr(self, f.name),
                                                               s.label))
+        self._expand_presets()
         spec = controller_spec(self.controller)
-        for name in ("law", "predictor", "assumed_delay_ms"):
+        for name in ("law", "predictor", "assumed_delay_ms", "assumed_motor_tau"):
             value = getattr(self, name)
             if not spec.applies(name) and value != RunSettings.__dataclass_fields__[
                     name].default:
@@ -247,6 +274,26 @@ class RunSettings:
         if self.assumed_delay_ms is not None and self.predictor == "none":
             raise ValueError(f"assumed delay {plain(self.assumed_delay_ms)} ms applies with a "
                              "predictor only (predictor 'model')")
+        if self.assumed_motor_tau and self.predictor == "none":
+            raise ValueError(f"assumed motor tau {plain(self.assumed_motor_tau)} s applies with "
+                             "a predictor only (predictor 'model')")
+
+    def _expand_presets(self) -> None:
+        """Set the fields a preset expands to; a preset given with a non-default value of one
+        of them is refused (ValueError naming both)."""
+        for f in dataclasses.fields(self):
+            kind, value = f.metadata["setting"].kind, getattr(self, f.name)
+            if not isinstance(kind, Preset) or value is None:
+                continue
+            fields = RunSettings.__dataclass_fields__
+            for name, preset_value in kind.values(value).items():
+                current = getattr(self, name)
+                if current != fields[name].default and current != preset_value:
+                    raise ValueError(
+                        f"{flag(f.name)} {value} sets "
+                        f"{' and '.join(flag(n) for n in kind.expands)}; give either the "
+                        f"preset or those flags (got {flag(name)} {plain(current)})")
+                object.__setattr__(self, name, preset_value)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -265,11 +312,17 @@ class RunSettings:
         ms = self.assumed_delay_in_effect_ms()
         return None if ms is None else ms * 1e-3
 
+    @property
+    def predictor_delay_s(self) -> float:
+        """The delay (s) the predictor compensates, 0 without a predictor."""
+        return self.assumed_delay() or 0.0
+
     def controller_options(self) -> dict:
         """The extra keyword arguments of the controller's builder (only set ones)."""
         if self.predictor == "none":
             return {}
-        return {"predictor": self.predictor, "assumed_delay": self.assumed_delay()}
+        return {"predictor": self.predictor, "assumed_delay": self.assumed_delay(),
+                "assumed_motor_tau": self.assumed_motor_tau}
 
     def simulation(self, duration: float) -> tuple[SimulationConfig, SimulationOptions]:
         """The simulation's configuration of this run, ``duration`` s long: the clocks and
