@@ -250,9 +250,11 @@ def test_the_run_flags_of_the_predictor_and_the_actuation_preset():
     assert s.predictor_delay_s == pytest.approx(0.02) and s.assumed_delay_ms is None
     s = settings("--delay-ms", "30", "--predictor", "model", "--assumed-delay-ms", "15")
     assert s.predictor_delay_s == pytest.approx(0.015)
-    with pytest.raises(ValueError, match="unknown actuation preset 'fast'"):
+    with pytest.raises(SystemExit) as exit_:  # argparse: one line naming it, exit 2
         settings("--actuation", "fast")
-    with pytest.raises(ValueError, match="sets --delay-ms and --motor-tau"):
+    assert exit_.value.code == 2
+    with pytest.raises(ValueError, match="sets --motor-tau and --delay-ms"):
         settings("--actuation", "slow-motors", "--delay-ms", "5")
-    with pytest.raises(ValueError, match="unknown predictor 'smith'"):
+    with pytest.raises(SystemExit) as exit_:  # a listed choice: argparse names it, exit 2
         settings("--predictor", "smith")
+    assert exit_.value.code == 2

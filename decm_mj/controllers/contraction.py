@@ -87,7 +87,7 @@ from decm_mj.controllers.step_kernel import (
 from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.estimation.estimator import STATE_SIZE, DisturbanceEstimator, EstimatorSettings
 from decm_mj.geodesic.solver import DEFAULT_DEGREE, DEFAULT_NODES, GeodesicSolver
-from decm_mj.params import DisturbanceBounds, QuadrotorParams, input_set
+from decm_mj.params import DEFAULT_MOTOR_TAU, DisturbanceBounds, QuadrotorParams, input_set
 from decm_mj.types import ControllerFailure, ControlOutput, Reference
 
 CONTRACTION_CONTROLLERS = ("de-ccm", "ccm", "rccm", "ad-ccm")
@@ -137,7 +137,7 @@ class ContractionSettings:
     law: str = LAWS[0]
     predictor: str = "none"
     assumed_delay: float | None = None
-    assumed_motor_tau: float = 0.0
+    assumed_motor_tau: float = DEFAULT_MOTOR_TAU
     lag_shaping_time: float = DEFAULT_LAG_SHAPING_TIME
 
     def __post_init__(self) -> None:

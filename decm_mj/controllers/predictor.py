@@ -39,7 +39,7 @@ import numba
 import numpy as np
 
 from decm_mj.estimation.estimator import planar_drift_kernel
-from decm_mj.params import whole_multiple
+from decm_mj.params import DEFAULT_MOTOR_TAU, whole_multiple
 
 #: The predictor's RK4 step (s): a whole number of control periods (at least one).
 PREDICTOR_STEP_S = 1e-3
@@ -74,7 +74,8 @@ def samples_per_step(control_dt: float) -> int:
 
 
 def make_predictor_buffer(delay: int, control_dt: float, hover: np.ndarray,
-                          motor_tau: float = 0.0, shaping_time: float = 0.0) -> np.ndarray:
+                          motor_tau: float = DEFAULT_MOTOR_TAU, shaping_time: float = 0.0
+                          ) -> np.ndarray:
     """A fresh ``pbuf`` for D = ``delay`` periods of ``control_dt`` s, the ring filled with
     the hover input (2,) N (what the plant gets before the first delayed command); with a
     modelled motor lag ``motor_tau`` > 0 (s) the thrust state starts at hover (as the

@@ -321,8 +321,10 @@ class RunSettings:
         """The extra keyword arguments of the controller's builder (only set ones)."""
         if self.predictor == "none":
             return {}
-        return {"predictor": self.predictor, "assumed_delay": self.assumed_delay(),
-                "assumed_motor_tau": self.assumed_motor_tau}
+        options = {"predictor": self.predictor, "assumed_delay": self.assumed_delay()}
+        if self.assumed_motor_tau:
+            options["assumed_motor_tau"] = self.assumed_motor_tau
+        return options
 
     def simulation(self, duration: float) -> tuple[SimulationConfig, SimulationOptions]:
         """The simulation's configuration of this run, ``duration`` s long: the clocks and
