@@ -55,7 +55,6 @@ inside the run's wall time.
 
 from __future__ import annotations
 
-import math
 import os
 import time
 from collections.abc import Sequence
@@ -63,17 +62,15 @@ from collections.abc import Sequence
 import numpy as np
 
 from decm_mj.dynamics.disturbance import PaperDisturbance
-from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.params import (
     DEFAULT_TIME_STEPS,
     STATE_DIM,
     QuadrotorParams,
     whole_multiple,
 )
+from decm_mj.simulation.closed_loop import GEODESIC_FAILURE_LIMIT, _Loop
 from decm_mj.simulation.collision import CollisionAudit
 from decm_mj.simulation.config import BACKENDS, SimulationConfig
-from decm_mj.simulation.delay import InputDelayBuffer
-from decm_mj.simulation.interrupt import INTERRUPT_FLAG
 from decm_mj.simulation.mjcf import (
     MODEL_PATH,
     PlantMismatch,
@@ -83,47 +80,20 @@ from decm_mj.simulation.mjcf import (
 )
 from decm_mj.simulation.mujoco_plant import MujocoPlant
 from decm_mj.simulation.ode_plant import OdePlant
-from decm_mj.simulation.rollout import Rollout, RolloutLog
-from decm_mj.simulation.summary import MAX_ERROR_AFTER_S, RunStatistics
+from decm_mj.simulation.rollout import Rollout
 from decm_mj.simulation.verdicts import (
-    CONTROLLER_FAILED,
     DEFAULT_ARENA,
     DEFAULT_BOUNDS,
     ERROR,
     INTERRUPTED,
-    OK,
     Arena,
     PhysicalBounds,
     Verdict,
-    crash_verdict,
-    state_verdict,
 )
-from decm_mj.types import ControllerFailure, Reference
+from decm_mj.types import Reference
 
 #: The default disturbance field: the paper's d(x) with the authors' sign -1.
 DEFAULT_DISTURBANCE = PaperDisturbance(-1.0)
-#: Consecutive non-converged geodesics that end a run.
-GEODESIC_FAILURE_LIMIT = 5
-_MAX_ERROR_AFTER = MAX_ERROR_AFTER_S - 1e-12
-
-
-_NAN2 = np.full(2, np.nan)
-_NAN6 = np.full(STATE_DIM, np.nan)
-_ZERO = {2: np.zeros(2), STATE_DIM: np.zeros(STATE_DIM)}
-for _a in (_NAN2, _NAN6, *_ZERO.values()):
-    _a.setflags(write=False)
-
-
-def _as_vector(value, n: int, what: str) -> np.ndarray:
-    """value as a float array (n,) (zeros for None); ValueError naming a wrong shape."""
-    if value is None:
-        return _ZERO[n]
-    if type(value) is np.ndarray and value.shape == (n,) and value.dtype == np.float64:
-        return value
-    v = np.asarray(value, dtype=float)
-    if v.shape != (n,):
-        raise ValueError(f"controller output {what} has shape {v.shape}, expected ({n},)")
-    return v
 
 
 def simulate(controller, reference: Reference | None = None, x0: Sequence[float] | None = None,
@@ -247,353 +217,6 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
             pass
         raise
     return loop.result(header, wall_start)
-
-
-class _Loop:
-    """The per-sample loop of :func:`simulate` (state kept so partial results survive)."""
-
-    def __init__(self, controller, plant, audit: CollisionAudit, guard: np.ndarray,
-                 config: SimulationConfig, t0: float, x0: np.ndarray,
-                 rng: np.random.Generator, noise_std: np.ndarray | None,
-                 nominal: QuadrotorParams) -> None:
-        self.controller, self.plant, self.audit, self.config = controller, plant, audit, config
-        self.t0, self.x0, self.rng, self.noise_std = t0, x0, rng, noise_std
-        self.guard_lo = (float(guard[0, 0]), float(guard[1, 0]))
-        self.guard_hi = (float(guard[0, 1]), float(guard[1, 1]))
-        n = config.n_control
-        self.log = RolloutLog(n // config.controls_per_log + 3)
-        rate = float(getattr(controller, "rate", math.nan))
-        self.stats = RunStatistics(config.control_dt, rate, t0)
-        self.hover = PlanarQuadrotor(nominal).hover_input()
-        #: the verdict that ended the flight early (None while it goes on / flew the horizon)
-        self.verdict: Verdict | None = None
-        self.geometric_crash_test = config.backend != "mujoco" or not config.contacts
-        self.simulated = 0.0
-        self.physics_steps = 0
-        #: logged rows whose clearance is still to be audited (see :meth:`_audit_pending`)
-        self.pending_audit: list[int] = []
-
-    def _fail(self, t: float, reason: str, status: str = CONTROLLER_FAILED) -> None:
-        self.verdict = Verdict(status, reason, t)
-
-    def _sample_verdict(self, xl: list[float], t: float, obstacle: int | None,
-                        contact_speed: float) -> Verdict | None:
-        """The verdict at a control sample whose fast inline check failed, or whose state
-        may touch an obstacle: the state's (diverged / flipped / arena), else a crash into
-        ``obstacle`` (an index found by MuJoCo's contacts, the impact speed
-        ``contact_speed`` that of the sample before the contact forces acted) or found by
-        the geometric test (the impact speed that of this sample, the first overlapping)."""
-        verdict = state_verdict(xl, t, self.config.arena, self.config.bounds)
-        if verdict is not None:
-            return verdict
-        speed = math.hypot(xl[3], xl[4])
-        if obstacle is not None:
-            return crash_verdict(t, self.audit.obstacle_names[obstacle], contact_speed,
-                                 "MuJoCo contact")
-        if self.geometric_crash_test:
-            hit = self.audit.overlapping_obstacle(xl[0], xl[1], xl[2])
-            if hit is not None:
-                return crash_verdict(t, self.audit.obstacle_names[hit], speed,
-                                     "geometric overlap")
-        return None
-
-    def run(self, progress: bool) -> None:
-        """Fly the run (module docstring, steps 1-4 per control sample).
-
-        Hot loop: per-sample counters and sums live in locals and are written back to
-        ``self.stats`` (and ``physics_steps``, ``simulated``) in ``finally``, so partial
-        results after a failure or an exception are complete.
-        """
-        cfg, plant, controller, stats, log = (self.config, self.plant, self.controller,
-                                              self.stats, self.log)
-        K, S, L = cfg.n_control, cfg.steps_per_control, cfg.controls_per_log
-        dt_c = cfg.control_dt
-        delay_steps = cfg.delay_steps
-        buffer = InputDelayBuffer(delay_steps, tuple(self.hover)) if delay_steps else None
-        lo1, lo2 = self.guard_lo
-        hi1, hi2 = self.guard_hi
-        arena, bounds = cfg.arena, cfg.bounds
-        a_x0, a_x1, a_z0, a_z1 = arena.x_min, arena.x_max, arena.z_min, arena.z_max
-        flip, w_max = bounds.flip_angle, bounds.max_roll_rate
-        v2_max = bounds.max_speed ** 2
-        # the ODE backend (or MuJoCo without contacts) tests for an overlap at every control
-        # sample; the prefilter circles of the audit skip the MuJoCo call far from obstacles
-        circles = self.audit.prefilter_circles if self.geometric_crash_test else ()
-        contact_obstacle = self.audit.contact_obstacle
-        plant_data = getattr(plant, "data", None)
-        hit = None  # obstacle index of a MuJoCo contact seen in the latest control period
-        hit_speed = math.nan  # the speed at the sample before that contact (m/s)
-        states, sat_flags = stats.states, stats.saturated_flags
-        noise = self.noise_std
-        rng = self.rng
-        t0 = self.t0
-        lagged = bool(getattr(plant, "lagged", False))
-        if lagged:  # the motors' thrust state starts at the initial (hover) thrust
-            plant.reset(t0, self.x0, tuple(self.hover))
-            read_force = plant.read_force
-        else:
-            plant.reset(t0, self.x0)
-        dt_s = cfg.sim_dt
-        controller.reset(t0, self.x0.copy(), dt_c)
-        # a controller whose ``estimator`` is None estimates nothing: its d_est / eeb (the
-        # learned value, the bound of its law) are not an estimate and its error bound
-        estimates = getattr(controller, "estimator", True) is not None
-        bar = _progress_bar(progress, cfg.n_control * dt_c)
-        bar_every = max(1, K // 200)
-        perf = time.perf_counter
-        read_list, set_input, step = plant.read_list, plant.set_input, plant.step
-        in_contact, last_d = plant.in_contact, plant.last_disturbance
-        command = controller.command
-        pending_audit = self.pending_audit.append
-        array = np.array
-        nan = math.nan
-        isfinite = math.isfinite
-        hypot = math.hypot
-        max_error_after = _MAX_ERROR_AFTER
-        log_next = 0  # the next sample index logged on schedule (k % L == 0)
-        u_ref = u_cmd = _NAN2
-        x_ref = _NAN6
-        applied = (nan, nan)
-        out = None
-        consecutive_geodesic_failures = 0
-        step_index = 0
-        ok = True  # self.status == "ok"
-        # per-sample accumulators (lists are cheaper than numpy element writes)
-        energies, t_rels, ratio_ok, command_us = (stats.energy, stats.t_rel,
-                                                  stats.valid_for_ratio, stats.command_us)
-        cost_input, max_error, final_error = (stats.cost_input, stats.max_position_error,
-                                              stats.final_position_error)
-        contacts = clipped = saturations = rre_violations = eeb_violations = 0
-        geodesic_failures = 0
-        has_eeb = False
-        simulated = self.simulated
-        interrupt = INTERRUPT_FLAG
-        try:
-            for k in range(K + 1):
-                t = t0 + k * dt_c
-                if interrupt[0]:  # Ctrl-C (decm_mj.simulation.interrupt): stop here
-                    self.verdict = Verdict(INTERRUPTED, "interrupted by the user (Ctrl-C)", t)
-                    break
-                xl = read_list()
-                px, pz, phi, vx, vz, w = xl
-                near = False
-                for ox, oz, reach, _ in circles:
-                    if hypot(px - ox, pz - oz) <= reach:
-                        near = True
-                if not (a_x0 <= px <= a_x1 and a_z0 <= pz <= a_z1 and -flip < phi < flip
-                        and -w_max <= w <= w_max and vx * vx + vz * vz <= v2_max) \
-                        or near or hit is not None:  # the first test also catches nan
-                    self.verdict = self._sample_verdict(xl, t, hit, hit_speed)
-                if self.verdict is not None:
-                    # log the final state with the last references
-                    x = array(xl)
-                    if out is not None:
-                        x_ref = _as_vector(out.x_ref, STATE_DIM, "x_ref")
-                        u_ref = _as_vector(out.u_ref, 2, "u_ref")
-                    log.row(t, x, x_ref, applied, u_cmd, u_ref, nan, _NAN2, _NAN2, _NAN2,
-                            nan, self._clearance(x), False, True, None)
-                    break
-                # the controller gets its own copy of the state (it may keep or change it)
-                x_meas = array(xl) if noise is None else (
-                    array(xl) + noise * rng.standard_normal(STATE_DIM))
-                tic = perf()
-                try:
-                    out = command(t, x_meas)
-                except ControllerFailure as exc:
-                    self._fail(t, f"the controller failed: {exc}")
-                    command_us.append((perf() - tic) * 1e6)
-                    log.row(t, array(xl), x_ref, applied, u_cmd, u_ref, nan, _NAN2, _NAN2,
-                            _NAN2, nan, self._clearance(array(xl)), False, False, None)
-                    break
-                command_us.append((perf() - tic) * 1e6)
-                u_cmd = _as_vector(out.u, 2, "u")
-                u1, u2 = u_cmd.tolist()
-                if not (isfinite(u1) and isfinite(u2)):
-                    self._fail(t, f"the controller returned a non-finite input {[u1, u2]}")
-                    ok = False
-                if k < K and ok:
-                    if buffer is not None:
-                        buffer.push(step_index, u1, u2)
-                        a1, a2 = buffer.advance(step_index)
-                    else:
-                        a1, a2 = u1, u2
-                    c1 = lo1 if a1 < lo1 else (hi1 if a1 > hi1 else a1)
-                    c2 = lo2 if a2 < lo2 else (hi2 if a2 > hi2 else a2)
-                    applied = (c1, c2)
-                    set_input(c1, c2)
-                    step()
-                    d1, d2 = last_d[0], last_d[1]
-                    if in_contact():
-                        contacts += 1
-                        hit = contact_obstacle(plant_data)
-                        hit_speed = hypot(vx, vz)
-                    if c1 != a1 or c2 != a2:
-                        clipped += 1
-                    if lagged:  # the thrust received, every physics step
-                        f1, f2 = read_force()
-                        applied = (f1, f2)
-                        cost_input += (f1 * f1 + f2 * f2) * dt_s
-                        for j in range(1, S):
-                            if buffer is not None:
-                                b1, b2 = buffer.advance(step_index + j)
-                                set_input(lo1 if b1 < lo1 else (hi1 if b1 > hi1 else b1),
-                                          lo2 if b2 < lo2 else (hi2 if b2 > hi2 else b2))
-                            step()
-                            f1, f2 = read_force()
-                            cost_input += (f1 * f1 + f2 * f2) * dt_s
-                            if hit is None and in_contact():
-                                hit = contact_obstacle(plant_data)
-                                hit_speed = hypot(vx, vz)
-                    elif buffer is None:
-                        cost_input += (c1 * c1 + c2 * c2) * dt_c
-                        for _ in range(S - 1):
-                            step()
-                            if hit is None and in_contact():
-                                hit = contact_obstacle(plant_data)
-                                hit_speed = hypot(vx, vz)
-                    else:
-                        cost_input += (c1 * c1 + c2 * c2) * dt_c
-                        for j in range(1, S):
-                            b1, b2 = buffer.advance(step_index + j)
-                            set_input(lo1 if b1 < lo1 else (hi1 if b1 > hi1 else b1),
-                                      lo2 if b2 < lo2 else (hi2 if b2 > hi2 else b2))
-                            step()
-                            if hit is None and in_contact():
-                                hit = contact_obstacle(plant_data)
-                                hit_speed = hypot(vx, vz)
-                    step_index += S  # simulated = (k + 1) dt_c, set from it in finally
-                else:
-                    d1, d2 = plant.disturbance_at(t, array(xl)).tolist()
-                # monitors at the control rate
-                xr = out.x_ref
-                energy = out.energy
-                saturated = out.saturated
-                converged = out.geodesic_converged
-                energies.append(energy)
-                sat_flags.append(saturated)
-                states.extend(xl)  # with the other per-sample lists (a step may raise)
-                t_rel = t - t0
-                t_rels.append(t_rel)
-                ratio_ok.append(converged and not saturated)
-                final_error = hypot(px - xr[0], pz - xr[1])
-                if t_rel >= max_error_after and final_error > max_error:
-                    max_error = final_error
-                if saturated:
-                    saturations += 1
-                if not out.rre_satisfied:
-                    rre_violations += 1
-                d_est_raw, eeb = out.d_est, out.eeb
-                if estimates and d_est_raw is not None and eeb == eeb:
-                    has_eeb = True
-                    if hypot(d_est_raw[0] - d1, d_est_raw[1] - d2) > eeb:
-                        if not eeb_violations:
-                            stats.first_eeb_violation_t = t_rel
-                        eeb_violations += 1
-                if converged:
-                    consecutive_geodesic_failures = 0
-                else:
-                    geodesic_failures += 1
-                    consecutive_geodesic_failures += 1
-                    if consecutive_geodesic_failures >= GEODESIC_FAILURE_LIMIT and ok:
-                        self._fail(t, f"geodesic failed on {GEODESIC_FAILURE_LIMIT} "
-                                   "consecutive control samples")
-                        ok = False
-                if k == log_next or k == K or not ok:
-                    if k == log_next:
-                        log_next += L
-                    x_ref = _as_vector(xr, STATE_DIM, "x_ref")
-                    u_ref = _as_vector(out.u_ref, 2, "u_ref")
-                    log.row(t, xl, x_ref, applied, u_cmd, u_ref, float(energy), (d1, d2),
-                            _as_vector(out.d_learned, 2, "d_learned"),
-                            _as_vector(d_est_raw, 2, "d_est"), float(eeb), nan,
-                            bool(saturated), bool(converged),
-                            getattr(controller, "last_geodesic", None))
-                    # the clearance of this row: audited in one batch by result() (the state
-                    # passed the verdict checks, so it is finite)
-                    if isfinite(px) and isfinite(pz):
-                        pending_audit(log.n - 1)
-                if not ok:
-                    break
-                if bar is not None and k % bar_every == 0:
-                    bar.n = round((step_index // S) * dt_c, 3)
-                    bar.refresh()
-        finally:
-            if step_index:
-                simulated = (step_index // S) * dt_c
-            stats.cost_input = cost_input
-            stats.final_position_error = final_error
-            stats.max_position_error = max_error
-            stats.contact_samples += contacts
-            stats.guard_clipped_samples += clipped
-            stats.saturated_samples += saturations
-            stats.rre_violations += rre_violations
-            stats.eeb_violations += eeb_violations
-            stats.geodesic_failures += geodesic_failures
-            stats.has_eeb = stats.has_eeb or has_eeb
-            self.physics_steps = step_index
-            self.simulated = simulated
-            if bar is not None:
-                bar.n = round(simulated, 3)
-                bar.close()
-
-    def _clearance(self, x: np.ndarray) -> float:
-        if not np.all(np.isfinite(x[:3])):
-            return math.nan
-        return self.audit.clearance(x)
-
-    def _audit_pending(self) -> None:
-        """Audit the clearance of the logged rows the loop left pending, from their logged
-        states (the same poses, so the same values as auditing in the loop; in one batch the
-        audit's code and data stay in cache). Part of the run's wall time."""
-        pending, self.pending_audit = self.pending_audit, []
-        x, gap, clearance = self.log.rollout.x, self.log.rollout.clearance, self.audit.clearance
-        for i in pending:
-            gap[i] = clearance(x[i])
-
-    def result(self, header: dict, wall_start: float, verdict: Verdict | None = None
-               ) -> Rollout:
-        """The Rollout with its summary; ``verdict`` (an exception's) overrides the loop's."""
-        self._audit_pending()
-        wall = time.perf_counter() - wall_start
-        clearance = self.log.rollout.clearance[: self.log.n]
-        finite = clearance[np.isfinite(clearance)]
-        min_clearance = float(finite.min()) if finite.size else None
-        verdict = verdict or self.verdict
-        end_time = self.t0 + self.simulated
-        if verdict is None:
-            status, crash = OK, None
-            reason = f"flew the full horizon of {self.simulated:.4g} s"
-        else:
-            status, reason, crash = verdict.status, verdict.reason, verdict.crash
-            end_time = verdict.time_s
-        hit_obstacle = crash is not None and crash["obstacle"] in self.audit.obstacle_names
-        summary = dict(header)
-        summary.update(self.stats.fields(self.simulated))
-        summary.update({
-            "duration_s": float(self.simulated),
-            "physics_steps": int(self.physics_steps),
-            "min_clearance_m": min_clearance,
-            "collided": bool((min_clearance is not None and min_clearance < 0)
-                             or self.stats.contact_samples > 0 or hit_obstacle),
-            "contact_samples": int(self.stats.contact_samples),
-            "wall_time_s": wall,
-            "realtime_factor": self.simulated / wall if wall > 0 else None,
-            "status": status,
-            "reason": reason,
-            "end_time_s": float(end_time),
-            "crash": crash,
-        })
-        if hasattr(self.plant, "callback"):
-            summary["callback_calls"] = int(self.plant.callback.calls)
-        return self.log.result(summary)
-
-
-def _progress_bar(enabled: bool, total_s: float):
-    if not enabled or total_s <= 1.0:
-        return None
-    from tqdm import tqdm
-    return tqdm(total=round(total_s, 3), unit="sim s", desc="simulate", leave=False,
-                bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}]")
 
 
 __all__ = ["BACKENDS", "DEFAULT_DISTURBANCE", "GEODESIC_FAILURE_LIMIT", "SimulationConfig",

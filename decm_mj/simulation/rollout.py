@@ -3,8 +3,9 @@
 Arrays are sampled every ``log_dt``; T is the number of logged samples:
 t (T,) s; x, x_ref (T, 6); u (applied to the plant), u_cmd (commanded), u_ref (T, 2) N;
 energy (T,); d_true, d_learned, d_est (T, 2) N; eeb (T,) N; clearance (T,) m;
-saturated, geodesic_converged (T,) bool. ``geodesic`` optionally holds the geodesic
-samples at each logged time, (T, S, 6).
+saturated, geodesic_converged, rre_satisfied (T,) bool. ``geodesic`` optionally holds the
+geodesic samples at each logged time, (T, S, 6). A file written before ``rre_satisfied``
+was logged loads with it all true (the value of a controller without the condition).
 """
 
 from __future__ import annotations
@@ -32,8 +33,11 @@ ROLLOUT_FIELDS: dict[str, tuple[int, ...]] = {
     "clearance": (),
     "saturated": (),
     "geodesic_converged": (),
+    "rre_satisfied": (),
 }
-_BOOL_FIELDS = {"saturated", "geodesic_converged"}
+_BOOL_FIELDS = {"saturated", "geodesic_converged", "rre_satisfied"}
+#: arrays added after the first files were written: (value when a file lacks them)
+_ADDED_LATER = {"rre_satisfied": True}
 
 
 @dataclass
@@ -54,6 +58,7 @@ class Rollout:
     clearance: np.ndarray
     saturated: np.ndarray
     geodesic_converged: np.ndarray
+    rre_satisfied: np.ndarray
     geodesic: np.ndarray | None = None
     summary: dict = field(default_factory=dict)
 
@@ -96,7 +101,13 @@ class Rollout:
     @classmethod
     def load(cls, path: str | os.PathLike) -> Rollout:
         with np.load(path, allow_pickle=False) as z:
-            kw = {name: z[name] for name in ROLLOUT_FIELDS}
+            kw = {name: z[name] for name in ROLLOUT_FIELDS if name in z.files}
+            for name, value in _ADDED_LATER.items():
+                if name not in kw:
+                    kw[name] = np.full(kw["t"].shape[:1], value)
+            missing = sorted(set(ROLLOUT_FIELDS) - set(kw))
+            if missing:
+                raise ValueError(f"{path} is not a rollout file: it lacks the arrays {missing}")
             geo = z["geodesic"] if "geodesic" in z.files else None
         return cls(**kw, geodesic=geo)
 
@@ -115,7 +126,7 @@ class RolloutLog:
         self.capacity = n
 
     def row(self, t, x, x_ref, u, u_cmd, u_ref, energy, d_true, d_learned, d_est, eeb,
-            clearance, saturated, converged, geodesic) -> None:
+            clearance, saturated, converged, geodesic, rre_satisfied=True) -> None:
         i, r = self.n, self.rollout
         r.t[i] = t
         r.x[i] = x
@@ -131,6 +142,7 @@ class RolloutLog:
         r.clearance[i] = clearance
         r.saturated[i] = saturated
         r.geodesic_converged[i] = converged
+        r.rre_satisfied[i] = rre_satisfied
         if geodesic is not None:
             g = np.asarray(geodesic, dtype=float)
             if self.geodesic is None and i == 0 and g.ndim == 2 and g.shape[1] == 6:

@@ -33,13 +33,17 @@ def _json_float(value: float) -> float | None:
 class RunStatistics:
     """Accumulator for one run. The simulation loop appends one entry per control sample to
     the lists ``energy``, ``t_rel`` (s since t0), ``valid_for_ratio`` (not saturated and
-    geodesic converged), ``saturated_flags``, ``states`` (the true states, 6 floats each,
-    flat in one float array: no per-sample Python object for the garbage collector to
-    traverse) and ``command_us``, and updates the counters in place (the hot loop avoids
-    method calls); :meth:`add` and :meth:`add_applied` do the same for other users.
-    ``has_eeb``: whether the controller reported an estimation error bound;
-    ``first_eeb_violation_t``: s since t0 of the first sample with ||d_est - d|| > EEB (nan
-    if none)."""
+    geodesic converged), ``saturated_flags``, ``rre_ok``, ``geodesic_ok``,
+    ``estimation_error``, ``eeb``, ``states`` (the true states, 6 floats each, flat in one
+    float array: no per-sample Python object for the garbage collector to traverse) and
+    ``command_us`` (the hot loop avoids method calls), and updates the sums in place;
+    :meth:`add` and :meth:`add_applied` do the same for other users; :meth:`per_sample`
+    returns the per-sample values as arrays. The monitor counts (``saturated_samples``,
+    ``rre_violations``, ``geodesic_failures``, ``eeb_violations``) and
+    ``first_eeb_violation_t`` (s since t0 of the first sample with ||d_est - d|| > EEB, nan
+    if none) are computed from the per-sample lists.
+    ``has_eeb``: whether the controller reported an estimation error bound (an estimate
+    and a finite EEB at some sample)."""
 
     def __init__(self, control_dt: float, rate: float, t0: float = 0.0,
                  certificate_settings: CertificateSettings | None = None) -> None:
@@ -51,18 +55,17 @@ class RunStatistics:
         self.t_rel: list[float] = []
         self.valid_for_ratio: list[bool] = []
         self.saturated_flags: list[bool] = []
+        self.rre_ok: list[bool] = []
+        self.geodesic_ok: list[bool] = []
+        self.estimation_error: list[float] = []
+        self.eeb: list[float] = []
         self.states = array("d")
         self.command_us: list[float] = []
         self.has_eeb = False
-        self.first_eeb_violation_t = math.nan
         self.cost_input = 0.0
         self.max_position_error = 0.0
         self.final_position_error = math.nan
-        self.saturated_samples = 0
-        self.rre_violations = 0
-        self.eeb_violations = 0
         self.guard_clipped_samples = 0
-        self.geodesic_failures = 0
         self.contact_samples = 0
 
     @property
@@ -70,33 +73,104 @@ class RunStatistics:
         """Number of control samples recorded."""
         return len(self.energy)
 
+    @property
+    def saturated_samples(self) -> int:
+        """Control samples whose command the controller clipped to U."""
+        return int(sum(self.saturated_flags))
+
+    @property
+    def rre_violations(self) -> int:
+        """Control samples whose command violated the (robust) Riemann energy condition."""
+        return len(self.rre_ok) - int(sum(self.rre_ok))
+
+    @property
+    def geodesic_failures(self) -> int:
+        """Control samples whose geodesic did not converge."""
+        return len(self.geodesic_ok) - int(sum(self.geodesic_ok))
+
+    def _eeb_violated(self) -> np.ndarray:
+        """(K,) bool: ||d_est - d_true|| > EEB (false where either is nan)."""
+        return (np.asarray(self.estimation_error, dtype=float)
+                > np.asarray(self.eeb[: len(self.estimation_error)], dtype=float))
+
+    @property
+    def eeb_violations(self) -> int:
+        """Control samples with ||d_est - d_true|| > EEB."""
+        return int(np.count_nonzero(self._eeb_violated()))
+
+    @property
+    def first_eeb_violation_t(self) -> float:
+        """s since t0 of the first sample with ||d_est - d_true|| > EEB (nan if none)."""
+        violated = self._eeb_violated()
+        return float(self.t_rel[int(np.argmax(violated))]) if violated.any() else math.nan
+
+    def sample_lists(self) -> tuple:
+        """The per-sample accumulators the simulation loop appends to, in this order:
+        energy, t_rel, valid_for_ratio, command_us, states, saturated_flags, rre_ok,
+        geodesic_ok, estimation_error, eeb."""
+        return (self.energy, self.t_rel, self.valid_for_ratio, self.command_us, self.states,
+                self.saturated_flags, self.rre_ok, self.geodesic_ok, self.estimation_error,
+                self.eeb)
+
     def add(self, t_rel: float, position_error: float, energy: float, saturated: bool,
-            geodesic_converged: bool, rre_satisfied: bool, eeb_violated: bool,
-            command_us: float, state=None, has_eeb: bool = False) -> None:
-        """Record one control sample (time since t0 in s, ||p - p*|| m, energy, flags, the
-        true state (6,) if known, whether the controller has an EEB)."""
+            geodesic_converged: bool, rre_satisfied: bool, estimation_error: float,
+            eeb: float, command_us: float, state=None) -> None:
+        """Record one control sample (time since t0 in s, ||p - p*|| m, energy, flags,
+        ||d_est - d_true|| N and the EEB N (nan if none), the controller's time in us, the
+        true state (6,) if known)."""
         self.energy.append(energy)
         self.t_rel.append(t_rel)
         self.valid_for_ratio.append((not saturated) and geodesic_converged)
         self.saturated_flags.append(bool(saturated))
+        self.rre_ok.append(bool(rre_satisfied))
+        self.geodesic_ok.append(bool(geodesic_converged))
+        self.estimation_error.append(estimation_error)
+        self.eeb.append(eeb)
         if state is not None:
             self.states.extend([float(v) for v in state])
-        self.has_eeb = self.has_eeb or bool(has_eeb)
-        if eeb_violated and not self.eeb_violations:
-            self.first_eeb_violation_t = t_rel
+        self.has_eeb = self.has_eeb or (estimation_error == estimation_error and eeb == eeb)
         self.command_us.append(command_us)
         self.final_position_error = position_error
         if t_rel >= MAX_ERROR_AFTER_S - 1e-12 and position_error > self.max_position_error:
             self.max_position_error = position_error
-        self.saturated_samples += bool(saturated)
-        self.geodesic_failures += not geodesic_converged
-        self.rre_violations += not rre_satisfied
-        self.eeb_violations += bool(eeb_violated)
 
     def add_applied(self, u1: float, u2: float, clipped: bool) -> None:
         """Record the input applied over one control period (for cost_J)."""
         self.cost_input += (u1 * u1 + u2 * u2) * self.control_dt
         self.guard_clipped_samples += bool(clipped)
+
+    def per_sample(self) -> dict[str, np.ndarray]:
+        """The values of every control sample k = 0..K-1 (K samples with monitors; a flight
+        ended by a verdict or a controller failure has none at its last state), as arrays:
+
+        ``t_rel`` (K,) s since t0; ``energy`` (K,) the Riemann energy (nan without one);
+        ``saturated`` (K,) bool, the command was clipped to U; ``rre_ok`` (K,) bool, the
+        applied command satisfies the (robust) Riemann energy condition (the law's
+        ``rre_satisfied``); ``geodesic_ok`` (K,) bool, the geodesic converged (true without
+        a geodesic); ``estimation_error`` (K,) N, ||d_est - d_true|| with d_true the
+        disturbance applied in the first physics step of the control period that starts at
+        the sample (evaluated at its start: the sample's time and state; the same d over
+        the whole period at the default control_dt = sim_dt; at the final sample, which
+        starts no period, d at its state), nan when the controller estimates nothing or
+        reports no d_est; ``eeb`` (K,) N, the estimation
+        error bound the law used (nan if none); ``x`` (K, 6) the true states.
+        """
+        columns = (self.t_rel, self.energy, self.saturated_flags, self.rre_ok,
+                   self.geodesic_ok, self.estimation_error, self.eeb)
+        n = min(len(c) for c in columns)  # equal, unless user code raised inside a sample
+        x = np.full((n, STATE_DIM), math.nan)  # nan for samples added without a state
+        m = min(n, len(self.states) // STATE_DIM)
+        x[:m] = np.frombuffer(self.states, dtype=float)[: m * STATE_DIM].reshape(m, STATE_DIM)
+        return {
+            "t_rel": np.asarray(self.t_rel[:n], dtype=float),
+            "energy": np.asarray(self.energy[:n], dtype=float),
+            "saturated": np.asarray(self.saturated_flags[:n], dtype=bool),
+            "rre_ok": np.asarray(self.rre_ok[:n], dtype=bool),
+            "geodesic_ok": np.asarray(self.geodesic_ok[:n], dtype=bool),
+            "estimation_error": np.asarray(self.estimation_error[:n], dtype=float),
+            "eeb": np.asarray(self.eeb[:n], dtype=float),
+            "x": x,
+        }
 
     def energy_fields(self) -> dict:
         """energy_initial, energy_peak, energy_mean, energy_bound_ratio_max (None if
