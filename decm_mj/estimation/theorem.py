@@ -285,37 +285,16 @@ def check_theorem1(
         conds.append(ConditionResult("eq:ustar-bardeltauL-condition", None, "needs a metric"))
         conds.append(ConditionResult("eq:xstar0-x0-condition (tube)", None, "needs a metric"))
     else:
-        lam = metric.rate
-        if gain is None:
-            gain = control_effort_gain(metric, model, d_hat)
-        d0 = straight_line_length(metric, x_plan[0], x0)
-        dbar = d0 * np.exp(-lam * (t - t[0])) + epsilon
-        T = settings.sample_time
         if theoretical_eeb:
             constants = constants or estimation_bound_constants(model)
-            eeb = np.array([filtered_eeb(tk - t[0], T, constants, settings.filter_kf,
-                                         model_error_bound) for tk in t])
+            eeb = np.array([filtered_eeb(tk - t[0], settings.sample_time, constants,
+                                         settings.filter_kf, model_error_bound) for tk in t])
         else:
             eeb = np.array([settings.eeb_at(tk - t[0]) for tk in t])
-        du = 0.5 * dbar * gain.gain + model_error_bound + 2.0 * eeb
-        lo_ok = u_plan >= U.lo + du[:, None]
-        hi_ok = u_plan <= U.hi - du[:, None]
-        ok = np.all(lo_ok & hi_ok, axis=-1)
-        conds.append(ConditionResult(
-            "eq:ustar-bardeltauL-condition", bool(ok.all()),
-            f"delta_u^L in [{du.min():.3g}, {du.max():.3g}] N (gain {gain.gain:.4g}, "
-            f"d(x*0,x0) <= {d0:.4g}, delta_tilde {model_error_bound:.4g}, "
-            f"delta_de in [{eeb.min():.3g}, {eeb.max():.3g}]); U/2 = {U.hi[0] / 2:.3f} N; "
-            f"{int((~ok).sum())} of {t.size} samples violate"))
-        a1, a2 = metric_bounds(metric)
-        r = math.sqrt(a2 / a1) * float(np.linalg.norm(x0 - x_plan[0])) * np.exp(
-            -lam * (t - t[0]))
-        inner = np.all((x_plan - r[:, None] > state_set.lo) & (x_plan + r[:, None] < state_set.hi),
-                       axis=-1)
-        conds.append(ConditionResult(
-            "eq:xstar0-x0-condition (tube)", bool(inner.all()),
-            f"tube radius sqrt(a2/a1)|x0-x*0| = {r[0]:.4g} at t=0 (a2/a1 = {a2 / a1:.4g}); "
-            f"{int((~inner).sum())} of {t.size} samples leave int X"))
+        if gain is None:
+            gain = control_effort_gain(metric, model, d_hat)
+        conds.extend(_metric_conditions(t, x_plan, u_plan, x0, metric, gain, eeb,
+                                        model_error_bound, U, state_set, epsilon))
     R = np.linalg.norm(x_plan, axis=-1)
     lit = bool(np.all((-R[:, None] > state_set.lo) & (R[:, None] < state_set.hi)))
     conds.append(ConditionResult(
@@ -324,6 +303,38 @@ def check_theorem1(
         "is not interior and the printed condition cannot hold"))
     return Theorem1Check(tuple(conds))
 
+
+def _metric_conditions(t: np.ndarray, x_plan: np.ndarray, u_plan: np.ndarray, x0: np.ndarray,
+                       metric: Metric, gain: ControlEffortGain, eeb: np.ndarray,
+                       model_error_bound: float, U: Box, state_set: Box, epsilon: float
+                       ) -> list[ConditionResult]:
+    """The two conditions of :func:`check_theorem1` that need a metric: the input margin
+    eq:ustar-bardeltauL-condition with delta_u^L(t) = d_bar(t) gain / 2 + delta_tilde
+    + 2 delta_de(t) (eeb (T,) N: delta_de at the plan's times; d_bar(t) = d(x*(0), x(0))
+    e^{-lambda t} + epsilon), and the tube condition eq:xstar0-x0-condition as intended."""
+    lam = metric.rate
+    d0 = straight_line_length(metric, x_plan[0], x0)
+    dbar = d0 * np.exp(-lam * (t - t[0])) + epsilon
+    du = 0.5 * dbar * gain.gain + model_error_bound + 2.0 * eeb
+    lo_ok = u_plan >= U.lo + du[:, None]
+    hi_ok = u_plan <= U.hi - du[:, None]
+    ok = np.all(lo_ok & hi_ok, axis=-1)
+    margin = ConditionResult(
+        "eq:ustar-bardeltauL-condition", bool(ok.all()),
+        f"delta_u^L in [{du.min():.3g}, {du.max():.3g}] N (gain {gain.gain:.4g}, "
+        f"d(x*0,x0) <= {d0:.4g}, delta_tilde {model_error_bound:.4g}, "
+        f"delta_de in [{eeb.min():.3g}, {eeb.max():.3g}]); U/2 = {U.hi[0] / 2:.3f} N; "
+        f"{int((~ok).sum())} of {t.size} samples violate")
+    a1, a2 = metric_bounds(metric)
+    r = math.sqrt(a2 / a1) * float(np.linalg.norm(x0 - x_plan[0])) * np.exp(
+        -lam * (t - t[0]))
+    inner = np.all((x_plan - r[:, None] > state_set.lo) & (x_plan + r[:, None] < state_set.hi),
+                   axis=-1)
+    tube = ConditionResult(
+        "eq:xstar0-x0-condition (tube)", bool(inner.all()),
+        f"tube radius sqrt(a2/a1)|x0-x*0| = {r[0]:.4g} at t=0 (a2/a1 = {a2 / a1:.4g}); "
+        f"{int((~inner).sum())} of {t.size} samples leave int X")
+    return [margin, tube]
 
 
 __all__ = [

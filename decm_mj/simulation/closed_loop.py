@@ -176,9 +176,6 @@ class _Loop:
         # the ODE backend (or MuJoCo without contacts) tests for an overlap at every control
         # sample; the prefilter circles of the audit skip the MuJoCo call far from obstacles
         self._circles = audit.prefilter_circles if self.geometric_crash_test else ()
-        # a controller whose ``estimator`` is None estimates nothing: its d_est / eeb (the
-        # learned value, the bound of its law) are not an estimate and its error bound
-        self._estimates = getattr(controller, "estimator", True) is not None
 
     def _fail(self, t: float, reason: str, status: str = CONTROLLER_FAILED) -> None:
         self.verdict = Verdict(status, reason, t)
@@ -217,6 +214,10 @@ class _Loop:
         else:
             plant.reset(self.t0, self.x0)
         controller.reset(self.t0, self.x0.copy(), cfg.control_dt)
+        # a controller whose ``estimator`` is None (after its reset) estimates nothing: its
+        # d_est / eeb (the learned value, the bound of its law) are not an estimate and its
+        # error bound
+        self._estimates = getattr(controller, "estimator", True) is not None
         actuator = Actuator(plant, cfg, self.guard_lo, self.guard_hi, self.hover,
                             self.audit.contact_obstacle)
         bar = _progress_bar(progress, cfg.n_control * cfg.control_dt)
