@@ -126,3 +126,67 @@ def test_module_size(name):
 def test_few_modules_at_the_top_level():
     top = [p.name for p in PACKAGE_DIR.glob("*.py") if p.name != "__init__.py"]
     assert len(top) <= MAX_TOP_LEVEL_MODULES, sorted(top)
+
+
+MAX_FUNCTION_LINES = 100
+#: Compiled numba kernels allowed to be longer, with the measured cost of splitting them.
+LONG_KERNELS: dict[str, str] = {}
+#: Today's long functions that their owners are splitting in parallel work; this set empties
+#: as the splits land (an entry that is no longer long fails the test below).
+PENDING = {
+    "decm_mj.simulation.loop.simulate",
+    "decm_mj.planning.planner.plan_trajectory",
+}
+
+
+def _function_lengths() -> dict[str, int]:
+    """Lines (from ``def`` to the last line of the body) of every function and method in
+    decm_mj, by qualified name (module.Class.function; nested functions count on their
+    own)."""
+    lengths: dict[str, int] = {}
+
+    def visit(node: ast.AST, prefix: str) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+                name = f"{prefix}.{child.name}"
+                if not isinstance(child, ast.ClassDef):
+                    lengths[name] = child.end_lineno - child.lineno + 1
+                visit(child, name)
+            else:
+                visit(child, prefix)
+
+    for module, path in MODULES.items():
+        visit(ast.parse(path.read_text(), str(path)), module)
+    return lengths
+
+
+FUNCTION_LINES = _function_lengths()
+
+
+def test_no_function_over_100_lines():
+    long = {name: n for name, n in FUNCTION_LINES.items() if n > MAX_FUNCTION_LINES}
+    unexpected = {name: n for name, n in long.items()
+                  if name not in LONG_KERNELS and name not in PENDING}
+    assert unexpected == {}, f"functions over {MAX_FUNCTION_LINES} lines: {unexpected}"
+
+
+def test_the_exceptions_are_still_needed():
+    stale = sorted(name for name in (*LONG_KERNELS, *PENDING)
+                   if FUNCTION_LINES.get(name, 0) <= MAX_FUNCTION_LINES)
+    assert stale == [], f"no longer over {MAX_FUNCTION_LINES} lines (remove them): {stale}"
+
+
+def test_the_long_kernels_are_compiled():
+    for name in LONG_KERNELS:
+        module, _, function = name.rpartition(".")
+        source = MODULES[module].read_text()
+        tree = ast.parse(source)
+        node = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == function)
+        decorators = [ast.unparse(d) for d in node.decorator_list]
+        assert any(d.startswith(("numba.njit", "njit")) for d in decorators), (name, decorators)
+
+
+def test_the_length_rule_sees_a_long_function(monkeypatch):
+    monkeypatch.setitem(FUNCTION_LINES, "decm_mj.fake.too_long", MAX_FUNCTION_LINES + 1)
+    with pytest.raises(AssertionError, match="too_long"):
+        test_no_function_over_100_lines()
