@@ -186,31 +186,40 @@ def energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, a, grad,
         E += cw * e
         outer_packed(z, zz)
         quadratic_forms(sym_coeffs, zz, q)
-        dy2 = 0.0  # de/dphi = -z^T W_phi z
-        dy3 = 0.0  # de/dv_x = -z^T W_vx z
-        for k in range(K):
-            dy2 -= hp[k] * q[k]
-            dy3 -= hv[k] * q[k]
-        for k in range(m):
-            p = cw * disc[jn, 2 + k]
-            qb = cw * disc[jn, 2 + m + k]
-            for al in range(6):
-                grad[6 * k + al] += 2.0 * qb * z[al]
-            grad[6 * k + 2] += p * dy2
-            grad[6 * k + 3] += p * dy3
-        for al in range(6):  # de/dg = 2 z times d gamma_t / d(x*, x) = -+1/2
-            grad[n + al] -= cw * z[al]
-            grad[n + 6 + al] += cw * z[al]
-        w0 = 0.5 * cw * (1.0 - t)
-        w1 = 0.5 * cw * (1.0 + t)
-        grad[n + 2] += w0 * dy2
-        grad[n + 3] += w0 * dy3
-        grad[n + 8] += w1 * dy2
-        grad[n + 9] += w1 * dy3
+        _node_gradient(disc, jn, m, cw, t, hp, hv, q, z, grad)
         if want_hessian:
             _node_hessian(sym_coeffs, disc, jn, m, cw, hp, hv, hpp, hpv, hvv, q, z, L, dinv,
                           Wpk, Wvk, vp, vv, up, uv, ecol, H_gn, H_c)
     return E
+
+
+@numba.njit(cache=True, inline="always")
+def _node_gradient(disc, jn, m, cw, t, hp, hv, q, z, grad) -> None:
+    """Add node jn's terms (weight cw, parameter t) to grad: dE/da (6m) and the endpoint
+    partials dE/dx*, dE/dx, from z = W^{-1} g and the quadratic forms q (K,) with the
+    feature derivatives hp, hv (K,)."""
+    n = 6 * m
+    dy2 = 0.0  # de/dphi = -z^T W_phi z
+    dy3 = 0.0  # de/dv_x = -z^T W_vx z
+    for k in range(hp.shape[0]):
+        dy2 -= hp[k] * q[k]
+        dy3 -= hv[k] * q[k]
+    for k in range(m):
+        p = cw * disc[jn, 2 + k]
+        qb = cw * disc[jn, 2 + m + k]
+        for al in range(6):
+            grad[6 * k + al] += 2.0 * qb * z[al]
+        grad[6 * k + 2] += p * dy2
+        grad[6 * k + 3] += p * dy3
+    for al in range(6):  # de/dg = 2 z times d gamma_t / d(x*, x) = -+1/2
+        grad[n + al] -= cw * z[al]
+        grad[n + 6 + al] += cw * z[al]
+    w0 = 0.5 * cw * (1.0 - t)
+    w1 = 0.5 * cw * (1.0 + t)
+    grad[n + 2] += w0 * dy2
+    grad[n + 3] += w0 * dy3
+    grad[n + 8] += w1 * dy2
+    grad[n + 9] += w1 * dy3
 
 
 @numba.njit(cache=True)

@@ -194,41 +194,9 @@ def solve_geodesic_kernel(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter
     H_c = work[o + n * n:o + 2 * n * n].reshape((n, n))
     mid = work[o + 2 * n * n:o + 2 * n * n + 6]
     half = work[o + 2 * n * n + 6:o + 2 * n * n + 12]
-    for i in range(STATE_DIM):
-        mid[i] = 0.5 * (x_star[i] + x[i])
-        half[i] = 0.5 * (x[i] - x_star[i])
-        out[OUT_X_STAR + i] = x_star[i]
-        out[OUT_X + i] = x[i]
-
-    istate[IST_ITERATIONS] = 0
-    istate[IST_FACTORIZATIONS] = 0
-    istate[IST_CONVERGED] = 0
-    istate[IST_FACTOR_AGE] += 1
-    if istate[IST_FACTOR_AGE] > max_factor_age:
-        istate[IST_HAS_FACTOR] = 0
-    E = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full,
-                               False, H_gn, H_c, node_work)
-    warm = False
-    for k in range(m):
-        for al in range(STATE_DIM):
-            if coef[k, al] != 0.0:
-                warm = True
-    if warm and (line_check or not np.isfinite(E)):
-        # the straight line (a = 0), if the warm start left the region where W is PD or
-        # if asked to compare
-        for k in range(m):
-            for al in range(STATE_DIM):
-                a_t[k, al] = 0.0
-        E_line = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, a_t,
-                                        grad_t, False, H_gn, H_c, node_work)
-        if E_line < E or not np.isfinite(E):
-            for k in range(m):
-                for al in range(STATE_DIM):
-                    coef[k, al] = 0.0
-            for i in range(n + 12):
-                grad_full[i] = grad_t[i]
-            E = E_line
-            istate[IST_HAS_FACTOR] = 0
+    _begin(x_star, x, max_factor_age, mid, half, out, istate)
+    E = _start_energy(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full, a_t, grad_t,
+                      line_check, H_gn, H_c, node_work, istate)
     dec = np.inf
     converged = False
     iterations = 0
@@ -255,9 +223,7 @@ def solve_geodesic_kernel(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter
                 fresh = True
                 dec_prev = np.inf
                 continue
-            for k in range(m):
-                for al in range(STATE_DIM):
-                    a_t[k, al] = coef[k, al] + step[STATE_DIM * k + al]
+            _trial_point(coef, step, 1.0, a_t)
             E_t = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, a_t,
                                          grad_t, False, H_gn, H_c, node_work)
             need = (_ARMIJO if fresh else _CHORD_DECREASE) * dec
@@ -268,25 +234,12 @@ def solve_geodesic_kernel(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter
                     fresh = True
                     dec_prev = np.inf
                     continue
-                alpha = 1.0
-                accepted = False
-                for _ in range(_MAX_HALVINGS):
-                    alpha *= 0.5
-                    for k in range(m):
-                        for al in range(STATE_DIM):
-                            a_t[k, al] = coef[k, al] + alpha * step[STATE_DIM * k + al]
-                    E_t = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half,
-                                                 a_t, grad_t, False, H_gn, H_c, node_work)
-                    if E_t <= E - _ARMIJO * alpha * dec:
-                        accepted = True
-                        break
-                if not accepted:
+                E_t = _backtrack(kind, exps, sym_coeffs, disc, mid, half, coef, step, E, dec,
+                                 a_t, grad_t, H_gn, H_c, node_work)
+                if not np.isfinite(E_t):
                     break  # no descent along the Newton direction: stop, not converged
-            for k in range(m):
-                for al in range(STATE_DIM):
-                    coef[k, al] = a_t[k, al]
-            for i in range(n + 12):
-                grad_full[i] = grad_t[i]
+            coef[:, :] = a_t
+            grad_full[:] = grad_t
             E = E_t
             iterations += 1
             fresh = False
@@ -294,20 +247,96 @@ def solve_geodesic_kernel(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter
     istate[IST_ITERATIONS] = iterations
     istate[IST_TOTAL_FACTORIZATIONS] += istate[IST_FACTORIZATIONS]
     istate[IST_CONVERGED] = 1 if converged else 0
+    _write_outputs(kind, exps, sym_coeffs, x_star, x, E, dec, grad_full[n:n + 12], node_work,
+                   out)
+    return CODE_CONVERGED if converged else CODE_NOT_CONVERGED
+
+
+@numba.njit(cache=True, inline="always")
+def _begin(x_star, x, max_factor_age, mid, half, out, istate) -> None:
+    """The curve's midpoint and half-difference of the endpoints, the endpoints into out,
+    this solve's counters reset and the factor aged (dropped when older than
+    max_factor_age solves)."""
+    for i in range(STATE_DIM):
+        mid[i] = 0.5 * (x_star[i] + x[i])
+        half[i] = 0.5 * (x[i] - x_star[i])
+        out[OUT_X_STAR + i] = x_star[i]
+        out[OUT_X + i] = x[i]
+    istate[IST_ITERATIONS] = 0
+    istate[IST_FACTORIZATIONS] = 0
+    istate[IST_CONVERGED] = 0
+    istate[IST_FACTOR_AGE] += 1
+    if istate[IST_FACTOR_AGE] > max_factor_age:
+        istate[IST_HAS_FACTOR] = 0
+
+
+@numba.njit(cache=True, inline="always")
+def _trial_point(coef, step, alpha, a_t) -> None:
+    """a_t <- coef + alpha step (step flat, index 6 k + alpha)."""
+    for k in range(coef.shape[0]):
+        for al in range(STATE_DIM):
+            a_t[k, al] = coef[k, al] + alpha * step[STATE_DIM * k + al]
+
+
+@numba.njit(cache=True, inline="always")
+def _start_energy(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full, a_t, grad_t,
+                  line_check, H_gn, H_c, node_work, istate) -> float:
+    """Step 1 of the algorithm: E (and grad_full) at the warm start ``coef``, or at the
+    straight line (coef and the factor reset) if the warm start left the region where W is
+    positive definite or, with ``line_check``, if the line's energy is lower."""
+    E = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full,
+                               False, H_gn, H_c, node_work)
+    warm = False
+    for k in range(coef.shape[0]):
+        for al in range(STATE_DIM):
+            if coef[k, al] != 0.0:
+                warm = True
+    if warm and (line_check or not np.isfinite(E)):
+        a_t[:, :] = 0.0
+        E_line = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, a_t,
+                                        grad_t, False, H_gn, H_c, node_work)
+        if E_line < E or not np.isfinite(E):
+            coef[:, :] = 0.0
+            grad_full[:] = grad_t
+            E = E_line
+            istate[IST_HAS_FACTOR] = 0
+    return E
+
+
+@numba.njit(cache=True, inline="always")
+def _backtrack(kind, exps, sym_coeffs, disc, mid, half, coef, step, E, dec, a_t, grad_t,
+               H_gn, H_c, node_work) -> float:
+    """Armijo backtracking along ``step`` from coef (energy E, decrement dec): the energy
+    at the first accepted a_t (grad_t filled there), or nan if none of the halvings is."""
+    alpha = 1.0
+    for _ in range(_MAX_HALVINGS):
+        alpha *= 0.5
+        _trial_point(coef, step, alpha, a_t)
+        E_t = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, a_t, grad_t,
+                                     False, H_gn, H_c, node_work)
+        if E_t <= E - _ARMIJO * alpha * dec:
+            return E_t
+    return np.nan
+
+
+@numba.njit(cache=True, inline="always")
+def _write_outputs(kind, exps, sym_coeffs, x_star, x, E, dec, grad_x, node_work,
+                   out) -> None:
+    """Energy, decrement and the endpoint tangents (from the endpoint partials grad_x (12,))
+    into out; the tangents are nan when E is not finite."""
+    K = exps.shape[0]
     out[OUT_ENERGY] = E if np.isfinite(E) else np.inf
     out[OUT_DECREMENT] = dec
     if np.isfinite(E):
         K3 = 9 * K + 3 * TABLE_SIZE
-        endpoint_tangents(kind, exps, sym_coeffs, x_star, x, grad_full[n:n + 6],
-                          grad_full[n + 6:n + 12], node_work[9 * K:K3], node_work[0:K],
-                          node_work[K:2 * K], node_work[2 * K:3 * K],
-                          node_work[K3:K3 + SYM_STRIDE],
+        endpoint_tangents(kind, exps, sym_coeffs, x_star, x, grad_x[0:6], grad_x[6:12],
+                          node_work[9 * K:K3], node_work[0:K], node_work[K:2 * K],
+                          node_work[2 * K:3 * K], node_work[K3:K3 + SYM_STRIDE],
                           out[OUT_GAMMA_S0:OUT_GAMMA_S0 + 6],
                           out[OUT_GAMMA_S1:OUT_GAMMA_S1 + 6])
     else:
         for al in range(12):
             out[OUT_GAMMA_S0 + al] = np.nan
-    return CODE_CONVERGED if converged else CODE_NOT_CONVERGED
 
 
 __all__ = [
