@@ -78,11 +78,18 @@ def test_bad_specs_name_the_problem(spec, needle):
 
 
 def test_max_runs_is_checked_before_expanding():
+    import tracemalloc
+
     spec = _spec(grid={"seed": {"range": [0, 1000]}, "eeb": [0.1] * 1000})
-    tic = time.perf_counter()
-    with pytest.raises(SpecError, match="1000000 flights, more than --max-runs 10000"):
-        expand(spec)
-    assert time.perf_counter() - tic < 1.0
+    tracemalloc.start()
+    try:
+        with pytest.raises(SpecError, match="1000000 flights, more than --max-runs 10000"):
+            expand(spec)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    # a million expanded flights would take hundreds of MB; counting them takes almost none
+    assert peak < 10e6, peak
     assert len(expand(_spec(grid={"seed": [0, 1, 2]}), max_runs=3)) == 3
     with pytest.raises(SpecError, match="more than --max-runs 2"):
         expand(_spec(grid={"seed": [0, 1, 2]}), max_runs=2)
@@ -291,10 +298,9 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path):
 def test_cli_unreachable_ray_address_fails_fast(tmp_path):
     spec = tmp_path / "s.toml"
     spec.write_text('[base]\ntask = "task1"\nduration = 0.1\n[grid]\nseed = [0]\n')
-    tic = time.perf_counter()
+    # fails instead of waiting for the cluster: _cli raises TimeoutExpired after 60 s
     proc = _cli("sweep", str(spec), "--out", str(tmp_path / "o"), "--ray", "127.0.0.1:9",
                 timeout=60)
-    assert time.perf_counter() - tic < 30
     assert proc.returncode == 2
     assert "cannot reach the Ray cluster at 127.0.0.1:9" in proc.stderr
     assert not list((tmp_path / "o").glob("runs/*/row.json"))

@@ -188,11 +188,10 @@ def sos_result():
     return synthesize_sos(SosSettings())
 
 
-def test_sos_synthesis_is_certified_and_fast(sos_result):
+def test_sos_synthesis_is_certified(sos_result):  # its speed: benchmarks/bench_synthesis.py
     metric = sos_result.metric
     assert sos_result.certificate["certified"]
     assert sos_result.certificate["condition_slack"] > 0.5 * SosSettings().margin
-    assert sos_result.wall_time_s < 60.0
     # no metric can beat the floor at phi = 0; the acceptance asks for <= 128
     assert 125.84 <= metric.condition_number <= 128.0
     report = verify_metric(metric, settings=FAST_VERIFY)

@@ -251,14 +251,24 @@ def test_the_warm_up_says_it_compiles_and_is_not_in_the_flight_time(monkeypatch,
     monkeypatch.setattr(flight, "_WARM", set())
     monkeypatch.setattr(flight, "COMPILE_NOTICE_AFTER_S", 0.05)
     real_command = hover.LqrController.command
-    first = []
+    real_warm_up = flight.warm_up
+    phase = []  # "warm-up" while flight.warm_up runs, then "flight"
+    first = []  # the phase of the first controller call
+
+    def warm_up(*args, **kwargs):
+        phase.append("warm-up")
+        try:
+            return real_warm_up(*args, **kwargs)
+        finally:
+            phase.append("flight")
 
     def slow_first_call(self, t, x):  # stands in for numba compiling on the first call
         if not first:
-            first.append(t)
+            first.append(phase[-1] if phase else "flight")
             _time.sleep(0.5)
         return real_command(self, t, x)
 
+    monkeypatch.setattr(flight, "warm_up", warm_up)
     monkeypatch.setattr(hover.LqrController, "command", slow_first_call)
     settings = flight.RunSettings(controller="lqr", duration=0.01, progress=True)
     result = flight.run_flight(settings)
@@ -266,7 +276,8 @@ def test_the_warm_up_says_it_compiles_and_is_not_in_the_flight_time(monkeypatch,
     assert "compiling the control hot path" in err and "compiled in" in err
     s = result.summary
     assert s["hot_path_warmup_s"] >= 0.5
-    assert s["wall_time_s"] < 0.5  # the flight itself did not pay for it
+    # the slow first call ran inside the warm-up, so the flight itself did not pay for it
+    assert first[0] == "warm-up"
     again = flight.run_flight(settings)
     assert again.summary["hot_path_warmup_s"] is None
     assert "compiling" not in capsys.readouterr().err
