@@ -5,7 +5,8 @@ controller is sampled every ``control_dt`` (a multiple of sim_dt) and its comman
 (zero-order hold) until the next sample; the estimator period ``estimator_dt`` is the
 controller's business (validated here to be a multiple of control_dt); arrays are logged
 every ``log_dt`` (a multiple of control_dt) plus the final sample. Summary integrals and
-counts are accumulated at every control sample.
+counts are accumulated at every control sample. The per-sample loop is
+:mod:`decm_mj.simulation.closed_loop`.
 
 Per control sample k at t_k = t0 + k control_dt:
 
