@@ -73,7 +73,7 @@ class Actuator:
     whose first applied input was clipped), ``step_index`` (physics steps done).
     """
 
-    __slots__ = ("_contact_obstacle", "_data", "_in_contact", "_last_d", "_read_force",
+    __slots__ = ("_contact_obstacle", "_data", "_fast", "_in_contact", "_last_d", "_read_force",
                  "_set_input", "_step", "buffer", "clipped", "contacts", "cost_input",
                  "dt_c", "dt_s", "guard", "lagged", "step_index", "steps")
 
@@ -92,6 +92,9 @@ class Actuator:
                                             config.sim_dt)
         self.cost_input = 0.0
         self.contacts = self.clipped = self.step_index = 0
+        # what hold() reads at every call, in one tuple (one attribute load)
+        self._fast = (*self.guard, self.buffer, self.steps, self._set_input, self._step,
+                      self._in_contact, self._last_d, self._read_force, self.dt_c)
 
     def hold(self, u1: float, u2: float) -> tuple[tuple[float, float], float, float, int | None]:
         """Apply the command (u1, u2) N issued now over one control period.
@@ -100,20 +103,18 @@ class Actuator:
         or with a motor lag the thrust received; d1, d2: the disturbance applied in that
         step, N per rotor; the obstacle index of the period's first MuJoCo contact or None).
         """
-        lo1, lo2, hi1, hi2 = self.guard
-        buffer, set_input, step, in_contact = (self.buffer, self._set_input, self._step,
-                                               self._in_contact)
+        (lo1, lo2, hi1, hi2, buffer, steps, set_input, step, in_contact, last_d, read_force,
+         dt_c) = self._fast
         n = self.step_index
-        if buffer is not None:
+        if buffer is None:
+            a1, a2 = u1, u2
+        else:
             buffer.push(n, u1, u2)
             a1, a2 = buffer.advance(n)
-        else:
-            a1, a2 = u1, u2
         c1 = lo1 if a1 < lo1 else (hi1 if a1 > hi1 else a1)
         c2 = lo2 if a2 < lo2 else (hi2 if a2 > hi2 else a2)
         set_input(c1, c2)
         step()
-        last_d = self._last_d
         d1, d2 = last_d[0], last_d[1]
         hit = None
         if in_contact():
@@ -121,27 +122,25 @@ class Actuator:
             hit = self._contact_obstacle(self._data)
         if c1 != a1 or c2 != a2:
             self.clipped += 1
-        read_force = self._read_force
-        if read_force is not None:  # the thrust received, every physics step
-            f1, f2 = read_force()
-            applied = (f1, f2)
-            self.cost_input += (f1 * f1 + f2 * f2) * self.dt_s
-        else:
+        if read_force is None:
             applied = (c1, c2)
-            self.cost_input += (c1 * c1 + c2 * c2) * self.dt_c
-        # the sub-steps: one routine for the plain, delay and motor-lag paths
-        for j in range(n + 1, n + self.steps):
-            if buffer is not None:
-                b1, b2 = buffer.advance(j)
-                set_input(lo1 if b1 < lo1 else (hi1 if b1 > hi1 else b1),
-                          lo2 if b2 < lo2 else (hi2 if b2 > hi2 else b2))
-            step()
-            if read_force is not None:
-                f1, f2 = read_force()
-                self.cost_input += (f1 * f1 + f2 * f2) * self.dt_s
-            if hit is None and in_contact():
-                hit = self._contact_obstacle(self._data)
-        self.step_index = n + self.steps
+            self.cost_input += (c1 * c1 + c2 * c2) * dt_c
+        else:  # the thrust received, every physics step
+            f1, f2 = applied = read_force()
+            self.cost_input += (f1 * f1 + f2 * f2) * self.dt_s
+        if steps > 1:  # the sub-steps: one routine for the plain, delay and motor-lag paths
+            for j in range(n + 1, n + steps):
+                if buffer is not None:
+                    b1, b2 = buffer.advance(j)
+                    set_input(lo1 if b1 < lo1 else (hi1 if b1 > hi1 else b1),
+                              lo2 if b2 < lo2 else (hi2 if b2 > hi2 else b2))
+                step()
+                if read_force is not None:
+                    f1, f2 = read_force()
+                    self.cost_input += (f1 * f1 + f2 * f2) * self.dt_s
+                if hit is None and in_contact():
+                    hit = self._contact_obstacle(self._data)
+        self.step_index = n + steps
         return applied, d1, d2, hit
 
 
@@ -248,8 +247,8 @@ class _Loop:
                                              math.isfinite, math.hypot)
         max_error_after, max_error, bar_every = (_MAX_ERROR_AFTER, stats.max_position_error,
                                                  max(1, K // 200))
-        (energies, t_rels, ratio_ok, command_us, states, sat_flags, rre_flags, geo_flags,
-         est_errors, eebs) = stats.sample_lists()
+        (energies, t_rels, command_us, states, sat_flags, rre_flags, geo_flags, est_errors,
+         eebs) = stats.sample_lists()
         log_next = 0  # the next sample index logged on schedule (k % L == 0)
         u_ref, u_cmd, x_ref, applied = _NAN2, _NAN2, _NAN6, (nan, nan)
         out = hit = None  # hit: obstacle index of a MuJoCo contact in the latest period
@@ -306,7 +305,6 @@ class _Loop:
             states.extend(xl)  # with the other per-sample lists (a step may raise)
             t_rel = t - t0
             t_rels.append(t_rel)
-            ratio_ok.append(converged and not saturated)
             stats.final_position_error = final_error = hypot(px - xr[0], pz - xr[1])
             if t_rel >= max_error_after and final_error > max_error:
                 stats.max_position_error = max_error = final_error

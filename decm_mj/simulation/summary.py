@@ -32,8 +32,7 @@ def _json_float(value: float) -> float | None:
 
 class RunStatistics:
     """Accumulator for one run. The simulation loop appends one entry per control sample to
-    the lists ``energy``, ``t_rel`` (s since t0), ``valid_for_ratio`` (not saturated and
-    geodesic converged), ``saturated_flags``, ``rre_ok``, ``geodesic_ok``,
+    the lists ``energy``, ``t_rel`` (s since t0), ``saturated_flags``, ``rre_ok``, ``geodesic_ok``,
     ``estimation_error``, ``eeb``, ``states`` (the true states, 6 floats each, flat in one
     float array: no per-sample Python object for the garbage collector to traverse) and
     ``command_us`` (the hot loop avoids method calls), and updates the sums in place;
@@ -53,7 +52,6 @@ class RunStatistics:
         self.certificate_settings = certificate_settings or CertificateSettings()
         self.energy: list[float] = []
         self.t_rel: list[float] = []
-        self.valid_for_ratio: list[bool] = []
         self.saturated_flags: list[bool] = []
         self.rre_ok: list[bool] = []
         self.geodesic_ok: list[bool] = []
@@ -104,11 +102,17 @@ class RunStatistics:
         violated = self._eeb_violated()
         return float(self.t_rel[int(np.argmax(violated))]) if violated.any() else math.nan
 
+    def valid_for_ratio(self) -> np.ndarray:
+        """(K,) bool: the samples the energy ratio uses (not saturated, geodesic converged)."""
+        n = min(len(self.saturated_flags), len(self.geodesic_ok))
+        return (np.asarray(self.geodesic_ok[:n], dtype=bool)
+                & ~np.asarray(self.saturated_flags[:n], dtype=bool))
+
     def sample_lists(self) -> tuple:
         """The per-sample accumulators the simulation loop appends to, in this order:
-        energy, t_rel, valid_for_ratio, command_us, states, saturated_flags, rre_ok,
+        energy, t_rel, command_us, states, saturated_flags, rre_ok,
         geodesic_ok, estimation_error, eeb."""
-        return (self.energy, self.t_rel, self.valid_for_ratio, self.command_us, self.states,
+        return (self.energy, self.t_rel, self.command_us, self.states,
                 self.saturated_flags, self.rre_ok, self.geodesic_ok, self.estimation_error,
                 self.eeb)
 
@@ -120,7 +124,6 @@ class RunStatistics:
         true state (6,) if known)."""
         self.energy.append(energy)
         self.t_rel.append(t_rel)
-        self.valid_for_ratio.append((not saturated) and geodesic_converged)
         self.saturated_flags.append(bool(saturated))
         self.rre_ok.append(bool(rre_satisfied))
         self.geodesic_ok.append(bool(geodesic_converged))
@@ -197,7 +200,7 @@ class RunStatistics:
         empty = (np.zeros(0), np.zeros(0))
         if not e.size or not (math.isfinite(e[0]) and e[0] > 0 and math.isfinite(self.rate)):
             return empty
-        use = np.isfinite(e) & np.asarray(self.valid_for_ratio, dtype=bool)
+        use = np.isfinite(e) & self.valid_for_ratio()[: e.size]
         use[0] = False
         t = np.asarray(self.t_rel)[use]
         return t, e[use] / (e[0] * (np.exp(-2.0 * self.rate * t) + ENERGY_FLOOR))
