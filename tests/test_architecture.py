@@ -129,7 +129,11 @@ def test_few_modules_at_the_top_level():
 
 
 MAX_FUNCTION_LINES = 100
-#: Compiled numba kernels allowed to be longer, with the measured cost of splitting them.
+#: Compiled numba kernels allowed to be longer, each with the measured cost of splitting it.
+#: None today: solve_geodesic_kernel (149 lines) and energy_and_derivatives (109) were split
+#: into @njit(inline="always") helpers at no measurable cost (warm-started D=12/N=15 solves in
+#: one compiled loop, best of 7 x 4 alternating processes: 12.59 us per solve before and
+#: after at 0.2 ms steps, 18.40 vs 18.45 us at 2 ms).
 LONG_KERNELS: dict[str, str] = {}
 #: Today's long functions that their owners are splitting in parallel work; this set empties
 #: as the splits land (an entry that is no longer long fails the test below).
