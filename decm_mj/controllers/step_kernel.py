@@ -335,6 +335,25 @@ def _record_command(u, fbuf, ibuf, pbuf) -> None:
     fbuf[F_U_PREV + 1] = a1
 
 
+@numba.njit(cache=True, inline="always")
+def _predict_ahead(controller, est_state, fbuf, B, x, d_hat, d_out, k, ibuf, pbuf, delay):
+    """Step 0 of :func:`control_step_kernel` with a predictor: the estimate at the measured
+    state x, then the state ``delay`` periods ahead into pbuf[P_X:P_X + 6] (with the motor
+    lag when ibuf[I_PRED_LAG]). Returns (0 or a STEP_* failure code, the EEB)."""
+    if not np.all(np.isfinite(x)):
+        return STEP_BAD_ENDPOINT, 0.0
+    ok, eeb = _disturbance_terms(controller, est_state, fbuf, B, x, d_hat, d_out, k, ibuf)
+    if not ok:
+        return STEP_BAD_ESTIMATOR_INPUT, eeb
+    if ibuf[I_PRED_LAG] != 0:
+        predict_lag_kernel(x, fbuf[F_D_CHECK:F_D_CHECK + 2], B, fbuf[F_GRAVITY], pbuf,
+                           ibuf[I_PRED_HEAD], delay, ibuf[I_PRED_PER_STEP])
+    else:
+        predict_kernel(x, fbuf[F_D_CHECK:F_D_CHECK + 2], B, fbuf[F_GRAVITY], pbuf,
+                       ibuf[I_PRED_HEAD], delay, ibuf[I_PRED_PER_STEP])
+    return 0, eeb
+
+
 @numba.njit(cache=True)
 def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, d_ref, k, coef, factor, work, out,
                         istate, est_state, fbuf, ibuf, u_out, d_out, pbuf) -> int:
@@ -380,17 +399,10 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, d_ref, k, coef, factor
     x_law = x
     eeb = 0.0
     if predicting:
-        if not np.all(np.isfinite(x)):
-            return STEP_BAD_ENDPOINT
-        ok, eeb = _disturbance_terms(controller, est_state, fbuf, B, x, d_hat, d_out, k, ibuf)
-        if not ok:
-            return STEP_BAD_ESTIMATOR_INPUT
-        if ibuf[I_PRED_LAG] != 0:
-            predict_lag_kernel(x, fbuf[F_D_CHECK:F_D_CHECK + 2], B, fbuf[F_GRAVITY], pbuf,
-                               ibuf[I_PRED_HEAD], delay, ibuf[I_PRED_PER_STEP])
-        else:
-            predict_kernel(x, fbuf[F_D_CHECK:F_D_CHECK + 2], B, fbuf[F_GRAVITY], pbuf,
-                           ibuf[I_PRED_HEAD], delay, ibuf[I_PRED_PER_STEP])
+        status, eeb = _predict_ahead(controller, est_state, fbuf, B, x, d_hat, d_out, k, ibuf,
+                                     pbuf, delay)
+        if status != 0:
+            return status
         x_law = pbuf[P_X:P_X + 6]
 
     # 1. the geodesic, warm-started; a failed solve falls back to the last converged one

@@ -3,9 +3,9 @@
 Arrays are sampled every ``log_dt``; T is the number of logged samples:
 t (T,) s; x, x_ref (T, 6); u (applied to the plant), u_cmd (commanded), u_ref (T, 2) N;
 energy (T,); d_true, d_learned, d_est (T, 2) N; eeb (T,) N; clearance (T,) m;
-saturated, geodesic_converged, rre_satisfied (T,) bool (rre_satisfied: the law's (robust)
-Riemann energy condition held for the returned input). ``geodesic`` optionally holds the geodesic
-samples at each logged time, (T, S, 6).
+saturated, geodesic_converged, rre_satisfied (T,) bool. ``geodesic`` optionally holds the
+geodesic samples at each logged time, (T, S, 6). A file written before ``rre_satisfied``
+was logged loads with it all true (the value of a controller without the condition).
 """
 
 from __future__ import annotations
@@ -36,6 +36,8 @@ ROLLOUT_FIELDS: dict[str, tuple[int, ...]] = {
     "rre_satisfied": (),
 }
 _BOOL_FIELDS = {"saturated", "geodesic_converged", "rre_satisfied"}
+#: arrays added after the first files were written: (value when a file lacks them)
+_ADDED_LATER = {"rre_satisfied": True}
 
 
 @dataclass
@@ -99,7 +101,13 @@ class Rollout:
     @classmethod
     def load(cls, path: str | os.PathLike) -> Rollout:
         with np.load(path, allow_pickle=False) as z:
-            kw = {name: z[name] for name in ROLLOUT_FIELDS}
+            kw = {name: z[name] for name in ROLLOUT_FIELDS if name in z.files}
+            for name, value in _ADDED_LATER.items():
+                if name not in kw:
+                    kw[name] = np.full(kw["t"].shape[:1], value)
+            missing = sorted(set(ROLLOUT_FIELDS) - set(kw))
+            if missing:
+                raise ValueError(f"{path} is not a rollout file: it lacks the arrays {missing}")
             geo = z["geodesic"] if "geodesic" in z.files else None
         return cls(**kw, geodesic=geo)
 
@@ -118,7 +126,7 @@ class RolloutLog:
         self.capacity = n
 
     def row(self, t, x, x_ref, u, u_cmd, u_ref, energy, d_true, d_learned, d_est, eeb,
-            clearance, saturated, converged, geodesic, rre_satisfied=False) -> None:
+            clearance, saturated, converged, geodesic, rre_satisfied=True) -> None:
         i, r = self.n, self.rollout
         r.t[i] = t
         r.x[i] = x
