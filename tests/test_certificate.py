@@ -315,3 +315,21 @@ def test_violations_close_together_are_one_episode():
     assert [[round(a - T0, 6), round(b - T0, 6)] for a, b, _ in k["violation_episodes"]] == [
         [2.0, 2.08], [3.5, 3.5]]
     assert k["violation_episodes"][1][2] == pytest.approx(1.3, rel=1e-3)
+
+
+@pytest.mark.slow
+def test_a_state_margin_keeps_the_cancel_flight_inside_x(tmp_path):
+    """--state-margin 0.1 --law cancel on task 1: the plan keeps 10 % of each interval of X
+    free, and the flight stays inside X on at least 90 % of the control samples after 2 s
+    (the summary's H_X share after 2 s); the plan's cost is in the summary and exceeds the
+    margin-0 plan's 167.4 (docs/planner.md)."""
+    from decm_mj import cli
+
+    out = tmp_path / "margin"
+    code = cli.main(["run", "--task", "task1", "--law", "cancel", "--state-margin", "0.1",
+                     "--out", str(out), "--quiet", "--no-recording"])
+    s = json.loads((out / "summary.json").read_text())
+    assert code == 0 and s["status"] == "ok" and not s["collided"]
+    assert s["state_margin"] == 0.1 and s["plan_cost_J"] > 170.0
+    h_x = s["certificate"]["hypotheses"]["H_X"]
+    assert h_x["after_s"] == 2.0 and h_x["share_after_s"] >= 0.9
