@@ -11,7 +11,7 @@ from decm_mj.params import VEHICLE, Obstacle
 from decm_mj.task_files import TaskFileError, load_task_file
 
 ROOT = Path(__file__).resolve().parent.parent
-EXAMPLE = ROOT / "examples" / "tasks" / "four_posts.toml"
+EXAMPLE = ROOT / "examples" / "task_files" / "four_posts.toml"
 BASE = EXAMPLE.read_text()
 
 
