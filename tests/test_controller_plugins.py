@@ -255,7 +255,9 @@ def test_the_example_package_installs_offline_and_registers_its_three_plugins(tm
                          timeout=300)
     assert run.returncode == 0, run.stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["disturbance_matched"] is False  # sine-wind is a body force
+    # sine-wind is a body force: outside the theorem's model, and the certificate says so
+    static = summary["certificate"]["static_hypotheses"]
+    assert static["disturbance_matched"] is False and static["hold"] is False
     assert summary["pd_max_position_error_m"] > 0
     plugins = summary["provenance"]["plugins"]
     assert {plugins[k]["distribution"] for k in ("controller", "disturbance")} == {

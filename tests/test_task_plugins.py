@@ -22,7 +22,7 @@ from decm_mj.simulation.collision import CollisionAudit
 from decm_mj.simulation.mjcf import MODEL_PATH, compile_model, model_ids, scene_for
 from decm_mj.task_files import load_task_file
 
-FOUR_POSTS = Path(__file__).resolve().parents[1] / "examples" / "tasks" / "four_posts.toml"
+FOUR_POSTS = Path(__file__).resolve().parents[1] / "examples" / "task_files" / "four_posts.toml"
 
 
 @pytest.fixture(scope="module")

@@ -23,7 +23,12 @@ from decm_mj.experiments.settings import RunSettings
 from decm_mj.fileio import git_commit, json_default, sha256_file
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
 from decm_mj.planning.reference import held_at_goal
-from decm_mj.simulation.certificate import certificate_events
+from decm_mj.simulation.certificate import (
+    CertificateSettings,
+    certificate_events,
+    certificate_trace,
+    rollout_per_sample,
+)
 from decm_mj.simulation.rollout import Rollout
 from decm_mj.version import __version__
 
@@ -232,21 +237,13 @@ def run_flight(settings: RunSettings) -> RunResult:
     return result
 
 
-def disturbance_matched(settings: RunSettings) -> bool:
-    """Whether the flight's disturbance field is matched (through the rotors only, the
-    paper's model): False when it has a body-force part (``body(t, x)``), a disturbance
-    outside Theorem 1's model."""
-    field_, _ = settings.disturbance_field()
-    return not callable(getattr(field_, "body", None))
-
-
 def settings_controller(settings: RunSettings):
     """The declaration of the run's controller."""
     return controller_spec(settings.controller)
 
 
 #: Version of the layout of summary.json (CHANGELOG.md lists the changes).
-SUMMARY_SCHEMA_VERSION = 2
+SUMMARY_SCHEMA_VERSION = 3
 #: Keys of the simulation's summary that write_outputs states once elsewhere (provenance,
 #: or the settings at the top of the file).
 _STATED_ELSEWHERE = ("package_version", "git_commit", "controller", "backend", "sim_dt",
@@ -278,13 +275,15 @@ def flight_summary(result: RunResult) -> dict:
         "estimator_dt": setting("estimator_dt"),
         "log_dt": s.log_dt, "margin": s.margin, "state_margin": s.state_margin,
         "disturbance_name": s.disturbance, "disturbance_options": dict(s.disturbance_options),
-        "disturbance_matched": disturbance_matched(s),
         "disturbance_sign": s.disturbance_sign if s.disturbance == "paper" else None,
         "disturbance_scale": s.disturbance_scale,
         "controller_options": dict(s.controller_options),
         "backend": s.backend,
         "adaptation_gain": setting("adaptation_gain"),
         "predictor": setting("predictor"), "assumed_delay_ms": setting("assumed_delay_ms"),
+        "assumed_motor_tau_s": (setting("assumed_motor_tau") if s.predictor != "none"
+                                else None),
+        "actuation": s.actuation,
         "plan_cost_J": result.plan.cost_J,
         "arrival_time_s": result.plan.arrival_time_s,
         "plan_margin_m": result.plan.margin_m,
@@ -297,6 +296,15 @@ def flight_summary(result: RunResult) -> dict:
         for key in ("rre_violations", "geodesic_failures"):
             summary[key] = None
     return summary
+
+
+def _certificate_trace(settings: RunSettings, rollout: Rollout, summary: dict) -> dict:
+    """The certificate's conclusion ratio and span hypotheses at the logged samples, for the
+    recording."""
+    rate = ((summary.get("certificate") or {}).get("conclusion") or {}).get("rate")
+    return certificate_trace(rollout_per_sample(rollout), float(rollout.t[0]) if len(rollout)
+                             else 0.0, float("nan") if rate is None else float(rate),
+                             CertificateSettings(floor_m=settings.certificate_floor_m))
 
 
 def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
@@ -332,6 +340,7 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
             write_recording(staged / "recording.rrd", rollout, result.plan.trajectory.x,
                             obstacles=flight_task(s).obstacles, rate=rate, alpha1=alpha1,
                             events=certificate_events(summary),
+                            certificate=_certificate_trace(result.settings, rollout, summary),
                             metadata={k: v for k, v in summary.items()
                                       if not isinstance(v, dict)})
             summary["recording"] = str(out / "recording.rrd")

@@ -107,8 +107,9 @@ _RUN_COLUMNS = [
     ("energy ratio", _value("energy_bound_ratio_max"), None),
     ("saturated", _value("saturated_samples"), None),
     ("EEB viol.", _value("eeb_violations"), None),
-    ("outside X [s]", _value("certificate.time_outside_X_s"), lambda v: cell(v, "{:.2f}")),
-    ("certificate", lambda r: {True: "held", False: "broken", None: "n/a"}[
+    ("outside X [s]", _value("certificate.hypotheses.H_X.time_outside_s"),
+     lambda v: cell(v, "{:.2f}")),
+    ("certificate", lambda r: {True: "held", False: "violated", None: "n/a"}[
         certificate_held(r)], None),
 ]
 
@@ -277,27 +278,32 @@ def margin_table(records):
 
 
 def certificate_table(records) -> Table:
-    """On how many flights of each controller Theorem 1's promise held."""
+    """On how many flights of each controller Theorem 1's promise held, was violated or could
+    not be checked, with the median share of samples where its hypotheses held and the
+    median time of the first violation."""
     rows = []
     flown = [r for r in records if r.status in ("ok", "failed")]
     for ctrl in sorted({r.settings.get("controller") for r in flown},
                        key=lambda c: PRESENTATION_ORDER.get(c, 99)):
         rs = [r for r in flown if r.settings.get("controller") == ctrl]
         held = [certificate_held(r) for r in rs]
-        counts = {}
-        for r in rs:
-            for why in (r.value("certificate") or {}).get("broken_by") or []:
-                counts[why] = counts.get(why, 0) + 1
+        applicable = [v for v in (r.value("certificate.applicable_fraction") for r in rs)
+                      if v is not None]
+        first = [v for v in (r.value("certificate.conclusion.first_violation_s") for r in rs)
+                 if v is not None]
         rows.append((str(ctrl), str(len(rs)), str(sum(h is True for h in held)),
-                     str(sum(h is None for h in held)),
-                     *(str(counts.get(k, 0)) for k in ("X", "saturation", "energy"))))
+                     str(sum(h is False for h in held)), str(sum(h is None for h in held)),
+                     cell(float(np.median(applicable)) if applicable else None, "{:.3f}"),
+                     cell(float(np.median(first)) if first else None, "{:.2f}")))
     return Table("certificate", "Theorem 1's promise (the certificate block) per controller",
-                 ("controller", "flights", "held", "n/a", "broken: X", "broken: saturation",
-                  "broken: energy"), tuple(rows),
-                 "held: after the first second the state stayed in X enlarged by the stated "
-                 "slack, the input never saturated and the energy ratio stayed <= 1 + the "
-                 "tolerance (docs/run-contract.md); n/a: no energy ratio (no contraction "
-                 "certificate); a flight can be broken by several.")
+                 ("controller", "flights", "held", "violated", "n/a",
+                  "hypotheses held (median share)", "first violation (median, s)"),
+                 tuple(rows),
+                 "held: on every span of samples where the input was not saturated, the robust "
+                 "Riemann energy condition and the estimation error bound held and the "
+                 "geodesic converged, the energy decayed at the certified rate within the "
+                 "floor and tolerance (docs/run-contract.md); n/a: no contraction rate, or "
+                 "the hypotheses held on too few samples to check.")
 
 
 def failure_summary(records) -> Table:

@@ -140,6 +140,32 @@ class Choice:
 
 
 @dataclass(frozen=True)
+class Preset:
+    """A named preset that sets several other run settings (``expands``, field names):
+    ``values(name) -> {field: value}``; None = no preset. Given together with a non-default
+    value of a field it sets, it is refused (one of the two would be silently lost)."""
+
+    names: Callable[[], tuple[str, ...]]
+    values: Callable[[str], dict]
+    expands: tuple[str, ...]
+    what: str
+    numeric = False
+
+    def choices(self):
+        return None
+
+    def parse(self, text: str, flag: str) -> str | None:
+        return None if text.lower() == "none" else self.check(text, flag)
+
+    def check(self, value, label: str) -> str | None:
+        if value is None:
+            return None
+        if not isinstance(value, str) or value not in self.names():
+            raise ValueError(f"unknown {self.what} {value!r}; valid: {', '.join(self.names())}")
+        return value
+
+
+@dataclass(frozen=True)
 class NameOrPath:
     """A name of a registry (``names()``) or the path of a file; ``resolve(value)`` raises
     the owner's ValueError for an unknown name (a path is checked when it is loaded)."""
@@ -391,4 +417,5 @@ class Setting:
 
 
 __all__ = ["Choice", "Composite", "FrozenOptions", "Integer", "Margin", "NameOrPath", "Number",
-           "Options", "Part", "Plugin", "Setting", "Sign", "StateStd", "plain", "shown"]
+           "Options", "Part", "Plugin", "Preset", "Setting", "Sign", "StateStd", "plain",
+           "shown"]

@@ -44,6 +44,7 @@ from decm_mj.experiments.setting_kinds import (
     Options,
     Part,
     Plugin,
+    Preset,
     Setting,
     Sign,
     StateStd,
@@ -53,7 +54,9 @@ from decm_mj.experiments.setting_kinds import (
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
 from decm_mj.params import ALL_TASKS, DEFAULT_MOTOR_TAU, DEFAULT_TIME_STEPS
 from decm_mj.plugins import BUILT_IN
+from decm_mj.simulation.certificate import DEFAULT_FLOOR_M, CertificateSettings
 from decm_mj.simulation.config import BACKENDS, SimulationConfig, SimulationOptions
+from decm_mj.simulation.delay import ACTUATION_PRESETS, actuation_preset
 from decm_mj.simulation.mjcf import PlantMismatch, check_motor_tau
 
 _STEPS = DEFAULT_TIME_STEPS
@@ -86,6 +89,12 @@ def _resolve_task(name: str):
             raise
         raise PluginError(f"unknown task {name!r}; valid tasks: {', '.join(TASKS.names())}, "
                           "the path of a TOML task file or module:attribute") from None
+
+
+def _actuation_values(name: str) -> dict:
+    """The run settings an actuation preset sets (decm_mj.simulation.delay)."""
+    preset = actuation_preset(name)
+    return {"motor_tau": preset.motor_tau_s, "delay_ms": preset.delay_ms}
 
 
 def _setting(default, **declaration):
@@ -232,6 +241,14 @@ class RunSettings:
              "v_z, phidot), dimensionless; 0 = the paper's plans",
         meaning="share of each interval of phi, v_x, v_z, phidot by which the planner's "
                 "state bounds X are shrunk (`--state-margin`; 0 = the paper's plans)")
+    certificate_floor_m: float = _setting(
+        DEFAULT_FLOOR_M, unit="m", label="certificate floor", metavar="M",
+        kind=Number(lo=0.0),
+        help="floor of the certificate's energy-decay check, as a position offset at hover, "
+             "m (the energy of that offset is added to both sides of the decay bound)",
+        meaning="the certificate's energy floor as a position offset at hover "
+                "(`--certificate-floor-m`; see *The certificate*)",
+        summary_key="certificate.conclusion.floor_m")
     predictor: str = _setting(
         PREDICTORS[0], unit="-", label="predictor", kind=Choice(lambda: PREDICTORS,
                                                                 "predictor"),
@@ -247,6 +264,23 @@ class RunSettings:
         meaning="input delay the predictor compensates (`--assumed-delay-ms`, default the "
                 "plant's `delay_ms`)")
 
+    assumed_motor_tau: float = _setting(
+        DEFAULT_MOTOR_TAU, unit="s", label="assumed motor tau", metavar="S",
+        kind=Number(lo=0.0), default_text="0 = none", summary_key="assumed_motor_tau_s",
+        null="`predictor` is `none`",
+        help="the motor lag the predictor models (needs --predictor model), s",
+        meaning="the rotors' first-order lag the predictor models (`--assumed-motor-tau`; "
+                "0 = none)")
+    actuation: str | None = _setting(
+        None, unit="-", label="actuation", metavar="PRESET|none",
+        kind=Preset(lambda: tuple(ACTUATION_PRESETS), _actuation_values,
+                    ("motor_tau", "delay_ms"), "actuation preset"),
+        default_text="none",
+        null="no preset",
+        help="a named actuation preset that sets --motor-tau and --delay-ms: slow-motors "
+             "(72 ms motor lag, 20 ms input latency), or none",
+        meaning="the actuation preset that set `motor_tau_s` and `delay_ms` "
+                "(`--actuation`; docs/control-laws.md)")
     controller_options: Mapping[str, Any] = _setting(
         FrozenOptions(), unit="-", label="controller options", metavar="KEY=VALUE",
         kind=Options(), default_text="none", summary_key="controller_options",
@@ -280,8 +314,9 @@ class RunSettings:
                 # and in JSON; ValueError naming a bad value
                 object.__setattr__(self, f.name, s.kind.check(getattr(self, f.name),
                                                               s.label))
+        self._expand_presets()
         spec = controller_spec(self.controller)
-        for name in ("law", "predictor", "assumed_delay_ms"):
+        for name in ("law", "predictor", "assumed_delay_ms", "assumed_motor_tau"):
             value = getattr(self, name)
             if not spec.applies(name) and value != RunSettings.__dataclass_fields__[
                     name].default:
@@ -291,6 +326,9 @@ class RunSettings:
         if self.assumed_delay_ms is not None and self.predictor == "none":
             raise ValueError(f"assumed delay {plain(self.assumed_delay_ms)} ms applies with a "
                              "predictor only (predictor 'model')")
+        if self.assumed_motor_tau and self.predictor == "none":
+            raise ValueError(f"assumed motor tau {plain(self.assumed_motor_tau)} s applies with "
+                             "a predictor only (predictor 'model')")
         if self.controller_options and not spec.user_context:
             raise ValueError(f"controller options {dict(self.controller_options)} apply to a "
                              f"plugin controller's factory, not to {self.controller}")
@@ -315,6 +353,23 @@ class RunSettings:
         return {kind: source.to_dict() for kind, source in found.items()
                 if source is not None and source.origin != BUILT_IN}
 
+    def _expand_presets(self) -> None:
+        """Set the fields a preset expands to; a preset given with a non-default value of one
+        of them is refused (ValueError naming both)."""
+        for f in dataclasses.fields(self):
+            kind, value = f.metadata["setting"].kind, getattr(self, f.name)
+            if not isinstance(kind, Preset) or value is None:
+                continue
+            fields = RunSettings.__dataclass_fields__
+            for name, preset_value in kind.values(value).items():
+                current = getattr(self, name)
+                if current != fields[name].default and current != preset_value:
+                    raise ValueError(
+                        f"{flag(f.name)} {value} sets "
+                        f"{' and '.join(flag(n) for n in kind.expands)}; give either the "
+                        f"preset or those flags (got {flag(name)} {plain(current)})")
+                object.__setattr__(self, name, preset_value)
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["mismatch"] = None if self.mismatch is None else asdict(self.mismatch)
@@ -332,11 +387,19 @@ class RunSettings:
         ms = self.assumed_delay_in_effect_ms()
         return None if ms is None else ms * 1e-3
 
+    @property
+    def predictor_delay_s(self) -> float:
+        """The delay (s) the predictor compensates, 0 without a predictor."""
+        return self.assumed_delay() or 0.0
+
     def builder_options(self) -> dict:
         """The extra keyword arguments of the controller's builder (only set ones)."""
         if self.predictor == "none":
             return {}
-        return {"predictor": self.predictor, "assumed_delay": self.assumed_delay()}
+        options = {"predictor": self.predictor, "assumed_delay": self.assumed_delay()}
+        if self.assumed_motor_tau:
+            options["assumed_motor_tau"] = self.assumed_motor_tau
+        return options
 
     def simulation(self, duration: float) -> tuple[SimulationConfig, SimulationOptions]:
         """The simulation's configuration of this run, ``duration`` s long: the clocks and
@@ -351,8 +414,9 @@ class RunSettings:
             delay=self.delay_ms * 1e-3, backend=self.backend, start_noise=self.start_noise,
             measurement_noise=self.measurement_noise,
             mismatch=self.mismatch or PlantMismatch(), motor_tau=self.motor_tau)
-        options = SimulationOptions(disturbance=self.disturbance_field()[0], seed=self.seed,
-                                    progress=self.progress)
+        options = SimulationOptions(
+            disturbance=self.disturbance_field()[0], seed=self.seed, progress=self.progress,
+            certificate=CertificateSettings(floor_m=self.certificate_floor_m))
         return config, options
 
 

@@ -33,9 +33,8 @@ from decm_mj.experiments.report_tables import tracking_table
 from decm_mj.experiments.study import BASELINES, PROPOSED, Claim, Evidence, Study
 from decm_mj.learning import LEARNING_CASES
 from decm_mj.simulation.certificate import (
-    DEFAULT_ENERGY_TOLERANCE,
-    DEFAULT_SETTLE_S,
-    DEFAULT_SLACK_FRACTION,
+    DEFAULT_FLOOR_M,
+    DEFAULT_TOLERANCE,
 )
 from decm_mj.simulation.summary import ENERGY_FLOOR
 
@@ -176,7 +175,7 @@ def _t1(records, *, steady_m):
                      f"{has_collided(r)}, energy "
                      f"ratio {fmt(r.value('energy_bound_ratio_max'))}, saturated "
                      f"{r.value('saturated_samples')}, time outside X "
-                     f"{fmt(r.value('certificate.time_outside_X_s'), 's')}")
+                     f"{fmt(r.value('certificate.hypotheses.H_X.time_outside_s'), 's')}")
     return Evidence(checks, "; ".join(parts), [r.name for r in found], missing)
 
 
@@ -192,26 +191,35 @@ def _t6(records):
     return Evidence(checks, head + "; ".join(parts), [r.name for r in found], missing)
 
 
-def _certificate_text(r: RunRecord) -> str:
+def certificate_outcome(r: RunRecord) -> str:
+    """A flight's certificate in words: held; the conclusion violated (first time and ratio);
+    or n/a with the reason (no contraction rate, or the hypothesis that failed first)."""
     block = r.value("certificate") or {}
     held = certificate_held(r)
-    why = ", ".join(block.get("broken_by") or [])
-    return (f"{r.settings['task']}/{r.settings['learning']}: "
-            + ("n/a" if held is None else "held" if held else f"broken by {why} at "
-               f"{fmt(block.get('first_break_time_s'), 's')}"))
+    if held is True:
+        return "held"
+    conclusion = block.get("conclusion") or {}
+    if held is False:
+        return (f"violated at {fmt(conclusion.get('first_violation_s'), 's')} (ratio "
+                f"{fmt(conclusion.get('first_violation_ratio'))})")
+    failures = [(h.get("first_failure_s"), name) for name, h in
+                (block.get("hypotheses") or {}).items()
+                if name != "H_X" and isinstance(h, dict) and h.get("first_failure_s") is not None]
+    first = min(failures)[1] if failures else "no contraction rate"
+    return f"n/a ({first} failed first)" if failures else f"n/a ({first})"
+
+
+def _certificate_text(r: RunRecord) -> str:
+    return f"{r.settings['task']}/{r.settings['learning']}: {certificate_outcome(r)}"
 
 
 def _t7(records):
     found, missing = available_runs(records, "tracking", _de_ccm_cases())
     require_runs(found, missing)
     held = [certificate_held(r) for r in found]
-    broken: dict[str, int] = {}
-    for r in found:
-        for why in (r.value("certificate") or {}).get("broken_by") or []:
-            broken[why] = broken.get(why, 0) + 1
-    head = (f"held on {sum(h is True for h in held)} of {len(found)} flights"
-            + (f" (broken by: {', '.join(f'{k} {v}' for k, v in sorted(broken.items()))})"
-               if broken else "") + "; ")
+    head = (f"held on {sum(h is True for h in held)} of {len(found)} flights, conclusion "
+            f"violated on {sum(h is False for h in held)}, n/a on "
+            f"{sum(h is None for h in held)}; ")
     return Evidence([h is True for h in held],
                     head + "; ".join(_certificate_text(r) for r in found),
                     [r.name for r in found], missing)
@@ -272,9 +280,10 @@ TRACKING = Study(
               "Theorem 1's promise holds on the DE-CCM tracking flights (tasks 1-3, every "
               "learning case)", "Theorem 1 (the summary's certificate block, "
               "docs/run-contract.md)",
-              f"certificate held: after the first {DEFAULT_SETTLE_S:g} s the state stays in "
-              f"X enlarged by {100 * DEFAULT_SLACK_FRACTION:g} % of each interval, the input "
-              f"never saturates, the energy ratio stays <= 1 + {DEFAULT_ENERGY_TOLERANCE:g}",
+              "certificate held: on every span where the input is unsaturated, the robust "
+              "Riemann energy condition and the EEB hold and the geodesic converged, "
+              f"E(t) + E_f <= (1 + {DEFAULT_TOLERANCE:g}) (min_s E(s) e^(-2 lambda (t - s)) "
+              f"+ E_f), E_f the energy of a {DEFAULT_FLOOR_M * 1e3:g} mm offset",
               _t7, quick_outcome="not reproduced"),
     ),
     figures=(

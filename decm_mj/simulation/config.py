@@ -23,6 +23,7 @@ from decm_mj.params import (
     STATE_DIM,
     whole_multiple,
 )
+from decm_mj.simulation.certificate import CertificateSettings
 from decm_mj.simulation.mjcf import MODEL_PATH, PlantMismatch, check_motor_tau
 from decm_mj.simulation.verdicts import (
     DEFAULT_ARENA,
@@ -163,14 +164,16 @@ class SimulationOptions:
     """The inputs of one run besides its clocks and plant options: the disturbance field
     d(t, x) (None: none), the seed of the random source (start perturbation, measurement
     noise; None: fresh entropy), whether a progress bar is shown (runs longer than 1 s),
-    the MJCF file of the plant and the obstacles it is validated against (a task file's
-    scene has its own)."""
+    the MJCF file of the plant, the obstacles it is validated against (a task file's
+    scene has its own) and the settings of the certificate's check
+    (:class:`decm_mj.simulation.certificate.CertificateSettings`)."""
 
     disturbance: object = DEFAULT_DISTURBANCE
     seed: int | None = None
     progress: bool = False
     model_path: str | os.PathLike = MODEL_PATH
     obstacles: tuple = OBSTACLES
+    certificate: CertificateSettings = field(default_factory=CertificateSettings)
 
     def __post_init__(self) -> None:
         if self.disturbance is not None and not callable(self.disturbance):
