@@ -5,7 +5,7 @@ set -u
 OUT=${OUT:-results/campaigns}
 JOBS=${JOBS:-2}
 for spec in reliability-deccm faults-delay faults-delay-kf30 faults-noise faults-mismatch faults-eeb \
-    faults-disturbance faults-motor-lag reliability-baselines reliability-cancel; do
+    faults-disturbance faults-motor-lag faults-gust faults-push reliability-baselines reliability-cancel; do
   nice -n 10 python -m decm_mj.cli sweep "campaigns/$spec.toml" --out "$OUT/$spec" --jobs "$JOBS" --quiet
   echo "$spec: exit $?"
 done

@@ -23,7 +23,9 @@ FAULTS = (("faults-delay", "delay_ms", "input delay (ms), no filter"),
           ("faults-mismatch", None, "plant mismatch"),
           ("faults-eeb", "eeb", "EEB (N)"),
           ("faults-disturbance", "disturbance_scale", "disturbance scale"),
-          ("faults-motor-lag", "motor_tau", "motor lag (s), filter k_f = 30 rad/s"))
+          ("faults-motor-lag", "motor_tau", "motor lag (s), filter k_f = 30 rad/s"),
+          ("faults-gust", "disturbance_options", "gust body force (N), no paper field"),
+          ("faults-push", "disturbance_options", "0.2 s push at t = 3 s, no paper field"))
 
 
 def _rows(root: Path, name: str) -> list[dict] | None:
@@ -40,6 +42,18 @@ def _mismatch_label(r: dict) -> str:
     parts = [f"{k} x{r.get(f'mismatch.{k}')}" for k in ("mass", "inertia", "arm")
              if r.get(f"mismatch.{k}") not in (None, 1.0)]
     return ", ".join(parts) or "none"
+
+
+def _options_label(r: dict, axis: str) -> str:
+    """A plugin options axis as ``key = value`` pairs (the table flattens the options table
+    into ``axis.key`` columns)."""
+    value = r.get(axis)
+    if isinstance(value, dict):
+        items = value.items()
+    else:
+        items = ((k.split(".", 1)[1], v) for k, v in r.items()
+                 if k.startswith(axis + ".") and v is not None)
+    return ", ".join(f"{k} = {v}" for k, v in sorted(items)) or "defaults"
 
 
 def _nominal(deccm: list[dict] | None, rows: list[dict]) -> list[dict]:
@@ -77,7 +91,9 @@ def main() -> None:
         if rows is None:
             print("not run\n")
             continue
-        label = _mismatch_label if axis is None else (lambda r, a=axis: f"{a} = {r.get(a)}")
+        label = (_mismatch_label if axis is None
+                 else (lambda r, a=axis: _options_label(r, a)) if axis.endswith("_options")
+                 else (lambda r, a=axis: f"{a} = {r.get(a)}"))
         groups = {"nominal (same starts)": _nominal(deccm, rows)}
         for value in dict.fromkeys(label(r) for r in rows):
             groups[value] = [r for r in rows if label(r) == value]
