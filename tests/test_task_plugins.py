@@ -115,3 +115,11 @@ class TestFourPostsConformance(test_utils.EnvironmentTestMixin, absltest.TestCas
         hover = 0.5 * QuadrotorParams().mass * QuadrotorParams().gravity
         for _ in range(12):
             yield np.array([hover, hover])
+
+
+def test_a_task_file_is_a_gymnasium_environment_too():
+    from decm_mj.suite.gym_env import Quad2DEnv
+
+    env = Quad2DEnv(str(FOUR_POSTS), reference="straight")
+    obs, _ = env.reset(seed=0)
+    np.testing.assert_allclose(obs[:2], [0.0, 1.0])  # the task file's vehicle start

@@ -44,7 +44,7 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from decm_mj.params import EXPLORATION_TASKS, NAVIGATION_TASKS, get_task
+from decm_mj.params import EXPLORATION_TASKS, NAVIGATION_TASKS
 from decm_mj.suite.quad2d import OBSERVATION_KEYS, make_environment
 
 #: Default control period of the Gymnasium environments, s (actions held over 50 substeps).
@@ -71,8 +71,8 @@ def flat_observation(observation) -> np.ndarray:
 class Quad2DEnv(gymnasium.Env):
     """One suite task as a Gymnasium environment (see the module docstring).
 
-    task: a suite task name ("task1", "explore3", ...); control_dt: s, a multiple of the
-    physics step; other keyword arguments: :func:`decm_mj.suite.quad2d.make_environment`.
+    task: a suite task name ("task1", "explore3", ...), a task file's path or a task plugin;
+    control_dt: s, a multiple of the physics step; other keyword arguments: :func:`decm_mj.suite.quad2d.make_environment`.
     """
 
     metadata: ClassVar[dict] = {"render_modes": []}
@@ -83,7 +83,9 @@ class Quad2DEnv(gymnasium.Env):
             raise ValueError("random is not an argument of the Gymnasium environment: seed the "
                              "start noise with reset(seed=...)")
         self.task_name = task
-        self._dm = make_environment(get_task(task), control_dt=control_dt, random=None,
+        from decm_mj.task_files import resolve_task  # a built-in, a task file or a plugin
+
+        self._dm = make_environment(resolve_task(task)[0], control_dt=control_dt, random=None,
                                     **kwargs)
         self.control_dt = float(control_dt)
         spec = self._dm.action_spec()
