@@ -262,3 +262,31 @@ def test_the_example_package_installs_offline_and_registers_its_three_plugins(tm
     plugins = summary["provenance"]["plugins"]
     assert {plugins[k]["distribution"] for k in ("controller", "disturbance")} == {
         "decm-mj-example"}
+
+
+def test_option_values_read_as_toml_and_stay_read_only():
+    from decm_mj.experiments.setting_kinds import Options
+
+    kind = Options()
+    assert kind.parse("kp=6", "--x") == ("kp", 6)
+    assert kind.parse("value=[20.0, 20.0]", "--x") == ("value", [20.0, 20.0])
+    assert kind.parse("channel=matched", "--x") == ("channel", "matched")  # not TOML: text
+    assert kind.parse("flag=true", "--x") == ("flag", True)
+    with pytest.raises(ValueError, match="KEY=VALUE"):
+        kind.parse("novalue", "--x")
+    options = kind.check([("a", 1), ("b", "x")], "options")
+    assert options == {"a": 1, "b": "x"} and hash(options) == hash(kind.check({"b": "x",
+                                                                                "a": 1}, "o"))
+    with pytest.raises(TypeError, match="read-only"):
+        options["a"] = 2
+
+
+def test_a_spec_s_base_table_sets_the_options(on_path):
+    from decm_mj.experiments.campaign import expand
+
+    campaign = expand({"base": {"controller": TRACKER, "controller_options": {"gain_scale": 2},
+                                "disturbance": "gust",
+                                "disturbance_options": {"sigma": 0.4}},
+                       "grid": {"seed": [0, 1]}})
+    assert [dict(f.controller_options) for f in campaign.flights] == [{"gain_scale": 2}] * 2
+    assert campaign.flights[1].disturbance_field()[0].sigma == 0.4
