@@ -161,6 +161,21 @@ def rk4_lag_step(z, u, d, B, gravity, inv_tau, h, work) -> None:
         z[i] = z[i] + h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
+@numba.njit(cache=True, inline="always")
+def _mean_input(pbuf, head, j, n, delay, u) -> None:
+    """u (2,) = the mean of the ring's commands j..j+n-1 after the oldest (at ``head``)."""
+    s0 = 0.0
+    s1 = 0.0
+    for m in range(n):
+        slot = head + j + m
+        if slot >= delay:
+            slot -= delay
+        s0 += pbuf[P_RING + 2 * slot]
+        s1 += pbuf[P_RING + 2 * slot + 1]
+    u[0] = s0 / n
+    u[1] = s1 / n
+
+
 @numba.njit(cache=True)
 def predict_lag_kernel(x, d, B, gravity, pbuf, head, delay, per_step) -> None:
     """The lag-aware prediction: (x, T) ``delay`` periods ahead from x and the
@@ -177,16 +192,7 @@ def predict_lag_kernel(x, d, B, gravity, pbuf, head, delay, per_step) -> None:
     j = 0
     while j < delay:
         n = per_step if delay - j >= per_step else delay - j
-        s0 = 0.0
-        s1 = 0.0
-        for m in range(n):
-            slot = head + j + m
-            if slot >= delay:
-                slot -= delay
-            s0 += pbuf[P_RING + 2 * slot]
-            s1 += pbuf[P_RING + 2 * slot + 1]
-        u[0] = s0 / n
-        u[1] = s1 / n
+        _mean_input(pbuf, head, j, n, delay, u)
         rk4_lag_step(z, u, d, B, gravity, pbuf[P_LAG_INV_TAU], n * dt, work)
         j += n
     for i in range(6):
@@ -209,16 +215,7 @@ def predict_kernel(x, d, B, gravity, pbuf, head, delay, per_step) -> None:
     j = 0
     while j < delay:
         n = per_step if delay - j >= per_step else delay - j
-        s0 = 0.0
-        s1 = 0.0
-        for m in range(n):
-            slot = head + j + m
-            if slot >= delay:
-                slot -= delay
-            s0 += pbuf[P_RING + 2 * slot]
-            s1 += pbuf[P_RING + 2 * slot + 1]
-        u[0] = s0 / n
-        u[1] = s1 / n
+        _mean_input(pbuf, head, j, n, delay, u)
         rk4_step(xp, u, d, B, gravity, n * dt, work, xp)
         j += n
 
