@@ -72,7 +72,8 @@ class Quad2DEnv(gymnasium.Env):
     """One suite task as a Gymnasium environment (see the module docstring).
 
     task: a suite task name ("task1", "explore3", ...), a task file's path or a task plugin;
-    control_dt: s, a multiple of the physics step; other keyword arguments: :func:`decm_mj.suite.quad2d.make_environment`.
+    control_dt: s, a multiple of the physics step; other keyword arguments:
+    :func:`decm_mj.suite.quad2d.make_environment`.
     """
 
     metadata: ClassVar[dict] = {"render_modes": []}
