@@ -290,3 +290,23 @@ def test_a_spec_s_base_table_sets_the_options(on_path):
                        "grid": {"seed": [0, 1]}})
     assert [dict(f.controller_options) for f in campaign.flights] == [{"gain_scale": 2}] * 2
     assert campaign.flights[1].disturbance_field()[0].sigma == 0.4
+
+
+@pytest.mark.parametrize(("name", "options", "scale", "matched"), [
+    ("paper", {}, 1.0, True),
+    ("none", {}, 1.0, True),
+    ("constant", {"value": [0.1, 0.1]}, 2.0, True),
+    ("push", {"channel": "matched"}, 1.5, True),
+    ("push", {}, 1.0, False),
+    ("gust", {"sigma": 0.2}, 2.0, False),
+])
+def test_the_certificate_states_whether_the_disturbance_is_matched(name, options, scale,
+                                                                  matched):
+    from decm_mj.experiments.settings import RunSettings
+    from decm_mj.simulation.certificate import static_hypotheses
+
+    settings = RunSettings(disturbance=name, disturbance_options=options,
+                           disturbance_scale=scale)
+    config, sim = settings.simulation(1.0)
+    static = static_hypotheses(config, None, None, sim.disturbance)
+    assert static.disturbance_matched is matched and static.hold is matched

@@ -44,6 +44,16 @@ def has_body_force(field_) -> bool:
     return callable(getattr(field_, "body", None))
 
 
+def is_matched(field_) -> bool:
+    """Whether a disturbance field acts through the rotors only (the paper's matched model):
+    its own ``matched`` flag where it states one (a push on the rotors has a ``body`` method
+    that is always zero), else whether it has no body-force part. None (no field): True."""
+    matched = getattr(field_, "matched", None)
+    if isinstance(matched, bool):
+        return matched
+    return not has_body_force(field_)
+
+
 def checked_body(field_, t: float, x: np.ndarray) -> np.ndarray:
     """Evaluate ``field_.body(t, x)`` once and validate it: shape (3,), finite."""
     w = np.asarray(field_.body(t, x), dtype=float)
@@ -178,6 +188,11 @@ class Push:
     def active(self, t: float) -> bool:
         return self.time <= t < self.time + self.duration
 
+    @property
+    def matched(self) -> bool:
+        """A push on the rotors is matched; one on the airframe is not."""
+        return self.channel == "matched"
+
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         if self.channel == "matched" and self.active(t):
             half = 0.5 * self.magnitude
@@ -210,6 +225,11 @@ class CombinedDisturbance:
             total = total + np.asarray(f(t, x), dtype=float)
         return total
 
+    @property
+    def matched(self) -> bool:
+        """Matched when every part is."""
+        return all(is_matched(f) for f in self.fields)
+
     def body(self, t: float, x: np.ndarray) -> np.ndarray:
         total = np.zeros(BODY_DIM)
         for f in self.fields:
@@ -219,4 +239,4 @@ class CombinedDisturbance:
 
 
 __all__ = ["BODY_DIM", "PUSH_CHANNELS", "CombinedDisturbance", "GustField", "Push",
-           "body_acceleration", "checked_body", "has_body_force"]
+           "body_acceleration", "checked_body", "has_body_force", "is_matched"]

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from decm_mj.dynamics.body_forces import GustField, Push
+from decm_mj.dynamics.body_forces import GustField, Push, is_matched
 from decm_mj.dynamics.disturbance import (
     DEFAULT_SIGN,
     ConstantDisturbance,
@@ -85,6 +85,10 @@ class ScaledField:
 
     def __call__(self, t: float, x: np.ndarray) -> np.ndarray:
         return self.scale * np.asarray(self.field(t, x), dtype=float)
+
+    @property
+    def matched(self) -> bool:
+        return is_matched(self.field)
 
     def __getattr__(self, name):
         # ``batch`` and ``body`` exist exactly when the wrapped field has them

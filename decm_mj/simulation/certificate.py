@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from decm_mj.dynamics.body_forces import is_matched
 from decm_mj.params import STATE_NAMES, STATE_SET, Box
 
 #: Tolerance on the conclusion's ratio: it holds at a sample while the ratio <= 1 + this.
@@ -130,7 +131,7 @@ def static_hypotheses(config, controller=None, noise_std=None,
     """The static hypotheses of a :class:`decm_mj.simulation.config.SimulationConfig`: its
     delay and motor lag minus what the controller models (its optional attributes
     ``modelled_delay_s``, ``modelled_motor_tau_s``), mismatch, measurement noise and
-    whether the disturbance field is matched (no ``body`` part)."""
+    whether the disturbance field is matched (:func:`~decm_mj.dynamics.body_forces.is_matched`)."""
     delay = float(getattr(config, "delay", 0.0) or 0.0)
     tau = float(getattr(config, "motor_tau", 0.0) or 0.0)
     mismatch = getattr(config, "mismatch", None)
@@ -139,7 +140,7 @@ def static_hypotheses(config, controller=None, noise_std=None,
         unmodelled_delay_s=max(0.0, delay - float(getattr(controller, "modelled_delay_s", 0.0))),
         unmodelled_motor_tau_s=max(0.0, tau - float(getattr(controller, "modelled_motor_tau_s",
                                                             0.0))),
-        disturbance_matched=not callable(getattr(disturbance, "body", None)),
+        disturbance_matched=is_matched(disturbance),
         plant_matches_model=mismatch is None or bool(mismatch.is_nominal),
         state_exact=not bool(np.any(noise > 0)))
 
