@@ -95,11 +95,16 @@ def test_per_sample_holds_every_control_sample(captured):
     assert s["eeb_violations"] == int(np.sum(k % 3 == 2))  # 0.13 N > 0.1, not > 0.2
 
 
-def test_a_controller_without_an_estimator_has_no_estimation_error(captured):
+def test_a_controller_without_an_estimator_records_the_error_of_the_value_it_uses(captured):
+    """The certificate's H_EEB compares the value every controller's law uses (CCM's d_hat,
+    say) with d_true; only a controller with an estimator counts EEB violations."""
     r = _fly(Diagnosed(estimates=False))
     per = captured[-1].per_sample()
-    assert np.isnan(per["estimation_error"]).all()
-    assert r.summary["eeb_violations"] is None  # no estimate, no error bound to check
+    np.testing.assert_allclose(per["estimation_error"],
+                               np.linalg.norm(r.d_est[:len(per["t_rel"])]
+                                              - r.d_true[:len(per["t_rel"])], axis=1),
+                               rtol=1e-15)
+    assert r.summary["eeb_violations"] is None  # no estimator: no error bound to count
 
 
 def test_a_flight_ended_by_a_verdict_has_no_monitors_at_its_last_state(captured):

@@ -141,5 +141,20 @@ def simulation_bar(total_s: float):
                         bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}]")
 
 
-__all__ = ["DEFAULT_MIN_INTERVAL_S", "NullProgress", "PlainProgress", "is_terminal",
-           "progress_bar", "simulation_bar"]
+
+def progress_or_null(total: float, *, desc: str, unit: str, enabled: bool = True,
+                     **tqdm_kwargs):
+    """:func:`progress_bar`, or a :class:`NullProgress` where that gives none (disabled or
+    nothing to do), for callers that always call the bar's methods."""
+    bar = progress_bar(total, desc=desc, unit=unit, enabled=enabled, **tqdm_kwargs)
+    return NullProgress() if bar is None else bar
+
+__all__ = [
+    "DEFAULT_MIN_INTERVAL_S",
+    "NullProgress",
+    "PlainProgress",
+    "is_terminal",
+    "progress_bar",
+    "progress_or_null",
+    "simulation_bar",
+]

@@ -108,10 +108,10 @@ def prepare_plans(flights: Sequence[RunSettings], *, jobs: int | None = None,
         else:
             todo.append((i, plan))
     if todo:
-        from decm_mj.simulation.progress import NullProgress, progress_bar
+        from decm_mj.simulation.progress import progress_or_null
 
-        bar = progress_bar(len(todo), desc="plans", unit="plan", enabled=progress,
-                           dynamic_ncols=True) or NullProgress()
+        bar = progress_or_null(len(todo), desc="plans", unit="plan", enabled=progress,
+                               dynamic_ncols=True)
 
         def on_result(i: int, result: dict) -> None:
             results[i] = result

@@ -147,10 +147,7 @@ def fly_into(out: Path, flights: Sequence[RunSettings], addresses: Sequence[str]
                 log(f"plan {p['task']}/{p['learning']}/{p['margin']} failed: {p['reason']}")
         redo = set(todo)
         counts = Counter(r["status"] for i, r in rows.items() if i not in redo)
-        from decm_mj.simulation.progress import NullProgress, progress_bar
-
-        bar = progress_bar(len(todo), desc="flights", unit="flight", dynamic_ncols=True,
-                           enabled=progress and not inline) or NullProgress()
+        bar = flight_bar(len(todo), progress and not inline)
         bar.set_postfix_str(_counts_text(counts))
 
         def on_result(i: int, result: dict) -> None:
@@ -298,6 +295,15 @@ def stored_summary(out_dir: str | os.PathLike, row: Mapping) -> dict | None:
     except (OSError, ValueError):
         return None
 
+
+
+def flight_bar(total: int, enabled: bool):
+    """The store's progress over its flights: a bar on a terminal, plain lines elsewhere,
+    nothing when disabled or when there is nothing to fly."""
+    from decm_mj.simulation.progress import progress_or_null
+
+    return progress_or_null(total, desc="flights", unit="flight", enabled=enabled,
+                            dynamic_ncols=True)
 
 __all__ = ["LINKS_DIR", "NAMES_FILE", "ROLLOUT_ONLY", "StoreRun", "check_names", "expected_cost",
            "finished_rows", "fly_into", "records_of", "run_store",
