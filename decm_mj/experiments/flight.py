@@ -22,7 +22,6 @@ from decm_mj.controllers.registry import BuildContext, controller_spec
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.fileio import git_commit, json_default, sha256_file
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
-from decm_mj.params import get_task
 from decm_mj.planning.reference import held_at_goal
 from decm_mj.simulation.certificate import (
     CertificateSettings,
@@ -68,15 +67,42 @@ def learned_models(learning: str):
     return model, as_network_model(model, name=f"learned-{name}"), path
 
 
-def planner_settings(margin, state_margin: float = 0.0):
+def planner_settings(margin, state_margin: float = 0.0, task=None):
     """The planner settings of a run: the default settings with that clearance margin and,
     when nonzero, that share of the state bounds' intervals kept free (``state_margin``;
-    0 leaves the settings, and so the plan's cache key, as they were)."""
+    0 leaves the settings, and so the plan's cache key, as they were); for a ``task``
+    (TaskSpec) whose horizon bounds or guess waypoint differ from the defaults, the
+    task's."""
+    from decm_mj.planning.cache import for_task
     from decm_mj.planning.planner import PlannerSettings
 
-    if not state_margin:
-        return PlannerSettings(margin=margin)
-    return PlannerSettings(margin=margin, state_margin=state_margin)
+    s = (PlannerSettings(margin=margin) if not state_margin
+         else PlannerSettings(margin=margin, state_margin=state_margin))
+    return s if task is None else for_task(s, task)
+
+
+def flight_task(settings):
+    """The TaskSpec of a run's ``task`` (a built-in name, a task file or a task plugin)."""
+    from decm_mj.task_files import resolve_task
+
+    return resolve_task(settings.task)[0]
+
+
+def scene_options(spec, options, config):
+    """The simulation's options and configuration for the task's scene: a task with its own
+    obstacles flies in its generated MJCF scene (validated against them) and its arena."""
+    from dataclasses import replace
+
+    from decm_mj.params import DEFAULT_ARENA_BOX
+    from decm_mj.simulation.mjcf import scene_for
+    from decm_mj.simulation.verdicts import Arena
+
+    if spec.is_reference_scene:
+        return options, config
+    options = replace(options, model_path=scene_for(spec), obstacles=tuple(spec.obstacles))
+    if tuple(spec.arena) != DEFAULT_ARENA_BOX:
+        config = replace(config, arena=Arena(*spec.arena))
+    return options, config
 
 
 #: Seconds after which the warm-up is taken to be compiling (and says so on the terminal).
@@ -133,6 +159,32 @@ def warm_up(settings: RunSettings, build, reference, x0) -> float | None:
     return elapsed
 
 
+def flight_context(settings: RunSettings):
+    """(task spec, controller declaration, BuildContext, (metric path, learned-model path,
+    plan, plan key)) of a flight: the metric and learned model loaded, the plan made or
+    loaded from the cache."""
+    from decm_mj.planning.cache import cached_plan
+
+    spec = flight_task(settings)
+    declared = settings_controller(settings)
+    metric_path = resolve_metric_path(settings.metric) if declared.uses_metric else None
+    metric = None if metric_path is None else load_metric(metric_path)
+    learned, planner_model, model_path = learned_models(settings.learning)
+    plan, plan_key, _ = cached_plan(spec, planner_model, planner_settings(
+        settings.margin, settings.state_margin, spec))
+    reference = held_at_goal(plan.trajectory, learned)
+    context = BuildContext(settings, metric, reference, learned, settings.builder_options())
+    return spec, declared, context, (metric_path, model_path, plan, plan_key)
+
+
+def check_controller(settings: RunSettings):
+    """Build the flight's controller once without flying (a campaign's check of its plugins
+    before any flight); returns it. PluginError for a factory that raises, rejects an
+    option or returns no controller."""
+    _, declared, context, _ = flight_context(settings)
+    return declared.build(context)
+
+
 def run_flight(settings: RunSettings) -> RunResult:
     """Load the metric and the learned model, plan (or load the cached plan), build the
     controller its declaration (:mod:`decm_mj.controllers.registry`) describes and fly the
@@ -142,24 +194,18 @@ def run_flight(settings: RunSettings) -> RunResult:
     An exception raised by user code inside the flight propagates with the partial rollout
     attached (``exc.partial_rollout``).
     """
-    from decm_mj.planning.cache import cached_plan
     from decm_mj.simulation.loop import run_simulation
 
-    spec = get_task(settings.task)
-    declared = settings_controller(settings)
-    metric_path = resolve_metric_path(settings.metric) if declared.uses_metric else None
-    metric = None if metric_path is None else load_metric(metric_path)
-    learned, planner_model, model_path = learned_models(settings.learning)
-    plan, plan_key, _ = cached_plan(spec, planner_model,
-                                    planner_settings(settings.margin, settings.state_margin))
-    reference = held_at_goal(plan.trajectory, learned)
-    context = BuildContext(settings, metric, reference, learned,
-                           settings.controller_options())
+    spec, declared, context, (metric_path, model_path, plan, plan_key) = flight_context(
+        settings)
+    metric, reference = context.metric, context.reference
 
     def build():
         return declared.build(context)
 
-    warmup_s = warm_up(settings, build, reference, spec.state(spec.actual_start))
+    # a user's controller has no numba hot path to compile
+    warmup_s = None if declared.user_context else warm_up(settings, build, reference,
+                                                          spec.state(spec.actual_start))
     controller = build()
     duration = settings.duration if settings.duration is not None else (
         reference.t_final - reference.t0)
@@ -171,9 +217,11 @@ def run_flight(settings: RunSettings) -> RunResult:
         "learned_model_file": None if model_path is None else str(model_path),
         "learned_model_sha256": sha256_file(model_path),
         "plan_key": plan_key,
+        "plugins": settings.plugin_sources(),
         "python": sys.version.split()[0],
     }
     config, options = settings.simulation(duration)
+    options, config = scene_options(spec, options, config)
     error = None
     try:
         rollout = run_simulation(controller, config, options,
@@ -226,7 +274,10 @@ def flight_summary(result: RunResult) -> dict:
         "sim_dt": s.sim_dt, "control_dt": s.control_dt,
         "estimator_dt": setting("estimator_dt"),
         "log_dt": s.log_dt, "margin": s.margin, "state_margin": s.state_margin,
-        "disturbance_sign": s.disturbance_sign, "disturbance_scale": s.disturbance_scale,
+        "disturbance_name": s.disturbance, "disturbance_options": dict(s.disturbance_options),
+        "disturbance_sign": s.disturbance_sign if s.disturbance == "paper" else None,
+        "disturbance_scale": s.disturbance_scale,
+        "controller_options": dict(s.controller_options),
         "backend": s.backend,
         "adaptation_gain": setting("adaptation_gain"),
         "predictor": setting("predictor"), "assumed_delay_ms": setting("assumed_delay_ms"),
@@ -287,7 +338,8 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
             alpha1 = None if metric is None else 1.0 / metric.w_upper
             rate = float("nan") if metric is None else metric.rate
             write_recording(staged / "recording.rrd", rollout, result.plan.trajectory.x,
-                            rate=rate, alpha1=alpha1, events=certificate_events(summary),
+                            obstacles=flight_task(s).obstacles, rate=rate, alpha1=alpha1,
+                            events=certificate_events(summary),
                             certificate=_certificate_trace(result.settings, rollout, summary),
                             metadata={k: v for k, v in summary.items()
                                       if not isinstance(v, dict)})

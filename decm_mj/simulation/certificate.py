@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from decm_mj.dynamics.body_forces import is_matched
 from decm_mj.params import STATE_NAMES, STATE_SET, Box
 
 #: Tolerance on the conclusion's ratio: it holds at a sample while the ratio <= 1 + this.
@@ -102,7 +103,8 @@ class CertificateSettings:
 class StaticHypotheses:
     """The hypotheses fixed by a flight's settings. unmodelled_delay_s: input delay the
     controller does not model (s); unmodelled_motor_tau_s: motor lag it does not model (s);
-    disturbance_matched: the disturbance acts through B (every field of the testbed does);
+    disturbance_matched: the disturbance acts through B only (false for a field with a body
+    force or torque, ``body(t, x)``: outside Theorem 1's model);
     plant_matches_model: no plant mismatch; state_exact: no measurement noise."""
 
     unmodelled_delay_s: float = 0.0
@@ -124,10 +126,12 @@ class StaticHypotheses:
                 "state_exact": bool(self.state_exact)}
 
 
-def static_hypotheses(config, controller=None, noise_std=None) -> StaticHypotheses:
+def static_hypotheses(config, controller=None, noise_std=None,
+                      disturbance=None) -> StaticHypotheses:
     """The static hypotheses of a :class:`decm_mj.simulation.config.SimulationConfig`: its
     delay and motor lag minus what the controller models (its optional attributes
-    ``modelled_delay_s``, ``modelled_motor_tau_s``), mismatch and measurement noise."""
+    ``modelled_delay_s``, ``modelled_motor_tau_s``), mismatch, measurement noise and
+    whether the disturbance field is matched (:func:`~decm_mj.dynamics.body_forces.is_matched`)."""
     delay = float(getattr(config, "delay", 0.0) or 0.0)
     tau = float(getattr(config, "motor_tau", 0.0) or 0.0)
     mismatch = getattr(config, "mismatch", None)
@@ -136,6 +140,7 @@ def static_hypotheses(config, controller=None, noise_std=None) -> StaticHypothes
         unmodelled_delay_s=max(0.0, delay - float(getattr(controller, "modelled_delay_s", 0.0))),
         unmodelled_motor_tau_s=max(0.0, tau - float(getattr(controller, "modelled_motor_tau_s",
                                                             0.0))),
+        disturbance_matched=is_matched(disturbance),
         plant_matches_model=mismatch is None or bool(mismatch.is_nominal),
         state_exact=not bool(np.any(noise > 0)))
 

@@ -202,7 +202,7 @@ def run_simulation(controller, config: SimulationConfig,
         disturbance=options.disturbance)
     loop = _Loop(controller, plant, audit, guard, config, t0, x_start, rng, noise_std,
                  QuadrotorParams())
-    loop.stats.static = static_hypotheses(config, controller, noise_std)
+    loop.stats.static = static_hypotheses(config, controller, noise_std, options.disturbance)
     loop.stats.certificate_settings = options.certificate
     try:
         with plant.activate():
