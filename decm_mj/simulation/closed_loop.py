@@ -217,8 +217,7 @@ class _Loop:
         # a controller whose ``estimator`` is None (after its reset) estimates nothing: its
         # d_est / eeb (the learned value, the bound of its law) are not an estimate and its
         # error bound
-        self._estimates = getattr(controller, "estimator", True) is not None
-        self.stats.estimates = self._estimates
+        self.stats.estimates = getattr(controller, "estimator", True) is not None
         actuator = Actuator(plant, cfg, self.guard_lo, self.guard_hi, self.hover,
                             self.audit.contact_obstacle)
         bar = _progress_bar(progress, cfg.n_control * cfg.control_dt)
@@ -243,7 +242,7 @@ class _Loop:
         K, S, L, dt_c, t0 = (cfg.n_control, cfg.steps_per_control, cfg.controls_per_log,
                              cfg.control_dt, self.t0)
         a_x0, a_x1, a_z0, a_z1, flip, w_max, v2_max = self._limits
-        circles, estimates = self._circles, self._estimates
+        circles, estimates = self._circles, stats.estimates
         hold, read_list, command, noise, rng = (actuator.hold, plant.read_list,
                                                 controller.command, self.noise_std, self.rng)
         perf, array, nan, isfinite, hypot = (time.perf_counter, np.array, math.nan,
