@@ -70,7 +70,7 @@ def test_per_sample_holds_every_control_sample(captured):
     s = r.summary
     per = captured[-1].per_sample()
     assert set(per) == {"t_rel", "energy", "saturated", "rre_ok", "geodesic_ok",
-                        "estimation_error", "eeb", "x"}
+                        "estimation_error", "eeb", "x", "guard_clipped", "d_check", "d_true"}
     K = s["control_samples"]
     assert K == 51 and all(len(v) == K for v in per.values()) and per["x"].shape == (K, 6)
     k = np.arange(K)
@@ -88,6 +88,9 @@ def test_per_sample_holds_every_control_sample(captured):
     np.testing.assert_array_equal(per["eeb"], r.eeb[:K])
     np.testing.assert_allclose(per["estimation_error"],
                                np.linalg.norm(r.d_est[:K] - r.d_true[:K], axis=1), rtol=1e-15)
+    np.testing.assert_array_equal(per["d_check"], r.d_est[:K])
+    np.testing.assert_array_equal(per["d_true"], r.d_true[:K])
+    np.testing.assert_array_equal(per["guard_clipped"], r.guard_clipped[:K])
     # the summary's counts are those of the per-sample values
     assert s["saturated_samples"] == 1
     assert s["rre_violations"] == int(np.sum(k % 2 == 1))

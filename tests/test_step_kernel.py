@@ -52,6 +52,7 @@ class Unfused:
             self.estimator.reset(x0)
         self.prev = None
         self.u_prev = None
+        self.u_last = np.full(2, np.nan)  # the law's previous command (end-of-hold)
         K = ctrl.metric.exponents.shape[0]
         self.work = np.zeros(LAW_WORK + 3 * K)
         self.out = np.zeros(LAW_OUT)
@@ -80,9 +81,10 @@ class Unfused:
             m.kind_code, m.exponents, np.ascontiguousarray(m.coeffs), c._B, c._gravity, x,
             x_ref, u_ref, xdot_ref, gs0, gs1, energy, d_check, eeb, c.rate, c._u_min,
             c._u_max, c.settings.enforce_input_set, self.work, self.out,
-            law_code(c.settings.law), c._tab_dref[k])
+            law_code(c.settings.law), c._tab_dref[k], self.u_last)
         u = self.out[:2].copy()
         self.u_prev = u
+        self.u_last = u.copy()
         return dict(u=u, energy=energy, d_est=d_check, eeb=eeb, geodesic_converged=converged,
                     saturated=bool(self.out[3]), rre_satisfied=bool(self.out[4]),
                     gs=(gs0, gs1), x_ref=x_ref, u_ref=u_ref, xdot_ref=xdot_ref)

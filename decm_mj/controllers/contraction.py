@@ -59,6 +59,7 @@ restores the paper's F_l(x*, u*).
 from __future__ import annotations
 
 import math
+from array import array
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -66,6 +67,11 @@ import numpy as np
 
 from decm_mj.ccm.metric import Metric
 from decm_mj.controllers import DEFAULT_ADAPTATION_GAIN
+from decm_mj.controllers.certificate_inputs import (
+    metric_norms,
+    true_energies,
+    weighted_unmatched_defect,
+)
 from decm_mj.controllers.law import LAWS, clip_to_box, law_code
 from decm_mj.controllers.predictor import (
     P_RING,
@@ -306,6 +312,9 @@ class ContractionController:
         self._tabulate(0)
         self.solver.reset()
         self.geodesic_us: list[float] = []
+        self._end_of_hold: list[float] = []  # per sample (the kernel's end-of-hold value)
+        self._predicted = array("d")  # per sample, the predicted state (6), predictor only
+        self._adaptive_terms = array("d")  # per sample, Ad-CCM's Phi(x) theta_hat (2)
         est_state = np.zeros(STATE_SIZE)  # unused by the controllers without an estimator
         warm_two_back = self.settings.geodesic_warm_start == "closer"
         if self.name == "de-ccm":
@@ -347,9 +356,14 @@ class ContractionController:
                                    *self._step_state, u, d_out, self._pbuf)
         if code < 0:
             self._raise_step_error(code, t, x, x_ref, d_hat_x)
-        energy, eeb, geodesic_us = self._res.tolist()
+        energy, eeb, geodesic_us, end_of_hold = self._res.tolist()
         self.geodesic_us.append(geodesic_us)
-        x_law = self._pbuf[P_X:P_X + 6].copy() if self._predicting else x
+        self._end_of_hold.append(end_of_hold)
+        if self._predicting:
+            x_law = self._pbuf[P_X:P_X + 6].copy()
+            self._predicted.extend(x_law)
+        else:
+            x_law = x
         self._last_endpoints = (x_ref, x_law)
         converged, saturated, satisfied = STEP_FLAGS[code]
         if self._adaptive:
@@ -363,7 +377,9 @@ class ContractionController:
         """Ad-CCM: u - Phi(x) theta_hat (clipped to U), and the adaptation step
         theta' = Gamma Phi^T B^T M(x) gamma_s(1) (forward Euler over the control period)."""
         phi = ad_ccm_regressor(self.settings.regressor, x)
-        u = u - phi @ self.theta
+        adaptive = phi @ self.theta
+        self._adaptive_terms.extend(adaptive)
+        u = u - adaptive
         self.theta = self.theta + self._control_dt * self.settings.adaptation_gain * (
             phi.T @ (self._B.T @ self._step.Mgs1))
         if self.settings.enforce_input_set:
@@ -387,6 +403,55 @@ class ContractionController:
                              f"(t = {t:.4f})")
         raise ControllerFailure(
             f"metric W is not positive definite at x = {x} or x* = {x_ref} (t = {t:.4f})")
+
+    @property
+    def law_delay_samples(self) -> int:
+        """D: the law's input computed at sample k acts at sample k + D (the predictor's
+        control periods; 0 without a predictor)."""
+        return int(self._delay)
+
+    def certificate_samples(self, per_sample: dict, t0: float, control_dt: float) -> dict:
+        """This controller's per-sample inputs of the flight's certificate
+        (:mod:`decm_mj.simulation.certificate`), for the K samples of ``per_sample`` (the
+        flight's ``RunStatistics.per_sample()``; t0 and control_dt in s):
+        ``end_of_hold_excess`` (K,) max(0, phi0 + phi1^T (u_held - u*)) at each sample for
+        the command held since the previous one (nan at the first); ``reference_defect``
+        (K,) the M-weighted unmatched defect of the reference the law used
+        (:func:`~decm_mj.controllers.certificate_inputs.weighted_unmatched_defect`, tau ahead
+        with a predictor); with a predictor also ``energy_true`` (K,) E(x*(t_k), x_k) of the
+        true state against the present reference and ``prediction_error`` (K,) the M-norm at
+        x_{k+D} of x_pred(k) - x_{k+D} (nan for the last D samples); for Ad-CCM ``d_check``
+        (K, 2) d_hat(x) + Phi(x) theta_hat, the disturbance its input accounts for."""
+        x = np.asarray(per_sample["x"], dtype=float)
+        n = len(x)
+        t = t0 + np.arange(n) * control_dt
+        out: dict = {}
+        eoh = np.full(n, np.nan)
+        m = min(n, len(self._end_of_hold))
+        eoh[:m] = self._end_of_hold[:m]
+        out["end_of_hold_excess"] = np.maximum(eoh, 0.0)
+        out["reference_defect"] = weighted_unmatched_defect(
+            self.metric, self.plant, self.reference, t + self._delay * control_dt,
+            self.learned_model)
+        if self._predicting:
+            x_ref_now = np.asarray(self.reference.sample(t)[0], dtype=float)
+            out["energy_true"] = true_energies(self.metric, x_ref_now, x,
+                                               self.settings.geodesic_degree,
+                                               self.settings.geodesic_nodes)
+            predicted = np.full((n, 6), np.nan)
+            q = min(n, len(self._predicted) // 6)
+            predicted[:q] = np.frombuffer(self._predicted, dtype=float)[: 6 * q].reshape(q, 6)
+            error = np.full(n, np.nan)
+            D = self._delay
+            if n > D:
+                error[: n - D] = metric_norms(self.metric, x[D:], predicted[: n - D] - x[D:])
+            out["prediction_error"] = error
+        if self._adaptive:
+            terms = np.full((n, 2), np.nan)
+            q = min(n, len(self._adaptive_terms) // 2)
+            terms[:q] = np.frombuffer(self._adaptive_terms, dtype=float)[: 2 * q].reshape(q, 2)
+            out["d_check"] = np.asarray(per_sample["d_check"], dtype=float) + terms
+        return out
 
     @property
     def last_geodesic(self) -> np.ndarray:

@@ -90,7 +90,7 @@ STEP_FLAGS = tuple((bool(c & 1), bool(c & 2), bool(c & 4)) for c in range(8))
 
 #: Scratch the law needs (Mgs1, Mgs0, f(x), W (6x6)) besides 3 K feature values.
 LAW_WORK = 18 + 36
-LAW_OUT = 11
+LAW_OUT = 12
 
 
 def _slots(spec: tuple[tuple[str, int], ...]) -> tuple[dict[str, int], int]:
@@ -106,15 +106,17 @@ _F, F_FIXED = _slots((
     ("rccm_eeb", 1),
     ("prev_energy", 1), ("prev_gs0", 6), ("prev_gs1", 6),  # last converged geodesic
     ("u_prev", 2),  # the command of the previous sample (the estimator's input)
+    ("u_last", 2),  # the law's command of the previous sample (the end-of-hold check)
     ("u_min", 2), ("u_max", 2), ("B", 12), ("B_pinv", 12), ("est_consts", CONST_SIZE),
     ("est_fx", 6), ("est_raw", 2), ("d_check", 2), ("law_out", LAW_OUT),
-    # results read by the caller: energy, eeb, geodesic time (us)
-    ("res", 3),
+    # results read by the caller: energy, eeb, geodesic time (us), the end-of-hold value
+    ("res", 4),
 ))
 F_TOL, F_GRAVITY, F_RATE = _F["tol"], _F["gravity"], _F["rate"]
 F_EEB_INITIAL, F_EEB, F_RCCM_EEB = _F["eeb_initial"], _F["eeb"], _F["rccm_eeb"]
 F_PREV_ENERGY, F_PREV_GS0, F_PREV_GS1 = _F["prev_energy"], _F["prev_gs0"], _F["prev_gs1"]
 F_U_PREV, F_U_MIN, F_U_MAX = _F["u_prev"], _F["u_min"], _F["u_max"]
+F_U_LAST = _F["u_last"]
 F_B, F_B_PINV, F_EST_CONSTS = _F["B"], _F["B_pinv"], _F["est_consts"]
 F_EST_FX, F_EST_RAW, F_D_CHECK = _F["est_fx"], _F["est_raw"], _F["d_check"]
 F_LAW_OUT, F_RES = _F["law_out"], _F["res"]
@@ -187,15 +189,18 @@ def metric_solve(kind, exps, coeffs, x, g, h, hp, hv, W, out) -> bool:
 @numba.njit(cache=True)
 def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot_ref, gs0,
                            gs1, energy, d_check, eeb, rate, u_min, u_max, clip,
-                           work, out, law, d_ref) -> bool:
+                           work, out, law, d_ref, u_last) -> bool:
     """One evaluation of the law with code ``law`` (:data:`decm_mj.controllers.law.LAWS`;
     0 = min-norm, 1 = cancel; :mod:`decm_mj.controllers.law`).
 
     Metric (kind, exps (K, 3), coeffs (K, 6, 6)); B (6, 2); gravity m/s^2; x, x_ref,
     xdot_ref (6,); u_ref, d_check (2,) N; gs0, gs1 (6,) the geodesic's end tangents;
     energy E; eeb N; rate lambda 1/s; u_min, u_max (2,) N; clip: enforce U; law: the
-    law's code; d_ref (2,) N: the learned disturbance at x* (the cancel law's reference).
-    out = [u1, u2, phi0, saturated, satisfied, M(x) gs1 (6)] (LAW_OUT,).
+    law's code; d_ref (2,) N: the learned disturbance at x* (the cancel law's reference);
+    u_last (2,) N: the law's command of the previous sample (nan: none).
+    out = [u1, u2, phi0, saturated, satisfied, M(x) gs1 (6), end-of-hold value] (LAW_OUT,):
+    the end-of-hold value is phi0 + phi1^T (u_last - u*), the RRE condition (<= 0 holds) for
+    the input held since the previous sample at this sample's state and reference.
     work: scratch (>= LAW_WORK + 3 K,). False if W(x) or W(x*) is not positive definite.
     """
     K = exps.shape[0]
@@ -225,6 +230,7 @@ def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot
     out[4] = 1.0 if value <= 1e-9 * max(1.0, abs(phi0)) else 0.0
     for i in range(6):
         out[5 + i] = Mgs1[i]
+    out[11] = phi0 + phi1[0] * (u_last[0] - u_ref[0]) + phi1[1] * (u_last[1] - u_ref[1])
     return True
 
 
@@ -333,6 +339,8 @@ def _record_command(u, fbuf, ibuf, pbuf) -> None:
         a1 = pbuf[P_THRUST + 1]
     fbuf[F_U_PREV] = a0
     fbuf[F_U_PREV + 1] = a1
+    fbuf[F_U_LAST] = u[0]  # the command (the next sample's end-of-hold check)
+    fbuf[F_U_LAST + 1] = u[1]
 
 
 @numba.njit(cache=True, inline="always")
@@ -368,13 +376,11 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, d_ref, k, coef, factor
     (:class:`StepBuffers`); pbuf the predictor's buffer
     (:func:`decm_mj.controllers.predictor.make_predictor_buffer`, any float array when
     ibuf[I_PRED_SAMPLES] = 0). Outputs: u_out (2,) the law's input (before Ad-CCM's term),
-    d_out (2,) the estimate (DE-CCM only), fbuf[F_RES:F_RES + 3] = energy, eeb and the
-    geodesic solve time (us), fbuf[F_MGS1:F_MGS1 + 6] = M(x) gamma_s(1); with a predictor
-    pbuf[P_X:P_X + 6] = the predicted state the geodesic and the law used.
-
-    With ibuf[I_PRED_SAMPLES] = D > 0 the estimator runs first (at the measured x, fed the
-    input applied over the last period), then the state D periods ahead is predicted with
-    the estimate held, and the geodesic and the law use it in place of x.
+    d_out (2,) the estimate (DE-CCM only), fbuf[F_RES:F_RES + 4] = energy, eeb, geodesic
+    time (us), the previous command's end-of-hold value (:func:`contraction_law_kernel`),
+    fbuf[F_MGS1:F_MGS1 + 6] = M(x) gamma_s(1); with a predictor pbuf[P_X:P_X + 6] = the
+    predicted state the geodesic and the law used (D = ibuf[I_PRED_SAMPLES] > 0: the
+    estimator runs first at x, then the state D periods ahead is predicted).
     """
     K = ibuf[I_FEATURES]
     N = ibuf[I_NODES]
@@ -446,13 +452,15 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, d_ref, k, coef, factor
                                   xdot_ref, gs0, gs1, energy, d_check, eeb, fbuf[F_RATE],
                                   fbuf[F_U_MIN:F_U_MIN + 2], fbuf[F_U_MAX:F_U_MAX + 2],
                                   ibuf[I_CLIP] != 0,
-                                  law_work, law_out, ibuf[I_LAW], d_ref):
+                                  law_work, law_out, ibuf[I_LAW], d_ref,
+                                  fbuf[F_U_LAST:F_U_LAST + 2]):
         return STEP_METRIC_NOT_PD
     u_out[0] = law_out[0]
     u_out[1] = law_out[1]
     _record_command(u_out, fbuf, ibuf, pbuf)
     fbuf[F_RES] = energy
     fbuf[F_RES + 1] = eeb
+    fbuf[F_RES + 3] = law_out[11]
     return ((1 if converged else 0) | (2 if law_out[3] != 0.0 else 0)
             | (4 if law_out[4] != 0.0 else 0))
 
@@ -476,7 +484,8 @@ class StepBuffers:
     Built once per controller from the metric, the geodesic solver and the plant; the
     settings of a run (estimator, rate, solver tolerances) are written by
     :meth:`configure` at every reset. ``fbuf`` (float64) and ``ibuf`` (int64) are the
-    kernel's buffers; ``res`` (3,) is the view [energy, eeb, geodesic time us] and ``Mgs1``
+    kernel's buffers; ``res`` (4,) is the view [energy, eeb, geodesic time us, end-of-hold
+    value] and ``Mgs1``
     (6,) the view M(x) gamma_s(1) of the last step.
     """
 
@@ -508,7 +517,7 @@ class StepBuffers:
         f[F_U_MAX:F_U_MAX + 2] = u_max
         f[F_GRAVITY] = gravity
         f[F_RCCM_EEB] = rccm_eeb
-        self.res = f[F_RES:F_RES + 3]
+        self.res = f[F_RES:F_RES + 4]
         self.Mgs1 = f[F_MGS1:F_MGS1 + 6]
 
     def configure(self, solver, rate: float, estimator=None, eeb_initial: float = 0.0,
@@ -541,7 +550,8 @@ class StepBuffers:
         i[I_PRED_PER_STEP] = int(per_step)
         i[I_PRED_LAG] = int(bool(lag))
         f[F_U_PREV:F_U_PREV + 2] = 0.0
-        f[F_RES:F_RES + 3] = np.nan
+        f[F_U_LAST:F_U_LAST + 2] = np.nan
+        f[F_RES:F_RES + 4] = np.nan
 
 
 __all__ = [

@@ -21,6 +21,7 @@ import numpy as np
 
 from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.params import STATE_DIM, QuadrotorParams
+from decm_mj.simulation.certificate import static_hypotheses
 from decm_mj.simulation.collision import CollisionAudit
 from decm_mj.simulation.config import SimulationConfig
 from decm_mj.simulation.delay import InputDelayBuffer
@@ -97,12 +98,14 @@ class Actuator:
         self._fast = (*self.guard, self.buffer, self.steps, self._set_input, self._step,
                       self._in_contact, self._last_d, self._read_force, self.dt_c)
 
-    def hold(self, u1: float, u2: float) -> tuple[tuple[float, float], float, float, int | None]:
+    def hold(self, u1: float, u2: float
+             ) -> tuple[tuple[float, float], float, float, int | None, bool]:
         """Apply the command (u1, u2) N issued now over one control period.
 
         Returns (the input applied in the period's first physics step: the clipped command,
         or with a motor lag the thrust received; d1, d2: the disturbance applied in that
-        step, N per rotor; the obstacle index of the period's first MuJoCo contact or None).
+        step, N per rotor; the obstacle index of the period's first MuJoCo contact or None;
+        whether the guard clipped the input of that step).
         """
         (lo1, lo2, hi1, hi2, buffer, steps, set_input, step, in_contact, last_d, read_force,
          dt_c) = self._fast
@@ -121,7 +124,8 @@ class Actuator:
         if in_contact():
             self.contacts += 1
             hit = self._contact_obstacle(self._data)
-        if c1 != a1 or c2 != a2:
+        clipped = c1 != a1 or c2 != a2
+        if clipped:
             self.clipped += 1
         if read_force is None:
             applied = (c1, c2)
@@ -142,7 +146,7 @@ class Actuator:
                 if hit is None and in_contact():
                     hit = self._contact_obstacle(self._data)
         self.step_index = n + steps
-        return applied, d1, d2, hit
+        return applied, d1, d2, hit, clipped
 
 
 class _Loop:
@@ -152,8 +156,9 @@ class _Loop:
     def __init__(self, controller, plant, audit: CollisionAudit, guard: np.ndarray,
                  config: SimulationConfig, t0: float, x0: np.ndarray,
                  rng: np.random.Generator, noise_std: np.ndarray | None,
-                 nominal: QuadrotorParams) -> None:
+                 nominal: QuadrotorParams, disturbance=None) -> None:
         self.controller, self.plant, self.audit, self.config = controller, plant, audit, config
+        self.disturbance = disturbance
         self.t0, self.x0, self.rng, self.noise_std = t0, x0, rng, noise_std
         self.guard_lo = (float(guard[0, 0]), float(guard[1, 0]))
         self.guard_hi = (float(guard[0, 1]), float(guard[1, 1]))
@@ -214,6 +219,9 @@ class _Loop:
         else:
             plant.reset(self.t0, self.x0)
         controller.reset(self.t0, self.x0.copy(), cfg.control_dt)
+        # what the controller models (delay, motor lag) is set at its reset
+        self.stats.static = static_hypotheses(cfg, controller, self.noise_std, self.disturbance)
+        self.stats.delay_samples = int(getattr(controller, "law_delay_samples", 0) or 0)
         # a controller whose ``estimator`` is None (after its reset) estimates nothing: its
         # d_est / eeb (the learned value, the bound of its law) are not an estimate and its
         # error bound
@@ -242,15 +250,16 @@ class _Loop:
         K, S, L, dt_c, t0 = (cfg.n_control, cfg.steps_per_control, cfg.controls_per_log,
                              cfg.control_dt, self.t0)
         a_x0, a_x1, a_z0, a_z1, flip, w_max, v2_max = self._limits
-        circles, estimates = self._circles, stats.estimates
+        circles = self._circles
         hold, read_list, command, noise, rng = (actuator.hold, plant.read_list,
                                                 controller.command, self.noise_std, self.rng)
         perf, array, nan, isfinite, hypot = (time.perf_counter, np.array, math.nan,
                                              math.isfinite, math.hypot)
         max_error_after, settled_after, bar_every = _MAX_ERROR_AFTER, _SETTLED_AFTER, self._every
         max_error, settled = stats.max_position_error, stats.max_settled_error
-        (energies, t_rels, command_us, states, sat_flags, rre_flags, geo_flags, est_errors,
-         eebs) = stats.sample_lists()
+        (energies, t_rels, command_us, states, sat_flags, rre_flags, geo_flags, eebs,
+         guard_flags, disturbances) = stats.sample_lists()
+        clipped = False
         u_ref, u_cmd, x_ref, applied = _NAN2, _NAN2, _NAN6, (nan, nan)
         out, hit, hit_speed = None, None, nan  # contact obstacle index, speed before it (m/s)
         # log_next: the next sample index logged on schedule (k % L == 0)
@@ -291,16 +300,18 @@ class _Loop:
                 self._fail(t, f"the controller returned a non-finite input {[u1, u2]}")
                 ok = False
             if k < K and ok:
-                applied, d1, d2, hit = hold(u1, u2)
+                applied, d1, d2, hit, clipped = hold(u1, u2)
                 if hit is not None:
                     hit_speed = hypot(vx, vz)
             else:
                 d1, d2 = plant.disturbance_at(t, array(xl)).tolist()
+                clipped = False
             # monitors at the control rate (RunStatistics.per_sample)
             xr, energy, saturated, converged, rre = (out.x_ref, out.energy, out.saturated,
                                                      out.geodesic_converged, out.rre_satisfied)
             energies.append(energy)
             sat_flags.append(saturated)
+            guard_flags.append(clipped)
             rre_flags.append(rre)
             geo_flags.append(converged)
             states.extend(xl)  # with the other per-sample lists (a step may raise)
@@ -311,14 +322,10 @@ class _Loop:
                 stats.max_position_error = max_error = final_error
             if t_rel >= settled_after and final_error > settled:
                 stats.max_settled_error = settled = final_error
-            d_est, eeb = out.d_est, out.eeb
-            eebs.append(eeb)
-            if d_est is not None:  # ||d_check - d_true|| (H_EEB); the EEB count: estimators
-                est_errors.append(hypot(d_est[0] - d1, d_est[1] - d2))
-                if estimates and eeb == eeb:
-                    stats.has_eeb = True
-            else:
-                est_errors.append(nan)
+            d_est = out.d_est  # d_check and d_true (H_EEB, the EEB count)
+            eebs.append(out.eeb)
+            disturbances.extend((nan, nan, d1, d2) if d_est is None
+                                else (d_est[0], d_est[1], d1, d2))
             if converged:
                 consecutive_geodesic_failures = 0
             else:
@@ -381,6 +388,30 @@ class _Loop:
         for i in pending:
             gap[i] = clearance(x[i])
 
+    def _certificate_samples(self) -> None:
+        """The controller's per-sample certificate inputs (its optional
+        ``certificate_samples(per_sample, t0, control_dt)``: the reference's defect, the
+        end-of-hold check, a predictor's true energy; docs/plugins.md) into the statistics,
+        and the logged rows' ``guard_clipped`` and ``reference_defect``. An exception there
+        is reported in the certificate block (``samples_error``), never lost with the
+        flight."""
+        stats, hook = self.stats, getattr(self.controller, "certificate_samples", None)
+        per_sample = stats.per_sample()
+        n = len(per_sample["t_rel"])
+        if callable(hook) and n:
+            try:
+                stats.extra_samples = dict(hook(per_sample, self.t0, self.config.control_dt))
+            except Exception as exc:  # reported in the block; the flight is kept
+                stats.samples_error = f"{type(exc).__name__}: {exc}"
+        log = self.log
+        rows = log.rollout
+        k = np.rint((rows.t[: log.n] - self.t0) / self.config.control_dt).astype(int)
+        inside = (k >= 0) & (k < n)
+        rows.guard_clipped[: log.n][inside] = per_sample["guard_clipped"][k[inside]]
+        defect = stats.extra_samples.get("reference_defect")
+        if defect is not None:
+            rows.reference_defect[: log.n][inside] = np.asarray(defect, float)[k[inside]]
+
     def result(self, header: dict, wall_start: float, verdict: Verdict | None = None
                ) -> Rollout:
         """The Rollout with its summary; ``verdict`` (an exception's) overrides the loop's."""
@@ -398,6 +429,7 @@ class _Loop:
             status, reason, crash = verdict.status, verdict.reason, verdict.crash
             end_time = verdict.time_s
         hit_obstacle = crash is not None and crash["obstacle"] in self.audit.obstacle_names
+        self._certificate_samples()
         summary = dict(header)
         summary.update(self.stats.fields(self.simulated))
         summary.update({
@@ -416,7 +448,9 @@ class _Loop:
         })
         if hasattr(self.plant, "callback"):
             summary["callback_calls"] = int(self.plant.callback.calls)
-        return self.log.result(summary)
+        rollout = self.log.result(summary)
+        rollout.certificate_trace = self.stats.certificate_trace  # at every control sample
+        return rollout
 
 
 def _progress_bar(enabled: bool, total_s: float):

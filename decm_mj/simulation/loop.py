@@ -67,7 +67,7 @@ from decm_mj.params import (
     QuadrotorParams,
     whole_multiple,
 )
-from decm_mj.simulation.certificate import CertificateSettings, static_hypotheses
+from decm_mj.simulation.certificate import CertificateSettings
 from decm_mj.simulation.closed_loop import GEODESIC_FAILURE_LIMIT, _Loop
 from decm_mj.simulation.config import (
     BACKENDS,
@@ -201,9 +201,9 @@ def run_simulation(controller, config: SimulationConfig,
         seed=options.seed, start_state=x_start, noise_std=noise_std,
         disturbance=options.disturbance)
     loop = _Loop(controller, plant, audit, guard, config, t0, x_start, rng, noise_std,
-                 QuadrotorParams())
-    loop.stats.static = static_hypotheses(config, controller, noise_std, options.disturbance)
+                 QuadrotorParams(), options.disturbance)
     loop.stats.certificate_settings = options.certificate
+    loop.stats.estimator_dt = header["estimator_dt"]
     try:
         with plant.activate():
             loop.run(options.progress)

@@ -3,9 +3,11 @@
 Arrays are sampled every ``log_dt``; T is the number of logged samples:
 t (T,) s; x, x_ref (T, 6); u (applied to the plant), u_cmd (commanded), u_ref (T, 2) N;
 energy (T,); d_true, d_learned, d_est (T, 2) N; eeb (T,) N; clearance (T,) m;
-saturated, geodesic_converged, rre_satisfied (T,) bool. ``geodesic`` optionally holds the
-geodesic samples at each logged time, (T, S, 6). A file written before ``rre_satisfied``
-was logged loads with it all true (the value of a controller without the condition).
+saturated, geodesic_converged, rre_satisfied, guard_clipped (T,) bool; reference_defect
+(T,) the M-weighted unmatched defect of the law's reference (nan: not reported).
+``geodesic`` optionally holds the geodesic samples at each logged time, (T, S, 6). A file
+written before an array was logged loads with its value for a controller without it
+(``rre_satisfied`` true, ``guard_clipped`` false, ``reference_defect`` nan).
 """
 
 from __future__ import annotations
@@ -34,10 +36,12 @@ ROLLOUT_FIELDS: dict[str, tuple[int, ...]] = {
     "saturated": (),
     "geodesic_converged": (),
     "rre_satisfied": (),
+    "guard_clipped": (),
+    "reference_defect": (),
 }
-_BOOL_FIELDS = {"saturated", "geodesic_converged", "rre_satisfied"}
+_BOOL_FIELDS = {"saturated", "geodesic_converged", "rre_satisfied", "guard_clipped"}
 #: arrays added after the first files were written: (value when a file lacks them)
-_ADDED_LATER = {"rre_satisfied": True}
+_ADDED_LATER = {"rre_satisfied": True, "guard_clipped": False, "reference_defect": np.nan}
 
 
 @dataclass
@@ -59,8 +63,14 @@ class Rollout:
     saturated: np.ndarray
     geodesic_converged: np.ndarray
     rre_satisfied: np.ndarray
+    guard_clipped: np.ndarray
+    reference_defect: np.ndarray
     geodesic: np.ndarray | None = None
     summary: dict = field(default_factory=dict)
+    #: the certificate's trace at every control sample (t, ratio, applicable, failed_spans;
+    #: :func:`decm_mj.simulation.certificate.certificate_trace`) of a flight just flown; not
+    #: saved (None for a loaded rollout)
+    certificate_trace: dict | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         n = np.shape(self.t)[0] if np.ndim(self.t) else 0
@@ -119,7 +129,7 @@ class RolloutLog:
     def __init__(self, n: int) -> None:
         self.rollout = Rollout.empty(n)
         r = self.rollout
-        for name in ("energy", "eeb", "clearance"):
+        for name in ("energy", "eeb", "clearance", "reference_defect"):
             getattr(r, name)[:] = np.nan
         self.geodesic: np.ndarray | None = None
         self.n = 0

@@ -21,6 +21,7 @@ from decm_mj.simulation.certificate import (
     CertificateSettings,
     StaticHypotheses,
     certificate,
+    certificate_trace,
 )
 
 #: Relative floor of the energy bound: E(t) / (E(0) (exp(-2 lambda t) + ENERGY_FLOOR)).
@@ -40,14 +41,16 @@ def _json_float(value: float) -> float | None:
 class RunStatistics:
     """Accumulator for one run. The simulation loop appends one entry per control sample to
     the lists ``energy``, ``t_rel`` (s since t0), ``saturated_flags``, ``rre_ok``, ``geodesic_ok``,
-    ``estimation_error``, ``eeb``, ``states`` (the true states, 6 floats each, flat in one
-    float array: no per-sample Python object for the garbage collector to traverse) and
-    ``command_us`` (the hot loop avoids method calls), and updates the sums in place;
-    :meth:`add` and :meth:`add_applied` do the same for other users; :meth:`per_sample`
-    returns the per-sample values as arrays. The monitor counts (``saturated_samples``,
-    ``rre_violations``, ``geodesic_failures``, ``eeb_violations``) and
-    ``first_eeb_violation_t`` (s since t0 of the first sample with ||d_est - d|| > EEB, nan
-    if none) are computed from the per-sample lists.
+    ``eeb``, ``guard_clipped``, ``states`` (the true states, 6 floats each, flat in one
+    float array: no per-sample Python object for the garbage collector to traverse),
+    ``disturbances`` (d_check, d_true: 4 floats each, flat) and ``command_us`` (the hot loop
+    avoids method calls), and updates the sums in place; :meth:`add` and
+    :meth:`add_applied` do the same for other users; :meth:`per_sample` returns the
+    per-sample values as arrays. The monitor counts (``saturated_samples``,
+    ``rre_violations``, ``geodesic_failures``, ``eeb_violations``),
+    ``estimation_error`` (||d_check - d_true|| per sample) and ``first_eeb_violation_t``
+    (s since t0 of the first sample with ||d_est - d|| > EEB, nan if none) are computed from
+    the per-sample lists.
     ``has_eeb``: whether the controller reported an estimation error bound (an estimate
     and a finite EEB at some sample)."""
 
@@ -58,7 +61,17 @@ class RunStatistics:
         self.rate = rate
         self.t0 = t0
         self.certificate_settings = certificate_settings or CertificateSettings()
-        self.static = static or StaticHypotheses()
+        self.static = static or StaticHypotheses(control_dt=control_dt)
+        #: the predictor's D control periods (the law's input at k acts at k + D)
+        self.delay_samples = 0
+        #: T_s of the certificate's sampled-data diagnostic (s; None: the default)
+        self.estimator_dt: float | None = None
+        #: the controller's per-sample certificate inputs (``certificate_samples``)
+        self.extra_samples: dict = {}
+        #: why the controller's ``certificate_samples`` failed (None: it did not)
+        self.samples_error: str | None = None
+        #: the certificate's per-sample trace (``certificate_trace``), once the block is made
+        self.certificate_trace: dict | None = None
         #: whether the controller runs an estimator (the EEB monitor counts only then; the
         #: estimation error is recorded for every controller that reports the value it uses)
         self.estimates = True
@@ -67,11 +80,12 @@ class RunStatistics:
         self.saturated_flags: list[bool] = []
         self.rre_ok: list[bool] = []
         self.geodesic_ok: list[bool] = []
-        self.estimation_error: list[float] = []
         self.eeb: list[float] = []
+        self.guard_clipped: list[bool] = []
+        #: per sample d_check (2) then d_true (2), N, flat
+        self.disturbances = array("d")
         self.states = array("d")
         self.command_us: list[float] = []
-        self.has_eeb = False
         self.cost_input = 0.0
         self.max_position_error = 0.0
         self.max_settled_error = 0.0  # max error at t - t0 >= SETTLED_AFTER_S
@@ -99,13 +113,35 @@ class RunStatistics:
         """Control samples whose geodesic did not converge."""
         return len(self.geodesic_ok) - int(sum(self.geodesic_ok))
 
+    def _disturbance_pairs(self) -> tuple[np.ndarray, np.ndarray]:
+        """(d_check (K, 2), d_true (K, 2)) N of the recorded samples (nan: no estimate)."""
+        q = len(self.disturbances) // 4
+        dist = np.frombuffer(self.disturbances, dtype=float)[: 4 * q].reshape(q, 4)
+        return dist[:, :2], dist[:, 2:]
+
+    @property
+    def estimation_error(self) -> np.ndarray:
+        """(K,) ||d_check - d_true|| N per sample (nan where the law reports no estimate)."""
+        d_check, d_true = self._disturbance_pairs()
+        return np.hypot(*(d_check - d_true).T)
+
+    @property
+    def has_eeb(self) -> bool:
+        """Whether the controller estimates and reported an estimate with a finite EEB at
+        some sample."""
+        if not self.estimates:
+            return False
+        d_check = self._disturbance_pairs()[0]
+        eeb = np.asarray(self.eeb[: len(d_check)], dtype=float)
+        return bool(np.any(~np.isnan(d_check[:, 0]) & ~np.isnan(eeb)))
+
     def _eeb_violated(self) -> np.ndarray:
         """(K,) bool: ||d_est - d_true|| > EEB (false where either is nan, and everywhere for
         a controller without an estimator)."""
-        error = np.asarray(self.estimation_error, dtype=float)
+        error = self.estimation_error
         if not self.estimates:
             return np.zeros(error.shape, dtype=bool)
-        return error > np.asarray(self.eeb[: len(self.estimation_error)], dtype=float)
+        return error > np.asarray(self.eeb[: len(error)], dtype=float)
 
     @property
     def eeb_violations(self) -> int:
@@ -127,28 +163,29 @@ class RunStatistics:
     def sample_lists(self) -> tuple:
         """The per-sample accumulators the simulation loop appends to, in this order:
         energy, t_rel, command_us, states, saturated_flags, rre_ok,
-        geodesic_ok, estimation_error, eeb."""
+        geodesic_ok, eeb, guard_clipped, disturbances."""
         return (self.energy, self.t_rel, self.command_us, self.states,
-                self.saturated_flags, self.rre_ok, self.geodesic_ok, self.estimation_error,
-                self.eeb)
+                self.saturated_flags, self.rre_ok, self.geodesic_ok, self.eeb,
+                self.guard_clipped, self.disturbances)
 
     def add(self, t_rel: float, position_error: float, energy: float, saturated: bool,
-            geodesic_converged: bool, rre_satisfied: bool, estimation_error: float,
+            geodesic_converged: bool, rre_satisfied: bool, d_check, d_true,
             eeb: float, command_us: float, state=None) -> None:
-        """Record one control sample (time since t0 in s, ||p - p*|| m, energy, flags,
-        ||d_est - d_true|| N and the EEB N (nan if none), the controller's time in us, the
-        true state (6,) if known)."""
+        """Record one control sample (time since t0 in s, ||p - p*|| m, energy, flags, the
+        disturbance value the law used d_check (2,) N (None: none) and the one applied
+        d_true (2,) N, the EEB N (nan if none), the controller's time in us, the true state
+        (6,) if known)."""
         self.energy.append(energy)
         self.t_rel.append(t_rel)
         self.saturated_flags.append(bool(saturated))
         self.rre_ok.append(bool(rre_satisfied))
         self.geodesic_ok.append(bool(geodesic_converged))
-        self.estimation_error.append(estimation_error)
         self.eeb.append(eeb)
         if state is not None:
             self.states.extend([float(v) for v in state])
-        self.has_eeb = self.has_eeb or (self.estimates and estimation_error == estimation_error
-                                        and eeb == eeb)
+        self.guard_clipped.append(False)
+        check = (math.nan, math.nan) if d_check is None else tuple(map(float, d_check))
+        self.disturbances.extend((*check, *map(float, d_true)))
         self.command_us.append(command_us)
         self.final_position_error = position_error
         if t_rel >= MAX_ERROR_AFTER_S - 1e-12 and position_error > self.max_position_error:
@@ -160,6 +197,8 @@ class RunStatistics:
         """Record the input applied over one control period (for cost_J)."""
         self.cost_input += (u1 * u1 + u2 * u2) * self.control_dt
         self.guard_clipped_samples += bool(clipped)
+        if clipped and self.guard_clipped:  # the input of the latest sample
+            self.guard_clipped[-1] = True
 
     def per_sample(self) -> dict[str, np.ndarray]:
         """The values of every control sample k = 0..K-1 (K samples with monitors; a flight
@@ -175,23 +214,35 @@ class RunStatistics:
         the whole period at the default control_dt = sim_dt; at the final sample, which
         starts no period, d at its state), nan when the controller estimates nothing or
         reports no d_est; ``eeb`` (K,) N, the estimation
-        error bound the law used (nan if none); ``x`` (K, 6) the true states.
+        error bound the law used (nan if none); ``x`` (K, 6) the true states;
+        ``guard_clipped`` (K,) bool, the motor guard clipped the input applied in the period's
+        first physics step; ``d_check``, ``d_true`` (K, 2) N, the disturbance value the law
+        used (nan if none) and the one applied in that step; and the controller's
+        ``certificate_samples`` (:attr:`extra_samples`, each (K,)).
         """
+        error = self.estimation_error
         columns = (self.t_rel, self.energy, self.saturated_flags, self.rre_ok,
-                   self.geodesic_ok, self.estimation_error, self.eeb)
+                   self.geodesic_ok, error, self.eeb, self.guard_clipped)
         n = min(len(c) for c in columns)  # equal, unless user code raised inside a sample
         x = np.full((n, STATE_DIM), math.nan)  # nan for samples added without a state
         m = min(n, len(self.states) // STATE_DIM)
         x[:m] = np.frombuffer(self.states, dtype=float)[: m * STATE_DIM].reshape(m, STATE_DIM)
+        dist = np.full((n, 4), math.nan)
+        q = min(n, len(self.disturbances) // 4)
+        dist[:q] = np.frombuffer(self.disturbances, dtype=float)[: 4 * q].reshape(q, 4)
+        extra = {name: np.asarray(v)[:n] for name, v in self.extra_samples.items()}
         return {
             "t_rel": np.asarray(self.t_rel[:n], dtype=float),
             "energy": np.asarray(self.energy[:n], dtype=float),
             "saturated": np.asarray(self.saturated_flags[:n], dtype=bool),
             "rre_ok": np.asarray(self.rre_ok[:n], dtype=bool),
             "geodesic_ok": np.asarray(self.geodesic_ok[:n], dtype=bool),
-            "estimation_error": np.asarray(self.estimation_error[:n], dtype=float),
+            "estimation_error": error[:n],
             "eeb": np.asarray(self.eeb[:n], dtype=float),
             "x": x,
+            "guard_clipped": np.asarray(self.guard_clipped[:n], dtype=bool),
+            "d_check": dist[:, :2], "d_true": dist[:, 2:],
+            **extra,
         }
 
     def energy_fields(self) -> dict:
@@ -227,8 +278,16 @@ class RunStatistics:
     def certificate_fields(self) -> dict:
         """The summary's certificate block (:func:`decm_mj.simulation.certificate.certificate`)
         from the accumulated samples (times in simulation time)."""
-        return certificate(self.per_sample(), self.t0, self.control_dt, self.rate,
-                           self.certificate_settings, self.static)
+        per_sample = self.per_sample()
+        block = certificate(per_sample, self.t0, self.control_dt, self.rate,
+                            self.certificate_settings, self.static,
+                            delay_samples=self.delay_samples, estimator_dt=self.estimator_dt)
+        self.certificate_trace = certificate_trace(per_sample, self.t0, self.rate,
+                                                   self.certificate_settings,
+                                                   self.delay_samples)
+        if self.samples_error is not None:
+            block["samples_error"] = self.samples_error
+        return block
 
     def fields(self, simulated_s: float) -> dict:
         """The summary fields computed from the accumulated samples."""

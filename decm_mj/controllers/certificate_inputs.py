@@ -1,0 +1,87 @@
+"""What a contraction controller adds to its flight's certificate, computed after the flight
+from the samples it flew (none of it runs in the control loop):
+
+* the reference's unmatched defect weighted by the metric, per sample (the span hypothesis
+  H_ref, :mod:`decm_mj.simulation.certificate_diagnostics`);
+* with predictor feedback, the true state's Riemann energy against the present reference
+  (the energy the certificate checks) and the predictor's error.
+
+Units: states in the paper's units (m, rad, m/s, rad/s), times in s.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from decm_mj.ccm.metric import Metric
+from decm_mj.dynamics.model import PlanarQuadrotor
+from decm_mj.geodesic.solver import GeodesicSolver
+from decm_mj.params import STATE_DIM
+
+#: Step of the central difference of a reference without ``sample_xdot`` (s).
+DERIVATIVE_STEP_S = 1e-6
+
+
+def reference_derivative(reference, t: np.ndarray) -> np.ndarray:
+    """d x*/dt at times t (N,), (N, 6): the reference's own ``sample_xdot`` where it has
+    one, else a central difference of its ``sample`` (step :data:`DERIVATIVE_STEP_S`)."""
+    t = np.asarray(t, dtype=float)
+    xdot = getattr(reference, "sample_xdot", None)
+    if callable(xdot):
+        return np.asarray(xdot(t), dtype=float).reshape(len(t), STATE_DIM)
+    h = DERIVATIVE_STEP_S
+    ahead = np.asarray(reference.sample(t + h)[0], dtype=float)
+    behind = np.asarray(reference.sample(t - h)[0], dtype=float)
+    return (ahead - behind) / (2.0 * h)
+
+
+def metric_norms(metric: Metric, at: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """sqrt(v_i^T M(at_i) v_i) (N,) for states at (N, 6) and vectors v (N, 6), M = W^{-1}
+    (a solve with W, no inverse)."""
+    at = np.asarray(at, dtype=float).reshape(-1, STATE_DIM)
+    v = np.asarray(v, dtype=float).reshape(-1, STATE_DIM)
+    out = np.full(len(v), np.nan)
+    ok = np.all(np.isfinite(at), axis=1) & np.all(np.isfinite(v), axis=1)
+    if ok.any():
+        w = metric.W(at[ok])
+        mv = np.linalg.solve(w, v[ok][..., None])[..., 0]
+        out[ok] = np.sqrt(np.maximum(np.einsum("ni,ni->n", v[ok], mv), 0.0))
+    return out
+
+
+def weighted_unmatched_defect(metric: Metric, plant: PlanarQuadrotor, reference,
+                              t: np.ndarray, learned_model: Callable | None = None
+                              ) -> np.ndarray:
+    """delta(t) = sqrt(r^T M(x*) r) (N,) at times t (N,), r = (I - B B^+)(xdot* -
+    f(x*) - B (u* + d_hat(x*))) the part of the reference's defect that no input can
+    follow (B constant: the rows of p_x, p_z, phi, v_x), xdot* the reference's own time
+    derivative (:func:`reference_derivative`), d_hat the learned model (zero without)."""
+    t = np.asarray(t, dtype=float)
+    x_ref, u_ref = reference.sample(t)
+    x_ref = np.asarray(x_ref, dtype=float).reshape(len(t), STATE_DIM)
+    u_ref = np.asarray(u_ref, dtype=float).reshape(len(t), 2)
+    d_ref = (np.zeros_like(u_ref) if learned_model is None
+             else np.asarray(learned_model(x_ref), dtype=float).reshape(len(t), 2))
+    defect = reference_derivative(reference, t) - plant.xdot(x_ref, u_ref, d_ref)
+    B = np.asarray(plant.B_const, dtype=float)
+    unmatched = defect - defect @ (B @ np.linalg.pinv(B)).T
+    return metric_norms(metric, x_ref, unmatched)
+
+
+def true_energies(metric: Metric, x_ref: np.ndarray, x: np.ndarray, degree: int,
+                  nodes: int) -> np.ndarray:
+    """E(x*_k, x_k) (N,) by a geodesic solve per sample, warm-started along the sequence
+    (nan where a state is not finite or the solve does not converge)."""
+    solver = GeodesicSolver(metric, degree, nodes)
+    out = np.full(len(x), np.nan)
+    for k in range(len(x)):
+        a, b = x_ref[k], x[k]
+        if np.all(np.isfinite(a)) and np.all(np.isfinite(b)) and solver.solve(a, b):
+            out[k] = solver.energy
+    return out
+
+
+__all__ = ["DERIVATIVE_STEP_S", "metric_norms", "reference_derivative", "true_energies",
+           "weighted_unmatched_defect"]
