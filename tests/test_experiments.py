@@ -423,24 +423,27 @@ def test_energy_and_estimation_claims_both_outcomes():
 
 
 def test_the_certificate_claim_counts_the_flights_whose_promise_held():
-    def run(task, lc, held, first=None, ratio=None, failed=None):
+    def run(task, lc, held, first=None, ratio=None, failed=None, code=None, causes=()):
         hypotheses = {"H_U": {"share": 1.0, "first_failure_s": None},
                       "H_EEB": {"share": 1.0, "first_failure_s": failed}}
-        block = {"held": held, "hypotheses": hypotheses,
-                 "conclusion": {"first_violation_s": first, "first_violation_ratio": ratio}}
+        episodes = [{"start_s": first, "explained_by": list(causes)}] if first else []
+        block = {"held": held, "hypotheses": hypotheses, "reason_code": code,
+                 "conclusion": {"first_violation_s": first, "first_violation_ratio": ratio,
+                                "violation_episodes": episodes}}
         return _record(f"t/{task}-{lc}", ["tracking"], task=task, learning=lc,
                        certificate=block)
 
     all_held = [run(t, lc, True) for t in ("task1", "task2", "task3") for lc in LEARNING]
     res = _check("T7", all_held)
     assert res.outcome == "reproduced" and res.numbers.startswith("held on 12 of 12 flights")
-    some = [*all_held[:-2], run("task3", "moderate", False, first=3.9, ratio=12.6),
-            run("task3", "good", None, failed=0.0002)]
+    some = [*all_held[:-2], run("task3", "moderate", False, first=3.9, ratio=12.6,
+                                code="conclusion_violated", causes=["end_of_hold"]),
+            run("task3", "good", None, failed=0.0002, code="too_little_checked")]
     res = _check("T7", some)
     assert res.outcome == "partly reproduced"
     assert "held on 10 of 12 flights, conclusion violated on 1, n/a on 1" in res.numbers
-    assert "task3/moderate: violated at 3.9 s (ratio 12.6)" in res.numbers
-    assert "task3/good: n/a (H_EEB failed first)" in res.numbers
+    assert "task3/moderate: violated at 3.9 s (ratio 12.6; end_of_hold)" in res.numbers
+    assert "task3/good: n/a (too_little_checked)" in res.numbers
 
 
 def test_backend_agreement_compares_verdicts_and_crash_obstacles():

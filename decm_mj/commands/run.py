@@ -52,17 +52,10 @@ def print_summary(summary: dict, out_dir) -> None:
             print(f"  {k:30s} {format_value(summary[k])}")
     block = summary.get("certificate") or {}
     if block:  # the certificate (decm_mj.simulation.certificate)
-        c = block.get("conclusion") or {}
-        first = c.get("first_violation_s")
-        at = (f", first violation at t = {format_value(first)} s (ratio "
-              f"{format_value(c.get('first_violation_ratio'))})") if first is not None else ""
-        hx = (block.get("hypotheses") or {}).get("H_X") or {}
-        late = hx.get("share_after_s")
-        late = "" if late is None else (f", {format_value(late)} after "
-                                        f"{format_value(hx.get('after_s'))} s")
-        print(f"  {'certificate_held':30s} {block.get('held')} (hypotheses held on "
-              f"{format_value(block.get('applicable_fraction'))} of the samples{at}; "
-              f"inside X on {format_value(hx.get('share'))}{late})")
+        held = {True: "held", False: "violated", None: "not applicable"}[block.get("held")]
+        print(f"  {'certificate':30s} {held} ({block.get('reason_code')})")
+        if block.get("reason"):
+            print(f"  {'':30s} {block['reason']}")
     warmup = summary.get("hot_path_warmup_s")
     if warmup is not None and warmup >= 1.0:
         print(f"  {'hot_path_warmup_s':30s} {warmup:.1f}  (compilation, not in wall_time_s)")

@@ -192,21 +192,20 @@ def _t6(records):
 
 
 def certificate_outcome(r: RunRecord) -> str:
-    """A flight's certificate in words: held; the conclusion violated (first time and ratio);
-    or n/a with the reason (no contraction rate, or the hypothesis that failed first)."""
+    """A flight's certificate in words: held; the conclusion violated (first time and ratio,
+    and what explains it); or n/a with its reason code."""
     block = r.value("certificate") or {}
     held = certificate_held(r)
     if held is True:
         return "held"
     conclusion = block.get("conclusion") or {}
     if held is False:
+        causes = sorted({name for ep in conclusion.get("violation_episodes") or []
+                         for name in ep.get("explained_by") or []})
+        why = ", ".join(causes) if causes else "unexplained"
         return (f"violated at {fmt(conclusion.get('first_violation_s'), 's')} (ratio "
-                f"{fmt(conclusion.get('first_violation_ratio'))})")
-    failures = [(h.get("first_failure_s"), name) for name, h in
-                (block.get("hypotheses") or {}).items()
-                if name != "H_X" and isinstance(h, dict) and h.get("first_failure_s") is not None]
-    first = min(failures)[1] if failures else "no contraction rate"
-    return f"n/a ({first} failed first)" if failures else f"n/a ({first})"
+                f"{fmt(conclusion.get('first_violation_ratio'))}; {why})")
+    return f"n/a ({block.get('reason_code') or 'no certificate'})"
 
 
 def _certificate_text(r: RunRecord) -> str:
