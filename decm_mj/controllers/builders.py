@@ -9,12 +9,18 @@ from decm_mj.controllers.hover import LqrController
 from decm_mj.estimation.estimator import EstimatorSettings
 
 
+def estimator_settings(settings) -> EstimatorSettings:
+    """The estimator settings of a run (its period, filter and EEB)."""
+    return EstimatorSettings(sample_time=settings.estimator_dt, filter_kf=settings.filter_kf,
+                             eeb=settings.eeb)
+
+
 def contraction(context):
     """A contraction controller (``de-ccm``, ``ccm``, ``rccm``, ``ad-ccm``): the run's
     estimator settings (period, filter, EEB), adaptation gain and law, plus the context's
     extra options."""
     s = context.settings
-    estimator = EstimatorSettings(sample_time=s.estimator_dt, filter_kf=s.filter_kf, eeb=s.eeb)
+    estimator = estimator_settings(s)
     # looked up at each call (not bound at import), so a spy on the factory sees every build
     try:
         return _contraction.make_controller(
@@ -34,4 +40,4 @@ def lqr(context) -> LqrController:
     return LqrController(reference=context.reference)
 
 
-__all__ = ["contraction", "lqr"]
+__all__ = ["contraction", "estimator_settings", "lqr"]

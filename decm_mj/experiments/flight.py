@@ -17,6 +17,8 @@ import sys
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from decm_mj.ccm.metric import Metric, load_metric, resolve_metric_path
 from decm_mj.controllers.registry import BuildContext, controller_spec
 from decm_mj.experiments.settings import RunSettings
@@ -233,6 +235,15 @@ def run_flight(settings: RunSettings) -> RunResult:
         error = exc
     rollout.summary.update(declared.summary_fields(controller, settings))
     rollout.summary["hot_path_warmup_s"] = warmup_s
+    block = rollout.summary.get("certificate")
+    if isinstance(block, dict) and metric is not None:
+        from decm_mj.controllers.builders import estimator_settings
+        from decm_mj.experiments.plan_conditions import plan_conditions
+
+        block["plan_conditions"] = plan_conditions(
+            plan, rollout.summary["start_state"], metric, context.learned_model,
+            estimator_settings(settings), (str(metric_path), sha256_file(metric_path)),
+            (settings.learning, sha256_file(model_path)))
     result = RunResult(settings, rollout, plan, metric, provenance, error)
     return result
 
@@ -243,7 +254,7 @@ def settings_controller(settings: RunSettings):
 
 
 #: Version of the layout of summary.json (CHANGELOG.md lists the changes).
-SUMMARY_SCHEMA_VERSION = 3
+SUMMARY_SCHEMA_VERSION = 4
 #: Keys of the simulation's summary that write_outputs states once elsewhere (provenance,
 #: or the settings at the top of the file).
 _STATED_ELSEWHERE = ("package_version", "git_commit", "controller", "backend", "sim_dt",
@@ -300,7 +311,17 @@ def flight_summary(result: RunResult) -> dict:
 
 def _certificate_trace(settings: RunSettings, rollout: Rollout, summary: dict) -> dict:
     """The certificate's conclusion ratio and span hypotheses at the logged samples, for the
-    recording."""
+    recording: the flight's own trace (every control sample) at the logged times, or for a
+    loaded rollout recomputed from its logged arrays."""
+    trace = rollout.certificate_trace
+    if trace is not None and len(trace["t"]) and len(rollout):
+        t = np.asarray(trace["t"], dtype=float)
+        logged = np.asarray(rollout.t, dtype=float)
+        idx = np.minimum(np.searchsorted(t, logged - 1e-9), len(t) - 1)
+        keep = idx[np.abs(t[idx] - logged) < 1e-9]
+        return {"t": t[keep], "ratio": np.asarray(trace["ratio"])[keep],
+                "applicable": np.asarray(trace["applicable"])[keep],
+                "failed_spans": trace["failed_spans"]}
     rate = ((summary.get("certificate") or {}).get("conclusion") or {}).get("rate")
     return certificate_trace(rollout_per_sample(rollout), float(rollout.t[0]) if len(rollout)
                              else 0.0, float("nan") if rate is None else float(rate),
