@@ -47,6 +47,13 @@ def summaries(tmp_path_factory):
                          "--out", str(out)])
         assert code in (0, 1)
         found[controller] = json.loads((out / "summary.json").read_text())
+    # a predictor's flight long enough to check spans: the prediction and sampled-data
+    # diagnostics are written
+    out = tmp_path_factory.mktemp("predictor")
+    code = cli.main(["run", "--law", "cancel", "--delay-ms", "10", "--predictor", "model",
+                     "--duration", "0.6", "--quiet", "--no-recording", "--out", str(out)])
+    assert code in (0, 1)
+    found["predictor"] = json.loads((out / "summary.json").read_text())
     return found
 
 
@@ -60,7 +67,7 @@ def test_every_summary_field_is_in_the_glossary(summaries):
 def test_the_glossary_lists_no_field_that_is_never_written(summaries):
     written = set().union(*(leaf_keys(s) for s in summaries.values()))
     # written only by some controllers or backends (the glossary says when)
-    conditional = {"adaptive_theta_final"}
+    conditional = {"adaptive_theta_final", "certificate.samples_error"}
     assert not sorted(glossary_names() - written - conditional)
 
 
@@ -79,14 +86,15 @@ def test_not_applicable_quantities_are_null(summaries):
 
 def test_each_quantity_is_stated_once(summaries):
     s = summaries["de-ccm"]
-    assert s["schema_version"] == 3 and next(iter(s)) == "schema_version"
+    assert s["schema_version"] == 4 and next(iter(s)) == "schema_version"
     assert "settings" not in s and "start_noise" not in s and "max_position_error_m" not in s
     assert "git_commit" not in s and "package_version" not in s  # in provenance only
     # no quantity both at the top level and inside a block (coordinate names such as
-    # arena.p_x and certificate.slack.p_x name different quantities)
+    # arena.p_x and certificate.slack.p_x name different quantities, and so does
+    # certificate.reason, the certificate's sentence, beside reason, how the flight ended)
     top = {k for k in s if not isinstance(s[k], dict)}
     nested = {k.split(".")[1] for k in leaf_keys(s) if "." in k}
-    assert not top & nested, sorted(top & nested)
+    assert not (top & nested) - {"reason"}, sorted(top & nested)
 
 
 def test_the_changelog_records_the_renamed_fields():
