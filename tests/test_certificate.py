@@ -576,3 +576,62 @@ def test_a_state_margin_keeps_the_cancel_flight_inside_x(tmp_path):
     assert s["state_margin"] == 0.1 and s["plan_cost_J"] > 170.0
     h_x = s["certificate"]["hypotheses"]["H_X"]
     assert h_x["after_s"] == 2.0 and h_x["share_after_s"] >= 0.9
+
+
+# --- flights: what the block says about the settings and the applied input -------------
+
+class _Overdriving:
+    """A controller that commands 9 N per rotor (above U's 7.15 N) on its first 10 samples,
+    hover after, and reports a rate and an energy so the block is checked."""
+
+    name, rate = "overdriving", RATE
+
+    def reset(self, t0, x0, control_dt):
+        self.k, self.x0 = 0, np.asarray(x0, float)
+
+    def command(self, t, x):
+        from decm_mj.dynamics.model import PlanarQuadrotor
+        from decm_mj.types import ControlOutput
+
+        self.k += 1
+        u = np.full(2, 9.0) if self.k <= 10 else PlanarQuadrotor().hover_input()
+        return ControlOutput(u, self.x0, u, energy=1.0)
+
+
+def test_a_command_the_guard_clips_fails_h_u_and_is_counted():
+    from decm_mj.simulation.loop import simulate
+
+    ro = simulate(_Overdriving(), x0=[5.0, 5.0, 0, 0, 0, 0], duration=0.01, disturbance=None,
+                  log_dt=0.0002)
+    s = ro.summary
+    h = s["certificate"]["hypotheses"]["H_U"]
+    assert s["guard_clipped_samples"] == 10 and s["saturated_samples"] == 0
+    assert h["guard_clipped_samples"] == 10 and h["controller_clipped_samples"] == 0
+    assert h["share"] == pytest.approx(1 - 10 / s["control_samples"])
+    assert ro.guard_clipped[:10].all() and not ro.guard_clipped[10:].any()
+    # no reference defect reported: H_ref is not evaluated, held is null
+    assert s["certificate"]["held"] is None
+    assert s["certificate"]["hypotheses"]["H_ref"]["evaluated"] is False
+
+
+@pytest.mark.parametrize("flags,code,words", [
+    (["--delay-ms", "30", "--predictor", "model"], None, None),
+    (["--delay-ms", "30", "--predictor", "model", "--assumed-delay-ms", "40"],
+     "delay_model_error", "40 ms"),
+    (["--delay-ms", "10", "--filter-kf", "30"], "unmodelled_delay", "10 ms"),
+    (["--disturbance", "gust"], "unmatched_disturbance", "body force"),
+])
+def test_the_static_hypotheses_of_a_flight_follow_its_settings(tmp_path, flags, code, words):
+    from decm_mj import cli
+
+    out = tmp_path / "f"
+    assert cli.main(["run", "--law", "cancel", "--duration", "0.1", "--quiet",
+                     "--no-recording", *flags, "--out", str(out)]) in (0, 1)
+    c = json.loads((out / "summary.json").read_text())["certificate"]
+    st = c["static_hypotheses"]
+    if code is None:  # the predictor models the delay: taken after the controller's reset
+        assert st["hold"] is True and st["unmodelled_delay_s"] == 0.0
+        assert st["modelled_delay_s"] == pytest.approx(0.03)
+        assert c["law_delay_samples"] == 150 and c["conclusion"]["energy"] == "true_state"
+    else:
+        assert c["held"] is None and c["reason_code"] == code and words in c["reason"]
