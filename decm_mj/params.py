@@ -44,6 +44,11 @@ DEFAULT_TIME_STEPS = TimeSteps()
 #: The rotors' first-order thrust lag time constant by default, s: 0 = ideal thrust (the
 #: paper's model; every layer reads this default from here).
 DEFAULT_MOTOR_TAU = 0.0
+#: Riemann energy per squared metre of a position offset at hover under the default metric:
+#: the p-block of M(0) is diag(8.212, 8.201) (M depends on phi and v_x only, so the geodesic
+#: of a pure position offset is straight and E = dp^T M_pp dp). The certificate's floor and
+#: the robust term's boundary layer are stated through it (tested against the metric).
+HOVER_ENERGY_PER_M2 = 8.2
 
 _MULTIPLE_TOL = 1e-9
 

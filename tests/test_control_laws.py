@@ -22,6 +22,7 @@ from decm_mj.controllers.law import (
     contraction_law,
     law_code,
     law_correction,
+    min_norm_correction,
     min_norm_law,
     rre_terms,
 )
@@ -252,3 +253,53 @@ def test_cli_rejects_an_unknown_law_in_one_line(tmp_path):
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "'sliding'" in lines[0]
+
+
+# --- the robust term: the paper's and the boundary layer ---------------------------------
+
+def test_the_boundary_layer_is_continuous_and_costs_at_most_a_quarter_of_its_width():
+    from decm_mj.controllers.law import robust_term
+
+    layer, eeb = 1e-3, 0.1
+    r = np.linspace(0.0, 3 * layer / eeb, 3001)  # ||phi1|| across the layer
+    paper = np.array([robust_term(v, eeb, 0.0) for v in r])
+    layered = np.array([robust_term(v, eeb, layer) for v in r])
+    np.testing.assert_array_equal(paper, r * eeb)  # layer 0: the paper's term exactly
+    deficit = paper - layered
+    assert deficit.min() >= 0.0 and deficit.max() <= layer / 4 * (1 + 1e-12)
+    assert deficit.max() == pytest.approx(layer / 4, rel=1e-4)  # at rho = layer / 2
+    assert np.all(deficit[r * eeb >= layer] == 0.0)  # outside the layer: the paper's
+    # continuous at the layer's edge (slope 2 inside, 1 outside)
+    edge = layer / eeb
+    assert robust_term(edge * (1 - 1e-9), eeb, layer) == pytest.approx(layer, rel=1e-8)
+
+
+def test_the_layered_correction_vanishes_at_x_star_where_the_papers_jumps():
+    """At phi0 = the robust term alone (the nominal part 0: x on x*'s Killing orbit), the
+    paper's min-norm correction has magnitude eeb for every phi1 != 0, flipping with its
+    direction; the layered one is linear in phi1 and tends to 0."""
+    from decm_mj.controllers.law import robust_term
+
+    eeb, layer = 0.1, 1e-3
+    direction = np.array([0.6, -0.8])
+    for scale in (1e-2, 1e-4, 1e-6):
+        phi1 = scale * direction
+        n = np.linalg.norm(phi1)
+        k_paper = min_norm_correction(robust_term(n, eeb, 0.0), phi1)
+        k_layer = min_norm_correction(robust_term(n, eeb, layer), phi1)
+        assert np.linalg.norm(k_paper) == pytest.approx(eeb, rel=1e-12)
+        if n * eeb < layer:
+            np.testing.assert_allclose(k_layer, -eeb * eeb / layer * phi1, rtol=1e-12)
+    assert np.linalg.norm(k_layer) == pytest.approx(eeb * eeb / layer * 1e-6)  # -> 0
+
+
+def test_the_boundary_layer_width_is_derived_from_the_floor():
+    from decm_mj.controllers.builders import boundary_layer
+    from decm_mj.params import HOVER_ENERGY_PER_M2
+
+    floor_m, rate = 1e-3, 0.8
+    c = boundary_layer(rate, floor_m)
+    energy_floor = HOVER_ENERGY_PER_M2 * floor_m ** 2
+    # the deficit inside the layer, c / 4 in phi0 (half of dE/dt), levels E off at
+    # (c / 4) / lambda = E_f / 2: half the floor
+    assert (c / 4) / rate == pytest.approx(energy_floor / 2)

@@ -17,6 +17,7 @@ import pytest
 from decm_mj.controllers.contraction import _CHUNK, ContractionSettings, make_controller
 from decm_mj.controllers.law import law_code, min_norm_law, rre_terms
 from decm_mj.controllers.step_kernel import (
+    F_LAYER,
     LAW_OUT,
     LAW_WORK,
     STEP_BAD_ENDPOINT,
@@ -81,7 +82,8 @@ class Unfused:
             m.kind_code, m.exponents, np.ascontiguousarray(m.coeffs), c._B, c._gravity, x,
             x_ref, u_ref, xdot_ref, gs0, gs1, energy, d_check, eeb, c.rate, c._u_min,
             c._u_max, c.settings.enforce_input_set, self.work, self.out,
-            law_code(c.settings.law), c._tab_dref[k], self.u_last)
+            law_code(c.settings.law), c._tab_dref[k], self.u_last,
+            c._step.fbuf[F_LAYER])
         u = self.out[:2].copy()
         self.u_prev = u
         self.u_last = u.copy()

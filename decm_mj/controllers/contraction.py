@@ -126,7 +126,9 @@ class ContractionSettings:
     (s, a whole number of control periods; required with "model"); assumed_motor_tau: the
     first-order motor lag the predictor models (s, 0 = none; the thrusts become states of
     the prediction and the command is shaped through the lag with the gain
-    assumed_motor_tau / lag_shaping_time, docs/control-laws.md).
+    assumed_motor_tau / lag_shaping_time, docs/control-laws.md); robust_layer: the robust
+    term's boundary layer (energy / s; 0 = the paper's discontinuous term,
+    :func:`decm_mj.controllers.law.robust_term`).
     """
 
     kind: str = "de-ccm"
@@ -145,6 +147,7 @@ class ContractionSettings:
     assumed_delay: float | None = None
     assumed_motor_tau: float = DEFAULT_MOTOR_TAU
     lag_shaping_time: float = DEFAULT_LAG_SHAPING_TIME
+    robust_layer: float = 0.0
 
     def __post_init__(self) -> None:
         law_code(self.law)  # ValueError naming an unknown law
@@ -153,10 +156,10 @@ class ContractionSettings:
                 f"unknown predictor {self.predictor!r}; valid: {', '.join(PREDICTORS)}")
         if self.predictor != "none" and self.assumed_delay is None:
             raise ValueError("predictor 'model' needs the assumed delay (s), got None")
-        for name in ("assumed_motor_tau", "lag_shaping_time"):
+        for name in ("assumed_motor_tau", "lag_shaping_time", "robust_layer"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be >= 0 s, got {v!r}")
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
         if self.assumed_motor_tau > 0 and (self.predictor == "none" or self.kind == "ad-ccm"
                                            or not self.lag_shaping_time > 0):
             raise ValueError("a modelled motor lag needs predictor 'model', a positive "
@@ -226,7 +229,7 @@ class ContractionController:
         self._clip = self.settings.enforce_input_set and self.name != "ad-ccm"
         self._step = StepBuffers(metric, self.solver, self._B, self._u_min, self._u_max,
                                  self._gravity, self.name, self._clip, self.settings.rccm_eeb,
-                                 law_code(self.settings.law))
+                                 law_code(self.settings.law), self.settings.robust_layer)
         self.law = self.settings.law
         # basis T_k(t) - T_{k mod 2}(t), k = 2..D, at 9 curve samples (for last_geodesic)
         self._curve_t = np.linspace(-1.0, 1.0, 9)

@@ -43,6 +43,8 @@ import numpy as np
 
 #: The control laws by name (``--law``); the kernel code is the index.
 LAWS = ("min-norm", "cancel")
+#: The robust terms (``--robust-term``): the paper's ||phi1|| eeb, or with a boundary layer.
+ROBUST_TERMS = ("paper", "boundary-layer")
 LAW_MIN_NORM = 0
 LAW_CANCEL = 1
 
@@ -55,6 +57,34 @@ def law_code(name: str) -> int:
 
 
 @numba.njit(cache=True)
+def robust_term(norm_phi1: float, eeb: float, layer: float) -> float:
+    """The robust term of phi0: the paper's rho = ||phi1|| eeb, or with a boundary layer
+    (``layer`` > 0, energy / s) rho^2 / layer where rho < layer (continuous at rho = layer,
+    and the correction's robust part -eeb^2 phi1 / layer is then linear in phi1, so the law
+    is continuous at x = x*). Inside the layer the condition is weaker than the paper's by
+    rho - rho^2 / layer <= layer / 4 (docs/control-laws.md, *The robust term*)."""
+    rho = norm_phi1 * eeb
+    if layer > 0.0 and rho < layer:
+        return rho * rho / layer
+    return rho
+
+
+@numba.njit(cache=True)
+def rre_terms_layered(Mgs1: np.ndarray, Mgs0: np.ndarray, f_x: np.ndarray, B: np.ndarray,
+                      u_ref: np.ndarray, d_check: np.ndarray, xdot_ref: np.ndarray,
+                      eeb: float, rate: float, energy: float,
+                      layer: float) -> tuple[float, np.ndarray]:
+    """:func:`rre_terms` with the robust term of :func:`robust_term` (``layer`` 0: the
+    paper's, bitwise)."""
+    phi1 = B.T @ Mgs1
+    xdot_check = f_x + B @ (u_ref + d_check)
+    norm_phi1 = np.sqrt(phi1[0] * phi1[0] + phi1[1] * phi1[1])
+    phi0 = (Mgs1 @ xdot_check + robust_term(norm_phi1, eeb, layer) - Mgs0 @ xdot_ref
+            + rate * energy)
+    return phi0, phi1
+
+
+@numba.njit(cache=True)
 def rre_terms(Mgs1: np.ndarray, Mgs0: np.ndarray, f_x: np.ndarray, B: np.ndarray,
               u_ref: np.ndarray, d_check: np.ndarray, xdot_ref: np.ndarray,
               eeb: float, rate: float, energy: float) -> tuple[float, np.ndarray]:
@@ -63,11 +93,8 @@ def rre_terms(Mgs1: np.ndarray, Mgs0: np.ndarray, f_x: np.ndarray, B: np.ndarray
     Mgs1 = M(x) gamma_s(1), Mgs0 = M(x*) gamma_s(0), f_x = f(x) (6,); B (6, 2); u_ref,
     d_check (2,) N; xdot_ref (6,) the reference's derivative; eeb N; rate 1/s; energy E.
     """
-    phi1 = B.T @ Mgs1
-    xdot_check = f_x + B @ (u_ref + d_check)
-    norm_phi1 = np.sqrt(phi1[0] * phi1[0] + phi1[1] * phi1[1])
-    phi0 = Mgs1 @ xdot_check + norm_phi1 * eeb - Mgs0 @ xdot_ref + rate * energy
-    return phi0, phi1
+    return rre_terms_layered(Mgs1, Mgs0, f_x, B, u_ref, d_check, xdot_ref, eeb, rate, energy,
+                             0.0)
 
 
 @numba.njit(cache=True)

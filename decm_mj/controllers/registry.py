@@ -26,8 +26,8 @@ from decm_mj.plugins import BUILT_IN, PluginError, PluginSource, Registry, load_
 
 #: The run settings that apply to some controllers only, in the order summary.json writes
 #: them (a setting that does not apply to the flight's controller is written as null).
-CONTROLLER_SETTINGS = ("law", "metric", "filter_kf", "eeb", "estimator_dt", "adaptation_gain",
-                       "predictor", "assumed_delay_ms", "assumed_motor_tau")
+CONTROLLER_SETTINGS = ("law", "robust_term", "metric", "filter_kf", "eeb", "estimator_dt",
+                       "adaptation_gain", "predictor", "assumed_delay_ms", "assumed_motor_tau")
 #: Delay predictors of the contraction controllers: none, or a model-based prediction of
 #: the state when the delayed command arrives.
 PREDICTORS = ("none", "model")
@@ -125,7 +125,7 @@ def _geodesic_fields(controller, settings) -> dict:
 
 
 _CONTRACTION = "decm_mj.controllers.builders:contraction"
-_METRIC_SETTINGS = frozenset({"law", "metric", "predictor", "assumed_delay_ms"})
+_METRIC_SETTINGS = frozenset({"law", "robust_term", "metric", "predictor", "assumed_delay_ms"})
 #: the predictor's motor-lag model (not for Ad-CCM, whose adaptation has no lag model)
 _LAG_MODEL = frozenset({"assumed_motor_tau"})
 

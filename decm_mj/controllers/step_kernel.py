@@ -48,7 +48,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from decm_mj.ccm.metric import feature_values
-from decm_mj.controllers.law import clip_to_box, law_correction, rre_terms
+from decm_mj.controllers.law import clip_to_box, law_correction, rre_terms_layered
 from decm_mj.controllers.predictor import (
     P_LAG_BLEND,
     P_LAG_GAIN,
@@ -103,7 +103,7 @@ def _slots(spec: tuple[tuple[str, int], ...]) -> tuple[dict[str, int], int]:
 
 _F, F_FIXED = _slots((
     ("tol", 1), ("gravity", 1), ("rate", 1), ("eeb_initial", 1), ("eeb", 1),
-    ("rccm_eeb", 1),
+    ("rccm_eeb", 1), ("layer", 1),
     ("prev_energy", 1), ("prev_gs0", 6), ("prev_gs1", 6),  # last converged geodesic
     ("u_prev", 2),  # the command of the previous sample (the estimator's input)
     ("u_last", 2),  # the law's command of the previous sample (the end-of-hold check)
@@ -114,6 +114,7 @@ _F, F_FIXED = _slots((
 ))
 F_TOL, F_GRAVITY, F_RATE = _F["tol"], _F["gravity"], _F["rate"]
 F_EEB_INITIAL, F_EEB, F_RCCM_EEB = _F["eeb_initial"], _F["eeb"], _F["rccm_eeb"]
+F_LAYER = _F["layer"]
 F_PREV_ENERGY, F_PREV_GS0, F_PREV_GS1 = _F["prev_energy"], _F["prev_gs0"], _F["prev_gs1"]
 F_U_PREV, F_U_MIN, F_U_MAX = _F["u_prev"], _F["u_min"], _F["u_max"]
 F_U_LAST = _F["u_last"]
@@ -189,7 +190,7 @@ def metric_solve(kind, exps, coeffs, x, g, h, hp, hv, W, out) -> bool:
 @numba.njit(cache=True)
 def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot_ref, gs0,
                            gs1, energy, d_check, eeb, rate, u_min, u_max, clip,
-                           work, out, law, d_ref, u_last) -> bool:
+                           work, out, law, d_ref, u_last, layer) -> bool:
     """One evaluation of the law with code ``law`` (:data:`decm_mj.controllers.law.LAWS`;
     0 = min-norm, 1 = cancel; :mod:`decm_mj.controllers.law`).
 
@@ -197,7 +198,9 @@ def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot
     xdot_ref (6,); u_ref, d_check (2,) N; gs0, gs1 (6,) the geodesic's end tangents;
     energy E; eeb N; rate lambda 1/s; u_min, u_max (2,) N; clip: enforce U; law: the
     law's code; d_ref (2,) N: the learned disturbance at x* (the cancel law's reference);
-    u_last (2,) N: the law's command of the previous sample (nan: none).
+    u_last (2,) N: the law's command of the previous sample (nan: none); layer: the robust
+    term's boundary layer (energy / s, 0: the paper's term;
+    :func:`decm_mj.controllers.law.robust_term`).
     out = [u1, u2, phi0, saturated, satisfied, M(x) gs1 (6), end-of-hold value] (LAW_OUT,):
     the end-of-hold value is phi0 + phi1^T (u_last - u*), the RRE condition (<= 0 holds) for
     the input held since the previous sample at this sample's state and reference.
@@ -216,7 +219,8 @@ def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot
     if not metric_solve(kind, exps, coeffs, x_ref, gs0, h, hp, hv, W, Mgs0):
         return False
     planar_drift_kernel(x, gravity, f_x)
-    phi0, phi1 = rre_terms(Mgs1, Mgs0, f_x, B, u_ref, d_check, xdot_ref, eeb, rate, energy)
+    phi0, phi1 = rre_terms_layered(Mgs1, Mgs0, f_x, B, u_ref, d_check, xdot_ref, eeb, rate,
+                                   energy, layer)
     k = law_correction(law, phi0, phi1, d_check, d_ref)
     u = u_ref + k
     saturated = False
@@ -453,7 +457,7 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, d_ref, k, coef, factor
                                   fbuf[F_U_MIN:F_U_MIN + 2], fbuf[F_U_MAX:F_U_MAX + 2],
                                   ibuf[I_CLIP] != 0,
                                   law_work, law_out, ibuf[I_LAW], d_ref,
-                                  fbuf[F_U_LAST:F_U_LAST + 2]):
+                                  fbuf[F_U_LAST:F_U_LAST + 2], fbuf[F_LAYER]):
         return STEP_METRIC_NOT_PD
     u_out[0] = law_out[0]
     u_out[1] = law_out[1]
@@ -491,7 +495,7 @@ class StepBuffers:
 
     def __init__(self, metric, solver, B: np.ndarray, u_min: np.ndarray, u_max: np.ndarray,
                  gravity: float, controller: str, clip: bool, rccm_eeb: float,
-                 law: int = 0) -> None:
+                 law: int = 0, layer: float = 0.0) -> None:
         kind, exps, sym_coeffs, disc = solver.kernel_args
         K = exps.shape[0]
         m = solver.coef.shape[0]
@@ -517,6 +521,7 @@ class StepBuffers:
         f[F_U_MAX:F_U_MAX + 2] = u_max
         f[F_GRAVITY] = gravity
         f[F_RCCM_EEB] = rccm_eeb
+        f[F_LAYER] = layer
         self.res = f[F_RES:F_RES + 4]
         self.Mgs1 = f[F_MGS1:F_MGS1 + 6]
 

@@ -279,7 +279,8 @@ def flight_summary(result: RunResult) -> dict:
     summary = {
         "schema_version": SUMMARY_SCHEMA_VERSION,
         "task": s.task, "controller": s.controller,
-        "law": setting("law"), "learning": s.learning, "metric": setting("metric"),
+        "law": setting("law"), "robust_term": setting("robust_term"),
+        "learning": s.learning, "metric": setting("metric"),
         "delay_ms": s.delay_ms, "filter_kf": setting("filter_kf"),
         "eeb": setting("eeb"), "seed": s.seed, "start_noise_m": s.start_noise,
         "sim_dt": s.sim_dt, "control_dt": s.control_dt,

@@ -22,7 +22,7 @@ from typing import Any
 
 from decm_mj.ccm.metric import METRIC_NAMES, resolve_metric_path
 from decm_mj.controllers import DEFAULT_ADAPTATION_GAIN
-from decm_mj.controllers.law import LAWS
+from decm_mj.controllers.law import LAWS, ROBUST_TERMS
 from decm_mj.controllers.registry import (
     PREDICTORS,
     controller_help,
@@ -221,6 +221,15 @@ class RunSettings:
              "(docs/control-laws.md)",
         meaning="control law of the contraction controllers (`--law`): `min-norm` (the "
                 "paper's eq:qp, default) or `cancel` (docs/control-laws.md)")
+    robust_term: str = _setting(
+        ROBUST_TERMS[0], unit="-", label="robust term", metavar="paper|boundary-layer",
+        kind=Choice(lambda: ROBUST_TERMS, "robust term"),
+        help="the law's robust term, the norm of phi1 times the EEB: the paper's "
+             "(discontinuous at x = x*) or a boundary layer whose width the certificate floor "
+             "covers (docs/control-laws.md)",
+        meaning="the robust term of the contraction laws (`--robust-term`): `paper` (the norm "
+                "of phi1 times the EEB, default) or `boundary-layer` (continuous; its width "
+                "derived from the certificate floor, docs/control-laws.md)")
     motor_tau: float = _setting(
         DEFAULT_MOTOR_TAU, help="first-order thrust lag of each rotor, s", unit="s",
         label="motor_tau", metavar="S", kind=Number(lo=0.0, owner=check_motor_tau),
@@ -245,7 +254,7 @@ class RunSettings:
         DEFAULT_FLOOR_M, unit="m", label="certificate floor", metavar="M",
         kind=Number(lo=0.0),
         help="floor of the certificate's energy-decay check, as a position offset at hover, "
-             "m (the energy of that offset is added to both sides of the decay bound)",
+             "m (the energy of that offset is added to the decayed bound)",
         meaning="the certificate's energy floor as a position offset at hover "
                 "(`--certificate-floor-m`; see *The certificate*)",
         summary_key="certificate.conclusion.floor_m")

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from decm_mj.params import STATE_NAMES, STATE_SET, Box
+from decm_mj.params import HOVER_ENERGY_PER_M2, STATE_NAMES, STATE_SET, Box
 from decm_mj.simulation.certificate_diagnostics import (
     DIAGNOSTIC_WORDS,
     DiagnosticThresholds,
@@ -59,10 +59,6 @@ DEFAULT_TOLERANCE = 0.05
 #: The floor of the conclusion, as a position offset at hover (m): the testbed's
 #: resolution (docs/findings.md, *The certificate's floor*).
 DEFAULT_FLOOR_M = 1e-3
-#: Riemann energy per squared metre of a position offset at hover: the p-block of M(0)
-#: of the default metric is diag(8.212, 8.201) (M depends on phi and v_x only, so the
-#: geodesic of a pure position offset is straight and E = dp^T M_pp dp). Tested.
-HOVER_ENERGY_PER_M2 = 8.2
 #: ``held`` is null when the span hypotheses held on less than this share of the samples.
 MIN_APPLICABLE_FRACTION = 0.5
 #: H_X also reports the share of the samples from this time after t0 on (s): the start
