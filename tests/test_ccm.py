@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -33,6 +35,7 @@ from decm_mj.ccm.normal_form import (
 )
 from decm_mj.ccm.problem import MIRROR_SIGNS, coefficients_from_vector, feature_exponents
 from decm_mj.ccm.sos import check_certificate
+from decm_mj.ccm.sos_certificate import refine_certificate
 from decm_mj.ccm.verify import finite_difference_jacobian, finite_difference_metric_rate
 from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.params import STATE_SET
@@ -188,12 +191,66 @@ def sos_result():
     return synthesize_sos(SosSettings())
 
 
+#: The floor of the condition number at lambda = 0.8, less the tolerance of its test
+#: (test_floor_of_the_condition_number_at_phi_zero): no metric beats it.
+FLOOR = 125.84 - 0.01
+
+
+def assert_certificate_holds_on_samples(result, n=41, n_random=3000, seed=3):
+    """What the certificate proves, checked where C and W are evaluated directly.
+
+    The certificate proves C <= -slack I for the polynomial of C in the normal-form basis
+    (interpolated from the analytic condition) at each condition identity's vertex, hence at
+    all four vertices (mirror symmetry) and on all of X (multi-affinity), and
+    W in [w_lower - err_lower, w_upper + err_upper]. Checked on an n x n (phi, v_x) grid and
+    n_random random (phi, v_x) at the four vertices: the distance between the polynomial and
+    the analytic C is measured at the samples (rounding level) and is the only tolerance.
+    """
+    from decm_mj.ccm.normal_form import monomial_values
+
+    metric, cert = result.metric, result.certificate
+    assert cert["certified"] and cert["condition_slack"] > 0
+    assert cert["condition_slack"] == pytest.approx(cert["margin"] - cert["condition_error_bound"])
+    rng = np.random.default_rng(seed)
+    P, V = np.meshgrid(np.linspace(-np.pi / 3, np.pi / 3, n), np.linspace(-2, 2, n), indexing="ij")
+    phi = np.concatenate([P.ravel(), rng.uniform(-np.pi / 3, np.pi / 3, n_random)])
+    vx = np.concatenate([V.ravel(), rng.uniform(-2, 2, n_random)])
+    states = vertex_states(phi, vx)  # (N, 4, 6)
+    C = condition_of_metric(metric, states, metric.rate)  # (N, 4, 4, 4)
+    iu, ju = np.triu_indices(4)
+    discrepancy = 0.0
+    for ident in result.identities:
+        if not ident.condition:
+            continue
+        k = VERTICES.index(ident.vertex)
+        coef = -(ident.target @ result.solution).reshape(len(ident.monomials), iu.size)
+        upper = monomial_values(ident.monomials, phi, vx) @ coef  # (N, 10)
+        C_poly = np.zeros((phi.size, 4, 4))
+        C_poly[:, iu, ju] = upper
+        C_poly[:, ju, iu] = upper
+        gap = np.linalg.norm(C_poly - C[:, k], 2, axis=(1, 2))
+        discrepancy = max(discrepancy, float(gap.max()))
+    assert discrepancy < 1e-3 * cert["condition_slack"]  # the polynomial is C
+    lam = np.linalg.eigvalsh(C)[..., -1]
+    assert lam.max() <= -cert["condition_slack"] + discrepancy
+    bound = {r["identity"]: r["error_bound"] for r in cert["identities"]}
+    w_eig = np.linalg.eigvalsh(metric.W(states[:, 0]))
+    assert w_eig.min() >= metric.w_lower - max(bound["W - w_lower I"], 0.0)
+    assert w_eig.max() <= metric.w_upper + max(bound["w_upper I - W"], 0.0)
+
+
 def test_sos_synthesis_is_certified(sos_result):  # its speed: benchmarks/bench_synthesis.py
     metric = sos_result.metric
-    assert sos_result.certificate["certified"]
-    assert sos_result.certificate["condition_slack"] > 0.5 * SosSettings().margin
+    settings = SosSettings()
+    cert = sos_result.certificate
+    assert settings.margin <= cert["margin"] <= settings.max_margin
+    assert_certificate_holds_on_samples(sos_result)
+    # the stored values re-check to the same certificate
+    again = check_certificate(sos_result.identities, sos_result.solution, sos_result.gram_values,
+                              cert["margin"])
+    assert again["certified"] and again["condition_slack"] == cert["condition_slack"]
     # no metric can beat the floor at phi = 0; the acceptance asks for <= 128
-    assert 125.84 <= metric.condition_number <= 128.0
+    assert FLOOR <= metric.condition_number <= 128.0
     report = verify_metric(metric, settings=FAST_VERIFY)
     assert report.ok and report.certified_rate >= 0.8
     assert report.w_eig_min >= 0.01 - 1e-8 and report.w_eig_max <= metric.w_upper + 1e-8
@@ -201,11 +258,86 @@ def test_sos_synthesis_is_certified(sos_result):  # its speed: benchmarks/bench_
 
 def test_sos_certificate_check_rejects_a_perturbed_solution(sos_result):
     z = sos_result.solution.copy()
-    ok = check_certificate(sos_result.identities, z, sos_result.gram_values, 1e-6)
+    margin = sos_result.certificate["margin"]
+    ok = check_certificate(sos_result.identities, z, sos_result.gram_values, margin)
     assert ok["certified"]
     z[5] += 1e-4  # one coefficient of W moved: the identities no longer hold
-    bad = check_certificate(sos_result.identities, z, sos_result.gram_values, 1e-6)
-    assert not bad["certified"] and bad["condition_error_bound"] > 1e-6
+    bad = check_certificate(sos_result.identities, z, sos_result.gram_values, margin)
+    assert not bad["certified"] and bad["condition_error_bound"] > margin
+
+
+def perturbed(grams, size, rng):
+    """Gram matrices plus symmetric noise of the given entry size."""
+    out = []
+    for Qs in grams:
+        row = []
+        for Q in Qs:
+            E = size * rng.standard_normal(Q.shape)
+            row.append(Q + 0.5 * (E + E.T))
+        out.append(row)
+    return out
+
+
+def test_refinement_certifies_gram_matrices_perturbed_far_beyond_the_margin(sos_result):
+    """A solver that got the metric right but its Gram matrices only to 1e-5 (an
+    eigenvalue error ~1e-4, 10^3 x the margin): the check fails, the refinement (recentring
+    with the metric fixed, then the exact projection) certifies the same metric."""
+    ids, z = sos_result.identities, sos_result.solution
+    margin = sos_result.certificate["margin"]
+    noisy = perturbed(sos_result.gram_values, 1e-5, np.random.default_rng(0))
+    raw = check_certificate(ids, z, noisy, margin)
+    assert not raw["certified"] and raw["condition_error_bound"] > 100 * margin
+    grams, cert = refine_certificate(ids, z, noisy, margin, 1e-9, 400)
+    assert cert["certified"]
+    assert cert == check_certificate(ids, z, grams, margin) | {"refinement": cert["refinement"]}
+    for row, ident in zip(cert["refinement"], (i for i in ids if i.condition), strict=True):
+        assert row["identity"] == ident.name and row["kept"] != "solver"
+        assert row["error_bound_after"] < margin < row["error_bound_before"]
+    # the refined certificate is a certificate of the same metric as the solver's
+    assert_certificate_holds_on_samples(replace(sos_result, gram_values=grams, certificate={
+        **sos_result.certificate, **cert}))
+
+
+def test_a_less_accurate_solver_still_gives_a_certified_metric(monkeypatch):
+    """Every solve returns the metric's coefficients off by 1e-7 and the Gram matrices off
+    by 1e-5 (far worse than any CPU's floating-point kernels make Clarabel): the first
+    certificate fails whatever the CPU (error ~5e-3 >= 1e-6), refinement brings it to the
+    metric's own shortfall, and the stage is solved again at the margin derived from it."""
+    import decm_mj.ccm.sos as sos
+
+    rng = np.random.default_rng(1)
+    exact = sos._solution_values
+
+    def inaccurate(keep_z, z_free, grams):
+        z, gram_values = exact(keep_z, z_free, grams)
+        z = z + 1e-7 * rng.standard_normal(z.size) * keep_z
+        return z, perturbed(gram_values, 1e-5, rng)
+
+    monkeypatch.setattr(sos, "_solution_values", inaccurate)
+    settings = SosSettings()
+    result = synthesize_sos(settings)
+    attempts = result.certificate["attempts"]
+    assert attempts[0]["solver_error_bound"] > 100 * settings.margin
+    assert attempts[0]["refined"] and not attempts[0]["certified"] and len(attempts) >= 2
+    for before, after in itertools.pairwise(attempts):  # each margin derived from the error
+        assert after["margin"] == pytest.approx(3 * before["error_bound"])
+    assert attempts[-1]["certified"] and result.certificate["margin"] <= settings.max_margin
+    assert_certificate_holds_on_samples(result)
+    assert FLOOR <= result.metric.condition_number <= 128.0
+    report = verify_metric(result.metric, settings=FAST_VERIFY)
+    assert report.ok and report.certified_rate >= 0.8
+
+
+@pytest.mark.slow
+def test_loose_solver_tolerances_still_give_a_certified_metric():
+    """Clarabel at 1e-5 instead of 1e-9: whatever accuracy that gives on this CPU, the
+    result is certified (refined or re-solved at a derived margin) and verified."""
+    settings = SosSettings(tolerance=1e-5, max_margin=1e-3)
+    result = synthesize_sos(settings)
+    assert result.certificate["margin"] <= settings.max_margin
+    assert_certificate_holds_on_samples(result)
+    report = verify_metric(result.metric, settings=FAST_VERIFY)
+    assert report.ok and report.certified_rate >= 0.8
 
 
 def test_sos_metric_is_mirror_symmetric(sos_result):
@@ -223,11 +355,11 @@ def test_infeasible_rate_is_reported_and_nothing_written(tmp_path):
 
 
 def test_smoothing_stage_flattens_the_metric_within_its_cap(sos_result):
-    smooth = synthesize_sos(SosSettings(smooth_condition_number=127.9))
-    assert smooth.certificate["certified"]
-    assert smooth.metric.condition_number <= 127.9 + 1e-6
-    assert smooth.metric.meta["min_condition_number"] == pytest.approx(
-        sos_result.metric.condition_number, rel=1e-6)
+    cap = 127.9
+    smooth = synthesize_sos(SosSettings(smooth_condition_number=cap))
+    assert_certificate_holds_on_samples(smooth)
+    stage1 = smooth.metric.meta["min_condition_number"]
+    assert FLOOR <= stage1 <= smooth.metric.condition_number <= cap  # w_upper is projected
 
     def roughness(m):
         return float(np.sum(m.coeffs[1:] ** 2))  # the constant feature comes first
@@ -236,7 +368,7 @@ def test_smoothing_stage_flattens_the_metric_within_its_cap(sos_result):
     report = verify_metric(smooth.metric, settings=FAST_VERIFY)
     assert report.ok and report.certified_rate >= 0.8
     with pytest.raises(SynthesisInfeasibleError, match="below the smallest achievable"):
-        synthesize_sos(SosSettings(smooth_condition_number=127.0))
+        synthesize_sos(SosSettings(smooth_condition_number=FLOOR))
 
 
 @pytest.mark.slow

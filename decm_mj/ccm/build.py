@@ -37,6 +37,27 @@ def _check_out_path(out_path) -> Path:
     return path
 
 
+def _default_max_margin(margin) -> float:
+    """SosSettings' default max_margin, or the margin itself when that is larger."""
+    default = SosSettings.max_margin
+    if isinstance(margin, (int, float)) and not isinstance(margin, bool) and margin > default:
+        return float(margin)
+    return default
+
+
+def _certificate_summary(cert: dict, requested_margin: float) -> dict:
+    """The JSON part of an SOS certificate that goes into the report: the proved slack, the
+    margin it was proved at (and the one asked for), the error bounds, each solve."""
+    return {"certified": cert["certified"], "margin": cert["margin"],
+            "requested_margin": requested_margin,
+            "condition_error_bound": cert["condition_error_bound"],
+            "condition_slack": cert["condition_slack"],
+            "fit_residual": cert["fit_residual"], "solver_status": cert["solver_status"],
+            "attempts": cert["attempts"], "stage1_attempts": cert.get("stage1_attempts"),
+            "bound_error_bounds": {r["identity"]: r["error_bound"] for r in cert["identities"]
+                                   if not r["identity"].startswith("condition")}}
+
+
 def _summary(metric: Metric, method: str, synthesis: dict, verification: dict) -> dict:
     return {"method": method, "features": metric.feature_kind,
             "degree": int(metric.meta.get("degree", -1)),
@@ -48,7 +69,7 @@ def _summary(metric: Metric, method: str, synthesis: dict, verification: dict) -
 
 def synth_ccm(out_path: str | os.PathLike, method: str = "sos",
               rate: float = 0.8, features: str = "trig", degree: int | None = None,
-              w_lower: float = 0.01, *, margin: float = 1e-6,
+              w_lower: float = 0.01, *, margin: float = 1e-6, max_margin: float | None = None,
               tolerance: float | None = None, max_condition_number: float = 1e4,
               grid: tuple[int, int] = (15, 15), rate_margin: float = 0.005,
               smooth_condition_number: float | None = None,
@@ -61,13 +82,16 @@ def synth_ccm(out_path: str | os.PathLike, method: str = "sos",
 
     method: ``"sos"`` (certified, trig features only) or ``"grid"`` (gridded LMIs);
     rate: lambda (1/s); features: ``"trig"`` or ``"poly"``; degree: total feature degree
-    (default :data:`DEFAULT_DEGREE`); w_lower: fixed lower bound of W; margin: certified
-    -C >= margin I; tolerance: Clarabel tolerance (default 1e-9 for SOS, 1e-8 for grid);
-    max_condition_number: cap on w_upper / w_lower; grid, rate_margin: grid size and design
-    rate excess of the gridded method (ignored by SOS); smooth_condition_number: SOS only,
-    a second stage that flattens the metric within this condition number (see
-    :class:`~decm_mj.ccm.sos.SosSettings`); verification: resolution of the
-    independent check (default 201 x 201 vertex grid plus 10^5 random states).
+    (default :data:`DEFAULT_DEGREE`); w_lower: fixed lower bound of W; margin: the program
+    imposes -C >= margin I (1/s), the room for the solver's errors; max_margin: SOS only, the
+    largest margin (1/s) a stage is re-solved with when its certificate fails (default
+    1e-4, or margin if larger; see :mod:`decm_mj.ccm.sos`); tolerance: Clarabel tolerance
+    (default 1e-9 for SOS, 1e-8 for grid); max_condition_number: cap on w_upper / w_lower;
+    grid, rate_margin: grid size and design rate excess of the gridded method (ignored by
+    SOS); smooth_condition_number: SOS only, a second stage that flattens the metric within
+    this condition number (see :class:`~decm_mj.ccm.sos.SosSettings`); verification:
+    resolution of the independent check (default 201 x 201 vertex grid plus 10^5 random
+    states).
 
     The report (JSON-serializable, also stored in the artifact's ``meta``) holds the
     settings, synthesis times (s), problem size, the SOS certificate check (for SOS) and
@@ -92,12 +116,16 @@ def synth_ccm(out_path: str | os.PathLike, method: str = "sos",
     model = model or PlanarQuadrotor()
     if method == "sos":
         settings = SosSettings(rate=rate, degree=degree, w_lower=w_lower, margin=margin,
+                               max_margin=_default_max_margin(margin) if max_margin is None
+                               else max_margin,
                                tolerance=1e-9 if tolerance is None else tolerance,
                                max_condition_number=max_condition_number,
                                smooth_condition_number=smooth_condition_number)
     else:
-        if smooth_condition_number is not None:
-            raise ValueError("smooth_condition_number is an option of method 'sos' only")
+        for name, value in (("smooth_condition_number", smooth_condition_number),
+                            ("max_margin", max_margin)):
+            if value is not None:
+                raise ValueError(f"{name} is an option of method 'sos' only")
         settings = GridSettings(rate=rate, rate_margin=rate_margin, features=features,
                                 degree=degree, w_lower=w_lower, n_phi=grid[0], n_vx=grid[1],
                                 margin=margin,
@@ -107,19 +135,9 @@ def synth_ccm(out_path: str | os.PathLike, method: str = "sos",
     t0 = time.perf_counter()
     if method == "sos":
         result = synthesize_sos(settings, model)
-        cert = result.certificate
         synthesis = {"setup_time_s": result.setup_time_s, "solve_time_s": result.solve_time_s,
                      "wall_time_s": result.wall_time_s, "problem_size": result.problem_size,
-                     "certificate": {
-                         "certified": cert["certified"], "margin": cert["margin"],
-                         "condition_error_bound": cert["condition_error_bound"],
-                         "condition_slack": cert["condition_slack"],
-                         "fit_residual": cert["fit_residual"],
-                         "solver_status": cert["solver_status"],
-                         "bound_error_bounds": {r["identity"]: r["error_bound"]
-                                                for r in cert["identities"]
-                                                if not r["identity"].startswith("condition")},
-                     }}
+                     "certificate": _certificate_summary(result.certificate, margin)}
     else:
         result = synthesize_grid(settings, model)
         synthesis = {"setup_time_s": result.setup_time_s, "solve_time_s": result.solve_time_s,

@@ -24,11 +24,30 @@ from decm_mj.params import STATE_DIM
 N_SYM = STATE_DIM * (STATE_DIM + 1) // 2
 
 
-class SynthesisError(RuntimeError):
+class _NamesRemedies:
+    """An error that ends with what to change: ``remedies`` are (verb, setting) pairs such
+    as ("raise", "max_margin"), the setting a keyword of :func:`decm_mj.ccm.synth_ccm`.
+    ``str(exc)`` names the keywords; :meth:`describe` lets a front end name its own
+    spelling (``decm-mj synth-ccm`` names its flags)."""
+
+    def __init__(self, message: str, remedies: tuple[tuple[str, str], ...] = ()):
+        self.message = message
+        self.remedies = tuple(remedies)
+        super().__init__(self.describe())
+
+    def describe(self, name_of=lambda setting: setting) -> str:
+        """The message with the remedies, each setting spelled by ``name_of``."""
+        if not self.remedies:
+            return self.message
+        return f"{self.message}; " + " or ".join(
+            f"{verb} {name_of(setting)}" for verb, setting in self.remedies)
+
+
+class SynthesisError(_NamesRemedies, RuntimeError):
     """The solver failed, or its result did not pass the certificate or verification."""
 
 
-class SynthesisInfeasibleError(ValueError):
+class SynthesisInfeasibleError(_NamesRemedies, ValueError):
     """The requested metric does not exist in the chosen family (e.g. rate too high)."""
 
 

@@ -25,11 +25,19 @@ coefficients of C are obtained from :func:`decm_mj.ccm.condition.condition_basis
 written form of the condition) by exact interpolation in the normal-form basis, checked at
 fresh points.
 
-After the solve the certificate is re-checked a posteriori (:func:`check_certificate`):
-with the numerical Gram matrices Q_i (smallest eigenvalue mu_i, possibly slightly negative)
-and the coefficient residual R(x) of each identity, P(x) >= (-sum_i sup_K g_i |mu_i^-|
-|z_i|^2 - sup_K ||R(x)||) I on K, so -C <= -(margin - error) I is proved when the error
-bound is below the margin.
+After the solve the certificate is re-checked a posteriori
+(:func:`decm_mj.ccm.sos_certificate.check_certificate`): with the numerical Gram matrices
+Q_i (smallest eigenvalue mu_i, possibly slightly negative) and the coefficient residual R(x)
+of each identity, P(x) >= (-sum_i sup_K g_i |mu_i^-| |z_i|^2 - sup_K ||R(x)||) I on K, so
+C <= -(margin - error) I is proved when the error bound is below the margin. How small the
+error is depends on the solver's path (and so on the CPU's floating-point kernels); when
+the check fails, the stage is refined until it holds:
+
+1. the Gram matrices of the solver's metric are refined (recentred into the PSD cone and
+   projected onto the identities, :func:`decm_mj.ccm.sos_certificate.refine_certificate`);
+2. if the metric itself has too little slack for that, the stage is solved again with the
+   margin derived from the error the check found (3 x the error bound), up to
+   ``max_margin``; past it, SynthesisError names the settings to change.
 
 By default W is restricted to be mirror-symmetric (:func:`decm_mj.ccm.problem.mirror_allowed`),
 which is exact and halves the vertices. The program is bounded by a cap on the condition
@@ -43,6 +51,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -61,8 +70,18 @@ from decm_mj.ccm.problem import (
     mirror_allowed,
     solve_clarabel,
 )
+from decm_mj.ccm.sos_certificate import (
+    GramTerm,
+    Identity,
+    check_certificate,
+    identity_coefficients,
+    refine_certificate,
+)
 from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.params import STATE_DIM, STATE_SET
+
+__all__ = ["SosResult", "SosSettings", "build_identities", "check_certificate",
+           "synthesize_sos", "with_margin"]
 
 _PHI_MAX = STATE_SET.upper[2]
 _VX_MAX = STATE_SET.upper[3]
@@ -83,8 +102,12 @@ class SosSettings:
     """Settings of the SOS synthesis.
 
     rate: lambda (1/s); degree: total degree of the trig features; w_lower: fixed lower
-    bound of W; margin: certified -C >= margin I (units of C, 1/s) to absorb solver
-    round-off; tolerance, max_iter: Clarabel's gap/feasibility tolerance and iteration cap;
+    bound of W; margin: the program imposes -C >= margin I (units of C, 1/s), the room the
+    numerical solution has for its errors (the certificate proves -C >= (margin - error) I);
+    max_margin: the largest margin (1/s) a stage may be re-solved with when the certificate
+    at the smaller one fails (each 1e-4 of margin costs about 0.19 in condition number at
+    the defaults); tolerance, max_iter: Clarabel's gap/feasibility tolerance (dimensionless)
+    and iteration cap;
     mirror_symmetric: impose the plant's mirror symmetry on W and certify two vertices
     instead of four (exact, see :func:`mirror_allowed`); max_condition_number: a cap on
     w_upper / w_lower that makes the program bounded, so that a rate with no metric in the
@@ -99,6 +122,7 @@ class SosSettings:
     degree: int = 2
     w_lower: float = 0.01
     margin: float = 1e-6
+    max_margin: float = 1e-4
     tolerance: float = 1e-9
     max_iter: int = 400
     mirror_symmetric: bool = True
@@ -110,7 +134,12 @@ class SosSettings:
         feature_exponents("trig", self.degree)
         check_positive("w_lower", self.w_lower)
         check_positive("margin", self.margin)
+        if not check_positive("max_margin", self.max_margin) >= self.margin:
+            raise ValueError(f"max_margin must be at least margin ({self.margin!r}), got "
+                             f"{self.max_margin!r}")
         check_positive("tolerance", self.tolerance)
+        if not self.tolerance < 1:
+            raise ValueError(f"tolerance must be below 1, got {self.tolerance!r}")
         if not check_positive("max_condition_number", self.max_condition_number) > 1:
             raise ValueError(
                 f"max_condition_number must exceed 1, got {self.max_condition_number!r}")
@@ -125,32 +154,6 @@ class SosSettings:
 def _pairs(r: int) -> list[tuple[int, int]]:
     iu, ju = np.triu_indices(r)
     return list(zip(iu.tolist(), ju.tolist(), strict=True))
-
-
-def _monomial_sup(e: Exponent) -> float:
-    """Upper bound of |s^a c^b v^k| on K (|s| <= sin(pi/3), c <= 1, |v| <= 2)."""
-    a, _, k = e
-    return float(np.sin(_PHI_MAX)) ** a * _VX_MAX ** k
-
-
-@dataclass
-class _GramTerm:
-    name: str
-    basis: list[Exponent]
-    sup_multiplier: float
-    coefficient_map: sp.csr_matrix  # vec_F(Q) -> normal-form coefficients of g Z^T Q Z
-
-
-@dataclass
-class _Identity:
-    """P(x) = sum of Gram terms, with P's coefficients = target @ [g; w_upper] + offset."""
-
-    name: str
-    size: int
-    monomials: list[Exponent]
-    target: np.ndarray      # (n_mono * n_pairs, n_g + 1)
-    offset: np.ndarray      # (n_mono * n_pairs,)
-    terms: list[_GramTerm] = field(default_factory=list)
 
 
 def _gram_map(basis: list[Exponent], multiplier: Poly, index: dict, r: int) -> sp.csr_matrix:
@@ -172,16 +175,7 @@ def _gram_map(basis: list[Exponent], multiplier: Poly, index: dict, r: int) -> s
     return sp.csr_matrix((vals, (rows, cols)), shape=(n_rows, N * N))
 
 
-def _identity_coefficients(index: dict, r: int) -> np.ndarray:
-    pairs = _pairs(r)
-    out = np.zeros(len(index) * len(pairs))
-    for p, (i, j) in enumerate(pairs):
-        if i == j:
-            out[index[(0, 0, 0)] * len(pairs) + p] = 1.0
-    return out
-
-
-def _add_terms(identity: _Identity) -> None:
+def _add_terms(identity: Identity) -> None:
     D = max(sum(e) for e in identity.monomials)
     index = {e: n for n, e in enumerate(identity.monomials)}
     for name, poly, deg, sup in _MULTIPLIERS:
@@ -189,7 +183,7 @@ def _add_terms(identity: _Identity) -> None:
         if half < 0:
             continue
         basis = normal_monomials(half)
-        identity.terms.append(_GramTerm(name, basis, sup,
+        identity.terms.append(GramTerm(name, basis, sup,
                                         _gram_map(basis, poly, index, identity.size)))
 
 
@@ -231,14 +225,14 @@ def _metric_coefficient_map(exponents: np.ndarray, index: dict) -> np.ndarray:
 
 
 def build_identities(settings: SosSettings, model: PlanarQuadrotor | None = None,
-                     ) -> tuple[np.ndarray, list[_Identity], float]:
+                     ) -> tuple[np.ndarray, list[Identity], float]:
     """The SOS identities of the problem: features, identities, worst fit residual."""
     model = model or PlanarQuadrotor()
     exps = feature_exponents("trig", settings.degree)
     d = settings.degree
     deg_C = d + 2
     mono_C = normal_monomials(deg_C + deg_C % 2)
-    identities: list[_Identity] = []
+    identities: list[Identity] = []
     fit_residual = 0.0
     vertices = [v for v in VERTICES if v[1] > 0] if settings.mirror_symmetric else VERTICES
     for vz, w in vertices:
@@ -246,31 +240,45 @@ def build_identities(settings: SosSettings, model: PlanarQuadrotor | None = None
         fit_residual = max(fit_residual, res)
         index = {e: n for n, e in enumerate(mono_C)}
         target = np.hstack([-L, np.zeros((L.shape[0], 1))])  # -C as a map of [g; w_upper]
-        offset = -settings.margin * _identity_coefficients(index, PERP_DIM)
-        ident = _Identity(f"condition(vz={vz:+g}, phidot={w:+.4f})", PERP_DIM, mono_C,
-                          target, offset)
+        offset = -settings.margin * identity_coefficients(index, PERP_DIM)
+        ident = Identity(f"condition(vz={vz:+g}, phidot={w:+.4f})", PERP_DIM, mono_C,
+                         target, offset, vertex=(vz, w))
         _add_terms(ident)
         identities.append(ident)
     mono_W = normal_monomials(d + d % 2)
     index_W = {e: n for n, e in enumerate(mono_W)}
     LW = _metric_coefficient_map(exps, index_W)
-    eye = _identity_coefficients(index_W, STATE_DIM)
-    lower = _Identity("W - w_lower I", STATE_DIM, mono_W,
-                      np.hstack([LW, np.zeros((LW.shape[0], 1))]), -settings.w_lower * eye)
-    upper = _Identity("w_upper I - W", STATE_DIM, mono_W,
-                      np.hstack([-LW, eye[:, None]]), np.zeros_like(eye))
+    eye = identity_coefficients(index_W, STATE_DIM)
+    lower = Identity("W - w_lower I", STATE_DIM, mono_W,
+                     np.hstack([LW, np.zeros((LW.shape[0], 1))]), -settings.w_lower * eye)
+    upper = Identity("w_upper I - W", STATE_DIM, mono_W,
+                     np.hstack([-LW, eye[:, None]]), np.zeros_like(eye))
     for ident in (lower, upper):
         _add_terms(ident)
         identities.append(ident)
     return exps, identities, fit_residual
 
 
+def with_margin(identities: list[Identity], margin: float) -> list[Identity]:
+    """The identities with the condition ones at another margin (P = -C - margin I)."""
+    out = []
+    for ident in identities:
+        if ident.condition:
+            index = {e: n for n, e in enumerate(ident.monomials)}
+            ident = replace(ident, offset=-margin * identity_coefficients(index, ident.size))
+        out.append(ident)
+    return out
+
+
 @dataclass(frozen=True)
 class SosResult:
     """A certified metric with its solver report and a posteriori certificate check.
 
-    identities, solution ([g; w_upper], (K * 21 + 1,)) and gram_values (per identity, the
-    Gram matrices) allow re-checking the certificate with :func:`check_certificate`.
+    identities (at the margin of the certificate, ``certificate["margin"]``), solution
+    ([g; w_upper], (K * 21 + 1,)) and gram_values (per identity, the Gram matrices, refined
+    if the check needed it) allow re-checking the certificate with :func:`check_certificate`.
+    ``certificate["attempts"]`` lists each solve of the last stage: margin, solver status,
+    error bound of the solver's Gram matrices and after refinement, times (s).
     """
 
     metric: Metric
@@ -284,47 +292,7 @@ class SosResult:
     gram_values: list = field(default_factory=list, repr=False, compare=False)
 
 
-def check_certificate(identities: list[_Identity], z: np.ndarray,
-                      grams: list[list[np.ndarray]], margin: float) -> dict:
-    """A posteriori proof of each identity's matrix inequality from numerical values.
-
-    For identity P(x) = sum_i g_i Z_i^T Q_i Z_i + R(x): on K,
-    P(x) >= -(sum_i sup g_i max(0, -mu_min(Q_i)) sup |z_i|^2 + sup ||R(x)||_2) I = -err I.
-    The condition identities are P = -C - margin I, so C <= -(margin - err) I is proved
-    when err < margin; the bound identities are proved (W >= w_lower I - err I, ...) up to
-    err. Returns per identity err, the smallest Gram eigenvalue and the largest residual
-    coefficient, plus the overall ``condition_slack`` = margin - max err over the
-    condition identities and ``certified`` (slack > 0).
-    """
-    rows = []
-    for ident, Qs in zip(identities, grams, strict=True):
-        coef = ident.target @ z + ident.offset
-        for term, Q in zip(ident.terms, Qs, strict=True):
-            coef = coef - term.coefficient_map @ Q.ravel(order="F")
-        n_pairs = ident.size * (ident.size + 1) // 2
-        R = coef.reshape(len(ident.monomials), n_pairs)
-        iu, ju = np.triu_indices(ident.size)
-        err_R = 0.0
-        for m, e in enumerate(ident.monomials):
-            Rm = np.zeros((ident.size, ident.size))
-            Rm[iu, ju] = R[m]
-            Rm[ju, iu] = R[m]
-            err_R += _monomial_sup(e) * float(np.linalg.norm(Rm, 2))
-        err_Q = 0.0
-        mu_min = np.inf
-        for term, Q in zip(ident.terms, Qs, strict=True):
-            mu = float(np.linalg.eigvalsh(0.5 * (Q + Q.T)).min())
-            mu_min = min(mu_min, mu)
-            z_sup = sum(_monomial_sup(e) ** 2 for e in term.basis)
-            err_Q += term.sup_multiplier * max(0.0, -mu) * z_sup
-        rows.append({"identity": ident.name, "error_bound": err_R + err_Q,
-                     "residual_max": float(np.abs(R).max()), "gram_min_eig": mu_min})
-    cond_err = max(r["error_bound"] for r in rows if r["identity"].startswith("condition"))
-    return {"identities": rows, "margin": margin, "condition_error_bound": cond_err,
-            "condition_slack": margin - cond_err, "certified": bool(margin - cond_err > 0)}
-
-
-def _build_program(identities: list[_Identity], keep_z: np.ndarray, settings: SosSettings,
+def _build_program(identities: list[Identity], keep_z: np.ndarray, settings: SosSettings,
                    elastic: bool, smooth: tuple[np.ndarray, float] | None = None):
     """The cvxpy program: returns (problem, free coefficients, Gram variables, elastic t).
 
@@ -351,8 +319,8 @@ def _build_program(identities: list[_Identity], keep_z: np.ndarray, settings: So
             active |= term.coefficient_map.getnnz(axis=1) > 0
         keep = np.flatnonzero(active)  # rows that are 0 == 0 identically are dropped
         lhs = sp.csr_matrix(ident.target[:, keep_z]) @ z_free + ident.offset
-        if elastic and ident.name.startswith("condition"):
-            lhs = lhs + t * _identity_coefficients(
+        if elastic and ident.condition:
+            lhs = lhs + t * identity_coefficients(
                 {e: n for n, e in enumerate(ident.monomials)}, ident.size)
         constraints.append(lhs[keep] == rhs[keep])
     if smooth is None:
@@ -367,11 +335,12 @@ def _build_program(identities: list[_Identity], keep_z: np.ndarray, settings: So
 
 def synthesize_sos(settings: SosSettings | None = None,
                    model: PlanarQuadrotor | None = None) -> SosResult:
-    """Solve the SOS program and check its certificate.
+    """Solve the SOS program and certify its solution, refining it until the certificate
+    holds (see the module docstring).
 
     Raises SynthesisInfeasibleError if no metric of the family satisfies the request (the
     elastic diagnostic of :func:`_build_program` then reports the smallest violation),
-    SynthesisError if the solver fails or the a posteriori certificate does not hold.
+    SynthesisError if the solver fails or no margin up to ``max_margin`` gives a certificate.
     """
     settings = settings or SosSettings()
     model = model or PlanarQuadrotor()
@@ -384,71 +353,133 @@ def synthesize_sos(settings: SosSettings | None = None,
     n_g = exps.shape[0] * N_SYM
     keep_z = np.append(mirror_allowed(exps) if settings.mirror_symmetric
                        else np.ones(n_g, bool), True)
-    problem, z_free, grams, _ = _build_program(identities, keep_z, settings, elastic=False)
     t_built = time.perf_counter()
     what = (f"SOS synthesis of a metric with rate {settings.rate:g}, trig degree "
             f"{settings.degree}, condition number <= {settings.max_condition_number:g}")
-    try:
-        report = solve_clarabel(problem, settings.tolerance, settings.max_iter, what,
-                                accept_inaccurate=True)
-    except SynthesisError as exc:
-        _diagnose_infeasibility(identities, keep_z, settings, what, exc)
-        raise
-    z_val, gram_vals, certificate = _certified_solution(
-        identities, keep_z, z_free, grams, settings, report, fit_residual, what)
-    min_condition_number = float(z_val[n_g]) / settings.w_lower
+    stage = _certified_stage(identities, keep_z, settings, what)
+    stage1_attempts = stage.certificate["attempts"]
+    min_condition_number = float(stage.z[n_g]) / settings.w_lower
     meta = {"method": "sos", "degree": settings.degree, "margin": settings.margin,
-            "mirror_symmetric": settings.mirror_symmetric,
-            "min_condition_number": min_condition_number}
+            "max_margin": settings.max_margin, "mirror_symmetric": settings.mirror_symmetric,
+            "min_condition_number": min_condition_number,
+            "min_condition_number_margin": stage.margin}
+    solve_time = stage.solve_time_s
     if settings.smooth_condition_number is not None:
         cap = settings.smooth_condition_number
         if cap < min_condition_number:
             raise SynthesisInfeasibleError(
                 f"{what}: smooth_condition_number {cap:g} is below the smallest achievable "
-                f"condition number {min_condition_number:.4f}")
+                f"condition number {min_condition_number:.4f}",
+                remedies=(("raise", "smooth_condition_number"),))
         feature_of = np.repeat(np.arange(exps.shape[0]), N_SYM)[keep_z[:-1]]
         nonconstant = np.flatnonzero(exps[feature_of].sum(axis=1) > 0)
-        problem, z_free, grams, _ = _build_program(
-            identities, keep_z, settings, elastic=False,
-            smooth=(nonconstant, cap * settings.w_lower))
-        what_smooth = f"{what} (smoothing stage, condition number <= {cap:g})"
-        stage1_time = report.solve_time_s
-        report = solve_clarabel(problem, settings.tolerance, settings.max_iter, what_smooth,
-                                accept_inaccurate=True)
-        report = replace(report, solve_time_s=report.solve_time_s + stage1_time)
-        z_val, gram_vals, certificate = _certified_solution(
-            identities, keep_z, z_free, grams, settings, report, fit_residual, what_smooth)
+        stage = _certified_stage(identities, keep_z, settings,
+                                 f"{what} (smoothing stage, condition number <= {cap:g})",
+                                 smooth=(nonconstant, cap * settings.w_lower))
+        solve_time += stage.solve_time_s
         meta["smooth_condition_number"] = cap
-    w_upper = float(z_val[n_g])
-    metric = build_metric("trig", exps, z_val[:n_g], settings.rate, settings.w_lower, w_upper,
-                          meta)
+    certificate = {**stage.certificate, "fit_residual": fit_residual}
+    if settings.smooth_condition_number is not None:
+        certificate["stage1_attempts"] = stage1_attempts
+    meta["certified_margin"] = stage.margin
+    w_upper = float(stage.z[n_g])
+    metric = build_metric("trig", exps, stage.z[:n_g], settings.rate, settings.w_lower,
+                          w_upper, meta)
     wall = time.perf_counter() - t_start
-    size = {"n_coefficients": int(keep_z.sum()) - 1,
-            "psd_blocks": [Q.shape[0] for Qs in grams for Q in Qs],
-            "equalities": int(sum(c.size for c in problem.constraints[:-1])),
-            "iterations": report.solver_stats.get("iterations")}
-    return SosResult(metric, setup_time_s=t_built - t_start + report.setup_time_s,
-                     solve_time_s=report.solve_time_s, wall_time_s=wall,
-                     certificate=certificate, problem_size=size, identities=identities,
-                     solution=z_val, gram_values=gram_vals)
+    size = {**stage.problem_size, "iterations": stage.report.solver_stats.get("iterations")}
+    return SosResult(metric, setup_time_s=t_built - t_start + stage.report.setup_time_s,
+                     solve_time_s=solve_time, wall_time_s=wall,
+                     certificate=certificate, problem_size=size,
+                     identities=with_margin(identities, stage.margin), solution=stage.z,
+                     gram_values=stage.grams)
 
 
-def _certified_solution(identities, keep_z, z_free, grams, settings: SosSettings, report,
-                        fit_residual: float, what: str):
-    """The solution vector, Gram values and certificate check; SynthesisError if the
-    a posteriori certificate does not hold."""
+@dataclass(frozen=True)
+class _Stage:
+    """A certified solution of one stage: z, refined Gram values, the margin of its
+    identities, its certificate (with ``attempts``), the last solver report, the total
+    solve time of its attempts (s) and the program's size."""
+
+    z: np.ndarray
+    grams: list
+    margin: float
+    certificate: dict
+    report: Any
+    solve_time_s: float
+    problem_size: dict
+
+
+def _solution_values(keep_z: np.ndarray, z_free, grams) -> tuple[np.ndarray, list]:
+    """The solver's values: z ([g; w_upper], zeros where the mirror symmetry forbids a
+    coefficient) and the Gram matrices per identity."""
     z_val = np.zeros(keep_z.size)
     z_val[keep_z] = z_free.value
-    gram_vals = [[np.asarray(Q.value, dtype=float) for Q in Qs] for Qs in grams]
-    certificate = check_certificate(identities, z_val, gram_vals, settings.margin)
-    certificate["fit_residual"] = fit_residual
-    certificate["solver_status"] = report.status
-    if not certificate["certified"]:
-        raise SynthesisError(
-            f"{what}: a posteriori certificate failed (error bound "
-            f"{certificate['condition_error_bound']:.3e} >= margin {settings.margin:.1e}, "
-            f"solver status {report.status!r}); tighten the tolerance or raise the margin")
-    return z_val, gram_vals, certificate
+    return z_val, [[np.asarray(Q.value, dtype=float) for Q in Qs] for Qs in grams]
+
+
+def _certified_stage(identities: list[Identity], keep_z: np.ndarray, settings: SosSettings,
+                     what: str, smooth: tuple[np.ndarray, float] | None = None) -> _Stage:
+    """Solve one stage at settings.margin; while the a posteriori certificate fails, refine
+    the Gram matrices (:func:`refine_certificate`) and, if that is not enough, solve again
+    at 3 x the error bound found, up to settings.max_margin. w_upper is projected onto its
+    cap (the stage's condition-number cap times w_lower) before the check."""
+    margin = settings.margin
+    cap = settings.max_condition_number * settings.w_lower if smooth is None else smooth[1]
+    attempts: list[dict] = []
+    solve_time = 0.0
+    while True:
+        ids = with_margin(identities, margin)
+        problem, z_free, grams, _ = _build_program(ids, keep_z, settings, elastic=False,
+                                                   smooth=smooth)
+        try:
+            report = solve_clarabel(problem, settings.tolerance, settings.max_iter, what,
+                                    accept_inaccurate=True)
+        except SynthesisInfeasibleError as exc:
+            if not attempts:
+                raise
+            raise SynthesisError(
+                f"{what}: the a posteriori certificate failed at margin "
+                f"{attempts[-1]['margin']:.3e} 1/s and at the margin derived from its error, "
+                f"{margin:.3e} 1/s, the program is infeasible",
+                remedies=(("tighten", "tolerance"),)) from exc
+        except SynthesisError as exc:
+            if not attempts and smooth is None:
+                _diagnose_infeasibility(ids, keep_z, settings, what, exc)
+            raise
+        solve_time += report.solve_time_s
+        z_val, gram_vals = _solution_values(keep_z, z_free, grams)
+        # the solver meets w_upper <= cap to its feasibility tolerance only: project, and let
+        # the certificate of w_upper I - W account for it
+        z_val[-1] = min(z_val[-1], cap)
+        certificate = check_certificate(ids, z_val, gram_vals, margin)
+        attempt = {"margin": margin, "solver_status": report.status,
+                   "solve_time_s": report.solve_time_s,
+                   "solver_error_bound": certificate["condition_error_bound"],
+                   "refined": False, "refine_time_s": 0.0}
+        if not certificate["certified"]:
+            t0 = time.perf_counter()
+            gram_vals, certificate = refine_certificate(ids, z_val, gram_vals, margin,
+                                                        settings.tolerance, settings.max_iter)
+            attempt.update(refined=True, refine_time_s=time.perf_counter() - t0)
+        attempt.update(error_bound=certificate["condition_error_bound"],
+                       certified=certificate["certified"])
+        attempts.append(attempt)
+        if certificate["certified"]:
+            certificate.update(solver_status=report.status, attempts=attempts)
+            size = {"n_coefficients": int(keep_z.sum()) - 1,
+                    "psd_blocks": [Q.shape[0] for Qs in grams for Q in Qs],
+                    "equalities": int(sum(c.size for c in problem.constraints[:-1]))}
+            return _Stage(z_val, gram_vals, margin, certificate, report, solve_time, size)
+        next_margin = 3.0 * certificate["condition_error_bound"]
+        if next_margin > settings.max_margin:
+            raise SynthesisError(
+                f"{what}: a posteriori certificate failed: error bound "
+                f"{certificate['condition_error_bound']:.3e} >= margin {margin:.3e} 1/s after "
+                f"refining the Gram matrices (solver status {report.status!r}, "
+                f"{len(attempts)} solve(s)); the margin derived from it, {next_margin:.3e} "
+                f"1/s, exceeds max_margin {settings.max_margin:.3e} 1/s",
+                remedies=(("raise", "max_margin"), ("tighten", "tolerance")))
+        margin = next_margin
 
 
 def _diagnose_infeasibility(identities, keep_z, settings: SosSettings, what: str,
@@ -465,5 +496,6 @@ def _diagnose_infeasibility(identities, keep_z, settings: SosSettings, what: str
     if violation > settings.margin:
         raise SynthesisInfeasibleError(
             f"{what} is infeasible: the best metric of the family violates the condition by "
-            f"{violation:.3e} (largest eigenvalue of C + margin I); lower the rate, raise the "
-            f"degree or the condition-number cap") from cause
+            f"{violation:.3e} (largest eigenvalue of C + margin I)",
+            remedies=(("lower", "rate"), ("raise", "degree"), ("raise", "max_condition_number")),
+        ) from cause
