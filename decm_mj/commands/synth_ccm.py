@@ -8,12 +8,21 @@ touched unless a developer passes ``--to-package``.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from decm_mj.ccm.build import METHODS, synth_ccm
 from decm_mj.ccm.metric import DEFAULT_METRIC_PATH, FEATURE_KINDS
-from decm_mj.ccm.problem import SynthesisError
+from decm_mj.ccm.problem import SynthesisError, SynthesisInfeasibleError
+from decm_mj.ccm.sos import SosSettings
+from decm_mj.ccm.synthesis import GridSettings
 from decm_mj.fileio import user_cache_dir
+
+#: The flag of each synth_ccm keyword an error may tell the user to change.
+FLAG_OF = {"rate": "--rate", "degree": "--degree", "margin": "--margin",
+           "max_margin": "--max-margin", "tolerance": "--tolerance",
+           "max_condition_number": "--max-condition-number",
+           "smooth_condition_number": "--smooth-to"}
 
 
 def default_out() -> Path:
@@ -47,6 +56,47 @@ def add_arguments(parser) -> None:
     parser.add_argument("--smooth-to", type=float, default=None, metavar="COND",
                         help="sos only: flatten the metric within this condition number, "
                              "dimensionless (default: no smoothing)")
+    parser.add_argument("--max-condition-number", type=float,
+                        default=SosSettings.max_condition_number, metavar="COND",
+                        help="cap on w_upper / w_lower that keeps the program bounded, "
+                             "dimensionless (default: "
+                             f"{SosSettings.max_condition_number:g})")
+    parser.add_argument("--margin", type=float, default=SosSettings.margin, metavar="M",
+                        help="the program imposes -C >= M I: room for the solver's errors, "
+                             "which the a posteriori certificate must stay below, 1/s "
+                             f"(default: {SosSettings.margin:g})")
+    parser.add_argument("--max-margin", type=float, default=None, metavar="M",
+                        help="sos only: largest margin a stage is re-solved with when its "
+                             "certificate fails at a smaller one (3 x the error found), 1/s "
+                             f"(default: {SosSettings.max_margin:g}, or --margin if larger)")
+    parser.add_argument("--tolerance", type=float, default=None, metavar="TOL",
+                        help="Clarabel's gap and feasibility tolerance, dimensionless "
+                             f"(default: {SosSettings.tolerance:g} for sos, "
+                             f"{GridSettings.tolerance:g} for grid)")
+
+
+def describe(exc: Exception) -> str:
+    """The error's message with the flags of the settings it tells the user to change."""
+    if hasattr(exc, "describe"):
+        return exc.describe(lambda setting: FLAG_OF.get(setting, setting))
+    return str(exc)
+
+
+def attempts_text(certificate: dict) -> str:
+    """One line on the solves behind a certificate: per solve its margin and the error bound
+    of the solver's Gram matrices (and after refinement, when the check needed it)."""
+    stages = [("", certificate["attempts"])]
+    if certificate.get("stage1_attempts"):
+        stages = [("stage 1 ", certificate["stage1_attempts"]),
+                  ("smoothing ", certificate["attempts"])]
+    parts = []
+    for label, attempts in stages:
+        for a in attempts:
+            text = f"{label}margin {a['margin']:.1e}: error {a['solver_error_bound']:.2e}"
+            if a["refined"]:
+                text += f", refined {a['error_bound']:.2e}"
+            parts.append(text)
+    return "; ".join(parts)
 
 
 def out_path(args) -> Path:
@@ -66,15 +116,26 @@ def run(args) -> int:
     try:
         report = synth_ccm(path, method=args.method, rate=args.rate,
                            features=args.features, degree=args.degree, w_lower=args.w_lower,
+                           margin=args.margin, max_margin=args.max_margin,
+                           tolerance=args.tolerance,
+                           max_condition_number=args.max_condition_number,
                            grid=tuple(args.grid), rate_margin=args.rate_margin,
                            smooth_condition_number=args.smooth_to)
+    except SynthesisInfeasibleError as exc:  # the request: exit 2, as for bad input
+        print(f"decm-mj synth-ccm: error: {describe(exc)}", file=sys.stderr)
+        return 2
     except SynthesisError as exc:
-        print(f"decm-mj synth-ccm: {exc}")
+        print(f"decm-mj synth-ccm: {describe(exc)}", file=sys.stderr)
         return 1
     ver = report["verification"]
     print(f"wrote {report['path']}: {report['method']} {report['features']} degree "
           f"{report['degree']}, rate {report['rate']:g}, condition number "
           f"{report['condition_number']:.2f} (solve {report['synthesis']['solve_time_s']:.1f} s)")
+    cert = report["synthesis"].get("certificate")
+    if cert is not None:
+        print(f"certificate: -C >= {cert['condition_slack']:.3e} I proved (margin "
+              f"{cert['margin']:.3e} 1/s, error bound {cert['condition_error_bound']:.3e}); "
+              f"{attempts_text(cert)}")
     print(f"verification: certified rate {ver['certified_rate']:.6f}, max eig C / ||W|| "
           f"{ver['max_eig_C_relative']:.2e}, alpha_1 {ver['alpha_1']:.4f}, alpha_2 "
           f"{ver['alpha_2']:.3f}, overshoot {ver['overshoot']:.3f}")
