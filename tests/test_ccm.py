@@ -347,11 +347,25 @@ def test_sos_metric_is_mirror_symmetric(sos_result):
     np.testing.assert_allclose(metric.W(x * MIRROR_SIGNS), S @ metric.W(x) @ S, atol=1e-14)
 
 
-def test_infeasible_rate_is_reported_and_nothing_written(tmp_path):
-    out = tmp_path / "metric.npz"
-    with pytest.raises(SynthesisInfeasibleError, match="infeasible"):
-        synth_ccm(out, rate=2.0, verification=FAST_VERIFY)
+def test_infeasible_rate_is_reported_and_nothing_written(tmp_path, capsys):
+    from decm_mj.cli import main
+
+    # synth_ccm raises SynthesisInfeasibleError, which the command reports as a bad request:
+    # exit 2, one line naming its flags, nothing written
+    assert main(["synth-ccm", "--out", str(tmp_path / "metric.npz"), "--rate", "2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "is infeasible" in err
+    assert err.endswith("lower --rate or raise --degree or raise --max-condition-number")
     assert files_in(tmp_path) == []
+
+
+def test_an_error_names_what_to_change_in_the_caller_s_spelling():
+    exc = SynthesisInfeasibleError("no metric", remedies=(("lower", "rate"),
+                                                          ("raise", "max_margin")))
+    assert isinstance(exc, ValueError) and str(exc) == "no metric; lower rate or raise max_margin"
+    assert exc.describe(lambda s: "--" + s.replace("_", "-")) == (
+        "no metric; lower --rate or raise --max-margin")
+    assert str(SynthesisError("solver failed")) == "solver failed"
 
 
 def test_smoothing_stage_flattens_the_metric_within_its_cap(sos_result):
@@ -466,6 +480,68 @@ def test_bad_output_paths(tmp_path):
     (tmp_path / "d.npz").mkdir()
     with pytest.raises(ValueError, match="directory"):
         synth_ccm(tmp_path / "d.npz")
+
+
+def _remedies_in_the_synthesis_code() -> set[str]:
+    """Every setting a SynthesisError / SynthesisInfeasibleError of decm_mj.ccm tells the
+    user to change (the string pairs passed as ``remedies=``)."""
+    import ast
+    from pathlib import Path
+
+    import decm_mj.ccm
+
+    found = set()
+    for path in Path(decm_mj.ccm.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.keyword) and node.arg == "remedies":
+                for pair in node.value.elts:
+                    found.add(pair.elts[1].value)
+    return found
+
+
+def test_every_setting_an_error_names_is_a_flag_of_the_command():
+    from decm_mj import cli
+    from decm_mj.commands.synth_ccm import FLAG_OF
+
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command").choices["synth-ccm"]
+    flags = {s for a in sub._actions for s in a.option_strings}
+    named = _remedies_in_the_synthesis_code()
+    assert {"max_margin", "tolerance", "rate", "degree", "max_condition_number",
+            "smooth_condition_number"} <= named
+    assert named <= FLAG_OF.keys()
+    assert set(FLAG_OF.values()) <= flags
+    text = " ".join(sub.format_help().split())
+    for flag in ("--margin", "--max-margin", "--tolerance", "--max-condition-number"):
+        entry = text[text.index(f"{flag} "):][:400]
+        assert "(default:" in entry, flag
+
+
+def test_a_certificate_that_cannot_be_had_names_the_flags_and_writes_nothing(
+        tmp_path, capsys, monkeypatch):
+    """Gram matrices off by 1e-3 at every solve and a refinement that cannot help
+    (replaced by the identity): the error derived from the first solve asks for a margin
+    above --max-margin, and the message says which flags to change."""
+    import decm_mj.ccm.sos as sos
+    from decm_mj.cli import main
+
+    rng = np.random.default_rng(2)
+    exact = sos._solution_values
+
+    def inaccurate(keep_z, z_free, grams):
+        z, gram_values = exact(keep_z, z_free, grams)
+        return z, perturbed(gram_values, 1e-3, rng)
+
+    monkeypatch.setattr(sos, "_solution_values", inaccurate)
+    monkeypatch.setattr(sos, "refine_certificate", lambda ids, z, grams, margin, *_: (
+        grams, check_certificate(ids, z, grams, margin)))
+    out = tmp_path / "m.npz"
+    assert main(["synth-ccm", "--out", str(out), "--max-margin", "1e-5"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "a posteriori certificate failed" in err
+    assert "exceeds max_margin 1.000e-05 1/s" in err
+    assert err.endswith("raise --max-margin or tighten --tolerance")
+    assert files_in(tmp_path) == []
 
 
 def test_command_line_helpers_report_errors_with_a_status(tmp_path, capsys):

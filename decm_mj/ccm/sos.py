@@ -33,8 +33,9 @@ C <= -(margin - error) I is proved when the error bound is below the margin. How
 error is depends on the solver's path (and so on the CPU's floating-point kernels); when
 the check fails, the stage is refined until it holds:
 
-1. the Gram matrices of the solver's metric are refined (recentred into the PSD cone and
-   projected onto the identities, :func:`decm_mj.ccm.sos_certificate.refine_certificate`);
+1. the Gram matrices of the solver's metric are refined (recentred: the most slack this
+   metric has, and projected onto the identities exactly,
+   :func:`decm_mj.ccm.sos_certificate.refine_certificate`);
 2. if the metric itself has too little slack for that, the stage is solved again with the
    margin derived from the error the check found (3 x the error bound), up to
    ``max_margin``; past it, SynthesisError names the settings to change.

@@ -10,8 +10,9 @@ smallest eigenvalue of Q_i, on K
 
     P(x) >= -( sum_i sup_K g_i max(0, -mu_i) sup_K |z_i|^2 + sup_K ||R(x)|| ) I = -err I,
 
-whatever produced z and the Q_i: :func:`check_certificate` evaluates err in floating point
-with an allowance for its own rounding. For the condition identities P = -C - margin I, so
+whatever produced z and the Q_i (the constant part of R counts with its sign):
+:func:`check_certificate` evaluates err in floating point with an allowance for its own
+rounding. For the condition identities P = -C - margin I, so
 C <= -(margin - err) I is proved when err < margin: the margin is the room the numerical
 solution has for its errors.
 
@@ -21,10 +22,10 @@ little depends on the solver's path, and so on the CPU's floating-point kernels.
 check fails, :func:`refine_certificate` keeps z (the metric) and looks for better Gram
 matrices of the same identities:
 
-1. recentre: per identity, with P fixed, maximize delta subject to the identity and
-   Q_i >= delta I (a small SDP, one identity at a time). If P - margin-free slack allows,
-   delta > 0 and the Gram matrices move into the interior of the cone, away from the
-   boundary where the solver's errors made them indefinite;
+1. recentre: per identity, with z fixed, maximize t subject to P - t I = sum_i g_i Z_i^T Q_i
+   Z_i, Q_i >= 0 (a small SDP, one identity at a time): new Gram matrices, chosen for this
+   identity alone, with the most slack the metric has (t* > 0: more than the margin; the
+   residual t* I counts at its sign);
 2. project: correct the Gram matrices by the smallest symmetric change that makes the
    identity's coefficients agree exactly (a least-squares solve), which takes R to rounding
    level at the price of moving the eigenvalues by at most the size of the change.
