@@ -450,9 +450,10 @@ def test_grid_command_writes_a_verified_artifact(tmp_path):
 
 
 def test_failed_verification_writes_nothing(tmp_path):
-    with pytest.raises(SynthesisError, match="failed verification"):
+    with pytest.raises(SynthesisError, match="failed verification") as exc:
         synth_ccm(tmp_path / "m.npz", method="grid", grid=(7, 7), rate_margin=0.0,
                   verification=FAST_VERIFY)
+    assert str(exc.value).endswith("nothing written; raise rate_margin or refine grid")
     assert files_in(tmp_path) == []
 
 
@@ -494,8 +495,11 @@ def _remedies_in_the_synthesis_code() -> set[str]:
     for path in Path(decm_mj.ccm.__file__).parent.glob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.keyword) and node.arg == "remedies":
-                for pair in node.value.elts:
-                    found.add(pair.elts[1].value)
+                for pair in ast.walk(node.value):  # the (verb, setting) string pairs
+                    if isinstance(pair, ast.Tuple) and len(pair.elts) == 2 and all(
+                            isinstance(e, ast.Constant) and isinstance(e.value, str)
+                            for e in pair.elts):
+                        found.add(pair.elts[1].value)
     return found
 
 
@@ -508,7 +512,7 @@ def test_every_setting_an_error_names_is_a_flag_of_the_command():
     flags = {s for a in sub._actions for s in a.option_strings}
     named = _remedies_in_the_synthesis_code()
     assert {"max_margin", "tolerance", "rate", "degree", "max_condition_number",
-            "smooth_condition_number"} <= named
+            "smooth_condition_number", "rate_margin", "grid"} <= named
     assert named <= FLAG_OF.keys()
     assert set(FLAG_OF.values()) <= flags
     text = " ".join(sub.format_help().split())

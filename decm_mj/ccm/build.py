@@ -153,7 +153,9 @@ def synth_ccm(out_path: str | os.PathLike, method: str = "sos",
             f"{method} metric (rate {rate:g}) failed verification: largest eigenvalue of C "
             f"{report.max_eig_C_relative:.3e} ||W|| (tolerance {report.tolerance:g}) at "
             f"{report.worst_state}, certified rate {report.certified_rate:.5f}, "
-            f"W positive definite: {report.w_positive_definite}; nothing written")
+            f"W positive definite: {report.w_positive_definite}; nothing written",
+            # the gridded LMIs leave gaps between grid points (the certified SOS does not)
+            remedies=(("raise", "rate_margin"), ("refine", "grid")) if method == "grid" else ())
     summary = _summary(result.metric, method, synthesis, verification_dict)
     summary["total_time_s"] = time.perf_counter() - t0
     summary["created_by"] = "decm-mj synth-ccm"

@@ -169,7 +169,9 @@ def synthesize_grid(settings: GridSettings | None = None,
         if float(t.value) > settings.margin:
             raise SynthesisInfeasibleError(
                 f"{what} is infeasible: the best metric violates the grid LMIs by "
-                f"{float(t.value):.3e}") from exc
+                f"{float(t.value):.3e}",
+                remedies=(("lower", "rate"), ("lower", "rate_margin"), ("raise", "degree"),
+                          ("raise", "max_condition_number"))) from exc
         raise
     g_full = np.zeros(exps.shape[0] * N_SYM)
     g_full[allowed] = g.value

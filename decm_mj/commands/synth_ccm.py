@@ -22,7 +22,8 @@ from decm_mj.fileio import user_cache_dir
 FLAG_OF = {"rate": "--rate", "degree": "--degree", "margin": "--margin",
            "max_margin": "--max-margin", "tolerance": "--tolerance",
            "max_condition_number": "--max-condition-number",
-           "smooth_condition_number": "--smooth-to"}
+           "smooth_condition_number": "--smooth-to", "rate_margin": "--rate-margin",
+           "grid": "--grid"}
 
 
 def default_out() -> Path:
