@@ -387,10 +387,14 @@ def test_smoothing_stage_flattens_the_metric_within_its_cap(sos_result):
 
 @pytest.mark.slow
 def test_mirror_symmetry_loses_nothing():
+    """The mirror image of a feasible W is feasible, and so is their average: both programs
+    have the same optimum at the same margin (compared at 10^4 x the solver's tolerance)."""
     full = synthesize_sos(SosSettings(mirror_symmetric=False))
-    sym = synthesize_sos(SosSettings())
     assert full.certificate["certified"]
-    assert full.metric.w_upper == pytest.approx(sym.metric.w_upper, rel=1e-5)
+    sym = synthesize_sos(SosSettings(margin=full.certificate["margin"]))
+    assert sym.certificate["margin"] == full.certificate["margin"]
+    assert full.metric.w_upper == pytest.approx(sym.metric.w_upper,
+                                                rel=1e4 * SosSettings().tolerance)
 
 
 # --- gridded synthesis and the verifier ------------------------------------------------
