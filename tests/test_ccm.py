@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import itertools
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -33,6 +35,7 @@ from decm_mj.ccm.normal_form import (
 )
 from decm_mj.ccm.problem import MIRROR_SIGNS, coefficients_from_vector, feature_exponents
 from decm_mj.ccm.sos import check_certificate
+from decm_mj.ccm.sos_certificate import refine_certificate
 from decm_mj.ccm.verify import finite_difference_jacobian, finite_difference_metric_rate
 from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.params import STATE_SET
@@ -188,12 +191,66 @@ def sos_result():
     return synthesize_sos(SosSettings())
 
 
+#: The floor of the condition number at lambda = 0.8, less the tolerance of its test
+#: (test_floor_of_the_condition_number_at_phi_zero): no metric beats it.
+FLOOR = 125.84 - 0.01
+
+
+def assert_certificate_holds_on_samples(result, n=41, n_random=3000, seed=3):
+    """What the certificate proves, checked where C and W are evaluated directly.
+
+    The certificate proves C <= -slack I for the polynomial of C in the normal-form basis
+    (interpolated from the analytic condition) at each condition identity's vertex, hence at
+    all four vertices (mirror symmetry) and on all of X (multi-affinity), and
+    W in [w_lower - err_lower, w_upper + err_upper]. Checked on an n x n (phi, v_x) grid and
+    n_random random (phi, v_x) at the four vertices: the distance between the polynomial and
+    the analytic C is measured at the samples (rounding level) and is the only tolerance.
+    """
+    from decm_mj.ccm.normal_form import monomial_values
+
+    metric, cert = result.metric, result.certificate
+    assert cert["certified"] and cert["condition_slack"] > 0
+    assert cert["condition_slack"] == pytest.approx(cert["margin"] - cert["condition_error_bound"])
+    rng = np.random.default_rng(seed)
+    P, V = np.meshgrid(np.linspace(-np.pi / 3, np.pi / 3, n), np.linspace(-2, 2, n), indexing="ij")
+    phi = np.concatenate([P.ravel(), rng.uniform(-np.pi / 3, np.pi / 3, n_random)])
+    vx = np.concatenate([V.ravel(), rng.uniform(-2, 2, n_random)])
+    states = vertex_states(phi, vx)  # (N, 4, 6)
+    C = condition_of_metric(metric, states, metric.rate)  # (N, 4, 4, 4)
+    iu, ju = np.triu_indices(4)
+    discrepancy = 0.0
+    for ident in result.identities:
+        if not ident.condition:
+            continue
+        k = VERTICES.index(ident.vertex)
+        coef = -(ident.target @ result.solution).reshape(len(ident.monomials), iu.size)
+        upper = monomial_values(ident.monomials, phi, vx) @ coef  # (N, 10)
+        C_poly = np.zeros((phi.size, 4, 4))
+        C_poly[:, iu, ju] = upper
+        C_poly[:, ju, iu] = upper
+        gap = np.linalg.norm(C_poly - C[:, k], 2, axis=(1, 2))
+        discrepancy = max(discrepancy, float(gap.max()))
+    assert discrepancy < 1e-3 * cert["condition_slack"]  # the polynomial is C
+    lam = np.linalg.eigvalsh(C)[..., -1]
+    assert lam.max() <= -cert["condition_slack"] + discrepancy
+    bound = {r["identity"]: r["error_bound"] for r in cert["identities"]}
+    w_eig = np.linalg.eigvalsh(metric.W(states[:, 0]))
+    assert w_eig.min() >= metric.w_lower - max(bound["W - w_lower I"], 0.0)
+    assert w_eig.max() <= metric.w_upper + max(bound["w_upper I - W"], 0.0)
+
+
 def test_sos_synthesis_is_certified(sos_result):  # its speed: benchmarks/bench_synthesis.py
     metric = sos_result.metric
-    assert sos_result.certificate["certified"]
-    assert sos_result.certificate["condition_slack"] > 0.5 * SosSettings().margin
+    settings = SosSettings()
+    cert = sos_result.certificate
+    assert settings.margin <= cert["margin"] <= settings.max_margin
+    assert_certificate_holds_on_samples(sos_result)
+    # the stored values re-check to the same certificate
+    again = check_certificate(sos_result.identities, sos_result.solution, sos_result.gram_values,
+                              cert["margin"])
+    assert again["certified"] and again["condition_slack"] == cert["condition_slack"]
     # no metric can beat the floor at phi = 0; the acceptance asks for <= 128
-    assert 125.84 <= metric.condition_number <= 128.0
+    assert FLOOR <= metric.condition_number <= 128.0
     report = verify_metric(metric, settings=FAST_VERIFY)
     assert report.ok and report.certified_rate >= 0.8
     assert report.w_eig_min >= 0.01 - 1e-8 and report.w_eig_max <= metric.w_upper + 1e-8
@@ -201,11 +258,86 @@ def test_sos_synthesis_is_certified(sos_result):  # its speed: benchmarks/bench_
 
 def test_sos_certificate_check_rejects_a_perturbed_solution(sos_result):
     z = sos_result.solution.copy()
-    ok = check_certificate(sos_result.identities, z, sos_result.gram_values, 1e-6)
+    margin = sos_result.certificate["margin"]
+    ok = check_certificate(sos_result.identities, z, sos_result.gram_values, margin)
     assert ok["certified"]
     z[5] += 1e-4  # one coefficient of W moved: the identities no longer hold
-    bad = check_certificate(sos_result.identities, z, sos_result.gram_values, 1e-6)
-    assert not bad["certified"] and bad["condition_error_bound"] > 1e-6
+    bad = check_certificate(sos_result.identities, z, sos_result.gram_values, margin)
+    assert not bad["certified"] and bad["condition_error_bound"] > margin
+
+
+def perturbed(grams, size, rng):
+    """Gram matrices plus symmetric noise of the given entry size."""
+    out = []
+    for Qs in grams:
+        row = []
+        for Q in Qs:
+            E = size * rng.standard_normal(Q.shape)
+            row.append(Q + 0.5 * (E + E.T))
+        out.append(row)
+    return out
+
+
+def test_refinement_certifies_gram_matrices_perturbed_far_beyond_the_margin(sos_result):
+    """A solver that got the metric right but its Gram matrices only to 1e-5 (an
+    eigenvalue error ~1e-4, 10^3 x the margin): the check fails, the refinement (recentring
+    with the metric fixed, then the exact projection) certifies the same metric."""
+    ids, z = sos_result.identities, sos_result.solution
+    margin = sos_result.certificate["margin"]
+    noisy = perturbed(sos_result.gram_values, 1e-5, np.random.default_rng(0))
+    raw = check_certificate(ids, z, noisy, margin)
+    assert not raw["certified"] and raw["condition_error_bound"] > 100 * margin
+    grams, cert = refine_certificate(ids, z, noisy, margin, 1e-9, 400)
+    assert cert["certified"]
+    assert cert == check_certificate(ids, z, grams, margin) | {"refinement": cert["refinement"]}
+    for row, ident in zip(cert["refinement"], (i for i in ids if i.condition), strict=True):
+        assert row["identity"] == ident.name and row["kept"] != "solver"
+        assert row["error_bound_after"] < margin < row["error_bound_before"]
+    # the refined certificate is a certificate of the same metric as the solver's
+    assert_certificate_holds_on_samples(replace(sos_result, gram_values=grams, certificate={
+        **sos_result.certificate, **cert}))
+
+
+def test_a_less_accurate_solver_still_gives_a_certified_metric(monkeypatch):
+    """Every solve returns the metric's coefficients off by 1e-7 and the Gram matrices off
+    by 1e-5 (far worse than any CPU's floating-point kernels make Clarabel): the first
+    certificate fails whatever the CPU (error ~5e-3 >= 1e-6), refinement brings it to the
+    metric's own shortfall, and the stage is solved again at the margin derived from it."""
+    import decm_mj.ccm.sos as sos
+
+    rng = np.random.default_rng(1)
+    exact = sos._solution_values
+
+    def inaccurate(keep_z, z_free, grams):
+        z, gram_values = exact(keep_z, z_free, grams)
+        z = z + 1e-7 * rng.standard_normal(z.size) * keep_z
+        return z, perturbed(gram_values, 1e-5, rng)
+
+    monkeypatch.setattr(sos, "_solution_values", inaccurate)
+    settings = SosSettings()
+    result = synthesize_sos(settings)
+    attempts = result.certificate["attempts"]
+    assert attempts[0]["solver_error_bound"] > 100 * settings.margin
+    assert attempts[0]["refined"] and not attempts[0]["certified"] and len(attempts) >= 2
+    for before, after in itertools.pairwise(attempts):  # each margin derived from the error
+        assert after["margin"] == pytest.approx(3 * before["error_bound"])
+    assert attempts[-1]["certified"] and result.certificate["margin"] <= settings.max_margin
+    assert_certificate_holds_on_samples(result)
+    assert FLOOR <= result.metric.condition_number <= 128.0
+    report = verify_metric(result.metric, settings=FAST_VERIFY)
+    assert report.ok and report.certified_rate >= 0.8
+
+
+@pytest.mark.slow
+def test_loose_solver_tolerances_still_give_a_certified_metric():
+    """Clarabel at 1e-5 instead of 1e-9: whatever accuracy that gives on this CPU, the
+    result is certified (refined or re-solved at a derived margin) and verified."""
+    settings = SosSettings(tolerance=1e-5, max_margin=1e-3)
+    result = synthesize_sos(settings)
+    assert result.certificate["margin"] <= settings.max_margin
+    assert_certificate_holds_on_samples(result)
+    report = verify_metric(result.metric, settings=FAST_VERIFY)
+    assert report.ok and report.certified_rate >= 0.8
 
 
 def test_sos_metric_is_mirror_symmetric(sos_result):
@@ -215,19 +347,33 @@ def test_sos_metric_is_mirror_symmetric(sos_result):
     np.testing.assert_allclose(metric.W(x * MIRROR_SIGNS), S @ metric.W(x) @ S, atol=1e-14)
 
 
-def test_infeasible_rate_is_reported_and_nothing_written(tmp_path):
-    out = tmp_path / "metric.npz"
-    with pytest.raises(SynthesisInfeasibleError, match="infeasible"):
-        synth_ccm(out, rate=2.0, verification=FAST_VERIFY)
+def test_infeasible_rate_is_reported_and_nothing_written(tmp_path, capsys):
+    from decm_mj.cli import main
+
+    # synth_ccm raises SynthesisInfeasibleError, which the command reports as a bad request:
+    # exit 2, one line naming its flags, nothing written
+    assert main(["synth-ccm", "--out", str(tmp_path / "metric.npz"), "--rate", "2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "is infeasible" in err
+    assert err.endswith("lower --rate or raise --degree or raise --max-condition-number")
     assert files_in(tmp_path) == []
 
 
+def test_an_error_names_what_to_change_in_the_caller_s_spelling():
+    exc = SynthesisInfeasibleError("no metric", remedies=(("lower", "rate"),
+                                                          ("raise", "max_margin")))
+    assert isinstance(exc, ValueError) and str(exc) == "no metric; lower rate or raise max_margin"
+    assert exc.describe(lambda s: "--" + s.replace("_", "-")) == (
+        "no metric; lower --rate or raise --max-margin")
+    assert str(SynthesisError("solver failed")) == "solver failed"
+
+
 def test_smoothing_stage_flattens_the_metric_within_its_cap(sos_result):
-    smooth = synthesize_sos(SosSettings(smooth_condition_number=127.9))
-    assert smooth.certificate["certified"]
-    assert smooth.metric.condition_number <= 127.9 + 1e-6
-    assert smooth.metric.meta["min_condition_number"] == pytest.approx(
-        sos_result.metric.condition_number, rel=1e-6)
+    cap = 127.9
+    smooth = synthesize_sos(SosSettings(smooth_condition_number=cap))
+    assert_certificate_holds_on_samples(smooth)
+    stage1 = smooth.metric.meta["min_condition_number"]
+    assert FLOOR <= stage1 <= smooth.metric.condition_number <= cap  # w_upper is projected
 
     def roughness(m):
         return float(np.sum(m.coeffs[1:] ** 2))  # the constant feature comes first
@@ -236,15 +382,19 @@ def test_smoothing_stage_flattens_the_metric_within_its_cap(sos_result):
     report = verify_metric(smooth.metric, settings=FAST_VERIFY)
     assert report.ok and report.certified_rate >= 0.8
     with pytest.raises(SynthesisInfeasibleError, match="below the smallest achievable"):
-        synthesize_sos(SosSettings(smooth_condition_number=127.0))
+        synthesize_sos(SosSettings(smooth_condition_number=FLOOR))
 
 
 @pytest.mark.slow
 def test_mirror_symmetry_loses_nothing():
+    """The mirror image of a feasible W is feasible, and so is their average: both programs
+    have the same optimum at the same margin (compared at 10^4 x the solver's tolerance)."""
     full = synthesize_sos(SosSettings(mirror_symmetric=False))
-    sym = synthesize_sos(SosSettings())
     assert full.certificate["certified"]
-    assert full.metric.w_upper == pytest.approx(sym.metric.w_upper, rel=1e-5)
+    sym = synthesize_sos(SosSettings(margin=full.certificate["margin"]))
+    assert sym.certificate["margin"] == full.certificate["margin"]
+    assert full.metric.w_upper == pytest.approx(sym.metric.w_upper,
+                                                rel=1e4 * SosSettings().tolerance)
 
 
 # --- gridded synthesis and the verifier ------------------------------------------------
@@ -304,9 +454,10 @@ def test_grid_command_writes_a_verified_artifact(tmp_path):
 
 
 def test_failed_verification_writes_nothing(tmp_path):
-    with pytest.raises(SynthesisError, match="failed verification"):
+    with pytest.raises(SynthesisError, match="failed verification") as exc:
         synth_ccm(tmp_path / "m.npz", method="grid", grid=(7, 7), rate_margin=0.0,
                   verification=FAST_VERIFY)
+    assert str(exc.value).endswith("nothing written; raise rate_margin or refine grid")
     assert files_in(tmp_path) == []
 
 
@@ -334,6 +485,71 @@ def test_bad_output_paths(tmp_path):
     (tmp_path / "d.npz").mkdir()
     with pytest.raises(ValueError, match="directory"):
         synth_ccm(tmp_path / "d.npz")
+
+
+def _remedies_in_the_synthesis_code() -> set[str]:
+    """Every setting a SynthesisError / SynthesisInfeasibleError of decm_mj.ccm tells the
+    user to change (the string pairs passed as ``remedies=``)."""
+    import ast
+    from pathlib import Path
+
+    import decm_mj.ccm
+
+    found = set()
+    for path in Path(decm_mj.ccm.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.keyword) and node.arg == "remedies":
+                for pair in ast.walk(node.value):  # the (verb, setting) string pairs
+                    if isinstance(pair, ast.Tuple) and len(pair.elts) == 2 and all(
+                            isinstance(e, ast.Constant) and isinstance(e.value, str)
+                            for e in pair.elts):
+                        found.add(pair.elts[1].value)
+    return found
+
+
+def test_every_setting_an_error_names_is_a_flag_of_the_command():
+    from decm_mj import cli
+    from decm_mj.commands.synth_ccm import FLAG_OF
+
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command").choices["synth-ccm"]
+    flags = {s for a in sub._actions for s in a.option_strings}
+    named = _remedies_in_the_synthesis_code()
+    assert {"max_margin", "tolerance", "rate", "degree", "max_condition_number",
+            "smooth_condition_number", "rate_margin", "grid"} <= named
+    assert named <= FLAG_OF.keys()
+    assert set(FLAG_OF.values()) <= flags
+    text = " ".join(sub.format_help().split())
+    for flag in ("--margin", "--max-margin", "--tolerance", "--max-condition-number"):
+        entry = text[text.index(f"{flag} "):][:400]
+        assert "(default:" in entry, flag
+
+
+def test_a_certificate_that_cannot_be_had_names_the_flags_and_writes_nothing(
+        tmp_path, capsys, monkeypatch):
+    """Gram matrices off by 1e-3 at every solve and a refinement that cannot help
+    (replaced by the identity): the error derived from the first solve asks for a margin
+    above --max-margin, and the message says which flags to change."""
+    import decm_mj.ccm.sos as sos
+    from decm_mj.cli import main
+
+    rng = np.random.default_rng(2)
+    exact = sos._solution_values
+
+    def inaccurate(keep_z, z_free, grams):
+        z, gram_values = exact(keep_z, z_free, grams)
+        return z, perturbed(gram_values, 1e-3, rng)
+
+    monkeypatch.setattr(sos, "_solution_values", inaccurate)
+    monkeypatch.setattr(sos, "refine_certificate", lambda ids, z, grams, margin, *_: (
+        grams, check_certificate(ids, z, grams, margin)))
+    out = tmp_path / "m.npz"
+    assert main(["synth-ccm", "--out", str(out), "--max-margin", "1e-5"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "a posteriori certificate failed" in err
+    assert "exceeds max_margin 1.000e-05 1/s" in err
+    assert err.endswith("raise --max-margin or tighten --tolerance")
+    assert files_in(tmp_path) == []
 
 
 def test_command_line_helpers_report_errors_with_a_status(tmp_path, capsys):
