@@ -8,7 +8,8 @@ with ``rollout.npz`` and ``recording.rrd`` when kept); docs/run-contract.md.
 the summary's scalar fields (a run folder), with the column ``flight`` (the flight's content
 address; a run folder outside a campaign uses its ``row.json``'s address if it has one, else
 the folder's name) and ``path`` (the flight's folder, absolute). :func:`select_flights`
-filters it with an SQL condition (DuckDB), e.g. ``status = 'crashed'``.
+filters it with one boolean expression over its columns, e.g. ``status = 'crashed'``
+(checked by :mod:`decm_mj.recording.flight_filter`, run by DuckDB without file access).
 
 :func:`timeseries_table` puts the ``rollout.npz`` of every flight that kept one into one wide
 table, one row per logged sample per flight (columns :func:`series_columns`), joinable with
@@ -86,18 +87,41 @@ def flight_index(folder: str | os.PathLike) -> pa.Table:
                       "folder (summary.json)")
 
 
+def filter_connection():
+    """A DuckDB connection for flight filters: no file system, no network, no extension
+    installs or loads (``enable_external_access`` false, the configuration locked, so the
+    query cannot turn it back on). Arrow tables registered on it are still readable."""
+    import duckdb
+
+    return duckdb.connect(config={"enable_external_access": False,
+                                  "autoinstall_known_extensions": False,
+                                  "autoload_known_extensions": False,
+                                  "lock_configuration": True})
+
+
 def select_flights(index: pa.Table, where: str | None) -> pa.Table:
-    """The rows of ``index`` that satisfy the SQL condition ``where`` (DuckDB syntax, the
-    index's columns by name, e.g. ``status = 'crashed' AND seed < 3``); all rows for None.
-    FolderError naming the condition when DuckDB rejects it."""
+    """The rows of ``index`` that satisfy the condition ``where``, one boolean expression over
+    the index's columns (e.g. ``status = 'crashed' AND seed < 3``; the grammar:
+    :mod:`decm_mj.recording.flight_filter`); all rows for None. The condition is checked
+    and rendered by :func:`~decm_mj.recording.flight_filter.parse_filter`, then run by
+    DuckDB on a connection without external access (:func:`filter_connection`).
+    FolderError naming the condition and the bad token when it is refused, or naming
+    DuckDB's complaint (e.g. a string compared with a number)."""
     if where is None or not where.strip():
         return index
     import duckdb
 
-    con = duckdb.connect()
+    from decm_mj.recording.flight_filter import FilterError, parse_filter
+
+    try:
+        condition = parse_filter(where, index.column_names,
+                                 [f.name for f in index.schema if pa.types.is_boolean(f.type)])
+    except FilterError as exc:
+        raise FolderError(f"bad flight filter {where!r}: {exc}") from None
+    con = filter_connection()
     try:
         con.register("flights", index)
-        return con.sql(f"SELECT * FROM flights WHERE {where}").to_arrow_table()
+        return con.sql(f"SELECT * FROM flights WHERE {condition}").to_arrow_table()
     except duckdb.Error as exc:
         text = " ".join(str(exc).split())  # one line
         raise FolderError(f"bad flight filter {where!r}: {text}") from exc
@@ -156,6 +180,6 @@ def write_timeseries(folder: str | os.PathLike, out: str | os.PathLike | None = 
     return out
 
 
-__all__ = ["FLIGHT_COLUMN", "RESULTS_FILE", "TIMESERIES_FILE", "FolderError", "flight_index",
-           "is_campaign", "select_flights", "series_columns", "timeseries_table",
-           "write_timeseries"]
+__all__ = ["FLIGHT_COLUMN", "RESULTS_FILE", "TIMESERIES_FILE", "FolderError", "filter_connection",
+           "flight_index", "is_campaign", "select_flights", "series_columns",
+           "timeseries_table", "write_timeseries"]
