@@ -26,7 +26,7 @@ import argparse
 import hashlib
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -193,12 +193,14 @@ def for_task(settings: PlannerSettings, task: TaskSpec) -> PlannerSettings:
 def cached_plan(task: TaskSpec | str, model: DisturbanceModel | None = None,
                 settings: PlannerSettings | None = None,
                 params: QuadrotorParams | None = None, *, cache: PlanCache | None = None,
-                label: str | None = None) -> tuple[PlanResult, str, bool]:
+                label: str | None = None,
+                interrupted: Callable[[], bool] | None = None) -> tuple[PlanResult, str, bool]:
     """The plan of ``task`` from the cache, planning (and storing) it on a miss.
 
     Returns (result, key, hit). ``label`` names the file (default ``<task>-<model>``). The
     task's obstacles are part of the key (a task file's own obstacle field is planned around
-    and cached by its content).
+    and cached by its content). ``interrupted``: passed to
+    :func:`~decm_mj.planning.planner.plan_trajectory` (Ctrl-C stops a plan at once).
     """
     spec = get_task(task) if isinstance(task, str) else task
     s = settings or PlannerSettings()
@@ -207,7 +209,8 @@ def cached_plan(task: TaskSpec | str, model: DisturbanceModel | None = None,
     hit = store.get(key)
     if hit is not None:
         return hit, key, True
-    result = plan_trajectory(spec.planned_start, spec.target, model, s, params, spec.obstacles)
+    result = plan_trajectory(spec.planned_start, spec.target, model, s, params, spec.obstacles,
+                             interrupted=interrupted)
     store.put(key, result, label or f"{spec.name}-{as_model(model).fingerprint()}")
     return result, key, False
 

@@ -21,13 +21,19 @@ Simpson's rule. The solution defines the cubic-state / quadratic-input polynomia
 :class:`decm_mj.trajectory.Trajectory`.
 
 Margins, input tightening, the state margin and the settings: :mod:`decm_mj.planning.settings`.
+
+Limits: a problem has at most :data:`MAX_OBSTACLES` obstacles (the NLP grows with each: 300
+obstacles plan in about 30 s and 0.6 GB, 1,000 in about 10 minutes and 1.7 GB; docs/planner.md),
+and a plan is computed in a child process (:mod:`decm_mj.planning.isolation`) that Ctrl-C
+stops at once and that is stopped after :data:`PLAN_TIME_LIMIT_S` seconds (Ipopt's own
+``max_wall_time`` is set to the same limit).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import casadi as ca
@@ -35,6 +41,7 @@ import numpy as np
 
 from decm_mj.geometry import point_clearance
 from decm_mj.params import (
+    MAX_OBSTACLES,
     OBSTACLES,
     STATE_NAMES,
     STATE_SET,
@@ -70,7 +77,10 @@ PLANNER_VERSION = "hermite-simpson-2"
 
 
 _SUCCESS_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-
+#: Ipopt's statuses of a solve stopped by its time limit.
+_TIME_STATUSES = ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded")
+#: Wall seconds after which a plan is stopped (the build of the NLP and the Ipopt solve).
+PLAN_TIME_LIMIT_S = 300.0
 
 
 class PlanningError(RuntimeError):
@@ -78,8 +88,12 @@ class PlanningError(RuntimeError):
 
     def __init__(self, message: str, status: str, iterations: int | None = None) -> None:
         super().__init__(f"{message} (Ipopt status: {status})")
+        self.message = message
         self.status = status
         self.iterations = iterations
+
+    def __reduce__(self):  # pickled by the planner's process (its own __init__ arguments)
+        return type(self), (self.message, self.status, self.iterations), self.__dict__
 
 
 @dataclass(frozen=True, eq=False)
@@ -238,6 +252,15 @@ class _Problem:
     h: ca.MX
 
 
+def check_obstacle_count(obstacles: Sequence[Obstacle], max_obstacles: int = MAX_OBSTACLES,
+                         what: str = "the plan") -> None:
+    """ValueError when there are more than ``max_obstacles`` obstacles."""
+    if len(obstacles) > max_obstacles:
+        raise ValueError(f"{what} has {len(obstacles)} obstacles, more than the planner's "
+                         f"limit of {max_obstacles} (planning time and memory grow with each: "
+                         f"docs/planner.md, Limits)")
+
+
 def _check_request(start, goal, m: DisturbanceModel, s: PlannerSettings, p: QuadrotorParams,
                    obstacles: Sequence[Obstacle]) -> _Request:
     """The checks before solving (ValueError / InfeasibleSettingsError)."""
@@ -312,8 +335,10 @@ def _add_obstacles_and_cost(pr: _Problem, s: PlannerSettings,
 
 
 def _transcribe(m: DisturbanceModel, s: PlannerSettings, p: QuadrotorParams,
-                obstacles: Sequence[Obstacle], req: _Request) -> _Problem:
-    """The whole NLP with its initial guess and Ipopt's options."""
+                obstacles: Sequence[Obstacle], req: _Request,
+                time_limit_s: float = PLAN_TIME_LIMIT_S) -> _Problem:
+    """The whole NLP with its initial guess and Ipopt's options (``max_wall_time``: the
+    plan's time limit, s)."""
     n = s.segments
     pr = _add_dynamics(ca.Opti(), m, s, p, req)
     _add_bounds(pr, s, req)
@@ -326,8 +351,18 @@ def _transcribe(m: DisturbanceModel, s: PlannerSettings, p: QuadrotorParams,
     opti.set_initial(pr.Um, np.full((2, n), p.hover_thrust))
     opti.set_initial(pr.T, t_guess)
     opti.solver("ipopt", {"expand": _expand(m, s), "print_time": False},
-                {"print_level": 0, "sb": "yes", "tol": s.ipopt_tol, "max_iter": s.max_iter})
+                {"print_level": 0, "sb": "yes", "tol": s.ipopt_tol, "max_iter": s.max_iter,
+                 "max_wall_time": float(time_limit_s)})
     return pr
+
+
+def _failure(req: _Request, status: str, iterations, solve_time: float) -> PlanningError:
+    """The error of a solve without a plan (one naming the time limit when Ipopt hit it)."""
+    if status in _TIME_STATUSES:
+        return PlanningError(f"the planner stopped at its time limit after {solve_time:.3g} s "
+                             f"of Ipopt from {req.start} to {req.goal}", status, iterations)
+    return PlanningError(f"Ipopt found no plan from {req.start} to {req.goal}", status,
+                         iterations)
 
 
 def _solve(pr: _Problem, req: _Request):
@@ -337,36 +372,64 @@ def _solve(pr: _Problem, req: _Request):
         sol = pr.opti.solve()
     except RuntimeError as exc:
         stats = pr.opti.stats()
-        error = PlanningError(  # casadi's multi-line text is kept as the exception's note
-            f"Ipopt found no plan from {req.start} to {req.goal}",
-            str(stats.get("return_status", "unknown")), stats.get("iter_count"))
-        error.add_note(str(exc))
+        error = _failure(req, str(stats.get("return_status", "unknown")),
+                         stats.get("iter_count"), time.perf_counter() - t_solve)
+        error.add_note(str(exc))  # casadi's multi-line text is kept as the exception's note
         raise error from None
     solve_time = time.perf_counter() - t_solve
     status = str(sol.stats().get("return_status", "unknown"))
     if status not in _SUCCESS_STATUSES:
-        raise PlanningError(f"Ipopt found no plan from {req.start} to {req.goal}", status,
-                            sol.stats().get("iter_count"))
+        raise _failure(req, status, sol.stats().get("iter_count"), solve_time)
     return sol, status, solve_time
 
 
 def plan_trajectory(start, goal, model: DisturbanceModel | None = None,
                     settings: PlannerSettings | None = None,
                     params: QuadrotorParams | None = None,
-                    obstacles: Sequence[Obstacle] = OBSTACLES) -> PlanResult:
+                    obstacles: Sequence[Obstacle] = OBSTACLES, *,
+                    max_obstacles: int = MAX_OBSTACLES,
+                    time_limit_s: float = PLAN_TIME_LIMIT_S,
+                    interrupted: Callable[[], bool] | None = None,
+                    isolated: bool = True) -> PlanResult:
     """Plan from the rest, level state at ``start`` (p_x, p_z) m to the one at ``goal``.
 
-    Raises ValueError (bad or blocked start/goal), InfeasibleSettingsError (horizon or
-    input set that admits no plan) before solving, and PlanningError (with Ipopt's status)
-    when Ipopt returns no solution ("Solve_Succeeded" and "Solved_To_Acceptable_Level"
-    count as solutions; the status is in the result).
+    Raises ValueError (bad or blocked start/goal, more than ``max_obstacles`` obstacles),
+    InfeasibleSettingsError (horizon or input set that admits no plan) before solving, and
+    PlanningError (with Ipopt's status) when Ipopt returns no solution ("Solve_Succeeded"
+    and "Solved_To_Acceptable_Level" count as solutions; the status is in the result) or
+    the plan took longer than ``time_limit_s`` seconds (status
+    "Maximum_WallTime_Exceeded"). With ``isolated`` (default) the NLP is built and solved
+    in a child process (:func:`decm_mj.planning.isolation.run_isolated`): Ctrl-C, or
+    ``interrupted()`` turning true, raises KeyboardInterrupt within 0.05 s and ends it.
     """
     s = settings or PlannerSettings()
     p = params or QuadrotorParams()
     m = as_model(model)
+    check_obstacle_count(obstacles, max_obstacles)
+    if not (isinstance(time_limit_s, int | float) and not isinstance(time_limit_s, bool)
+            and math.isfinite(time_limit_s) and time_limit_s > 0):
+        raise ValueError(f"time_limit_s must be a positive number of seconds, got "
+                         f"{time_limit_s!r}")
     req = _check_request(start, goal, m, s, p, obstacles)
+    if not isolated:
+        return _plan(m, s, p, obstacles, req, time_limit_s)
+    from decm_mj.planning.isolation import TimeLimitExceeded, run_isolated
+
+    try:
+        return run_isolated(lambda: _plan(m, s, p, obstacles, req, time_limit_s),
+                            time_limit_s=time_limit_s, interrupted=interrupted)
+    except TimeLimitExceeded:
+        raise PlanningError(
+            f"the planner stopped at its time limit of {time_limit_s:g} s from {req.start} "
+            f"to {req.goal} ({len(obstacles)} obstacles, {s.segments} segments)",
+            "Maximum_WallTime_Exceeded") from None
+
+
+def _plan(m: DisturbanceModel, s: PlannerSettings, p: QuadrotorParams,
+          obstacles: Sequence[Obstacle], req: _Request, time_limit_s: float) -> PlanResult:
+    """Build and solve the checked request (:func:`plan_trajectory`)."""
     t_build = time.perf_counter()
-    pr = _transcribe(m, s, p, obstacles, req)
+    pr = _transcribe(m, s, p, obstacles, req, time_limit_s)
     build_time = time.perf_counter() - t_build
     sol, status, solve_time = _solve(pr, req)
 
@@ -404,7 +467,8 @@ def plan_task(task: TaskSpec | str, model: DisturbanceModel | None = None,
 
 
 __all__ = [
-    "BODY_MARGIN", "PLANNER_VERSION", "STATE_MARGIN_COORDINATES", "TRACKING_TUBE",
-    "InfeasibleSettingsError", "InputTightening", "PlanResult", "PlannerSettings",
-    "PlanningError", "plan_task", "plan_trajectory", "resolve_margin", "state_box",
+    "BODY_MARGIN", "MAX_OBSTACLES", "PLANNER_VERSION", "PLAN_TIME_LIMIT_S",
+    "STATE_MARGIN_COORDINATES", "TRACKING_TUBE", "InfeasibleSettingsError", "InputTightening",
+    "PlanResult", "PlannerSettings", "PlanningError", "check_obstacle_count", "plan_task",
+    "plan_trajectory", "resolve_margin", "state_box",
 ]
