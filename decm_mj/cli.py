@@ -97,6 +97,23 @@ def _seed(text: str) -> int:
 #: The output flags of ``decm-mj run``: how the run is written and shown, not what is flown
 #: (the run settings' flags come from :class:`decm_mj.experiments.settings.RunSettings`).
 OUTPUT_FLAGS = ("--out", "--no-recording", "--overwrite", "--quiet")
+#: The resource-limit flags of ``decm-mj run`` and ``sweep``: what is refused before
+#: anything is allocated (decm_mj.experiments.budget), not what is flown.
+LIMIT_FLAGS = ("--max-memory-gb", "--max-hours")
+
+
+def add_limit_arguments(p: argparse.ArgumentParser, what: str) -> None:
+    """``--max-memory-gb`` and ``--max-hours`` (docs/run-contract.md, Resource limits)."""
+    from decm_mj.experiments.budget import DEFAULT_MAX_HOURS, DEFAULT_MAX_MEMORY_GB
+
+    p.add_argument("--max-memory-gb", type=_positive_float("--max-memory-gb"),
+                   default=DEFAULT_MAX_MEMORY_GB, metavar="GB",
+                   help=f"refuse {what} whose estimated memory is larger, before anything "
+                        f"is allocated, GB (default: {DEFAULT_MAX_MEMORY_GB:g})")
+    p.add_argument("--max-hours", type=_positive_float("--max-hours"),
+                   default=DEFAULT_MAX_HOURS, metavar="H",
+                   help=f"refuse {what} whose estimated compute time is longer, h "
+                        f"(default: {DEFAULT_MAX_HOURS:g})")
 
 
 def add_run_arguments(p: argparse.ArgumentParser) -> None:
@@ -113,6 +130,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
                         "manifest.json lists are removed) (default: refuse)")
     p.add_argument("--quiet", action="store_true",
                    help="no progress bar (default: show it)")
+    add_limit_arguments(p, "a flight")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -187,6 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-runs", type=_positive_int("--max-runs"), default=DEFAULT_MAX_RUNS,
                    metavar="N", help="refuse a campaign of more flights, count (default: "
                                      f"{DEFAULT_MAX_RUNS})")
+    add_limit_arguments(p, "a campaign (its flights at once: memory; all: compute)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("plugins", help="list the controllers, disturbance fields and tasks "
@@ -254,10 +273,12 @@ def _dispatch(args: argparse.Namespace) -> int:
         return demo_command(args.out, learning=args.learning, metric=args.metric)
     if args.command == "sweep":
         from decm_mj.commands.sweep import sweep_command
+        from decm_mj.experiments.budget import ResourceLimits
 
         return sweep_command(args.spec, args.out, jobs=args.jobs, ray=args.ray,
                              record=args.record, max_runs=args.max_runs,
-                             progress=not args.quiet)
+                             progress=not args.quiet,
+                             limits=ResourceLimits(args.max_memory_gb, args.max_hours))
     if args.command == "plugins":
         from decm_mj.commands.plugins import plugins_command
 

@@ -23,7 +23,9 @@ rest and level. :func:`load_task_file` checks the geometry before anything is pl
 flown and raises :class:`TaskFileError` (a ``ValueError``) naming the file and the problem:
 a start or the goal inside an obstacle (with the vehicle's extent), a point outside the arena
 or the state box, duplicate obstacle names, a guess waypoint inside an obstacle or outside the
-box, unknown keys.
+box, unknown keys; a value that is not a number (``true`` is not 1), not finite, or larger in
+magnitude than :data:`MAX_COORDINATE_M` (a position, radius or box bound) or
+:data:`MAX_HORIZON_S` (the horizon); more than :data:`decm_mj.params.MAX_OBSTACLES` obstacles.
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from decm_mj.params import (
     ALL_TASKS,
     DEFAULT_ARENA_BOX,
     DEFAULT_HORIZON,
+    MAX_OBSTACLES,
     VEHICLE,
     Obstacle,
     TaskSpec,
@@ -46,24 +49,38 @@ _KEYS = {"name", "vehicle_start", "plan_start", "goal", "horizon", "guess_waypoi
          "state_box", "obstacles"}
 _DEFAULT_BOX = {"x": [0.0, 15.0], "z": [0.0, 15.0]}
 _DEFAULT_ARENA = {"x": list(DEFAULT_ARENA_BOX[:2]), "z": list(DEFAULT_ARENA_BOX[2:])}
+#: The largest magnitude of a position, radius or box bound in a task file (m): the built-in
+#: navigation area is 15 m wide; the planner squares distances, so 1e300 would overflow.
+MAX_COORDINATE_M = 1000.0
+#: The largest horizon bound in a task file (s); the built-in tasks plan within 8-18 s.
+MAX_HORIZON_S = 600.0
 
 
 class TaskFileError(ValueError):
     """A task file that cannot be read or describes an impossible task."""
 
 
-def _pair(path: Path, key: str, value) -> tuple[float, float]:
-    try:
-        pair = tuple(float(v) for v in value)
-    except (TypeError, ValueError):
-        pair = ()
-    if len(pair) != 2 or not all(math.isfinite(v) for v in pair):
+def _number(path: Path, key: str, value, bound: float = MAX_COORDINATE_M,
+            unit: str = "m") -> float:
+    """A finite number of magnitude <= bound (booleans are not numbers)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TaskFileError(f"{path}: {key} must be a number, got {value!r}")
+    if not (math.isfinite(value) and abs(value) <= bound):
+        raise TaskFileError(f"{path}: {key} = {value!r} is not a finite number within "
+                            f"+-{bound:g} {unit}")
+    return float(value)
+
+
+def _pair(path: Path, key: str, value, bound: float = MAX_COORDINATE_M,
+          unit: str = "m") -> tuple[float, float]:
+    if not isinstance(value, list | tuple) or len(value) != 2:
         raise TaskFileError(f"{path}: {key} must be two finite numbers, got {value!r}")
-    return pair
+    return tuple(_number(path, f"{key}[{i}]", v, bound, unit) for i, v in enumerate(value))
 
 
-def _range(path: Path, key: str, value) -> tuple[float, float]:
-    lo, hi = _pair(path, key, value)
+def _range(path: Path, key: str, value, bound: float = MAX_COORDINATE_M,
+           unit: str = "m") -> tuple[float, float]:
+    lo, hi = _pair(path, key, value, bound, unit)
     if not lo < hi:
         raise TaskFileError(f"{path}: {key} = [{lo:g}, {hi:g}] must have lower < upper")
     return lo, hi
@@ -80,6 +97,10 @@ def _obstacles(path: Path, entries) -> tuple[Obstacle, ...]:
     if not isinstance(entries, list) or not entries:
         raise TaskFileError(f"{path}: obstacles must be a non-empty list of [[obstacles]] "
                             "tables (name, center, radius)")
+    if len(entries) > MAX_OBSTACLES:
+        raise TaskFileError(f"{path}: {len(entries)} obstacles, more than the planner's "
+                            f"limit of {MAX_OBSTACLES} (planning time and memory grow with "
+                            "each: docs/planner.md, Limits)")
     obstacles, seen = [], set()
     for i, entry in enumerate(entries):
         if not isinstance(entry, dict) or set(entry) != {"name", "center", "radius"}:
@@ -93,10 +114,11 @@ def _obstacles(path: Path, entries) -> tuple[Obstacle, ...]:
             raise TaskFileError(f"{path}: duplicate obstacle name {name!r}")
         seen.add(name)
         cx, cz = _pair(path, f"obstacle {name!r} center", entry["center"])
-        radius = entry["radius"]
-        if not (isinstance(radius, (int, float)) and math.isfinite(radius) and radius > 0):
-            raise TaskFileError(f"{path}: obstacle {name!r} radius must be > 0, got {radius!r}")
-        obstacles.append(Obstacle(name, cx, cz, float(radius)))
+        radius = _number(path, f"obstacle {name!r} radius", entry["radius"])
+        if not radius > 0:
+            raise TaskFileError(f"{path}: obstacle {name!r} radius must be > 0, got "
+                                f"{entry['radius']!r}")
+        obstacles.append(Obstacle(name, cx, cz, radius))
     return tuple(obstacles)
 
 
@@ -136,7 +158,8 @@ def load_task_file(path: str | Path) -> TaskSpec:
     vehicle_start = _pair(path, "vehicle_start", data["vehicle_start"])
     plan_start = _pair(path, "plan_start", data.get("plan_start", vehicle_start))
     goal = _pair(path, "goal", data["goal"])
-    horizon = _range(path, "horizon", data.get("horizon", list(DEFAULT_HORIZON)))
+    horizon = _range(path, "horizon", data.get("horizon", list(DEFAULT_HORIZON)),
+                     MAX_HORIZON_S, "s")
     if horizon[0] <= 0:
         raise TaskFileError(f"{path}: horizon must be positive, got {list(horizon)}")
     box = _box(path, "state_box", data.get("state_box", _DEFAULT_BOX))
@@ -188,7 +211,11 @@ def resolve_task(name: str) -> tuple[TaskSpec, PluginSource | None]:
         return load_task_file(obj), source
     if not isinstance(obj, TaskSpec):
         raise PluginError(f"task {name!r} is {obj!r}, not a TaskSpec or a task file's path")
+    if len(obj.obstacles) > MAX_OBSTACLES:
+        raise PluginError(f"task {name!r} has {len(obj.obstacles)} obstacles, more than the "
+                          f"planner's limit of {MAX_OBSTACLES} (docs/planner.md, Limits)")
     return obj, source
 
 
-__all__ = ["TASKS", "TaskFileError", "load_task_file", "resolve_task"]
+__all__ = ["MAX_COORDINATE_M", "MAX_HORIZON_S", "TASKS", "TaskFileError", "load_task_file",
+           "resolve_task"]

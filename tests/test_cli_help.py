@@ -10,7 +10,7 @@ import pytest
 
 from decm_mj import cli
 
-UNITS = re.compile(r"(?<![\w/])(ms|s|m|N|rad/s|1/s|integer|count|dimensionless)(?![\w/])")
+UNITS = re.compile(r"(?<![\w/])(ms|s|m|N|rad/s|1/s|integer|count|dimensionless|GB|h)(?![\w/])")
 
 
 def subparser(name: str) -> argparse.ArgumentParser:

@@ -51,9 +51,10 @@ def test_every_run_setting_has_a_flag():
 
 def test_every_run_flag_is_a_setting_or_a_declared_output_flag():
     from_settings = {f for name in setting_names() for f in setting_flags(name)}
-    unknown = run_flags() - from_settings - set(cli.OUTPUT_FLAGS)
-    assert not unknown, f"flags neither a run setting nor an output flag: {sorted(unknown)}"
-    assert not from_settings & set(cli.OUTPUT_FLAGS)
+    unknown = run_flags() - from_settings - set(cli.OUTPUT_FLAGS) - set(cli.LIMIT_FLAGS)
+    assert not unknown, ("flags neither a run setting nor an output or limit flag: "
+                         f"{sorted(unknown)}")
+    assert not from_settings & (set(cli.OUTPUT_FLAGS) | set(cli.LIMIT_FLAGS))
 
 
 def test_the_flags_parse_to_the_settings_defaults():

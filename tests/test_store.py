@@ -130,7 +130,7 @@ def test_a_flight_that_could_not_run_is_flown_again(tmp_path, monkeypatch):
 
     calls = []
 
-    def broken(settings):
+    def broken(settings, limits=None):
         calls.append(settings.task)
         raise RuntimeError("boom")
 

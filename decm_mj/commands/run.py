@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import sys
 
+from decm_mj.experiments.budget import ResourceLimits
 from decm_mj.experiments.flight import RunSettings, run_and_write
 from decm_mj.experiments.settings import settings_from_namespace
 
@@ -24,6 +25,11 @@ def settings_from_args(args) -> RunSettings:
     """RunSettings from the parsed flags (the run settings' own flags; ``--quiet`` turns
     the progress bar off); ValueError naming a bad value."""
     return settings_from_namespace(args, progress=not args.quiet)
+
+
+def limits_from_args(args) -> ResourceLimits:
+    """The resource limits of ``--max-memory-gb`` and ``--max-hours``."""
+    return ResourceLimits(max_memory_gb=args.max_memory_gb, max_hours=args.max_hours)
 
 
 #: The fields ``decm-mj run`` prints (summary.json has them at full precision).
@@ -75,7 +81,8 @@ def run_command(args) -> int:
     interrupted."""
     try:
         summary = run_and_write(settings_from_args(args), args.out,
-                                recording=not args.no_recording, overwrite=args.overwrite)
+                                recording=not args.no_recording, overwrite=args.overwrite,
+                                limits=limits_from_args(args))
     except Exception as exc:
         if getattr(exc, "partial_rollout", None) is None:
             raise  # not raised inside the flight: bad input (exit 2) or a bug

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 from decm_mj.ccm.metric import Metric, load_metric, resolve_metric_path
 from decm_mj.controllers.registry import BuildContext, controller_spec
+from decm_mj.experiments.budget import ResourceLimits, check_flight
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.fileio import git_commit, json_default, sha256_file
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
@@ -164,14 +165,16 @@ def flight_context(settings: RunSettings):
     plan, plan key)) of a flight: the metric and learned model loaded, the plan made or
     loaded from the cache."""
     from decm_mj.planning.cache import cached_plan
+    from decm_mj.simulation.interrupt import interrupt_requested
 
     spec = flight_task(settings)
     declared = settings_controller(settings)
     metric_path = resolve_metric_path(settings.metric) if declared.uses_metric else None
     metric = None if metric_path is None else load_metric(metric_path)
     learned, planner_model, model_path = learned_models(settings.learning)
+    # Ctrl-C stops a plan at once, also in the commands that defer it to the flight's samples
     plan, plan_key, _ = cached_plan(spec, planner_model, planner_settings(
-        settings.margin, settings.state_margin, spec))
+        settings.margin, settings.state_margin, spec), interrupted=interrupt_requested)
     reference = held_at_goal(plan.trajectory, learned)
     context = BuildContext(settings, metric, reference, learned, settings.builder_options())
     return spec, declared, context, (metric_path, model_path, plan, plan_key)
@@ -185,10 +188,18 @@ def check_controller(settings: RunSettings):
     return declared.build(context)
 
 
-def run_flight(settings: RunSettings) -> RunResult:
-    """Load the metric and the learned model, plan (or load the cached plan), build the
-    controller its declaration (:mod:`decm_mj.controllers.registry`) describes and fly the
-    task. A bad metric or learned-model file raises its ValueError before anything is
+#: The limits run_flight checks by default (decm_mj.experiments.budget).
+DEFAULT_LIMITS = ResourceLimits()
+
+
+def run_flight(settings: RunSettings, limits: ResourceLimits | None = DEFAULT_LIMITS
+               ) -> RunResult:
+    """Check the flight's estimated memory and compute against ``limits``
+    (:func:`decm_mj.experiments.budget.check_flight`; None: not checked, e.g. a campaign's
+    flight, checked by its driver), load the metric and the learned model, plan (or load
+    the cached plan), build the controller its declaration
+    (:mod:`decm_mj.controllers.registry`) describes and fly the task. A flight above the
+    limits, a bad metric or learned-model file raises its ValueError before anything is
     planned or flown.
 
     An exception raised by user code inside the flight propagates with the partial rollout
@@ -196,6 +207,8 @@ def run_flight(settings: RunSettings) -> RunResult:
     """
     from decm_mj.simulation.loop import run_simulation
 
+    if limits is not None:
+        check_flight(settings, limits)
     spec, declared, context, (metric_path, model_path, plan, plan_key) = flight_context(
         settings)
     metric, reference = context.metric, context.reference
@@ -359,15 +372,17 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
 
 
 def run_and_write(settings: RunSettings, out_dir, *, recording: bool = True,
-                  overwrite: bool = False, written_by: str = "decm-mj run") -> dict:
-    """:func:`run_flight` then :func:`write_outputs`; ``out_dir`` is checked before the
-    flight (ValueError: a file, not writable, or another flight's folder without
-    ``overwrite``). Re-raises a user-code exception after writing the partial results."""
+                  overwrite: bool = False, written_by: str = "decm-mj run",
+                  limits: ResourceLimits | None = DEFAULT_LIMITS) -> dict:
+    """:func:`run_flight` (with ``limits``) then :func:`write_outputs`; ``out_dir`` is
+    checked before the flight (ValueError: a file, not writable, or another flight's folder
+    without ``overwrite``). Re-raises a user-code exception after writing the partial
+    results."""
     from decm_mj.experiments.outputs import check_flight_dir
 
     check_flight_dir(out_dir, overwrite)
     tic = time.perf_counter()
-    result = run_flight(settings)
+    result = run_flight(settings, limits)
     summary = write_outputs(result, out_dir, recording=recording, overwrite=overwrite,
                             written_by=written_by)
     summary["total_wall_time_s"] = time.perf_counter() - tic

@@ -4,7 +4,9 @@
 or the same dict, :mod:`~decm_mj.experiments.campaign.spec`) and returns the results table
 (a ``pyarrow.Table``, :mod:`~decm_mj.experiments.campaign.table`). Steps:
 
-1. expand and validate the SPEC (every problem before any flight: :class:`SpecError`);
+1. expand and validate the SPEC (every problem before any flight: :class:`SpecError`),
+   check ``out_dir`` and the campaign's estimated memory and compute against ``limits``
+   (:func:`~decm_mj.experiments.budget.check_campaign`: nothing allocated, nothing planned);
 2. address every flight (:func:`~decm_mj.experiments.campaign.flights.flight_hash`) and
    skip those already finished in ``DIR/runs/`` (the store's one resume rule,
    :mod:`~decm_mj.experiments.campaign.store`), unless ``record`` asks for a recording the
@@ -27,6 +29,7 @@ import time
 from collections.abc import Mapping
 from pathlib import Path
 
+from decm_mj.experiments.budget import ResourceLimits, check_campaign
 from decm_mj.experiments.campaign.flights import RECORD_MODES, code_version, flight_hash
 from decm_mj.experiments.campaign.plans import check_jobs
 from decm_mj.experiments.campaign.spec import DEFAULT_MAX_RUNS, Campaign, SpecError, expand
@@ -50,25 +53,56 @@ def check_executor(jobs: int | None, ray: str | None, record: str) -> int:
     return check_jobs(jobs)
 
 
+def check_out_dir(out_dir: str | os.PathLike) -> Path:
+    """The campaign directory, created if missing; SpecError (one line) for a file, or a
+    directory that cannot be created or written."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise SpecError(f"--out {out} is a file, not a campaign directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SpecError(f"--out {out} cannot be created: {exc.strerror or exc}") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise SpecError(f"--out {out} is not writable")
+    return out
+
+
+def check_distinct(campaign: Campaign, addresses: list[str]) -> None:
+    """SpecError naming the first two flights with the same address (the same settings:
+    one flight would be flown twice into two rows)."""
+    first: dict[str, int] = {}
+    for i, address in enumerate(addresses):
+        j = first.setdefault(address, i)
+        if j != i:
+            shown = ", ".join(f"{k}={getattr(campaign.flights[i], k)!r}"
+                              for k in campaign.axes) or "the same settings"
+            raise SpecError(f"flights {j} and {i} are the same flight ({shown}; address "
+                            f"{address[:16]}): remove the duplicate value")
+
+
 def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, *,
                  jobs: int | None = None, ray: str | None = None, record: str = "failed",
                  max_runs: int = DEFAULT_MAX_RUNS, progress: bool = True,
-                 report: bool = True, log=print):
+                 report: bool = True, log=print, limits: ResourceLimits | None = None):
     """Run a campaign into ``out_dir`` and return its results table (pyarrow.Table, one row
     per flight in campaign order). ``jobs``: local worker processes (default: the CPU
     count; with ``ray="local"`` the CPUs given to the local Ray instance); ``ray``: None
     (local pool), "local", "auto" or a cluster address; ``record``: which flights keep
     rollout.npz and recording.rrd (none, failed: every flight whose status is not "ok",
-    all). Raises SpecError for bad input, RayUnavailable when Ray cannot be used and
-    CampaignInterrupted on Ctrl-C (after writing the finished flights' table)."""
+    all); ``limits``: the estimated memory and compute refused (default
+    :class:`~decm_mj.experiments.budget.ResourceLimits`). Raises SpecError for bad input,
+    ResourceLimitError for a campaign above ``limits``, RayUnavailable when Ray cannot be
+    used and CampaignInterrupted on Ctrl-C (after writing the finished flights' table)."""
     workers = check_executor(jobs, ray, record)
     campaign = spec if isinstance(spec, Campaign) else expand(spec, max_runs=max_runs)
     if len(campaign) > max_runs:
         raise SpecError(f"campaign has {len(campaign)} flights, more than --max-runs {max_runs}")
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    check_campaign(campaign.flights, limits or ResourceLimits(), concurrent=workers)
     tic = time.perf_counter()
     addresses = [flight_hash(s) for s in campaign.flights]
+    check_distinct(campaign, addresses)
+    out = check_out_dir(out_dir)
     # a finished flight whose recording this --record asks for but that has none (it ran
     # under a narrower --record) flies again, to record it
     rows = finished_rows(out, addresses, [record] * len(campaign))
@@ -138,4 +172,5 @@ def _write_meta(out: Path, campaign: Campaign, invocation: dict | None = None,
     os.replace(tmp, out / "campaign.json")
 
 
-__all__ = ["CampaignInterrupted", "check_executor", "run_campaign"]
+__all__ = ["CampaignInterrupted", "check_distinct", "check_executor", "check_out_dir",
+           "run_campaign"]

@@ -186,7 +186,9 @@ def fly(settings: dict, record: str, plan_files: Mapping[str, bytes] | None = No
             from dataclasses import replace
 
             run = replace(run, progress=True)
-        result = run_flight(run)
+        # a campaign's driver checked its resource limits before any flight (the paper's and
+        # the demo's flights are their built-in ones)
+        result = run_flight(run, limits=None)
         if result.error is not None:
             error = f"{type(result.error).__name__}: {result.error}"
         status = result.summary.get("status")

@@ -25,14 +25,17 @@ setting whose type is a dataclass (``mismatch``) takes an inline table of its fi
 ``{mass = 1.2}``.
 
 Everything is checked before any flight: an unknown key or table, a value of the wrong
-type, an empty grid or axis, a key given twice, a campaign larger than ``max_runs``, and
-each flight's :class:`RunSettings` (its own ValueError). A problem raises
+type, an empty grid or axis, a key given twice, a value given twice in one axis (or one
+``choice`` list, or ``shared_across``), a campaign larger than ``max_runs`` (computed from
+the axes' sizes before any axis is built), and each flight's :class:`RunSettings` (its own
+ValueError). A problem raises
 :class:`SpecError` (a ValueError) whose one-line message names it.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import os
 import tomllib
@@ -147,8 +150,9 @@ def _check_key(key: str, table: str) -> None:
                         f"{', '.join(sorted(setting_types()))}")
 
 
-def _axis_values(key: str, raw) -> list:
-    where = f"[grid] {key}"
+def _range_bounds(where: str, raw) -> tuple[int, int] | None:
+    """(start, stop) of a ``{range = [start, stop]}`` axis, None for a list (SpecError for
+    anything else)."""
     if isinstance(raw, Mapping):
         if set(raw) != {"range"}:
             raise SpecError(f"{where}: an axis is a list or {{range = [start, stop]}}, "
@@ -157,12 +161,47 @@ def _axis_values(key: str, raw) -> list:
         if not (isinstance(bounds, list) and len(bounds) == 2
                 and all(isinstance(b, int) and not isinstance(b, bool) for b in bounds)):
             raise SpecError(f"{where}: range must be [start, stop] integers, got {bounds!r}")
-        raw = list(range(bounds[0], bounds[1]))
+        return bounds[0], bounds[1]
     if not isinstance(raw, list):
         raise SpecError(f"{where}: an axis must be a list of values, got {raw!r}")
-    if not raw:
+    return None
+
+
+def _axis_size(key: str, raw) -> int:
+    """The number of values of a grid axis, from its SPEC entry (nothing is built)."""
+    where = f"[grid] {key}"
+    bounds = _range_bounds(where, raw)
+    size = len(raw) if bounds is None else max(0, bounds[1] - bounds[0])
+    if size == 0:
         raise SpecError(f"{where}: empty axis (the grid would have no flights)")
-    return [convert_value(key, v, f"{where}[{i}]") for i, v in enumerate(raw)]
+    return size
+
+
+def _canonical(value) -> str:
+    """A key equal for equal setting values (an options table in any key order)."""
+    return json.dumps(value, sort_keys=True, default=repr)
+
+
+def _refuse_duplicates(where: str, values: list) -> None:
+    seen: dict[str, int] = {}
+    for i, v in enumerate(values):
+        j = seen.setdefault(_canonical(v), i)
+        if j != i:
+            raise SpecError(f"{where}: the value {v!r} is given twice ({where}[{j}] and "
+                            f"[{i}]); each would fly the same flights")
+
+
+def _axis_values(key: str, raw) -> list:
+    """The values of a grid axis (call :func:`_axis_size` first: a range's size is checked
+    before it is built)."""
+    where = f"[grid] {key}"
+    bounds = _range_bounds(where, raw)
+    if bounds is not None:
+        raw = list(range(*bounds))
+    values = [convert_value(key, v, f"{where}[{i}]") for i, v in enumerate(raw)]
+    if bounds is None:
+        _refuse_duplicates(where, values)
+    return values
 
 
 def _ints(lo: int, hi: int, distinct: bool):
@@ -186,17 +225,23 @@ def _choice(values: list):
     return lambda rng, n: [values[i] for i in index(rng, n)]
 
 
-def _random_draws(table: dict, n_points: int) -> tuple[int, dict]:
-    """(samples, {seed, shared, draws {key: fn(rng, count) -> list of values}}) of the
-    [random] table; n_points bounds the number of distinct draws (for the seed check)."""
+def _samples(table: dict) -> int:
     samples = table.get("samples", 1)
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise SpecError(f"[random] samples must be a positive integer, got {samples!r}")
+    return samples
+
+
+def _random_draws(table: dict, n_points: int) -> tuple[int, dict]:
+    """(samples, {seed, shared, draws {key: fn(rng, count) -> list of values}}) of the
+    [random] table; n_points bounds the number of distinct draws (for the seed check)."""
+    samples = _samples(table)
     seed = table.get("sampling_seed")
     shared = table.get("shared_across", [])
     if not (isinstance(shared, list) and all(isinstance(a, str) for a in shared)):
         raise SpecError(f"[random] shared_across must be a list of grid axis names, "
                         f"got {shared!r}")
+    _refuse_duplicates("[random] shared_across", shared)
     keys = [k for k in table if k not in _RANDOM_KEYS]
     if keys and (isinstance(seed, bool) or not isinstance(seed, int)):
         raise SpecError(f"[random] sampling_seed must be an integer (the seed of the draws), "
@@ -211,6 +256,7 @@ def _random_draws(table: dict, n_points: int) -> tuple[int, dict]:
                 raise SpecError(f"{where}: expected [lo, hi] or {{choice = [...]}}, got {raw!r}")
             values = [convert_value(key, v, f"{where}.choice[{i}]")
                       for i, v in enumerate(raw["choice"])]
+            _refuse_duplicates(f"{where}.choice", values)
             draws[key] = _choice(values)
             continue
         if not (isinstance(raw, list) and len(raw) == 2
@@ -273,22 +319,28 @@ def expand(spec: str | os.PathLike | Mapping, *, max_runs: int = DEFAULT_MAX_RUN
     for key, value in tables["base"].items():
         _check_key(key, "base")
         base[key] = convert_value(key, value, f"[base] {key}")
-    grid = {}
+    sizes = {}
     for key, raw in tables["grid"].items():
         _check_key(key, "grid")
-        grid[key] = _axis_values(key, raw)
+        sizes[key] = _axis_size(key, raw)
     random_keys = [k for k in tables["random"] if k not in _RANDOM_KEYS]
-    if not grid and not random_keys:
+    if not sizes and not random_keys:
         raise SpecError("empty grid: [grid] has no axes (and [random] none either)")
     for a, b in (("base", "grid"), ("base", "random"), ("grid", "random")):
         both = sorted(set(tables[a]) & set(tables[b]) - set(_RANDOM_KEYS))
         if both:
             raise SpecError(f"setting {both[0]!r} is given in both [{a}] and [{b}]")
-    n_points = math.prod(len(v) for v in grid.values())
-    samples, random = _random_draws(tables["random"], n_points)
+    # the campaign's size from the axes' sizes, before any axis is built
+    n_points = math.prod(sizes.values())
+    samples = _samples(tables["random"])
     total = n_points * samples
     if total > max_runs:
-        raise SpecError(f"campaign has {total} flights, more than --max-runs {max_runs}")
+        axes = " x ".join([f"{k} {n}" for k, n in sizes.items()]
+                          + ([f"{samples} samples"] if samples > 1 else []))
+        raise SpecError(f"campaign has {total} flights, more than --max-runs {max_runs} "
+                        f"({axes})")
+    grid = {key: _axis_values(key, raw) for key, raw in tables["grid"].items()}
+    samples, random = _random_draws(tables["random"], n_points)
     keys = list(grid)
     unknown_shared = sorted(set(random["shared"]) - set(keys))
     if unknown_shared:
