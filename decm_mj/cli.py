@@ -205,7 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-runs", type=_positive_int("--max-runs"), default=DEFAULT_MAX_RUNS,
                    metavar="N", help="refuse a campaign of more flights, count (default: "
                                      f"{DEFAULT_MAX_RUNS})")
-    add_limit_arguments(p, "a campaign (its flights at once: memory; all: compute)")
+    add_limit_arguments(p, "a campaign")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     p = sub.add_parser("plugins", help="list the controllers, disturbance fields and tasks "
