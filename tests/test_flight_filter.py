@@ -77,6 +77,7 @@ def _flights(table) -> list[str]:
     ("coalesce(certificate.held, false)", ["a"]),
     ("seed < 1e1 AND seed > -0.5", ["a", "b", "c"]),
     ("status = 'it''s'", []),
+    ("seed = - -1 OR seed = -(-2)", ["b", "c"]),
 ])
 def test_a_boolean_expression_selects_the_rows(store, where, expected):
     assert _flights(select_flights(_index(store), where)) == expected
@@ -118,6 +119,8 @@ def test_the_rendered_sql_quotes_every_identifier_and_literal():
     assert sql == "\"certificate.held\" AND \"status\" = 'it''s' OR abs(\"seed\") < 3"
     with pytest.raises(FilterError, match="empty"):
         parse_filter("   ", ["seed"])
+    # a double minus is two unary minuses, never a comment in the rendered SQL
+    assert "--" not in parse_filter("seed = - -1 AND seed > - - - 2", ["seed"])
 
 
 def test_the_function_allow_list_is_scalar_and_short():

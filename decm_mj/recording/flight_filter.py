@@ -263,7 +263,8 @@ class _Parser:
             self._nested()
             inner, _ = self.unary()
             self.depth -= 1
-            return f"{op}{inner}", False
+            # parenthesized: "- -1" must never render as "--1", a comment to DuckDB
+            return f"({op}{inner})", False
         return self.primary()
 
     def primary(self):
