@@ -169,9 +169,10 @@ OBSTACLES: tuple[Obstacle, ...] = (
 
 #: The clearance margin of the authors' planner (m), which treats the vehicle as a point.
 PAPER_MARGIN = 0.2
-#: The most obstacles a task may have: the planner's NLP grows with each (300 obstacles plan
-#: in about 30 s and 0.6 GB, 1,000 in about 10 minutes and 1.7 GB; docs/planner.md).
-MAX_OBSTACLES = 300
+#: The most obstacles a task may have: the planner's NLP grows with each (measured on task 1:
+#: 100 obstacles plan in 12-52 s and 0.3 GB, 300 in 32-461 s and 0.6 GB, 1,000 in 584 s and
+#: 1.7 GB; docs/planner.md, Limits).
+MAX_OBSTACLES = 100
 
 
 #: The box (m) the vehicle's centre must stay in, (x_min, x_max, z_min, z_max): the

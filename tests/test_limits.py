@@ -100,7 +100,7 @@ def test_the_limits_can_be_raised():
     with pytest.raises(ResourceLimitError, match="memory"):
         check_flight(s)
     assert check_flight(s, ResourceLimits(max_memory_gb=64)).memory_bytes > 8e9
-    with pytest.raises(ResourceLimitError, match="would take about .* more than --max-hours"):
+    with pytest.raises(ResourceLimitError, match=r"would take about .* more than --max-hours"):
         check_flight(s, ResourceLimits(max_memory_gb=64, max_hours=0.1))
 
 
@@ -159,7 +159,7 @@ def test_a_spec_duration_of_1e300_is_refused_before_any_flight(tmp_path, monkeyp
 def test_many_long_flights_exceed_the_compute_limit(tmp_path):
     # 1000 flights x 600 s: 3e6 control samples each, 150 s of compute each, 41.7 h in all
     spec = {"base": {"task": "task1", "duration": 600.0}, "grid": {"seed": {"range": [0, 1000]}}}
-    with pytest.raises(ResourceLimitError, match="1000 flights would take about 41.7 h"):
+    with pytest.raises(ResourceLimitError, match=r"1000 flights would take about 41\.7 h"):
         run_campaign(spec, tmp_path / "c", jobs=1, progress=False, log=lambda *_: None)
 
 

@@ -105,14 +105,14 @@ def test_the_interrupt_flag_kills_the_child_at_once():
 
 def test_the_time_limit_kills_the_child():
     tic = time.monotonic()
-    with pytest.raises(TimeLimitExceeded, match="time limit of 0.3 s"):
+    with pytest.raises(TimeLimitExceeded, match=r"time limit of 0\.3 s"):
         run_isolated(_sleeping_child([]), time_limit_s=0.3)
     assert time.monotonic() - tic < 2.0
 
 
 def test_a_plan_over_its_time_limit_is_a_planning_error_naming_it():
     tic = time.monotonic()
-    with pytest.raises(PlanningError, match="time limit of 0.5 s") as info:
+    with pytest.raises(PlanningError, match=r"time limit of 0\.5 s") as info:
         plan_trajectory((2.0, 0.0), (8.0, 10.0), obstacles=far_obstacles(100),
                         time_limit_s=0.5)
     assert info.value.status == "Maximum_WallTime_Exceeded"

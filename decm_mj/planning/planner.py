@@ -22,11 +22,10 @@ Simpson's rule. The solution defines the cubic-state / quadratic-input polynomia
 
 Margins, input tightening, the state margin and the settings: :mod:`decm_mj.planning.settings`.
 
-Limits: a problem has at most :data:`MAX_OBSTACLES` obstacles (the NLP grows with each: 300
-obstacles plan in about 30 s and 0.6 GB, 1,000 in about 10 minutes and 1.7 GB; docs/planner.md),
-and a plan is computed in a child process (:mod:`decm_mj.planning.isolation`) that Ctrl-C
-stops at once and that is stopped after :data:`PLAN_TIME_LIMIT_S` seconds (Ipopt's own
-``max_wall_time`` is set to the same limit).
+Limits: a problem has at most :data:`~decm_mj.params.MAX_OBSTACLES` obstacles (the NLP grows
+with each: docs/planner.md, *Limits*), and a plan is computed in a child process
+(:mod:`decm_mj.planning.isolation`) that Ctrl-C stops at once and that is stopped after
+:data:`PLAN_TIME_LIMIT_S` seconds (Ipopt's own ``max_wall_time`` is set to the same limit).
 """
 
 from __future__ import annotations
