@@ -317,15 +317,16 @@ print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
 
 @pytest.mark.slow
 def test_the_memory_estimate_matches_the_measured_growth():
-    """The peak resident memory of a 60 s flight minus that of a 10 s one is the estimate's
-    growth over 50 s within 30 % (the per-sample constant was measured this way)."""
+    """The peak resident memory of a 120 s flight minus that of a 40 s one is the estimate's
+    growth over 80 s within 30 % (the per-sample constant was measured this way; below about
+    30 s the peak is that of the process's start, not of the flight)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     peak = {}
-    for duration in (0.1, 10.0, 60.0):  # the first one fills numba's cache (compiling peaks)
+    for duration in (0.1, 40.0, 120.0):  # the first one fills numba's cache (compiling peaks)
         proc = subprocess.run([sys.executable, "-c", _PEAK, str(duration)], cwd=ROOT, env=env,
                               capture_output=True, text=True, timeout=900, check=True)
         peak[duration] = int(proc.stdout.split()[-1])
-    measured = peak[60.0] - peak[10.0]
-    estimated = (estimate_flight(RunSettings(duration=60.0)).memory_bytes
-                 - estimate_flight(RunSettings(duration=10.0)).memory_bytes)
+    measured = peak[120.0] - peak[40.0]
+    estimated = (estimate_flight(RunSettings(duration=120.0)).memory_bytes
+                 - estimate_flight(RunSettings(duration=40.0)).memory_bytes)
     assert 0.7 * estimated < measured < 1.3 * estimated, (measured, estimated)
