@@ -200,6 +200,19 @@ def test_two_flights_with_one_address_are_refused():
         check_distinct(campaign, [flight_hash(f) for f in campaign.flights])
 
 
+@pytest.mark.parametrize("text, needle", [
+    ('[grid]\nseed = [0]\nseed = [1]\n', "Cannot overwrite a value (at line 3, column 11): "
+                                          "'seed = [1]'"),
+    ('[grid]\nseed = [0]\n[grid]\ndelay_ms = [1]\n', "Cannot declare ('grid',) twice"),
+])
+def test_a_name_given_twice_in_a_spec_is_one_line_showing_it(tmp_path, text, needle):
+    path = tmp_path / "s.toml"
+    path.write_text(text)
+    with pytest.raises(SpecError) as info:
+        expand(path)
+    assert needle in str(info.value) and "\n" not in str(info.value)
+
+
 def _sweep(*args, capsys):
     code = cli.main(["sweep", *args])
     captured = capsys.readouterr()

@@ -38,6 +38,7 @@ import dataclasses
 import json
 import math
 import os
+import re
 import tomllib
 import types
 import typing
@@ -295,7 +296,13 @@ def read_spec(spec: str | os.PathLike | Mapping) -> dict:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"SPEC {path} is not valid TOML: {exc}") from None
+        # a key or table given twice: show the line, so the message names it
+        found = re.search(r"at line (\d+)", str(exc))
+        lines = text.splitlines()
+        shown = ""
+        if found and 0 < int(found.group(1)) <= len(lines):
+            shown = f": {lines[int(found.group(1)) - 1].strip()[:80]!r}"
+        raise SpecError(f"SPEC {path} is not valid TOML: {exc}{shown}") from None
 
 
 def expand(spec: str | os.PathLike | Mapping, *, max_runs: int = DEFAULT_MAX_RUNS) -> Campaign:
