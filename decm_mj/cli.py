@@ -332,8 +332,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 # Results as data: `timeseries` (rollouts as one Parquet table) and `recordings` (the
 # recordings as one Rerun dataset on a loopback catalog server, queried to Arrow).
 DATA_COMMANDS = ("timeseries", "recordings")
-_WHERE_HELP = ("SQL condition on the results table selecting the flights, e.g. "
-               "\"status = 'crashed'\" (default: every flight)")
+_WHERE_HELP = ("one boolean expression over the results table's columns selecting the "
+               "flights, e.g. \"status = 'crashed' AND seed < 3\" (comparisons, AND/OR/NOT, "
+               "IN, BETWEEN, LIKE, IS NULL, a few scalar functions; docs/results-as-data.md) "
+               "(default: every flight)")
 
 
 def add_data_commands(sub) -> None:

@@ -10,8 +10,8 @@ run folder, :mod:`decm_mj.recording.series`); the Rerun viewer can open its URL.
 - ``component``: keep the data columns of this component only (default
   ``Scalars:scalars``; None keeps every component of the entity);
 - ``time_range``: (t0, t1) s on the ``sim_time`` timeline, both ends included;
-- ``where``: an SQL condition on the results table (``status = 'crashed'``), see
-  :func:`decm_mj.recording.series.select_flights`.
+- ``where``: one boolean expression over the results table's columns
+  (``status = 'crashed'``), see :func:`decm_mj.recording.series.select_flights`.
 
 The result has one row per logged time per recording: ``flight`` (the address, joinable
 with ``results.parquet``), ``t`` (s), ``sim_time`` (duration, ns), and the selected data
