@@ -1,20 +1,22 @@
 """decm-mj: a MuJoCo testbed for DE-CCM (disturbance-estimation-based contraction control).
 
-The stable Python API (docs/api.md) is exported here; heavy submodules (mujoco,
-torch, cvxpy, casadi) are imported lazily on first use.
+The stable Python API (docs/api.md) is exported here, every name imported on first use:
+importing ``decm_mj`` loads none of numba, mujoco, torch, cvxpy or casadi.
 """
 
 from __future__ import annotations
 
 import importlib
 
-from decm_mj.ccm.metric import Metric, load_metric
-from decm_mj.dynamics.disturbance import PaperDisturbance, true_disturbance
-from decm_mj.dynamics.model import PlanarQuadrotor
-from decm_mj.params import QuadrotorParams
 from decm_mj.version import __version__
 
 _LAZY = {
+    "Metric": "decm_mj.ccm.metric",
+    "load_metric": "decm_mj.ccm.metric",
+    "PaperDisturbance": "decm_mj.dynamics.disturbance",
+    "true_disturbance": "decm_mj.dynamics.disturbance",
+    "PlanarQuadrotor": "decm_mj.dynamics.model",
+    "QuadrotorParams": "decm_mj.params",
     "solve_geodesic": "decm_mj.geodesic.solver",
     "simulate": "decm_mj.simulation.loop",
     "load_learned_model": "decm_mj.learning",
@@ -25,6 +27,10 @@ def __getattr__(name: str):
     if name in _LAZY:
         return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'decm_mj' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY})
 
 
 __all__ = [

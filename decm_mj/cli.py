@@ -20,7 +20,7 @@ from collections.abc import Sequence
 
 from decm_mj.experiments.setting_kinds import plain as _plain  # noqa: F401 (tested name)
 from decm_mj.experiments.settings import add_setting_argument, add_setting_arguments
-from decm_mj.learning.recipes import TRAINED_MODEL_NAMES
+from decm_mj.learning import TRAINED_MODEL_NAMES
 
 #: Subcommands that fly: Ctrl-C ends their flight at the next control sample (exit 130).
 FLYING_COMMANDS = ("run", "demo", "paper", "explore")

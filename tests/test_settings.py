@@ -118,7 +118,7 @@ def test_every_setting_declares_a_help_text_a_unit_and_a_meaning():
 KNOWN_DEFAULTS = [
     ("disturbance sign", lambda n: "sign" in n, DEFAULT_SIGN, "decm_mj/dynamics/disturbance.py"),
     ("EEB", lambda n: n == "eeb" or n.endswith("_eeb"), DEFAULT_EEB,
-     "decm_mj/estimation/estimator.py"),
+     "decm_mj/estimation/__init__.py"),
     ("adaptation gain", lambda n: "adaptation_gain" in n, DEFAULT_ADAPTATION_GAIN,
      "decm_mj/controllers/__init__.py"),
     ("motor lag", lambda n: "motor_tau" in n, DEFAULT_MOTOR_TAU, "decm_mj/params.py"),

@@ -4,19 +4,30 @@ gridded LMIs), the independent verification and :func:`synth_ccm` (synthesize, v
 Only the synthesis modules import cvxpy, and only when a synthesis runs.
 """
 
-from decm_mj.ccm.build import synth_ccm
-from decm_mj.ccm.condition import (
-    B_PERP,
-    VERTICES,
-    condition_matrix,
-    condition_of_metric,
-    metric_time_derivative,
-    vertex_states,
-)
-from decm_mj.ccm.problem import SynthesisError, SynthesisInfeasibleError, feature_exponents
-from decm_mj.ccm.sos import SosSettings, synthesize_sos
-from decm_mj.ccm.synthesis import GridSettings, synthesize_grid
-from decm_mj.ccm.verify import VerificationReport, VerificationSettings, verify_metric
+from __future__ import annotations
+
+import importlib
+
+#: {name: the submodule that defines it}; imported on first use, so that importing a light
+#: submodule (:mod:`decm_mj.ccm.names`) loads neither numba nor scipy.
+_NAMES = {
+    "synth_ccm": "build",
+    "B_PERP": "condition", "VERTICES": "condition", "condition_matrix": "condition",
+    "condition_of_metric": "condition", "metric_time_derivative": "condition",
+    "vertex_states": "condition",
+    "SynthesisError": "problem", "SynthesisInfeasibleError": "problem",
+    "feature_exponents": "problem",
+    "SosSettings": "sos", "synthesize_sos": "sos",
+    "GridSettings": "synthesis", "synthesize_grid": "synthesis",
+    "VerificationReport": "verify", "VerificationSettings": "verify", "verify_metric": "verify",
+}
+
+
+def __getattr__(name: str):
+    if name in _NAMES:
+        return getattr(importlib.import_module(f"decm_mj.ccm.{_NAMES[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "B_PERP", "VERTICES", "GridSettings", "SosSettings", "SynthesisError",

@@ -14,13 +14,13 @@ import time
 from pathlib import Path
 
 from decm_mj.ccm.metric import FEATURE_KINDS, Metric
+from decm_mj.ccm.names import METHODS
 from decm_mj.ccm.problem import SynthesisError, feature_exponents
 from decm_mj.ccm.sos import SosSettings, synthesize_sos
 from decm_mj.ccm.synthesis import GridSettings, synthesize_grid
 from decm_mj.ccm.verify import VerificationSettings, verify_metric
 from decm_mj.dynamics.model import PlanarQuadrotor
 
-METHODS = ("sos", "grid")
 #: Default feature degree per basis (trig 2: certified 127.3 in seconds; poly 4: the
 #: authors' 15 monomials).
 DEFAULT_DEGREE = {"trig": 2, "poly": 4}

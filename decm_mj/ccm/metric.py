@@ -22,20 +22,17 @@ from pathlib import Path
 import numba
 import numpy as np
 
-from decm_mj.fileio import PACKAGE_DATA_DIR, atomic_savez
+from decm_mj.ccm.names import (  # noqa: F401 (re-exported: their one definition is there)
+    AUTHORS_METRIC_PATH,
+    DATA_DIR,
+    DEFAULT_METRIC_PATH,
+    FEATURE_KINDS,
+    METRIC_NAMES,
+    MetricError,
+    resolve_metric_path,
+)
+from decm_mj.fileio import atomic_savez
 from decm_mj.params import STATE_DIM
-
-FEATURE_KINDS = {"trig": 0, "poly": 1}
-DATA_DIR = PACKAGE_DATA_DIR
-DEFAULT_METRIC_PATH = DATA_DIR / "metric.npz"
-AUTHORS_METRIC_PATH = DATA_DIR / "metric_authors.npz"
-#: Named metric artifacts: ``own`` (the project's synthesized metric, the default) and
-#: ``authors`` (the paper authors' published metric, see :mod:`decm_mj.ccm.authors`).
-METRIC_NAMES = {"own": DEFAULT_METRIC_PATH, "authors": AUTHORS_METRIC_PATH}
-
-
-class MetricError(ValueError):
-    """A metric file that is missing, corrupt, or not positive definite."""
 
 
 @numba.njit(cache=True, fastmath=False)
@@ -213,23 +210,6 @@ def check_positive_definite(metric: Metric, n_phi: int = 41, n_vx: int = 41) -> 
     if not eig_min > 0:
         raise MetricError(f"metric W is not positive definite on X: min eigenvalue {eig_min:.3e}")
     return eig_min
-
-
-def resolve_metric_path(metric: str | os.PathLike | None = None) -> Path:
-    """The file of a metric name (``own``, ``authors``; None = ``own``) or a path.
-
-    MetricError for a string that is neither a name nor an existing file.
-    """
-    if metric is None:
-        return DEFAULT_METRIC_PATH
-    if isinstance(metric, str) and metric in METRIC_NAMES:
-        return METRIC_NAMES[metric]
-    path = Path(metric)
-    if not path.exists() and isinstance(metric, str) and path.suffix == "" \
-            and len(path.parts) == 1:
-        raise MetricError(f"unknown metric {metric!r}; valid: {', '.join(METRIC_NAMES)} or "
-                          "the path of a metric file written by `decm-mj synth-ccm`")
-    return path
 
 
 def load_metric(metric: str | os.PathLike | None = None) -> Metric:

@@ -10,9 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from decm_mj.ccm.build import METHODS, synth_ccm
-from decm_mj.ccm.metric import DEFAULT_METRIC_PATH, FEATURE_KINDS
-from decm_mj.ccm.problem import SynthesisError
+from decm_mj.ccm.names import DEFAULT_METRIC_PATH, FEATURE_KINDS, METHODS
 from decm_mj.fileio import user_cache_dir
 
 
@@ -60,6 +58,8 @@ def out_path(args) -> Path:
 
 def run(args) -> int:
     """Run ``synth-ccm`` from parsed arguments; print a summary; return the exit status."""
+    from decm_mj.ccm.build import synth_ccm
+    from decm_mj.ccm.problem import SynthesisError
     from decm_mj.experiments.outputs import check_output_file
 
     path = check_output_file(out_path(args), "--out", suffix=".npz")

@@ -18,5 +18,8 @@ CONTRACTION_CONTROLLERS = tuple(spec.name for spec in CONTROLLERS if spec.uses_m
 #: Ad-CCM's default adaptation gain Gamma (times I), chosen by the gain sweep of
 #: docs/findings.md (the authors' script uses 100).
 DEFAULT_ADAPTATION_GAIN = 1.0
+#: The control laws of the contraction controllers by name (``--law``): the paper's min-norm
+#: law and the cancelling one (:mod:`decm_mj.controllers.law`, whose kernel code is the index).
+LAWS = ("min-norm", "cancel")
 
-__all__ = ["CONTRACTION_CONTROLLERS", "CONTROLLER_NAMES", "DEFAULT_ADAPTATION_GAIN"]
+__all__ = ["CONTRACTION_CONTROLLERS", "CONTROLLER_NAMES", "DEFAULT_ADAPTATION_GAIN", "LAWS"]

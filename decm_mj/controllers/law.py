@@ -41,8 +41,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-#: The control laws by name (``--law``); the kernel code is the index.
-LAWS = ("min-norm", "cancel")
+from decm_mj.controllers import LAWS  # the names (``--law``); the kernel code is the index
+
 LAW_MIN_NORM = 0
 LAW_CANCEL = 1
 

@@ -73,6 +73,7 @@ import numba
 import numpy as np
 
 from decm_mj.dynamics.model import PlanarQuadrotor
+from decm_mj.estimation import DEFAULT_EEB
 from decm_mj.params import (
     DEFAULT_TIME_STEPS,
     INPUT_DIM,
@@ -80,10 +81,6 @@ from decm_mj.params import (
     DisturbanceBounds,
     whole_multiple,
 )
-
-#: The default estimation error bound after the first sample period (N): the paper's
-#: empirical value.
-DEFAULT_EEB = 0.1
 
 # ----------------------------------------------------------------------------------------
 # state-array layout of the functional form

@@ -20,9 +20,8 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from decm_mj.ccm.metric import METRIC_NAMES, resolve_metric_path
-from decm_mj.controllers import DEFAULT_ADAPTATION_GAIN
-from decm_mj.controllers.law import LAWS
+from decm_mj.ccm.names import METRIC_NAMES, resolve_metric_path
+from decm_mj.controllers import DEFAULT_ADAPTATION_GAIN, LAWS
 from decm_mj.controllers.registry import (
     PREDICTORS,
     controller_help,
@@ -32,7 +31,7 @@ from decm_mj.controllers.registry import (
 )
 from decm_mj.dynamics.catalog import DEFAULT_DISTURBANCE_NAME, DISTURBANCES, make_disturbance
 from decm_mj.dynamics.disturbance import DEFAULT_SIGN
-from decm_mj.estimation.estimator import DEFAULT_EEB
+from decm_mj.estimation import DEFAULT_EEB
 from decm_mj.experiments.setting_kinds import (
     Choice,
     Composite,

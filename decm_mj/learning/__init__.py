@@ -19,19 +19,29 @@ Importing this package does not import torch (only training does).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from decm_mj.fileio import PACKAGE_DATA_DIR, user_cache_dir
 from decm_mj.learning.dataset import Dataset, DatasetColumnsError, DatasetError, DatasetMissingError
 from decm_mj.learning.domain import INPUT_INDICES, LEARNING_DOMAIN
-from decm_mj.learning.export import (
-    ExportedMLP,
-    LearnedModelError,
-    ModelArtifactMissingError,
-    mlp_forward,
-)
+
+if TYPE_CHECKING:
+    from decm_mj.learning.export import ExportedMLP
 
 #: The learning cases: "none" (the zero model) and the three trained models.
 LEARNING_CASES = ("none", "poor", "moderate", "good")
+#: The models ``decm-mj train --model`` trains (:mod:`decm_mj.learning.recipes`).
+TRAINED_MODEL_NAMES = LEARNING_CASES[1:]
+#: The names of :mod:`decm_mj.learning.export` (numba), imported on first use.
+_EXPORT_NAMES = ("ExportedMLP", "LearnedModelError", "ModelArtifactMissingError", "mlp_forward")
+
+
+def __getattr__(name: str):
+    if name in _EXPORT_NAMES:
+        from decm_mj.learning import export
+
+        return getattr(export, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 #: The shipped learned models, ``decm_mj/data/learned/<name>.npz``.
 LEARNED_DIR = PACKAGE_DATA_DIR / "learned"
 #: The user-cache folder of ``decm-mj train`` (``learned/<name>.npz``) and the one it used
@@ -77,6 +87,8 @@ def load_learned_model(name: str | Path, path: str | Path | None = None) -> Expo
     for a corrupt file, a file of another architecture, or one whose product of exact
     spectral norms exceeds its recorded Lipschitz bound L.
     """
+    from decm_mj.learning.export import ExportedMLP, LearnedModelError
+
     by_name = isinstance(name, str) and name in LEARNING_CASES
     if name == "none":
         return ExportedMLP.zero()
@@ -104,6 +116,7 @@ __all__ = [
     "LEARNING_CASES",
     "LEARNING_DOMAIN",
     "LEGACY_USER_LEARNED_DIR",
+    "TRAINED_MODEL_NAMES",
     "USER_LEARNED_DIR",
     "Dataset",
     "DatasetColumnsError",

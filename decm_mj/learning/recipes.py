@@ -28,7 +28,12 @@ import torch
 
 from decm_mj.dynamics.disturbance import DEFAULT_SIGN, true_disturbance
 from decm_mj.fileio import sha256_file, user_cache_dir
-from decm_mj.learning import LEARNED_DIR, LEARNING_CASES, USER_LEARNED_DIR
+from decm_mj.learning import (
+    LEARNED_DIR,
+    LEARNING_CASES,
+    TRAINED_MODEL_NAMES,
+    USER_LEARNED_DIR,
+)
 from decm_mj.learning.dataset import (
     DEFAULT_EXPLORATION_DATASET,
     Dataset,
@@ -43,7 +48,6 @@ from decm_mj.learning.train import TrainingConfig, train_network
 from decm_mj.learning.ueb import uniform_error_bound
 from decm_mj.params import DisturbanceBounds
 
-TRAINED_MODEL_NAMES = LEARNING_CASES[1:]
 #: Seed offset of the held-out evaluation sample (distinct from any training seed).
 EVALUATION_SEED = 20_261_213
 

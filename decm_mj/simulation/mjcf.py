@@ -34,8 +34,8 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import mujoco
 import numpy as np
 
 from decm_mj.fileio import PACKAGE_DIR
@@ -51,6 +51,9 @@ from decm_mj.params import (
     get_task,
     input_set,
 )
+
+if TYPE_CHECKING:  # mujoco is imported in the functions that use it: the scenes' paths,
+    import mujoco  # PlantMismatch and check_motor_tau load without it (``decm-mj --help``)
 
 #: The folder of the scenes in an installed wheel (copied there by the build step of
 #: setup.py) and in the repository (the single source).
@@ -156,6 +159,8 @@ class QuadModelIds:
 def _compile_without_python_callback(spec: mujoco.MjSpec) -> mujoco.MjModel:
     """Compile with MuJoCo's control callback removed for the duration (restored after):
     MuJoCo 4.0.1 fails compilation ("Python exception raised") while a Python one is set."""
+    import mujoco
+
     previous = mujoco.get_mjcb_control()
     if previous is None:
         return spec.compile()
@@ -168,6 +173,8 @@ def _compile_without_python_callback(spec: mujoco.MjSpec) -> mujoco.MjModel:
 
 def load_spec(path: str | os.PathLike = MODEL_PATH) -> mujoco.MjSpec:
     """Parse the MJCF at ``path`` into an editable spec; MjcfError if missing or malformed."""
+    import mujoco
+
     path = Path(path)
     if not path.is_file():
         raise MjcfError(f"MJCF file not found: {str(path)!r}")
@@ -206,6 +213,8 @@ def apply_motor_lag(spec: mujoco.MjSpec, tau: float, path: str = "<spec>") -> No
     ``filter`` is unstable for tau < sim_dt / 2), ``dynprm[0] = tau``, ``actearly`` =
     :data:`MOTOR_ACTEARLY`. Thrust f obeys tau f' = ctrl - f per rotor; the activation is the
     thrust in N. tau = 0 leaves the ideal motors untouched."""
+    import mujoco
+
     tau = check_motor_tau(tau)
     if tau == 0:
         return
@@ -220,6 +229,8 @@ def apply_motor_lag(spec: mujoco.MjSpec, tau: float, path: str = "<spec>") -> No
 
 def motor_time_constant(model: mujoco.MjModel) -> float:
     """The motors' thrust time constant (s) of a compiled model; 0 for ideal thrust."""
+    import mujoco
+
     ids = model_ids(model)
     a = ids.actuators[0]
     if int(model.actuator_dyntype[a]) == int(mujoco.mjtDyn.mjDYN_NONE):
@@ -256,6 +267,8 @@ def compile_model(path: str | os.PathLike = MODEL_PATH,
     the scene's, default ``params.OBSTACLES``).
     Raises MjcfError for a missing/malformed/inconsistent file, ValueError for a bad sim_dt.
     """
+    import mujoco
+
     if not (isinstance(sim_dt, (int, float)) and math.isfinite(sim_dt) and sim_dt > 0):
         raise ValueError(f"sim_dt must be a positive finite number of seconds, got {sim_dt!r}")
     spec = load_spec(path)
@@ -275,6 +288,8 @@ def compile_model(path: str | os.PathLike = MODEL_PATH,
 
 def _named_id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str, kind: str,
               path: str) -> int:
+    import mujoco
+
     i = mujoco.mj_name2id(model, obj, name)
     if i < 0:
         raise MjcfError(f"MJCF {path!r} has no {kind} named {name!r}")
@@ -283,6 +298,8 @@ def _named_id(model: mujoco.MjModel, obj: mujoco.mjtObj, name: str, kind: str,
 
 def model_ids(model: mujoco.MjModel, path: str = "<model>") -> QuadModelIds:
     """The indices of the named elements; MjcfError naming any missing element."""
+    import mujoco
+
     joints = [_named_id(model, mujoco.mjtObj.mjOBJ_JOINT, n, "joint", path) for n in JOINT_NAMES]
     acts = [_named_id(model, mujoco.mjtObj.mjOBJ_ACTUATOR, n, "actuator", path)
             for n in ACTUATOR_NAMES]
@@ -313,6 +330,8 @@ def validate_model(model: mujoco.MjModel, path: str = "<model>", arm_scale: floa
     box with ``params.VEHICLE``'s half-sizes (half-length
     times ``arm_scale``).
     """
+    import mujoco
+
     ids = model_ids(model, path)
     _check(model.nq == 3 and model.nv == 3, path, f"expected nq = nv = 3, got {model.nq}, "
            f"{model.nv}")

@@ -32,7 +32,7 @@ from collections.abc import Mapping
 from functools import cache
 from pathlib import Path
 
-from decm_mj.experiments.flight import RunSettings
+from decm_mj.experiments.settings import RunSettings
 from decm_mj.fileio import PACKAGE_DATA_DIR, PACKAGE_DIR, json_default, sha256_file
 from decm_mj.learning import resolve_learning_path
 from decm_mj.simulation.mjcf import MODEL_PATH, VEHICLE_PATH

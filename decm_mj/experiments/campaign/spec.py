@@ -46,8 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from decm_mj.experiments.flight import RunSettings
-from decm_mj.experiments.settings import setting_names
+from decm_mj.experiments.settings import RunSettings, setting_names
 
 #: Default upper bound on the number of flights of one campaign (``--max-runs``).
 DEFAULT_MAX_RUNS = 10_000
