@@ -1,7 +1,10 @@
 """decm-mj: a MuJoCo testbed for DE-CCM (disturbance-estimation-based contraction control).
 
 The stable Python API (docs/api.md) is exported here, every name imported on first use:
-importing ``decm_mj`` loads none of numba, mujoco, torch, cvxpy or casadi.
+importing ``decm_mj`` loads none of numba, mujoco, torch, cvxpy or casadi. It registers the
+task suite's Gymnasium ids (``gymnasium.make("decm_mj/Task1-v1")``, docs/gymnasium.md) by
+their entry-point strings, which import nothing until an environment is made: now if
+Gymnasium is imported, else as soon as it is (without importing it).
 """
 
 from __future__ import annotations
@@ -32,6 +35,14 @@ def __getattr__(name: str):
 def __dir__() -> list[str]:
     return sorted({*globals(), *_LAZY})
 
+
+def _register_gymnasium_ids() -> None:
+    from decm_mj.suite.registration import register_when_imported
+
+    register_when_imported()
+
+
+_register_gymnasium_ids()
 
 __all__ = [
     "Metric", "PaperDisturbance", "PlanarQuadrotor", "QuadrotorParams", "__version__",

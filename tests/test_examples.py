@@ -37,7 +37,19 @@ def numbers_after(label: str, text: str) -> list[float]:
 
 def test_every_example_is_covered():
     assert {p.name for p in EXAMPLES.glob("*.py")} == {
-        "own_controller.py", "own_disturbance.py", "dm_control_env.py", "plot_rollout.py"}
+        "own_controller.py", "own_disturbance.py", "dm_control_env.py", "plot_rollout.py",
+        "gymnasium_policies.py"}
+
+
+def test_gymnasium_policies_prints_one_line_per_policy_and_episode():
+    out = run_example("gymnasium_policies.py", "--seeds", "1", "--time-limit", "1")
+    rows = {ln.split()[0]: ln.split() for ln in out.splitlines()
+            if ln.split() and ln.split()[0] in ("de-ccm", "hover", "random")}
+    assert set(rows) == {"de-ccm", "hover", "random"}, out
+    for _, seed, total, steps, status in rows.values():
+        assert seed == "0" and math.isfinite(float(total)) and int(steps) > 0
+        assert status in ("ok", "crashed", "flipped", "diverged")
+    assert int(rows["de-ccm"][3]) == 500  # 1 s of 2 ms actions, flown to the time limit
 
 
 def test_own_controller_hovers_closer_to_the_setpoint(tmp_path):

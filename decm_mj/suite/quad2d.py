@@ -61,10 +61,6 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from dm_control import mujoco as dm_mujoco
-from dm_control.mujoco import wrapper
-from dm_control.rl import control
-from dm_control.utils import containers, rewards
 from dm_env import specs
 
 from decm_mj.dynamics.disturbance import DEFAULT_SIGN, PaperDisturbance
@@ -101,8 +97,15 @@ from decm_mj.simulation.verdicts import (
     crash_verdict,
     state_verdict,
 )
+from decm_mj.suite.headless import no_display_backend
 from decm_mj.suite.reference import StraightLineReference
 from decm_mj.types import Reference
+
+with no_display_backend():  # dm_control picks its OpenGL backend at import (suite/headless.py)
+    from dm_control import mujoco as dm_mujoco
+    from dm_control.mujoco import wrapper
+    from dm_control.rl import control
+    from dm_control.utils import containers, rewards
 
 SUITE = containers.TaggedTasks()
 
@@ -225,7 +228,7 @@ class Quad2DTracking(control.Task):
         self._audit: CollisionAudit | None = None
         self._audit_model = None
         self._snapshot_key: tuple | None = None
-        self._snapshot: tuple[np.ndarray, np.ndarray] | None = None
+        self._snapshot: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     # -- episode ------------------------------------------------------------------------
     def initial_state(self) -> np.ndarray:
@@ -271,16 +274,28 @@ class Quad2DTracking(control.Task):
     # -- observation, reward, termination -----------------------------------------------
     def reference_state(self, physics: Physics) -> np.ndarray:
         """x*(t) (6,) at the physics time."""
-        x_ref, _ = self.reference.sample(np.array([physics.data.time]))
-        return np.asarray(x_ref, dtype=float).reshape(STATE_DIM)
+        return self._reference_sample(physics)[0]
+
+    def _reference_sample(self, physics: Physics) -> tuple[np.ndarray, np.ndarray]:
+        """(x*(t) (6,), u*(t) (2,) N) at the physics time, from one ``sample`` call."""
+        x_ref, u_ref = self.reference.sample(np.array([physics.data.time]))
+        return (np.asarray(x_ref, dtype=float).reshape(STATE_DIM),
+                np.asarray(u_ref, dtype=float).reshape(INPUT_DIM))
 
     def _state_and_reference(self, physics: Physics) -> tuple[np.ndarray, np.ndarray]:
         """(x, x*(t)), computed once per physics state (reward, observation and termination
         of one step share them); recomputed whenever time, qpos or qvel changed."""
+        return self._snapshot_of(physics)[:2]
+
+    def reference_input(self, physics: Physics) -> np.ndarray:
+        """u*(t) (2,) N of the reference at the physics time (shares the step's sample)."""
+        return self._snapshot_of(physics)[2]
+
+    def _snapshot_of(self, physics: Physics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         data = physics.data.ptr
         key = (id(data), data.time, *data.qpos.tolist(), *data.qvel.tolist())
         if key != self._snapshot_key:
-            self._snapshot = (physics.state(), self.reference_state(physics))
+            self._snapshot = (physics.state(), *self._reference_sample(physics))
             self._snapshot_key = key
         return self._snapshot
 
