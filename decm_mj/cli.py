@@ -13,13 +13,15 @@ fails part-way exits with status 1 after writing what it computed.
 from __future__ import annotations
 
 import argparse
+import difflib
 import math
 import os
+import re
 import sys
 from collections.abc import Sequence
 
 from decm_mj.experiments.setting_kinds import plain as _plain  # noqa: F401 (tested name)
-from decm_mj.experiments.settings import add_setting_argument, add_setting_arguments
+from decm_mj.experiments.settings import OUTPUTS, add_setting_argument, add_setting_arguments
 from decm_mj.learning import TRAINED_MODEL_NAMES
 
 #: Subcommands that fly: Ctrl-C ends their flight at the next control sample (exit 130).
@@ -30,17 +32,85 @@ class UsageError(ValueError):
     """Bad command-line input (reported without a traceback)."""
 
 
+class _Formatter(argparse.HelpFormatter):
+    """argparse's help layout, wrapping only at spaces (``decm-mj``, ``k_f/(s + k_f)`` and
+    ``docs/run-contract.md#glossary`` stay whole)."""
+
+    def _split_lines(self, text, width):
+        import textwrap
+
+        return textwrap.wrap(self._whitespace_matcher.sub(" ", text).strip(), width,
+                             break_on_hyphens=False, break_long_words=False)
+
+    def _fill_text(self, text, width, indent):
+        import textwrap
+
+        return textwrap.fill(self._whitespace_matcher.sub(" ", text).strip(), width,
+                             initial_indent=indent, subsequent_indent=indent,
+                             break_on_hyphens=False, break_long_words=False)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors for a known flag's bad value (no usage dump); unknown
-    flags and missing required ones still show the usage."""
+    flags and missing required ones still show the usage. A misspelled command, flag or
+    choice gets a did-you-mean (:func:`suggestion`)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
+
+    def parse_known_args(self, args=None, namespace=None):
+        self._seen = list(sys.argv[1:] if args is None else args)  # for the suggestions
+        return super().parse_known_args(args, namespace)
 
     def error(self, message: str):
+        hint = self._hint(message)
         if message.startswith("argument "):
             head, _, rest = message.partition(": ")
             flag = head.removeprefix("argument ").split("/")[0]
             text = rest if rest.startswith(flag) else f"{flag}: {rest}"
-            self.exit(2, f"{self.prog}: error: {text}\n")
-        super().error(message)
+            self.exit(2, f"{self.prog}: error: {text}{hint}\n")
+        super().error(message + hint)
+
+    def _flags(self) -> list[str]:
+        return [s for a in self._actions for s in a.option_strings if s.startswith("--")]
+
+    def _command_parser(self) -> argparse.ArgumentParser:
+        """The parser of the subcommand named in the arguments (this one if none)."""
+        for action in self._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for token in getattr(self, "_seen", ()):
+                    if token in action.choices:
+                        return action.choices[token]
+        return self
+
+    def _hint(self, message: str) -> str:
+        """"; did you mean ...?" for a misspelled choice (a command included) or flag."""
+        if message.startswith("ambiguous option"):
+            return ""  # argparse names the candidates
+        choice = re.match(r".*invalid choice: '([^']*)' \(choose from (.*)\)", message)
+        if choice:
+            names = re.findall(r"'([^']*)'", choice.group(2))
+            return suggestion(choice.group(1), names)
+        parser = self._command_parser()
+        known = set(parser._flags()) | set(self._flags())
+        unknown = [t.split("=", 1)[0] for t in getattr(self, "_seen", ())
+                   if t.startswith("--") and t.split("=", 1)[0] not in known]
+        # a unique prefix of a flag is that flag (argparse's abbreviations)
+        unknown = [t for t in unknown if sum(f.startswith(t) for f in known) != 1]
+        hints = [suggestion(t, parser._flags()) for t in unknown]
+        return "".join(f" ({t} is not a flag{h})" if h else f" ({t} is not a flag)"
+                       for t, h in zip(unknown, hints, strict=True))
+
+
+def suggestion(word: str, names) -> str:
+    """"; did you mean 'x'?" naming the closest of ``names`` to a misspelled ``word``
+    (difflib, similarity >= 0.6), "" when none is close."""
+    close = difflib.get_close_matches(word, list(names), n=1, cutoff=0.6)
+    if not close:
+        return ""
+    return f"; did you mean {close[0]}?" if word.startswith("-") else (
+        f"; did you mean {close[0]!r}?")
 
 
 def _numeric(parse):
@@ -94,6 +164,10 @@ def _seed(text: str) -> int:
         raise argparse.ArgumentTypeError(f"--seed must be a whole number, got {text!r}") from None
 
 
+#: Where the help sends a reader for its terms (EEB, k_f, RRE, T_s, X, ...).
+GLOSSARY = ("Glossary of the terms (EEB, k_f, RRE, T_s, X, U, E, ...): docs/run-contract.md"
+            "#glossary; every field of summary.json: docs/run-contract.md#summaryjson.")
+
 #: The output flags of ``decm-mj run``: how the run is written and shown, not what is flown
 #: (the run settings' flags come from :class:`decm_mj.experiments.settings.RunSettings`).
 OUTPUT_FLAGS = ("--out", "--no-recording", "--overwrite", "--quiet")
@@ -101,18 +175,18 @@ OUTPUT_FLAGS = ("--out", "--no-recording", "--overwrite", "--quiet")
 
 def add_run_arguments(p: argparse.ArgumentParser) -> None:
     """The flags of ``decm-mj run`` (docs/run-contract.md): one per run setting, generated
-    from the settings' declarations, then the output flags."""
-    add_setting_arguments(p)
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="results folder (required); refused if it holds another flight "
-                        "unless --overwrite")
-    p.add_argument("--no-recording", action="store_true",
-                   help="write no recording.rrd (default: write it)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace the flight already in --out (only the files its "
-                        "manifest.json lists are removed) (default: refuse)")
-    p.add_argument("--quiet", action="store_true",
-                   help="no progress bar (default: show it)")
+    from the settings' declarations in their groups, then the output flags."""
+    out = add_setting_arguments(p)[OUTPUTS]
+    out.add_argument("--out", required=True, metavar="DIR",
+                     help="results folder (required); refused if it holds another flight "
+                          "unless --overwrite")
+    out.add_argument("--no-recording", action="store_true",
+                     help="write no recording.rrd (default: write it)")
+    out.add_argument("--overwrite", action="store_true",
+                     help="replace the flight already in --out (only the files its "
+                          "manifest.json lists are removed) (default: refuse)")
+    out.add_argument("--quiet", action="store_true",
+                     help="no progress bar (default: show it)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -121,10 +195,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     parser = _Parser(
         prog="decm-mj", description="MuJoCo testbed for DE-CCM under learned dynamics. "
-        "What each command writes: docs/run-contract.md.")
+        "What each command writes: docs/run-contract.md.", epilog=GLOSSARY)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    add_run_arguments(sub.add_parser("run", help="fly one task with one controller"))
+    add_run_arguments(sub.add_parser(
+        "run", help="fly one task with one controller",
+        usage="%(prog)s --out DIR [FLAG ...]  (decm-mj run --help: every flag, grouped)",
+        description="Fly one task with one controller and write summary.json, rollout.npz, "
+                    "recording.rrd and manifest.json into --out (docs/run-contract.md). "
+                    "Exit status 0 for a flight that ends ok, 1 for another verdict, 2 for bad "
+                    "input, 130 when interrupted.", epilog=GLOSSARY))
     add_data_commands(sub)  # results as data: the block at the end of this module
 
     p = sub.add_parser("plan", help="plan a trajectory with the (learned) dynamics")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import re
+from pathlib import Path
 
 import pytest
 
@@ -108,3 +109,92 @@ def test_a_closed_pipe_ends_quietly(tmp_path):
     proc.wait(timeout=120)
     assert "Traceback" not in err and "error" not in err, err
     assert (tmp_path / "x" / "summary.json").exists()
+
+
+# ---- grouped, defined, linked, forgiving, light ---------------------------------------
+
+def test_run_help_is_grouped_as_the_settings_declare():
+    from decm_mj.experiments.settings import RUN_GROUPS, declaration, setting_flags, setting_names
+
+    p = subparser("run")
+    groups = {g.title: g for g in p._action_groups}
+    assert list(RUN_GROUPS) == [g.title for g in p._action_groups if g.title in RUN_GROUPS]
+    for name in setting_names():
+        group = declaration(name).group
+        assert group in RUN_GROUPS, name
+        flags = {s for a in groups[group]._group_actions for s in a.option_strings}
+        assert set(setting_flags(name)) <= flags or declaration(name).output, name
+    outputs = {s for a in groups["outputs"]._group_actions for s in a.option_strings}
+    assert set(cli.OUTPUT_FLAGS) <= outputs
+    text = p.format_help()
+    assert [t for t in RUN_GROUPS if f"\n{t}:\n" in text] == list(RUN_GROUPS)
+
+
+@pytest.mark.parametrize("term, definition", [
+    (r"\bEEB\b", r"estimation error bound \(EEB"),
+    (r"\bk_f\b", r"k_f is the bandwidth"),
+    (r"\bRRE\b", r"RRE is the robust Riemann energy condition"),
+    (r"\bT_s\b", r"sample period T_s"),
+    (r"\bX\b", r"X is the state set"),
+])
+def test_run_help_defines_each_term_where_it_first_appears(term, definition):
+    """The first occurrence of the term in the help lies in (or just after) its definition,
+    within the same sentence."""
+    text = help_text(subparser("run"))
+    first = re.search(term, text).start()
+    found = re.search(definition, text)
+    assert found, definition
+    sentence_start = text.rfind(". ", 0, found.start())
+    assert sentence_start < first <= found.end(), (term, text[first - 80:first + 80])
+
+
+def test_the_help_links_the_glossary():
+    top = " ".join(cli.build_parser().format_help().split())
+    run = help_text(subparser("run"))
+    for text in (top, run):
+        assert "docs/run-contract.md#glossary" in text
+    contract = (Path(__file__).resolve().parent.parent / "docs" / "run-contract.md").read_text()
+    glossary = contract[contract.index("\n## Glossary\n"):contract.index("\n## summary.json")]
+    for term in ("**X**", "**U**", "**RRE**", "**T_s**", "**EEB**", "**k_f**", "**E**"):
+        assert term in glossary, term
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["rnu", "--out", "x"], "did you mean 'run'?"),
+    (["run", "--contoller", "de-ccm", "--out", "x"], "--contoller is not a flag; did you mean "
+                                                     "--controller?"),
+    (["run", "--contoller", "de-ccm"], "did you mean --controller?"),  # --out missing too
+    (["run", "--backend", "mujuco", "--out", "x"], "did you mean 'mujoco'?"),
+    (["sweep", "spec.toml", "--out", "x", "--rekord", "all"], "did you mean --record?"),
+    (["plan", "--tsak", "task1", "--out", "x"], "did you mean --task?"),
+])
+def test_a_misspelled_command_flag_or_choice_gets_a_suggestion(argv, expected, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(argv)
+    assert exc.value.code == 2
+    assert expected in capsys.readouterr().err
+
+
+def test_no_suggestion_for_a_word_close_to_nothing(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["run", "--zzzzzz", "--out", "x"])
+    err = capsys.readouterr().err
+    assert "--zzzzzz is not a flag)" in err and "did you mean" not in err
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["run", "--help"]])
+def test_help_imports_no_heavy_library(argv):
+    """The parser is built from light modules: --help loads neither the physics nor the
+    numerical libraries (its speed: benchmarks/bench_cli_help.py)."""
+    import os
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parent.parent
+    code = (f"import sys\nfrom decm_mj import cli\ntry:\n    cli.main({argv!r})\n"
+            "except SystemExit:\n    pass\nprint('HEAVY', [m for m in ('numba', 'mujoco', "
+            "'torch', 'casadi', 'cvxpy', 'dm_control', 'scipy') if m in sys.modules])\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env={**os.environ, "PYTHONPATH": str(root)}, timeout=120, check=False)
+    assert proc.returncode == 0, proc.stderr
+    assert "HEAVY []" in proc.stdout, proc.stdout[-300:]

@@ -401,7 +401,9 @@ class Setting:
     summary field that states it (default its name); null: when that field is null besides
     the controllers it does not apply to; metavar: the flag's placeholder; default_text:
     how ``--help`` shows the default (default: the value); output: not a run setting but how
-    the run is shown (no SPEC key, no glossary row, its flag declared with the output flags).
+    the run is shown (no SPEC key, no glossary row, its flag declared with the output flags);
+    group: the ``decm-mj run --help`` group its flag is listed in (a key of
+    :data:`decm_mj.experiments.settings.RUN_GROUPS`).
     """
 
     help: str
@@ -414,6 +416,7 @@ class Setting:
     metavar: str | None = None
     default_text: str | None = None
     output: bool = False
+    group: str = ""
 
 
 __all__ = ["Choice", "Composite", "FrozenOptions", "Integer", "Margin", "NameOrPath", "Number",

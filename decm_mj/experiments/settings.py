@@ -96,6 +96,33 @@ def _actuation_values(name: str) -> dict:
     return {"motor_tau": preset.motor_tau_s, "delay_ms": preset.delay_ms}
 
 
+#: The groups of ``decm-mj run --help``, in order: {name: what its flags set}. The
+#: descriptions define the terms a newcomer meets first in the flags below them.
+SCENARIO, CONTROLLER, TIMING, ROBUSTNESS, OUTPUTS = (
+    "scenario", "controller and law", "timing", "robustness and faults", "outputs")
+RUN_GROUPS = {
+    SCENARIO: "what is flown: the task and its plan, the learned disturbance model the plan and "
+              "the controllers use, the disturbance field, the physics. X is the state set the "
+              "contraction metric is certified on (|phi| <= pi/3 rad, |phidot| <= pi/3 rad/s, "
+              "|v_x| <= 2 m/s, |v_z| <= 1 m/s, positions in [0, 15] m); U the thrusts each "
+              "rotor can give, [0, 1.5 m g] = [0, 7.1515] N.",
+    CONTROLLER: "who flies it and how: the controller, its contraction metric and control law. "
+                "DE-CCM estimates the disturbance once per sample period T_s (--estimator-dt) "
+                "and allows for an estimation error bound (EEB, N) on that estimate; k_f is "
+                "the bandwidth of the optional low-pass filter k_f/(s + k_f) on the estimate; "
+                "RRE is the robust Riemann energy condition, the inequality on the decay of the "
+                "Riemann energy E that the law's input must satisfy.",
+    TIMING: "the clocks, s: the physics step, the control period (the command is held in "
+            "between), T_s (the estimator's sample period: DE-CCM's disturbance estimate is "
+            "piecewise constant over it) and the logging period; each a whole multiple of the "
+            "one before.",
+    ROBUSTNESS: "what the controller's model does not know: input delay, motor lag, plant "
+                "mismatch, measurement noise, a perturbed start, a scaled disturbance; the "
+                "random ones drawn from --seed.",
+    OUTPUTS: "where and how the run is written and shown.",
+}
+
+
 def _setting(default, **declaration):
     return field(default=default, metadata={"setting": Setting(**declaration)})
 
@@ -107,14 +134,15 @@ class RunSettings:
     ``progress`` is not a run setting: it says whether the run shows a progress bar."""
 
     task: str = _setting(
-        "task1", unit="-", label="task", metavar="TASK|PATH",
+        "task1", group=SCENARIO, unit="-", label="task", metavar="TASK|PATH",
         help="one of {choices}, the path of a TOML task file (docs/plugins.md) or a task "
              "plugin's name or module:attribute",
         kind=Plugin(lambda: tuple(ALL_TASKS), _resolve_task, "task"),
         meaning="task: `task1..3`, `explore1..9`, the path of a TOML task file, or a task "
                 "plugin ([plugins.md](plugins.md))")
     controller: str = _setting(
-        controller_names()[0], unit="-", label="controller", metavar="NAME|MODULE:ATTR",
+        controller_names()[0], group=CONTROLLER,
+        unit="-", label="controller", metavar="NAME|MODULE:ATTR",
         help="{controllers}; or an installed plugin's name (decm-mj plugins) or "
              "module:attribute of a user's controller (docs/plugins.md)",
         kind=Plugin(controller_names, controller_spec, "controller"),
@@ -123,88 +151,98 @@ class RunSettings:
                 "no energy, no disturbance compensation), or a plugin: an entry point's name "
                 "or `module:attribute` ([plugins.md](plugins.md))")
     learning: str = _setting(
-        LEARNING_CASES[0], unit="-", label="learning", metavar="NAME|PATH",
+        LEARNING_CASES[0], group=SCENARIO, unit="-", label="learning", metavar="NAME|PATH",
         help="learned disturbance model: {choices} or the path of a learned-model file "
              "written by `decm-mj train --out`",
         kind=NameOrPath(lambda: LEARNING_CASES, resolve_learning_path),
         meaning="learned model: `none`, `poor`, `moderate`, `good`, or the path given to "
                 "`--learning` (a file written by `decm-mj train --out`)")
     delay_ms: float = _setting(
-        0.0, help="input delay, ms", unit="ms", label="delay", metavar="MS",
+        0.0, group=ROBUSTNESS, help="input delay, ms", unit="ms", label="delay", metavar="MS",
         kind=_NONNEGATIVE, meaning="input delay between commanded and applied input")
     filter_kf: float | None = _setting(
-        None, unit="rad/s", label="filter bandwidth k_f", metavar="K|none",
+        None, group=CONTROLLER, unit="rad/s", label="filter bandwidth k_f", metavar="K|none",
         help="bandwidth k_f of the estimate's low-pass filter k_f/(s + k_f), rad/s, or none",
         kind=Number(lo=0.0, lo_open=True, none=True), null="no filter", default_text="none",
         meaning="bandwidth k_f of the estimate filter k_f/(s + k_f)")
     eeb: float = _setting(
-        DEFAULT_EEB, unit="N", label="EEB", metavar="N", kind=_NONNEGATIVE,
-        help="estimation error bound used after the first estimator period, N",
+        DEFAULT_EEB, group=CONTROLLER, unit="N", label="EEB", metavar="N", kind=_NONNEGATIVE,
+        help="de-ccm's estimation error bound (EEB) on its disturbance estimate, used after "
+             "the first estimator period, N",
         meaning="estimation error bound in use after the first estimator period (`de-ccm`: "
                 "`--eeb`; `rccm`: b_d = 3.536)")
     seed: int = _setting(
-        0, help="random seed of --start-noise and measurement noise, integer", unit="-",
+        0, group=ROBUSTNESS,
+        help="random seed of --start-noise and measurement noise, integer", unit="-",
         label="seed", kind=Integer(),
         meaning="random seed (start noise, measurement noise)")
     start_noise: float = _setting(
-        0.0, unit="m", label="start noise", metavar="M", kind=_NONNEGATIVE,
+        0.0, group=ROBUSTNESS, unit="m", label="start noise", metavar="M", kind=_NONNEGATIVE,
         summary_key="start_noise_m",
         help="half-width of the uniform perturbation of the start position, m",
         meaning="half-width of the uniform start perturbation of p_x, p_z")
     duration: float | None = _setting(
-        None, help="simulated time, s", unit="s", label="duration", metavar="S",
+        None, group=SCENARIO, help="simulated time, s", unit="s", label="duration", metavar="S",
         kind=Number(lo=0.0, lo_open=True, none=True), default_text="the plan's arrival time",
         summary_key="requested_duration_s",
         meaning="duration asked for (`--duration`, else the plan's T_a)")
     sim_dt: float = _setting(
-        _STEPS.sim_dt, help="physics step, s", unit="s", label="sim_dt", metavar="S",
+        _STEPS.sim_dt, group=TIMING, help="physics step, s", unit="s", label="sim_dt", metavar="S",
         kind=_POSITIVE, meaning="physics step")
     control_dt: float = _setting(
-        _STEPS.control_dt, unit="s", label="control_dt", metavar="S", kind=_POSITIVE,
+        _STEPS.control_dt, group=TIMING, unit="s", label="control_dt", metavar="S", kind=_POSITIVE,
         help="control period (zero-order hold), a multiple of --sim-dt, s",
         meaning="control period (zero-order hold)")
     estimator_dt: float = _setting(
-        _STEPS.estimator_dt, unit="s", label="estimator_dt", metavar="S", kind=_POSITIVE,
-        help="estimator period T_s (de-ccm), a multiple of --control-dt, s",
+        _STEPS.estimator_dt, group=TIMING,
+        unit="s", label="estimator_dt", metavar="S", kind=_POSITIVE,
+        help="estimator period T_s: de-ccm updates its disturbance estimate every T_s and "
+             "holds it in between, a multiple of --control-dt, s",
         meaning="estimator period T_s")
     log_dt: float = _setting(
-        _STEPS.log_dt, unit="s", label="log_dt", metavar="S", kind=_POSITIVE,
+        _STEPS.log_dt, group=TIMING, unit="s", label="log_dt", metavar="S", kind=_POSITIVE,
         help="logging period of rollout.npz and the recording, a multiple of --control-dt, s",
         meaning="logging period of `rollout.npz`")
     margin: str | float = _setting(
-        "body", unit="- or m", label="margin", metavar="body|paper|M", kind=Margin(),
+        "body", group=SCENARIO,
+        unit="- or m", label="margin", metavar="body|paper|M", kind=Margin(),
         help="planner clearance beyond each obstacle radius: body (the vehicle's extent plus "
              "a tube, 0.4018 m), paper (0.2 m) or a distance in m",
         meaning="obstacle clearance margin of the planner: `\"body\"`, `\"paper\"` or metres")
     disturbance_sign: float = _setting(
-        DEFAULT_SIGN, unit="-", label="disturbance sign", metavar="-1|1", kind=Sign(),
+        DEFAULT_SIGN, group=SCENARIO,
+        unit="-", label="disturbance sign", metavar="-1|1", kind=Sign(),
         null="a field other than `paper`",
         help="sign of the paper's disturbance field, dimensionless: -1 (the authors' code) "
              "or 1 (the paper's text)",
         meaning="sign s of the paper's field (-1: the authors' code, +1: the paper's text)")
     backend: str = _setting(
-        BACKENDS[0], help="mujoco (mj_step) or ode (RK4 on the analytic model)", unit="-",
+        BACKENDS[0], group=SCENARIO,
+        help="mujoco (mj_step) or ode (RK4 on the analytic model)", unit="-",
         label="backend", kind=Choice(lambda: BACKENDS, "backend"),
         meaning="`mujoco` (`mj_step`) or `ode` (RK4 on the analytic model)")
     mismatch: PlantMismatch | None = _setting(  # noqa: RUF009 (a field() with metadata)
-        None, help="plant scale factors", unit="-", label="mismatch", kind=_MISMATCH,
+        None, group=ROBUSTNESS,
+        help="plant scale factors", unit="-", label="mismatch", kind=_MISMATCH,
         summary_key="mismatch.mass, mismatch.inertia, mismatch.arm",
         meaning="plant scale factors (1.0 = nominal; `--mass-scale`, `--inertia-scale`, "
                 "`--arm-scale`: the MJCF plant against the controller's nominal model)")
     measurement_noise: float | tuple[float, ...] | None = _setting(
-        None, unit="state units", label="measurement noise", metavar="STD[,STD...]",
+        None, group=ROBUSTNESS,
+        unit="state units", label="measurement noise", metavar="STD[,STD...]",
         kind=StateStd(), null="none", default_text="none",
         help="std of the Gaussian noise on the measured state: one value or 6 "
              "comma-separated, in state units (m, rad, m/s, rad/s), seeded by --seed",
         meaning="std of the Gaussian noise on the state the controller sees, 6 values")
-    progress: bool = _setting(False, help="", unit="-", label="progress", kind=None,
+    progress: bool = _setting(False, group=OUTPUTS, help="", unit="-", label="progress", kind=None,
                               output=True)
     adaptation_gain: float = _setting(
-        DEFAULT_ADAPTATION_GAIN, help="Ad-CCM's Gamma (times I), dimensionless", unit="-",
+        DEFAULT_ADAPTATION_GAIN, group=CONTROLLER,
+        help="Ad-CCM's Gamma (times I), dimensionless", unit="-",
         label="adaptation gain", metavar="G", kind=_POSITIVE,
         meaning="Ad-CCM's Gamma (times I)")
     metric: str = _setting(
-        "own", unit="-", label="metric", metavar="NAME|PATH",
+        "own", group=CONTROLLER, unit="-", label="metric", metavar="NAME|PATH",
         kind=NameOrPath(lambda: tuple(METRIC_NAMES), resolve_metric_path),
         help="contraction metric: own (the project's synthesized metric), authors (the paper "
              "authors' published metric) or the path of a metric file written by "
@@ -214,14 +252,16 @@ class RunSettings:
                 "[authors-metric.md](authors-metric.md)), or the path given to `--metric` "
                 "(a file written by `decm-mj synth-ccm`)")
     law: str = _setting(
-        LAWS[0], unit="-", label="law", metavar="min-norm|cancel",
+        LAWS[0], group=CONTROLLER, unit="-", label="law", metavar="min-norm|cancel",
         kind=Choice(lambda: LAWS, "control law"),
-        help="control law of the contraction controllers: min-norm (the paper's) or cancel "
-             "(docs/control-laws.md)",
+        help="control law of the contraction controllers, how their input meets the robust "
+             "Riemann energy (RRE) condition: min-norm (the paper's smallest correction) or "
+             "cancel (docs/control-laws.md)",
         meaning="control law of the contraction controllers (`--law`): `min-norm` (the "
                 "paper's eq:qp, default) or `cancel` (docs/control-laws.md)")
     motor_tau: float = _setting(
-        DEFAULT_MOTOR_TAU, help="first-order thrust lag of each rotor, s", unit="s",
+        DEFAULT_MOTOR_TAU, group=ROBUSTNESS,
+        help="first-order thrust lag of each rotor, s", unit="s",
         label="motor_tau", metavar="S", kind=Number(lo=0.0, owner=check_motor_tau),
         default_text="0 = ideal thrust", summary_key="motor_tau_s",
         meaning="the rotors' first-order thrust lag (`--motor-tau`; 0 = ideal thrust). "
@@ -230,18 +270,21 @@ class RunSettings:
                 "update), thrust state starting at the hover thrust m g / 2; the ODE backend "
                 "applies the same filter")
     disturbance_scale: float = _setting(
-        1.0, help="factor on the disturbance field (matched and body parts), dimensionless",
+        1.0, group=ROBUSTNESS,
+        help="factor on the disturbance field (matched and body parts), dimensionless",
         unit="-", label="disturbance scale", metavar="F", kind=_POSITIVE,
         meaning="factor on the disturbance field, matched and body parts "
                 "(`--disturbance-scale`, > 0)")
     state_margin: float = _setting(
-        0.0, unit="-", label="state margin", metavar="F", kind=Number(lo=0.0, hi=0.5),
-        help="shrink the planner's state bounds X by this share of each interval (phi, v_x, "
-             "v_z, phidot), dimensionless; 0 = the paper's plans",
+        0.0, group=SCENARIO,
+        unit="-", label="state margin", metavar="F", kind=Number(lo=0.0, hi=0.5),
+        help="shrink the planner's state bounds X (the set the metric is certified on) by "
+             "this share of each interval (phi, v_x, v_z, phidot), dimensionless; 0 = the "
+             "paper's plans",
         meaning="share of each interval of phi, v_x, v_z, phidot by which the planner's "
                 "state bounds X are shrunk (`--state-margin`; 0 = the paper's plans)")
     certificate_floor_m: float = _setting(
-        DEFAULT_FLOOR_M, unit="m", label="certificate floor", metavar="M",
+        DEFAULT_FLOOR_M, group=CONTROLLER, unit="m", label="certificate floor", metavar="M",
         kind=Number(lo=0.0),
         help="floor of the certificate's energy-decay check, as a position offset at hover, "
              "m (the energy of that offset is added to both sides of the decay bound)",
@@ -249,14 +292,15 @@ class RunSettings:
                 "(`--certificate-floor-m`; see *The certificate*)",
         summary_key="certificate.conclusion.floor_m")
     predictor: str = _setting(
-        PREDICTORS[0], unit="-", label="predictor", kind=Choice(lambda: PREDICTORS,
+        PREDICTORS[0], group=CONTROLLER,
+        unit="-", label="predictor", kind=Choice(lambda: PREDICTORS,
                                                                 "predictor"),
         help="delay compensation of the contraction controllers: none, or model (predict "
              "the state at the delayed command's arrival with the controller's model)",
         meaning="delay compensation of the contraction controllers (`--predictor`): "
                 "`none` or `model`")
     assumed_delay_ms: float | None = _setting(
-        None, unit="ms", label="assumed delay", metavar="MS|none",
+        None, group=CONTROLLER, unit="ms", label="assumed delay", metavar="MS|none",
         kind=Number(lo=0.0, none=True), default_text="none = --delay-ms",
         null="`predictor` is `none`",
         help="input delay the predictor compensates, ms, or none (the plant's --delay-ms)",
@@ -264,14 +308,14 @@ class RunSettings:
                 "plant's `delay_ms`)")
 
     assumed_motor_tau: float = _setting(
-        DEFAULT_MOTOR_TAU, unit="s", label="assumed motor tau", metavar="S",
+        DEFAULT_MOTOR_TAU, group=CONTROLLER, unit="s", label="assumed motor tau", metavar="S",
         kind=Number(lo=0.0), default_text="0 = none", summary_key="assumed_motor_tau_s",
         null="`predictor` is `none`",
         help="the motor lag the predictor models (needs --predictor model), s",
         meaning="the rotors' first-order lag the predictor models (`--assumed-motor-tau`; "
                 "0 = none)")
     actuation: str | None = _setting(
-        None, unit="-", label="actuation", metavar="PRESET|none",
+        None, group=ROBUSTNESS, unit="-", label="actuation", metavar="PRESET|none",
         kind=Preset(lambda: tuple(ACTUATION_PRESETS), _actuation_values,
                     ("motor_tau", "delay_ms"), "actuation preset"),
         default_text="none",
@@ -281,14 +325,16 @@ class RunSettings:
         meaning="the actuation preset that set `motor_tau_s` and `delay_ms` "
                 "(`--actuation`; docs/control-laws.md)")
     controller_options: Mapping[str, Any] = _setting(
-        FrozenOptions(), unit="-", label="controller options", metavar="KEY=VALUE",
+        FrozenOptions(), group=CONTROLLER,
+        unit="-", label="controller options", metavar="KEY=VALUE",
         kind=Options(), default_text="none", summary_key="controller_options",
         help="an option of a plugin controller's factory (repeatable; VALUE a TOML value "
              "or a string), in its context's options",
         meaning="the options of a plugin controller's factory (`--controller-option "
                 "KEY=VALUE`, a SPEC's `controller_options` table); `{}` for none")
     disturbance: str = _setting(
-        DEFAULT_DISTURBANCE_NAME, unit="-", label="disturbance", metavar="NAME|MODULE:ATTR",
+        DEFAULT_DISTURBANCE_NAME, group=SCENARIO,
+        unit="-", label="disturbance", metavar="NAME|MODULE:ATTR",
         summary_key="disturbance_name",
         kind=Plugin(lambda: DISTURBANCES.builtin_names, DISTURBANCES.is_known,
                     "disturbance"),
@@ -298,7 +344,7 @@ class RunSettings:
                 "field), `none`, `gust` (a seeded Dryden gust force on the airframe), `push` "
                 "(a force pulse, body or matched), `constant`, or a plugin")
     disturbance_options: Mapping[str, Any] = _setting(
-        FrozenOptions(), unit="-", label="disturbance options", metavar="KEY=VALUE",
+        FrozenOptions(), group=SCENARIO, unit="-", label="disturbance options", metavar="KEY=VALUE",
         kind=Options(), default_text="none",
         help="an option of the disturbance field's factory (repeatable; VALUE a TOML value "
              "or a string), e.g. sigma=0.5",
@@ -493,11 +539,15 @@ def add_setting_argument(parser: argparse.ArgumentParser, name: str, *,
     parser.add_argument(flag(name), **options)
 
 
-def add_setting_arguments(parser: argparse.ArgumentParser) -> None:
+def add_setting_arguments(parser: argparse.ArgumentParser) -> dict:
     """One flag per run setting, generated from the declarations (the flags of
-    ``decm-mj run`` without its output flags)."""
+    ``decm-mj run`` without its output flags), each in the argument group its declaration
+    names (:data:`RUN_GROUPS`, in that order); returns {group name: argparse group}."""
+    groups = {name: parser.add_argument_group(name, description)
+              for name, description in RUN_GROUPS.items()}
     for name in setting_names():
-        add_setting_argument(parser, name)
+        add_setting_argument(groups[declaration(name).group], name)
+    return groups
 
 
 def settings_from_namespace(args: argparse.Namespace, **extra) -> RunSettings:
@@ -533,6 +583,6 @@ def glossary_rows() -> list[str]:
     return rows
 
 
-__all__ = ["RunSettings", "add_setting_argument", "add_setting_arguments", "declaration",
-           "flag", "glossary_rows", "setting_flags", "setting_names",
+__all__ = ["RUN_GROUPS", "RunSettings", "add_setting_argument", "add_setting_arguments",
+           "declaration", "flag", "glossary_rows", "setting_flags", "setting_names",
            "settings_from_namespace"]
