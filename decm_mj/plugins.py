@@ -68,6 +68,25 @@ class PluginSource:
         return asdict(self)
 
 
+def raised_at(exc: BaseException) -> str:
+    """" (file.py:line, in function)" of the innermost frame an exception was raised in, for
+    a one-line message about a plugin's failure; "" without a traceback or when it was raised
+    by decm-mj's own check of the plugin's result (the message says what was wrong)."""
+    tb, last = exc.__traceback__, None
+    while tb is not None:
+        last, tb = tb, tb.tb_next
+    if last is None:
+        return ""
+    code = last.tb_frame.f_code
+    path = Path(code.co_filename).resolve()
+    if _PACKAGE_DIR in path.parents:
+        return ""
+    return f" ({path.name}:{last.tb_lineno}, in {code.co_name})"
+
+
+_PACKAGE_DIR = Path(__file__).resolve().parent
+
+
 def _split_target(kind: str, target: str) -> tuple[str, list[str]]:
     module, sep, attr = target.partition(":")
     if not sep or not module or not attr or not all(p.isidentifier() for p in attr.split(".")):

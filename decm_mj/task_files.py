@@ -1,29 +1,10 @@
 """Task files: a navigation task in TOML, for flying one's own obstacle field.
 
-::
-
-    name = "four-posts"                  # optional; default: the file's stem
-    vehicle_start = [0.0, 0.0]           # where the vehicle really starts (m)
-    plan_start = [2.0, 0.0]              # where the plan starts (m); default: vehicle_start
-    goal = [8.0, 10.0]                   # m
-    horizon = [8.0, 18.0]                # bounds of the plan's free arrival time (s)
-    guess_waypoint = [5.0, 5.0]          # optional: the planner's initial guess passes here
-                                         # at mid-time (omit for a straight-line guess)
-    arena = { x = [-2.0, 17.0], z = [-2.0, 17.0] }   # the centre must stay in (m)
-    state_box = { x = [0.0, 15.0], z = [0.0, 15.0] } # the position box of X (m)
-
-    [[obstacles]]
-    name = "post1"
-    center = [3.1, 6.0]
-    radius = 0.6
-
-The built-in tasks keep the vehicle's start and the plan's start apart on purpose (the
-controller must pull a 2 m offset in); a task file may do the same. Every start and end is at
-rest and level. :func:`load_task_file` checks the geometry before anything is planned or
-flown and raises :class:`TaskFileError` (a ``ValueError``) naming the file and the problem:
-a start or the goal inside an obstacle (with the vehicle's extent), a point outside the arena
-or the state box, duplicate obstacle names, a guess waypoint inside an obstacle or outside the
-box, unknown keys.
+The format (every key, its unit and default, and what is checked) is documented in
+docs/plugins.md, *The task-file format*; ``examples/task_files/four_posts.toml`` is one.
+:func:`load_task_file` checks the geometry before anything is planned or flown and raises
+:class:`TaskFileError` (a ``ValueError``) naming the file and the problem;
+:func:`resolve_task` turns a ``--task`` value (a built-in, a file, a plugin) into a TaskSpec.
 """
 
 from __future__ import annotations

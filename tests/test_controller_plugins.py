@@ -310,3 +310,94 @@ def test_the_certificate_states_whether_the_disturbance_is_matched(name, options
     config, sim = settings.simulation(1.0)
     static = static_hypotheses(config, None, None, sim.disturbance)
     assert static.disturbance_matched is matched and static.hold is matched
+
+
+# ---- every plugin failure before the first sample: its own message, one line, exit 2 ----
+
+@pytest.mark.parametrize(("options", "message"), [
+    (["fail_in_reset=true"], "reset(t0, x0, control_dt) raised RuntimeError: fixture reset "
+                             "failure (fixture_controller.py:"),
+    (["fail_at=0"], "its first command(t, x) at t = 0 s raised RuntimeError: fixture failure "
+                    "at t = 0.000 s (fixture_controller.py:"),
+    (["u_offset=nan"], "with options {'u_offset': nan}: command(t, x) at t = 0 s returned a "
+                       "non-finite u [nan, nan]"),
+])
+def test_a_plugin_failing_before_its_first_sample_is_named_in_one_line(
+        tmp_path, on_path, capsys, options, message):
+    """With the recording on (the default): the plugin's message, not the recorder's."""
+    out = tmp_path / "first"
+    argv = ["run", "--controller", TRACKER, "--out", str(out), "--quiet"]
+    for option in options:
+        argv += ["--controller-option", option]
+    assert _code(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert f"controller '{TRACKER}'" in err and message in err and "nothing was flown" in err
+    assert "empty rollout" not in err and not out.exists()
+
+
+def test_a_plugin_field_with_a_nan_option_is_named_in_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.syspath_prepend(str(ROOT / "examples" / "plugin_package"))
+    out = tmp_path / "wind"
+    assert _code(["run", "--disturbance", "decm_mj_example.wind:make_sine_wind",
+                  "--disturbance-option", "amplitude=nan", "--out", str(out),
+                  "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert "disturbance 'decm_mj_example.wind:make_sine_wind' with options {'amplitude': " \
+           "nan}: body(t, x) at t = 0 s" in err and "non-finite body wrench" in err
+    assert not out.exists()
+
+
+def test_a_flight_that_raises_before_its_first_sample_keeps_the_message(tmp_path, on_path,
+                                                                         capsys):
+    """A controller that passes the check and fails in the flight's own reset: status
+    error with its message, files written, no recording of nothing hiding the message."""
+    import fixture_controller
+
+    fixture_controller._BUILT.clear()
+    out = tmp_path / "late"
+    code = _code(["run", "--controller", "fixture_controller:fails_when_flown", "--out",
+                  str(out), "--quiet"])
+    assert code == 1
+    err = capsys.readouterr().err
+    assert "fixture reset failure" in err and "empty rollout" not in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "error" and "fixture reset failure" in summary["reason"]
+    assert summary["recording"] is None and not (out / "recording.rrd").exists()
+
+
+def test_sweep_checks_each_plugin_s_first_sample_before_flying(tmp_path):
+    proc, out = _sweep(tmp_path, SWEEP.replace("{fail_at = 0.3}", "{fail_in_reset = true}"),
+                       "--jobs", "1")
+    assert proc.returncode == 2, proc.stderr
+    assert "fixture reset failure" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+    assert not list(out.glob("runs/*/row.json"))
+
+
+def test_the_documented_control_output_is_the_dataclass():
+    """docs/plugins.md's ControlOutput table: every field, required exactly when it has no
+    default, with the default the dataclass gives."""
+    import dataclasses
+    import math
+    import re
+
+    from decm_mj.types import ControlOutput
+
+    text = (ROOT / "docs" / "plugins.md").read_text()
+    section = text[text.index("What `command` returns"):text.index("**Summary fields.**")]
+    rows = {}
+    for line in section.splitlines():
+        m = re.match(r"\| `(\w+)` \| [^|]+ \| (yes|no \(([^)]*)\)) \|", line)
+        if m:
+            rows[m.group(1)] = m.group(3)  # None: required, else the documented default
+    fields = {f.name: f for f in dataclasses.fields(ControlOutput)}
+    assert list(rows) == list(fields)
+    for name, documented in rows.items():
+        default = fields[name].default
+        if documented is None:
+            assert default is dataclasses.MISSING, name
+        else:
+            shown = documented.strip("`")
+            assert (shown == "nan" and math.isnan(default)) or shown == str(default), name

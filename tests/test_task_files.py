@@ -96,3 +96,58 @@ def test_resolve_task_reads_names_paths_and_plugins(tmp_path, monkeypatch):
             resolve_task("task9")
     finally:
         sys.modules.pop("my_tasks", None)
+
+
+# ---- the format's documentation is the format ----------------------------------------
+
+PLUGINS_DOC = ROOT / "docs" / "plugins.md"
+
+
+def _format_section() -> str:
+    text = PLUGINS_DOC.read_text()
+    return text[text.index("### The task-file format"):text.index("## Register")]
+
+
+def test_the_documented_example_is_a_valid_task_file(tmp_path):
+    import re
+
+    (block,) = re.findall(r"```toml\n(.*?)```", _format_section(), re.S)
+    path = tmp_path / "documented.toml"
+    path.write_text(block)
+    spec = load_task_file(path)
+    assert spec.name == "four-posts" and spec.planned_start == (2.0, 0.0)
+    assert spec.target == (8.0, 10.0) and spec.guess_waypoint == (5.0, 5.0)
+    assert [o.name for o in spec.obstacles] == ["post1"]
+
+
+def test_the_key_table_lists_exactly_the_keys_a_file_may_have():
+    import re
+
+    from decm_mj.task_files import _KEYS
+
+    rows = [ln for ln in _format_section().splitlines() if ln.startswith("| `")]
+    documented = {re.sub(r"[\[\]]", "", re.match(r"\| `([^`]+)`", ln).group(1)) for ln in rows}
+    assert documented == _KEYS
+
+
+def test_plan_takes_a_task_file_and_a_task_plugin_as_run_does(tmp_path, capsys, monkeypatch):
+    """`decm-mj plan --task FILE.toml` plans (from the cache `run` fills) what `run` flies."""
+    import json
+
+    from decm_mj.cli import main
+
+    assert main(["plan", "--task", str(EXAMPLE), "--out", str(tmp_path / "file")]) == 0
+    monkeypatch.syspath_prepend(str(ROOT / "examples" / "plugin_package"))
+    assert main(["plan", "--task", "decm_mj_example.tasks:four_posts", "--out",
+                 str(tmp_path / "plugin")]) == 0
+    by_file = json.loads((tmp_path / "file" / "plan.json").read_text())
+    by_plugin = json.loads((tmp_path / "plugin" / "plan.json").read_text())
+    assert by_file["task"] == by_plugin["task"] == "four-posts"
+    assert by_file["cache_key"] == by_plugin["cache_key"]  # the same content, the same plan
+    assert by_file["settings"]["guess_waypoint"] == [5.0, 5.0]  # the file's own setting
+    from decm_mj.experiments.flight import flight_context
+    from decm_mj.experiments.settings import RunSettings
+
+    _, _, _, (_, _, _, run_key) = flight_context(RunSettings(task=str(EXAMPLE)))
+    assert by_file["cache_key"] == run_key
+    capsys.readouterr()

@@ -22,8 +22,8 @@ import numpy as np
 
 from decm_mj.dynamics.disturbance import DEFAULT_SIGN
 from decm_mj.fileio import json_default
-from decm_mj.params import get_task
-from decm_mj.planning.cache import PlanCache, cached_plan, default_cache
+from decm_mj.params import TaskSpec
+from decm_mj.planning.cache import PlanCache, cached_plan, default_cache, for_task
 from decm_mj.planning.model import PLAN_MODELS, DisturbanceModel, resolve_learning
 from decm_mj.planning.planner import (
     PLANNER_VERSION,
@@ -33,18 +33,21 @@ from decm_mj.planning.planner import (
     resolve_margin,
 )
 from decm_mj.recording.plan_figure import plot_plan
+from decm_mj.task_files import resolve_task
 
 PLAN_SAMPLE_DT = 1e-3
 
 
-def plan_command(task: str, learning: str | DisturbanceModel | None, out_dir: str | os.PathLike,
-                 margin: str | float = "body", *, settings: PlannerSettings | None = None,
+def plan_command(task: str | TaskSpec, learning: str | DisturbanceModel | None,
+                 out_dir: str | os.PathLike, margin: str | float = "body", *,
+                 settings: PlannerSettings | None = None,
                  use_cache: bool = True, cache: PlanCache | None = None,
                  disturbance_sign: float = DEFAULT_SIGN,
                  with_hit: bool = False) -> PlanResult | tuple[PlanResult, bool]:
-    """Plan ``task`` with the ``learning`` case's model (a case name, the path of a
-    learned-model file written by ``decm-mj train --out``, or a model object) and write the
-    plan files.
+    """Plan ``task`` (a built-in name, the path of a TOML task file, a task plugin, as
+    ``decm-mj run --task`` takes it, or a TaskSpec) with the ``learning`` case's model (a
+    case name, the path of a learned-model file written by ``decm-mj train --out``, or a
+    model object) and write the plan files.
 
     ``margin``: ``body`` (default), ``paper`` or metres; it overrides ``settings.margin``.
     ``use_cache=False`` always replans (and stores nothing); ``with_hit=True`` returns
@@ -56,7 +59,7 @@ def plan_command(task: str, learning: str | DisturbanceModel | None, out_dir: st
     from decm_mj.experiments.outputs import check_output_dir, write_manifest
 
     out = check_output_dir(out_dir)  # before planning: a bad --out is bad input
-    spec = get_task(task)
+    spec = task if isinstance(task, TaskSpec) else resolve_task(task)[0]
     if isinstance(learning, str) and learning.strip().lower() not in PLAN_MODELS:
         from decm_mj.experiments.flight import learned_models
 
@@ -65,7 +68,8 @@ def plan_command(task: str, learning: str | DisturbanceModel | None, out_dir: st
         _, learning, _ = learned_models(learning)
     case, model = resolve_learning(learning, disturbance_sign)
     margin_m = resolve_margin(margin)
-    s = dataclasses.replace(settings or PlannerSettings(), margin=margin_m)
+    # a task file's horizon bounds and guess waypoint, as `decm-mj run` plans it
+    s = for_task(dataclasses.replace(settings or PlannerSettings(), margin=margin_m), spec)
     if use_cache:
         label = f"{spec.name}-{case}-{margin if isinstance(margin, str) else margin_m}"
         result, key, hit = cached_plan(spec, model, s, cache=cache or default_cache(),
@@ -77,7 +81,7 @@ def plan_command(task: str, learning: str | DisturbanceModel | None, out_dir: st
     t, x, u = result.trajectory.dense(PLAN_SAMPLE_DT)
     np.savez_compressed(out / "plan.npz", t=t, x=x, u=u)
     result.trajectory.save(out / "trajectory.npz")
-    plot_plan(result.trajectory, out / "plan.png", result.margin_m,
+    plot_plan(result.trajectory, out / "plan.png", result.margin_m, obstacles=spec.obstacles,
               title=(f"{spec.name}, learning {case}: J = {result.cost_J:.1f}, "
                      f"T_a = {result.arrival_time_s:.2f} s, margin {result.margin_m:.3f} m"))
     info = {

@@ -31,8 +31,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from decm_mj.params import QuadrotorParams, TaskSpec
-from decm_mj.plugins import PluginError
+from decm_mj.plugins import PluginError, raised_at
 
 
 @dataclass(frozen=True)
@@ -40,7 +42,8 @@ class ControllerContext:
     """What a user's controller factory is built from (read-only).
 
     task: the flight's task (start, goal, obstacles, arena); reference: the plan to track
-    (``reference.state(t)`` (6,), ``reference.input(t)`` (2,) N, ``t0``, ``t_final`` in s);
+    (``reference.sample(t)`` for times (N,) s -> states (N, 6) and inputs (N, 2) N; ``t0``,
+    ``t_final`` in s; held at the goal after ``t_final``);
     params: the controller's nominal plant parameters (the plant may differ by
     ``--mass-scale`` etc.); control_dt: the control period, s; seed: the flight's seed;
     options: the user's options (``--controller-option KEY=VALUE``, a SPEC's
@@ -94,7 +97,7 @@ def build_user_controller(spec, factory, context):
     except Exception as exc:
         options = f" with options {dict(user.options)}" if user.options else ""
         raise PluginError(f"controller {spec.name!r} failed{options}: "
-                          f"{type(exc).__name__}: {exc}") from exc
+                          f"{type(exc).__name__}: {exc}{raised_at(exc)}") from exc
     if not callable(getattr(controller, "command", None)):
         raise PluginError(f"controller {spec.name!r} returned {type(controller).__name__}, "
                           "which has no command(t, x) method")
@@ -110,4 +113,68 @@ def build_user_controller(spec, factory, context):
     return controller
 
 
-__all__ = ["ControllerContext", "build_user_controller", "controller_context", "summary_fields"]
+#: The vector fields of a ControlOutput: (name, length, may be None).
+_OUTPUT_VECTORS = (("u", 2, False), ("x_ref", 6, False), ("u_ref", 2, False),
+                   ("d_est", 2, True), ("d_learned", 2, True))
+_OUTPUT_SCALARS = ("energy", "eeb")
+_OUTPUT_FLAGS = ("geodesic_converged", "rre_satisfied", "saturated")
+
+
+def check_output(out, who: str, t: float) -> None:
+    """PluginError naming the field if ``out`` is not a usable ControlOutput: u (2,) and
+    x_ref (6,), u_ref (2,) finite; d_est, d_learned (2,) or None; energy, eeb numbers (nan
+    allowed); the three flags present (docs/plugins.md, *The controller contract*)."""
+    missing = [f for f, _, _ in _OUTPUT_VECTORS if not hasattr(out, f)] + [
+        f for f in (*_OUTPUT_SCALARS, *_OUTPUT_FLAGS) if not hasattr(out, f)]
+    if missing:
+        raise PluginError(f"{who}: command(t, x) at t = {t:g} s returned "
+                          f"{type(out).__name__}, not a decm_mj.types.ControlOutput (missing "
+                          f"{', '.join(missing)})")
+    for field_name, n, optional in _OUTPUT_VECTORS:
+        value = getattr(out, field_name)
+        if value is None and optional:
+            continue
+        try:
+            v = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            v = np.full(0, np.nan)
+        if v.shape != (n,):
+            raise PluginError(f"{who}: command(t, x) at t = {t:g} s returned {field_name} of "
+                              f"shape {v.shape}, expected ({n},)")
+        if not np.all(np.isfinite(v)):
+            raise PluginError(f"{who}: command(t, x) at t = {t:g} s returned a non-finite "
+                              f"{field_name} {v.tolist()}")
+    for field_name in _OUTPUT_SCALARS:
+        try:
+            float(getattr(out, field_name))
+        except (TypeError, ValueError):
+            raise PluginError(f"{who}: command(t, x) at t = {t:g} s returned {field_name} "
+                              f"{getattr(out, field_name)!r}, not a number") from None
+
+
+def check_first_sample(controller, who: str, t0: float, x0, control_dt: float) -> None:
+    """Run ``reset(t0, x0, control_dt)`` and ``command(t0, x0)`` once on a controller that
+    will not fly (a throwaway instance) and check the output (:func:`check_output`): a
+    plugin that fails there fails before anything is flown, with its own message, the call
+    and where it raised, in one PluginError. A ControllerFailure at the first command is a
+    verdict of the flight (controller_failed), not an error here."""
+    from decm_mj.types import ControllerFailure
+
+    x0 = np.array(x0, dtype=float)
+    try:
+        controller.reset(float(t0), x0.copy(), float(control_dt))
+    except Exception as exc:
+        raise PluginError(f"{who}: reset(t0, x0, control_dt) raised {type(exc).__name__}: "
+                          f"{exc}{raised_at(exc)}") from exc
+    try:
+        out = controller.command(float(t0), x0.copy())
+    except ControllerFailure:
+        return
+    except Exception as exc:
+        raise PluginError(f"{who}: its first command(t, x) at t = {t0:g} s raised "
+                          f"{type(exc).__name__}: {exc}{raised_at(exc)}") from exc
+    check_output(out, who, float(t0))
+
+
+__all__ = ["ControllerContext", "build_user_controller", "check_first_sample", "check_output",
+           "controller_context", "summary_fields"]

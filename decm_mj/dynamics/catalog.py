@@ -24,14 +24,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from decm_mj.dynamics.body_forces import GustField, Push, is_matched
+from decm_mj.dynamics.body_forces import (
+    GustField,
+    Push,
+    checked_body,
+    has_body_force,
+    is_matched,
+)
 from decm_mj.dynamics.disturbance import (
     DEFAULT_SIGN,
     ConstantDisturbance,
     PaperDisturbance,
     ZeroDisturbance,
+    checked_value,
 )
-from decm_mj.plugins import PluginError, PluginSource, Registry
+from decm_mj.plugins import PluginError, PluginSource, Registry, raised_at
 
 #: The paper's field, the default of every flight.
 DEFAULT_DISTURBANCE_NAME = "paper"
@@ -145,5 +152,22 @@ def make_disturbance(name: str = DEFAULT_DISTURBANCE_NAME, options: Mapping | No
     return field, source
 
 
-__all__ = ["DEFAULT_DISTURBANCE_NAME", "DISTURBANCES", "ScaledField", "constant_field",
-           "gust_field", "make_disturbance", "no_field", "paper_field", "push_field"]
+def check_field_at(field, who: str, t: float, x) -> None:
+    """Evaluate a field once at (t, x) (s, state (6,)), its body part too, on an instance
+    that will not fly: PluginError naming ``who``, the call and the field's own message for
+    a field that raises or returns a wrong shape or a non-finite value (a plugin that fails
+    there fails before anything is flown)."""
+    x = np.array(x, dtype=float)
+    for part, check in (("d(t, x)", checked_value), ("body(t, x)", checked_body)):
+        if part == "body(t, x)" and not has_body_force(field):
+            continue
+        try:
+            check(field, float(t), x.copy())
+        except Exception as exc:
+            raise PluginError(f"{who}: {part} at t = {t:g} s: {type(exc).__name__}: {exc}"
+                              f"{raised_at(exc)}") from exc
+
+
+__all__ = ["DEFAULT_DISTURBANCE_NAME", "DISTURBANCES", "ScaledField", "check_field_at",
+           "constant_field", "gust_field", "make_disturbance", "no_field", "paper_field",
+           "push_field"]

@@ -177,12 +177,52 @@ def flight_context(settings: RunSettings):
     return spec, declared, context, (metric_path, model_path, plan, plan_key)
 
 
+def _plugin_name(kind: str, name: str, options) -> str:
+    """How a message names a plugin: its kind, its name and the options it was given."""
+    return f"{kind} {name!r}" + (f" with options {dict(options)}" if options else "")
+
+
+def check_first_samples(settings: RunSettings, build, reference, spec) -> None:
+    """Before a flight, the first sample of its plugins on instances that will not fly: a
+    controller that is not built in is built (``build()``), reset and asked for its first
+    command at the reference's start time and the task's actual start; a disturbance field
+    that is not built in is evaluated there. PluginError (one line, exit 2: nothing is
+    flown or written) naming the plugin, the call, its own message and where it raised,
+    for a reset or first command that raises or returns an unusable or non-finite output
+    (:func:`decm_mj.controllers.plugin.check_first_sample`) and for a field that raises or
+    returns a non-finite value (:func:`decm_mj.dynamics.catalog.check_field_at`)."""
+    from decm_mj.controllers.plugin import check_first_sample
+    from decm_mj.controllers.registry import controller_source
+    from decm_mj.dynamics.catalog import check_field_at
+    from decm_mj.plugins import BUILT_IN, PluginError
+
+    t0, x0 = float(reference.t0), spec.state(spec.actual_start)
+    try:
+        if controller_source(settings.controller) is not None:
+            check_first_sample(build(), _plugin_name("controller", settings.controller,
+                                                     settings.controller_options),
+                               t0, x0, settings.control_dt)
+        field, source = settings.disturbance_field()
+        if source.origin != BUILT_IN:
+            check_field_at(field, _plugin_name("disturbance", settings.disturbance,
+                                               settings.disturbance_options), t0, x0)
+    except PluginError as exc:
+        raise PluginError(f"{exc}; nothing was flown") from exc.__cause__
+
+
 def check_controller(settings: RunSettings):
-    """Build the flight's controller once without flying (a campaign's check of its plugins
-    before any flight); returns it. PluginError for a factory that raises, rejects an
-    option or returns no controller."""
-    _, declared, context, _ = flight_context(settings)
-    return declared.build(context)
+    """Build the flight's controller once without flying and try its plugins' first sample
+    (:func:`check_first_samples`): a campaign's check of its plugins before any flight;
+    returns the controller. PluginError for a factory that raises, rejects an option or
+    returns no controller, and for a failing first sample."""
+    spec, declared, context, _ = flight_context(settings)
+
+    def build():
+        return declared.build(context)
+
+    controller = build()
+    check_first_samples(settings, build, context.reference, spec)
+    return controller
 
 
 def run_flight(settings: RunSettings) -> RunResult:
@@ -203,6 +243,7 @@ def run_flight(settings: RunSettings) -> RunResult:
     def build():
         return declared.build(context)
 
+    check_first_samples(settings, build, reference, spec)
     # a user's controller has no numba hot path to compile
     warmup_s = None if declared.user_context else warm_up(settings, build, reference,
                                                           spec.state(spec.actual_start))
@@ -331,7 +372,9 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
     try:
         files = ["rollout.npz", "summary.json"]
         rollout.save(staged / "rollout.npz")
-        if recording:
+        if recording and len(rollout) == 0:  # nothing to record: say so, keep the error's
+            summary["recording"] = None      # message (the flight raised before a sample)
+        elif recording:
             from decm_mj.recording.rrd import write_recording
 
             metric = result.metric

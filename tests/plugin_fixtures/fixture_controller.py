@@ -1,10 +1,13 @@
 """A user's controller outside decm_mj (the plugin tests fly it by ``module:attr`` and, through
 the example package's entry point, by name): an LQR about hover tracking the plan, with its
 gain scaled by the option ``gain_scale``; ``fail_at`` (s) makes ``command`` raise at that time
-(a plugin failing mid-flight). Unknown options are rejected.
+(a plugin failing mid-flight, or at its first command with 0), ``fail_in_reset`` makes
+``reset`` raise, ``u_offset`` (N) is added to the command (nan: a non-finite command).
+Unknown options are rejected.
 
 Also the bad plugins of the tests: a factory that raises, one returning an object without
-``command``, and an attribute that is not a factory."""
+``command``, an attribute that is not a factory, and a factory whose controllers fail in
+``reset`` from the second one built on (decm-mj's check before a flight builds the first)."""
 
 from __future__ import annotations
 
@@ -16,7 +19,7 @@ from decm_mj.controllers.hover import hover_lqr_gain
 from decm_mj.params import input_set
 from decm_mj.types import ControlOutput
 
-OPTIONS = ("gain_scale", "fail_at")
+OPTIONS = ("gain_scale", "fail_at", "fail_in_reset", "u_offset")
 
 
 class FixtureTracker:
@@ -25,8 +28,10 @@ class FixtureTracker:
     name = "fixture-tracker"
     rate = math.nan
 
-    def __init__(self, reference, params, gain_scale: float, fail_at: float | None) -> None:
+    def __init__(self, reference, params, gain_scale: float, fail_at: float | None,
+                 fail_in_reset: bool = False, u_offset: float = 0.0) -> None:
         self.reference = reference
+        self.fail_in_reset, self.u_offset = fail_in_reset, u_offset
         self.gain = gain_scale * hover_lqr_gain(params)
         self.gain_scale = gain_scale
         self.fail_at = fail_at
@@ -35,6 +40,8 @@ class FixtureTracker:
         self.commands = 0
 
     def reset(self, t0: float, x0: np.ndarray, control_dt: float) -> None:
+        if self.fail_in_reset:
+            raise RuntimeError("fixture reset failure")
         self.commands = 0
 
     def command(self, t: float, x: np.ndarray) -> ControlOutput:
@@ -42,7 +49,7 @@ class FixtureTracker:
             raise RuntimeError(f"fixture failure at t = {t:.3f} s")
         x_ref, u_ref = self.reference.sample(np.array([t]))
         x_ref, u_ref = x_ref[0], u_ref[0]
-        raw = u_ref - self.gain @ (x - x_ref)
+        raw = u_ref - self.gain @ (x - x_ref) + self.u_offset
         u = np.clip(raw, self.lo, self.hi)
         self.commands += 1
         return ControlOutput(u=u, x_ref=x_ref, u_ref=u_ref, saturated=bool(np.any(u != raw)))
@@ -61,7 +68,9 @@ def make_tracker(context) -> FixtureTracker:
         raise ValueError(f"gain_scale must be > 0, got {scale}")
     fail_at = context.options.get("fail_at")
     return FixtureTracker(context.reference, context.params, scale,
-                          None if fail_at is None else float(fail_at))
+                          None if fail_at is None else float(fail_at),
+                          bool(context.options.get("fail_in_reset", False)),
+                          float(context.options.get("u_offset", 0.0)))
 
 
 def raising_factory(context):
@@ -73,3 +82,13 @@ def no_command_factory(context):
 
 
 NOT_A_FACTORY = 42
+
+_BUILT = []
+
+
+def fails_when_flown(context) -> FixtureTracker:
+    """The first controller built is sound, every later one fails in reset: it passes the
+    check before the flight and fails in the flight itself, before its first sample."""
+    _BUILT.append(1)
+    return FixtureTracker(context.reference, context.params, 1.0, None,
+                          fail_in_reset=len(_BUILT) > 1)

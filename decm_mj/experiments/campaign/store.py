@@ -124,18 +124,23 @@ def _counts_text(counts: Counter) -> str:
 
 def check_plugins(flights: Sequence[RunSettings]) -> None:
     """Call each plugin controller's factory once per distinct option set, with the first
-    matching flight's context, before any flight (the plugins were imported when the SPEC
-    was expanded): a factory that raises, rejects an option or returns no controller is
-    one SpecError (exit 2), not a row of errors per flight."""
-    from decm_mj.controllers.registry import controller_spec
+    matching flight's context, and try the first sample of the flight's plugins
+    (:func:`decm_mj.experiments.flight.check_first_samples`: the controller's reset and
+    first command, a plugin field's value), before any flight (the plugins were imported
+    when the SPEC was expanded): a factory that raises, rejects an option or returns no
+    controller, a reset or first command that raises or returns a non-finite input, a
+    field that raises is one SpecError (exit 2), not a row of errors per flight."""
+    from decm_mj.controllers.registry import controller_source
     from decm_mj.experiments.campaign.spec import SpecError
     from decm_mj.experiments.flight import check_controller
-    from decm_mj.plugins import PluginError
+    from decm_mj.plugins import BUILT_IN, PluginError
 
     seen = set()
     for s in flights:
-        key = (s.controller, s.controller_options)
-        if key in seen or not controller_spec(s.controller).user_context:
+        key = (s.controller, s.controller_options, s.disturbance, s.disturbance_options)
+        plugin = (controller_source(s.controller) is not None
+                  or s.disturbance_field()[1].origin != BUILT_IN)
+        if key in seen or not plugin:
             continue
         seen.add(key)
         try:
