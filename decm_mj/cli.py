@@ -269,10 +269,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      f"{DEFAULT_MAX_RUNS})")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    p = sub.add_parser("plugins", help="list the controllers, disturbance fields and tasks "
-                                       "a flight can name, and where each comes from")
-    p.add_argument("--kind", choices=("controller", "disturbance", "task"), default=None,
-                   help="list one kind only (default: all three)")
+    add_plugins_command(sub)
 
     p = sub.add_parser("paper", help="run the paper's experiments")
     p.add_argument("--out", default="results", metavar="DIR",
@@ -286,6 +283,28 @@ def build_parser() -> argparse.ArgumentParser:
                    help="run the flights on Ray: a local instance, or join a cluster "
                         "(default: the local process pool)")
     return parser
+
+
+def add_plugins_command(sub) -> None:
+    """``decm-mj plugins`` (the listing) and ``decm-mj plugins new controller NAME``."""
+    p = sub.add_parser("plugins", help="list the controllers, disturbance fields and tasks "
+                                       "a flight can name, and where each comes from; "
+                                       "`plugins new controller NAME` starts a new one",
+                       epilog="How to write each kind: docs/plugins.md.")
+    p.add_argument("--kind", choices=("controller", "disturbance", "task"), default=None,
+                   help="list one kind only (default: all three)")
+    actions = p.add_subparsers(dest="plugins_action", metavar="ACTION")
+    new = actions.add_parser(
+        "new", help="write a working plugin package to start from",
+        description="Write a controller plugin package into a new folder: its module (a PD "
+                    "tracker of the plan), its tests and its entry point in a pyproject.toml; "
+                    "it flies as written (see the README.md it writes).")
+    new.add_argument("new_kind", metavar="KIND", choices=("controller",),
+                     help="what the plugin is: controller")
+    new.add_argument("name", metavar="NAME", help="the plugin's name: lower-case letters, "
+                     "digits, '-' and '_' (its module: NAME with '-' as '_')")
+    new.add_argument("--out", metavar="DIR", default=None,
+                     help="the new folder (default: ./NAME); refused if it exists")
 
 
 def _dispatch(args: argparse.Namespace) -> int:
@@ -339,6 +358,10 @@ def _dispatch(args: argparse.Namespace) -> int:
                              record=args.record, max_runs=args.max_runs,
                              progress=not args.quiet)
     if args.command == "plugins":
+        if args.plugins_action == "new":
+            from decm_mj.commands.plugins import new_plugin_command
+
+            return new_plugin_command(args.new_kind, args.name, args.out)
         from decm_mj.commands.plugins import plugins_command
 
         return plugins_command(args.kind)

@@ -37,4 +37,23 @@ def plugins_command(kind: str | None = None) -> int:
     return 0
 
 
-__all__ = ["plugin_rows", "plugins_command"]
+def new_plugin_command(kind: str, name: str, out: str | None = None) -> int:
+    """``decm-mj plugins new controller NAME [--out DIR]``: write the package
+    (:mod:`decm_mj.commands.plugin_template`) and say how to fly, test and install it."""
+    from decm_mj.commands.plugin_template import new_controller_package, package_names
+
+    if kind != "controller":
+        raise ValueError(f"unknown plugin kind {kind!r} for `plugins new`; valid: controller")
+    _, module = package_names(name)
+    files = new_controller_package(name, out)
+    folder = files[0].parent
+    print(f"wrote {folder}/: " + ", ".join(f.relative_to(folder).as_posix() for f in files))
+    print(f"fly it:     PYTHONPATH={folder} decm-mj run --controller "
+          f"{module}.control:make_controller --out runs/{name}")
+    print(f"test it:    PYTHONPATH={folder} python -m pytest {folder}/tests")
+    print(f"install it: pip install -e {folder}   (then: decm-mj run --controller {name} ...)")
+    print("the contract it implements: docs/plugins.md")
+    return 0
+
+
+__all__ = ["new_plugin_command", "plugin_rows", "plugins_command"]
