@@ -546,7 +546,11 @@ def add_setting_arguments(parser: argparse.ArgumentParser) -> dict:
     groups = {name: parser.add_argument_group(name, description)
               for name, description in RUN_GROUPS.items()}
     for name in setting_names():
-        add_setting_argument(groups[declaration(name).group], name)
+        group = declaration(name).group
+        if group not in groups:
+            raise ValueError(f"run setting {name!r} declares help group {group!r}; valid: "
+                             f"{', '.join(RUN_GROUPS)}")
+        add_setting_argument(groups[group], name)
     return groups
 
 
