@@ -203,7 +203,7 @@ def check_first_samples(settings: RunSettings, build, reference, spec) -> None:
                                                      settings.controller_options),
                                t0, x0, settings.control_dt)
         field, source = settings.disturbance_field()
-        if source.origin != BUILT_IN:
+        if source is not None and source.origin != BUILT_IN:
             check_field_at(field, _plugin_name("disturbance", settings.disturbance,
                                                settings.disturbance_options), t0, x0)
     except PluginError as exc:

@@ -138,8 +138,9 @@ def check_plugins(flights: Sequence[RunSettings]) -> None:
     seen = set()
     for s in flights:
         key = (s.controller, s.controller_options, s.disturbance, s.disturbance_options)
+        field_source = s.disturbance_field()[1]
         plugin = (controller_source(s.controller) is not None
-                  or s.disturbance_field()[1].origin != BUILT_IN)
+                  or (field_source is not None and field_source.origin != BUILT_IN))
         if key in seen or not plugin:
             continue
         seen.add(key)
