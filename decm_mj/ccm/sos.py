@@ -59,6 +59,7 @@ import scipy.sparse as sp
 
 from decm_mj.ccm.condition import PERP_DIM, VERTICES, condition_basis, feature_time_derivatives
 from decm_mj.ccm.metric import Metric
+from decm_mj.ccm.names import SOS_DEFAULTS
 from decm_mj.ccm.normal_form import Exponent, Poly, fit_normal_form, multiply, normal_monomials
 from decm_mj.ccm.problem import (
     N_SYM,
@@ -122,12 +123,12 @@ class SosSettings:
     rate: float = 0.8
     degree: int = 2
     w_lower: float = 0.01
-    margin: float = 1e-6
-    max_margin: float = 1e-4
-    tolerance: float = 1e-9
+    margin: float = SOS_DEFAULTS.margin
+    max_margin: float = SOS_DEFAULTS.max_margin
+    tolerance: float = SOS_DEFAULTS.tolerance
     max_iter: int = 400
     mirror_symmetric: bool = True
-    max_condition_number: float = 1e4
+    max_condition_number: float = SOS_DEFAULTS.max_condition_number
     smooth_condition_number: float | None = None
 
     def __post_init__(self) -> None:

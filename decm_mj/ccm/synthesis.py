@@ -25,6 +25,7 @@ from decm_mj.ccm.condition import (
     symmetric_basis,
 )
 from decm_mj.ccm.metric import FEATURE_KINDS, Metric
+from decm_mj.ccm.names import GRID_DEFAULTS
 from decm_mj.ccm.problem import (
     N_SYM,
     SynthesisError,
@@ -59,11 +60,11 @@ class GridSettings:
     w_lower: float = 0.01
     n_phi: int = 15
     n_vx: int = 15
-    margin: float = 1e-6
-    tolerance: float = 1e-8
+    margin: float = GRID_DEFAULTS.margin
+    tolerance: float = GRID_DEFAULTS.tolerance
     max_iter: int = 400
     mirror_symmetric: bool = True
-    max_condition_number: float = 1e4
+    max_condition_number: float = GRID_DEFAULTS.max_condition_number
 
     def __post_init__(self) -> None:
         check_rate(self.rate)

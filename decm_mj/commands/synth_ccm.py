@@ -11,11 +11,13 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from decm_mj.ccm.build import METHODS, synth_ccm
-from decm_mj.ccm.metric import DEFAULT_METRIC_PATH, FEATURE_KINDS
-from decm_mj.ccm.problem import SynthesisError, SynthesisInfeasibleError
-from decm_mj.ccm.sos import SosSettings
-from decm_mj.ccm.synthesis import GridSettings
+from decm_mj.ccm.names import (
+    DEFAULT_METRIC_PATH,
+    FEATURE_KINDS,
+    GRID_DEFAULTS,
+    METHODS,
+    SOS_DEFAULTS,
+)
 from decm_mj.fileio import user_cache_dir
 
 #: The flag of each synth_ccm keyword an error may tell the user to change.
@@ -58,22 +60,22 @@ def add_arguments(parser) -> None:
                         help="sos only: flatten the metric within this condition number, "
                              "dimensionless (default: no smoothing)")
     parser.add_argument("--max-condition-number", type=float,
-                        default=SosSettings.max_condition_number, metavar="COND",
+                        default=SOS_DEFAULTS.max_condition_number, metavar="COND",
                         help="cap on w_upper / w_lower that keeps the program bounded, "
                              "dimensionless (default: "
-                             f"{SosSettings.max_condition_number:g})")
-    parser.add_argument("--margin", type=float, default=SosSettings.margin, metavar="M",
+                             f"{SOS_DEFAULTS.max_condition_number:g})")
+    parser.add_argument("--margin", type=float, default=SOS_DEFAULTS.margin, metavar="M",
                         help="the program imposes -C >= M I: room for the solver's errors, "
                              "which the a posteriori certificate must stay below, 1/s "
-                             f"(default: {SosSettings.margin:g})")
+                             f"(default: {SOS_DEFAULTS.margin:g})")
     parser.add_argument("--max-margin", type=float, default=None, metavar="M",
                         help="sos only: largest margin a stage is re-solved with when its "
                              "certificate fails at a smaller one (3 x the error found), 1/s "
-                             f"(default: {SosSettings.max_margin:g}, or --margin if larger)")
+                             f"(default: {SOS_DEFAULTS.max_margin:g}, or --margin if larger)")
     parser.add_argument("--tolerance", type=float, default=None, metavar="TOL",
                         help="Clarabel's gap and feasibility tolerance, dimensionless "
-                             f"(default: {SosSettings.tolerance:g} for sos, "
-                             f"{GridSettings.tolerance:g} for grid)")
+                             f"(default: {SOS_DEFAULTS.tolerance:g} for sos, "
+                             f"{GRID_DEFAULTS.tolerance:g} for grid)")
 
 
 def describe(exc: Exception) -> str:
@@ -111,6 +113,8 @@ def out_path(args) -> Path:
 
 def run(args) -> int:
     """Run ``synth-ccm`` from parsed arguments; print a summary; return the exit status."""
+    from decm_mj.ccm.build import synth_ccm
+    from decm_mj.ccm.problem import SynthesisError, SynthesisInfeasibleError
     from decm_mj.experiments.outputs import check_output_file
 
     path = check_output_file(out_path(args), "--out", suffix=".npz")
