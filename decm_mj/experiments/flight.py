@@ -22,7 +22,7 @@ from decm_mj.controllers.registry import BuildContext, controller_spec
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.fileio import git_commit, json_default, sha256_file
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
-from decm_mj.planning.reference import held_at_goal
+from decm_mj.planning.consistent import ConsistentReference, flight_reference
 from decm_mj.simulation.certificate import (
     CertificateSettings,
     certificate_events,
@@ -36,7 +36,8 @@ from decm_mj.version import __version__
 @dataclass
 class RunResult:
     """The outcome of :func:`run_flight`: the rollout (with its summary), the plan used,
-    the planned path (N, 6) and the metric (None for LQR)."""
+    the metric (None for LQR), the provenance, a user-code error (or None) and the reference
+    flown (``settings.reference``: a ConsistentReference, or the plan held at the goal)."""
 
     settings: RunSettings
     rollout: Rollout
@@ -44,6 +45,7 @@ class RunResult:
     metric: Metric | None
     provenance: dict = field(default_factory=dict)
     error: BaseException | None = None
+    reference: object = None
 
     @property
     def summary(self) -> dict:
@@ -172,7 +174,7 @@ def flight_context(settings: RunSettings):
     learned, planner_model, model_path = learned_models(settings.learning)
     plan, plan_key, _ = cached_plan(spec, planner_model, planner_settings(
         settings.margin, settings.state_margin, spec))
-    reference = held_at_goal(plan.trajectory, learned)
+    reference = flight_reference(plan.trajectory, settings.reference, learned)
     context = BuildContext(settings, metric, reference, learned, settings.builder_options())
     return spec, declared, context, (metric_path, model_path, plan, plan_key)
 
@@ -217,6 +219,7 @@ def run_flight(settings: RunSettings) -> RunResult:
         "learned_model_file": None if model_path is None else str(model_path),
         "learned_model_sha256": sha256_file(model_path),
         "plan_key": plan_key,
+        "reference_key": getattr(reference, "key", None) or None,
         "plugins": settings.plugin_sources(),
         "python": sys.version.split()[0],
     }
@@ -233,7 +236,7 @@ def run_flight(settings: RunSettings) -> RunResult:
         error = exc
     rollout.summary.update(declared.summary_fields(controller, settings))
     rollout.summary["hot_path_warmup_s"] = warmup_s
-    result = RunResult(settings, rollout, plan, metric, provenance, error)
+    result = RunResult(settings, rollout, plan, metric, provenance, error, reference)
     return result
 
 
@@ -287,6 +290,8 @@ def flight_summary(result: RunResult) -> dict:
         "plan_cost_J": result.plan.cost_J,
         "arrival_time_s": result.plan.arrival_time_s,
         "plan_margin_m": result.plan.margin_m,
+        "reference": s.reference,
+        "consistent_reference": consistent_reference_summary(result.reference),
         **sim,
         "provenance": result.provenance,
     }
@@ -296,6 +301,20 @@ def flight_summary(result: RunResult) -> dict:
         for key in ("rre_violations", "geodesic_failures"):
             summary[key] = None
     return summary
+
+
+#: The measurements of a consistent reference that summary.json states (docs/run-contract.md).
+CONSISTENT_REFERENCE_FIELDS = (
+    "method", "position_shift_max_m", "input_shift_max_N", "input_clipped_intervals",
+    "input_excess_max_N", "extension_s", "unmatched_defect_max", "defect_max")
+
+
+def consistent_reference_summary(reference) -> dict | None:
+    """The summary's ``consistent_reference`` block: what re-integrating the plan changed
+    and how consistent the result is (None for the plan's own reference)."""
+    if not isinstance(reference, ConsistentReference):
+        return None
+    return {name: reference.info.get(name) for name in CONSISTENT_REFERENCE_FIELDS}
 
 
 def _certificate_trace(settings: RunSettings, rollout: Rollout, summary: dict) -> dict:

@@ -26,11 +26,15 @@ class SampledReference:
     """A reference from samples t (N,) s (strictly increasing), x (N, 6), u (N, 2) N.
 
     xdot (N, 6) are the state derivatives at the samples for Hermite interpolation; by
-    default the nominal model's f(x) + B u (no disturbance).
+    default the nominal model's f(x) + B u (no disturbance). udot, optional, N/s: the inputs'
+    derivatives, (N, 2) one per sample or (N - 1, 2, 2) per interval at its [start, end]
+    (an input with kinks at samples); with them the input is a cubic Hermite polynomial too,
+    else it is linear between samples.
     """
 
     def __init__(self, t: np.ndarray, x: np.ndarray, u: np.ndarray,
-                 xdot: np.ndarray | None = None, model: PlanarQuadrotor | None = None) -> None:
+                 xdot: np.ndarray | None = None, model: PlanarQuadrotor | None = None,
+                 udot: np.ndarray | None = None) -> None:
         t = np.asarray(t, dtype=float)
         x = np.asarray(x, dtype=float)
         u = np.asarray(u, dtype=float)
@@ -47,17 +51,34 @@ class SampledReference:
         xdot = np.asarray(xdot, dtype=float)
         if xdot.shape != x.shape:
             raise ValueError(f"reference xdot {xdot.shape} does not match x {x.shape}")
-        self.t, self.x, self.u, self.xdot = t, x, u, xdot
+        du = None
+        if udot is not None:
+            udot = np.asarray(udot, dtype=float)
+            if udot.shape == u.shape:
+                du = np.stack([udot[:-1], udot[1:]], axis=1)
+            elif udot.shape == (t.size - 1, 2, INPUT_DIM):
+                du = udot
+            else:
+                raise ValueError(f"reference udot {udot.shape} must have the shape of u "
+                                 f"{u.shape} or ({t.size - 1}, 2, {INPUT_DIM})")
+            if not np.all(np.isfinite(udot)):
+                raise ValueError("reference udot must be finite")
+        self.t, self.x, self.u, self.xdot, self.udot = t, x, u, xdot, udot
+        self._du = du
         self.t0 = float(t[0])
         self.t_final = float(t[-1])
         self._tlist = t.tolist()
-        # per interval i: rows [x_i | u_i], [h x'_i | 0], [x_i+1 | u_i+1], [h x'_i+1 | 0]
+        # per interval i: rows [x_i | u_i], [h x'_i | h u'_i], [x_i+1 | u_i+1],
+        # [h x'_i+1 | h u'_i+1] (u' = 0 for a linear input)
         h = np.diff(t)[:, None]
         blocks = np.zeros((t.size - 1, 4, STATE_DIM + INPUT_DIM))
         blocks[:, 0, :STATE_DIM], blocks[:, 0, STATE_DIM:] = x[:-1], u[:-1]
         blocks[:, 1, :STATE_DIM] = h * xdot[:-1]
         blocks[:, 2, :STATE_DIM], blocks[:, 2, STATE_DIM:] = x[1:], u[1:]
         blocks[:, 3, :STATE_DIM] = h * xdot[1:]
+        if du is not None:
+            blocks[:, 1, STATE_DIM:] = h * du[:, 0]
+            blocks[:, 3, STATE_DIM:] = h * du[:, 1]
         self._blocks = blocks
         self._uniform_dt = None
         steps = np.diff(t)
@@ -86,8 +107,8 @@ class SampledReference:
         s = (t - ta) / (self._tlist[i + 1] - ta)
         s2 = s * s
         s3 = s2 * s
-        w = np.array(((2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2),
-                      (1.0 - s, 0.0, s, 0.0)))
+        cubic = (2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2)
+        w = np.array((cubic, cubic if self.udot is not None else (1.0 - s, 0.0, s, 0.0)))
         xu = w @ self._blocks[i]
         return xu[0, :STATE_DIM], xu[1, STATE_DIM:]
 
@@ -103,8 +124,28 @@ class SampledReference:
         s2, s3 = s * s, s * s * s
         x = ((2 * s3 - 3 * s2 + 1) * self.x[i] + (s3 - 2 * s2 + s) * h * self.xdot[i]
              + (-2 * s3 + 3 * s2) * self.x[i + 1] + (s3 - s2) * h * self.xdot[i + 1])
-        u = (1.0 - s) * self.u[i] + s * self.u[i + 1]
+        if self._du is None:
+            u = (1.0 - s) * self.u[i] + s * self.u[i + 1]
+        else:
+            u = ((2 * s3 - 3 * s2 + 1) * self.u[i] + (s3 - 2 * s2 + s) * h * self._du[i, 0]
+                 + (-2 * s3 + 3 * s2) * self.u[i + 1] + (s3 - s2) * h * self._du[i, 1])
         return x, u
+
+    def sample_xdot(self, t: np.ndarray) -> np.ndarray:
+        """Time derivative (N, 6) of the state interpolant at times t (N,) (the Hermite
+        cubic's slope: xdot at the samples); zero outside [t0, t_final] (the held state)."""
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if t.ndim != 1:
+            raise ValueError(f"sample times must be 1-D, got shape {t.shape}")
+        tc = np.clip(t, self.t0, self.t_final)
+        i = np.clip(np.searchsorted(self.t, tc, side="right") - 1, 0, self.t.size - 2)
+        h = (self.t[i + 1] - self.t[i])[:, None]
+        s = ((tc - self.t[i]) / h[:, 0])[:, None]
+        s2 = s * s
+        xd = ((6 * s2 - 6 * s) / h * self.x[i] + (3 * s2 - 4 * s + 1) * self.xdot[i]
+              + (-6 * s2 + 6 * s) / h * self.x[i + 1] + (3 * s2 - 2 * s) * self.xdot[i + 1])
+        xd[(t < self.t0) | (t > self.t_final)] = 0.0
+        return xd
 
 
 def integrate_nominal(u_of_t: Callable[[np.ndarray], np.ndarray], x0: np.ndarray,

@@ -110,6 +110,8 @@ DEFAULT_SIM_DT = DEFAULT_TIME_STEPS.sim_dt
 DEFAULT_CONTROL_DT = DEFAULT_TIME_STEPS.control_dt
 DEFAULT_REFERENCE_DURATION = 10.0
 OBSERVATION_KEYS = ("state", "reference", "tracking_error")
+#: The references made from the task's plan (``reference=`` names; the first is the default).
+PLANNED_REFERENCES = ("consistent", "plan")
 
 
 class Physics(dm_mujoco.Physics):
@@ -322,15 +324,17 @@ class Quad2DTracking(control.Task):
         return None if verdict is None else 0.0
 
 
-def planned_reference(spec: TaskSpec) -> Reference:
-    """The task's nominal plan (the committed cache; planned on a miss), held at the goal
-    with the hover input after its arrival time."""
+def planned_reference(spec: TaskSpec, kind: str = "consistent") -> Reference:
+    """The reference of the task's nominal plan (the committed cache; planned on a miss):
+    ``consistent`` (default: the plan re-integrated on the model, a trajectory of it,
+    :mod:`decm_mj.planning.consistent`) or ``plan`` (the collocation interpolant held at the
+    goal with the hover input after its arrival time)."""
     from decm_mj.planning.cache import cached_plan, for_task
+    from decm_mj.planning.consistent import flight_reference
     from decm_mj.planning.planner import PlannerSettings
-    from decm_mj.planning.reference import held_at_goal
 
-    return held_at_goal(cached_plan(spec, settings=for_task(PlannerSettings(), spec))[0]
-                        .trajectory)
+    plan = cached_plan(spec, settings=for_task(PlannerSettings(), spec))[0]
+    return flight_reference(plan.trajectory, kind)
 
 
 @dataclass(frozen=True)
@@ -371,8 +375,9 @@ def make_environment(spec: TaskSpec, *, reference: Reference | str | None = None
                      flat_observation: bool = False) -> control.Environment:
     """The environment of one task.
 
-    reference: a Reference, ``None``/``"plan"`` (default: the task's nominal plan, see
-    :func:`planned_reference`) or ``"straight"`` (a
+    reference: a Reference, ``None``/``"consistent"`` (default: the task's nominal plan made
+    a trajectory of the model, see :func:`planned_reference`), ``"plan"`` (the plan's own
+    interpolant held at the goal) or ``"straight"`` (a
     :class:`decm_mj.suite.reference.StraightLineReference` from the planned start to the target in
     10 s, no planner needed); disturbance: a field d(t, x) (default the paper's field with
     ``disturbance_sign``, -1 = the authors' code); sim_dt, control_dt: s (control_dt a
@@ -401,14 +406,14 @@ def environment_from_settings(spec: TaskSpec, settings: EnvironmentSettings
                           motor_tau=s.motor_tau, obstacles=obstacles)
     n_sub_steps = whole_multiple("control_dt", s.control_dt, "sim_dt", s.sim_dt)
     reference = s.reference
-    if reference is None or (isinstance(reference, str) and reference == "plan"):
-        reference = planned_reference(spec)
+    if reference is None or (isinstance(reference, str) and reference in PLANNED_REFERENCES):
+        reference = planned_reference(spec, reference or PLANNED_REFERENCES[0])
     elif isinstance(reference, str) and reference == "straight":
         reference = StraightLineReference(spec.planned_start, spec.target,
                                           DEFAULT_REFERENCE_DURATION)
     elif isinstance(reference, str):
-        raise ValueError(f"unknown reference {reference!r}; valid: 'plan', 'straight' or a "
-                         "Reference object")
+        raise ValueError(f"unknown reference {reference!r}; valid: 'consistent', 'plan', "
+                         "'straight' or a Reference object")
     disturbance = s.disturbance
     if disturbance is None:
         disturbance = PaperDisturbance(s.disturbance_sign)

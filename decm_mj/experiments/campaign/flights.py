@@ -142,26 +142,39 @@ def install_plans(plan_files: Mapping[str, bytes] | None) -> None:
             os.replace(tmp, target)
 
 
-def driver_plan_files(flights) -> dict[str, bytes]:
-    """{file name: bytes} of the cached plans the flights use (for workers elsewhere)."""
+def cached_plan_files(task: str, learning: str, margin, state_margin: float = 0.0) -> list:
+    """The cached files of (task, learning, margins): the plan's and its consistent
+    reference's, those that exist (looked up without planning or integrating anything)."""
     from decm_mj.experiments.flight import learned_models, planner_settings
-    from decm_mj.planning.cache import default_cache, plan_key
+    from decm_mj.planning.cache import default_cache, load_plan, plan_key
+    from decm_mj.planning.consistent import find_reference, reference_key
     from decm_mj.task_files import resolve_task
 
+    learned, model, _ = learned_models(learning)
+    spec = resolve_task(task)[0]
     cache = default_cache()
+    path = cache.find(plan_key(spec.planned_start, spec.target, model,
+                               planner_settings(margin, state_margin, spec),
+                               obstacles=spec.obstacles))
+    if path is None:
+        return []
+    trajectory = load_plan(path)[0].trajectory
+    reference = find_reference(reference_key(trajectory, learned), cache.read_dirs)
+    return [path] if reference is None else [path, reference]
+
+
+def driver_plan_files(flights) -> dict[str, bytes]:
+    """{file name: bytes} of the cached plans the flights use and their consistent
+    references (for workers elsewhere)."""
     files: dict[str, bytes] = {}
     for task, learning, margin, state_margin in sorted({(s.task, s.learning, s.margin,
                                                         s.state_margin)
                                                         for s in flights}, key=str):
         try:
-            _, model, _ = learned_models(learning)
+            paths = cached_plan_files(task, learning, margin, state_margin)
         except Exception:  # the flights report it themselves
             continue
-        spec = resolve_task(task)[0]
-        path = cache.find(plan_key(spec.planned_start, spec.target, model,
-                                   planner_settings(margin, state_margin, spec),
-                                   obstacles=spec.obstacles))
-        if path is not None:
+        for path in paths:
             files[path.name] = path.read_bytes()
     return files
 
@@ -278,6 +291,7 @@ __all__ = [
     "RECORD_MODES",
     "ROLLOUT_ONLY",
     "artifact_hashes",
+    "cached_plan_files",
     "code_version",
     "crashed_result",
     "driver_plan_files",

@@ -1,4 +1,5 @@
-"""The plans a store's flights need, made before the flights, on the store's executors.
+"""The plans a store's flights need (and their consistent references), made before the
+flights, on the store's executors.
 
 Each plan is cached by its own key (:func:`decm_mj.planning.cache.plan_key`: start, goal,
 the planner's disturbance model, the planner settings), independent of a flight's address.
@@ -53,45 +54,42 @@ def flight_task_spec(task: str):
 
 def ensure_plan(task: str, learning: str, margin, state_margin: float = 0.0) -> dict:
     """Load or compute (and cache) the plan a run of (task, learning, margin, state margin)
-    uses, exactly
-    as :func:`decm_mj.experiments.flight.run_flight` requests it. Returns {status, hit,
-    wall_time_s, reason} (an exception is recorded, never raised: the flights that need the
-    plan report it too)."""
+    uses, exactly as :func:`decm_mj.experiments.flight.run_flight` requests it, and its
+    consistent reference (:mod:`decm_mj.planning.consistent`, the default reference; made
+    here so that parallel flights never build the same one). Returns {status, hit (the
+    plan's), reference_hit, wall_time_s, reason} (an exception is recorded, never raised:
+    the flights that need the plan report it too)."""
     tic = time.perf_counter()
     try:
         from decm_mj.planning.cache import cached_plan
+        from decm_mj.planning.consistent import consistent_reference
 
-        _, planner_model, _ = learned_models(learning)
+        learned, planner_model, _ = learned_models(learning)
         spec = flight_task_spec(task)
-        _, _, hit = cached_plan(spec, planner_model,
-                                planner_settings(margin, state_margin, spec))
-        return {"status": "ok", "hit": bool(hit), "wall_time_s": time.perf_counter() - tic,
-                "reason": None}
+        plan, _, hit = cached_plan(spec, planner_model,
+                                   planner_settings(margin, state_margin, spec))
+        _, reference_hit = consistent_reference(plan.trajectory, learned)
+        return {"status": "ok", "hit": bool(hit), "reference_hit": bool(reference_hit),
+                "wall_time_s": time.perf_counter() - tic, "reason": None}
     except Exception as exc:
-        return {"status": "error", "hit": False, "wall_time_s": time.perf_counter() - tic,
+        return {"status": "error", "hit": False, "reference_hit": False,
+                "wall_time_s": time.perf_counter() - tic,
                 "reason": f"{type(exc).__name__}: {exc}"}
 
 
 def _cached(task: str, learning: str, margin, state_margin: float = 0.0) -> bool:
-    """Whether the plan of (task, learning, margins) is in the cache (looked up in the
-    driver, without loading it)."""
-    from decm_mj.planning.cache import default_cache, plan_key
+    """Whether the plan of (task, learning, margins) and its consistent reference are in the
+    cache (looked up in the driver, without planning)."""
+    from decm_mj.experiments.campaign.flights import cached_plan_files
 
     try:
-        _, model, _ = learned_models(learning)
+        return len(cached_plan_files(task, learning, margin, state_margin)) == 2
     except Exception:  # ensure_plan reports it
         return False
-    try:
-        spec = flight_task_spec(task)
-    except ValueError:  # ensure_plan reports it
-        return False
-    key = plan_key(spec.planned_start, spec.target, model,
-                   planner_settings(margin, state_margin, spec), obstacles=spec.obstacles)
-    return default_cache().find(key) is not None
 
 
 def _crashed_plan(exc: BaseException) -> dict:
-    return {"status": "error", "hit": False, "wall_time_s": 0.0,
+    return {"status": "error", "hit": False, "reference_hit": False, "wall_time_s": 0.0,
             "reason": f"the worker process died ({type(exc).__name__}: {exc})"}
 
 
@@ -113,7 +111,8 @@ def prepare_plans(flights: Sequence[RunSettings], *, jobs: int | None = None,
     todo = []
     for i, plan in enumerate(plans):
         if _cached(*plan):
-            results[i] = {"status": "ok", "hit": True, "wall_time_s": 0.0, "reason": None}
+            results[i] = {"status": "ok", "hit": True, "reference_hit": True,
+                          "wall_time_s": 0.0, "reason": None}
         else:
             todo.append((i, plan))
     if todo:
