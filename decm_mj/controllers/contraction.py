@@ -46,13 +46,15 @@ u_ref stay the present reference (the logged tracking error).
 
 The reference's derivative. dE/dt contains -2 gamma_s(0)^T M(x*) xdot*, where xdot* is the
 time derivative of the reference that is actually tracked. The paper writes F_l(x*, u*),
-equal to it for an exactly feasible reference. A collocation plan satisfies the dynamics
-only at its knots and midpoints: between them the Hermite cubic's derivative differs from
-F_l(x*, u*) by up to 0.04 (v_x channel, task 1, 60 segments; mean 8e-4). Because
-M = W^{-1} reaches 1/w_lower = 100, this defect enters dE/dt with a weight that dominates
-lambda E once E is small (about 1e-2), and E then stops decaying in MuJoCo even though the
-condition holds at every sample. So by default the law uses the trajectory's own
-derivative (``sample_xdot``, exact for the interpolant); ``reference_derivative="model"``
+equal to it for an exactly feasible reference. By default a flight tracks one: the plan
+re-integrated on the controller's model (:mod:`decm_mj.planning.consistent`), whose own
+derivative is F_l(x*, u*) to interpolation error. A collocation plan flown as it is
+(``--reference plan``) satisfies the dynamics only at its knots and midpoints: between them
+the Hermite cubic's derivative differs from F_l(x*, u*) by up to 0.05 in the unmatched rows
+in the plan's first and last second; because M = W^{-1} reaches 1/w_lower = 100, that
+defect makes E rise at the end of the plan. The law uses the tracked reference's own
+derivative (``sample_xdot``; ``reference_derivative="trajectory"``, the default: the xdot*
+that dE/dt actually contains, for either reference); ``reference_derivative="model"``
 restores the paper's F_l(x*, u*).
 """
 
