@@ -46,6 +46,7 @@ import itertools
 import json
 import math
 import os
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -180,6 +181,20 @@ def _mlp(learned_model) -> ExportedMLP:
     return learned_model
 
 
+def _write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file of its own (two processes that
+    build the same reference at once each rename a complete file into place)."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".json.tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+
+
 # ------------------------------------------------------------------------ the reference
 class ConsistentReference:
     """A reference that is a trajectory of the model F_l; satisfies
@@ -269,11 +284,9 @@ class ConsistentReference:
         info = json.dumps(self.info, indent=1, sort_keys=True)
         atomic_savez(path, format=np.array(_FORMAT), key=np.array(self.key),
                      info=np.array(info), settings=np.array(settings_json), **self.arrays())
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps({"key": self.key, "info": self.info,
-                                   "settings": json.loads(settings_json or "{}")},
-                                  indent=1, sort_keys=True) + "\n")
-        os.replace(tmp, path.with_suffix(".json"))
+        _write_text_atomic(path.with_suffix(".json"), json.dumps(
+            {"key": self.key, "info": self.info, "settings": json.loads(settings_json or "{}")},
+            indent=1, sort_keys=True) + "\n")
         return path
 
     @classmethod
