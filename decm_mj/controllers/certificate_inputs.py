@@ -16,6 +16,7 @@ from collections.abc import Callable
 import numpy as np
 
 from decm_mj.ccm.metric import Metric
+from decm_mj.dynamics.defect import unmatched_defect, unmatched_projector
 from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.geodesic.solver import GeodesicSolver
 from decm_mj.params import STATE_DIM
@@ -56,17 +57,19 @@ def weighted_unmatched_defect(metric: Metric, plant: PlanarQuadrotor, reference,
                               ) -> np.ndarray:
     """delta(t) = sqrt(r^T M(x*) r) (N,) at times t (N,), r = (I - B B^+)(xdot* -
     f(x*) - B (u* + d_hat(x*))) the part of the reference's defect that no input can
-    follow (B constant: the rows of p_x, p_z, phi, v_x), xdot* the reference's own time
-    derivative (:func:`reference_derivative`), d_hat the learned model (zero without)."""
+    follow (:func:`decm_mj.dynamics.defect.unmatched_defect`; B constant: the rows of p_x,
+    p_z, phi, v_x), xdot* the reference's own time derivative (a central difference of its
+    ``sample`` when it has no ``sample_xdot``), d_hat the learned model (zero without)."""
     t = np.asarray(t, dtype=float)
-    x_ref, u_ref = reference.sample(t)
-    x_ref = np.asarray(x_ref, dtype=float).reshape(len(t), STATE_DIM)
-    u_ref = np.asarray(u_ref, dtype=float).reshape(len(t), 2)
-    d_ref = (np.zeros_like(u_ref) if learned_model is None
-             else np.asarray(learned_model(x_ref), dtype=float).reshape(len(t), 2))
-    defect = reference_derivative(reference, t) - plant.xdot(x_ref, u_ref, d_ref)
-    B = np.asarray(plant.B_const, dtype=float)
-    unmatched = defect - defect @ (B @ np.linalg.pinv(B)).T
+    x_ref = np.asarray(reference.sample(t)[0], dtype=float).reshape(len(t), STATE_DIM)
+    if callable(getattr(reference, "sample_xdot", None)):
+        unmatched = unmatched_defect(reference, t, learned_model, plant.params)
+    else:
+        u_ref = np.asarray(reference.sample(t)[1], dtype=float).reshape(len(t), 2)
+        d_ref = (None if learned_model is None
+                 else np.asarray(learned_model(x_ref), dtype=float).reshape(len(t), 2))
+        defect = reference_derivative(reference, t) - plant.xdot(x_ref, u_ref, d_ref)
+        unmatched = defect @ unmatched_projector(plant.params).T
     return metric_norms(metric, x_ref, unmatched)
 
 
