@@ -60,7 +60,7 @@ from decm_mj.experiments.setting_kinds import (
 )
 from decm_mj.learning import LEARNING_CASES, resolve_learning_path
 from decm_mj.params import ALL_TASKS, DEFAULT_MOTOR_TAU, DEFAULT_TIME_STEPS
-from decm_mj.planning.consistent import REFERENCE_KINDS
+from decm_mj.planning import REFERENCE_KINDS
 from decm_mj.plugins import BUILT_IN
 from decm_mj.simulation.certificate import DEFAULT_FLOOR_M, CertificateSettings
 from decm_mj.simulation.config import BACKENDS, SimulationConfig, SimulationOptions
@@ -276,7 +276,8 @@ class RunSettings:
         meaning="share of each interval of phi, v_x, v_z, phidot by which the planner's "
                 "state bounds X are shrunk (`--state-margin`; 0 = the paper's plans)")
     reference: str = _setting(
-        REFERENCE_KINDS[0], unit="-", label="reference", metavar="consistent|plan",
+        REFERENCE_KINDS[0], group=SCENARIO, unit="-", label="reference",
+        metavar="consistent|plan",
         kind=Choice(lambda: REFERENCE_KINDS, "reference"),
         help="what the controller tracks: consistent (the plan re-integrated once on the "
              "controller's model, a trajectory of it; docs/planner.md) or plan (the "

@@ -60,12 +60,10 @@ from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.fileio import atomic_savez
 from decm_mj.learning.export import ExportedMLP
 from decm_mj.params import INPUT_DIM, STATE_DIM, QuadrotorParams, input_set
+from decm_mj.planning import REFERENCE_KINDS
 from decm_mj.planning.consistent_kernel import closed_loop_kernel
 from decm_mj.planning.reference import SampledReference
 
-#: How a flight's reference is made from its plan: ``consistent`` (this module) or ``plan``
-#: (the collocation interpolant held at the goal, :func:`decm_mj.planning.reference.held_at_goal`).
-REFERENCE_KINDS = ("consistent", "plan")
 #: Bumped when the construction changes: part of the cache key.
 CONSISTENT_VERSION = 1
 METHODS = ("closed-loop-lqr",)
