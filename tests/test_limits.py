@@ -32,7 +32,7 @@ from decm_mj.experiments.campaign.engine import check_distinct
 from decm_mj.experiments.campaign.spec import Campaign
 from decm_mj.experiments.flight import RunSettings
 from decm_mj.params import MAX_OBSTACLES
-from decm_mj.simulation.rollout import ROLLOUT_FIELDS
+from decm_mj.simulation.rollout import BOOL_FIELDS, ROLLOUT_FIELDS
 from decm_mj.task_files import MAX_COORDINATE_M, TaskFileError, load_task_file
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -61,10 +61,9 @@ def test_the_estimate_is_samples_times_bytes():
     assert e.logged_samples == pytest.approx(logged)
     assert e.memory_bytes == pytest.approx(control * CONTROL_SAMPLE_BYTES
                                            + logged * logged_row_bytes())
-    # the logged row: every rollout field (float64; the 3 flags one byte) + a 9 x 6 geodesic
-    floats = sum(math.prod(t) for n, t in ROLLOUT_FIELDS.items()
-                 if n not in ("saturated", "geodesic_converged", "rre_satisfied"))
-    assert logged_row_bytes() == 8 * floats + 3 + 9 * 6 * 8
+    # the logged row: every rollout field (float64; the flags one byte) + a 9 x 6 geodesic
+    floats = sum(math.prod(t) for n, t in ROLLOUT_FIELDS.items() if n not in BOOL_FIELDS)
+    assert logged_row_bytes() == 8 * floats + len(BOOL_FIELDS) + 9 * 6 * 8
     # linear in the duration and in the rates
     twice = estimate_flight(RunSettings(duration=20.0))
     assert twice.memory_bytes == pytest.approx(2 * e.memory_bytes)

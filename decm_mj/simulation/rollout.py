@@ -39,7 +39,8 @@ ROLLOUT_FIELDS: dict[str, tuple[int, ...]] = {
     "guard_clipped": (),
     "reference_defect": (),
 }
-_BOOL_FIELDS = {"saturated", "geodesic_converged", "rre_satisfied", "guard_clipped"}
+#: The boolean arrays (stored one byte each).
+BOOL_FIELDS = {"saturated", "geodesic_converged", "rre_satisfied", "guard_clipped"}
 #: arrays added after the first files were written: (value when a file lacks them)
 _ADDED_LATER = {"rre_satisfied": True, "guard_clipped": False, "reference_defect": np.nan}
 
@@ -75,7 +76,7 @@ class Rollout:
     def __post_init__(self) -> None:
         n = np.shape(self.t)[0] if np.ndim(self.t) else 0
         for name, tail in ROLLOUT_FIELDS.items():
-            arr = np.asarray(getattr(self, name), dtype=bool if name in _BOOL_FIELDS else float)
+            arr = np.asarray(getattr(self, name), dtype=bool if name in BOOL_FIELDS else float)
             if arr.shape != (n, *tail):
                 raise ValueError(
                     f"rollout field {name} has shape {arr.shape}, expected {(n, *tail)}")
@@ -87,7 +88,7 @@ class Rollout:
     @classmethod
     def empty(cls, n: int = 0, geodesic_samples: int = 0) -> Rollout:
         """Preallocated zeros for n samples (geodesic (n, S, 6) if S > 0)."""
-        kw = {name: np.zeros((n, *tail), dtype=bool if name in _BOOL_FIELDS else float)
+        kw = {name: np.zeros((n, *tail), dtype=bool if name in BOOL_FIELDS else float)
               for name, tail in ROLLOUT_FIELDS.items()}
         geo = np.zeros((n, geodesic_samples, 6)) if geodesic_samples else None
         return cls(**kw, geodesic=geo)
