@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import sys
 
+from decm_mj.commands.summary_line import detail_lines, summary_line
 from decm_mj.experiments.budget import ResourceLimits
 from decm_mj.experiments.flight import RunSettings, run_and_write
 from decm_mj.experiments.settings import settings_from_namespace
@@ -32,41 +33,14 @@ def limits_from_args(args) -> ResourceLimits:
     return ResourceLimits(max_memory_gb=args.max_memory_gb, max_hours=args.max_hours)
 
 
-#: The fields ``decm-mj run`` prints (summary.json has them at full precision).
-PRINTED_FIELDS = ("status", "cost_J", "final_position_error_m",
-                  "max_position_error_after_1s_m", "min_clearance_m", "collided",
-                  "energy_bound_ratio_max", "saturated_samples", "geodesic_failures",
-                  "wall_time_s", "realtime_factor")
-
-
-def format_value(value, digits: int = 4) -> str:
-    """A summary value for the terminal: floats with ``digits`` significant digits (times in
-    s to the millisecond), ``null`` as "n/a", everything else as is."""
-    if value is None:
-        return "n/a"
-    if isinstance(value, bool) or not isinstance(value, float):
-        return str(value)
-    return f"{value:.{digits}g}"
-
-
 def print_summary(summary: dict, out_dir) -> None:
-    metric = f" / metric {summary['metric']}" if summary.get("metric") else ""
-    print(f"{summary['task']} / {summary['controller']} / learning {summary['learning']}"
-          f"{metric} -> {out_dir}")
-    for k in PRINTED_FIELDS:
-        if k in summary:
-            print(f"  {k:30s} {format_value(summary[k])}")
-    block = summary.get("certificate") or {}
-    if block:  # the certificate (decm_mj.simulation.certificate)
-        held = {True: "held", False: "violated", None: "not applicable"}[block.get("held")]
-        print(f"  {'certificate':30s} {held} ({block.get('reason_code')})")
-        if block.get("reason"):
-            print(f"  {'':30s} {block['reason']}")
-    warmup = summary.get("hot_path_warmup_s")
-    if warmup is not None and warmup >= 1.0:
-        print(f"  {'hot_path_warmup_s':30s} {warmup:.1f}  (compilation, not in wall_time_s)")
-    if summary.get("status") not in ("ok", "interrupted"):
-        print(f"  reason: {summary.get('reason')}")
+    """The flight's verdict in one line (:func:`decm_mj.commands.summary_line.summary_line`),
+    where its files are, then the details."""
+    print(summary_line(summary))
+    metric = f", metric {summary['metric']}" if summary.get("metric") else ""
+    print(f"  learning {summary.get('learning')}{metric} -> {out_dir}")
+    for line in detail_lines(summary):
+        print(line)
 
 
 def run_command(args) -> int:
