@@ -279,10 +279,11 @@ TRACKING = Study(
               "Theorem 1's promise holds on the DE-CCM tracking flights (tasks 1-3, every "
               "learning case)", "Theorem 1 (the summary's certificate block, "
               "docs/run-contract.md)",
-              "certificate held: on every span where the input is unsaturated, the robust "
-              "Riemann energy condition and the EEB hold and the geodesic converged, "
-              f"E(t) + E_f <= (1 + {DEFAULT_TOLERANCE:g}) (min_s E(s) e^(-2 lambda (t - s)) "
-              f"+ E_f), E_f the energy of a {DEFAULT_FLOOR_M * 1e3:g} mm offset",
+              "certificate held: the static hypotheses hold, and on every span where the "
+              "applied input is in U, the robust Riemann energy condition and the EEB hold, "
+              "the geodesic converged and the reference is a trajectory of the model, "
+              f"E(t) <= (1 + {DEFAULT_TOLERANCE:g}) min_s E(s) e^(-2 lambda (t - s)) + E_f, "
+              f"E_f the energy of a {DEFAULT_FLOOR_M * 1e3:g} mm offset",
               _t7, quick_outcome="not reproduced"),
     ),
     figures=(
