@@ -445,7 +445,7 @@ def _verdict(s: CertificateSettings, static: StaticHypotheses, has_rate: bool,
     unexplained = sum(1 for names in explained if not names)
     head = (f"violated: E rose above its certified decay in {n_ep} episode"
             f"{'s' if n_ep != 1 else ''} from {conclusion['first_violation_s']:.4g} s "
-            f"(largest ratio {conclusion['ratio_max']:.3g})")
+            f"(largest ratio {conclusion['ratio_max']:.4g})")
     if unexplained:
         return False, "unexplained", (
             f"{head}; {unexplained} of them explained by no diagnostic (a bug or a missing "
