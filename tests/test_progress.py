@@ -90,7 +90,9 @@ def test_run_to_a_file_writes_few_plain_progress_lines(tmp_path):
     assert "\r" not in text
     progress = [ln for ln in text.splitlines() if ln.startswith("simulate:")]
     assert 1 <= len(progress) < 20, text
-    assert "status" in text and "cost_J" in text  # the summary is unchanged
+    verdict = text.splitlines()[len(progress)]  # the one-line verdict follows the progress
+    assert verdict.startswith("ok  task1  de-ccm/min-norm"), text
+    assert " J " in verdict and "plan cost J" in text  # then the details
 
 
 def test_campaign_and_pool_bars_are_plain_off_a_terminal():
