@@ -1,13 +1,17 @@
 """Reference flights: a fixed set of ``decm-mj run`` invocations whose rollouts must stay
 bitwise the same across refactors (or change for a reason the docs state).
 
-    python benchmarks/reference_flights.py record   # fly them, write the reference file
-    python benchmarks/reference_flights.py check    # fly them again, compare, print a table
+    python benchmarks/reference_flights.py record           # fly them, write the reference file
+    python benchmarks/reference_flights.py check            # fly them again, compare, print a table
+    python benchmarks/reference_flights.py record --quick   # the same for the quick set
+    python benchmarks/reference_flights.py check --quick
 
 The reference file (``tests/data/reference_flights.json``) keeps, per flight, its flags, the
 SHA-256 of every array of its ``rollout.npz``, its status and a few summary numbers. ``check``
 compares every array that the reference lists (a rollout may gain new arrays) and exits 1 on
-a difference; ``tests/test_reference_flights.py`` (marked slow) runs it.
+a difference. The quick set (:data:`QUICK_FLIGHTS`, three one-second flights, kept in
+``tests/data/reference_flights_quick.json``) runs in the default test suite
+(``tests/test_reference_flights.py``); the full set is marked slow (``make test-slow``).
 """
 
 from __future__ import annotations
@@ -45,6 +49,16 @@ FLIGHTS: dict[str, list[str]] = {
     "noise-task1": ["--task", "task1", "--measurement-noise", "0.001", "--seed", "3"],
     "motor-lag-task1": ["--task", "task1", "--motor-tau", "0.02", "--filter-kf", "30"],
 }
+#: The quick set (default test suite): one-second flights on three paths (the default
+#: controller; the cancel law with a learned model; LQR on the ODE plant).
+QUICK_FLIGHTS: dict[str, list[str]] = {
+    "de-ccm-task1-1s": ["--task", "task1", "--duration", "1"],
+    "cancel-good-task2-1s": ["--task", "task2", "--law", "cancel", "--learning", "good",
+                             "--duration", "1"],
+    "lqr-ode-task3-1s": ["--task", "task3", "--controller", "lqr", "--backend", "ode",
+                         "--duration", "1"],
+}
+QUICK_REFERENCE_FILE = ROOT / "tests" / "data" / "reference_flights_quick.json"
 #: summary numbers kept beside the hashes (to say what changed when a hash does)
 SUMMARY_FIELDS = ("status", "cost_J", "final_position_error_m", "min_clearance_m",
                   "duration_s")
@@ -68,7 +82,7 @@ def array_hashes(path: Path) -> dict[str, str]:
 
 def fly(name: str) -> dict:
     """Fly one reference flight in a temporary folder; its flags, hashes and numbers."""
-    flags = FLIGHTS[name]
+    flags = {**FLIGHTS, **QUICK_FLIGHTS}[name]
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / name
         proc = subprocess.run([*_decm_mj(), "run", *flags, "--out", str(out),
@@ -99,16 +113,29 @@ def compare(reference: dict[str, dict], flown: dict[str, dict]) -> list[str]:
     return problems
 
 
-def main(argv: list[str]) -> int:
+def main(argv: list[str], reference_file: Path | None = None) -> int:
+    """``record`` or ``check`` (default), ``--quick`` for the quick set, then optional flight
+    names; ``reference_file`` replaces the set's reference file (a test's own copy)."""
+    quick = "--quick" in argv
+    argv = [a for a in argv if a != "--quick"]
     mode = argv[0] if argv else "check"
-    names = list(FLIGHTS) if len(argv) < 2 else argv[1:]
+    if mode not in ("record", "check"):
+        print(f"unknown mode {mode!r}: record or check", file=sys.stderr)
+        return 2
+    flights = QUICK_FLIGHTS if quick else FLIGHTS
+    names = list(flights) if len(argv) < 2 else argv[1:]
+    unknown = [n for n in names if n not in flights]
+    if unknown:
+        print(f"unknown flight {unknown[0]!r}; valid: {', '.join(flights)}", file=sys.stderr)
+        return 2
+    path = reference_file or (QUICK_REFERENCE_FILE if quick else REFERENCE_FILE)
     flown = fly_all(names)
     if mode == "record":
-        REFERENCE_FILE.parent.mkdir(parents=True, exist_ok=True)
-        REFERENCE_FILE.write_text(json.dumps(flown, indent=1) + "\n")
-        print(f"wrote {len(flown)} reference flights to {REFERENCE_FILE}")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(flown, indent=1) + "\n")
+        print(f"wrote {len(flown)} reference flights to {path}")
         return 0
-    reference = json.loads(REFERENCE_FILE.read_text())
+    reference = json.loads(path.read_text())
     reference = {k: v for k, v in reference.items() if k in flown}
     print(f"{'flight':22s} {'status':10s} {'cost_J':>9s} {'final m':>9s}  bitwise")
     problems = compare(reference, flown)
