@@ -24,7 +24,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from decm_mj.experiments.campaign import run_campaign
-from decm_mj.experiments.flight import RunSettings, run_flight
+from decm_mj.experiments.flight import run_flight
+from decm_mj.experiments.settings import RunSettings
 
 EXECUTORS = {"pool1": {"jobs": 1}, "pool2": {"jobs": 2}, "ray": {"jobs": 2, "ray": "local"}}
 

@@ -35,7 +35,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from decm_mj.controllers import contraction
-from decm_mj.experiments.flight import RunSettings, run_flight
+from decm_mj.experiments.flight import run_flight
+from decm_mj.experiments.settings import RunSettings
 
 
 def main() -> None:

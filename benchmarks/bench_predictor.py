@@ -51,7 +51,8 @@ def time_prediction(delay_ms: float, calls: int = 20000) -> float:
 
 
 def fly(delay_ms: float, predictor: str) -> dict:
-    from decm_mj.experiments.flight import RunSettings, run_flight
+    from decm_mj.experiments.flight import run_flight
+    from decm_mj.experiments.settings import RunSettings
 
     s = run_flight(RunSettings(task="task1", law="cancel", delay_ms=delay_ms,
                                predictor=predictor)).rollout.summary

@@ -23,7 +23,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np
 
-from decm_mj.experiments.flight import RunSettings, run_flight
+from decm_mj.experiments.flight import run_flight
+from decm_mj.experiments.settings import RunSettings
 from decm_mj.simulation.mjcf import PlantMismatch
 
 LATE_S = 4.0

@@ -38,20 +38,16 @@ REFERENCES = ("plan", "consistent")
 def defect_rows(learning: str) -> list[dict]:
     from decm_mj.ccm.metric import load_metric
     from decm_mj.dynamics.defect import metric_norm, unmatched_defect
-    from decm_mj.experiments.flight import learned_models, planner_settings
-    from decm_mj.params import get_task
-    from decm_mj.planning.cache import cached_plan
-    from decm_mj.planning.consistent import consistent_reference
+    from decm_mj.experiments.resolve import resolve
+    from decm_mj.experiments.settings import RunSettings
     from decm_mj.planning.reference import held_at_goal
 
     metric = load_metric()
-    learned, planner_model, _ = learned_models(learning)
     rows = []
     for task in TASKS:
-        spec = get_task(task)
-        plan = cached_plan(spec, planner_model, planner_settings("body", 0.0, spec))[0]
-        traj = plan.trajectory
-        consistent = consistent_reference(traj, learned)[0]
+        flight = resolve(RunSettings(task=task, learning=learning, reference="consistent"))
+        learned, made = flight.learned_model, flight.plan_request.make()
+        traj, consistent = made.result.trajectory, made.reference
         t_a = traj.t_final
         t = np.linspace(0.0, t_a, round(t_a / 5e-5) + 1)
         windows = {"first": t < 1.0, "middle": (t >= 1.0) & (t < t_a - 1.0),

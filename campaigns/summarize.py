@@ -14,8 +14,8 @@ import json
 import statistics
 from pathlib import Path
 
-from decm_mj.experiments.campaign.report import stats_table
-from decm_mj.experiments.campaign.table import read_table
+from decm_mj.experiments.campaign.readme import stats_table
+from decm_mj.experiments.store.table import read_table
 
 FAULTS = (("faults-delay", "delay_ms", "input delay (ms), no filter"),
           ("faults-delay-kf30", "delay_ms", "input delay (ms), filter k_f = 30 rad/s"),

@@ -208,8 +208,8 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from decm_mj.experiments.campaign.flights import RECORD_MODES
     from decm_mj.experiments.campaign.spec import DEFAULT_MAX_RUNS
+    from decm_mj.experiments.store.record_modes import RECORD_MODES
 
     parser = _Parser(
         prog="decm-mj", description="MuJoCo testbed for DE-CCM under learned dynamics. "

@@ -7,9 +7,10 @@
   ``python -m decm_mj.planning.cache --rebuild-committed``.
 - :func:`user_cache_dir`: where commands put what they make when no ``--out`` is given
   (``$DECM_MJ_CACHE_DIR``, else ``$XDG_CACHE_HOME/decm-mj``, else ``~/.cache/decm-mj``).
-- :func:`atomic_savez`: a file is written to a temporary name in the target directory and
-  renamed into place, so a reader never sees half a file and a failed write leaves nothing
-  behind. The result is readable by everyone (0644; ``mkstemp`` would leave 0600).
+- :func:`atomic_write` (bytes or text) and :func:`atomic_savez` (arrays): the one atomic
+  writer: a file is written to a temporary name in the target directory and renamed into
+  place, so a reader never sees half a file and a failed write leaves nothing behind. The
+  result is readable by everyone (0644; ``mkstemp`` would leave 0600).
 - :func:`json_default`: the one JSON encoder hook for numpy values and paths.
 - :func:`sha256_file`, :func:`git_commit`: provenance of artifacts and code.
 """
@@ -48,20 +49,33 @@ def user_cache_dir(*parts: str) -> Path:
     return base.joinpath(*parts)
 
 
-def atomic_savez(path: str | os.PathLike, *, compressed: bool = True, **arrays) -> Path:
-    """Write ``arrays`` to ``path`` (.npz) atomically; returns the path."""
+def _atomic(path: str | os.PathLike, write, suffix: str) -> Path:
+    """Write ``path`` atomically: ``write(tmp)`` fills a temporary file beside it, which is
+    then made readable by everyone and renamed into place (removed if ``write`` raises)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
     os.close(fd)
     try:
-        (np.savez_compressed if compressed else np.savez)(tmp, **arrays)
+        write(tmp)
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
+    """Write ``data`` (bytes, or text as UTF-8) to ``path`` atomically; returns the path."""
+    blob = data.encode() if isinstance(data, str) else bytes(data)
+    return _atomic(path, lambda tmp: Path(tmp).write_bytes(blob), ".tmp")
+
+
+def atomic_savez(path: str | os.PathLike, *, compressed: bool = True, **arrays) -> Path:
+    """Write ``arrays`` to ``path`` (.npz) atomically; returns the path."""
+    return _atomic(path, lambda tmp: (np.savez_compressed if compressed else np.savez)(
+        tmp, **arrays), ".npz")
 
 
 def json_default(value):

@@ -18,7 +18,8 @@ import pytest
 from decm_mj.cli import main
 from decm_mj.controllers.contraction import make_controller
 from decm_mj.dynamics.disturbance import PaperDisturbance
-from decm_mj.experiments.flight import RunSettings, run_and_write
+from decm_mj.experiments.flight_files import run_and_write
+from decm_mj.experiments.settings import RunSettings
 from decm_mj.params import QuadrotorParams
 from decm_mj.planning.reference import climb_and_turn_reference
 from decm_mj.simulation.loop import simulate

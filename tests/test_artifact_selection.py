@@ -101,12 +101,14 @@ def test_a_learned_model_path_reaches_planner_and_controller(tmp_path, spy_plans
 
 
 def test_the_plan_key_follows_the_learned_weights(tmp_path):
-    settings = runner.planner_settings("body")
+    from decm_mj.experiments.resolve import resolve
+
     spec = get_task("task1")
 
     def key(learning):
-        _, model, _ = runner.learned_models(learning)
-        return plan_cache.plan_key(spec.planned_start, spec.target, model, settings)
+        request = resolve(runner.RunSettings(learning=learning)).plan_request
+        return plan_cache.plan_key(spec.planned_start, spec.target, request.planner_model(),
+                                   request.planner_settings())
 
     copy = tmp_path / "poor-copy.npz"
     copy.write_bytes((LEARNED_DIR / "poor.npz").read_bytes())
@@ -117,12 +119,14 @@ def test_the_plan_key_follows_the_learned_weights(tmp_path):
 
 
 def test_run_settings_take_names_or_paths(tmp_path):
+    from decm_mj.experiments.resolve import resolve
+
     assert runner.RunSettings().metric == "own"
     with pytest.raises(ValueError, match="unknown metric 'theirs'"):
-        runner.RunSettings(metric="theirs")
+        resolve(runner.RunSettings(metric="theirs"))
     with pytest.raises(ValueError, match="unknown learned model 'great'"):
-        runner.RunSettings(learning="great")
-    runner.RunSettings(learning=str(tmp_path / "later.npz"))  # a path: checked when flown
+        resolve(runner.RunSettings(learning="great"))
+    resolve(runner.RunSettings(learning=str(tmp_path / "later.npz")))  # loaded when flown
 
 
 def _write_bad(kind: str, tmp_path):

@@ -13,10 +13,13 @@ from pathlib import Path
 import pytest
 
 from decm_mj.experiments.campaign import CampaignInterrupted, SpecError, expand, run_campaign
-from decm_mj.experiments.campaign.flights import flight_hash, load_finished, wants_recording
-from decm_mj.experiments.campaign.report import group_stats, worst_flights
-from decm_mj.experiments.campaign.table import build_table, comparable_columns, flatten
-from decm_mj.experiments.flight import RunSettings
+from decm_mj.experiments.campaign.readme import group_stats, worst_flights
+from decm_mj.experiments.resolve import resolve
+from decm_mj.experiments.settings import RunSettings
+from decm_mj.experiments.store.address import flight_address
+from decm_mj.experiments.store.record_modes import wants_recording
+from decm_mj.experiments.store.resume import load_finished
+from decm_mj.experiments.store.table import build_table, comparable_columns, flatten
 from decm_mj.simulation.mjcf import PlantMismatch
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -52,8 +55,8 @@ def test_range_none_and_dataclass_values():
 
 @pytest.mark.parametrize(("spec", "needle"), [
     (_spec(grid={"sede": [1]}), "unknown setting 'sede'"),
-    (_spec(grid={"seed": [0, "one"]}), "seed[1]: seed must be an integer, got 'one'"),
-    (_spec(grid={"seed": [True]}), "seed must be an integer"),
+    (_spec(grid={"seed": [0, "one"]}), "seed[1]: seed must be a whole number, got 'one'"),
+    (_spec(grid={"seed": [True]}), "seed must be a whole number"),
     (_spec(grid={"delay_ms": ["5"]}), "delay_ms must be a number"),
     (_spec(grid={}), "empty grid"),
     (_spec(grid={"seed": []}), "empty axis"),
@@ -62,7 +65,10 @@ def test_range_none_and_dataclass_values():
     (_spec(grid={"seed": [0]}, extra={}), "unknown SPEC entry 'extra'"),
     (_spec(grid={"progress": [True]}), "set by the campaign engine"),
     (_spec(grid={"mismatch": [{"mas": 1.2}]}), "unknown field 'mas' of mismatch"),
-    (_spec(grid={"delay_ms": [-1.0]}), "flight 0 (delay_ms=-1.0): delay must be >= 0"),
+    (_spec(grid={"delay_ms": [-1.0]}), "delay_ms[0]: delay_ms must be >= 0, got -1"),
+    (_spec(grid={"controller": ["lqr"], "law": ["cancel"]}),
+     "flight 0 (controller='lqr', law='cancel'): law 'cancel' applies to de-ccm"),
+    (_spec(grid={"task": ["nope"]}), "flight 0 (task='nope'): unknown task 'nope'"),
     (_spec(grid={"learning": ["bad"]}), "unknown learned model 'bad'"),
     (_spec(grid={"seed": [0]}, random={"start_noise": [0, 0.5]}), "sampling_seed"),
     (_spec(grid={"seed": [0]}, random={"sampling_seed": 1, "eeb": [0.2, 0.1]}), "lo <= hi"),
@@ -137,12 +143,16 @@ def test_committed_campaign_specs_expand():
 
 
 # ------------------------------------------------------------------ addresses and table
-def test_flight_hash_covers_every_setting():
-    a = RunSettings(task="task1", seed=1)
-    assert flight_hash(a) == flight_hash(RunSettings(task="task1", seed=1))
-    assert flight_hash(a) != flight_hash(RunSettings(task="task1", seed=2))
-    assert flight_hash(a) != flight_hash(RunSettings(task="task1", seed=1, log_dt=0.004))
-    assert flight_hash(a) == flight_hash(RunSettings(task="task1", seed=1, progress=True))
+def _address(**settings) -> str:
+    return flight_address(resolve(RunSettings(**settings)))
+
+
+def test_the_address_covers_every_setting():
+    a = _address(task="task1", seed=1)
+    assert a == _address(task="task1", seed=1)
+    assert a != _address(task="task1", seed=2)
+    assert a != _address(task="task1", seed=1, log_dt=0.004)
+    assert a == _address(task="task1", seed=1, progress=True)
 
 
 def test_flatten_and_mixed_columns():
@@ -185,15 +195,15 @@ def test_group_stats_and_worst_flights():
 
 
 # ------------------------------------------------------------------ engine (stand-in executor)
-def _fake_result(settings: dict, record: str) -> dict:
-    status = "ok" if settings["seed"] % 2 == 0 else "crashed"
+def _fake_result(settings: RunSettings, record: str) -> dict:
+    status = "ok" if settings.seed % 2 == 0 else "crashed"
     files = {"summary.json": b"{}"}
     if wants_recording(record, status, None):
         files["recording.rrd"] = b"rrd"
-    summary = {"status": status, "cost_J": 10.0 + settings["seed"],
-               "final_position_error_m": 0.1 * settings["seed"],
+    summary = {"status": status, "cost_J": 10.0 + settings.seed,
+               "final_position_error_m": 0.1 * settings.seed,
                "certificate": {"held": status == "ok"}, "wall_time_s": 0.5,
-               "settings": settings}
+               "settings": settings.to_dict()}
     return {"summary": summary, "error": None, "files": files,
             "code_version": None, "worker": "test", "wall_time_s": 0.5}
 
@@ -204,24 +214,23 @@ def fake_executor(monkeypatch):
     ``interrupt_after`` raises KeyboardInterrupt after that many flights."""
     state = {"calls": [], "interrupt_after": None}
 
-    def run_local(jobs, workers, on_result):
-        for key, (settings, record) in jobs:
+    def run_local(jobs, workers, on_result, **_):
+        for key, (flight, record) in jobs:
+            settings = flight.settings
             if state["interrupt_after"] is not None and len(state["calls"]) >= \
                     state["interrupt_after"]:
                 raise KeyboardInterrupt
-            state["calls"].append(settings["seed"])
-            if settings["seed"] == 3:
+            state["calls"].append(settings.seed)
+            if settings.seed == 3:
                 on_result(key, {"summary": None, "error": "ValueError: boom", "files": {},
                                 "code_version": None, "worker": "test", "wall_time_s": 0.0})
             else:
                 on_result(key, _fake_result(settings, record))
 
-    from decm_mj.experiments.campaign import executors
+    from decm_mj.experiments.store import driver, executors
 
     monkeypatch.setattr(executors, "run_local", run_local)
-    from decm_mj.experiments.campaign import store
-
-    monkeypatch.setattr(store, "prepare_plans", lambda flights, **kw: [])
+    monkeypatch.setattr(driver, "prepare_plans", lambda flights, executor: [])
     return state
 
 
@@ -255,8 +264,8 @@ def test_engine_table_resume_and_interrupt(tmp_path, fake_executor):
     assert (tmp_path / "figures" / "verdicts_per_axis.png").read_bytes()[:4] == b"\x89PNG"
     # a flight that could not be run is retried next time; flown ones are not
     flights = expand(spec).flights
-    assert load_finished(tmp_path, flight_hash(flights[3])) is None
-    assert load_finished(tmp_path, flight_hash(flights[0]))["status"] == "ok"
+    assert load_finished(tmp_path, flight_address(resolve(flights[3]))) is None
+    assert load_finished(tmp_path, flight_address(resolve(flights[0])))["status"] == "ok"
     run_campaign(spec, tmp_path, jobs=1, progress=False, log=lambda *_: None)
     assert fake_executor["calls"] == [0, 1, 2, 3, 2, 0, 3]
     assert table["recording"].to_pylist() == [f"{r['directory']}/recording.rrd" for r in rows[:3]
@@ -361,7 +370,8 @@ def test_pool_and_ray_give_the_same_table_and_rerun_is_fast(tmp_path):
 @pytest.mark.slow
 def test_paper_suite_runs_on_ray_with_the_pools_numbers(tmp_path):
     """The suite's flights on Ray: same records as on the local pool (timing aside)."""
-    from decm_mj.experiments.pool import run_experiments
+    from decm_mj.experiments.paper.flights import run_experiments
+    from decm_mj.experiments.store.executors import PoolExecutor, RayExecutor
     from decm_mj.experiments.suite import Experiment
 
     experiments = [
@@ -369,8 +379,9 @@ def test_paper_suite_runs_on_ray_with_the_pools_numbers(tmp_path):
         Experiment("tiny/rccm", RunSettings(task="task1", controller="rccm", duration=0.3),
                    ("tracking",), recording=False),
     ]
-    pool = run_experiments(experiments, tmp_path / "pool", jobs=2, progress=False)
-    ray = run_experiments(experiments, tmp_path / "ray", jobs=2, progress=False, ray="local")
+    pool = run_experiments(experiments, tmp_path / "pool", PoolExecutor(2), progress=False)[0]
+    ray = run_experiments(experiments, tmp_path / "ray", RayExecutor("local", 2, 2),
+                          progress=False)[0]
     for a, b in zip(pool, ray, strict=True):
         assert a.status == b.status and a.status in ("ok", "failed")
         keys = comparable_columns(a.summary)
@@ -414,9 +425,9 @@ def test_ctrl_c_keeps_finished_flights_and_the_rerun_resumes(tmp_path):
 
 
 def test_wider_record_reflies_flights_without_recording(tmp_path, fake_executor, monkeypatch):
-    from decm_mj.experiments.campaign import report
+    from decm_mj.experiments.campaign import readme
 
-    monkeypatch.setattr(report, "WORST_FLIGHTS", 1)
+    monkeypatch.setattr(readme, "WORST_FLIGHTS", 1)
     spec = _spec(grid={"seed": [0, 2, 4, 1]})  # statuses ok, ok, ok, crashed
     run_campaign(spec, tmp_path, jobs=1, progress=False, log=lambda *_: None)
     # the worst flight (crashed seed 1) is recorded under --record failed: nothing re-flown
@@ -440,7 +451,7 @@ def _square_or_die(value: int) -> int:
 def test_local_executor_runs_any_job_and_survives_a_dying_worker():
     """Plan preparation uses the flights' executor with its own job function: a worker that
     dies breaks the pool, the others are retried, the dying job gets ``crashed``."""
-    from decm_mj.experiments.campaign.executors import ATTEMPTS, run_local
+    from decm_mj.experiments.store.executors import ATTEMPTS, run_local
 
     results, crashes = {}, []
 
@@ -455,16 +466,16 @@ def test_local_executor_runs_any_job_and_survives_a_dying_worker():
 
 
 def test_plans_are_looked_up_in_the_driver_and_only_missing_ones_are_made(monkeypatch):
-    from decm_mj.experiments.campaign import executors, plans
+    from decm_mj.experiments.store import executors, plans
 
     made = []
-    monkeypatch.setattr(plans, "_cached",
-                        lambda task, learning, margin, state_margin: task == "task1")
+    monkeypatch.setattr(plans, "_cached", lambda request: request.task == "task1")
     monkeypatch.setattr(executors, "run_inline", lambda jobs, on_result, fn: [
         made.append(args) or on_result(i, {"status": "ok", "hit": False, "wall_time_s": 1.0,
                                            "reason": None}) for i, args in jobs])
-    flights = [RunSettings(task="task1"), RunSettings(task="task2", seed=1),
-               RunSettings(task="task2", seed=2)]
-    result = plans.prepare_plans(flights, jobs=1, progress=False)
-    assert made == [("task2", "none", "body", 0.0)]  # one job per distinct plan, misses only
+    flights = [resolve(RunSettings(task="task1")), resolve(RunSettings(task="task2", seed=1)),
+               resolve(RunSettings(task="task2", seed=2))]
+    result = plans.prepare_plans(flights, executors.PoolExecutor(1))
+    # one job per distinct plan (the identity stated by the plan request), misses only
+    assert [a[0].identity for a in made] == [("task2", "none", "body", 0.0, "consistent")]
     assert [(p["task"], p["hit"]) for p in result] == [("task1", True), ("task2", False)]

@@ -70,9 +70,13 @@ def test_every_flag_of_every_command_has_help():
     (["paper", "--jobs", "0"], "--jobs must be at least 1"),
 ])
 def test_a_bad_value_of_a_known_flag_is_one_line(argv, expected, capsys):
-    with pytest.raises(SystemExit) as exc:
-        cli.main(argv)
-    assert exc.value.code == 2
+    # the parser's own check, or (a name a registry resolves: a task, a controller) the
+    # resolved flight's, naming the flag; both before anything is planned or flown
+    try:
+        code = cli.main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    assert code == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "usage:" not in err, err
     assert expected in err and "np.float64" not in err

@@ -297,7 +297,9 @@ def test_sampled_reference_with_input_slopes_is_cubic_in_the_input():
 
 # ------------------------------------------------------------------- every flight uses it
 def test_a_flight_flies_the_consistent_reference_unless_asked_for_the_plan():
-    from decm_mj.experiments.flight import RunSettings, flight_summary, run_flight
+    from decm_mj.experiments.flight import run_flight
+    from decm_mj.experiments.flight_summary import flight_summary
+    from decm_mj.experiments.settings import RunSettings
 
     short = {"task": "task3", "duration": 0.02, "controller": "lqr"}
     ours = run_flight(RunSettings(**short))
@@ -314,7 +316,7 @@ def test_a_flight_flies_the_consistent_reference_unless_asked_for_the_plan():
     assert block["position_shift_max_m"] == ours.reference.info["position_shift_max_m"]
     np.testing.assert_array_equal(ours.rollout.x_ref[0], ours.reference.sample(0.0)[0])
     with pytest.raises(ValueError, match="unknown reference 'raw'"):
-        RunSettings(reference="raw")
+        RunSettings(reference="raw")  # a choice: checked by the value alone
 
 
 def test_the_suite_tracks_the_consistent_reference_by_default():
@@ -329,16 +331,21 @@ def test_the_suite_tracks_the_consistent_reference_by_default():
 
 
 def test_campaigns_prepare_and_ship_the_consistent_reference(tmp_path, monkeypatch):
-    from decm_mj.experiments.campaign.flights import driver_plan_files
-    from decm_mj.experiments.campaign.plans import ensure_plan, prepare_plans
-    from decm_mj.experiments.flight import RunSettings
+    from decm_mj.experiments.resolve import resolve
+    from decm_mj.experiments.settings import RunSettings
+    from decm_mj.experiments.store.executors import PoolExecutor
+    from decm_mj.experiments.store.plans import driver_plan_files, prepare_plans
+    from decm_mj.experiments.store.worker import plan_job
 
     monkeypatch.setenv("DECM_MJ_CACHE_DIR", str(tmp_path / "cache"))
-    flights = [RunSettings(task="task3")]
+    flights = [resolve(RunSettings(task="task3"))]
     assert not any(n.startswith("consistent-") for n in driver_plan_files(flights))
-    first = ensure_plan("task3", "none", "body")
+    first = plan_job(flights[0].plan_request)
     assert first["status"] == "ok" and first["hit"] and not first["reference_hit"]
-    assert ensure_plan("task3", "none", "body")["reference_hit"]
+    assert plan_job(flights[0].plan_request)["reference_hit"]
     names = sorted(driver_plan_files(flights))
     assert len(names) == 2 and names[0].startswith("consistent-")
-    assert prepare_plans(flights, jobs=1, progress=False)[0]["reference_hit"]
+    assert prepare_plans(flights, PoolExecutor(1))[0]["reference_hit"]
+    # the plan's own reference needs no consistent reference
+    plan_only = [resolve(RunSettings(task="task3", reference="plan"))]
+    assert [n.startswith("consistent-") for n in driver_plan_files(plan_only)] == [False]

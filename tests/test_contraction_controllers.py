@@ -105,7 +105,7 @@ def test_ad_ccm_true_regressor_learns_the_disturbance_parameter(metric):
 def test_the_default_adaptation_gain_is_defined_once():
     from decm_mj.cli import build_parser
     from decm_mj.controllers import DEFAULT_ADAPTATION_GAIN
-    from decm_mj.experiments.flight import RunSettings
+    from decm_mj.experiments.settings import RunSettings
 
     args = build_parser().parse_args(["run", "--out", "x"])
     assert DEFAULT_ADAPTATION_GAIN == 1.0  # the sweep of docs/findings.md

@@ -214,16 +214,17 @@ def test_built_ins_are_registered_through_the_plugin_rule():
 def test_the_plugin_source_is_part_of_the_flight_address(tmp_path, on_path, monkeypatch):
     """An edit of the plugin's source changes its hash and so the flight's address."""
     from decm_mj.controllers import registry
-    from decm_mj.experiments.campaign.flights import flight_hash
+    from decm_mj.experiments.resolve import resolve
     from decm_mj.experiments.settings import RunSettings
+    from decm_mj.experiments.store.address import flight_address
 
     module = tmp_path / "edited_plugin.py"
     module.write_text(FIXTURES.joinpath("fixture_controller.py").read_text())
     monkeypatch.syspath_prepend(str(tmp_path))
-    first = flight_hash(RunSettings(controller="edited_plugin:make_tracker"))
+    first = flight_address(resolve(RunSettings(controller="edited_plugin:make_tracker")))
     module.write_text(module.read_text() + "\n# edited\n")
     registry._resolve.cache_clear()
-    second = flight_hash(RunSettings(controller="edited_plugin:make_tracker"))
+    second = flight_address(resolve(RunSettings(controller="edited_plugin:make_tracker")))
     registry._resolve.cache_clear()
     assert first != second
 
@@ -289,7 +290,7 @@ def test_a_spec_s_base_table_sets_the_options(on_path):
                                 "disturbance_options": {"sigma": 0.4}},
                        "grid": {"seed": [0, 1]}})
     assert [dict(f.controller_options) for f in campaign.flights] == [{"gain_scale": 2}] * 2
-    assert campaign.flights[1].disturbance_field()[0].sigma == 0.4
+    assert campaign.resolved[1].disturbance.sigma == 0.4
 
 
 @pytest.mark.parametrize(("name", "options", "scale", "matched"), [
@@ -302,12 +303,13 @@ def test_a_spec_s_base_table_sets_the_options(on_path):
 ])
 def test_the_certificate_states_whether_the_disturbance_is_matched(name, options, scale,
                                                                   matched):
+    from decm_mj.experiments.resolve import resolve
     from decm_mj.experiments.settings import RunSettings
     from decm_mj.simulation.certificate import static_hypotheses
 
-    settings = RunSettings(disturbance=name, disturbance_options=options,
-                           disturbance_scale=scale)
-    config, sim = settings.simulation(1.0)
+    flight = resolve(RunSettings(disturbance=name, disturbance_options=options,
+                                 disturbance_scale=scale))
+    config, sim = flight.simulation(1.0)
     static = static_hypotheses(config, None, None, sim.disturbance)
     assert static.disturbance_matched is matched and static.hold is matched
 

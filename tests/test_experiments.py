@@ -14,8 +14,7 @@ import pytest
 from decm_mj.commands.paper import paper_command
 from decm_mj.experiments import claims as cl
 from decm_mj.experiments.claim_helpers import status_text
-from decm_mj.experiments.flight import RunSettings
-from decm_mj.experiments.pool import missing_learning_cases, run_experiments
+from decm_mj.experiments.paper.flights import run_experiments, unavailable_model
 from decm_mj.experiments.records import (
     RunRecord,
     derived_metrics,
@@ -24,6 +23,9 @@ from decm_mj.experiments.records import (
     save_index,
 )
 from decm_mj.experiments.report import FIGURES, build_tables, make_figures, write_report
+from decm_mj.experiments.resolve import resolve
+from decm_mj.experiments.settings import RunSettings
+from decm_mj.experiments.store.executors import PoolExecutor
 from decm_mj.experiments.studies_beyond import MonteCarloParams
 from decm_mj.experiments.study import Claim, Evidence, Study, StudyRegistry
 from decm_mj.experiments.suite import (
@@ -161,8 +163,6 @@ def test_bad_suite_settings_name_the_value():
         SuiteConfig("x", (("ode", None), ("ode", None)))
     with pytest.raises(ValueError, match="relative"):
         Experiment("/abs/path", RunSettings(), ("tracking",))
-    with pytest.raises(ValueError, match="jobs"):
-        run_experiments([], "unused", jobs=0)
 
 
 # ------------------------------------------------------------------ derived metrics
@@ -216,7 +216,7 @@ def test_pool_runs_two_short_flights_and_skips_a_missing_model(tmp_path, monkeyp
         Experiment("tiny/good", RunSettings(task="task1", learning="good", duration=0.5),
                    ("tracking",)),
     ]
-    records = run_experiments(experiments, tmp_path, jobs=2, progress=False)
+    records, _ = run_experiments(experiments, tmp_path, PoolExecutor(2), progress=False)
     assert [r.name for r in records] == [e.name for e in experiments]
     de, ccm, good = records
     assert de.status == "ok" and ccm.status == "ok"
@@ -237,13 +237,14 @@ def test_pool_runs_two_short_flights_and_skips_a_missing_model(tmp_path, monkeyp
         [r.to_dict() for r in records]
 
 
-def test_missing_learning_cases_names_the_command(tmp_path, monkeypatch):
+def test_an_unavailable_learned_model_names_the_command(tmp_path, monkeypatch):
     import decm_mj.learning as learning
 
     monkeypatch.setattr(learning, "LEARNED_DIR", tmp_path)
-    missing = missing_learning_cases(["none", "poor", "good", "good"])
-    assert set(missing) == {"poor", "good"}
-    assert "decm-mj train --model poor" in missing["poor"]
+    assert unavailable_model(resolve(RunSettings(learning="none"))) is None
+    reason = unavailable_model(resolve(RunSettings(learning="poor")))
+    assert "learned model 'poor' unavailable" in reason
+    assert "decm-mj train --model poor" in reason
 
 
 # ------------------------------------------------------------------ figures
@@ -644,10 +645,12 @@ def test_diagnosis_of_failed_runs_reads_the_verdict_fields():
 
 
 def test_nominal_plans_of_the_full_suite_are_committed(full):
-    from decm_mj.experiments.pool import ensure_plan
+    from decm_mj.experiments.store.worker import plan_job
 
-    keys = {(e.settings.task, e.settings.margin) for e in full if e.settings.learning == "none"}
+    requests = {resolve(e.settings).plan_request for e in full
+                if e.settings.learning == "none"}
+    keys = {(r.task, r.margin) for r in requests}
     assert len(keys) == 12 + 3  # 3 tasks + 9 exploration flights (body), 3 tasks (paper)
-    for task, margin in sorted(keys, key=str):
-        result = ensure_plan(task, "none", margin)
-        assert result["status"] == "ok" and result["hit"], (task, margin, result)
+    for request in sorted(requests, key=lambda r: str(r.identity)):
+        result = plan_job(request)
+        assert result["status"] == "ok" and result["hit"], (request.identity, result)

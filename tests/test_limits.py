@@ -28,9 +28,10 @@ from decm_mj.experiments.budget import (
 )
 from decm_mj.experiments.campaign import SpecError, expand, run_campaign
 from decm_mj.experiments.campaign import spec as spec_module
-from decm_mj.experiments.campaign.engine import check_distinct
 from decm_mj.experiments.campaign.spec import Campaign
-from decm_mj.experiments.flight import RunSettings
+from decm_mj.experiments.campaign.sweep import check_distinct
+from decm_mj.experiments.resolve import resolve
+from decm_mj.experiments.settings import RunSettings
 from decm_mj.params import MAX_OBSTACLES
 from decm_mj.simulation.rollout import BOOL_FIELDS, ROLLOUT_FIELDS
 from decm_mj.task_files import MAX_COORDINATE_M, TaskFileError, load_task_file
@@ -45,9 +46,10 @@ def nothing_is_planned(monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("planned or flew although the limits refuse the flight")
 
-    monkeypatch.setattr(flight, "flight_context", refuse)
+    from decm_mj.experiments.resolve import PlanRequest
     from decm_mj.planning import cache, planner
 
+    monkeypatch.setattr(PlanRequest, "make", refuse)
     monkeypatch.setattr(cache, "plan_trajectory", refuse)
     monkeypatch.setattr(planner, "_plan", refuse)
 
@@ -55,7 +57,7 @@ def nothing_is_planned(monkeypatch):
 # ------------------------------------------------------------------ the estimate
 def test_the_estimate_is_samples_times_bytes():
     s = RunSettings(duration=10.0)
-    e = estimate_flight(s)
+    e = estimate_flight(resolve(s))
     control, logged = 10.0 / s.control_dt, 10.0 / s.log_dt
     assert e.control_samples == pytest.approx(control)
     assert e.logged_samples == pytest.approx(logged)
@@ -65,23 +67,23 @@ def test_the_estimate_is_samples_times_bytes():
     floats = sum(math.prod(t) for n, t in ROLLOUT_FIELDS.items() if n not in BOOL_FIELDS)
     assert logged_row_bytes() == 8 * floats + len(BOOL_FIELDS) + 9 * 6 * 8
     # linear in the duration and in the rates
-    twice = estimate_flight(RunSettings(duration=20.0))
+    twice = estimate_flight(resolve(RunSettings(duration=20.0)))
     assert twice.memory_bytes == pytest.approx(2 * e.memory_bytes)
-    coarse = estimate_flight(RunSettings(duration=10.0, log_dt=0.02))
+    coarse = estimate_flight(resolve(RunSettings(duration=10.0, log_dt=0.02)))
     assert coarse.memory_bytes == pytest.approx(control * CONTROL_SAMPLE_BYTES
                                                 + logged / 10 * logged_row_bytes())
 
 
 def test_without_a_duration_the_tasks_horizon_bounds_the_flight(tmp_path):
-    e = estimate_flight(RunSettings(task="task1"))
+    e = estimate_flight(resolve(RunSettings(task="task1")))
     assert e.duration_s == 18.0 and "horizon" in e.duration_source
     path = tmp_path / "t.toml"
     path.write_text(EXAMPLE.replace("horizon = [8.0, 18.0]", "horizon = [8.0, 40.0]"))
-    assert estimate_flight(RunSettings(task=str(path))).duration_s == 40.0
+    assert estimate_flight(resolve(RunSettings(task=str(path)))).duration_s == 40.0
 
 
 def test_a_default_flight_is_far_below_the_limits():
-    e = check_flight(RunSettings())
+    e = check_flight(resolve(RunSettings()))
     assert e.memory_bytes < 0.02 * DEFAULT_MAX_MEMORY_GB * 1e9
 
 
@@ -95,7 +97,7 @@ def test_a_long_flight_is_refused_naming_its_duration(duration, nothing_is_plann
 
 
 def test_the_limits_can_be_raised():
-    s = RunSettings(duration=1e4)  # about 33 GB
+    s = resolve(RunSettings(duration=1e4))  # about 33 GB
     with pytest.raises(ResourceLimitError, match="memory"):
         check_flight(s)
     assert check_flight(s, ResourceLimits(max_memory_gb=64)).memory_bytes > 8e9
@@ -132,7 +134,7 @@ def test_run_duration_100000_is_refused_in_a_fresh_process_within_seconds(tmp_pa
 
 # ------------------------------------------------------------------ campaigns
 def test_a_campaign_is_estimated_from_its_settings():
-    flights = [RunSettings(duration=d) for d in (1.0, 100.0, 10.0)]
+    flights = [resolve(RunSettings(duration=d)) for d in (1.0, 100.0, 10.0)]
     e = check_campaign(flights, concurrent=2)
     assert e.largest == 1 and e.concurrent == 2
     assert e.memory_bytes == pytest.approx(2 * estimate_flight(flights[1]).memory_bytes)
@@ -145,9 +147,9 @@ def test_a_campaign_is_estimated_from_its_settings():
 
 def test_a_spec_duration_of_1e300_is_refused_before_any_flight(tmp_path, monkeypatch,
                                                                nothing_is_planned):
-    from decm_mj.experiments.campaign import engine
+    from decm_mj.experiments.campaign import sweep
 
-    monkeypatch.setattr(engine, "fly_into", lambda *a, **k: pytest.fail("flew"))
+    monkeypatch.setattr(sweep, "fly_store", lambda *a, **k: pytest.fail("flew"))
     spec = {"base": {"task": "task1", "duration": 1e300}, "grid": {"seed": [0, 1]}}
     with pytest.raises(ResourceLimitError) as info:
         run_campaign(spec, tmp_path / "c", jobs=1, progress=False, log=lambda *_: None)
@@ -191,12 +193,12 @@ def test_duplicate_values_are_refused_in_one_line(grid, random, needle):
 
 
 def test_two_flights_with_one_address_are_refused():
-    from decm_mj.experiments.campaign.flights import flight_hash
+    from decm_mj.experiments.store.address import flight_address
 
     one = RunSettings(duration=1.0, seed=3)
     campaign = Campaign("c", "", (one, RunSettings(duration=1.0, seed=4), one), ("seed",), {})
     with pytest.raises(SpecError, match=r"flights 0 and 2 are the same flight \(seed=3;"):
-        check_distinct(campaign, [flight_hash(f) for f in campaign.flights])
+        check_distinct(campaign, [flight_address(resolve(f)) for f in campaign.flights])
 
 
 @pytest.mark.parametrize("text, needle", [
@@ -301,10 +303,10 @@ def test_a_task_file_with_10000_obstacles_is_refused_before_planning(tmp_path, c
     with pytest.raises(TaskFileError, match=f"10000 obstacles, more than the planner's limit "
                                             f"of {MAX_OBSTACLES}"):
         load_task_file(path)
-    with pytest.raises(SystemExit) as info:  # the --task flag's own check
-        cli.main(["run", "--task", str(path), "--out", str(tmp_path / "r"), "--quiet"])
+    # the task is resolved before anything is planned: one line, exit 2
+    code = cli.main(["run", "--task", str(path), "--out", str(tmp_path / "r"), "--quiet"])
     err = capsys.readouterr().err
-    assert info.value.code == 2 and err.count("\n") == 1 and "10000 obstacles" in err, err
+    assert code == 2 and err.count("\n") == 1 and "10000 obstacles" in err, err
     path.write_text(_many_obstacles(MAX_OBSTACLES))
     assert len(load_task_file(path).obstacles) == MAX_OBSTACLES  # the limit itself is fine
 
@@ -321,7 +323,8 @@ def test_the_documented_limits_are_the_codes():
 # ------------------------------------------------------------------ measured against the estimate
 _PEAK = """
 import resource, sys
-from decm_mj.experiments.flight import RunSettings, run_flight
+from decm_mj.experiments.flight import run_flight
+from decm_mj.experiments.settings import RunSettings
 run_flight(RunSettings(task="task1", duration=float(sys.argv[1])))
 print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024)
 """
@@ -339,6 +342,6 @@ def test_the_memory_estimate_matches_the_measured_growth():
                               capture_output=True, text=True, timeout=900, check=True)
         peak[duration] = int(proc.stdout.split()[-1])
     measured = peak[120.0] - peak[40.0]
-    estimated = (estimate_flight(RunSettings(duration=120.0)).memory_bytes
-                 - estimate_flight(RunSettings(duration=40.0)).memory_bytes)
+    estimated = (estimate_flight(resolve(RunSettings(duration=120.0))).memory_bytes
+                 - estimate_flight(resolve(RunSettings(duration=40.0))).memory_bytes)
     assert 0.7 * estimated < measured < 1.3 * estimated, (measured, estimated)

@@ -288,7 +288,7 @@ def test_demo_links_recordings_resumes_and_names_a_working_viewer(tmp_path, monk
     from functools import partial
 
     from decm_mj.commands import demo
-    from decm_mj.experiments.flight import RunSettings
+    from decm_mj.experiments.settings import RunSettings
 
     monkeypatch.setattr(demo, "RunSettings", partial(RunSettings, duration=0.02))
     out = tmp_path / "recordings"

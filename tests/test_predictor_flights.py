@@ -12,7 +12,7 @@ import json
 import numpy as np
 import pytest
 
-from decm_mj.experiments.flight import run_and_write
+from decm_mj.experiments.flight_files import run_and_write
 from decm_mj.experiments.settings import RunSettings
 
 SETTLED_AFTER_S = 4.0

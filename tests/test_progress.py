@@ -96,8 +96,8 @@ def test_run_to_a_file_writes_few_plain_progress_lines(tmp_path):
 def test_campaign_and_pool_bars_are_plain_off_a_terminal():
     """The campaign's and the experiment pool's bars go through the same factory (stderr is
     captured here, not a terminal)."""
-    from decm_mj.experiments.campaign import store
+    from decm_mj.experiments.store import driver
 
-    assert isinstance(store.flight_bar(300, True), PlainProgress)
-    assert isinstance(store.flight_bar(300, False), NullProgress)
-    assert isinstance(store.flight_bar(0, True), NullProgress)
+    assert isinstance(driver.flight_bar(300, True), PlainProgress)
+    assert isinstance(driver.flight_bar(300, False), NullProgress)
+    assert isinstance(driver.flight_bar(0, True), NullProgress)

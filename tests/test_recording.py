@@ -272,7 +272,8 @@ def test_scene_view_bounds_contain_start_goal_and_obstacles(task, tmp_path):
     """A real short flight of each task: the default blueprint stored in its recording opens
     the scene on a box that holds the actual and planned starts, the goal and every
     obstacle disc (with the padding to spare)."""
-    from decm_mj.experiments.flight import RunSettings, run_and_write
+    from decm_mj.experiments.flight_files import run_and_write
+    from decm_mj.experiments.settings import RunSettings
     from decm_mj.params import get_task
     from decm_mj.recording.blueprint import SCENE_PADDING_M, read_view_bounds
 

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from decm_mj import cli
+from decm_mj.dynamics import catalog
 from decm_mj.experiments import flight as runner
-from decm_mj.experiments import settings as run_settings
+from decm_mj.experiments.resolve import resolve
 from decm_mj.recording.rrd import list_entities, read_scalar_series
 from decm_mj.simulation.rollout import Rollout
 
@@ -82,8 +83,8 @@ class _FieldThatBreaks:
 
 def test_a_flight_that_raises_is_status_error_and_exit_1_not_bad_input(tmp_path, monkeypatch,
                                                                        capsys):
-    # (RunSettings.disturbance_field builds the run's disturbance field)
-    monkeypatch.setattr(run_settings, "make_disturbance",
+    # (resolve builds the run's disturbance field)
+    monkeypatch.setattr(catalog, "make_disturbance",
                         lambda *args, **kwargs: (_FieldThatBreaks(), None))
     code = cli.main(["run", "--task", "task1", "--duration", "1.0", "--out", str(tmp_path),
                      "--quiet", "--no-recording"])
@@ -106,10 +107,15 @@ def test_a_flight_that_raises_is_status_error_and_exit_1_not_bad_input(tmp_path,
     (["run", "--failure-phidot", "3", "--out", "x"], "--failure-phidot"),  # withdrawn
 ])
 def test_bad_command_line_values_are_named(argv, fragment, capsys):
-    with pytest.raises(SystemExit) as exc:
-        cli.main(argv)
-    assert exc.value.code == 2
-    assert fragment in capsys.readouterr().err
+    # a flag's own value: the parser's error; a name a registry resolves (a task, a
+    # controller): the resolved flight's; both one line and exit 2, before anything flies
+    try:
+        code = cli.main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    assert code == 2
+    err = capsys.readouterr().err
+    assert fragment in err and err.splitlines()[-1].count(fragment), err
 
 
 @pytest.mark.parametrize("flag, value", [("--control-dt", "0.0003"),
@@ -121,11 +127,11 @@ def test_inconsistent_timing_is_a_clear_error(flag, value, tmp_path, capsys):
     assert value in err and "multiple" in err
 
 
-def test_run_settings_validate_names():
+def test_resolving_validates_names():
     with pytest.raises(ValueError, match="valid tasks"):
-        runner.RunSettings(task="task0")
+        resolve(runner.RunSettings(task="task0"))
     with pytest.raises(ValueError, match="'pid'"):
-        runner.RunSettings(controller="pid")
+        resolve(runner.RunSettings(controller="pid"))
 
 
 def test_adaptation_gain_reaches_the_ad_ccm_controller(monkeypatch):

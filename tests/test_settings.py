@@ -76,7 +76,7 @@ def test_a_composite_setting_is_built_from_its_flags():
 
 
 def test_spec_keys_are_the_run_settings():
-    assert tuple(campaign_spec.setting_types()) == setting_names()
+    assert campaign_spec.SPEC_KEYS == setting_names()
     assert campaign_spec.ENGINE_FIELDS == setting_names(output=True) == ("progress",)
     # the campaign's own keys are not settings
     assert not set(campaign_spec._TOP_KEYS) & set(setting_names())
@@ -186,7 +186,7 @@ def test_no_default_literal_of_a_run_setting_outside_its_owner():
 
 def test_the_cli_copies_no_registry_by_hand():
     """The choices and defaults the CLI shows come from their owners (no literal copy)."""
-    from decm_mj.experiments.campaign.flights import RECORD_MODES
+    from decm_mj.experiments.store.record_modes import RECORD_MODES
     from decm_mj.learning.recipes import TRAINED_MODEL_NAMES
 
     tree = ast.parse((PACKAGE / "cli.py").read_text())
@@ -207,7 +207,7 @@ def test_the_cli_copies_no_registry_by_hand():
     assert sweep["max_runs"].default == campaign_spec.DEFAULT_MAX_RUNS
 
 
-# ---- the controllers' declarations and the new settings --------------------------------
+# ---- the controllers' declarations and their settings --------------------------------
 
 def test_the_controller_choices_come_from_the_declarations():
     from decm_mj.controllers import CONTROLLER_NAMES
@@ -237,9 +237,11 @@ def test_the_flight_does_not_branch_on_controller_names():
     ({"predictor": "model", "assumed_delay_ms": -1.0},
      "assumed delay must be none or >= 0, got -1"),
 ])
-def test_bad_values_of_the_new_settings_are_named(kwargs, fragment):
+def test_bad_values_of_the_settings_are_named_when_resolved(kwargs, fragment):
+    from decm_mj.experiments.resolve import resolve
+
     with pytest.raises(ValueError) as exc:
-        RunSettings(**kwargs)
+        resolve(RunSettings(**kwargs))
     assert fragment in str(exc.value)
 
 
@@ -252,10 +254,11 @@ def test_the_predictor_reaches_the_builder_only_when_set():
 
 
 def test_a_zero_state_margin_keeps_the_planner_settings_and_the_plan_key():
-    from decm_mj.experiments.flight import planner_settings
+    from decm_mj.experiments.resolve import resolve
     from decm_mj.planning.planner import PlannerSettings
 
-    assert planner_settings("body", 0.0) == PlannerSettings(margin="body")
+    request = resolve(RunSettings(margin="body", state_margin=0.0)).plan_request
+    assert request.planner_settings() == PlannerSettings(margin="body")
 
 
 @pytest.mark.parametrize("argv, named", [
@@ -263,7 +266,7 @@ def test_a_zero_state_margin_keeps_the_planner_settings_and_the_plan_key():
     (["--predictor", "kalman"], "--predictor: invalid choice: 'kalman'"),
     (["--assumed-delay-ms", "-2"], "--assumed-delay-ms must be none or >= 0, got -2"),
 ])
-def test_bad_new_flags_are_one_line(argv, named, capsys):
+def test_bad_flags_are_one_line(argv, named, capsys):
     with pytest.raises(SystemExit) as exc:
         cli.main(["run", "--out", "x", *argv])
     assert exc.value.code == 2
@@ -271,8 +274,8 @@ def test_bad_new_flags_are_one_line(argv, named, capsys):
     assert err.count("\n") == 1 and named in err, err
 
 
-def test_the_summary_states_the_new_settings(tmp_path):
-    from decm_mj.experiments.flight import run_and_write
+def test_the_summary_states_the_controller_settings(tmp_path):
+    from decm_mj.experiments.flight_files import run_and_write
 
     s = run_and_write(RunSettings(controller="lqr", duration=0.01), tmp_path / "lqr",
                       recording=False)

@@ -15,10 +15,13 @@ from types import SimpleNamespace
 
 import pytest
 
-from decm_mj.experiments.campaign import flights as flights_mod
-from decm_mj.experiments.campaign.flights import flight_hash
-from decm_mj.experiments.campaign.store import check_names, run_store
-from decm_mj.experiments.flight import RunSettings
+from decm_mj.experiments.resolve import resolve
+from decm_mj.experiments.settings import RunSettings
+from decm_mj.experiments.store import address as address_mod
+from decm_mj.experiments.store.address import flight_address
+from decm_mj.experiments.store.driver import fly_store
+from decm_mj.experiments.store.executors import InlineExecutor
+from decm_mj.experiments.store.names import check_names
 
 ROOT = Path(__file__).resolve().parent.parent
 SHORT = 0.02  # s of flight: enough for a summary, rollout and recording
@@ -38,7 +41,7 @@ def _check_layout(out: Path, settings: list[RunSettings]) -> list[dict]:
     assert (out / "results.csv").is_file()
     rows = pq.read_table(out / "results.parquet").to_pylist()
     assert len(rows) == len(settings)
-    assert {r["flight"] for r in rows} == {flight_hash(s) for s in settings}
+    assert {r["flight"] for r in rows} == {flight_address(resolve(s)) for s in settings}
     for r in rows:
         assert r["directory"] == f"runs/{r['flight'][:16]}"
         stored = json.loads((out / r["directory"] / "row.json").read_text())
@@ -115,7 +118,7 @@ def test_a_code_change_flies_again_and_moves_the_names(tmp_path, monkeypatch):
     out = tmp_path / "recordings"
     assert _demo(out) == 0
     first = json.loads((out / "names.json").read_text())
-    monkeypatch.setattr(flights_mod, "code_version", lambda: "another flight code")
+    monkeypatch.setattr(address_mod, "code_version", lambda: "another flight code")
     assert _demo(out) == 0
     second = json.loads((out / "names.json").read_text())
     assert set(first.values()).isdisjoint(second.values())  # three new addresses
@@ -130,14 +133,14 @@ def test_a_flight_that_could_not_run_is_flown_again(tmp_path, monkeypatch):
 
     calls = []
 
-    def broken(settings, limits=None):
-        calls.append(settings.task)
+    def broken(resolved, limits=None):
+        calls.append(resolved.settings.task)
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(flight, "run_flight", broken)
-    settings = [RunSettings(task="task1", duration=SHORT)]
+    monkeypatch.setattr(flight, "fly", broken)
+    flights = [resolve(RunSettings(task="task1", duration=SHORT))]
     for attempt in (1, 2):
-        run = run_store(settings, tmp_path, names=["x"], jobs=1, inline=True, progress=False,
+        run = fly_store(flights, tmp_path, InlineExecutor(), names=["x"], progress=False,
                         record="all", log=lambda *_: None)
         assert run.flown == {0} and run.resumed == set()
         assert run.rows[0]["status"] == "error" and not run.rows[0]["flown"]

@@ -145,9 +145,9 @@ def test_plan_takes_a_task_file_and_a_task_plugin_as_run_does(tmp_path, capsys, 
     assert by_file["task"] == by_plugin["task"] == "four-posts"
     assert by_file["cache_key"] == by_plugin["cache_key"]  # the same content, the same plan
     assert by_file["settings"]["guess_waypoint"] == [5.0, 5.0]  # the file's own setting
-    from decm_mj.experiments.flight import flight_context
+    from decm_mj.experiments.resolve import resolve
     from decm_mj.experiments.settings import RunSettings
 
-    _, _, _, (_, _, _, run_key) = flight_context(RunSettings(task=str(EXAMPLE)))
+    run_key = resolve(RunSettings(task=str(EXAMPLE))).plan_request.make().key
     assert by_file["cache_key"] == run_key
     capsys.readouterr()

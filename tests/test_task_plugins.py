@@ -14,7 +14,8 @@ from dm_env import test_utils
 
 import tasks
 from decm_mj.cli import main
-from decm_mj.experiments.flight import planner_settings
+from decm_mj.experiments.resolve import resolve
+from decm_mj.experiments.settings import RunSettings
 from decm_mj.geometry import point_clearance
 from decm_mj.params import OBSTACLES, QuadrotorParams
 from decm_mj.planning.cache import cached_plan
@@ -50,12 +51,13 @@ def load_task_file_like_reference():
 
 
 def test_the_plan_avoids_the_task_s_obstacles_and_is_cached_by_content(spec):
-    settings = planner_settings("body", 0.0, spec)
+    settings = resolve(RunSettings(task=str(FOUR_POSTS))).plan_request.planner_settings()
     assert settings.guess_waypoint == tuple(spec.guess_waypoint)
     result, key, _ = cached_plan(spec, None, settings)
     _, again, hit = cached_plan(spec, None, settings)
     assert again == key and hit
-    _, other, _ = cached_plan(get_task1(), None, planner_settings("body"))
+    _, other, _ = cached_plan(get_task1(), None,
+                              resolve(RunSettings()).plan_request.planner_settings())
     assert other != key
     clearance = point_clearance(result.trajectory.x[:, :2], spec.obstacles)
     # the plan keeps the body margin (0.4018 m, the vehicle's extent plus a tube) from
@@ -82,7 +84,9 @@ def test_four_posts_flies_with_de_ccm(tmp_path, capsys):
 
 
 def test_the_recording_shows_the_task_s_obstacles(tmp_path, spec):
-    from decm_mj.experiments.flight import RunSettings, run_flight, write_outputs
+    from decm_mj.experiments.flight import run_flight
+    from decm_mj.experiments.flight_files import write_outputs
+    from decm_mj.experiments.settings import RunSettings
 
     result = run_flight(RunSettings(task=str(FOUR_POSTS), duration=0.2))
     write_outputs(result, tmp_path / "r")

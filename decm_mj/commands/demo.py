@@ -1,7 +1,7 @@
 """``decm-mj demo`` (``make demo``): tasks 1-3 with DE-CCM, a recording per task.
 
 The demo's folder (``--out``, default ``recordings``) is a store of flights like a
-campaign's (:mod:`decm_mj.experiments.campaign.store`): each flight in
+campaign's (:mod:`decm_mj.experiments.store`, flown by its driver): each flight in
 ``runs/<address[:16]>/`` (summary.json, rollout.npz, recording.rrd, row.json written last),
 ``results.parquet`` / ``results.csv``, ``names.json`` ({"task1": "runs/<address[:16]>",
 ...}) and ``by-name/<task>`` links; ``<task>.rrd`` is a second name (hard link, or a copy
@@ -14,30 +14,18 @@ The flights run in this process, one after another, with their progress bars.
 from __future__ import annotations
 
 import os
-import shutil
 from pathlib import Path
 
 from decm_mj.commands.run import EXIT_INTERRUPTED, print_summary
-from decm_mj.experiments.campaign.flights import flight_hash, record_status
-from decm_mj.experiments.campaign.store import (
-    LINKS_DIR,
-    finished_rows,
-    run_store,
-    stored_summary,
-)
-from decm_mj.experiments.flight import RunSettings
 from decm_mj.experiments.outputs import check_output_dir, write_manifest
+from decm_mj.experiments.records import record_status
+from decm_mj.experiments.resolve import resolve
+from decm_mj.experiments.settings import RunSettings
+from decm_mj.experiments.store.driver import fly_store
+from decm_mj.experiments.store.executors import InlineExecutor
+from decm_mj.experiments.store.folders import stored_summary
+from decm_mj.experiments.store.names import LINKS_DIR, second_name
 from decm_mj.params import NAVIGATION_TASKS
-
-
-def _link(source: Path, target: Path) -> None:
-    tmp = target.with_name(f".{target.name}.tmp")
-    tmp.unlink(missing_ok=True)
-    try:
-        os.link(source, tmp)
-    except OSError:
-        shutil.copyfile(source, tmp)
-    os.replace(tmp, target)
 
 
 def _readable(out: Path, task: str, row: dict) -> Path:
@@ -56,13 +44,15 @@ def demo_command(out: str | os.PathLike = "recordings", learning: str = "none",
     out = check_output_dir(out)
     out.mkdir(parents=True, exist_ok=True)
     tasks = [spec.name for spec in NAVIGATION_TASKS]
-    flights = [RunSettings(task=t, controller="de-ccm", learning=learning, metric=metric)
-               for t in tasks]
-    earlier = finished_rows(out, [flight_hash(s) for s in flights], ["all"] * len(flights))
-    for i, row in sorted(earlier.items()):
-        print(f"{tasks[i]}: already flown in {_readable(out, tasks[i], row)} (status "
-              f"{row['status']}); a change of its settings or of the flight code flies it "
-              "again")
+    flights = [resolve(RunSettings(task=t, controller="de-ccm", learning=learning,
+                                   metric=metric, progress=progress)) for t in tasks]
+
+    def started(run) -> None:
+        for i in sorted(run.resumed):
+            row = run.rows[i]
+            print(f"{tasks[i]}: already flown in {_readable(out, tasks[i], row)} (status "
+                  f"{row['status']}); a change of its settings or of the flight code flies "
+                  "it again")
 
     def on_row(i: int, row: dict) -> None:
         summary = stored_summary(out, row)
@@ -71,14 +61,14 @@ def demo_command(out: str | os.PathLike = "recordings", learning: str = "none",
         else:
             print_summary(summary, _readable(out, tasks[i], row))
 
-    run = run_store(flights, out, names=tasks, record="all", jobs=1, inline=True,
-                    progress=progress, on_row=on_row)
+    run = fly_store(flights, out, InlineExecutor(), names=tasks, record="all",
+                    progress=progress, on_row=on_row, on_start=started)
     status = 0
     for i, task in enumerate(tasks):
         row = run.rows.get(i)
         recording = None if row is None else out / row["directory"] / "recording.rrd"
         if recording is not None and recording.is_file():
-            _link(recording, out / f"{task}.rrd")
+            second_name(recording, out / f"{task}.rrd")
         summary = None if row is None else stored_summary(out, row)
         if row is not None and record_status(summary) != "ok":
             status = 1

@@ -2,8 +2,9 @@
 
 The flights, the dataset and the coverage plot are :mod:`decm_mj.experiments.exploration`.
 The dataset goes to ``--out`` (default ``datasets/exploration.npz`` in the user cache,
-:func:`decm_mj.fileio.user_cache_dir`); the shipped dataset is replaced only with the
-developer flag ``--to-package``.
+:func:`decm_mj.fileio.user_cache_dir`); the flights to the store ``exploration_runs/``
+beside it (the common layout of :mod:`decm_mj.experiments.store`; a rerun resumes); the
+shipped dataset is replaced only with the developer flag ``--to-package``.
 """
 
 from __future__ import annotations
@@ -46,19 +47,18 @@ def explore_command(out: str | None = None,
     path = DEFAULT_EXPLORATION_DATASET if to_package else (
         Path(out) if out is not None else default_out())
     path = check_output_file(path, "--out", suffix=".npz")
-    run_dir = path.parent / "exploration_runs" if settings.write_runs else None
-    print(f"flying {len(EXPLORATION_TASKS)} exploration tasks with DE-CCM (no learning)")
-    results, summaries = fly_exploration(run_dir, settings)
-    from decm_mj.simulation.interrupt import interrupt_requested
-
-    if interrupt_requested():
+    store = path.parent / "exploration_runs"
+    print(f"flying {len(EXPLORATION_TASKS)} exploration tasks with DE-CCM (no learning) -> "
+          f"{store}")
+    flights, summaries, interrupted = fly_exploration(store, settings)
+    if interrupted:
         print("decm-mj explore: interrupted; no dataset written", file=sys.stderr)
         return 130
     bad = [s["task"] for s in summaries if s["status"] != "ok" or s["collided"]]
     if bad:
         raise ExplorationError(f"exploration flights failed or collided: {bad}; no dataset "
                                "written")
-    dataset = dataset_from_flights(results, settings)
+    dataset = dataset_from_flights(flights, settings)
     dataset.save(path)
     png = plot_coverage(dataset, path.with_suffix(".png"))
     table = [{k: s.get(k) for k in ("task", "status", "collided", "min_clearance_m",

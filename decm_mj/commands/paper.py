@@ -1,9 +1,9 @@
 """``decm-mj paper --out results/ [--quick]``: the paper's experiments from one command.
 
 :func:`paper_command` builds the experiment list (:mod:`decm_mj.experiments.suite`), flies
-it through the one store of flights (:mod:`decm_mj.experiments.pool`, on
-:mod:`decm_mj.experiments.campaign.store`: ``runs/<address>/``, ``results.parquet``,
-``names.json`` and ``by-name/<experiment name>``), checks the claims
+it through the one store of flights (:mod:`decm_mj.experiments.paper.flights`, on the
+store's driver :mod:`decm_mj.experiments.store.driver`: ``runs/<address>/``,
+``results.parquet``, ``names.json`` and ``by-name/<experiment name>``), checks the claims
 (:mod:`decm_mj.experiments.claims`) and writes figures, tables and ``README.md``
 (:mod:`decm_mj.experiments.report`); :func:`rebuild_report` redoes the last three for an
 existing results directory.
@@ -18,11 +18,13 @@ from dataclasses import asdict, replace
 from pathlib import Path
 
 from decm_mj.ccm.metric import load_metric
+from decm_mj.experiments.campaign.sweep import check_jobs
 from decm_mj.experiments.claims import check_claims
 from decm_mj.experiments.outputs import check_output_dir
-from decm_mj.experiments.pool import check_jobs, count_finished, prepare_plans, run_experiments
+from decm_mj.experiments.paper.flights import run_experiments
 from decm_mj.experiments.records import STATUSES, derived_metrics, load_index, save_index
 from decm_mj.experiments.report import write_report
+from decm_mj.experiments.store.executors import executor_for
 from decm_mj.experiments.suite import (
     FULL,
     QUICK,
@@ -54,14 +56,12 @@ def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
     out = check_output_dir(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     experiments = build_experiments(cfg)
-    resumed = count_finished(experiments, out)
-    where = f"Ray ({ray})" if ray else f"{jobs} worker(s)"
-    print(f"decm-mj paper ({cfg.name}): {len(experiments)} runs on {where} -> "
+    executor = executor_for(jobs, ray, num_cpus=jobs)
+    print(f"decm-mj paper ({cfg.name}): {len(experiments)} runs on {executor.label} -> "
           f"{out.resolve()}", flush=True)
-    plans = prepare_plans(experiments, jobs=jobs, progress=progress)
-    plans_wall = time.perf_counter() - tic
-    records = run_experiments(experiments, out, jobs=jobs, progress=progress, prepare=False,
-                              ray=ray)
+    records, run = run_experiments(experiments, out, executor, progress=progress)
+    resumed, plans = len(run.resumed), run.plans
+    plans_wall = sum(p["wall_time_s"] for p in plans)
     runs_wall = time.perf_counter() - tic
     if interrupt_requested():
         meta = {"suite": cfg.name, "jobs": jobs, "interrupted": True, "config": asdict(cfg)}

@@ -61,11 +61,11 @@ def plan_command(task: str | TaskSpec, learning: str | DisturbanceModel | None,
     out = check_output_dir(out_dir)  # before planning: a bad --out is bad input
     spec = task if isinstance(task, TaskSpec) else resolve_task(task)[0]
     if isinstance(learning, str) and learning.strip().lower() not in PLAN_MODELS:
-        from decm_mj.experiments.flight import learned_models
+        from decm_mj.experiments.resolve import planner_model
 
         # the path of a learned-model file (as in `decm-mj run --learning PATH`); an unknown
         # name or a bad file is a ValueError naming it
-        _, learning, _ = learned_models(learning)
+        learning = planner_model(learning)
     case, model = resolve_learning(learning, disturbance_sign)
     margin_m = resolve_margin(margin)
     # a task file's horizon bounds and guess waypoint, as `decm-mj run` plans it

@@ -1,7 +1,9 @@
 """``decm-mj run``: fly one task with one controller and write the run's files.
 
-The flags are defined by :func:`decm_mj.cli.add_run_arguments`; the flight itself is
-:func:`decm_mj.experiments.flight.run_flight` (the files are listed in docs/run-contract.md).
+The flags are defined by :func:`decm_mj.cli.add_run_arguments`; the flight is resolved once
+(:func:`decm_mj.experiments.resolve.resolve`), flown (:func:`decm_mj.experiments.flight.fly`)
+and written by the flight folder's writer (:func:`decm_mj.experiments.flight_files.
+run_and_write`; the files are listed in docs/run-contract.md).
 Exit status 0 when the flight's verdict is "ok", 1 for any other verdict (crashed, flipped,
 diverged, controller_failed, error; everything computed is still written), 130 when
 interrupted with Ctrl-C (the flight stops at its next control sample and its files are
@@ -14,8 +16,8 @@ from __future__ import annotations
 import sys
 
 from decm_mj.experiments.budget import ResourceLimits
-from decm_mj.experiments.flight import RunSettings, run_and_write
-from decm_mj.experiments.settings import settings_from_namespace
+from decm_mj.experiments.flight_files import run_and_write
+from decm_mj.experiments.settings import RunSettings, flag, settings_from_namespace
 
 #: Exit status of an interrupted command (128 + SIGINT).
 EXIT_INTERRUPTED = 130
@@ -78,6 +80,9 @@ def run_command(args) -> int:
                                 limits=limits_from_args(args))
     except Exception as exc:
         if getattr(exc, "partial_rollout", None) is None:
+            setting = getattr(exc, "setting", None)
+            if isinstance(exc, ValueError) and setting is not None:  # a name resolve refused
+                raise ValueError(f"{flag(setting)}: {exc}") from None
             raise  # not raised inside the flight: bad input (exit 2) or a bug
         # raised inside the flight (status "error"): the files are written; not bad input
         print(f"decm-mj run: the flight raised {type(exc).__name__}: {exc}; its partial "

@@ -77,10 +77,8 @@ def summary_fields(controller, settings) -> dict:
 
 def controller_context(spec, context) -> ControllerContext:
     """The frozen ControllerContext of a BuildContext (the flight's)."""
-    from decm_mj.task_files import resolve_task
-
     s = context.settings
-    task, _ = resolve_task(s.task)
+    task = context.task
     options = dict(getattr(s, "controller_options", None) or {})
     return ControllerContext(
         task=task, reference=context.reference, params=QuadrotorParams(),

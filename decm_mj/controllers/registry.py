@@ -39,13 +39,14 @@ class BuildContext:
     :class:`decm_mj.experiments.settings.RunSettings`), the metric (None for a controller
     that uses none), the reference to track, the learned model (None without learning) and
     extra keyword arguments for the builder (``options``, e.g. ``predictor``,
-    ``assumed_delay`` in s)."""
+    ``assumed_delay`` in s) and the flight's task (a :class:`decm_mj.params.TaskSpec`)."""
 
     settings: Any
     metric: Any
     reference: Any
     learned_model: Any = None
     options: Mapping[str, Any] = field(default_factory=dict)
+    task: Any = None
 
 
 def _no_fields(controller, settings) -> dict:
@@ -199,25 +200,28 @@ def _resolve(name: str) -> tuple[ControllerSpec, PluginSource]:
     return _plugin_spec(name, obj, source), source
 
 
-def controller_spec(name: str) -> ControllerSpec:
-    """The declaration of controller ``name``: a built-in's, or a plugin's (an entry point
-    or ``module:attribute`` giving a ControllerSpec or a factory, see
-    :mod:`decm_mj.controllers.plugin`); ValueError (PluginError) listing the valid names."""
+def resolve_controller(name: str) -> tuple[ControllerSpec, PluginSource | None]:
+    """The declaration of controller ``name`` and its PluginSource (None for a built-in):
+    a built-in's, or a plugin's (an entry point or ``module:attribute`` giving a
+    ControllerSpec or a factory, see :mod:`decm_mj.controllers.plugin`); ValueError
+    (PluginError) listing the valid names."""
     for spec in CONTROLLERS:
         if spec.name == name:
-            return spec
+            return spec, None
     if not isinstance(name, str) or not CONTROLLER_PLUGINS.is_known(name):
         raise PluginError(f"unknown controller {name!r}; valid: "
                           f"{', '.join(CONTROLLER_PLUGINS.names())} or module:attribute")
-    return _resolve(name)[0]
+    return _resolve(name)
+
+
+def controller_spec(name: str) -> ControllerSpec:
+    """The declaration of controller ``name`` (:func:`resolve_controller`)."""
+    return resolve_controller(name)[0]
 
 
 def controller_source(name: str) -> PluginSource | None:
     """The PluginSource of a plugin controller (None for a built-in)."""
-    if name in controller_names():
-        return None
-    controller_spec(name)
-    return _resolve(name)[1]
+    return resolve_controller(name)[1]
 
 
 def controller_help() -> str:
@@ -242,4 +246,4 @@ def controllers_where(setting: str) -> tuple[str, ...]:
 __all__ = ["AD_CCM", "CCM", "CONTROLLERS", "CONTROLLER_PLUGINS", "CONTROLLER_SETTINGS",
            "DE_CCM", "LQR", "PREDICTORS", "RCCM", "BuildContext", "ControllerSpec",
            "controller_help", "controller_names", "controller_source", "controller_spec",
-           "controllers_where"]
+           "controllers_where", "resolve_controller"]

@@ -12,7 +12,9 @@ linearly with its simulated time::
 (``duration``: the setting, or, when it is the plan's arrival time, the task's largest
 arrival time ``horizon[1]``, so the check needs no plan). A campaign's memory is that of
 its largest flight times the flights that run at once (its local workers), its compute the
-sum over its flights. :func:`check_flight` and :func:`check_campaign` refuse, with one line
+sum over its flights. Both take resolved flights
+(:class:`~decm_mj.experiments.resolve.Flight`: the task is known, nothing is planned).
+:func:`check_flight` and :func:`check_campaign` refuse, with one line
 naming the setting, an estimate above :class:`ResourceLimits` (``--max-memory-gb``,
 ``--max-hours``; defaults :data:`DEFAULT_MAX_MEMORY_GB` and :data:`DEFAULT_MAX_HOURS`).
 The constants were measured on the 2-core development machine (docs/run-contract.md,
@@ -26,7 +28,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from decm_mj.experiments.settings import RunSettings
+from decm_mj.experiments.resolve import Flight
 
 #: Peak bytes per control sample of a flight (the per-sample monitors while flying and the
 #: arrays the summary makes of them): measured 564 B (de-ccm, task 1, 100 and 200 s).
@@ -91,22 +93,19 @@ def logged_row_bytes() -> int:
     return fields + LOGGED_GEODESIC_POINTS * 6 * 8
 
 
-def flight_duration(settings: RunSettings) -> tuple[float, str]:
+def flight_duration(flight: Flight) -> tuple[float, str]:
     """(the longest the flight can run, s; what sets it): its ``duration``, or the task's
     largest arrival time when the flight lasts the plan's arrival time."""
-    if settings.duration is not None:
-        return float(settings.duration), "duration"
-    from decm_mj.task_files import resolve_task
-
-    spec = resolve_task(settings.task)[0]
+    if flight.settings.duration is not None:
+        return float(flight.settings.duration), "duration"
+    spec = flight.task
     return float(spec.horizon[1]), f"the horizon of task {spec.name!r} (the plan's T_a)"
 
 
-def estimate_flight(settings: RunSettings,
-                    duration: tuple[float, str] | None = None) -> FlightEstimate:
-    """The estimate of one flight (module docstring; ``duration``: its
-    :func:`flight_duration`, when known); no plan is made, nothing allocated."""
-    duration, source = duration or flight_duration(settings)
+def estimate_flight(flight: Flight) -> FlightEstimate:
+    """The estimate of one flight (module docstring); no plan is made, nothing allocated."""
+    settings = flight.settings
+    duration, source = flight_duration(flight)
     control = duration / settings.control_dt
     logged = duration / settings.log_dt
     memory = control * CONTROL_SAMPLE_BYTES + logged * logged_row_bytes()
@@ -128,12 +127,13 @@ def _raise_hint(estimate: FlightEstimate) -> str:
     return "give a shorter duration or raise the limit"
 
 
-def check_flight(settings: RunSettings, limits: ResourceLimits | None = None,
+def check_flight(flight: Flight, limits: ResourceLimits | None = None,
                  *, label: str = "the flight") -> FlightEstimate:
     """The flight's estimate; ResourceLimitError (one line naming the duration and what set
     it) when its memory or compute exceeds ``limits`` (default :class:`ResourceLimits`)."""
     limits = limits or ResourceLimits()
-    e = estimate_flight(settings)
+    settings = flight.settings
+    e = estimate_flight(flight)
     what = (f"{label} of {e.duration_s:.6g} s (set by {e.duration_source}; "
             f"{e.control_samples:.3g} control samples of {settings.control_dt:g} s, "
             f"{e.logged_samples:.3g} logged samples of {settings.log_dt:g} s)")
@@ -161,7 +161,7 @@ class CampaignEstimate:
     compute_s: float
 
 
-def check_campaign(flights: Sequence[RunSettings], limits: ResourceLimits | None = None, *,
+def check_campaign(flights: Sequence[Flight], limits: ResourceLimits | None = None, *,
                    concurrent: int = 1) -> CampaignEstimate:
     """The campaign's estimate; ResourceLimitError (one line naming the largest flight)
     when ``concurrent`` of its largest flights would need more memory than ``limits``, or
@@ -170,20 +170,15 @@ def check_campaign(flights: Sequence[RunSettings], limits: ResourceLimits | None
     limits = limits or ResourceLimits()
     if not flights:
         return CampaignEstimate(0, 0, -1, 0.0, 0.0)
-    durations: dict[str, tuple[float, str]] = {}  # by task: a task file is read once
-    estimates = []
-    for s in flights:
-        if s.duration is None and s.task not in durations:
-            durations[s.task] = flight_duration(s)
-        estimates.append(estimate_flight(s, None if s.duration is not None
-                                         else durations[s.task]))
+    estimates = [estimate_flight(f) for f in flights]
     largest = max(range(len(estimates)), key=lambda i: estimates[i].memory_bytes)
     e = estimates[largest]
     at_once = max(1, min(concurrent, len(flights)))
     memory = e.memory_bytes * at_once
     compute = math.fsum(x.compute_s for x in estimates)
     head = (f"flight {largest} lasts {e.duration_s:.6g} s (set by {e.duration_source}; "
-            f"{e.control_samples:.3g} control samples of {flights[largest].control_dt:g} s)")
+            f"{e.control_samples:.3g} control samples of "
+            f"{flights[largest].settings.control_dt:g} s)")
     if memory > limits.max_memory_gb * _GB:
         raise ResourceLimitError(
             f"{head}: {at_once} such flight(s) at once would need about {_gb(memory)} of "

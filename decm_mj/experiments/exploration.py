@@ -1,7 +1,9 @@
 """Safe exploration: fly the nine exploration tasks with DE-CCM (no learning) and turn the
 flights into a training dataset of (x, d_est) pairs (``decm-mj explore``).
 
-Each flight is planned with the nominal model, flown from its planned start with the
+The flights fly through the one store of flights (:func:`fly_exploration`: the store's
+layout in ``exploration_runs/`` beside the dataset, named by task; a rerun resumes). Each
+flight is planned with the nominal model, flown from its planned start with the
 paper's disturbance, audited by the MuJoCo collision check, and sampled every
 ``sample_dt`` (default 10 ms) after the estimator's first sample period (before it the
 estimate is 0 and the EEB is b_d). The label is the estimate the controller used (the raw
@@ -20,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from decm_mj.estimation.estimator import EstimatorSettings
-from decm_mj.experiments.flight import RunSettings, run_flight, write_outputs
+from decm_mj.experiments.settings import RunSettings
 from decm_mj.params import EXPLORATION_TASKS, OBSTACLES
 
 
@@ -28,8 +30,9 @@ from decm_mj.params import EXPLORATION_TASKS, OBSTACLES
 class ExplorationSettings:
     """sample_dt: dataset sampling period (s, a multiple of the 2 ms log period);
     eeb: the label error bound (N); seed: Monte-Carlo seed of the flights (no start noise
-    by default); write_runs: keep each flight's summary/rollout/recording; duration: seconds
-    flown per task (None: the plan's arrival time; shorter only for smoke tests)."""
+    by default); write_runs: keep each flight's recording too (its summary and rollout are
+    always in the store); duration: seconds flown per task (None: the plan's arrival time;
+    shorter only for smoke tests)."""
 
     sample_dt: float = 0.01
     eeb: float = EstimatorSettings().eeb
@@ -42,40 +45,62 @@ class ExplorationError(RuntimeError):
     """An exploration flight failed or collided: the data would not be safe exploration."""
 
 
-def fly_exploration(out_dir: Path | None, settings: ExplorationSettings = ExplorationSettings()):
-    """Fly the exploration tasks; returns (list of RunResult, list of summaries)."""
-    from decm_mj.simulation.interrupt import interrupt_requested
+def exploration_settings(settings: ExplorationSettings = ExplorationSettings()
+                         ) -> list[RunSettings]:
+    """The run settings of the exploration flights, one per exploration task."""
+    return [RunSettings(task=spec.name, controller="de-ccm", learning="none", eeb=settings.eeb,
+                        seed=settings.seed, duration=settings.duration)
+            for spec in EXPLORATION_TASKS]
 
-    results, summaries = [], []
-    for spec in EXPLORATION_TASKS:
-        if interrupt_requested():  # Ctrl-C: no new flight
-            break
-        run = RunSettings(task=spec.name, controller="de-ccm", learning="none",
-                          eeb=settings.eeb, seed=settings.seed, duration=settings.duration)
-        result = run_flight(run)
-        if out_dir is not None and settings.write_runs:
-            summary = write_outputs(result, out_dir / "runs" / spec.name, overwrite=True,
-                                    written_by="decm-mj explore")
-        else:
-            summary = dict(result.summary)
+
+def fly_exploration(store_dir: Path, settings: ExplorationSettings = ExplorationSettings(),
+                    executor=None):
+    """Fly the exploration tasks into the store ``store_dir`` (named by task; a finished
+    flight is not flown again) on ``executor`` (default: this process, one after another),
+    each checked against the default resource limits first. Returns (the flown flights'
+    (settings, rollout) pairs in task order, their summaries, whether Ctrl-C stopped it)."""
+    from decm_mj.experiments.budget import check_flight
+    from decm_mj.experiments.flight import DEFAULT_LIMITS
+    from decm_mj.experiments.resolve import resolve
+    from decm_mj.experiments.store.driver import fly_store
+    from decm_mj.experiments.store.executors import InlineExecutor
+    from decm_mj.experiments.store.folders import stored_summary
+    from decm_mj.experiments.store.record_modes import ROLLOUT_ONLY
+    from decm_mj.simulation.rollout import Rollout
+
+    flights = [resolve(s) for s in exploration_settings(settings)]
+    for flight in flights:
+        check_flight(flight, DEFAULT_LIMITS)
+    names = [f.settings.task for f in flights]
+    run = fly_store(flights, store_dir, executor or InlineExecutor(), names=names,
+                    record="all" if settings.write_runs else ROLLOUT_ONLY, progress=False)
+    flown, summaries = [], []
+    for i in sorted(run.rows):
+        row = run.rows[i]
+        summary = stored_summary(store_dir, row)
+        rollout_path = Path(store_dir) / str(row["directory"]) / "rollout.npz"
+        if summary is None or not rollout_path.is_file():
+            raise ExplorationError(f"exploration flight {names[i]} could not be flown: "
+                                   f"{str(row.get('error')).splitlines()[0]}")
+        rollout = Rollout.load(rollout_path)
+        print(f"  {names[i]}: status {summary['status']}, collided {summary['collided']}, "
+              f"min clearance {summary['min_clearance_m']:.3f} m, {len(rollout)} logged "
+              "samples")
+        flown.append((flights[i].settings, rollout))
         summaries.append(summary)
-        results.append(result)
-        print(f"  {spec.name}: status {summary['status']}, collided {summary['collided']}, "
-              f"min clearance {summary['min_clearance_m']:.3f} m, "
-              f"{len(result.rollout)} logged samples")
-    return results, summaries
+    return flown, summaries, run.interrupted
 
 
-def dataset_from_flights(results, settings: ExplorationSettings = ExplorationSettings()):
-    """The (x, d_est) dataset of the flights, with the true d aside and a group per flight."""
+def dataset_from_flights(flights, settings: ExplorationSettings = ExplorationSettings()):
+    """The (x, d_est) dataset of the flights ((settings, rollout) pairs), with the true d
+    aside and a group per flight."""
     from decm_mj.learning.dataset import Dataset
 
     xs, labels, d_true, groups = [], [], [], []
-    for g, result in enumerate(results):
-        ro = result.rollout
+    for g, (run, ro) in enumerate(flights):
         log_dt = float(np.median(np.diff(ro.t)))
         step = max(1, round(settings.sample_dt / log_dt))
-        keep = np.flatnonzero(ro.t - ro.t[0] >= result.settings.estimator_dt - 1e-12)[::step]
+        keep = np.flatnonzero(ro.t - ro.t[0] >= run.estimator_dt - 1e-12)[::step]
         xs.append(ro.x[keep])
         labels.append(ro.d_est[keep])
         d_true.append(ro.d_true[keep])
@@ -85,7 +110,7 @@ def dataset_from_flights(results, settings: ExplorationSettings = ExplorationSet
         "tasks": [s.name for s in EXPLORATION_TASKS],
         "controller": "de-ccm", "learning": "none", "seed": settings.seed,
         "sample_dt": settings.sample_dt, "eeb": settings.eeb,
-        "run_settings": results[0].settings.to_dict() if results else {},
+        "run_settings": flights[0][0].to_dict() if flights else {},
     }
     return Dataset(x=np.concatenate(xs), labels=np.concatenate(labels),
                    label_kind="estimated", d_true=np.concatenate(d_true),
@@ -118,4 +143,4 @@ def plot_coverage(dataset, path: Path) -> Path:
 
 
 __all__ = ["ExplorationError", "ExplorationSettings", "dataset_from_flights",
-           "fly_exploration", "plot_coverage"]
+           "exploration_settings", "fly_exploration", "plot_coverage"]

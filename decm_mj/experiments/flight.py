@@ -1,96 +1,63 @@
-"""One experiment end to end: plan (cached), controller, closed-loop flight, outputs.
+"""One flight end to end: its plan, its controller, the closed loop.
 
-``run_flight(RunSettings(...))`` is the Python face of ``decm-mj run``; it returns a
-:class:`RunResult` and :func:`write_outputs` writes the files of docs/run-contract.md
-(``summary.json``, ``rollout.npz``, ``recording.rrd``) into a directory. A run that fails
-part-way (a verdict other than "ok": docs/run-contract.md, *How a flight ends*) still writes
-everything it computed, and so does a run that raised inside user code (status "error";
-the exception is re-raised after writing).
+:func:`fly` takes a resolved :class:`~decm_mj.experiments.resolve.Flight` and returns a
+:class:`RunResult`; ``run_flight(RunSettings(...))`` is ``fly(resolve(settings))``, the
+Python face of ``decm-mj run``. The files of docs/run-contract.md are the flight folder's
+(:mod:`decm_mj.experiments.flight_files`), its ``summary.json``
+:mod:`decm_mj.experiments.flight_summary`. A run that fails part-way (a verdict other than
+"ok": docs/run-contract.md, *How a flight ends*) still returns everything it computed, and
+so does a run that raised inside user code (``error`` set).
 """
 
 from __future__ import annotations
 
-import json
-import os
-import shutil
 import sys
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
-
-from decm_mj.ccm.metric import Metric, load_metric, resolve_metric_path
-from decm_mj.controllers.registry import BuildContext, controller_spec
+from decm_mj.controllers.registry import BuildContext
 from decm_mj.experiments.budget import ResourceLimits, check_flight
+from decm_mj.experiments.resolve import Flight, Plan, resolve
 from decm_mj.experiments.settings import RunSettings
-from decm_mj.fileio import git_commit, json_default, sha256_file
-from decm_mj.learning import LEARNING_CASES, resolve_learning_path
-from decm_mj.planning.consistent import ConsistentReference, flight_reference
-from decm_mj.simulation.certificate import (
-    CertificateSettings,
-    certificate_events,
-    certificate_trace,
-    rollout_per_sample,
-)
+from decm_mj.fileio import git_commit
 from decm_mj.simulation.rollout import Rollout
 from decm_mj.version import __version__
 
 
 @dataclass
 class RunResult:
-    """The outcome of :func:`run_flight`: the rollout (with its summary), the plan used,
-    the metric (None for LQR), the provenance, a user-code error (or None) and the reference
-    flown (``settings.reference``: a ConsistentReference, or the plan held at the goal)."""
+    """The outcome of :func:`fly`: the flight, the rollout (with its summary), the plan flown
+    (a :class:`~decm_mj.experiments.resolve.Plan`: the planner's result and the reference
+    tracked), the provenance and a user-code error (or None)."""
 
-    settings: RunSettings
+    flight: Flight
     rollout: Rollout
-    plan: object
-    metric: Metric | None
+    plan_made: Plan
     provenance: dict = field(default_factory=dict)
     error: BaseException | None = None
-    reference: object = None
+
+    @property
+    def settings(self) -> RunSettings:
+        return self.flight.settings
+
+    @property
+    def plan(self):
+        """The planner's result (a PlanResult)."""
+        return self.plan_made.result
+
+    @property
+    def reference(self):
+        """The reference flown (``settings.reference``: a ConsistentReference, or the plan
+        held at the goal)."""
+        return self.plan_made.reference
+
+    @property
+    def metric(self):
+        return self.flight.metric
 
     @property
     def summary(self) -> dict:
         return self.rollout.summary
-
-
-
-
-def learned_models(learning: str):
-    """(numpy model or None, planner model or None, artifact path or None) of a learning
-    case name or a learned-model file path (see :func:`decm_mj.learning.load_learned_model`).
-    The planner model's fingerprint (name plus a hash of the weights) keys the cached plan."""
-    if learning == "none":
-        return None, None, None
-    from decm_mj.learning import load_learned_model
-    from decm_mj.planning.model import as_network_model
-
-    path = resolve_learning_path(learning)
-    model = load_learned_model(learning)
-    name = learning if learning in LEARNING_CASES else model.meta.get("name") or "custom"
-    return model, as_network_model(model, name=f"learned-{name}"), path
-
-
-def planner_settings(margin, state_margin: float = 0.0, task=None):
-    """The planner settings of a run: the default settings with that clearance margin and,
-    when nonzero, that share of the state bounds' intervals kept free (``state_margin``;
-    0 leaves the settings, and so the plan's cache key, as they were); for a ``task``
-    (TaskSpec) whose horizon bounds or guess waypoint differ from the defaults, the
-    task's."""
-    from decm_mj.planning.cache import for_task
-    from decm_mj.planning.planner import PlannerSettings
-
-    s = (PlannerSettings(margin=margin) if not state_margin
-         else PlannerSettings(margin=margin, state_margin=state_margin))
-    return s if task is None else for_task(s, task)
-
-
-def flight_task(settings):
-    """The TaskSpec of a run's ``task`` (a built-in name, a task file or a task plugin)."""
-    from decm_mj.task_files import resolve_task
-
-    return resolve_task(settings.task)[0]
 
 
 def scene_options(spec, options, config):
@@ -116,7 +83,7 @@ COMPILE_NOTICE_AFTER_S = 1.0
 _WARM: set[tuple] = set()
 
 
-def warm_up(settings: RunSettings, build, reference, x0) -> float | None:
+def warm_up(flight: Flight, build, reference) -> float | None:
     """Run a throwaway controller from ``build()`` for two control samples, so that the numba
     kernels of its hot path are compiled (first run after installing or changing the code,
     about a minute) or loaded from numba's on-disk cache (milliseconds) before the flight:
@@ -131,6 +98,7 @@ def warm_up(settings: RunSettings, build, reference, x0) -> float | None:
     from decm_mj.simulation.config import SimulationConfig, SimulationOptions
     from decm_mj.simulation.loop import run_simulation
 
+    settings = flight.settings
     key = (settings.controller, settings.learning != "none", settings.filter_kf is None,
            settings.delay_ms > 0, settings.backend, settings.predictor)
     if key in _WARM:
@@ -147,12 +115,11 @@ def warm_up(settings: RunSettings, build, reference, x0) -> float | None:
     if timer is not None:
         timer.start()
     try:
-        _, options = settings.simulation(2 * settings.control_dt)
         config = SimulationConfig(duration=2 * settings.control_dt, sim_dt=settings.sim_dt,
                                   control_dt=settings.control_dt, log_dt=settings.control_dt,
                                   backend=settings.backend)
-        run_simulation(build(), config, SimulationOptions(disturbance=options.disturbance),
-                       x0=x0, t0=float(reference.t0))
+        run_simulation(build(), config, SimulationOptions(disturbance=flight.disturbance),
+                       x0=flight.task.state(flight.task.actual_start), t0=float(reference.t0))
     finally:
         if timer is not None:
             timer.cancel()
@@ -164,24 +131,10 @@ def warm_up(settings: RunSettings, build, reference, x0) -> float | None:
     return elapsed
 
 
-def flight_context(settings: RunSettings):
-    """(task spec, controller declaration, BuildContext, (metric path, learned-model path,
-    plan, plan key)) of a flight: the metric and learned model loaded, the plan made or
-    loaded from the cache."""
-    from decm_mj.planning.cache import cached_plan
-    from decm_mj.simulation.interrupt import interrupt_requested
-
-    spec = flight_task(settings)
-    declared = settings_controller(settings)
-    metric_path = resolve_metric_path(settings.metric) if declared.uses_metric else None
-    metric = None if metric_path is None else load_metric(metric_path)
-    learned, planner_model, model_path = learned_models(settings.learning)
-    # Ctrl-C stops a plan at once, also in the commands that defer it to the flight's samples
-    plan, plan_key, _ = cached_plan(spec, planner_model, planner_settings(
-        settings.margin, settings.state_margin, spec), interrupted=interrupt_requested)
-    reference = flight_reference(plan.trajectory, settings.reference, learned)
-    context = BuildContext(settings, metric, reference, learned, settings.builder_options())
-    return spec, declared, context, (metric_path, model_path, plan, plan_key)
+def build_context(flight: Flight, plan: Plan) -> BuildContext:
+    """What the flight's controller is built from (its declaration's builder)."""
+    return BuildContext(flight.settings, flight.metric, plan.reference, flight.learned_model,
+                        flight.settings.builder_options(), flight.task)
 
 
 def _plugin_name(kind: str, name: str, options) -> str:
@@ -189,7 +142,7 @@ def _plugin_name(kind: str, name: str, options) -> str:
     return f"{kind} {name!r}" + (f" with options {dict(options)}" if options else "")
 
 
-def check_first_samples(settings: RunSettings, build, reference, spec) -> None:
+def check_first_samples(flight: Flight, build, reference) -> None:
     """Before a flight, the first sample of its plugins on instances that will not fly: a
     controller that is not built in is built (``build()``), reset and asked for its first
     command at the reference's start time and the task's actual start; a disturbance field
@@ -199,277 +152,131 @@ def check_first_samples(settings: RunSettings, build, reference, spec) -> None:
     (:func:`decm_mj.controllers.plugin.check_first_sample`) and for a field that raises or
     returns a non-finite value (:func:`decm_mj.dynamics.catalog.check_field_at`)."""
     from decm_mj.controllers.plugin import check_first_sample
-    from decm_mj.controllers.registry import controller_source
     from decm_mj.dynamics.catalog import check_field_at
-    from decm_mj.plugins import BUILT_IN, PluginError
+    from decm_mj.plugins import PluginError
 
+    s, spec = flight.settings, flight.task
     t0, x0 = float(reference.t0), spec.state(spec.actual_start)
     try:
-        if controller_source(settings.controller) is not None:
-            check_first_sample(build(), _plugin_name("controller", settings.controller,
-                                                     settings.controller_options),
-                               t0, x0, settings.control_dt)
-        field, source = settings.disturbance_field()
-        if source is not None and source.origin != BUILT_IN:
-            check_field_at(field, _plugin_name("disturbance", settings.disturbance,
-                                               settings.disturbance_options), t0, x0)
+        if "controller" in flight.plugins:
+            check_first_sample(build(), _plugin_name("controller", s.controller,
+                                                     s.controller_options),
+                               t0, x0, s.control_dt)
+        if "disturbance" in flight.plugins:
+            check_field_at(flight.disturbance, _plugin_name("disturbance", s.disturbance,
+                                                            s.disturbance_options), t0, x0)
     except PluginError as exc:
         raise PluginError(f"{exc}; nothing was flown") from exc.__cause__
 
 
-def check_controller(settings: RunSettings):
+def check_plugins(flight: Flight) -> None:
     """Build the flight's controller once without flying and try its plugins' first sample
-    (:func:`check_first_samples`): a campaign's check of its plugins before any flight;
-    returns the controller. PluginError for a factory that raises, rejects an option or
-    returns no controller, and for a failing first sample."""
-    spec, declared, context, _ = flight_context(settings)
+    (:func:`check_first_samples`): a campaign's check of its plugins before any flight.
+    PluginError for a factory that raises, rejects an option or returns no controller, and
+    for a failing first sample."""
+    from decm_mj.simulation.interrupt import interrupt_requested
+
+    plan = flight.plan_request.make(interrupted=interrupt_requested)
+    context = build_context(flight, plan)
 
     def build():
-        return declared.build(context)
+        return flight.controller.build(context)
 
-    controller = build()
-    check_first_samples(settings, build, context.reference, spec)
-    return controller
+    build()
+    check_first_samples(flight, build, plan.reference)
 
 
 #: The limits run_flight checks by default (decm_mj.experiments.budget).
 DEFAULT_LIMITS = ResourceLimits()
 
 
-def run_flight(settings: RunSettings, limits: ResourceLimits | None = DEFAULT_LIMITS
-               ) -> RunResult:
-    """Check the flight's estimated memory and compute against ``limits``
-    (:func:`decm_mj.experiments.budget.check_flight`; None: not checked, e.g. a campaign's
-    flight, checked by its driver), load the metric and the learned model, plan (or load
-    the cached plan), build the controller its declaration
-    (:mod:`decm_mj.controllers.registry`) describes and fly the task. A flight above the
-    limits, a bad metric or learned-model file raises its ValueError before anything is
-    planned or flown.
+def provenance(flight: Flight, plan: Plan) -> dict:
+    """The summary's ``provenance`` block: the code, the files read (with their SHA-256),
+    the plan's and the reference's cache keys, the plugins, the Python version."""
+    metric, learned = flight.metric_file, flight.learned_file
+    return {
+        "package_version": __version__,
+        "git_commit": git_commit(),
+        "metric_file": None if metric is None else str(metric.path),
+        "metric_sha256": None if metric is None else metric.sha256,
+        "learned_model_file": None if learned is None else str(learned.path),
+        "learned_model_sha256": None if learned is None else learned.sha256,
+        "plan_key": plan.key,
+        "reference_key": getattr(plan.reference, "key", None) or None,
+        "plugins": dict(flight.plugins),
+        "python": sys.version.split()[0],
+    }
 
-    An exception raised by user code inside the flight propagates with the partial rollout
-    attached (``exc.partial_rollout``).
+
+def _plan_conditions(flight: Flight, plan: Plan, start_state) -> dict:
+    from decm_mj.controllers.builders import estimator_settings
+    from decm_mj.experiments.plan_conditions import plan_conditions
+
+    metric, learned = flight.metric_file, flight.learned_file
+    return plan_conditions(
+        plan.result, start_state, flight.metric, flight.learned_model,
+        estimator_settings(flight.settings), (str(metric.path), metric.sha256),
+        (flight.settings.learning, None if learned is None else learned.sha256))
+
+
+def fly(flight: Flight, limits: ResourceLimits | None = DEFAULT_LIMITS, *,
+        plan: Plan | None = None) -> RunResult:
+    """Check the flight's estimated memory and compute against ``limits``
+    (:func:`decm_mj.experiments.budget.check_flight`; None: not checked, e.g. a store's
+    flight, checked by its driver), make or load the plan (``plan``: one made already),
+    build the controller its declaration (:mod:`decm_mj.controllers.registry`) describes
+    and fly the task. A flight above the limits, a bad metric or learned-model file raises
+    its ValueError before anything is planned or flown.
+
+    An exception raised by user code inside the flight is kept in ``error`` with the
+    partial rollout (an exception without one propagates).
     """
+    from decm_mj.simulation.interrupt import interrupt_requested
     from decm_mj.simulation.loop import run_simulation
 
     if limits is not None:
-        check_flight(settings, limits)
-    spec, declared, context, (metric_path, model_path, plan, plan_key) = flight_context(
-        settings)
-    metric, reference = context.metric, context.reference
+        check_flight(flight, limits)
+    flight.metric, flight.learned_model  # noqa: B018 (a bad file: its error before planning)
+    # Ctrl-C stops a plan at once, also in the commands that defer it to the flight's samples
+    plan = plan or flight.plan_request.make(interrupted=interrupt_requested)
+    reference, declared, spec = plan.reference, flight.controller, flight.task
+    context = build_context(flight, plan)
 
     def build():
         return declared.build(context)
 
-    check_first_samples(settings, build, reference, spec)
+    check_first_samples(flight, build, reference)
     # a user's controller has no numba hot path to compile
-    warmup_s = None if declared.user_context else warm_up(settings, build, reference,
-                                                          spec.state(spec.actual_start))
+    warmup_s = None if declared.user_context else warm_up(flight, build, reference)
     controller = build()
-    duration = settings.duration if settings.duration is not None else (
-        reference.t_final - reference.t0)
-    provenance = {
-        "package_version": __version__,
-        "git_commit": git_commit(),
-        "metric_file": None if metric_path is None else str(metric_path),
-        "metric_sha256": sha256_file(metric_path),
-        "learned_model_file": None if model_path is None else str(model_path),
-        "learned_model_sha256": sha256_file(model_path),
-        "plan_key": plan_key,
-        "reference_key": getattr(reference, "key", None) or None,
-        "plugins": settings.plugin_sources(),
-        "python": sys.version.split()[0],
-    }
-    config, options = settings.simulation(duration)
+    s = flight.settings
+    duration = s.duration if s.duration is not None else reference.t_final - reference.t0
+    config, options = flight.simulation(duration)
     options, config = scene_options(spec, options, config)
     error = None
     try:
         rollout = run_simulation(controller, config, options,
                                  x0=spec.state(spec.actual_start), t0=float(reference.t0))
-    except Exception as exc:  # user code failed: keep the partial rollout, then re-raise
+    except Exception as exc:  # user code failed: keep the partial rollout
         rollout = getattr(exc, "partial_rollout", None)
         if rollout is None:
             raise
         error = exc
-    rollout.summary.update(declared.summary_fields(controller, settings))
+    rollout.summary.update(declared.summary_fields(controller, s))
     rollout.summary["hot_path_warmup_s"] = warmup_s
     block = rollout.summary.get("certificate")
-    if isinstance(block, dict) and metric is not None:
-        from decm_mj.controllers.builders import estimator_settings
-        from decm_mj.experiments.plan_conditions import plan_conditions
-
-        block["plan_conditions"] = plan_conditions(
-            plan, rollout.summary["start_state"], metric, context.learned_model,
-            estimator_settings(settings), (str(metric_path), sha256_file(metric_path)),
-            (settings.learning, sha256_file(model_path)))
-    result = RunResult(settings, rollout, plan, metric, provenance, error, reference)
-    return result
+    if isinstance(block, dict) and flight.metric is not None:
+        block["plan_conditions"] = _plan_conditions(flight, plan,
+                                                    rollout.summary["start_state"])
+    return RunResult(flight, rollout, plan, provenance(flight, plan), error)
 
 
-def settings_controller(settings: RunSettings):
-    """The declaration of the run's controller."""
-    return controller_spec(settings.controller)
+def run_flight(settings: RunSettings, limits: ResourceLimits | None = DEFAULT_LIMITS
+               ) -> RunResult:
+    """:func:`fly` of ``resolve(settings)`` (a bad setting: its ValueError first)."""
+    return fly(resolve(settings), limits)
 
 
-#: Version of the layout of summary.json (CHANGELOG.md lists the changes).
-SUMMARY_SCHEMA_VERSION = 4
-#: Keys of the simulation's summary that write_outputs states once elsewhere (provenance,
-#: or the settings at the top of the file).
-_STATED_ELSEWHERE = ("package_version", "git_commit", "controller", "backend", "sim_dt",
-                     "control_dt", "log_dt", "estimator_dt", "delay_ms", "seed",
-                     "start_noise_m")
-
-
-def flight_summary(result: RunResult) -> dict:
-    """The content of summary.json (docs/run-contract.md): each quantity once, null where it
-    does not apply (a setting or monitor its controller's declaration does not use),
-    ``schema_version`` first."""
-    s = result.settings
-    spec = settings_controller(s)
-    sim = {k: v for k, v in result.rollout.summary.items() if k not in _STATED_ELSEWHERE}
-    stated = {"assumed_delay_ms": s.assumed_delay_in_effect_ms(), **spec.setting_values(s)}
-
-    def setting(name: str):
-        if not spec.applies(name):
-            return None
-        return stated[name] if name in stated else getattr(s, name)
-
-    summary = {
-        "schema_version": SUMMARY_SCHEMA_VERSION,
-        "task": s.task, "controller": s.controller,
-        "law": setting("law"), "robust_term": setting("robust_term"),
-        "learning": s.learning, "metric": setting("metric"),
-        "delay_ms": s.delay_ms, "filter_kf": setting("filter_kf"),
-        "eeb": setting("eeb"), "seed": s.seed, "start_noise_m": s.start_noise,
-        "sim_dt": s.sim_dt, "control_dt": s.control_dt,
-        "estimator_dt": setting("estimator_dt"),
-        "log_dt": s.log_dt, "margin": s.margin, "state_margin": s.state_margin,
-        "disturbance_name": s.disturbance, "disturbance_options": dict(s.disturbance_options),
-        "disturbance_sign": s.disturbance_sign if s.disturbance == "paper" else None,
-        "disturbance_scale": s.disturbance_scale,
-        "controller_options": dict(s.controller_options),
-        "backend": s.backend,
-        "adaptation_gain": setting("adaptation_gain"),
-        "predictor": setting("predictor"), "assumed_delay_ms": setting("assumed_delay_ms"),
-        "assumed_motor_tau_s": (setting("assumed_motor_tau") if s.predictor != "none"
-                                else None),
-        "actuation": s.actuation,
-        "plan_cost_J": result.plan.cost_J,
-        "arrival_time_s": result.plan.arrival_time_s,
-        "plan_margin_m": result.plan.margin_m,
-        "reference": s.reference,
-        "consistent_reference": consistent_reference_summary(result.reference),
-        **sim,
-        "provenance": result.provenance,
-    }
-    if not spec.uses_eeb:
-        summary["eeb_violations"] = None
-    if not spec.uses_metric:
-        for key in ("rre_violations", "geodesic_failures"):
-            summary[key] = None
-    return summary
-
-
-#: The measurements of a consistent reference that summary.json states (docs/run-contract.md).
-CONSISTENT_REFERENCE_FIELDS = (
-    "method", "position_shift_max_m", "input_shift_max_N", "input_clipped_intervals",
-    "input_excess_max_N", "extension_s", "unmatched_defect_max", "defect_max")
-
-
-def consistent_reference_summary(reference) -> dict | None:
-    """The summary's ``consistent_reference`` block: what re-integrating the plan changed
-    and how consistent the result is (None for the plan's own reference)."""
-    if not isinstance(reference, ConsistentReference):
-        return None
-    return {name: reference.info.get(name) for name in CONSISTENT_REFERENCE_FIELDS}
-
-
-def _certificate_trace(settings: RunSettings, rollout: Rollout, summary: dict) -> dict:
-    """The certificate's conclusion ratio and span hypotheses at the logged samples, for the
-    recording: the flight's own trace (every control sample) at the logged times, or for a
-    loaded rollout recomputed from its logged arrays."""
-    trace = rollout.certificate_trace
-    if trace is not None and len(trace["t"]) and len(rollout):
-        t = np.asarray(trace["t"], dtype=float)
-        logged = np.asarray(rollout.t, dtype=float)
-        idx = np.minimum(np.searchsorted(t, logged - 1e-9), len(t) - 1)
-        keep = idx[np.abs(t[idx] - logged) < 1e-9]
-        return {"t": t[keep], "ratio": np.asarray(trace["ratio"])[keep],
-                "applicable": np.asarray(trace["applicable"])[keep],
-                "failed_spans": trace["failed_spans"]}
-    rate = ((summary.get("certificate") or {}).get("conclusion") or {}).get("rate")
-    return certificate_trace(rollout_per_sample(rollout), float(rollout.t[0]) if len(rollout)
-                             else 0.0, float("nan") if rate is None else float(rate),
-                             CertificateSettings(floor_m=settings.certificate_floor_m))
-
-
-def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
-                  recording: bool = True, overwrite: bool = False,
-                  written_by: str = "decm-mj run") -> dict:
-    """Write summary.json, rollout.npz, (optionally) recording.rrd and manifest.json into
-    ``out_dir``; returns the summary.
-
-    The files are written into a temporary sibling folder and land together
-    (:func:`decm_mj.experiments.outputs.land`): ``out_dir`` never mixes two flights, and a
-    folder that holds another flight's results is replaced only with ``overwrite`` (only the
-    files its manifest lists are removed). The summary's ``recording`` names the final path.
-    """
-    from decm_mj.experiments.outputs import check_flight_dir, land, staging_dir, write_manifest
-
-    out = check_flight_dir(out_dir, overwrite)
-    s = result.settings
-    rollout = result.rollout
-    summary = flight_summary(result)
-    if result.error is not None:
-        summary["status"] = "error"
-        summary["reason"] = f"{type(result.error).__name__}: {result.error}"
-    staged = staging_dir(out)
-    try:
-        files = ["rollout.npz", "summary.json"]
-        rollout.save(staged / "rollout.npz")
-        if recording and len(rollout) == 0:  # nothing to record: say so, keep the error's
-            summary["recording"] = None      # message (the flight raised before a sample)
-        elif recording:
-            from decm_mj.recording.rrd import write_recording
-
-            metric = result.metric
-            alpha1 = None if metric is None else 1.0 / metric.w_upper
-            rate = float("nan") if metric is None else metric.rate
-            write_recording(staged / "recording.rrd", rollout, result.plan.trajectory.x,
-                            obstacles=flight_task(s).obstacles, rate=rate, alpha1=alpha1,
-                            events=certificate_events(summary),
-                            certificate=_certificate_trace(result.settings, rollout, summary),
-                            metadata={k: v for k, v in summary.items()
-                                      if not isinstance(v, dict)})
-            summary["recording"] = str(out / "recording.rrd")
-            files.append("recording.rrd")
-        else:
-            summary["recording"] = None
-        (staged / "summary.json").write_text(json.dumps(summary, indent=2,
-                                                        default=json_default))
-        write_manifest(staged, files, written_by, settings=json.loads(
-            json.dumps(s.to_dict(), default=json_default)))
-        land(staged, out, overwrite)
-    finally:
-        if staged.exists():
-            shutil.rmtree(staged, ignore_errors=True)
-    return summary
-
-
-def run_and_write(settings: RunSettings, out_dir, *, recording: bool = True,
-                  overwrite: bool = False, written_by: str = "decm-mj run",
-                  limits: ResourceLimits | None = DEFAULT_LIMITS) -> dict:
-    """:func:`run_flight` (with ``limits``) then :func:`write_outputs`; ``out_dir`` is
-    checked before the flight (ValueError: a file, not writable, or another flight's folder
-    without ``overwrite``). Re-raises a user-code exception after writing the partial
-    results."""
-    from decm_mj.experiments.outputs import check_flight_dir
-
-    check_flight_dir(out_dir, overwrite)
-    tic = time.perf_counter()
-    result = run_flight(settings, limits)
-    summary = write_outputs(result, out_dir, recording=recording, overwrite=overwrite,
-                            written_by=written_by)
-    summary["total_wall_time_s"] = time.perf_counter() - tic
-    if result.error is not None:
-        raise result.error
-    return summary
+__all__ = ["COMPILE_NOTICE_AFTER_S", "DEFAULT_LIMITS", "RunResult", "build_context",
+           "check_first_samples", "check_plugins", "fly", "provenance", "run_flight",
+           "scene_options", "warm_up"]

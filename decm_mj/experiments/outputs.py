@@ -23,9 +23,12 @@ import shutil
 import tempfile
 from pathlib import Path
 
+from decm_mj.fileio import atomic_write
+
 #: The manifest of a results folder.
 MANIFEST = "manifest.json"
-#: The files of one flight (``decm-mj run``), besides the manifest.
+#: The files of one flight, besides its folder's own (manifest.json, or a store's row.json):
+#: summary.json always, rollout.npz and recording.rrd when kept (docs/run-contract.md).
 FLIGHT_FILES = ("summary.json", "rollout.npz", "recording.rrd")
 
 
@@ -87,10 +90,8 @@ def read_manifest(folder: str | os.PathLike) -> dict | None:
 
 def write_manifest(folder: str | os.PathLike, files, written_by: str, **extra) -> Path:
     """Write ``manifest.json`` listing ``files`` (names relative to the folder)."""
-    path = Path(folder) / MANIFEST
     data = {"written_by": written_by, "files": sorted(str(f) for f in files), **extra}
-    path.write_text(json.dumps(data, indent=1) + "\n")
-    return path
+    return atomic_write(Path(folder) / MANIFEST, json.dumps(data, indent=1) + "\n")
 
 
 def check_flight_dir(path: str | os.PathLike, overwrite: bool, flag: str = "--out") -> Path:

@@ -10,7 +10,9 @@ per-sample check, never deciding ``held``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -25,20 +27,22 @@ _NOTE = ("Theorem 1's plan-level sufficient conditions; the reference setup does
          "them (U minus D excludes hover), so they are reported, not deciding held")
 
 
+@dataclass(frozen=True)
+class _GainInputs:
+    """The inputs of Lemma 5's gain, compared and hashed by ``key`` alone (the metric file
+    and its SHA-256, the learning setting and its file's SHA-256): the loaded metric and
+    model ride along."""
+
+    key: tuple
+    metric: Any = field(compare=False)
+    model: Any = field(compare=False)
+
+
 @lru_cache(maxsize=8)
-def _gain(metric_path: str, metric_sha: str, learned: str, learned_sha: str | None
-          ) -> ControlEffortGain:
-    """Lemma 5's gain of a metric file and a learned model (``learned``: a learning case or a
-    file, "none" for no learning), once per pair of file contents (the SHA-256s are part of
-    the key, so a changed file is recomputed)."""
-    from decm_mj.ccm.metric import load_metric
-
-    model = None
-    if learned != "none":
-        from decm_mj.learning import load_learned_model
-
-        model = load_learned_model(learned)
-    return control_effort_gain(load_metric(metric_path), d_hat=model)
+def _gain(inputs: _GainInputs) -> ControlEffortGain:
+    """Lemma 5's gain of a metric and a learned model, once per pair of file contents (the
+    SHA-256s are part of the key, so a changed file is recomputed)."""
+    return control_effort_gain(inputs.metric, d_hat=inputs.model)
 
 
 def plan_conditions(plan, x0: np.ndarray, metric: Metric, learned_model,
@@ -57,7 +61,8 @@ def plan_conditions(plan, x0: np.ndarray, metric: Metric, learned_model,
         if delta_tilde is None:
             return {"hold": None, "conditions": [], "note": "the learned model carries no "
                     "uniform error bound (delta_tilde): not evaluated"}
-    gain = _gain(str(metric_file[0]), str(metric_file[1]), *learning)
+    gain = _gain(_GainInputs((str(metric_file[0]), str(metric_file[1]), *learning), metric,
+                             learned_model))
     check = check_theorem1(t, x, u, np.asarray(x0, dtype=float), metric, d_hat=learned_model,
                            model_error_bound=delta_tilde, settings=estimator, gain=gain)
     return {"hold": check.all_hold,

@@ -30,6 +30,16 @@ STATUSES = ("ok", "failed", "skipped", "error", "interrupted")
 FLOWN = ("ok", "failed")
 
 
+def record_status(summary: dict | None) -> str:
+    """The one mapping of a flight's status (its summary's) to the record's status: "error"
+    without a summary (the flight could not run), "ok" and "interrupted" as they are, every
+    other status (crashed, flipped, diverged, controller_failed, error, ...) "failed"."""
+    if summary is None:
+        return "error"
+    status = summary.get("status")
+    return status if status in ("ok", "interrupted") else "failed"
+
+
 @dataclass(frozen=True)
 class RunRecord:
     """The outcome of one experiment as stored in ``index.json``.

@@ -1,11 +1,15 @@
 """The declaration of a run setting (:class:`Setting`) and the kinds of values it takes.
 
 A kind parses the text of a command-line flag (``parse(text, flag)``, a ValueError whose
-message names the flag and the text) and checks a Python value (``check(value, label)``:
-the value as stored, a ValueError naming the label and the value), so both entry points of
-a setting (``decm-mj run`` and :class:`decm_mj.experiments.settings.RunSettings`) share one
-rule. ``choices()`` lists the names a kind takes from the registry that owns them (called
-when a parser or a message is built, so a registry that grows is followed).
+message names the flag and the text), reads a plain value of a SPEC or a stored
+``settings`` block (``from_value(value, label)``: TOML/JSON values, ``"none"`` for None) and
+checks a Python value (``check(value, label)``: the value as stored, a ValueError naming the
+label and the value), so every entry point of a setting (``decm-mj run``, a campaign SPEC,
+:meth:`decm_mj.experiments.settings.RunSettings.from_dict`) shares one rule. The checks are
+of the value alone: a name that a registry must resolve (a task, a controller, a field, a
+file) is resolved once, by :func:`decm_mj.experiments.resolve.resolve`. ``choices()`` lists
+the names a kind takes from the registry that owns them (called when a parser or a message
+is built, so a registry that grows is followed).
 """
 
 from __future__ import annotations
@@ -38,8 +42,20 @@ def _is_number(value) -> bool:
         value, (bool, np.bool_))
 
 
+class _Kind:
+    """What every kind shares: ``from_value`` is ``check`` after reading ``"none"`` as None
+    (for a kind that takes None)."""
+
+    takes_none = False
+
+    def from_value(self, value, label: str):
+        if self.takes_none and isinstance(value, str) and value.lower() == "none":
+            value = None
+        return self.check(value, label)
+
+
 @dataclass(frozen=True)
-class Number:
+class Number(_Kind):
     """A finite float in a range: ``lo`` (inclusive unless ``lo_open``) and optional ``hi``
     (exclusive); ``none``: the text "none" / the value None are accepted too; ``owner``:
     the owner's own check of a Python value (value -> float, ValueError), used instead of
@@ -51,6 +67,10 @@ class Number:
     none: bool = False
     owner: Callable[[object], float] | None = None
     numeric = True
+
+    @property
+    def takes_none(self) -> bool:
+        return self.none
 
     def bound(self) -> str:
         if self.lo is None:
@@ -95,7 +115,7 @@ class Number:
 
 
 @dataclass(frozen=True)
-class Integer:
+class Integer(_Kind):
     """A whole number (any sign)."""
 
     numeric = True
@@ -116,7 +136,7 @@ class Integer:
 
 
 @dataclass(frozen=True)
-class Choice:
+class Choice(_Kind):
     """One of the names a registry owns (``names()``); ``what`` names the thing in messages
     ("task": "unknown task 'x'; valid tasks: ..."); ``listed``: the CLI gives argparse the
     choices (a short list), else it checks the text itself."""
@@ -140,7 +160,7 @@ class Choice:
 
 
 @dataclass(frozen=True)
-class Preset:
+class Preset(_Kind):
     """A named preset that sets several other run settings (``expands``, field names):
     ``values(name) -> {field: value}``; None = no preset. Given together with a non-default
     value of a field it sets, it is refused (one of the two would be silently lost)."""
@@ -150,6 +170,7 @@ class Preset:
     expands: tuple[str, ...]
     what: str
     numeric = False
+    takes_none = True
 
     def choices(self):
         return None
@@ -166,12 +187,11 @@ class Preset:
 
 
 @dataclass(frozen=True)
-class NameOrPath:
-    """A name of a registry (``names()``) or the path of a file; ``resolve(value)`` raises
-    the owner's ValueError for an unknown name (a path is checked when it is loaded)."""
+class NameOrPath(_Kind):
+    """A name of a registry (``names()``) or the path of a file (the name is resolved, and
+    an unknown one refused, by :func:`decm_mj.experiments.resolve.resolve`)."""
 
     names: Callable[[], tuple[str, ...]]
-    resolve: Callable[[str], object]
     numeric = False
 
     def choices(self):
@@ -183,18 +203,16 @@ class NameOrPath:
     def check(self, value, label: str) -> str:
         if not isinstance(value, str):
             raise ValueError(f"{label} must be a name or a path, got {value!r}")
-        self.resolve(value)
         return value
 
 
 @dataclass(frozen=True)
-class Plugin:
+class Plugin(_Kind):
     """A plugin name (:mod:`decm_mj.plugins`): a built-in of ``names()``, an installed entry
-    point or ``module:attribute`` (or what else the owner accepts); ``resolve(value)``
-    raises the owner's ValueError (PluginError) for a name it cannot load."""
+    point or ``module:attribute`` (or what else the owner accepts); loaded, and a name that
+    cannot be refused (PluginError), by :func:`decm_mj.experiments.resolve.resolve`."""
 
     names: Callable[[], tuple[str, ...]]
-    resolve: Callable[[str], object]
     what: str
     numeric = False
 
@@ -207,7 +225,6 @@ class Plugin:
     def check(self, value, label: str) -> str:
         if not isinstance(value, str) or not value:
             raise ValueError(f"{label} must be a name or module:attribute, got {value!r}")
-        self.resolve(value)
         return value
 
 
@@ -238,7 +255,7 @@ def _option_value(text: str):
 
 
 @dataclass(frozen=True)
-class Options:
+class Options(_Kind):
     """A plugin's options: ``KEY=VALUE`` flags (repeatable; VALUE read as a TOML value, else
     a string), a SPEC table, or a mapping; stored as :class:`FrozenOptions`."""
 
@@ -266,7 +283,7 @@ class Options:
 
 
 @dataclass(frozen=True)
-class Margin:
+class Margin(_Kind):
     """The planner's clearance: one of ``words`` or a distance in metres >= 0."""
 
     words: tuple[str, ...] = ("body", "paper")
@@ -299,7 +316,7 @@ class Margin:
 
 
 @dataclass(frozen=True)
-class Sign:
+class Sign(_Kind):
     """-1 or 1 (a float)."""
 
     numeric = True
@@ -320,12 +337,13 @@ class Sign:
 
 
 @dataclass(frozen=True)
-class StateStd:
+class StateStd(_Kind):
     """A std of the state: one value or ``size`` values, each finite and >= 0 (None: none);
     on the command line comma-separated."""
 
     size: int = 6
     numeric = True
+    takes_none = True
 
     def choices(self):
         return None
@@ -372,7 +390,7 @@ class Part:
 
 
 @dataclass(frozen=True)
-class Composite:
+class Composite(_Kind):
     """A setting whose value is built from several flags (``parts``): ``build(**values)``
     is the value (None for the nominal one), ``cls`` its type."""
 
@@ -380,9 +398,28 @@ class Composite:
     parts: tuple[Part, ...]
     build: Callable[..., object]
     numeric = True
+    takes_none = True
 
     def choices(self):
         return None
+
+    def from_value(self, value, label: str):
+        """A table of the composite's fields (``{mass = 1.2}``, numbers as floats) or
+        ``"none"``; ValueError naming an unknown field."""
+        if isinstance(value, Mapping):
+            import dataclasses
+
+            names = {f.name for f in dataclasses.fields(self.cls)}
+            unknown = sorted(set(value) - names)
+            if unknown:
+                raise ValueError(f"unknown field {unknown[0]!r} of {label} (valid: "
+                                 f"{', '.join(sorted(names))})")
+            try:
+                value = self.cls(**{k: float(v) if _is_number(v) else v
+                                    for k, v in value.items()})
+            except TypeError as exc:
+                raise ValueError(f"{label}: {exc}") from None
+        return super().from_value(value, label)
 
     def check(self, value, label: str):
         if value is not None and not isinstance(value, self.cls):

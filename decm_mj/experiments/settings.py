@@ -7,9 +7,13 @@ backends, tasks, predictors) and its glossary entry. Its default comes from the 
 owns the quantity (controllers, learning, estimation, time steps, the disturbance field).
 Generated from the declarations: the flags of ``decm-mj run`` (:func:`add_setting_arguments`,
 :func:`settings_from_namespace`), the keys of a campaign SPEC
-(:mod:`decm_mj.experiments.campaign.spec`) and the glossary rows of the settings in
-docs/run-contract.md (:func:`glossary_rows`). :meth:`RunSettings.simulation` is the one
-translation into the simulation's configuration.
+(:mod:`decm_mj.experiments.campaign.spec`, through :meth:`RunSettings.from_dict`) and the
+glossary rows of the settings in docs/run-contract.md (:func:`glossary_rows`).
+
+RunSettings are plain data: constructing them checks each value by its kind and expands a
+preset, nothing more. Names that a registry resolves (the task, the controller, the
+disturbance field, the metric and learned-model files) are resolved once, with the checks
+that need them, by :func:`decm_mj.experiments.resolve.resolve`.
 """
 
 from __future__ import annotations
@@ -20,16 +24,15 @@ from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from decm_mj.ccm.names import METRIC_NAMES, resolve_metric_path
+from decm_mj.ccm.names import METRIC_NAMES
 from decm_mj.controllers import DEFAULT_ADAPTATION_GAIN, LAWS, ROBUST_TERMS
 from decm_mj.controllers.registry import (
     PREDICTORS,
     controller_help,
     controller_names,
-    controller_spec,
     controllers_where,
 )
-from decm_mj.dynamics.catalog import DEFAULT_DISTURBANCE_NAME, DISTURBANCES, make_disturbance
+from decm_mj.dynamics.catalog import DEFAULT_DISTURBANCE_NAME, DISTURBANCES
 from decm_mj.dynamics.disturbance import DEFAULT_SIGN
 from decm_mj.estimation import DEFAULT_EEB
 from decm_mj.experiments.setting_groups import (
@@ -58,12 +61,11 @@ from decm_mj.experiments.setting_kinds import (
     plain,
     shown,
 )
-from decm_mj.learning import LEARNING_CASES, resolve_learning_path
+from decm_mj.learning import LEARNING_CASES
 from decm_mj.params import ALL_TASKS, DEFAULT_MOTOR_TAU, DEFAULT_TIME_STEPS
 from decm_mj.planning import REFERENCE_KINDS
-from decm_mj.plugins import BUILT_IN
-from decm_mj.simulation.certificate import DEFAULT_FLOOR_M, CertificateSettings
-from decm_mj.simulation.config import BACKENDS, SimulationConfig, SimulationOptions
+from decm_mj.simulation.certificate import DEFAULT_FLOOR_M
+from decm_mj.simulation.config import BACKENDS
 from decm_mj.simulation.delay import ACTUATION_PRESETS, actuation_preset
 from decm_mj.simulation.mjcf import PlantMismatch, check_motor_tau
 
@@ -86,19 +88,6 @@ _MISMATCH = Composite(PlantMismatch, (
 ), _nominal_or)
 
 
-def _resolve_task(name: str):
-    from decm_mj.plugins import PluginError
-    from decm_mj.task_files import TASKS, resolve_task
-
-    try:
-        return resolve_task(name)
-    except PluginError as exc:
-        if not str(exc).startswith("unknown task"):
-            raise
-        raise PluginError(f"unknown task {name!r}; valid tasks: {', '.join(TASKS.names())}, "
-                          "the path of a TOML task file or module:attribute") from None
-
-
 def _actuation_values(name: str) -> dict:
     """The run settings an actuation preset sets (decm_mj.simulation.delay)."""
     preset = actuation_preset(name)
@@ -119,7 +108,7 @@ class RunSettings:
         "task1", group=SCENARIO, unit="-", label="task", metavar="TASK|PATH",
         help="one of {choices}, the path of a TOML task file (docs/plugins.md) or a task "
              "plugin's name or module:attribute",
-        kind=Plugin(lambda: tuple(ALL_TASKS), _resolve_task, "task"),
+        kind=Plugin(lambda: tuple(ALL_TASKS), "task"),
         meaning="task: `task1..3`, `explore1..9`, the path of a TOML task file, or a task "
                 "plugin ([plugins.md](plugins.md))")
     controller: str = _setting(
@@ -127,7 +116,7 @@ class RunSettings:
         unit="-", label="controller", metavar="NAME|MODULE:ATTR",
         help="{controllers}; or an installed plugin's name (decm-mj plugins) or "
              "module:attribute of a user's controller (docs/plugins.md)",
-        kind=Plugin(controller_names, controller_spec, "controller"),
+        kind=Plugin(controller_names, "controller"),
         meaning="`de-ccm` (the paper's method), `ccm`, `rccm`, `ad-ccm` (its baselines), "
                 "`lqr` (a simple baseline: an LQR about hover tracking the plan, no metric, "
                 "no energy, no disturbance compensation), or a plugin: an entry point's name "
@@ -136,7 +125,7 @@ class RunSettings:
         LEARNING_CASES[0], group=SCENARIO, unit="-", label="learning", metavar="NAME|PATH",
         help="learned disturbance model: {choices} or the path of a learned-model file "
              "written by `decm-mj train --out`",
-        kind=NameOrPath(lambda: LEARNING_CASES, resolve_learning_path),
+        kind=NameOrPath(lambda: LEARNING_CASES),
         meaning="learned model: `none`, `poor`, `moderate`, `good`, or the path given to "
                 "`--learning` (a file written by `decm-mj train --out`)")
     delay_ms: float = _setting(
@@ -225,7 +214,7 @@ class RunSettings:
         meaning="Ad-CCM's Gamma (times I)")
     metric: str = _setting(
         "own", group=CONTROLLER, unit="-", label="metric", metavar="NAME|PATH",
-        kind=NameOrPath(lambda: tuple(METRIC_NAMES), resolve_metric_path),
+        kind=NameOrPath(lambda: tuple(METRIC_NAMES)),
         help="contraction metric: own (the project's synthesized metric), authors (the paper "
              "authors' published metric) or the path of a metric file written by "
              "`decm-mj synth-ccm`",
@@ -339,8 +328,7 @@ class RunSettings:
         DEFAULT_DISTURBANCE_NAME, group=SCENARIO,
         unit="-", label="disturbance", metavar="NAME|MODULE:ATTR",
         summary_key="disturbance_name",
-        kind=Plugin(lambda: DISTURBANCES.builtin_names, DISTURBANCES.is_known,
-                    "disturbance"),
+        kind=Plugin(lambda: DISTURBANCES.builtin_names, "disturbance"),
         help="the disturbance field: {choices}, an installed plugin's name or "
              "module:attribute (docs/plugins.md)",
         meaning="the disturbance field (`--disturbance`): `paper` (the paper's matched "
@@ -363,43 +351,6 @@ class RunSettings:
                 object.__setattr__(self, f.name, s.kind.check(getattr(self, f.name),
                                                               s.label))
         self._expand_presets()
-        spec = controller_spec(self.controller)
-        for name in ("law", "predictor", "assumed_delay_ms", "assumed_motor_tau"):
-            value = getattr(self, name)
-            if not spec.applies(name) and value != RunSettings.__dataclass_fields__[
-                    name].default:
-                raise ValueError(f"{name} {value!r} applies to "
-                                 f"{', '.join(controllers_where(name))} only, not to "
-                                 f"{self.controller}")
-        if self.assumed_delay_ms is not None and self.predictor == "none":
-            raise ValueError(f"assumed delay {plain(self.assumed_delay_ms)} ms applies with a "
-                             "predictor only (predictor 'model')")
-        if self.assumed_motor_tau and self.predictor == "none":
-            raise ValueError(f"assumed motor tau {plain(self.assumed_motor_tau)} s applies with "
-                             "a predictor only (predictor 'model')")
-        if self.controller_options and not spec.user_context:
-            raise ValueError(f"controller options {dict(self.controller_options)} apply to a "
-                             f"plugin controller's factory, not to {self.controller}")
-        self.disturbance_field()  # an unknown field, a rejected option: ValueError now
-
-    def disturbance_field(self):
-        """The flight's disturbance field (:func:`decm_mj.dynamics.catalog.make_disturbance`
-        with this run's options, sign, scale and seed) and its PluginSource."""
-        return make_disturbance(self.disturbance, self.disturbance_options,
-                                sign=self.disturbance_sign, scale=self.disturbance_scale,
-                                seed=self.seed)
-
-    def plugin_sources(self) -> dict:
-        """{kind: PluginSource as a dict} of the run's plugins (controller, disturbance,
-        task) that are not built in: their source hash, distribution and version are part of
-        a flight's identity and provenance."""
-        from decm_mj.controllers.registry import controller_source
-        from decm_mj.task_files import resolve_task
-
-        found = {"controller": controller_source(self.controller),
-                 "disturbance": self.disturbance_field()[1], "task": resolve_task(self.task)[1]}
-        return {kind: source.to_dict() for kind, source in found.items()
-                if source is not None and source.origin != BUILT_IN}
 
     def _expand_presets(self) -> None:
         """Set the fields a preset expands to; a preset given with a non-default value of one
@@ -419,9 +370,28 @@ class RunSettings:
                 object.__setattr__(self, name, preset_value)
 
     def to_dict(self) -> dict:
+        """Every field as plain data (a composite value as a dict of its fields); the
+        inverse is :meth:`from_dict`."""
         d = asdict(self)
         d["mismatch"] = None if self.mismatch is None else asdict(self.mismatch)
         return d
+
+    @classmethod
+    def from_dict(cls, data: Mapping, *, where: str = "") -> RunSettings:
+        """RunSettings from plain data (:meth:`to_dict`, a SPEC's values, a stored
+        ``settings`` block), each value read by its setting's kind (``"none"`` for None, a
+        table for a composite); ValueError naming an unknown key or a bad value
+        (``where`` prefixes the message)."""
+        fields = cls.__dataclass_fields__
+        prefix = f"{where}: " if where else ""
+        kw = {}
+        for key, value in data.items():
+            if key not in fields:
+                raise ValueError(f"{prefix}unknown setting {key!r}; valid: "
+                                 f"{', '.join(sorted(setting_names()))}")
+            kind = declaration(key).kind
+            kw[key] = value if kind is None else read_value(key, value, where)
+        return cls(**kw)
 
     def assumed_delay_in_effect_ms(self) -> float | None:
         """The delay (ms) the predictor compensates (``assumed_delay_ms``, default the
@@ -449,28 +419,20 @@ class RunSettings:
             options["assumed_motor_tau"] = self.assumed_motor_tau
         return options
 
-    def simulation(self, duration: float) -> tuple[SimulationConfig, SimulationOptions]:
-        """The simulation's configuration of this run, ``duration`` s long: the clocks and
-        plant options (:class:`SimulationConfig`; estimator_dt is checked for a
-        controller whose estimator runs at it) and the inputs (:class:`SimulationOptions`:
-        the disturbance field, the seed, the progress bar)."""
-        config = SimulationConfig(
-            duration=duration, sim_dt=self.sim_dt, control_dt=self.control_dt,
-            log_dt=self.log_dt,
-            estimator_dt=(self.estimator_dt if controller_spec(self.controller).uses_estimator
-                          else None),
-            delay=self.delay_ms * 1e-3, backend=self.backend, start_noise=self.start_noise,
-            measurement_noise=self.measurement_noise,
-            mismatch=self.mismatch or PlantMismatch(), motor_tau=self.motor_tau)
-        options = SimulationOptions(
-            disturbance=self.disturbance_field()[0], seed=self.seed, progress=self.progress,
-            certificate=CertificateSettings(floor_m=self.certificate_floor_m))
-        return config, options
-
 
 def declaration(name: str) -> Setting:
     """The declaration of RunSettings field ``name``."""
     return RunSettings.__dataclass_fields__[name].metadata["setting"]
+
+
+def read_value(name: str, value, where: str = ""):
+    """A plain value (TOML, JSON) of run setting ``name`` as RunSettings stores it, by the
+    setting's kind; ValueError naming the setting (``where`` prefixes the message)."""
+    kind = declaration(name).kind
+    try:
+        return kind.from_value(value, name)
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}" if where else str(exc)) from None
 
 
 def setting_names(*, output: bool = False) -> tuple[str, ...]:
@@ -591,5 +553,5 @@ def glossary_rows() -> list[str]:
 
 
 __all__ = ["RUN_GROUPS", "RunSettings", "add_setting_argument", "add_setting_arguments",
-           "declaration", "flag", "glossary_rows", "setting_flags", "setting_names",
-           "settings_from_namespace"]
+           "declaration", "flag", "glossary_rows", "read_value", "setting_flags",
+           "setting_names", "settings_from_namespace"]

@@ -1,19 +1,18 @@
 """Campaigns: many flights from one SPEC, on a local process pool or a Ray cluster.
 
-:func:`run_campaign` (``decm-mj sweep``) expands a TOML SPEC
-(:mod:`~decm_mj.experiments.campaign.spec`), flies every flight not finished yet
-(content-addressed, :mod:`~decm_mj.experiments.campaign.flights`) on an executor
-(:mod:`~decm_mj.experiments.campaign.executors`), and writes the results table
-(:mod:`~decm_mj.experiments.campaign.table`) and a report
-(:mod:`~decm_mj.experiments.campaign.report`). The user's guide: docs/campaigns.md.
+:func:`run_campaign` (``decm-mj sweep``, :mod:`~decm_mj.experiments.campaign.sweep`) expands
+a TOML SPEC (:mod:`~decm_mj.experiments.campaign.spec`), flies it through the store's one
+driver (:mod:`decm_mj.experiments.store`: content-addressed flights, resume, executors, the
+results table) and writes a report (:mod:`~decm_mj.experiments.campaign.readme`). The
+user's guide: docs/campaigns.md.
 """
 
 from __future__ import annotations
 
 import importlib
 
-# lazy, so that importing one submodule (a worker imports ``flights``) loads only that one
-_NAMES = {"CampaignInterrupted": "engine", "run_campaign": "engine", "DEFAULT_MAX_RUNS": "spec",
+# lazy, so that importing one submodule loads only that one
+_NAMES = {"CampaignInterrupted": "sweep", "run_campaign": "sweep", "DEFAULT_MAX_RUNS": "spec",
           "Campaign": "spec", "SpecError": "spec", "expand": "spec"}
 
 

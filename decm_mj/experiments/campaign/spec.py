@@ -19,38 +19,38 @@ field, set by the engine, not a setting):
   the same values;
 * optional top-level ``name`` and ``description`` (strings).
 
-TOML has no null: the string ``"none"`` means None for a setting that accepts None
-(``filter_kf``, ``duration``, ``mismatch``, ``measurement_noise``, ``assumed_delay_ms``). A
-setting whose type is a dataclass (``mismatch``) takes an inline table of its fields, e.g.
-``{mass = 1.2}``.
+Each value is read by its setting's kind, as every other entry point reads it
+(:func:`decm_mj.experiments.settings.read_value`). TOML has no null: the string ``"none"``
+means None for a setting that accepts None (``filter_kf``, ``duration``, ``mismatch``,
+``measurement_noise``, ``assumed_delay_ms``). A composite setting (``mismatch``) takes an
+inline table of its fields, e.g. ``{mass = 1.2}``.
 
 Everything is checked before any flight: an unknown key or table, a value of the wrong
-type, an empty grid or axis, a key given twice, a value given twice in one axis (or one
+kind, an empty grid or axis, a key given twice, a value given twice in one axis (or one
 ``choice`` list, or ``shared_across``), a campaign larger than ``max_runs`` (computed from
-the axes' sizes before any axis is built), and each flight's :class:`RunSettings` (its own
-ValueError). A problem raises
+the axes' sizes before any axis is built), and each flight, resolved
+(:func:`decm_mj.experiments.resolve.resolve`: an unknown task or controller, a setting that
+does not apply to its controller, a field's rejected option). A problem raises
 :class:`SpecError` (a ValueError) whose one-line message names it.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import os
 import re
 import tomllib
-import types
-import typing
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass
-from functools import cache
 from pathlib import Path
 
 import numpy as np
 
-from decm_mj.experiments.settings import RunSettings, setting_names
+from decm_mj.experiments.resolve import Flight, resolve
+from decm_mj.experiments.setting_kinds import Integer, Number
+from decm_mj.experiments.settings import RunSettings, declaration, read_value, setting_names
 
 #: Default upper bound on the number of flights of one campaign (``--max-runs``).
 DEFAULT_MAX_RUNS = 10_000
@@ -66,88 +66,39 @@ class SpecError(ValueError):
 
 @dataclass(frozen=True)
 class Campaign:
-    """An expanded SPEC: ``flights`` in campaign order, ``axes`` the names of the grid and
-    random settings (the columns that vary), ``spec`` the parsed SPEC (a plain dict)."""
+    """An expanded SPEC: ``flights`` in campaign order (their settings), ``resolved`` the
+    same flights resolved, ``axes`` the names of the grid and random settings (the columns
+    that vary), ``spec`` the parsed SPEC (a plain dict)."""
 
     name: str
     description: str
     flights: tuple[RunSettings, ...]
     axes: tuple[str, ...]
     spec: dict
+    resolved: tuple[Flight, ...] = ()
 
     def __len__(self) -> int:
         return len(self.flights)
 
 
-@cache
-def setting_types() -> dict[str, object]:
-    """{run setting name: its resolved type annotation}: the SPEC keys, one per run setting
-    declared by :class:`RunSettings` (:func:`decm_mj.experiments.settings.setting_names`)."""
-    hints = typing.get_type_hints(RunSettings)
-    return {name: hints[name] for name in setting_names()}
-
-
-def _options(tp) -> tuple[list, bool]:
-    """(the non-None member types of tp, whether None is allowed)."""
-    if typing.get_origin(tp) in (typing.Union, types.UnionType):
-        args = list(typing.get_args(tp))
-    else:
-        args = [tp]
-    allows_none = type(None) in args
-    return [a for a in args if a is not type(None)], allows_none
-
-
-def _type_name(tp) -> str:
-    members, allows_none = _options(tp)
-    names = []
-    for m in members:
-        if typing.get_origin(m) is typing.Literal:
-            names.append(" or ".join(repr(a) for a in typing.get_args(m)))
-        else:
-            names.append({float: "a number", int: "an integer", str: "a string",
-                          bool: "true or false"}.get(m, getattr(m, "__name__", str(m))))
-    return " or ".join(names + (['"none"'] if allows_none else []))
+#: The SPEC keys: one per run setting (the output ones excepted).
+SPEC_KEYS = setting_names()
 
 
 def convert_value(key: str, value, where: str):
-    """A TOML value converted to the type of setting ``key`` (SpecError when it cannot be)."""
-    tp = setting_types()[key]
-    members, allows_none = _options(tp)
-    if allows_none and isinstance(value, str) and value.lower() == "none":
-        return None
-    for m in members:
-        if m is bool and isinstance(value, bool):
-            return value
-        if m is int and isinstance(value, int) and not isinstance(value, bool):
-            return value
-        if m is float and isinstance(value, int | float) and not isinstance(value, bool):
-            return float(value)
-        if m is str and isinstance(value, str):
-            return value
-        if typing.get_origin(m) is Mapping and isinstance(value, Mapping):
-            return dict(value)  # a plugin's options table (the setting checks its keys)
-        if typing.get_origin(m) is typing.Literal and value in typing.get_args(m):
-            return value
-        if dataclasses.is_dataclass(m) and isinstance(value, Mapping):
-            names = {f.name for f in dataclasses.fields(m)}
-            unknown = sorted(set(value) - names)
-            if unknown:
-                raise SpecError(f"{where}: unknown field {unknown[0]!r} of {key} "
-                                f"(valid: {', '.join(sorted(names))})")
-            try:
-                return m(**{k: float(v) if isinstance(v, int) and not isinstance(v, bool)
-                            else v for k, v in value.items()})
-            except (TypeError, ValueError) as exc:
-                raise SpecError(f"{where}: {exc}") from None
-    raise SpecError(f"{where}: {key} must be {_type_name(tp)}, got {value!r}")
+    """A TOML value read by the kind of setting ``key`` (SpecError when it cannot be)."""
+    try:
+        return read_value(key, value)
+    except ValueError as exc:
+        raise SpecError(f"{where}: {exc}") from None
 
 
 def _check_key(key: str, table: str) -> None:
     if key in ENGINE_FIELDS:
         raise SpecError(f"[{table}] {key}: set by the campaign engine, not a SPEC setting")
-    if key not in setting_types():
+    if key not in SPEC_KEYS:
         raise SpecError(f"[{table}] unknown setting {key!r}; valid: "
-                        f"{', '.join(sorted(setting_types()))}")
+                        f"{', '.join(sorted(SPEC_KEYS))}")
 
 
 def _range_bounds(where: str, raw) -> tuple[int, int] | None:
@@ -250,7 +201,7 @@ def _random_draws(table: dict, n_points: int) -> tuple[int, dict]:
     for key in keys:
         _check_key(key, "random")
         raw, where = table[key], f"[random] {key}"
-        members, _ = _options(setting_types()[key])
+        kind = declaration(key).kind
         if isinstance(raw, Mapping):
             if set(raw) != {"choice"} or not isinstance(raw["choice"], list) or not raw["choice"]:
                 raise SpecError(f"{where}: expected [lo, hi] or {{choice = [...]}}, got {raw!r}")
@@ -265,7 +216,7 @@ def _random_draws(table: dict, n_points: int) -> tuple[int, dict]:
         lo, hi = raw
         if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
             raise SpecError(f"{where}: need finite lo <= hi, got {raw!r}")
-        if int in members and float not in members:
+        if isinstance(kind, Integer):
             if not (isinstance(lo, int) and isinstance(hi, int)):
                 raise SpecError(f"{where}: {key} is an integer setting; bounds must be "
                                 f"integers, got {raw!r}")
@@ -273,12 +224,11 @@ def _random_draws(table: dict, n_points: int) -> tuple[int, dict]:
                 raise SpecError(f"{where}: {samples * n_points} distinct seeds need a range of "
                                 f"at least that many integers, got {raw!r}")
             draws[key] = _ints(lo, hi, key == "seed")
-        elif float in members:
+        elif isinstance(kind, Number):
             draws[key] = (lambda a, b: lambda rng, n: [
                 float(v) for v in rng.uniform(a, b, n)])(float(lo), float(hi))
         else:
-            raise SpecError(f"{where}: {key} ({_type_name(setting_types()[key])}) takes "
-                            f"{{choice = [...]}}, not a range")
+            raise SpecError(f"{where}: {key} takes {{choice = [...]}}, not a range")
     return samples, {"seed": seed, "shared": shared, "draws": draws}
 
 
@@ -372,27 +322,15 @@ def expand(spec: str | os.PathLike | Mapping, *, max_runs: int = DEFAULT_MAX_RUN
         p, j = divmod(i, samples)
         u = j * len(ranks) + ranks[own[p]]
         kw = {**base, **points[p], **{k: v[u] for k, v in drawn.items()}}
-        try:
-            flights.append(RunSettings(**kw))
+        try:  # every flight resolved once: its errors now, one line, before any flight
+            flights.append(resolve(RunSettings(**kw)))
         except (TypeError, ValueError) as exc:
             shown = ", ".join(f"{k}={kw[k]!r}" for k in (*keys, *drawn))
             raise SpecError(f"flight {i} ({shown}): {exc}") from None
     return Campaign(name=data.get("name", "campaign"), description=data.get("description", ""),
-                    flights=tuple(flights), axes=(*keys, *sorted(drawn)), spec=data)
+                    flights=tuple(f.settings for f in flights), axes=(*keys, *sorted(drawn)),
+                    spec=data, resolved=tuple(flights))
 
 
-def settings_from_dict(data: Mapping) -> RunSettings:
-    """The inverse of ``RunSettings.to_dict()`` (dataclass-valued settings rebuilt)."""
-    types_ = setting_types()
-    kw = {}
-    for key, value in data.items():
-        if key in ENGINE_FIELDS:
-            continue
-        members, _ = _options(types_[key])
-        cls = next((m for m in members if dataclasses.is_dataclass(m)), None)
-        kw[key] = cls(**value) if cls is not None and isinstance(value, Mapping) else value
-    return RunSettings(**kw)
-
-
-__all__ = ["DEFAULT_MAX_RUNS", "Campaign", "SpecError", "convert_value", "expand", "read_spec",
-           "setting_types", "settings_from_dict"]
+__all__ = ["DEFAULT_MAX_RUNS", "SPEC_KEYS", "Campaign", "SpecError", "convert_value", "expand",
+           "read_spec"]

@@ -22,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from decm_mj.experiments.campaign.table import finite
+from decm_mj.experiments.store.table import finite
+from decm_mj.fileio import atomic_write
 
 #: Candidate column names, first present wins.
 COST = ("cost_J",)
@@ -276,9 +277,7 @@ def write_report(out_dir: str | os.PathLike, table, axes: Sequence[str], *,
                      + " | ".join(_fmt(r.get(a)) for a in axes)
                      + f" | {_fmt(r.get(err)) if err else '-'} | {link} |")
     path = out / "README.md"
-    tmp = out / ".README.md.tmp"
-    tmp.write_text("\n".join(lines) + "\n")
-    os.replace(tmp, path)
+    atomic_write(path, "\n".join(lines) + "\n")
     return path
 
 

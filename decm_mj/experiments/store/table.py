@@ -25,8 +25,8 @@ import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
-from decm_mj.experiments.flight import RunSettings
-from decm_mj.fileio import json_default
+from decm_mj.experiments.settings import RunSettings
+from decm_mj.fileio import atomic_write, json_default
 
 LEAD_COLUMNS = ("index", "name", "flight", "status", "flown", "error", "directory")
 #: Summary keys not copied into the table (the settings columns hold them).
@@ -128,19 +128,23 @@ def build_table(rows: Sequence[Mapping]):
 
 def write_table(table, out_dir: str | os.PathLike) -> tuple[Path, Path]:
     """Write ``results.parquet`` and ``results.csv`` into ``out_dir`` (atomically)."""
+    import io
+
     import pyarrow as pa
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
     out = Path(out_dir)
     parquet, csv = out / "results.parquet", out / "results.csv"
-    pq.write_table(table, out / ".results.parquet.tmp")
-    os.replace(out / ".results.parquet.tmp", parquet)
+    buffer = io.BytesIO()
+    pq.write_table(table, buffer)
+    atomic_write(parquet, buffer.getvalue())
     # CSV cannot hold a null-typed column portably: write those as empty strings
     cols = {n: (table[n].cast(pa.string()) if pa.types.is_null(table[n].type) else table[n])
             for n in table.column_names}
-    pacsv.write_csv(pa.table(cols), out / ".results.csv.tmp")
-    os.replace(out / ".results.csv.tmp", csv)
+    buffer = io.BytesIO()
+    pacsv.write_csv(pa.table(cols), buffer)
+    atomic_write(csv, buffer.getvalue())
     return parquet, csv
 
 

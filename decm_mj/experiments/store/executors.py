@@ -1,10 +1,22 @@
-"""Where a campaign's flights run: a local process pool (default) or Ray.
+"""Where a store's flights run: in this process, a local process pool (default) or Ray.
 
-The executors take jobs ``(key, args)`` for a job function (by default
-:func:`~decm_mj.experiments.campaign.flights.fly`; plan preparation passes its own,
-:mod:`~decm_mj.experiments.campaign.plans`) and call ``on_result(key, result)`` in the
-driver as each job finishes, so the driver writes every finished flight at once and an
-interrupted campaign keeps them.
+An executor (:class:`InlineExecutor`, :class:`PoolExecutor`, :class:`RayExecutor`) is what
+the driver (:mod:`~decm_mj.experiments.store.driver`) hands its work to, inside a ``with``
+block (Ray is joined on entry, before any planning, and left on exit):
+
+* ``fly(jobs, on_result)``: the flights, a list of ``(index, Flight, record mode)``; the
+  executor calls ``on_result(index, result)`` in the driver as each flight finishes (the
+  result of :func:`~decm_mj.experiments.store.worker.fly_job`: summary, files as bytes), so
+  the driver writes every finished flight at once and an interrupted store keeps them. An
+  executor that flies a whole list at once (a batch of flights on one simulator) implements
+  ``fly`` alone and reports each flight's result the same way;
+* ``run(fn, jobs, on_result, crashed)``: other jobs ``(key, args)`` for ``fn`` (the plans,
+  :mod:`~decm_mj.experiments.store.plans`), on the driver's machine;
+* ``workers``: how many flights run at once (the memory estimate's concurrency);
+  ``flight_progress``: the flights show their own progress bars (in this process).
+
+The functions underneath take jobs ``(key, args)`` for a job function (by default
+:func:`~decm_mj.experiments.store.worker.fly_job`) and call ``on_result(key, result)``:
 
 * :func:`run_inline`: the jobs one after another in this process (``decm-mj demo``: the
   flight's own progress bar, and Ctrl-C ends the flight at its next control sample).
@@ -32,7 +44,7 @@ import threading
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
 
-from decm_mj.experiments.campaign.flights import crashed_result, fly
+from decm_mj.experiments.store.worker import crashed_result, fly_job
 from decm_mj.simulation.interrupt import interrupt_requested
 
 #: Environment of every worker process (one thread per BLAS / numba pool).
@@ -77,7 +89,7 @@ def _terminate(pool) -> None:
         process.join(timeout=5)
 
 
-def run_inline(jobs: Sequence[Job], on_result: OnResult, fn: Callable = fly) -> None:
+def run_inline(jobs: Sequence[Job], on_result: OnResult, fn: Callable = fly_job) -> None:
     """Run the jobs in this process, in order; after Ctrl-C (the flag of
     :mod:`decm_mj.simulation.interrupt`) no further job starts (KeyboardInterrupt)."""
     os.environ.update(WORKER_ENV)
@@ -87,7 +99,7 @@ def run_inline(jobs: Sequence[Job], on_result: OnResult, fn: Callable = fly) -> 
         on_result(key, fn(*args))
 
 
-def run_local(jobs: Sequence[Job], workers: int, on_result: OnResult, fn: Callable = fly,
+def run_local(jobs: Sequence[Job], workers: int, on_result: OnResult, fn: Callable = fly_job,
               crashed: OnCrash = crashed_result) -> None:
     """Run the jobs ``fn(*args)`` in ``workers`` spawned processes (see the module
     docstring); a job caught in :data:`ATTEMPTS` pool breaks gets ``crashed(exc)``."""
@@ -217,7 +229,7 @@ def run_ray(jobs: Sequence[Job], address: str, on_result: OnResult, *,
     started = connect_ray(address, num_cpus)
     in_flight: dict = {}
     try:
-        remote = ray.remote(num_cpus=1, max_retries=ATTEMPTS - 1)(fly)
+        remote = ray.remote(num_cpus=1, max_retries=ATTEMPTS - 1)(fly_job)
         plans_ref = ray.put(plan_files or {})
         limit = max(2, 2 * int(ray.cluster_resources().get("CPU", 1)))
         pending: deque[Job] = deque(jobs)
@@ -242,5 +254,92 @@ def run_ray(jobs: Sequence[Job], address: str, on_result: OnResult, *,
             ray.shutdown()
 
 
-__all__ = ["ATTEMPTS", "RAY_CONNECT_TIMEOUT_S", "WORKER_ENV", "RayUnavailable", "connect_ray",
+#: One flight for an executor: (its index in the driver's list, the Flight, its record mode).
+FlightJob = tuple[int, object, str]
+
+
+def _flight_jobs(jobs: Sequence[FlightJob]) -> list[Job]:
+    return [(i, (flight, record)) for i, flight, record in jobs]
+
+
+class InlineExecutor:
+    """Every job in this process, one after another (``decm-mj demo``: each flight's own
+    progress bar, and Ctrl-C ends the flight at its next control sample)."""
+
+    workers = 1
+    label = "this process"
+    #: the flights show their own progress bars (the driver shows none)
+    flight_progress = True
+
+    def __enter__(self) -> InlineExecutor:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+    def run(self, fn: Callable, jobs: Sequence[Job], on_result: OnResult,
+            crashed: OnCrash = crashed_result) -> None:
+        run_inline(jobs, on_result, fn=fn)
+
+    def fly(self, jobs: Sequence[FlightJob], on_result: OnResult) -> None:
+        self.run(fly_job, _flight_jobs(jobs), on_result)
+
+
+class PoolExecutor(InlineExecutor):
+    """``workers`` spawned local processes (:func:`run_local`); one worker: this process's
+    plans inline, the flights still in a worker (its environment, Ctrl-C to the driver)."""
+
+    flight_progress = False
+
+    def __init__(self, workers: int) -> None:
+        self.workers = workers
+        self.label = f"{workers} local worker(s)"
+
+    def run(self, fn: Callable, jobs: Sequence[Job], on_result: OnResult,
+            crashed: OnCrash = crashed_result) -> None:
+        if self.workers == 1 and fn is not fly_job:
+            run_inline(jobs, on_result, fn=fn)
+        elif jobs:
+            run_local(jobs, min(self.workers, len(jobs)), on_result, fn=fn, crashed=crashed)
+
+
+class RayExecutor(PoolExecutor):
+    """The flights as Ray tasks at ``address`` (:func:`run_ray`; ``num_cpus``: the CPUs of a
+    local instance), the plans on ``workers`` local processes (plans are made on the
+    driver's machine; each task gets the driver's plan files)."""
+
+    def __init__(self, address: str, workers: int, num_cpus: int | None = None) -> None:
+        super().__init__(workers)
+        self.address, self.num_cpus, self._started = address, num_cpus, False
+        self.label = f"Ray ({address})"
+
+    def __enter__(self) -> RayExecutor:
+        self._started = connect_ray(self.address, self.num_cpus)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._started:
+            shutdown_ray()
+            self._started = False
+
+    def fly(self, jobs: Sequence[FlightJob], on_result: OnResult) -> None:
+        from decm_mj.experiments.store.plans import driver_plan_files
+
+        run_ray(_flight_jobs(jobs), self.address, on_result, num_cpus=self.num_cpus,
+                plan_files=driver_plan_files([flight for _, flight, _ in jobs]))
+
+
+def executor_for(workers: int, ray: str | None = None, *, inline: bool = False,
+                 num_cpus: int | None = None):
+    """The executor of the commands' flags: this process (``inline``), Ray at ``ray``, or
+    ``workers`` local processes."""
+    if inline:
+        return InlineExecutor()
+    if ray is not None:
+        return RayExecutor(ray, workers, num_cpus)
+    return PoolExecutor(workers)
+
+
+__all__ = ["ATTEMPTS", "RAY_CONNECT_TIMEOUT_S", "WORKER_ENV", "FlightJob", "InlineExecutor",
+           "PoolExecutor", "RayExecutor", "RayUnavailable", "connect_ray", "executor_for",
            "run_inline", "run_local", "run_ray", "shutdown_ray"]

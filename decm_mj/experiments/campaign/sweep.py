@@ -1,0 +1,195 @@
+"""Running a campaign (``decm-mj sweep``): a SPEC flown by the one driver.
+
+:func:`run_campaign` is the Python face of ``decm-mj sweep``: it takes a SPEC (a TOML path
+or the same dict, :mod:`~decm_mj.experiments.campaign.spec`) and returns the results table
+(a ``pyarrow.Table``, :mod:`~decm_mj.experiments.store.table`). Steps:
+
+1. expand and validate the SPEC (every flight resolved; every problem before any flight:
+   :class:`SpecError`), check ``out_dir`` and the campaign's estimated memory and compute
+   against ``limits`` (:func:`~decm_mj.experiments.budget.check_campaign`: nothing
+   allocated, nothing planned) and that no two flights are the same;
+2. fly it through the store's driver (:func:`~decm_mj.experiments.store.driver.fly_store`:
+   resume, plans, flights longest first on the local pool or Ray, the results table);
+3. record the five worst flights when they have no recording yet (unless ``record`` is
+   "none"), so the report can link them;
+4. write the report ``README.md`` (:mod:`~decm_mj.experiments.campaign.readme`) and
+   ``campaign.json`` (also after Ctrl-C, for the flights that finished; then
+   :class:`CampaignInterrupted` is raised).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Mapping
+from pathlib import Path
+
+from decm_mj.experiments.budget import ResourceLimits, check_campaign
+from decm_mj.experiments.campaign.spec import DEFAULT_MAX_RUNS, Campaign, SpecError, expand
+from decm_mj.experiments.store.address import code_version
+from decm_mj.experiments.store.driver import fly_store
+from decm_mj.experiments.store.executors import PoolExecutor, executor_for
+from decm_mj.experiments.store.record_modes import RECORD_MODES
+from decm_mj.fileio import atomic_write, json_default
+
+
+def check_jobs(jobs: int | None) -> int:
+    """The number of local workers: ``jobs``, or the CPU count when None (ValueError for
+    anything but a positive integer)."""
+    if jobs is None:
+        return max(1, os.cpu_count() or 1)
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ValueError(f"jobs must be a positive integer, got {jobs!r}")
+    return jobs
+
+
+class CampaignInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a campaign; ``table`` holds the flights that finished."""
+
+    def __init__(self, table) -> None:
+        super().__init__("campaign interrupted")
+        self.table = table
+
+
+def check_executor(jobs: int | None, ray: str | None, record: str) -> int:
+    if record not in RECORD_MODES:
+        raise SpecError(f"--record must be one of {', '.join(RECORD_MODES)}, got {record!r}")
+    if ray is not None and (not isinstance(ray, str) or not ray.strip()):
+        raise SpecError(f"--ray must be local, auto or HOST:PORT, got {ray!r}")
+    return check_jobs(jobs)
+
+
+def check_out_dir(out_dir: str | os.PathLike) -> Path:
+    """The campaign directory, created if missing; SpecError (one line) for a file, or a
+    directory that cannot be created or written."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise SpecError(f"--out {out} is a file, not a campaign directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise SpecError(f"--out {out} cannot be created: {exc.strerror or exc}") from None
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise SpecError(f"--out {out} is not writable")
+    return out
+
+
+def check_distinct(campaign: Campaign, addresses: list[str]) -> None:
+    """SpecError naming the first two flights with the same address (the same settings:
+    one flight would be flown twice into two rows)."""
+    first: dict[str, int] = {}
+    for i, address in enumerate(addresses):
+        j = first.setdefault(address, i)
+        if j != i:
+            shown = ", ".join(f"{k}={getattr(campaign.flights[i], k)!r}"
+                              for k in campaign.axes) or "the same settings"
+            raise SpecError(f"flights {j} and {i} are the same flight ({shown}; address "
+                            f"{address[:16]}): remove the duplicate value")
+
+
+def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, *,
+                 jobs: int | None = None, ray: str | None = None, record: str = "failed",
+                 max_runs: int = DEFAULT_MAX_RUNS, progress: bool = True,
+                 report: bool = True, log=print, limits: ResourceLimits | None = None,
+                 inline: bool = False):
+    """Run a campaign into ``out_dir`` and return its results table (pyarrow.Table, one row
+    per flight in campaign order). ``jobs``: local worker processes (default: the CPU
+    count; with ``ray="local"`` the CPUs given to the local Ray instance); ``ray``: None
+    (local pool), "local", "auto" or a cluster address; ``inline``: every flight in this
+    process, one after another; ``record``: which flights keep rollout.npz and
+    recording.rrd (none, failed: every flight whose status is not "ok", all); ``limits``:
+    the estimated memory and compute refused (default
+    :class:`~decm_mj.experiments.budget.ResourceLimits`). Raises SpecError for bad input,
+    ResourceLimitError for a campaign above ``limits``, RayUnavailable when Ray cannot be
+    used and CampaignInterrupted on Ctrl-C (after writing the finished flights' table)."""
+    from decm_mj.experiments.store.address import flight_address
+    from decm_mj.plugins import PluginError
+
+    workers = check_executor(jobs, ray, record)
+    campaign = spec if isinstance(spec, Campaign) else expand(spec, max_runs=max_runs)
+    if len(campaign) > max_runs:
+        raise SpecError(f"campaign has {len(campaign)} flights, more than --max-runs {max_runs}")
+    flights = campaign.resolved
+    check_campaign(flights, limits or ResourceLimits(), concurrent=workers)
+    tic = time.perf_counter()
+    addresses = [flight_address(f) for f in flights]
+    check_distinct(campaign, addresses)
+    out = check_out_dir(out_dir)
+    executor = executor_for(workers, ray, inline=inline, num_cpus=jobs)
+
+    def started(run) -> None:
+        log(f"campaign {campaign.name}: {len(campaign)} flights, {len(run.resumed)} finished "
+            f"earlier, {len(campaign) - len(run.resumed)} to fly on {executor.label} -> "
+            f"{out.resolve()}")
+        _write_meta(out, campaign, ray=ray, jobs=workers, record=record)
+
+    try:
+        run = fly_store(flights, out, executor, record=record, progress=progress, log=log,
+                        on_start=started)
+    except PluginError as exc:
+        raise SpecError(str(exc)) from None
+    if report and record != "none" and not run.interrupted:
+        run = _record_worst(out, flights, run, workers, inline, log)
+    table = run.table
+    if report:
+        from decm_mj.experiments.campaign.readme import write_report
+
+        write_report(out, table, campaign.axes, title=campaign.name,
+                     description=campaign.description)
+    wall = time.perf_counter() - tic
+    invocation = {"started": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(time.time() - wall)),
+                  "to_fly": len(campaign) - len(run.resumed), "finished": len(run.rows),
+                  "wall_time_s": wall, "executor": executor.label,
+                  "interrupted": run.interrupted}
+    _write_meta(out, campaign, invocation, ray=ray, jobs=workers, record=record,
+                wall_time_s=wall, finished=len(run.rows), interrupted=run.interrupted)
+    if run.interrupted:
+        raise CampaignInterrupted(table)
+    return table
+
+
+def _record_worst(out: Path, flights, run, workers: int, inline: bool, log):
+    """Record the worst flights that have no recording yet (a few flights, on local workers;
+    deterministic, so their rows do not change): the report links them."""
+    from decm_mj.experiments.campaign.readme import WORST_FLIGHTS, worst_flights
+    from decm_mj.experiments.store.driver import fly_pending, write_results
+    from decm_mj.experiments.store.executors import InlineExecutor
+
+    worst = [r["index"] for r in worst_flights(list(run.rows.values()), WORST_FLIGHTS)
+             if r.get("flown") and not r.get("recording")]
+    if not worst:
+        return run
+    log(f"recording the {len(worst)} worst flights for the report")
+    executor = InlineExecutor() if inline else PoolExecutor(min(workers, len(worst)))
+    try:
+        with executor:
+            fly_pending(out, flights, run.addresses, worst, run.rows,
+                        records=["all"] * len(flights), executor=executor, progress=False,
+                        log=log)
+    except KeyboardInterrupt:
+        run.interrupted = True
+    run.table = write_results(out, run.rows, [None] * len(flights), log=log)
+    return run
+
+
+def _write_meta(out: Path, campaign: Campaign, invocation: dict | None = None,
+                **fields) -> None:
+    """Write DIR/campaign.json: the campaign, this run's fields, and ``history``: one entry
+    per invocation (start time UTC, flights to fly, flights finished after it, wall time,
+    executor)."""
+    history = []
+    try:
+        history = json.loads((out / "campaign.json").read_text()).get("history", [])
+    except (OSError, ValueError):
+        pass
+    if invocation is not None:
+        history = [*history, invocation]
+    meta = {"name": campaign.name, "description": campaign.description,
+            "flights": len(campaign), "axes": list(campaign.axes), "spec": campaign.spec,
+            "code_version": code_version(), **fields, "history": history}
+    atomic_write(out / "campaign.json", json.dumps(meta, indent=2, default=json_default))
+
+
+__all__ = ["CampaignInterrupted", "check_distinct", "check_executor", "check_jobs",
+           "check_out_dir", "run_campaign"]

@@ -1,0 +1,75 @@
+"""A store's flight folders: ``DIR/runs/<address[:16]>/``.
+
+Each holds the flight's files (:data:`~decm_mj.experiments.outputs.FLIGHT_FILES`:
+``summary.json`` always, ``rollout.npz`` and ``recording.rrd`` when kept) and ``row.json``
+(its row of the results table, :func:`~decm_mj.experiments.store.table.flight_row`),
+written last, each file atomically (:func:`decm_mj.fileio.atomic_write`). A flight is
+finished exactly when its ``row.json`` exists (:mod:`~decm_mj.experiments.store.resume`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+from decm_mj.experiments.flight_files import RECORDING, summary_bytes
+from decm_mj.experiments.outputs import FLIGHT_FILES
+from decm_mj.experiments.settings import RunSettings
+from decm_mj.experiments.store.address import code_version
+from decm_mj.fileio import atomic_write, json_default
+
+RUNS_DIR = "runs"
+ROW_FILE = "row.json"
+
+
+def flight_folder(address: str) -> str:
+    """The folder of a flight, relative to the store: ``runs/<address[:16]>``."""
+    return f"{RUNS_DIR}/{address[:16]}"
+
+
+def flight_dir(out_dir: str | os.PathLike, address: str) -> Path:
+    return Path(out_dir) / flight_folder(address)
+
+
+def store_result(out_dir: str | os.PathLike, index: int, address: str, settings: RunSettings,
+                 result: Mapping) -> dict:
+    """Write a worker's result (:func:`~decm_mj.experiments.store.worker.fly_job`) into the
+    flight's folder (``row.json`` last) and return the flight's row. A result from a worker
+    of another code version is refused (its row says why)."""
+    from decm_mj.experiments.store.table import flight_row
+
+    folder = flight_folder(address)
+    directory = Path(out_dir) / folder
+    directory.mkdir(parents=True, exist_ok=True)
+    summary, error = result.get("summary"), result.get("error")
+    if result.get("code_version") not in (None, code_version()):
+        error = (f"the worker's code version {result['code_version'][:12]} differs from the "
+                 f"driver's {code_version()[:12]}: install the same decm-mj on every node")
+        summary = None
+    files = {n: b for n, b in (result.get("files") or {}).items()
+             if n in FLIGHT_FILES and n != "summary.json"}
+    for name, blob in files.items():
+        atomic_write(directory / name, blob)
+    if summary is not None:
+        summary = {**summary, "recording": f"{folder}/{RECORDING}" if RECORDING in files
+                   else None}
+        atomic_write(directory / "summary.json", summary_bytes(summary))
+    row = flight_row(index, address, settings, summary, error, worker=result.get("worker"),
+                     flight_wall_time_s=result.get("wall_time_s"), directory=folder)
+    atomic_write(directory / ROW_FILE, json.dumps(row, default=json_default))
+    return row
+
+
+def stored_summary(out_dir: str | os.PathLike, row: Mapping) -> dict | None:
+    """The ``summary.json`` of a stored flight (its row), or None."""
+    path = Path(out_dir) / str(row.get("directory")) / "summary.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+__all__ = ["ROW_FILE", "RUNS_DIR", "flight_dir", "flight_folder", "store_result",
+           "stored_summary"]
