@@ -1,14 +1,14 @@
 """A flight's folder: the one contract of the files a flight leaves (docs/run-contract.md).
 
-:data:`FLIGHT_FILES`: ``summary.json`` always, ``rollout.npz`` and ``recording.rrd`` when
-kept (:data:`~decm_mj.experiments.outputs.FLIGHT_FILES`). :func:`flight_files` makes them in memory from a :class:`RunResult` (the summary as a
-dict, the other files as bytes), so a worker returns them to its driver without writing a
-folder; the recording alone passes through a temporary file, which is how Rerun writes
-one. Two writers put them into a folder, both atomically: :func:`write_outputs` (the folder
-of ``decm-mj run``, with its ``manifest.json``, landing by one rename:
-:func:`decm_mj.experiments.outputs.land`) and the store's
-(:func:`decm_mj.experiments.store.results.store_result`, ``runs/<address>/`` with its
-``row.json``).
+``summary.json`` always, ``rollout.npz`` and ``recording.rrd`` when kept
+(:data:`~decm_mj.experiments.outputs.FLIGHT_FILES`). :func:`flight_files` makes them in
+memory from a :class:`RunResult` (the summary as a dict, the other files as bytes), so a
+worker returns them to its driver without writing a folder; the recording alone passes
+through a temporary file, which is how Rerun writes one. Two writers put them into a
+folder, both atomically: :func:`write_outputs` (the folder of ``decm-mj run``, with its
+``manifest.json``, landing by one rename: :func:`decm_mj.experiments.outputs.land`) and
+the store's (:func:`decm_mj.experiments.store.folders.store_result`, ``runs/<address>/``
+with its ``row.json``).
 """
 
 from __future__ import annotations
