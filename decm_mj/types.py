@@ -1,7 +1,7 @@
 """Shared interfaces: references, controllers, and what a controller reports per sample.
 
 A *reference* is anything with the :class:`Reference` protocol (the planner's
-``Trajectory`` and :class:`decm_mj.reference.SampledReference` are two). A *controller*
+``Trajectory`` and :class:`decm_mj.planning.reference.SampledReference` are two). A *controller*
 implements :class:`Controller`; the simulation loop calls ``reset`` once and then
 ``command`` at every control sample, and holds the returned input until the next one.
 """

@@ -370,9 +370,9 @@ def test_pool_and_ray_give_the_same_table_and_rerun_is_fast(tmp_path):
 @pytest.mark.slow
 def test_paper_suite_runs_on_ray_with_the_pools_numbers(tmp_path):
     """The suite's flights on Ray: same records as on the local pool (timing aside)."""
+    from decm_mj.experiments.paper.config import Experiment
     from decm_mj.experiments.paper.flights import run_experiments
     from decm_mj.experiments.store.executors import PoolExecutor, RayExecutor
-    from decm_mj.experiments.suite import Experiment
 
     experiments = [
         Experiment("tiny/de-ccm", RunSettings(task="task1", duration=0.3), ("tracking",)),

@@ -12,23 +12,8 @@ import numpy as np
 import pytest
 
 from decm_mj.commands.paper import paper_command
-from decm_mj.experiments import claims as cl
-from decm_mj.experiments.claim_helpers import status_text
-from decm_mj.experiments.paper.flights import run_experiments, unavailable_model
-from decm_mj.experiments.records import (
-    RunRecord,
-    derived_metrics,
-    energy_decay_rate,
-    load_index,
-    save_index,
-)
-from decm_mj.experiments.report import FIGURES, build_tables, make_figures, write_report
-from decm_mj.experiments.resolve import resolve
-from decm_mj.experiments.settings import RunSettings
-from decm_mj.experiments.store.executors import PoolExecutor
-from decm_mj.experiments.studies_beyond import MonteCarloParams
-from decm_mj.experiments.study import Claim, Evidence, Study, StudyRegistry
-from decm_mj.experiments.suite import (
+from decm_mj.experiments.paper import evidence, study
+from decm_mj.experiments.paper.config import (
     FULL,
     QUICK,
     STUDIES,
@@ -37,6 +22,22 @@ from decm_mj.experiments.suite import (
     build_experiments,
     expectation_problems,
 )
+from decm_mj.experiments.paper.evidence import status_text
+from decm_mj.experiments.paper.flights import run_experiments, unavailable_model
+from decm_mj.experiments.paper.records import (
+    RunRecord,
+    derived_metrics,
+    energy_decay_rate,
+    load_index,
+    save_index,
+)
+from decm_mj.experiments.paper.report import FIGURES, build_tables, make_figures, write_report
+from decm_mj.experiments.paper.studies import CLAIMS
+from decm_mj.experiments.paper.studies.montecarlo import MonteCarloParams
+from decm_mj.experiments.paper.study import Claim, Evidence, Study, StudyRegistry
+from decm_mj.experiments.resolve import resolve
+from decm_mj.experiments.settings import RunSettings
+from decm_mj.experiments.store.executors import PoolExecutor
 from decm_mj.recording.figures import (
     Panel,
     PathPanel,
@@ -52,6 +53,11 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 LEARNING = ("none", "poor", "moderate", "good")
 TASKS = ("task1", "task2", "task3")
 BASELINES = ("ccm", "rccm", "ad-ccm")
+
+
+def check_claims(records, claims=CLAIMS):
+    """Every claim's outcome (the suite's claims by default)."""
+    return study.check_claims(records, claims)
 
 
 def _groups_of(experiments, **settings):
@@ -292,8 +298,8 @@ def _record(name, groups, status="ok", derived=None, verdict=None, **summary_and
 
 
 def _check(claim_id, records):
-    claim = next(c for c in cl.CLAIMS if c.claim_id == claim_id)
-    return cl.check_claims(records, [claim])[0]
+    claim = next(c for c in CLAIMS if c.claim_id == claim_id)
+    return check_claims(records, [claim])[0]
 
 
 def test_tracking_claim_both_outcomes():
@@ -353,11 +359,12 @@ def test_more_robust_orders_completed_and_failed_runs():
                                                                       mean=0.5)
     early, late = (_delay("rccm", "none", 10.0, "failed", t_fail=0.1),
                    _delay("rccm", "none", 10.0, "failed", t_fail=2.0))
-    assert cl.more_robust(ok_low, ok_high) and not cl.more_robust(ok_high, ok_low)
-    assert cl.more_robust(ok_high, late) and not cl.more_robust(late, ok_high)
-    assert not cl.more_robust(late, early) and not cl.more_robust(early, late)  # a tie
-    assert not cl.more_robust(ok_low, ok_low)
-    assert cl.robustness_key(ok_high) < cl.robustness_key(late) < cl.robustness_key(early)
+    assert evidence.more_robust(ok_low, ok_high) and not evidence.more_robust(ok_high, ok_low)
+    assert evidence.more_robust(ok_high, late) and not evidence.more_robust(late, ok_high)
+    assert not evidence.more_robust(late, early) and not evidence.more_robust(early, late)  # a tie
+    assert not evidence.more_robust(ok_low, ok_low)
+    key = evidence.robustness_key
+    assert key(ok_high) < key(late) < key(early)
 
 
 def test_delay_claims_both_outcomes():
@@ -374,7 +381,7 @@ def test_delay_claims_both_outcomes():
                          _delay("rccm", "none", 10.0, "failed", t_fail=0.02)])
     # one pair of the eight flew: it supports the claim, which stays open
     assert res.outcome == "undecided" and "flipped at 0.02 s" in res.numbers
-    assert res.label == "undecided (1 of 8 cases flew)"
+    assert res.outcome_text == "undecided (1 of 8 cases flew)"
     both_fail = [_delay("de-ccm", "none", 10.0, "failed", t_fail=6.6),
                  _delay("rccm", "none", 10.0, "failed", t_fail=0.02)]
     assert _check("P11", both_fail).outcome == "not reproduced"
@@ -397,7 +404,7 @@ def test_filter_claims_both_outcomes():
                  _filter(None, mean=0.05)]
     assert _check("P13", reversed_).outcome == "not reproduced"
     assert _check("P14", reversed_).outcome == "not reproduced"
-    assert cl.spearman([1, 2, 3], [3, 2, 1]) == pytest.approx(-1.0)
+    assert evidence.spearman([1, 2, 3], [3, 2, 1]) == pytest.approx(-1.0)
     nodelay = [_filter(k, delay=0.0, group="filter-nodelay", cost=c)
                for k, c in ((1.0, 150.0), (30.0, 150.5), (None, 151.0))]
     assert _check("P15", nodelay).outcome == "reproduced"
@@ -418,7 +425,7 @@ def test_energy_and_estimation_claims_both_outcomes():
                         energy_bound_ratio_max=0.9) for t in TASKS for lc in LEARNING]
     assert _check("T6", tracking).outcome == "reproduced"
     one = _check("T6", tracking[:1])
-    assert one.outcome == "undecided" and one.label == "undecided (1 of 12 cases flew)"
+    assert one.outcome == "undecided" and one.outcome_text == "undecided (1 of 12 cases flew)"
     assert _check("T6", [_record("t", ["tracking"], energy_bound_ratio_max=6.2)]).outcome \
         == "not reproduced"
 
@@ -477,28 +484,28 @@ def test_ccm_deviation_claim_both_outcomes():
 def test_a_raising_check_is_reported_as_error():
     def broken(records):
         raise ZeroDivisionError("bug")
-    res = cl.check_claims([], [cl.Claim("X", "x", "text", "s", "c", broken)])[0]
+    res = check_claims([], [study.Claim("X", "x", "text", "s", "c", broken)])[0]
     assert res.outcome == "error" and "ZeroDivisionError" in res.numbers
     with pytest.raises(ValueError, match="outcome"):
-        cl.ClaimResult("X", "x", "s", "c", "maybe", "")
+        study.ClaimResult("X", "x", "s", "c", "maybe", "")
     with pytest.raises(ValueError, match="threshold"):
-        cl.Claim("X", "x", "text", "s", "below {limit} m", broken)
+        study.Claim("X", "x", "text", "s", "below {limit} m", broken)
 
 
 # ------------------------------------------------------------------ outcomes and the registry
 def test_an_outcome_says_when_cases_did_not_fly():
-    assert cl.outcome_of([True, True]) == "reproduced"
-    assert cl.outcome_of([True], ["task2 (not in this suite)"]) == "undecided"
-    assert cl.outcome_of([True, False], ["task3 (skipped)"]) == "partly reproduced"
-    assert cl.outcome_of([False], ["task3 (skipped)"]) == "not reproduced"
-    assert cl.outcome_of([]) == "not checked"
+    assert study.outcome_of([True, True]) == "reproduced"
+    assert study.outcome_of([True], ["task2 (not in this suite)"]) == "undecided"
+    assert study.outcome_of([True, False], ["task3 (skipped)"]) == "partly reproduced"
+    assert study.outcome_of([False], ["task3 (skipped)"]) == "not reproduced"
+    assert study.outcome_of([]) == "not checked"
     # no claim of the suite reads "reproduced" from a subset of its cases
     runs = [_record("tracking/task1-de-ccm-none", ["tracking", "energy", "disturbance",
                                                    "cost"], task="task1", learning="none")]
-    for res in cl.check_claims(runs):
+    for res in check_claims(runs):
         if res.cases_total is not None and res.cases_flown < res.cases_total:
             assert res.outcome != "reproduced", res
-            assert f"({res.cases_flown} of {res.cases_total} cases flew)" in res.label
+            assert f"({res.cases_flown} of {res.cases_total} cases flew)" in res.outcome_text
 
 
 def _two_flights(params, earlier):
@@ -507,7 +514,7 @@ def _two_flights(params, earlier):
 
 
 def _lower_kf_lower_cost(records, *, margin):
-    runs = sorted(cl.select(records, "extra"), key=lambda r: r.settings["filter_kf"])
+    runs = sorted(evidence.select(records, "extra"), key=lambda r: r.settings["filter_kf"])
     costs = [r.value("cost_J") for r in runs]
     return Evidence([a + margin < b for a, b in itertools.pairwise(costs)], f"J {costs}",
                     [r.name for r in runs])
@@ -523,7 +530,7 @@ def test_a_study_and_its_claim_are_one_definition():
     assert registry.tagged("test") == (extra,) and registry["extra"] is extra
     assert registry.claim("lower-kf-lower-cost") is registry.claim("T99")
     assert registry.claims()[-1].claim_id == "T99"  # after T7: ordered by number
-    from decm_mj.experiments.suite import suite_config
+    from decm_mj.experiments.paper.config import suite_config
 
     names = [e.name for e in build_experiments(suite_config("full", registry),
                                                studies=registry)]
@@ -537,7 +544,7 @@ def test_a_study_and_its_claim_are_one_definition():
                                                         studies=registry) for g in e.groups}
     records = [_record(f"extra/kf-{kf:g}", ["extra"], filter_kf=kf, cost_J=j)
                for kf, j in ((10.0, 150.0), (30.0, 160.0))]
-    res = cl.check_claims(records, [registry.claim("T99")])[0]
+    res = check_claims(records, [registry.claim("T99")])[0]
     assert res.outcome == "reproduced" and res.criterion == "J(k_f) + 1 < J(next k_f)"
     with pytest.raises(ValueError, match="T99"):
         registry.add(Study("extra2", "dup", _two_flights, full=(1.0,),
@@ -554,7 +561,7 @@ def test_quick_expectations_catch_flights_that_fail():
                           if k in ("task", "controller", "learning", "delay_ms",
                                    "filter_kf", "seed", "start_noise", "backend")})
                for e in build_experiments(QUICK)]
-    problems = expectation_problems(failing, cl.check_claims(failing))
+    problems = expectation_problems(failing, check_claims(failing))
     assert any("tracking/task1-de-ccm-none" in p and "'ok'" in p for p in problems)
     assert any(p.startswith("claim T4") for p in problems)
 
@@ -578,7 +585,7 @@ def test_report_from_synthetic_runs(tmp_path):
     tables = {t.name: t for t in build_tables(records)}
     assert len(tables["tracking"].rows) == 3
     assert tables["cost"].rows[0][0] == "task1"
-    claims = cl.check_claims(records)
+    claims = check_claims(records)
     total = write_report(tmp_path, records, claims, {"suite": "test", "jobs": 1},
                          rate=0.8, total_wall_s=12.5)
     readme = (tmp_path / "README.md").read_text()
@@ -593,7 +600,7 @@ def test_report_from_synthetic_runs(tmp_path):
 def test_paper_quick_end_to_end(tmp_path):
     """`decm-mj paper --quick` runs in CI (about a minute on one core) with the flights'
     verdicts and the claims' outcomes the paper predicts for the cases it flies (the
-    studies' quick_verdicts and the claims' quick_outcome, each with its source)."""
+    studies' quick_statuses and the claims' quick_outcome, each with its source)."""
     status = paper_command(tmp_path, quick=True, progress=False)
     assert status == 0
     meta, records = load_index(tmp_path / "index.json")
@@ -601,8 +608,8 @@ def test_paper_quick_end_to_end(tmp_path):
     assert all(r.status in ("ok", "failed") for r in records)
     assert sum((tmp_path / r.directory / "recording.rrd").exists() for r in records) >= 1
     claims = json.loads((tmp_path / "claims.json").read_text())
-    assert {c["outcome"] for c in claims} <= set(cl.OUTCOMES) - {"error"}
-    results = cl.check_claims(records)
+    assert {c["outcome"] for c in claims} <= set(study.OUTCOMES) - {"error"}
+    results = check_claims(records)
     assert expectation_problems(records, results) == []
     # DE-CCM without input delay flies to the end (sec. V-B): tracking, Monte Carlo, ODE
     for r in records:
@@ -628,7 +635,7 @@ def test_diagnosis_of_failed_runs_reads_the_verdict_fields():
                     reason="crashed into obstacle2 at t = 6.8000 s at 2.1 m/s (MuJoCo contact)",
                     collided=True, saturated_samples=34, control_samples=38,
                     crash={"time_s": 6.8, "obstacle": "obstacle2", "impact_speed_m_s": 2.1})
-    assert cl.diagnosis(crash) == ("crashed into obstacle2 at 6.8 s at 2.1 m/s (saturated 34 "
+    assert evidence.diagnosis(crash) == ("crashed into obstacle2 at 6.8 s at 2.1 m/s (saturated 34 "
                                    "of 38 control samples)")
     assert status_text(crash) == "crashed at 6.8 s (into obstacle2 at 2.1 m/s)"
     flipped = _record("f", ["tracking"], status="failed", end_time_s=0.35,
@@ -636,11 +643,11 @@ def test_diagnosis_of_failed_runs_reads_the_verdict_fields():
     raised = _record("e", ["tracking"], status="failed", verdict="controller_failed",
                      end_time_s=2.2, reason="the controller failed: metric W is not positive "
                      "definite")
-    assert [cl.failure_class(r) for r in (crash, flipped, raised)] == \
+    assert [evidence.failure_class(r) for r in (crash, flipped, raised)] == \
         ["crashed", "flipped", "controller_failed"]
-    assert cl.failure_class(_record("ok", ["tracking"])) is None
-    assert cl.diagnosis(_record("ok", ["tracking"])) == ""
-    assert cl.diagnosis(raised) == "the controller failed: metric W is not positive definite"
+    assert evidence.failure_class(_record("ok", ["tracking"])) is None
+    assert evidence.diagnosis(_record("ok", ["tracking"])) == ""
+    assert evidence.diagnosis(raised) == "the controller failed: metric W is not positive definite"
     assert status_text(flipped).startswith("flipped at 0.35 s (the vehicle flipped")
 
 

@@ -70,7 +70,7 @@ def test_demo_paper_and_campaign_write_one_layout_and_resume_alike(tmp_path, mon
                                                               duration=SHORT),
                         groups=("tracking",), recording=False),
     ]
-    monkeypatch.setattr(paper, "build_experiments", lambda cfg: paper_experiments)
+    monkeypatch.setattr(paper, "build_experiments", lambda cfg, studies: paper_experiments)
     spec = {"base": {"task": "task1", "duration": SHORT}, "grid": {"seed": [0, 1]}}
     campaign_settings = [RunSettings(task="task1", duration=SHORT, seed=s) for s in (0, 1)]
     runs = {

@@ -1,5 +1,5 @@
 """Pieces shared by the two synthesis methods: errors, feature bases, the solver call,
-and the conversion of a solution vector into a :class:`~decm_mj.metric.Metric`.
+and the conversion of a solution vector into a :class:`~decm_mj.ccm.metric.Metric`.
 
 The decision vector of both methods holds, for each feature k and each upper-triangle entry
 e = (i <= j) of a symmetric 6 x 6 matrix, the coefficient g[k * 21 + e] = C_k[i, j] of

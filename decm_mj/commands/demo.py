@@ -18,7 +18,6 @@ from pathlib import Path
 
 from decm_mj.commands.run import EXIT_INTERRUPTED, print_summary
 from decm_mj.experiments.outputs import check_output_dir, write_manifest
-from decm_mj.experiments.records import record_status
 from decm_mj.experiments.resolve import resolve
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.experiments.store.driver import fly_store
@@ -70,7 +69,7 @@ def demo_command(out: str | os.PathLike = "recordings", learning: str = "none",
         if recording is not None and recording.is_file():
             second_name(recording, out / f"{task}.rrd")
         summary = None if row is None else stored_summary(out, row)
-        if row is not None and record_status(summary) != "ok":
+        if row is not None and (summary or {}).get("status") != "ok":
             status = 1
     files = [f"{t}.rrd" for t in tasks if (out / f"{t}.rrd").is_file()]
     write_manifest(out, files, "decm-mj demo",

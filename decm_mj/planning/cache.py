@@ -10,7 +10,7 @@ Where plans live (decided here):
 * ``COMMITTED_PLAN_DIR`` = ``decm_mj/data/plans/``: the nominal plans (learning "none")
   of task1-3 and the nine exploration tasks with the default ``body`` margin, and of
   task1-3 with the ``paper`` margin, committed with the package (regenerate with
-  ``python -m decm_mj.plan_cache --rebuild-committed``). Read-only in normal use.
+  ``python -m decm_mj.planning.cache --rebuild-committed``). Read-only in normal use.
 * the user cache, ``$DECM_MJ_CACHE_DIR/plans`` if that variable is set, else
   ``$XDG_CACHE_HOME/decm-mj/plans`` (default ``~/.cache/decm-mj/plans``): every other plan
   (learned models, other settings). New plans are written here.

@@ -223,7 +223,7 @@ def as_model(model: DisturbanceModel | None) -> DisturbanceModel:
         raise TypeError(
             f"planning model {model!r} lacks {', '.join(missing)}; the planner needs "
             "casadi_expression(x_sym), __call__(x) and fingerprint() (see "
-            "decm_mj.planning_model.DisturbanceModel)")
+            "decm_mj.planning.model.DisturbanceModel)")
     return model
 
 

@@ -18,7 +18,7 @@ F = f + B (u + d_hat), the defects are
 x_m,k = (x_k + x_{k+1}) / 2 + h / 8 (F_k - F_{k+1}) and
 x_{k+1} - x_k = h / 6 (F_k + 4 F_m,k + F_{k+1}); the running cost is integrated with
 Simpson's rule. The solution defines the cubic-state / quadratic-input polynomials of
-:class:`decm_mj.trajectory.Trajectory`.
+:class:`decm_mj.planning.trajectory.Trajectory`.
 
 Margins, input tightening, the state margin and the settings: :mod:`decm_mj.planning.settings`.
 
@@ -105,7 +105,7 @@ class PlanResult:
     return status; iterations; solve_time_s: wall time of the Ipopt solve; build_time_s:
     wall time to build the problem; margin_m; settings; model: the model's fingerprint;
     start, goal: positions (m); feasibility: the independent checks of
-    :func:`decm_mj.plan_check.check_plan`.
+    :func:`decm_mj.planning.checks.check_plan`.
     """
 
     trajectory: Trajectory
@@ -198,7 +198,7 @@ def _hermite_state(X, F, h, tau: float, rows: slice = slice(0, 6)):
 
 def _expand(model: DisturbanceModel, settings: PlannerSettings) -> bool:
     """Whether casadi expands the problem to a scalar (SX) graph: yes for the analytic
-    models of :mod:`decm_mj.planning_model`; other models (networks: their dense layers
+    models of :mod:`decm_mj.planning.model`; other models (networks: their dense layers
     are much faster as matrix operations) stay MX unless they set ``casadi_expand``."""
     if settings.expand != "auto":
         return bool(settings.expand)

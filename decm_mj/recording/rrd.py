@@ -2,8 +2,8 @@
 
 The module that writes recordings (rerun is imported only here and in the other modules of
 :mod:`decm_mj.recording`: blueprint, dataset). :func:`write_recording` turns a
-:class:`decm_mj.rollout.Rollout` (arrays sampled every ``log_dt``) plus the planned path into
-an ``.rrd`` file, headless, through a per-call :class:`rerun.RecordingStream` (no global
+:class:`decm_mj.simulation.rollout.Rollout` (arrays sampled every ``log_dt``) plus the planned
+path into an ``.rrd`` file, headless, through a per-call :class:`rerun.RecordingStream` (no global
 recording state). Every per-sample series goes through ``send_columns`` (one call per
 entity, about 0.3 us per sample), so logging a 20 s run at ``log_dt = 2 ms`` costs well
 under a second (see ``benchmarks/bench_env_step.py``).

@@ -63,8 +63,8 @@ class PropellerCallback:
 
     Parameters
     ----------
-    model, data : the compiled quadrotor (``decm_mj.mjcf.compile_model``) and its data.
-    disturbance : a field d(t, x) (``decm_mj.disturbance``); None = no disturbance. The
+    model, data : the compiled quadrotor (``decm_mj.simulation.mjcf.compile_model``) and its data.
+    disturbance : a field d(t, x) (``decm_mj.dynamics.disturbance``); None = no disturbance. The
         paper field takes a scalar fast path; any other field is evaluated once per step and
         validated (shape (2,), finite: ValueError naming the value and time).
     apply_control : write :attr:`held_input` into ``data.ctrl`` every step (False leaves ctrl

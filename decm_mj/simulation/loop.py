@@ -16,7 +16,7 @@ Per control sample k at t_k = t0 + k control_dt:
 2. the controller sees x_k (+ optional Gaussian measurement noise) and returns a
    :class:`decm_mj.types.ControlOutput` (its ``u`` is the *commanded* input);
 3. the *applied* input is the command delayed by ``delay`` seconds
-   (:class:`decm_mj.delay.InputDelayBuffer`; before the first delayed command arrives the
+   (:class:`decm_mj.simulation.delay.InputDelayBuffer`; before the first delayed command arrives the
    plant receives the nominal hover input m g / 2 per rotor), then clipped to the motors'
    ctrlrange (the last guard, counted in ``guard_clipped_samples``); with ``motor_tau > 0``
    the rotors lag it through MuJoCo's first-order filter (docs/run-contract.md), and the
@@ -45,7 +45,7 @@ sample: the flight ends there with status "interrupted" and everything computed.
 KeyboardInterrupt propagates like a user-code exception (partial rollout attached, status
 "interrupted").
 
-Clearance: the MuJoCo collision audit (``decm_mj.collision``) at every *logged* sample
+Clearance: the MuJoCo collision audit (``decm_mj.simulation.collision``) at every *logged* sample
 (``min_clearance_m`` is the minimum over logged samples); ``collided`` is true if any logged
 clearance is negative or MuJoCo reported a contact at any control sample. The audit of the
 logged states runs in one batch when the result is assembled (also for partial results),
@@ -121,7 +121,7 @@ def simulate(controller, reference: Reference | None = None, x0: Sequence[float]
         initial state) and duration (t_final - t0). The logged x_ref/u_ref are the
         controller's ``ControlOutput.x_ref``/``u_ref``.
     x0 : start state (6,) (before the start perturbation).
-    disturbance : a field d(t, x) (``decm_mj.disturbance``), default the paper's field with
+    disturbance : a field d(t, x) (``decm_mj.dynamics.disturbance``), default the paper's field with
         sign -1; None for no disturbance.
     duration : simulated time (s), rounded to a whole number of control periods.
     sim_dt, control_dt, log_dt, estimator_dt : s; see the module docstring.

@@ -1,9 +1,9 @@
 """The MuJoCo plant for the simulation loop: one ``MjData`` stepped with ``mj_step``.
 
 The plant's input and the propeller disturbance are written per physics step by a
-:class:`decm_mj.callback.PropellerCallback`; :meth:`MujocoPlant.activate` installs it for the
-duration of a run (restoring the previous callback afterwards). Same interface as
-:class:`decm_mj.ode_backend.OdePlant`.
+:class:`decm_mj.simulation.callback.PropellerCallback`; :meth:`MujocoPlant.activate` installs it
+for the duration of a run (restoring the previous callback afterwards). Same interface as
+:class:`decm_mj.simulation.ode_plant.OdePlant`.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from decm_mj.simulation.state import StateView
 class MujocoPlant:
     """The quadrotor simulated by MuJoCo.
 
-    model: compiled by ``decm_mj.mjcf.compile_model`` (its timestep is sim_dt; with
+    model: compiled by ``decm_mj.simulation.mjcf.compile_model`` (its timestep is sim_dt; with
     ``motor_tau > 0`` its motors lag: ``lagged`` is True and :meth:`read_force` gives the
     thrust the plant actually receives); disturbance: a field d(t, x) or None.
     """

@@ -1,6 +1,6 @@
 """The analytic plant for ``--backend ode``: classical RK4 on x' = f(x) + B (u + d(t, x)).
 
-Same interface as :class:`decm_mj.mujoco_backend.MujocoPlant`, so the simulation loop is
+Same interface as :class:`decm_mj.simulation.mujoco_plant.MujocoPlant`, so the simulation loop is
 identical; this separates physics-engine effects from controller effects. The input is held
 constant over a step (zero-order hold); the disturbance is evaluated at each RK4 stage
 (t_n, t_n + h/2, t_n + h/2, t_n + h) at the stage state. Scalar Python for speed (no numpy

@@ -24,7 +24,7 @@ within ``reward_bounds`` and decaying (gaussian) to 0.1 at ``reward_margin`` bey
 [0, 1].
 
 Control and disturbance act exactly as in ``decm_mj.simulation``'s MuJoCo backend: a
-:class:`decm_mj.callback.PropellerCallback` writes the held action into ``ctrl`` and the
+:class:`decm_mj.simulation.callback.PropellerCallback` writes the held action into ``ctrl`` and the
 disturbance d(t, x) into ``xfrc_applied`` on *every* physics step. With ``motor_tau > 0``
 the motors lag the action through the same first-order thrust filter as ``decm-mj run
 --motor-tau`` (:func:`decm_mj.simulation.mjcf.apply_motor_lag`), its state starting each
@@ -41,10 +41,10 @@ substep; observations use qpos/qvel only.
 
 Callback scope: MuJoCo's ``mjcb_control`` is process-global. :meth:`Physics.step` installs
 the environment's callback only for the duration of its ``mj_step`` call
-(``decm_mj.callback.installed_control_callback``), restoring the previous callback after it,
-also on error. Between steps nothing is installed, so other MuJoCo users (model compilation,
-other environments, the simulation loop) are unaffected, and several environments can be
-stepped alternately in one process.
+(``decm_mj.simulation.callback.installed_control_callback``), restoring the previous
+callback after it, also on error. Between steps nothing is installed, so other MuJoCo users
+(model compilation, other environments, the simulation loop) are unaffected, and several
+environments can be stepped alternately in one process.
 
 Time: physics step ``sim_dt`` (default 0.2 ms, docs/run-contract.md), action every
 ``control_dt`` (default 0.2 ms = every physics step, as the DE-CCM law needs; a multiple of
@@ -169,7 +169,7 @@ class Physics(dm_mujoco.Physics):
         return self._view
 
     def state(self) -> np.ndarray:
-        """The paper state x (6,), a new array (``decm_mj.mujoco_state``)."""
+        """The paper state x (6,), a new array (``decm_mj.simulation.state.paper_state``)."""
         return self._state_view.read(np.empty(STATE_DIM))
 
     def set_state(self, x: np.ndarray) -> None:

@@ -1,8 +1,8 @@
 """A placeholder reference for the task suite: a rest-to-rest straight line, level flight.
 
-Until a planned trajectory (``decm_mj.planner`` / ``decm_mj.trajectory.Trajectory``) is
-passed to ``tasks.load(..., reference=...)``, a task tracks this kinematic reference from its
-planned start to its target:
+Until a planned trajectory (``decm_mj.planning.planner`` /
+``decm_mj.planning.trajectory.Trajectory``) is passed to ``tasks.load(..., reference=...)``,
+a task tracks this kinematic reference from its planned start to its target:
 
     p*(t) = p0 + s(tau) (p1 - p0),   s(tau) = 3 tau^2 - 2 tau^3,   tau = (t - t0) / T in [0, 1],
     phi* = 0, phidot* = 0, (v_x*, v_z*) = p*'(t) (body = world frame at phi = 0),

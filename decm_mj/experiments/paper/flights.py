@@ -6,7 +6,7 @@
 (:func:`decm_mj.experiments.store.driver.fly_store`) into the results folder: each flight in
 ``runs/<address[:16]>/``, ``results.parquet`` / ``results.csv``, and the experiment names in
 ``names.json`` and ``by-name/<name>``. It returns one
-:class:`~decm_mj.experiments.records.RunRecord` per experiment, in list order, with the
+:class:`~decm_mj.experiments.paper.records.RunRecord` per experiment, in list order, with the
 derived metrics of its rollout.
 
 Resuming is the store's one rule (:mod:`decm_mj.experiments.store.resume`). Experiments
@@ -21,7 +21,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from decm_mj.experiments.records import RunRecord, derived_metrics, record_status
+from decm_mj.experiments.paper.records import RunRecord, derived_metrics, record_status
 from decm_mj.experiments.resolve import Flight, resolve
 from decm_mj.experiments.store.driver import StoreRun, fly_store
 from decm_mj.experiments.store.folders import stored_summary

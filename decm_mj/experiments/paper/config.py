@@ -1,7 +1,8 @@
 """The paper's experiment suite: which flights ``decm-mj paper`` runs.
 
-The suite is the registry :data:`STUDIES` (:class:`~decm_mj.experiments.study.Study`
-objects from the study modules, in presentation order): paper section V and the appendix
+The suite is the registry :data:`~decm_mj.experiments.paper.studies.STUDIES`
+(:class:`~decm_mj.experiments.paper.study.Study` objects, one study module each, in
+presentation order): paper section V and the appendix
 (``tracking``, ``disturbance``, ``energy``, ``cost``, ``delay``, ``filter``,
 ``filter-nodelay``, ``exploration``; tag "paper") and the studies beyond the paper
 (``montecarlo``, ``ode``, ``robustness``, ``control-dt``, ``margin-paper``; tag
@@ -9,14 +10,14 @@ objects from the study modules, in presentation order): paper section V and the 
 studies' full parameters, :data:`QUICK` their quick ones (``decm-mj paper --quick``).
 
 :func:`build_experiments` turns a configuration into a tuple of :class:`Experiment` (a
-named :class:`~decm_mj.experiments.flight.RunSettings`, readable in the store as
+named :class:`~decm_mj.experiments.settings.RunSettings`, readable in the store as
 ``by-name/<name>``, and the studies it belongs to); runs with equal settings are merged (one
 flight serves several studies, e.g. task 1 / DE-CCM / none is a tracking, disturbance,
 energy and cost run). :func:`expectation_problems` compares a quick run with what the paper
-predicts for it (the studies' ``quick_verdicts`` and the claims' ``quick_outcome``).
+predicts for it (the studies' ``quick_statuses`` and the claims' ``quick_outcome``).
 
-Running the list is :mod:`decm_mj.experiments.pool`; the records it produces are
-:mod:`decm_mj.experiments.records`; the ``paper`` command is :mod:`decm_mj.commands.paper`.
+Running the list is :mod:`decm_mj.experiments.paper.flights`; the records it produces are
+:mod:`decm_mj.experiments.paper.records`; the ``paper`` command is :mod:`decm_mj.commands.paper`.
 """
 
 from __future__ import annotations
@@ -25,14 +26,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from decm_mj.experiments import studies_beyond, studies_delay, studies_learning, studies_tracking
-from decm_mj.experiments.flight import RunSettings
-from decm_mj.experiments.records import RunRecord
-from decm_mj.experiments.study import BASELINES, PROPOSED, ClaimResult, StudyRegistry
-
-#: Every study of the suite, in presentation order.
-STUDIES = StudyRegistry((*studies_tracking.STUDIES, *studies_learning.STUDIES,
-                         *studies_delay.STUDIES, *studies_beyond.STUDIES))
+from decm_mj.experiments.paper.records import RunRecord
+from decm_mj.experiments.paper.studies import STUDIES
+from decm_mj.experiments.paper.study import BASELINES, PROPOSED, ClaimResult, StudyRegistry
+from decm_mj.experiments.settings import RunSettings
 
 
 @dataclass(frozen=True)
@@ -134,16 +131,16 @@ def build_experiments(config: SuiteConfig | None = None, *, quick: bool = False,
 def expectation_problems(records: Sequence[RunRecord], claims: Sequence[ClaimResult],
                          studies: StudyRegistry = STUDIES) -> list[str]:
     """What in a quick run differs from the paper's predictions: a flight of a study's
-    ``quick_verdicts`` with another verdict (or absent), a claim with a ``quick_outcome``
+    ``quick_statuses`` with another status (or absent), a claim with a ``quick_outcome``
     and another outcome. Empty when the run is as expected."""
     by_name = {r.name: r for r in records}
     problems = []
     for study in studies.values():
-        for flight, expected in study.quick_verdicts:
+        for flight, expected in study.quick_statuses:
             r = by_name.get(flight)
             got = None if r is None or r.summary is None else r.summary.get("status")
             if got != expected:
-                problems.append(f"flight {flight}: verdict {got or (r and r.status)!r}, "
+                problems.append(f"flight {flight}: status {got or (r and r.status)!r}, "
                                 f"expected {expected!r} ({study.name} study)")
     results = {c.claim_id: c for c in claims}
     for claim in studies.claims():
@@ -152,7 +149,7 @@ def expectation_problems(records: Sequence[RunRecord], claims: Sequence[ClaimRes
         got = results.get(claim.claim_id)
         if got is None or got.outcome != claim.quick_outcome:
             problems.append(f"claim {claim.claim_id} ({claim.name}): outcome "
-                            f"{None if got is None else got.label!r}, expected "
+                            f"{None if got is None else got.outcome_text!r}, expected "
                             f"{claim.quick_outcome!r}")
     return problems
 

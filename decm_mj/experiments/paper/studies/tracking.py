@@ -1,44 +1,55 @@
 """The tracking study (paper sec. V-B, fig:results-diff-learning): DE-CCM on tasks 1-3
 under each learning case, the baselines on task 1 under each case and on tasks 2-3 without
 learning; its claims P1-P5 (the paper's) and T1, T6, T7 (the testbed's acceptance and
-Theorem 1 along the flights).
+Theorem 1 along the flights), its figures and its table.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from decm_mj.experiments.claim_helpers import (
+from decm_mj.controllers.contraction import CONTRACTION_CONTROLLERS
+from decm_mj.experiments.paper.evidence import (
     TASK_NAMES,
     TRACKING_FINAL_ERROR_M,
     available_runs,
     certificate_held,
+    first_flown,
     fmt,
     has_collided,
+    mujoco_case,
     need,
     optional,
     require_runs,
+    select,
     status_text,
     tracks,
 )
-from decm_mj.experiments.claim_helpers import mujoco_case as _mj
-from decm_mj.experiments.flight import RunSettings
-from decm_mj.experiments.records import TRANSIENT_S, RunRecord
-from decm_mj.experiments.report_figures import (
+from decm_mj.experiments.paper.figures import (
+    CONTROLLER_COLORS,
+    TASK_COLORS,
     FigureSpec,
-    fig_tracking_controllers,
-    fig_tracking_tasks,
 )
-from decm_mj.experiments.report_tables import tracking_table
-from decm_mj.experiments.study import BASELINES, PROPOSED, Claim, Evidence, Study
+from decm_mj.experiments.paper.records import TRANSIENT_S, RunRecord
+from decm_mj.experiments.paper.study import BASELINES, PROPOSED, Claim, Evidence, Study
+from decm_mj.experiments.paper.tables import (
+    RUN_COLUMNS,
+    make_table,
+    setting_of,
+    sorted_by,
+)
+from decm_mj.experiments.settings import RunSettings
 from decm_mj.learning import LEARNING_CASES
-from decm_mj.simulation.certificate import (
-    DEFAULT_FLOOR_M,
-    DEFAULT_TOLERANCE,
+from decm_mj.recording.figures import (
+    PathPanel,
+    PathSeries,
+    paths_figure,
 )
+from decm_mj.simulation.certificate import DEFAULT_FLOOR_M, DEFAULT_TOLERANCE
 from decm_mj.simulation.summary import ENERGY_FLOOR
 
 _FINAL_MM = f"{TRACKING_FINAL_ERROR_M * 1e3:g}"
+
 
 
 @dataclass(frozen=True)
@@ -56,6 +67,7 @@ class TrackingParams:
     duration: float | None = None
 
 
+
 def tracking_flights(p: TrackingParams, earlier=()):
     for task in p.tasks:
         for learning in p.learning:
@@ -70,6 +82,7 @@ def tracking_flights(p: TrackingParams, earlier=()):
                                    duration=p.duration))
 
 
+
 def steady_error(r: RunRecord) -> float | None:
     """Max position error after the transient (TRANSIENT_S), else after 1 s (the summary's
     max_position_error_after_1s_m) for shorter runs (m); None for runs shorter than 1 s."""
@@ -82,6 +95,7 @@ def steady_error(r: RunRecord) -> float | None:
     return r.value("max_position_error_after_1s_m")
 
 
+
 def _strong_deviation(r: RunRecord, ref: RunRecord, factor: float, min_m: float) -> bool:
     if r.status != "ok" or has_collided(r):
         return True
@@ -89,9 +103,11 @@ def _strong_deviation(r: RunRecord, ref: RunRecord, factor: float, min_m: float)
     return e is not None and e_ref is not None and e >= min_m and e >= factor * e_ref
 
 
+
 def _de_ccm_cases():
-    return [_mj(task=t, controller="de-ccm", learning=lc)
+    return [mujoco_case(task=t, controller="de-ccm", learning=lc)
             for t in TASK_NAMES for lc in LEARNING_CASES]
+
 
 
 def _p1(records):
@@ -106,12 +122,16 @@ def _p1(records):
                     missing)
 
 
+
 _DISPLAY = {"ccm": "CCM", "ad-ccm": "Ad-CCM"}
 
 
+
 def _deviation(records, ctrl: str, learning: str, factor: float, min_m: float):
-    other = need(records, "tracking", **_mj(task="task1", controller=ctrl, learning=learning))
-    de = need(records, "tracking", **_mj(task="task1", controller="de-ccm", learning=learning))
+    other = need(records, "tracking", **mujoco_case(task="task1", controller=ctrl,
+                                                    learning=learning))
+    de = need(records, "tracking", **mujoco_case(task="task1", controller="de-ccm",
+                                                 learning=learning))
     text = (f"{_DISPLAY[ctrl]}/{learning}: {status_text(other)}, max error after {TRANSIENT_S:g} s "
             f"{fmt(steady_error(other), 'mm')}, final "
             f"{fmt(other.value('final_position_error_m'), 'mm')}, collided "
@@ -120,12 +140,14 @@ def _deviation(records, ctrl: str, learning: str, factor: float, min_m: float):
     return Evidence([_strong_deviation(other, de, factor, min_m)], text, [other.name, de.name])
 
 
+
 def _p2(records, *, factor, min_m):
     return _deviation(records, "ccm", "none", factor, min_m)
 
 
+
 def _p3(records):
-    cases = [_mj(task="task1", controller="ccm", learning=lc) for lc in LEARNING_CASES]
+    cases = [mujoco_case(task="task1", controller="ccm", learning=lc) for lc in LEARNING_CASES]
     found, missing = available_runs(records, "tracking", cases)
     require_runs(found, missing)
     not_good = [r for r in found if r.settings["learning"] != "good"]
@@ -141,17 +163,19 @@ def _p3(records):
                     flown=len(found))
 
 
+
 def _p4(records, *, factor, min_m):
     return _deviation(records, "ad-ccm", "moderate", factor, min_m)
 
 
+
 def _p5(records):
-    cases = [_mj(task="task1", controller="rccm", learning=lc) for lc in LEARNING_CASES]
+    cases = [mujoco_case(task="task1", controller="rccm", learning=lc) for lc in LEARNING_CASES]
     found, missing = available_runs(records, "tracking", cases)
     require_runs(found, missing)
     parts = []
     for r in found:
-        de = optional(records, "tracking", **_mj(task="task1", controller="de-ccm",
+        de = optional(records, "tracking", **mujoco_case(task="task1", controller="de-ccm",
                                                   learning=r.settings["learning"]))
         de_txt = "" if de is None else (
             f" vs DE-CCM final {fmt(de.value('final_position_error_m'), 'mm')}")
@@ -162,8 +186,9 @@ def _p5(records):
                     missing)
 
 
+
 def _t1(records, *, steady_m):
-    cases = [_mj(task=t, controller="de-ccm", learning="none") for t in TASK_NAMES]
+    cases = [mujoco_case(task=t, controller="de-ccm", learning="none") for t in TASK_NAMES]
     found, missing = available_runs(records, "tracking", cases)
     require_runs(found, missing)
     checks, parts = [], []
@@ -179,6 +204,7 @@ def _t1(records, *, steady_m):
     return Evidence(checks, "; ".join(parts), [r.name for r in found], missing)
 
 
+
 def _t6(records):
     found, missing = available_runs(records, "tracking", _de_ccm_cases())
     require_runs(found, missing)
@@ -189,6 +215,7 @@ def _t6(records):
              for r, v in zip(found, ratios, strict=True)]
     head = f"max E(t)/(E(0)(e^(-2 lambda t)+{ENERGY_FLOOR:g})): "
     return Evidence(checks, head + "; ".join(parts), [r.name for r in found], missing)
+
 
 
 def certificate_outcome(r: RunRecord) -> str:
@@ -208,8 +235,10 @@ def certificate_outcome(r: RunRecord) -> str:
     return f"n/a ({block.get('reason_code') or 'no certificate'})"
 
 
+
 def _certificate_text(r: RunRecord) -> str:
     return f"{r.settings['task']}/{r.settings['learning']}: {certificate_outcome(r)}"
+
 
 
 def _t7(records):
@@ -224,14 +253,78 @@ def _t7(records):
                     [r.name for r in found], missing)
 
 
+
 #: "Deviates strongly": max position error after the transient at least ``factor`` times
 #: DE-CCM's under the same learning case, and at least ``min_m`` (m).
 _DEVIATION = {"factor": 3.0, "min_m": 0.3}
+
+
+
 _DEVIATION_TEXT = (f"fails, collides, or its max position error after {TRANSIENT_S:g} s is "
                    ">= {factor:g}x DE-CCM's and >= {min_m:g} m")
+
+
+
 _FIG = "sec. V-B, fig:results-diff-learning (bottom)"
 
-TRACKING = Study(
+
+
+def fig_tracking_tasks(out, records, store, rate):
+    panels = []
+    for lc in LEARNING_CASES:
+        paths = []
+        for task in TASK_NAMES:
+            r = first_flown(records, "tracking", **mujoco_case(task=task, controller="de-ccm",
+                                                               learning=lc))
+            ro = store.get(r)
+            if ro is None:
+                continue
+            c = TASK_COLORS[task]
+            paths.append(PathSeries(f"{task} planned", ro.x_ref[:, :2], True, c))
+            paths.append(PathSeries(f"{task} actual", ro.x[:, :2], False, c,
+                                    r.status == "failed"))
+        if paths:
+            panels.append(PathPanel(f"DE-CCM, {lc} learning", tuple(paths)))
+    if not panels:
+        return None
+    return paths_figure(out, panels, ncols=4, title="Planned (dashed) and executed paths, "
+                        "DE-CCM (fig:results-diff-learning, top)")
+
+
+
+def fig_tracking_controllers(out, records, store, rate):
+    panels = []
+    for lc in LEARNING_CASES:
+        paths = []
+        for ctrl in CONTRACTION_CONTROLLERS:
+            r = first_flown(records, "tracking", **mujoco_case(task="task1", controller=ctrl,
+                                                               learning=lc))
+            ro = store.get(r)
+            if ro is None:
+                continue
+            if not paths:
+                paths.append(PathSeries("planned", ro.x_ref[:, :2], True, "k"))
+            paths.append(PathSeries(ctrl, ro.x[:, :2], False, CONTROLLER_COLORS[ctrl],
+                                    r.status == "failed"))
+        if paths:
+            panels.append(PathPanel(f"task 1, {lc} learning", tuple(paths)))
+    if not panels:
+        return None
+    return paths_figure(out, panels, ncols=4, title="Task 1 with DE-CCM, Ad-CCM, RCCM, CCM "
+                        "(fig:results-diff-learning, bottom); x = run failed")
+
+
+
+def tracking_table(records):
+    rs = sorted_by(select(records, "tracking", include_skipped=True), "controller", "task",
+                 "learning")
+    return make_table("tracking", "Tracking, MuJoCo (fig:results-diff-learning)", rs, [
+        ("task", setting_of("task"), None), ("controller", setting_of("controller"), None),
+        ("learning", setting_of("learning"), None), *RUN_COLUMNS])
+
+
+
+STUDY = Study(
     "tracking", "Tracking, MuJoCo (fig:results-diff-learning)", tracking_flights,
     full=TrackingParams(),
     quick=TrackingParams(tasks=("task1",), learning=("none",), baselines=("ccm", "rccm"),
@@ -239,7 +332,7 @@ TRACKING = Study(
     tags=("paper",),
     # DE-CCM and RCCM track task 1 without learning (sec. V-B; P5); CCM without learning
     # collides (sec. V-B, "occasionally collides"; docs/findings.md: into obstacle 2)
-    quick_verdicts=(("tracking/task1-de-ccm-none", "ok"), ("tracking/task1-rccm-none", "ok"),
+    quick_statuses=(("tracking/task1-de-ccm-none", "ok"), ("tracking/task1-rccm-none", "ok"),
                     ("tracking/task1-ccm-none", "crashed")),
     claims=(
         Claim("P1", "de-ccm-tracks-every-task",
@@ -295,7 +388,3 @@ TRACKING = Study(
     ),
     tables=(tracking_table,),
 )
-
-STUDIES = (TRACKING,)
-
-__all__ = ["STUDIES", "TRACKING", "TrackingParams", "steady_error", "tracking_flights"]

@@ -2,9 +2,10 @@
 
 :func:`write_report` turns the run records (``index.json``) and the claims' outcomes into:
 
-* ``figures/*.png`` (each study's figures, drawn by :mod:`decm_mj.experiments.report_figures`);
+* ``figures/*.png`` (each study's figures, drawn by
+  :func:`decm_mj.experiments.paper.figures.draw_figures`);
 * ``tables/*.csv`` and the same tables in markdown inside ``README.md`` (each study's
-  tables, then those over all studies, :mod:`decm_mj.experiments.report_tables`);
+  tables, then those over all studies, :mod:`decm_mj.experiments.paper.tables`);
 * ``claims.json`` and ``README.md`` (claims with outcomes and numbers, figures, tables,
   runs that failed or were skipped, and the index of every run directory).
 
@@ -20,17 +21,17 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from decm_mj.experiments.records import STATUSES, TRANSIENT_S, RunRecord
-from decm_mj.experiments.report_figures import draw_figures
-from decm_mj.experiments.report_tables import (
+from decm_mj.experiments.paper.figures import draw_figures
+from decm_mj.experiments.paper.records import STATUSES, TRANSIENT_S, RunRecord
+from decm_mj.experiments.paper.studies import STUDIES
+from decm_mj.experiments.paper.study import ClaimResult, StudyRegistry
+from decm_mj.experiments.paper.tables import (
     PRESENTATION_ORDER,
     Table,
     cell,
     general_tables,
     md_cell,
 )
-from decm_mj.experiments.study import ClaimResult, StudyRegistry
-from decm_mj.experiments.suite import STUDIES
 from decm_mj.simulation.summary import ENERGY_FLOOR
 
 #: The figures of every study of the suite, in presentation order.
@@ -40,7 +41,7 @@ FIGURES = STUDIES.figures()
 def make_figures(results_dir: str | os.PathLike, records: Sequence[RunRecord], rate: float,
                  studies: StudyRegistry = STUDIES) -> dict[str, str | None]:
     """Draw every study's figures into ``results_dir/figures`` (see
-    :func:`~decm_mj.experiments.report_figures.draw_figures`)."""
+    :func:`~decm_mj.experiments.paper.figures.draw_figures`)."""
     return draw_figures(results_dir, records, rate, studies.figures())
 
 
@@ -55,7 +56,7 @@ def _claims_markdown(claims: Sequence[ClaimResult]) -> str:
     lines = ["| id | claim | source | criterion | outcome | numbers |",
              "|---|---|---|---|---|---|"]
     for c in claims:
-        cells = [c.claim_id, c.text, c.source, c.criterion, f"**{c.label}**", c.numbers]
+        cells = [c.claim_id, c.text, c.source, c.criterion, f"**{c.outcome_text}**", c.numbers]
         lines.append("| " + " | ".join(md_cell(x) for x in cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -129,7 +130,7 @@ def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
         *_artifact_notes(records),
         "## Claims of the paper and of this testbed\n",
         "Outcomes are computed from the summaries by each study's claims "
-        "(`decm_mj.experiments.claims`; criteria in the table). A failed run is a result; "
+        "(`decm_mj.experiments.paper.studies`; criteria in the table). A failed run is a result; "
         "\"undecided (n of m cases flew)\" means the criterion held on the cases that flew "
         "but some were not in this suite or were skipped; \"not checked\" that none flew "
         "(the reasons are given).\n",

@@ -4,23 +4,24 @@ A :class:`Study` is one definition: the flights it needs (a function of its own 
 one set for the full suite and one for ``--quick``), the :class:`Claim` objects checked from
 those flights, the figures and the tables drawn from them. A :class:`StudyRegistry` holds
 the studies in presentation order and finds them by name or tag (like dm_control's tagged
-task containers); :mod:`decm_mj.experiments.suite` builds the suite's registry from the study
-modules (``studies_*.py``).
+task containers); :mod:`decm_mj.experiments.paper.studies` builds the suite's registry from
+the study modules, one module per study.
 
-Words: a flight's *verdict* is its summary's ``status`` (ok, crashed, ...); a claim's
-*outcome* is one of :data:`OUTCOMES`, computed by its check from the run records:
+Words: a flight's result is its *status* (its summary's ``status``: ok, crashed, ...); a
+claim's result is its *outcome*, one of :data:`OUTCOMES`, computed by its check from the run
+records:
 
 * ``reproduced``: the criterion holds on every case the claim names, and every case flew;
 * ``partly reproduced``: it holds on some cases and fails on others;
 * ``not reproduced``: it fails on every case checked;
 * ``undecided``: it holds on every case that flew, but some of its cases did not fly (the
-  result's label says how many: "undecided (1 of 12 cases flew)");
+  outcome's text says how many: "undecided (1 of 12 cases flew)");
 * ``not checked``: none of the runs it needs flew (the reason is given);
 * ``error``: computing the outcome raised (a bug; ``decm-mj paper`` exits non-zero).
 
 Adding a claim is one more ``Claim(id, name, text, source, criterion, check, thresholds)``
-in its study's ``claims``; adding a study is one ``Study(...)`` in a study module's
-``STUDIES`` tuple (a new module is listed once in :data:`decm_mj.experiments.suite.STUDIES`).
+in its study's ``claims``; adding a study is one module ending with ``STUDY = Study(...)``
+and its line in :data:`decm_mj.experiments.paper.studies.STUDY_MODULES`.
 """
 
 from __future__ import annotations
@@ -30,11 +31,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from decm_mj.controllers.contraction import CONTRACTION_CONTROLLERS
-from decm_mj.experiments.claim_helpers import MissingRuns, coverage_note
-from decm_mj.experiments.flight import RunSettings
-from decm_mj.experiments.records import RunRecord
-from decm_mj.experiments.report_figures import FigureSpec
-from decm_mj.experiments.report_tables import Table
+from decm_mj.experiments.paper.evidence import MissingRuns, coverage_note
+from decm_mj.experiments.paper.figures import FigureSpec
+from decm_mj.experiments.paper.records import RunRecord
+from decm_mj.experiments.paper.tables import Table
+from decm_mj.experiments.settings import RunSettings
 
 #: The proposed controller; the other contraction controllers are its baselines.
 PROPOSED = CONTRACTION_CONTROLLERS[0]
@@ -101,22 +102,17 @@ class ClaimResult:
             raise ValueError(f"unknown outcome {self.outcome!r}; valid: {OUTCOMES}")
 
     @property
-    def label(self) -> str:
+    def outcome_text(self) -> str:
         """The outcome, with the case count when some cases did not fly."""
         if self.cases_total is not None and self.cases_flown is not None and \
                 self.cases_flown < self.cases_total:
             return f"{self.outcome} ({self.cases_flown} of {self.cases_total} cases flew)"
         return self.outcome
 
-    @property
-    def verdict(self) -> str:
-        """The label under its earlier name (read by ``decm-mj paper``'s console lines)."""
-        return self.label
-
     def to_dict(self) -> dict:
         return {"claim_id": self.claim_id, "name": self.name, "text": self.text,
                 "source": self.source, "criterion": self.criterion, "outcome": self.outcome,
-                "label": self.label, "numbers": self.numbers, "runs": list(self.runs),
+                "outcome_text": self.outcome_text, "numbers": self.numbers, "runs": list(self.runs),
                 "cases_flown": self.cases_flown, "cases_total": self.cases_total}
 
 
@@ -179,7 +175,7 @@ class Study:
     ``quick`` its parameters (frozen dataclasses) in the full and the quick suite (None:
     not in the quick suite); ``flights(params, earlier)`` its flights; ``claims``,
     ``figures`` (FigureSpec) and ``tables`` (records -> Table) what is drawn from them.
-    ``quick_verdicts`` maps quick flights to the verdict the paper predicts for them."""
+    ``quick_statuses`` maps quick flights to the status the paper predicts for them."""
 
     name: str
     title: str
@@ -190,7 +186,7 @@ class Study:
     figures: tuple[FigureSpec, ...] = ()
     tables: tuple[Callable[[Sequence[RunRecord]], Table], ...] = ()
     tags: tuple[str, ...] = ()
-    quick_verdicts: tuple[tuple[str, str], ...] = ()
+    quick_statuses: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
         if not self.name or "/" in self.name:

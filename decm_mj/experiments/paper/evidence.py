@@ -1,4 +1,5 @@
-"""Record selection helpers shared by the claims and the report.
+"""The evidence helpers the studies' claims, figures and tables share: selecting records,
+the common definitions, the texts of a run.
 
 Common definitions: a run *tracks* (:func:`tracks`) when its status is "ok", it did not
 collide and its final position error is below :data:`TRACKING_FINAL_ERROR_M`. Run A is
@@ -17,8 +18,8 @@ from collections.abc import Iterable, Sequence
 
 import numpy as np
 
-from decm_mj.experiments.flight import RunSettings
-from decm_mj.experiments.records import FLOWN, TRANSIENT_S, RunRecord
+from decm_mj.experiments.paper.records import FLOWN, TRANSIENT_S, RunRecord
+from decm_mj.experiments.settings import RunSettings
 from decm_mj.params import NAVIGATION_TASKS
 from decm_mj.simulation.verdicts import CRASHED, ERROR, FAILURE_STATUSES
 
@@ -117,7 +118,7 @@ def _first_line(r: RunRecord) -> str:
     return (r.reason or "").splitlines()[0] if r.reason else ""
 
 
-def verdict(r: RunRecord) -> str | None:
+def flight_status(r: RunRecord) -> str | None:
     """The flight's own status (ok, crashed, flipped, diverged, controller_failed, error,
     interrupted; docs/run-contract.md), None for a run without a summary."""
     return r.summary.get("status") if r.summary is not None else None
@@ -132,7 +133,7 @@ def short_reason(r: RunRecord) -> str:
     """The verdict in a few words from the structured fields (e.g. "crashed into
     obstacle2 at 1.8 m/s"); the first line of the run's reason for the other verdicts."""
     crash = r.value("crash")
-    if verdict(r) == CRASHED and isinstance(crash, dict):
+    if flight_status(r) == CRASHED and isinstance(crash, dict):
         return f"into {crash.get('obstacle')} at {fmt(crash.get('impact_speed_m_s'), 'm/s')}"
     return _first_line(r)
 
@@ -145,7 +146,7 @@ def failure_class(r: RunRecord) -> str | None:
     """None for a run that did not fail; else its verdict (one of FAILURE_CLASSES)."""
     if r.status != "failed":
         return None
-    v = verdict(r)
+    v = flight_status(r)
     return v if v in FAILURE_CLASSES else ERROR
 
 
@@ -155,7 +156,7 @@ def diagnosis(r: RunRecord) -> str:
     if r.status != "failed":
         return ""
     crash = r.value("crash")
-    if verdict(r) == CRASHED and isinstance(crash, dict):
+    if flight_status(r) == CRASHED and isinstance(crash, dict):
         sat, n = r.value("saturated_samples"), r.value("control_samples")
         return (f"crashed into {crash.get('obstacle')} at {fmt(crash.get('time_s'), 's')} at "
                 f"{fmt(crash.get('impact_speed_m_s'), 'm/s')} (saturated {sat} of {n} "
@@ -281,11 +282,33 @@ def kf_text(kf: float | None) -> str:
 
 
 __all__ = [
-    "FAILURE_CLASSES", "TASK_NAMES", "TRACKING_FINAL_ERROR_M",
-    "MissingRuns", "available_runs", "case_label", "certificate_held",
-    "coverage_note", "diagnosis", "end_time", "failure_class", "first_flown", "fmt",
-    "has_collided", "kf_text", "kf_value",
-    "more_robust", "mujoco_case", "need", "optional", "require_runs", "robustness_key",
-    "robustness_text", "select", "short_reason", "spearman", "status_text", "tracks",
-    "verdict",
+    "FAILURE_CLASSES",
+    "TASK_NAMES",
+    "TRACKING_FINAL_ERROR_M",
+    "MissingRuns",
+    "available_runs",
+    "case_label",
+    "certificate_held",
+    "coverage_note",
+    "diagnosis",
+    "end_time",
+    "failure_class",
+    "first_flown",
+    "flight_status",
+    "fmt",
+    "has_collided",
+    "kf_text",
+    "kf_value",
+    "more_robust",
+    "mujoco_case",
+    "need",
+    "optional",
+    "require_runs",
+    "robustness_key",
+    "robustness_text",
+    "select",
+    "short_reason",
+    "spearman",
+    "status_text",
+    "tracks",
 ]

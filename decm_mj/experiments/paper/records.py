@@ -1,6 +1,6 @@
 """The record of one suite run (``index.json``) and the metrics derived from its rollout.
 
-:class:`RunRecord` is what :func:`~decm_mj.experiments.pool.run_experiments` returns and
+:class:`RunRecord` is what :func:`~decm_mj.experiments.paper.flights.run_experiments` returns and
 ``index.json`` stores (:func:`save_index` / :func:`load_index`); :func:`derived_metrics`
 computes, from a run's ``rollout.npz`` and ``summary.json``, the quantities the claims and
 the report need beyond the summary's own fields (units: m, N, energy units, s).
