@@ -94,5 +94,5 @@ def test_a_module_without_a_study_is_refused(tmp_path, monkeypatch):
     (package / "__init__.py").write_text("")
     (package / "empty.py").write_text("X = 1\n")
     monkeypatch.syspath_prepend(str(tmp_path))
-    with pytest.raises(ValueError, match="study module other_studies.empty defines no STUDY"):
+    with pytest.raises(ValueError, match=r"study module other_studies\.empty defines no STUDY"):
         registry(("tracking", "other_studies.empty"))
