@@ -14,14 +14,19 @@ from __future__ import annotations
 
 import argparse
 import difflib
-import math
 import os
 import re
 import sys
 from collections.abc import Sequence
 
+from decm_mj.experiments.setting_kinds import Integer, Number
 from decm_mj.experiments.setting_kinds import plain as _plain  # noqa: F401 (tested name)
-from decm_mj.experiments.settings import OUTPUTS, add_setting_argument, add_setting_arguments
+from decm_mj.experiments.settings import (
+    OUTPUTS,
+    add_setting_argument,
+    add_setting_arguments,
+    argument_type,
+)
 from decm_mj.learning import TRAINED_MODEL_NAMES
 
 #: Subcommands that fly: Ctrl-C ends their flight at the next control sample (exit 130).
@@ -113,55 +118,17 @@ def suggestion(word: str, names) -> str:
         f"; did you mean {close[0]!r}?")
 
 
-def _numeric(parse):
-    parse.numeric = True  # tested: every numeric flag's help states a default and a unit
-    return parse
-
-
-def _float_parser(name: str, *, allow_zero: bool):
-    """An argparse type: a finite number > 0 (or >= 0), the error naming the flag and value."""
-    bound = ">= 0" if allow_zero else "positive"
-
-    @_numeric
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not (math.isfinite(value) and (value >= 0 if allow_zero else value > 0)):
-            raise argparse.ArgumentTypeError(f"{name} must be {bound}, got {text}")
-        return value
-    return parse
-
-
 def _positive_float(name: str):
-    return _float_parser(name, allow_zero=False)
-
-
-def _nonnegative_float(name: str):
-    return _float_parser(name, allow_zero=True)
+    """An argparse type: a finite number > 0, the error naming the flag and the value."""
+    return argument_type(Number(lo=0.0, lo_open=True), name)
 
 
 def _positive_int(name: str):
-    @_numeric
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{name} must be a whole number, got {text!r}") from None
-        if value < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be at least 1, got {text}")
-        return value
-    return parse
+    """An argparse type: a whole number >= 1."""
+    return argument_type(Integer(lo=1), name)
 
 
-@_numeric
-def _seed(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed must be a whole number, got {text!r}") from None
+_seed = argument_type(Integer(), "--seed")
 
 
 #: Where the help sends a reader for its terms (EEB, k_f, RRE, T_s, X, ...).

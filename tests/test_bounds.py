@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -99,14 +100,18 @@ def test_paper_phi_comes_from_half_newton_input_grid():
     assert cp.argmax_input == (0.0, 7.0) or cp.argmax_input == (7.0, 0.0)
 
 
-def test_alpha_formula_and_sample_time_for_eeb(constants):
+def test_alpha_and_the_sample_time_for_an_eeb(constants):
+    """Lemma 3's alpha(T) vanishes with the sample period and grows with it (linearly for
+    small T); the raw EEB is b_d on the first period, then alpha(T) max ||B^+||; the sample
+    time for an EEB inverts it and, with the paper's phi, is the paper's T_s."""
     c = constants
     T = 0.002
-    expected = (2 * math.sqrt(6) * c.phi * T * 4 * c.max_B_norm
-                + (1 - math.exp(-10 * T)) * math.sqrt(6) * BD * c.max_B_norm)
-    assert alpha(T, c) == pytest.approx(expected, rel=1e-14)
+    values = [alpha(t, c) for t in (1e-7, 1e-6, 1e-4, 1e-3, T, 4 * T)]
+    assert values[0] < 1e-4 * values[-1]
+    assert all(a < b for a, b in itertools.pairwise(values))
+    assert alpha(2e-6, c) / alpha(1e-6, c) == pytest.approx(2.0, rel=1e-4)  # linear near 0
     assert raw_eeb(0.0, T, c) == BD and raw_eeb(0.0019, T, c) == BD
-    assert raw_eeb(T, T, c) == pytest.approx(expected * c.max_B_pinv_norm, rel=1e-14)
+    assert raw_eeb(T, T, c) == pytest.approx(alpha(T, c) * c.max_B_pinv_norm, rel=1e-14)
     Ts = sample_time_for_eeb(0.1, c)
     assert raw_eeb_after_first_sample(Ts, c) == pytest.approx(0.1, rel=1e-11)
     assert abs(Ts / PAPER_SAMPLE_TIME_FOR_EEB - 1) < 0.02

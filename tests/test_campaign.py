@@ -331,24 +331,22 @@ delay_ms = [0, 5]
 
 
 @pytest.mark.slow
-def test_pool_and_ray_give_the_same_table_and_rerun_is_fast(tmp_path):
+def test_pool_and_ray_give_the_same_table_and_the_rerun_flies_nothing(tmp_path):
     spec = tmp_path / "acceptance.toml"
     spec.write_text(ACCEPTANCE)
     pool_dir, ray_dir = tmp_path / "pool", tmp_path / "ray"
-    tic = time.perf_counter()
     first = _cli("sweep", str(spec), "--out", str(pool_dir), "--jobs", "2", "--quiet",
                  timeout=600)
-    first_s = time.perf_counter() - tic
     assert first.returncode == 0, first.stderr
     ray = _cli("sweep", str(spec), "--out", str(ray_dir), "--ray", "local", "--jobs", "2",
                "--quiet", timeout=600)
     assert ray.returncode == 0, ray.stderr
-    tic = time.perf_counter()
+    flown = {p: p.stat().st_mtime_ns for p in pool_dir.glob("runs/*/*")}
     again = _cli("sweep", str(spec), "--out", str(pool_dir), "--jobs", "2", "--quiet",
                  timeout=600)
-    again_s = time.perf_counter() - tic
     assert again.returncode == 0 and "6 finished earlier, 0 to fly" in again.stdout
-    assert again_s < 0.6 * first_s, (again_s, first_s)
+    # the rerun flew nothing: every stored flight's files are untouched
+    assert {p: p.stat().st_mtime_ns for p in pool_dir.glob("runs/*/*")} == flown
 
     import pyarrow.parquet as pq
 

@@ -102,9 +102,14 @@ def test_prediction_error_starts_from_reset_state():
     est.reset(x0)
     x_meas = x0 + np.array([0, 0, 0, 0, 0.01, 0])
     est.step(x_meas, None)
-    np.testing.assert_array_equal(est.prediction_error, x0 - x_meas)
-    gain = -10.0 / math.expm1(10.0 * 0.002)
-    np.testing.assert_allclose(est.sigma_hat, gain * (x0 - x_meas), rtol=1e-15)
+    error = x0 - x_meas
+    np.testing.assert_array_equal(est.prediction_error, error)
+    # the piecewise-constant law's defining property: held over the next period T, the
+    # estimate drives the prediction error x~' = -a x~ + sigma from x~(0) to zero at T
+    a, T = 10.0, 0.002
+    at_T = math.exp(-a * T) * error + (1.0 - math.exp(-a * T)) / a * est.sigma_hat
+    np.testing.assert_allclose(at_T, 0.0, atol=1e-15)
+    assert np.all(np.sign(est.sigma_hat[error != 0]) == -np.sign(error[error != 0]))
 
 
 # ----------------------------------------------------------------------------------------

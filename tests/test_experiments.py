@@ -619,15 +619,20 @@ def test_paper_quick_end_to_end(tmp_path):
     assert (tmp_path / "README.md").exists() and _is_png(tmp_path / "figures" / "energy.png")
 
 
-def test_every_full_experiment_has_valid_simulation_timing(full):
-    from decm_mj.simulation.loop import SimulationConfig
-
+def test_every_full_experiment_resolves_to_valid_simulation_timing(full):
+    """Each experiment resolves, and its simulation's clocks nest: a whole number of physics
+    steps per control period and of control periods per log period (and per estimator
+    period, for a controller with an estimator); a delay is a whole number of physics
+    steps."""
     for e in full:
-        s = e.settings
-        SimulationConfig(duration=1.0, sim_dt=s.sim_dt, control_dt=s.control_dt,
-                         log_dt=s.log_dt, estimator_dt=s.estimator_dt,
-                         delay=s.delay_ms * 1e-3, backend=s.backend,
-                         start_noise=s.start_noise, measurement_noise=s.measurement_noise)
+        config, _ = resolve(e.settings).simulation(1.0)
+        for fine, coarse in ((config.sim_dt, config.control_dt),
+                             (config.control_dt, config.log_dt),
+                             (config.control_dt, config.estimator_dt or config.control_dt)):
+            ratio = coarse / fine
+            assert ratio >= 1 and abs(ratio - round(ratio)) < 1e-9, (e.name, fine, coarse)
+        steps = config.delay / config.sim_dt
+        assert abs(steps - round(steps)) < 1e-9, e.name
 
 
 def test_diagnosis_of_failed_runs_reads_the_verdict_fields():

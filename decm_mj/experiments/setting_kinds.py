@@ -116,8 +116,9 @@ class Number(_Kind):
 
 @dataclass(frozen=True)
 class Integer(_Kind):
-    """A whole number (any sign)."""
+    """A whole number (any sign, or at least ``lo``)."""
 
+    lo: int | None = None
     numeric = True
 
     def choices(self):
@@ -125,13 +126,17 @@ class Integer(_Kind):
 
     def parse(self, text: str, flag: str) -> int:
         try:
-            return int(text)
+            value = int(text)
         except ValueError:
             raise ValueError(f"{flag} must be a whole number, got {text!r}") from None
+        return self.check(value, flag, shown_as=text)
 
-    def check(self, value, label: str) -> int:
+    def check(self, value, label: str, shown_as: str | None = None) -> int:
         if not isinstance(value, (int, np.integer)) or isinstance(value, (bool, np.bool_)):
             raise ValueError(f"{label} must be a whole number, got {value!r}")
+        if self.lo is not None and value < self.lo:
+            raise ValueError(f"{label} must be at least {self.lo}, got "
+                             f"{value if shown_as is None else shown_as}")
         return int(value)
 
 

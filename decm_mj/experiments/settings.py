@@ -457,8 +457,10 @@ def setting_flags(name: str) -> tuple[str, ...]:
     return (flag(name),)
 
 
-def _argtype(kind, flag_: str):
-    """An argparse type from a kind: its ValueError becomes argparse's one-line error."""
+def argument_type(kind, flag_: str):
+    """An argparse type from a kind (:mod:`decm_mj.experiments.setting_kinds`): its
+    ValueError becomes argparse's one-line error; every numeric flag of the command line
+    parses through one."""
     def parse(text: str):
         try:
             return kind.parse(text, flag_)
@@ -489,7 +491,7 @@ def add_setting_argument(parser: argparse.ArgumentParser, name: str, *,
     kind = setting.kind
     if isinstance(kind, Composite):
         for part in kind.parts:
-            parser.add_argument(part.flag, type=_argtype(part.kind, part.flag),
+            parser.add_argument(part.flag, type=argument_type(part.kind, part.flag),
                                 default=part.default, metavar=part.metavar,
                                 help=f"{part.help} (default: {shown(part.default)})")
         return
@@ -498,9 +500,9 @@ def add_setting_argument(parser: argparse.ArgumentParser, name: str, *,
     if isinstance(kind, Choice) and kind.listed:
         options["choices"] = kind.choices()
     elif isinstance(kind, Options):  # KEY=VALUE, repeatable
-        options.update(action="append", default=None, type=_argtype(kind, flag(name)))
+        options.update(action="append", default=None, type=argument_type(kind, flag(name)))
     else:
-        options["type"] = _argtype(kind, flag(name))
+        options["type"] = argument_type(kind, flag(name))
     parser.add_argument(flag(name), **options)
 
 
@@ -553,5 +555,5 @@ def glossary_rows() -> list[str]:
 
 
 __all__ = ["RUN_GROUPS", "RunSettings", "add_setting_argument", "add_setting_arguments",
-           "declaration", "flag", "glossary_rows", "read_value", "setting_flags",
+           "argument_type", "declaration", "flag", "glossary_rows", "read_value", "setting_flags",
            "setting_names", "settings_from_namespace"]
