@@ -175,14 +175,26 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from decm_mj.experiments.campaign.spec import DEFAULT_MAX_RUNS
-    from decm_mj.experiments.store.record_modes import RECORD_MODES
-
     parser = _Parser(
         prog="decm-mj", description="MuJoCo testbed for DE-CCM under learned dynamics. "
         "What each command writes: docs/run-contract.md.", epilog=GLOSSARY)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    _add_run(sub)
+    add_data_commands(sub)  # results as data: the block at the end of this module
+    _add_plan(sub)
+    _add_synth_ccm(sub)
+    sub.add_parser("bounds", help="print the paper's bounds for the reference setup")
+    _add_train(sub)
+    _add_explore(sub)
+    _add_demo(sub)
+    _add_sweep(sub)
+    add_plugins_command(sub)
+    _add_paper(sub)
+    return parser
 
+
+def _add_run(sub) -> None:
+    """``decm-mj run``."""
     add_run_arguments(sub.add_parser(
         "run", help="fly one task with one controller",
         usage="%(prog)s --out DIR [FLAG ...]  (decm-mj run --help: every flag, grouped)",
@@ -190,8 +202,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "recording.rrd and manifest.json into --out (docs/run-contract.md). "
                     "Exit status 0 for a flight that ends ok, 1 for another verdict, 2 for bad "
                     "input, 130 when interrupted.", epilog=GLOSSARY))
-    add_data_commands(sub)  # results as data: the block at the end of this module
 
+
+def _add_plan(sub) -> None:
+    """``decm-mj plan``."""
     p = sub.add_parser("plan", help="plan a trajectory with the (learned) dynamics")
     add_setting_argument(p, "task")
     add_setting_argument(p, "learning", help="learned model in the planning dynamics: "
@@ -202,13 +216,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR",
                    help="folder for plan.npz, trajectory.npz, plan.json, plan.png (required)")
 
+
+def _add_synth_ccm(sub) -> None:
+    """``decm-mj synth-ccm``."""
     from decm_mj.commands.synth_ccm import add_arguments as add_synth_arguments
 
     add_synth_arguments(sub.add_parser(
         "synth-ccm", help="synthesize and verify the contraction metric"))
 
-    sub.add_parser("bounds", help="print the paper's bounds for the reference setup")
 
+def _add_train(sub) -> None:
+    """``decm-mj train``."""
     p = sub.add_parser("train", help="train a learned disturbance model")
     p.add_argument("--model", choices=TRAINED_MODEL_NAMES, required=True,
                    help="which model (required)")
@@ -224,6 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--to-package", action="store_true",
                    help="developer only: replace the shipped model in decm_mj/data/learned")
 
+
+def _add_explore(sub) -> None:
+    """``decm-mj explore``."""
     p = sub.add_parser("explore", help="fly the nine exploration tasks and write a dataset")
     p.add_argument("--out", default=None, metavar="PATH.npz",
                    help="dataset path (default: datasets/exploration.npz in the user cache, "
@@ -234,11 +255,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--to-package", action="store_true",
                    help="developer only: replace the shipped dataset in decm_mj/data/datasets")
 
+
+def _add_demo(sub) -> None:
+    """``decm-mj demo``."""
     p = sub.add_parser("demo", help="fly tasks 1-3 with DE-CCM and write recordings")
     p.add_argument("--out", default="recordings", metavar="DIR",
                    help="folder the demo owns and resumes in (default: recordings)")
     add_setting_argument(p, "learning")
     add_setting_argument(p, "metric")
+
+
+def _add_sweep(sub) -> None:
+    """``decm-mj sweep``."""
+    from decm_mj.experiments.campaign.spec import DEFAULT_MAX_RUNS
+    from decm_mj.experiments.store.record_modes import RECORD_MODES
 
     p = sub.add_parser("sweep", help="run a campaign of flights from a TOML SPEC")
     p.add_argument("spec", metavar="SPEC.toml")
@@ -255,8 +285,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_limit_arguments(p, "a campaign")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    add_plugins_command(sub)
 
+def _add_paper(sub) -> None:
+    """``decm-mj paper``."""
     p = sub.add_parser("paper", help="run the paper's experiments")
     p.add_argument("--out", default="results", metavar="DIR",
                    help="folder the suite owns and resumes in (default: results)")
@@ -268,7 +299,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ray", default=None, metavar="local|auto|ADDRESS",
                    help="run the flights on Ray: a local instance, or join a cluster "
                         "(default: the local process pool)")
-    return parser
 
 
 def add_plugins_command(sub) -> None:
@@ -293,6 +323,21 @@ def add_plugins_command(sub) -> None:
                      help="the new folder (default: ./NAME); refused if it exists")
 
 
+def _plan(args: argparse.Namespace) -> int:
+    """``decm-mj plan``: the plan and one line about it."""
+    from decm_mj.commands.plan import plan_command
+
+    result, hit = plan_command(args.task, args.learning, args.out, margin=args.margin,
+                               with_hit=True)
+    source = ("from the plan cache (solved earlier in "
+              f"{result.solve_time_s:.2f} s)" if hit else
+              f"solved in {result.solve_time_s:.2f} s")
+    print(f"{args.task} / learning {args.learning}: J = {result.cost_J:.2f}, "
+          f"T_a = {result.arrival_time_s:.3f} s, status {result.status}, {source} "
+          f"-> {args.out}/plan.npz, plan.json, plan.png")
+    return 0
+
+
 def _dispatch(args: argparse.Namespace) -> int:
     if args.command in DATA_COMMANDS:  # the block at the end of this module
         return _dispatch_data(args)
@@ -301,17 +346,7 @@ def _dispatch(args: argparse.Namespace) -> int:
 
         return run_command(args)
     if args.command == "plan":
-        from decm_mj.commands.plan import plan_command
-
-        result, hit = plan_command(args.task, args.learning, args.out, margin=args.margin,
-                                   with_hit=True)
-        source = ("from the plan cache (solved earlier in "
-                  f"{result.solve_time_s:.2f} s)" if hit else
-                  f"solved in {result.solve_time_s:.2f} s")
-        print(f"{args.task} / learning {args.learning}: J = {result.cost_J:.2f}, "
-              f"T_a = {result.arrival_time_s:.3f} s, status {result.status}, {source} "
-              f"-> {args.out}/plan.npz, plan.json, plan.png")
-        return 0
+        return _plan(args)
     if args.command == "synth-ccm":
         from decm_mj.commands.synth_ccm import run as synth_ccm_run
 

@@ -140,6 +140,14 @@ def _figures(rows: list[Mapping], axes: Sequence[str], fig_dir: Path) -> dict[st
         plt.close(fig)
         made[key] = f"figures/{filename}"
     cols = set().union(*(r.keys() for r in rows)) if rows else set()
+    _axis_figures(rows, axes, plt, save)
+    _value_figures(rows, cols, plt, save)
+    return made
+
+
+def _axis_figures(rows: list[Mapping], axes: Sequence[str], plt, save) -> None:
+    """The status counts per value of each axis and the success rate against each numeric
+    axis."""
     statuses = [s for s, _ in Counter(str(r.get("status")) for r in rows).most_common()]
     if axes:
         fig, grid = plt.subplots(1, len(axes), figsize=(4.2 * len(axes), 3.4), squeeze=False)
@@ -174,6 +182,11 @@ def _figures(rows: list[Mapping], axes: Sequence[str], fig_dir: Path) -> dict[st
                 ax.set_ylabel("success rate (ok)")
                 ax.tick_params(axis="x", rotation=45, labelsize=7)
             save(fig, "success", "success_rate.png")
+
+
+def _value_figures(rows: list[Mapping], cols: set, plt, save) -> None:
+    """The distributions of J and of the final error, the energy-ratio CDF and the
+    clearance histogram (each when its column is in the table)."""
     cost, err = pick(cols, COST), pick(cols, FINAL_ERROR)
     dists = [(c, label) for c, label in ((cost, "cost J"), (err, "final position error (m)")) if c]
     if dists:
@@ -212,7 +225,6 @@ def _figures(rows: list[Mapping], axes: Sequence[str], fig_dir: Path) -> dict[st
         ax.set_xlabel("minimum clearance (m; < 0 = contact)")
         ax.set_ylabel("flights")
         save(fig, "clearance", "clearance.png")
-    return made
 
 
 def axis_columns(axes: Sequence[str], rows: Sequence[Mapping], cols: Sequence[str]) -> list[str]:

@@ -254,11 +254,9 @@ def read_spec(spec: str | os.PathLike | Mapping) -> dict:
         raise SpecError(f"SPEC {path} is not valid TOML: {exc}{shown}") from None
 
 
-def expand(spec: str | os.PathLike | Mapping, *, max_runs: int = DEFAULT_MAX_RUNS) -> Campaign:
-    """Validate a SPEC (path or dict) and expand it into its flights (see the module doc)."""
-    if isinstance(max_runs, bool) or not isinstance(max_runs, int) or max_runs < 1:
-        raise SpecError(f"max_runs must be a positive integer, got {max_runs!r}")
-    data = read_spec(spec)
+def _tables(data: dict) -> dict[str, dict]:
+    """The SPEC's top level checked: known entries, string name and description, and the
+    [base], [grid] and [random] tables (empty when absent)."""
     unknown = sorted(set(data) - set(_TOP_KEYS))
     if unknown:
         raise SpecError(f"unknown SPEC entry {unknown[0]!r}; valid: {', '.join(_TOP_KEYS)}")
@@ -271,37 +269,34 @@ def expand(spec: str | os.PathLike | Mapping, *, max_runs: int = DEFAULT_MAX_RUN
         if not isinstance(value, Mapping):
             raise SpecError(f"[{table}] must be a table, got {value!r}")
         tables[table] = dict(value)
-    base = {}
-    for key, value in tables["base"].items():
-        _check_key(key, "base")
-        base[key] = convert_value(key, value, f"[base] {key}")
-    sizes = {}
-    for key, raw in tables["grid"].items():
-        _check_key(key, "grid")
-        sizes[key] = _axis_size(key, raw)
-    random_keys = [k for k in tables["random"] if k not in _RANDOM_KEYS]
-    if not sizes and not random_keys:
-        raise SpecError("empty grid: [grid] has no axes (and [random] none either)")
     for a, b in (("base", "grid"), ("base", "random"), ("grid", "random")):
         both = sorted(set(tables[a]) & set(tables[b]) - set(_RANDOM_KEYS))
         if both:
             raise SpecError(f"setting {both[0]!r} is given in both [{a}] and [{b}]")
-    # the campaign's size from the axes' sizes, before any axis is built
-    n_points = math.prod(sizes.values())
-    samples = _samples(tables["random"])
-    total = n_points * samples
-    if total > max_runs:
+    return tables
+
+
+def _size(tables: dict, max_runs: int) -> tuple[int, int]:
+    """(grid points, samples per point), from the axes' sizes before any axis is built;
+    SpecError for an empty grid or a campaign larger than ``max_runs``."""
+    sizes = {}
+    for key, raw in tables["grid"].items():
+        _check_key(key, "grid")
+        sizes[key] = _axis_size(key, raw)
+    if not sizes and not [k for k in tables["random"] if k not in _RANDOM_KEYS]:
+        raise SpecError("empty grid: [grid] has no axes (and [random] none either)")
+    n_points, samples = math.prod(sizes.values()), _samples(tables["random"])
+    if n_points * samples > max_runs:
         axes = " x ".join([f"{k} {n}" for k, n in sizes.items()]
                           + ([f"{samples} samples"] if samples > 1 else []))
-        raise SpecError(f"campaign has {total} flights, more than --max-runs {max_runs} "
-                        f"({axes})")
-    grid = {key: _axis_values(key, raw) for key, raw in tables["grid"].items()}
-    samples, random = _random_draws(tables["random"], n_points)
-    keys = list(grid)
-    unknown_shared = sorted(set(random["shared"]) - set(keys))
-    if unknown_shared:
-        raise SpecError(f"[random] shared_across: {unknown_shared[0]!r} is not a grid axis")
-    points = []
+        raise SpecError(f"campaign has {n_points * samples} flights, more than --max-runs "
+                        f"{max_runs} ({axes})")
+    return n_points, samples
+
+
+def _points(grid: dict[str, list], n_points: int) -> list[dict]:
+    """The grid's points in written order, the last axis fastest."""
+    keys, points = list(grid), []
     for p in range(n_points):
         point, rem = {}, p
         for key in reversed(keys):
@@ -309,26 +304,53 @@ def expand(spec: str | os.PathLike | Mapping, *, max_runs: int = DEFAULT_MAX_RUN
             point[key] = values[rem % len(values)]
             rem //= len(values)
         points.append({k: point[k] for k in keys})
-    # draws are indexed sample-major over the grid points without the shared axes, so the
-    # flights that differ only in a shared axis get the same draws, and a SPEC with fewer
-    # samples draws a prefix of the same values
-    own = [tuple(repr(pt[k]) for k in keys if k not in random["shared"]) for pt in points]
+    return points
+
+
+def _draws(random: dict, points: list[dict], samples: int) -> tuple[list[int], dict]:
+    """(each point's rank among the points that differ outside the shared axes, {setting:
+    its drawn values}). The draws are indexed sample-major over those ranks, so the flights
+    that differ only in a shared axis get the same draws, and a SPEC with fewer samples
+    draws a prefix of the same values."""
+    own = [tuple(repr(v) for k, v in pt.items() if k not in random["shared"]) for pt in points]
     ranks = {key: r for r, key in enumerate(dict.fromkeys(own))}
     n_draws = len(ranks) * samples
     drawn = {k: fn(np.random.default_rng([random["seed"], zlib.crc32(k.encode())]), n_draws)
              for k, fn in sorted(random["draws"].items())}
+    return [ranks[o] for o in own], drawn
+
+
+def expand(spec: str | os.PathLike | Mapping, *, max_runs: int = DEFAULT_MAX_RUNS) -> Campaign:
+    """Validate a SPEC (path or dict) and expand it into its flights, each resolved (see the
+    module doc)."""
+    if isinstance(max_runs, bool) or not isinstance(max_runs, int) or max_runs < 1:
+        raise SpecError(f"max_runs must be a positive integer, got {max_runs!r}")
+    data = read_spec(spec)
+    tables = _tables(data)
+    base = {}
+    for key, value in tables["base"].items():
+        _check_key(key, "base")
+        base[key] = convert_value(key, value, f"[base] {key}")
+    n_points, samples = _size(tables, max_runs)
+    grid = {key: _axis_values(key, raw) for key, raw in tables["grid"].items()}
+    samples, random = _random_draws(tables["random"], n_points)
+    unknown_shared = sorted(set(random["shared"]) - set(grid))
+    if unknown_shared:
+        raise SpecError(f"[random] shared_across: {unknown_shared[0]!r} is not a grid axis")
+    points = _points(grid, n_points)
+    ranks, drawn = _draws(random, points, samples)
     flights = []
-    for i in range(total):
+    for i in range(n_points * samples):
         p, j = divmod(i, samples)
-        u = j * len(ranks) + ranks[own[p]]
+        u = j * (max(ranks) + 1 if ranks else 1) + ranks[p]
         kw = {**base, **points[p], **{k: v[u] for k, v in drawn.items()}}
         try:  # every flight resolved once: its errors now, one line, before any flight
             flights.append(resolve(RunSettings(**kw)))
         except (TypeError, ValueError) as exc:
-            shown = ", ".join(f"{k}={kw[k]!r}" for k in (*keys, *drawn))
+            shown = ", ".join(f"{k}={kw[k]!r}" for k in (*grid, *drawn))
             raise SpecError(f"flight {i} ({shown}): {exc}") from None
     return Campaign(name=data.get("name", "campaign"), description=data.get("description", ""),
-                    flights=tuple(f.settings for f in flights), axes=(*keys, *sorted(drawn)),
+                    flights=tuple(f.settings for f in flights), axes=(*grid, *sorted(drawn)),
                     spec=data, resolved=tuple(flights))
 
 

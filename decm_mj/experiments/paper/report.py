@@ -103,14 +103,14 @@ def _artifact_notes(records) -> list[str]:
     return ["Learned models used (sha256): " + "; ".join(parts) + ".\n"]
 
 
-def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
-            total_wall: float, specs=FIGURES) -> str:
+def _header(meta: dict, records, claims, total_wall: float) -> list[str]:
+    """The README's opening: how it was made, the counts, the claims' table."""
     counts = {s: sum(r.status == s for r in records) for s in STATUSES}
     outcomes: dict[str, int] = {}
     for c in claims:
         outcomes[c.outcome] = outcomes.get(c.outcome, 0) + 1
     cmd = "decm-mj paper --out <dir>" + (" --quick" if meta.get("suite") == "quick" else "")
-    out = [
+    return [
         "# decm-mj: the paper's experiments\n",
         f"Produced by `{cmd}` (suite **{meta.get('suite')}**), started "
         f"{meta.get('started')}, {meta.get('jobs')} worker process(es) on "
@@ -130,14 +130,18 @@ def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
         *_artifact_notes(records),
         "## Claims of the paper and of this testbed\n",
         "Outcomes are computed from the summaries by each study's claims "
-        "(`decm_mj.experiments.paper.studies`; criteria in the table). A failed run is a result; "
-        "\"undecided (n of m cases flew)\" means the criterion held on the cases that flew "
-        "but some were not in this suite or were skipped; \"not checked\" that none flew "
+        "(`decm_mj.experiments.paper.studies`; criteria in the table). A failed run is a "
+        "result; \"undecided (n of m cases flew)\" means the criterion held on the cases that "
+        "flew but some were not in this suite or were skipped; \"not checked\" that none flew "
         "(the reasons are given).\n",
         _claims_markdown(claims),
         _INVESTIGATIONS,
-        "## Figures\n",
     ]
+
+
+def _figures_and_tables(meta: dict, figures: dict, tables: list[Table], specs) -> list[str]:
+    """The README's figures (a note for one not drawn), tables and the plans used."""
+    out = ["## Figures\n"]
     for spec in specs:
         rel = figures.get(spec.file)
         if rel is None:
@@ -161,21 +165,31 @@ def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
                          tuple((p["task"], p["learning"], str(p["margin"]), p["status"],
                                 cell(p.get("hit")), cell(p.get("wall_time_s"), "{:.1f}"),
                                 p.get("reason") or "") for p in plans)).markdown())
-    out.append("## Definitions\n")
-    out.append(
-        "- *final err*: ||p - p*|| at the end of the run; *max err after 1 s* is "
-        "summary.json's max_position_error_after_1s_m; "
-        f"*after {TRANSIENT_S:g} s* is computed from "
-        "rollout.npz.\n"
-        "- *energy ratio*: max over control samples of E(t) / (E(0)(e^{-2 lambda t} + "
-        f"{ENERGY_FLOOR:g})), excluding saturated samples and non-converged geodesics "
-        "(docs/run-contract.md); <= 1 means the energy bound held.\n"
-        f"- *mean / peak after {TRANSIENT_S:g} s*: Riemann energy statistics on the logged "
-        f"samples with t - t0 >= {TRANSIENT_S:g} s (the start offsets make the first seconds "
-        "a transient).\n"
-        "- *crashed / flipped / diverged / controller_failed at t*: the flight's verdict "
-        "(docs/run-contract.md, How a flight ends); the run ended early at t, reason in the "
-        "problems table.\n")
+    return out
+
+
+#: The README's definitions of its columns.
+_DEFINITIONS = (
+    "## Definitions\n\n"
+    "- *final err*: ||p - p*|| at the end of the run; *max err after 1 s* is "
+    "summary.json's max_position_error_after_1s_m; "
+    f"*after {TRANSIENT_S:g} s* is computed from "
+    "rollout.npz.\n"
+    "- *energy ratio*: max over control samples of E(t) / (E(0)(e^{-2 lambda t} + "
+    f"{ENERGY_FLOOR:g})), excluding saturated samples and non-converged geodesics "
+    "(docs/run-contract.md); <= 1 means the energy bound held.\n"
+    f"- *mean / peak after {TRANSIENT_S:g} s*: Riemann energy statistics on the logged "
+    f"samples with t - t0 >= {TRANSIENT_S:g} s (the start offsets make the first seconds "
+    "a transient).\n"
+    "- *crashed / flipped / diverged / controller_failed at t*: the flight's status "
+    "(docs/run-contract.md, How a flight ends); the run ended early at t, reason in the "
+    "problems table.\n")
+
+
+def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
+            total_wall: float, specs=FIGURES) -> str:
+    out = [*_header(meta, records, claims, total_wall),
+           *_figures_and_tables(meta, figures, tables, specs), _DEFINITIONS]
     return "\n".join(out) + "\n"
 
 
