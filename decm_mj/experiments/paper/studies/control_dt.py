@@ -7,33 +7,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from decm_mj.experiments.paper.evidence import (
-    MissingRuns,
-    fmt,
-    has_collided,
-    select,
-    status_text,
-)
-from decm_mj.experiments.paper.figures import (
-    FigureSpec,
-    colors,
-    elapsed,
-    failed_at,
-)
+from decm_mj.experiments.paper.evidence import MissingRuns, fmt, has_collided, select, status_text
+from decm_mj.experiments.paper.figures import FigureSpec, colors, elapsed, failed_at
 from decm_mj.experiments.paper.records import FLOWN, TRANSIENT_S
 from decm_mj.experiments.paper.study import Claim, Evidence, Study
-from decm_mj.experiments.paper.tables import (
-    RUN_COLUMNS,
-    make_table,
-    value_of,
-)
+from decm_mj.experiments.paper.tables import RUN_COLUMNS, make_table, value_of
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.params import DEFAULT_TIME_STEPS
-from decm_mj.recording.figures import (
-    Panel,
-    Series,
-    time_series_figure,
-)
+from decm_mj.recording.figures import Panel, Series, time_series_figure
 
 
 def _ms(seconds: float) -> str:

@@ -15,19 +15,12 @@ from decm_mj.experiments.paper.evidence import (
     require_runs,
     status_text,
 )
-from decm_mj.experiments.paper.figures import (
-    FigureSpec,
-)
+from decm_mj.experiments.paper.figures import FigureSpec
 from decm_mj.experiments.paper.studies.disturbance import CasesParams, de_ccm_flights
 from decm_mj.experiments.paper.study import Claim, Evidence, Study
-from decm_mj.experiments.paper.tables import (
-    Table,
-    cell,
-)
+from decm_mj.experiments.paper.tables import Table, cell
 from decm_mj.learning import LEARNING_CASES
-from decm_mj.recording.figures import (
-    bar_chart,
-)
+from decm_mj.recording.figures import bar_chart
 
 
 def _cost_pairs(records, learning: str):

@@ -24,19 +24,10 @@ from decm_mj.experiments.paper.figures import (
 )
 from decm_mj.experiments.paper.records import TRANSIENT_S
 from decm_mj.experiments.paper.study import PROPOSED, Claim, Evidence, Study
-from decm_mj.experiments.paper.tables import (
-    make_table,
-    mm,
-    setting_of,
-    sorted_by,
-    value_of,
-)
+from decm_mj.experiments.paper.tables import make_table, mm, setting_of, sorted_by, value_of
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.learning import LEARNING_CASES
-from decm_mj.recording.figures import (
-    Series,
-    time_series_figure,
-)
+from decm_mj.recording.figures import Series, time_series_figure
 
 
 @dataclass(frozen=True)

@@ -15,18 +15,11 @@ from decm_mj.experiments.paper.evidence import (
     need,
     require_runs,
 )
-from decm_mj.experiments.paper.figures import (
-    FigureSpec,
-    elapsed,
-)
+from decm_mj.experiments.paper.figures import FigureSpec, elapsed
 from decm_mj.experiments.paper.study import PROPOSED, Claim, Evidence, Study
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.learning import LEARNING_CASES
-from decm_mj.recording.figures import (
-    Panel,
-    Series,
-    time_series_figure,
-)
+from decm_mj.recording.figures import Panel, Series, time_series_figure
 
 
 @dataclass(frozen=True)

@@ -13,20 +13,11 @@ from decm_mj.experiments.paper.evidence import (
     require_runs,
     status_text,
 )
-from decm_mj.experiments.paper.figures import (
-    LEARNING_COLORS,
-    FigureSpec,
-    elapsed,
-    failed_at,
-)
+from decm_mj.experiments.paper.figures import LEARNING_COLORS, FigureSpec, elapsed, failed_at
 from decm_mj.experiments.paper.records import RunRecord
 from decm_mj.experiments.paper.studies.disturbance import CasesParams, de_ccm_flights
 from decm_mj.experiments.paper.study import Claim, Evidence, Study
-from decm_mj.recording.figures import (
-    Panel,
-    Series,
-    time_series_figure,
-)
+from decm_mj.recording.figures import Panel, Series, time_series_figure
 from decm_mj.simulation.summary import ENERGY_FLOOR
 
 

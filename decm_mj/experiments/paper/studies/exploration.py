@@ -5,31 +5,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from decm_mj.experiments.paper.evidence import (
-    MissingRuns,
-    fmt,
-    has_collided,
-    select,
-    status_text,
-)
-from decm_mj.experiments.paper.figures import (
-    FigureSpec,
-    colors,
-)
+from decm_mj.experiments.paper.evidence import MissingRuns, fmt, has_collided, select, status_text
+from decm_mj.experiments.paper.figures import FigureSpec, colors
 from decm_mj.experiments.paper.records import FLOWN
 from decm_mj.experiments.paper.study import Claim, Evidence, Study
-from decm_mj.experiments.paper.tables import (
-    RUN_COLUMNS,
-    make_table,
-    setting_of,
-)
+from decm_mj.experiments.paper.tables import RUN_COLUMNS, make_table, setting_of
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.params import EXPLORATION_TASKS
-from decm_mj.recording.figures import (
-    PathPanel,
-    PathSeries,
-    paths_figure,
-)
+from decm_mj.recording.figures import PathPanel, PathSeries, paths_figure
 
 
 @dataclass(frozen=True)

@@ -28,19 +28,9 @@ from decm_mj.experiments.paper.figures import (
 )
 from decm_mj.experiments.paper.records import FLOWN, TRANSIENT_S, RunRecord
 from decm_mj.experiments.paper.study import Claim, Evidence, Study
-from decm_mj.experiments.paper.tables import (
-    cell,
-    make_table,
-    mm,
-    setting_of,
-    value_of,
-)
+from decm_mj.experiments.paper.tables import cell, make_table, mm, setting_of, value_of
 from decm_mj.experiments.settings import RunSettings
-from decm_mj.recording.figures import (
-    Panel,
-    Series,
-    time_series_figure,
-)
+from decm_mj.recording.figures import Panel, Series, time_series_figure
 
 
 def kf_label(r: RunRecord) -> str:

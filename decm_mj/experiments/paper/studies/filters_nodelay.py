@@ -6,15 +6,8 @@ from __future__ import annotations
 import math
 from functools import partial
 
-from decm_mj.experiments.paper.evidence import (
-    MissingRuns,
-    fmt,
-    status_text,
-    tracks,
-)
-from decm_mj.experiments.paper.figures import (
-    FigureSpec,
-)
+from decm_mj.experiments.paper.evidence import MissingRuns, fmt, status_text, tracks
+from decm_mj.experiments.paper.figures import FigureSpec
 from decm_mj.experiments.paper.studies.filters import (
     FilterParams,
     fig_filters,

@@ -18,26 +18,12 @@ from decm_mj.experiments.paper.evidence import (
     select,
     status_text,
 )
-from decm_mj.experiments.paper.figures import (
-    TASK_COLORS,
-    FigureSpec,
-    elapsed,
-    failed_at,
-)
+from decm_mj.experiments.paper.figures import TASK_COLORS, FigureSpec, elapsed, failed_at
 from decm_mj.experiments.paper.records import FLOWN
 from decm_mj.experiments.paper.study import PROPOSED, Claim, Evidence, Study
-from decm_mj.experiments.paper.tables import (
-    RUN_COLUMNS,
-    make_table,
-    setting_of,
-    value_of,
-)
+from decm_mj.experiments.paper.tables import RUN_COLUMNS, make_table, setting_of, value_of
 from decm_mj.experiments.settings import RunSettings
-from decm_mj.recording.figures import (
-    Panel,
-    Series,
-    time_series_figure,
-)
+from decm_mj.recording.figures import Panel, Series, time_series_figure
 
 
 @dataclass(frozen=True)

@@ -9,31 +9,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from decm_mj.controllers.contraction import CONTRACTION_CONTROLLERS
-from decm_mj.experiments.paper.evidence import (
-    TASK_NAMES,
-    MissingRuns,
-    fmt,
-    has_collided,
-    select,
-)
-from decm_mj.experiments.paper.figures import (
-    CONTROLLER_COLORS,
-    FigureSpec,
-    legend_once,
-)
+from decm_mj.experiments.paper.evidence import TASK_NAMES, MissingRuns, fmt, has_collided, select
+from decm_mj.experiments.paper.figures import CONTROLLER_COLORS, FigureSpec, legend_once
 from decm_mj.experiments.paper.records import FLOWN
 from decm_mj.experiments.paper.study import PROPOSED, Claim, Evidence, Study
-from decm_mj.experiments.paper.tables import (
-    Table,
-    cell,
-    mm,
-)
+from decm_mj.experiments.paper.tables import Table, cell, mm
 from decm_mj.experiments.settings import RunSettings
-from decm_mj.recording.figures import (
-    PathPanel,
-    PathSeries,
-    paths_figure,
-)
+from decm_mj.recording.figures import PathPanel, PathSeries, paths_figure
 
 
 @dataclass(frozen=True)

@@ -18,24 +18,10 @@ from decm_mj.experiments.paper.evidence import (
     select,
     status_text,
 )
-from decm_mj.experiments.paper.figures import (
-    CONTROLLER_COLORS,
-    FigureSpec,
-    elapsed,
-    failed_at,
-)
+from decm_mj.experiments.paper.figures import CONTROLLER_COLORS, FigureSpec, elapsed, failed_at
 from decm_mj.experiments.paper.study import Claim, Evidence, Study
-from decm_mj.experiments.paper.tables import (
-    Table,
-    cell,
-    mm,
-    sorted_by,
-)
-from decm_mj.recording.figures import (
-    Panel,
-    Series,
-    time_series_figure,
-)
+from decm_mj.experiments.paper.tables import Table, cell, mm, sorted_by
+from decm_mj.recording.figures import Panel, Series, time_series_figure
 
 
 @dataclass(frozen=True)

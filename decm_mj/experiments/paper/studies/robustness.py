@@ -7,30 +7,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from decm_mj.experiments.paper.evidence import (
-    first_flown,
-    mujoco_case,
-    select,
-)
-from decm_mj.experiments.paper.figures import (
-    FigureSpec,
-    colors,
-    elapsed,
-    failed_at,
-)
+from decm_mj.experiments.paper.evidence import first_flown, mujoco_case, select
+from decm_mj.experiments.paper.figures import FigureSpec, colors, elapsed, failed_at
 from decm_mj.experiments.paper.study import Study
-from decm_mj.experiments.paper.tables import (
-    RUN_COLUMNS,
-    make_table,
-    setting_of,
-    value_of,
-)
+from decm_mj.experiments.paper.tables import RUN_COLUMNS, make_table, setting_of, value_of
 from decm_mj.experiments.settings import RunSettings
-from decm_mj.recording.figures import (
-    Panel,
-    Series,
-    time_series_figure,
-)
+from decm_mj.recording.figures import Panel, Series, time_series_figure
 from decm_mj.simulation.mjcf import PlantMismatch
 
 

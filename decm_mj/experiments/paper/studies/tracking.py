@@ -25,26 +25,13 @@ from decm_mj.experiments.paper.evidence import (
     status_text,
     tracks,
 )
-from decm_mj.experiments.paper.figures import (
-    CONTROLLER_COLORS,
-    TASK_COLORS,
-    FigureSpec,
-)
+from decm_mj.experiments.paper.figures import CONTROLLER_COLORS, TASK_COLORS, FigureSpec
 from decm_mj.experiments.paper.records import TRANSIENT_S, RunRecord
 from decm_mj.experiments.paper.study import BASELINES, PROPOSED, Claim, Evidence, Study
-from decm_mj.experiments.paper.tables import (
-    RUN_COLUMNS,
-    make_table,
-    setting_of,
-    sorted_by,
-)
+from decm_mj.experiments.paper.tables import RUN_COLUMNS, make_table, setting_of, sorted_by
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.learning import LEARNING_CASES
-from decm_mj.recording.figures import (
-    PathPanel,
-    PathSeries,
-    paths_figure,
-)
+from decm_mj.recording.figures import PathPanel, PathSeries, paths_figure
 from decm_mj.simulation.certificate import DEFAULT_FLOOR_M, DEFAULT_TOLERANCE
 from decm_mj.simulation.summary import ENERGY_FLOOR
 
