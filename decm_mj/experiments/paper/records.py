@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from decm_mj.fileio import json_default
+from decm_mj.fileio import atomic_write, json_default
 from decm_mj.params import DEFAULT_TIME_STEPS
 
 #: Seconds after t0 from which the "steady" part of a run starts (the 2 m start offsets make
@@ -165,7 +165,7 @@ def save_index(records: Sequence[RunRecord], path: str | os.PathLike, meta: dict
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     data = {"meta": meta, "runs": [r.to_dict() for r in records]}
-    path.write_text(json.dumps(data, indent=1, default=json_default))
+    atomic_write(path, json.dumps(data, indent=1, default=json_default))
     return path
 
 

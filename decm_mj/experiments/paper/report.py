@@ -32,6 +32,7 @@ from decm_mj.experiments.paper.tables import (
     general_tables,
     md_cell,
 )
+from decm_mj.fileio import atomic_write
 from decm_mj.simulation.summary import ENERGY_FLOOR
 
 #: The figures of every study of the suite, in presentation order.
@@ -205,14 +206,14 @@ def write_report(results_dir: str | os.PathLike, records: Sequence[RunRecord],
     tables = build_tables(records, studies)
     (root / "tables").mkdir(parents=True, exist_ok=True)
     for t in tables:
-        (root / "tables" / f"{t.name}.csv").write_text(t.csv())
-    (root / "claims.json").write_text(json.dumps([c.to_dict() for c in claims], indent=1))
+        atomic_write(root / "tables" / f"{t.name}.csv", t.csv())
+    atomic_write(root / "claims.json", json.dumps([c.to_dict() for c in claims], indent=1))
     if started_at is not None:
         total = time.perf_counter() - started_at
     else:
         total = float(total_wall_s or 0.0)
-    (root / "README.md").write_text(_readme(meta, records, claims, figures, tables, total,
-                                            studies.figures()))
+    atomic_write(root / "README.md", _readme(meta, records, claims, figures, tables, total,
+                                             studies.figures()))
     return total
 
 
