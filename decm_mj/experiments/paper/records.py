@@ -1,6 +1,6 @@
 """The record of one suite run (``index.json``) and the metrics derived from its rollout.
 
-:class:`RunRecord` is what :func:`~decm_mj.experiments.pool.run_experiments` returns and
+:class:`RunRecord` is what :func:`~decm_mj.experiments.paper.flights.run_experiments` returns and
 ``index.json`` stores (:func:`save_index` / :func:`load_index`); :func:`derived_metrics`
 computes, from a run's ``rollout.npz`` and ``summary.json``, the quantities the claims and
 the report need beyond the summary's own fields (units: m, N, energy units, s).
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from decm_mj.fileio import json_default
+from decm_mj.fileio import atomic_write, json_default
 from decm_mj.params import DEFAULT_TIME_STEPS
 
 #: Seconds after t0 from which the "steady" part of a run starts (the 2 m start offsets make
@@ -28,6 +28,16 @@ TRANSIENT_S = 3.0
 STATUSES = ("ok", "failed", "skipped", "error", "interrupted")
 #: Statuses of a run that flew (it has a summary and, normally, a rollout).
 FLOWN = ("ok", "failed")
+
+
+def record_status(summary: dict | None) -> str:
+    """The one mapping of a flight's status (its summary's) to the record's status: "error"
+    without a summary (the flight could not run), "ok" and "interrupted" as they are, every
+    other status (crashed, flipped, diverged, controller_failed, error, ...) "failed"."""
+    if summary is None:
+        return "error"
+    status = summary.get("status")
+    return status if status in ("ok", "interrupted") else "failed"
 
 
 @dataclass(frozen=True)
@@ -155,7 +165,7 @@ def save_index(records: Sequence[RunRecord], path: str | os.PathLike, meta: dict
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     data = {"meta": meta, "runs": [r.to_dict() for r in records]}
-    path.write_text(json.dumps(data, indent=1, default=json_default))
+    atomic_write(path, json.dumps(data, indent=1, default=json_default))
     return path
 
 

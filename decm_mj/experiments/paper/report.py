@@ -2,9 +2,10 @@
 
 :func:`write_report` turns the run records (``index.json``) and the claims' outcomes into:
 
-* ``figures/*.png`` (each study's figures, drawn by :mod:`decm_mj.experiments.report_figures`);
+* ``figures/*.png`` (each study's figures, drawn by
+  :func:`decm_mj.experiments.paper.figures.draw_figures`);
 * ``tables/*.csv`` and the same tables in markdown inside ``README.md`` (each study's
-  tables, then those over all studies, :mod:`decm_mj.experiments.report_tables`);
+  tables, then those over all studies, :mod:`decm_mj.experiments.paper.tables`);
 * ``claims.json`` and ``README.md`` (claims with outcomes and numbers, figures, tables,
   runs that failed or were skipped, and the index of every run directory).
 
@@ -20,17 +21,18 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-from decm_mj.experiments.records import STATUSES, TRANSIENT_S, RunRecord
-from decm_mj.experiments.report_figures import draw_figures
-from decm_mj.experiments.report_tables import (
+from decm_mj.experiments.paper.figures import draw_figures
+from decm_mj.experiments.paper.records import STATUSES, TRANSIENT_S, RunRecord
+from decm_mj.experiments.paper.studies import STUDIES
+from decm_mj.experiments.paper.study import ClaimResult, StudyRegistry
+from decm_mj.experiments.paper.tables import (
     PRESENTATION_ORDER,
     Table,
     cell,
     general_tables,
     md_cell,
 )
-from decm_mj.experiments.study import ClaimResult, StudyRegistry
-from decm_mj.experiments.suite import STUDIES
+from decm_mj.fileio import atomic_write
 from decm_mj.simulation.summary import ENERGY_FLOOR
 
 #: The figures of every study of the suite, in presentation order.
@@ -40,7 +42,7 @@ FIGURES = STUDIES.figures()
 def make_figures(results_dir: str | os.PathLike, records: Sequence[RunRecord], rate: float,
                  studies: StudyRegistry = STUDIES) -> dict[str, str | None]:
     """Draw every study's figures into ``results_dir/figures`` (see
-    :func:`~decm_mj.experiments.report_figures.draw_figures`)."""
+    :func:`~decm_mj.experiments.paper.figures.draw_figures`)."""
     return draw_figures(results_dir, records, rate, studies.figures())
 
 
@@ -55,7 +57,7 @@ def _claims_markdown(claims: Sequence[ClaimResult]) -> str:
     lines = ["| id | claim | source | criterion | outcome | numbers |",
              "|---|---|---|---|---|---|"]
     for c in claims:
-        cells = [c.claim_id, c.text, c.source, c.criterion, f"**{c.label}**", c.numbers]
+        cells = [c.claim_id, c.text, c.source, c.criterion, f"**{c.outcome_text}**", c.numbers]
         lines.append("| " + " | ".join(md_cell(x) for x in cells) + " |")
     return "\n".join(lines) + "\n"
 
@@ -102,14 +104,14 @@ def _artifact_notes(records) -> list[str]:
     return ["Learned models used (sha256): " + "; ".join(parts) + ".\n"]
 
 
-def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
-            total_wall: float, specs=FIGURES) -> str:
+def _header(meta: dict, records, claims, total_wall: float) -> list[str]:
+    """The README's opening: how it was made, the counts, the claims' table."""
     counts = {s: sum(r.status == s for r in records) for s in STATUSES}
     outcomes: dict[str, int] = {}
     for c in claims:
         outcomes[c.outcome] = outcomes.get(c.outcome, 0) + 1
     cmd = "decm-mj paper --out <dir>" + (" --quick" if meta.get("suite") == "quick" else "")
-    out = [
+    return [
         "# decm-mj: the paper's experiments\n",
         f"Produced by `{cmd}` (suite **{meta.get('suite')}**), started "
         f"{meta.get('started')}, {meta.get('jobs')} worker process(es) on "
@@ -129,14 +131,18 @@ def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
         *_artifact_notes(records),
         "## Claims of the paper and of this testbed\n",
         "Outcomes are computed from the summaries by each study's claims "
-        "(`decm_mj.experiments.claims`; criteria in the table). A failed run is a result; "
-        "\"undecided (n of m cases flew)\" means the criterion held on the cases that flew "
-        "but some were not in this suite or were skipped; \"not checked\" that none flew "
+        "(`decm_mj.experiments.paper.studies`; criteria in the table). A failed run is a "
+        "result; \"undecided (n of m cases flew)\" means the criterion held on the cases that "
+        "flew but some were not in this suite or were skipped; \"not checked\" that none flew "
         "(the reasons are given).\n",
         _claims_markdown(claims),
         _INVESTIGATIONS,
-        "## Figures\n",
     ]
+
+
+def _figures_and_tables(meta: dict, figures: dict, tables: list[Table], specs) -> list[str]:
+    """The README's figures (a note for one not drawn), tables and the plans used."""
+    out = ["## Figures\n"]
     for spec in specs:
         rel = figures.get(spec.file)
         if rel is None:
@@ -160,21 +166,31 @@ def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
                          tuple((p["task"], p["learning"], str(p["margin"]), p["status"],
                                 cell(p.get("hit")), cell(p.get("wall_time_s"), "{:.1f}"),
                                 p.get("reason") or "") for p in plans)).markdown())
-    out.append("## Definitions\n")
-    out.append(
-        "- *final err*: ||p - p*|| at the end of the run; *max err after 1 s* is "
-        "summary.json's max_position_error_after_1s_m; "
-        f"*after {TRANSIENT_S:g} s* is computed from "
-        "rollout.npz.\n"
-        "- *energy ratio*: max over control samples of E(t) / (E(0)(e^{-2 lambda t} + "
-        f"{ENERGY_FLOOR:g})), excluding saturated samples and non-converged geodesics "
-        "(docs/run-contract.md); <= 1 means the energy bound held.\n"
-        f"- *mean / peak after {TRANSIENT_S:g} s*: Riemann energy statistics on the logged "
-        f"samples with t - t0 >= {TRANSIENT_S:g} s (the start offsets make the first seconds "
-        "a transient).\n"
-        "- *crashed / flipped / diverged / controller_failed at t*: the flight's verdict "
-        "(docs/run-contract.md, How a flight ends); the run ended early at t, reason in the "
-        "problems table.\n")
+    return out
+
+
+#: The README's definitions of its columns.
+_DEFINITIONS = (
+    "## Definitions\n\n"
+    "- *final err*: ||p - p*|| at the end of the run; *max err after 1 s* is "
+    "summary.json's max_position_error_after_1s_m; "
+    f"*after {TRANSIENT_S:g} s* is computed from "
+    "rollout.npz.\n"
+    "- *energy ratio*: max over control samples of E(t) / (E(0)(e^{-2 lambda t} + "
+    f"{ENERGY_FLOOR:g})), excluding saturated samples and non-converged geodesics "
+    "(docs/run-contract.md); <= 1 means the energy bound held.\n"
+    f"- *mean / peak after {TRANSIENT_S:g} s*: Riemann energy statistics on the logged "
+    f"samples with t - t0 >= {TRANSIENT_S:g} s (the start offsets make the first seconds "
+    "a transient).\n"
+    "- *crashed / flipped / diverged / controller_failed at t*: the flight's status "
+    "(docs/run-contract.md, How a flight ends); the run ended early at t, reason in the "
+    "problems table.\n")
+
+
+def _readme(meta: dict, records, claims, figures: dict, tables: list[Table],
+            total_wall: float, specs=FIGURES) -> str:
+    out = [*_header(meta, records, claims, total_wall),
+           *_figures_and_tables(meta, figures, tables, specs), _DEFINITIONS]
     return "\n".join(out) + "\n"
 
 
@@ -190,14 +206,14 @@ def write_report(results_dir: str | os.PathLike, records: Sequence[RunRecord],
     tables = build_tables(records, studies)
     (root / "tables").mkdir(parents=True, exist_ok=True)
     for t in tables:
-        (root / "tables" / f"{t.name}.csv").write_text(t.csv())
-    (root / "claims.json").write_text(json.dumps([c.to_dict() for c in claims], indent=1))
+        atomic_write(root / "tables" / f"{t.name}.csv", t.csv())
+    atomic_write(root / "claims.json", json.dumps([c.to_dict() for c in claims], indent=1))
     if started_at is not None:
         total = time.perf_counter() - started_at
     else:
         total = float(total_wall_s or 0.0)
-    (root / "README.md").write_text(_readme(meta, records, claims, figures, tables, total,
-                                            studies.figures()))
+    atomic_write(root / "README.md", _readme(meta, records, claims, figures, tables, total,
+                                             studies.figures()))
     return total
 
 
