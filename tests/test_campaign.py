@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from decm_mj.experiments.campaign import CampaignInterrupted, SpecError, expand, run_campaign
-from decm_mj.experiments.campaign.readme import group_stats, worst_flights
+from decm_mj.experiments.campaign.readme import group_stats, stats_table, worst_flights
 from decm_mj.experiments.resolve import resolve
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.experiments.store.address import flight_address
@@ -187,7 +187,15 @@ def test_group_stats_and_worst_flights():
     assert s["final_error_median_m"] == pytest.approx(0.015)
     assert s["energy_ratio_max"] == 2.0
     assert s["certificate_held_share"] == pytest.approx(2 / 3)
+    # the crashed row has no certificate: not applicable, not violated
+    assert s["certificate_counts"] == {"held": 2, "violated": 1, "not_applicable": 1}
+    assert s["unexplained_episodes"] is None
     assert s["collided"] is None
+    rows[2]["certificate.conclusion.unexplained_episodes"] = 1
+    rows[1]["certificate.conclusion.unexplained_episodes"] = 0
+    assert group_stats(rows)["unexplained_episodes"] == 1
+    line = stats_table({"g": rows})[2]
+    assert "| 2 / 1 / 1 | 1 |" in line
     rows[3]["collided"] = True
     rows[0]["collided"] = False
     assert group_stats(rows)["collided"] == 1

@@ -31,6 +31,7 @@ FINAL_ERROR = ("final_position_error_m", "final_error_m")
 ENERGY_RATIO = ("energy_bound_ratio_max", "certificate.energy_bound_ratio_max")
 CLEARANCE = ("min_clearance_m", "clearance_min_m")
 HELD = ("certificate.held", "certificate_held")
+UNEXPLAINED = "certificate.conclusion.unexplained_episodes"
 MAX_CATEGORIES = 12
 #: How many of the worst flights the report lists (and the engine records).
 WORST_FLIGHTS = 5
@@ -46,13 +47,16 @@ def _pct(values: Sequence[float], q: float) -> float | None:
 
 def group_stats(rows: Sequence[Mapping]) -> dict:
     """Statistics of a set of rows: flights, verdict counts, final error median / p95,
-    energy ratio p50 / p95 / max, share with the certificate held, flights with a contact
-    (``collided``; None when the column is absent)."""
+    energy ratio p50 / p95 / max, the certificate's held / violated / not-applicable counts
+    (``held`` true / false / null) and the share held among those with a verdict, the
+    violation episodes no diagnostic explains, flights with a contact (``collided``; None when
+    the column is absent)."""
     cols = set().union(*(r.keys() for r in rows)) if rows else set()
     err, ratio, held = pick(cols, FINAL_ERROR), pick(cols, ENERGY_RATIO), pick(cols, HELD)
     errors = finite(r.get(err) for r in rows) if err else []
     ratios = finite(r.get(ratio) for r in rows) if ratio else []
     helds = [r.get(held) for r in rows if held and isinstance(r.get(held), bool)]
+    unexplained = [r.get(UNEXPLAINED) for r in rows if isinstance(r.get(UNEXPLAINED), int)]
     collided = [r.get("collided") for r in rows if isinstance(r.get("collided"), bool)]
     return {
         "flights": len(rows),
@@ -61,6 +65,9 @@ def group_stats(rows: Sequence[Mapping]) -> dict:
         "energy_ratio_p50": _pct(ratios, 50), "energy_ratio_p95": _pct(ratios, 95),
         "energy_ratio_max": max(ratios) if ratios else None,
         "certificate_held_share": (sum(helds) / len(helds)) if helds else None,
+        "certificate_counts": ({"held": sum(helds), "violated": len(helds) - sum(helds),
+                                "not_applicable": len(rows) - len(helds)} if held else None),
+        "unexplained_episodes": sum(unexplained) if unexplained else None,
         "collided": sum(collided) if collided else None,
     }
 
@@ -78,18 +85,21 @@ def _fmt(value, digits: int = 3) -> str:
 def stats_table(groups: Mapping[str, Sequence[Mapping]]) -> list[str]:
     """Markdown lines: one row of :func:`group_stats` per named group."""
     lines = ["| group | flights | verdicts | collided | final error median / p95 (m) | "
-             "energy ratio p50 / p95 / max | certificate held |",
-             "|---|---|---|---|---|---|---|"]
+             "energy ratio p50 / p95 / max | certificate held / violated / n/a | "
+             "unexplained violations |",
+             "|---|---|---|---|---|---|---|---|"]
     for name, rows in groups.items():
         s = group_stats(rows)
         verdicts = ", ".join(f"{k} {v}" for k, v in s["verdicts"].items())
-        held = s["certificate_held_share"]
+        counts = s["certificate_counts"]
+        held = ("-" if counts is None else
+                f"{counts['held']} / {counts['violated']} / {counts['not_applicable']}")
         lines.append(
             f"| {name} | {s['flights']} | {verdicts} | {_fmt(s['collided'])} | "
             f"{_fmt(s['final_error_median_m'])} / "
             f"{_fmt(s['final_error_p95_m'])} | {_fmt(s['energy_ratio_p50'])} / "
             f"{_fmt(s['energy_ratio_p95'])} / {_fmt(s['energy_ratio_max'])} | "
-            f"{'-' if held is None else f'{100 * held:.0f} %'} |")
+            f"{held} | {_fmt(s['unexplained_episodes'])} |")
     return lines
 
 
