@@ -288,6 +288,20 @@ def test_an_episode_no_diagnostic_explains_is_unexplained():
     assert "no diagnostic" in c["reason"]
 
 
+
+def test_outside_the_hypotheses_an_episode_is_explained_by_the_failed_hypothesis():
+    """The same unexplained rise on a flight with an unmodelled delay: not applicable, and
+    its episode names the delay (the conclusion is telemetry there, not a finding)."""
+    t = DT * np.arange(N)
+    e = decayed(t)
+    e[250:260] *= 1.5
+    static = StaticHypotheses(control_dt=DT, delay_s=0.01)
+    c = block(energy=e, end_of_hold_excess=np.zeros(N), static=static)
+    assert c["held"] is None and c["reason_code"] == "unmodelled_delay"
+    [episode] = c["conclusion"]["violation_episodes"]
+    assert episode["explained_by"] == ["unmodelled_delay"]
+    assert c["conclusion"]["unexplained_episodes"] == 0
+
 def _slower_from(k0: int, rate_factor: float = 0.99) -> np.ndarray:
     """Exact decay until sample k0, then a decay at rate_factor of the certified one (the
     running minimum of the decay-weighted energy stays at k0)."""

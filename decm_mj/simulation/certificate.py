@@ -353,6 +353,9 @@ def certificate(per_sample: dict, t0: float, control_dt: float, rate: float,
     with np.errstate(divide="ignore", invalid="ignore"):
         violation = np.where(over, energy * (1.0 - 1.0 / ratio), 0.0)
     explained = attribute_episodes(episodes, argmin, violation, t, energy, diag, rate)
+    # outside Theorem 1's hypotheses the conclusion is telemetry: its episodes are explained
+    # by the failed static hypotheses (their reason codes) besides any diagnostic
+    explained = [[*names, *static.failures()] for names in explained]
     conclusion = _conclusion_block(s, rate if has_rate else None, t, found, episodes,
                                    explained, energy is not law_energy)
     held, code, reason = _verdict(s, static, has_rate, found, hypotheses, conclusion,
