@@ -23,6 +23,10 @@ from decm_mj.params import STATE_DIM
 
 #: Step of the central difference of a reference without ``sample_xdot`` (s).
 DERIVATIVE_STEP_S = 1e-6
+#: Samples evaluated at once by :func:`weighted_unmatched_defect`: each sample's value is
+#: its own (row-wise operations), so the chunk bounds the flight's memory peak (the (N, 6, 6)
+#: metric and the solve's work arrays) without changing a bit of the result.
+DEFECT_CHUNK = 4096
 
 
 def reference_derivative(reference, t: np.ndarray) -> np.ndarray:
@@ -59,7 +63,17 @@ def weighted_unmatched_defect(metric: Metric, plant: PlanarQuadrotor, reference,
     f(x*) - B (u* + d_hat(x*))) the part of the reference's defect that no input can
     follow (:func:`decm_mj.dynamics.defect.unmatched_defect`; B constant: the rows of p_x,
     p_z, phi, v_x), xdot* the reference's own time derivative (a central difference of its
-    ``sample`` when it has no ``sample_xdot``), d_hat the learned model (zero without)."""
+    ``sample`` when it has no ``sample_xdot``), d_hat the learned model (zero without).
+    Evaluated in chunks of :data:`DEFECT_CHUNK` samples."""
+    t = np.asarray(t, dtype=float).reshape(-1)
+    parts = [_weighted_unmatched_defect(metric, plant, reference, t[a:a + DEFECT_CHUNK],
+                                        learned_model)
+             for a in range(0, len(t), DEFECT_CHUNK)]
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def _weighted_unmatched_defect(metric: Metric, plant: PlanarQuadrotor, reference,
+                               t: np.ndarray, learned_model: Callable | None) -> np.ndarray:
     t = np.asarray(t, dtype=float)
     x_ref = np.asarray(reference.sample(t)[0], dtype=float).reshape(len(t), STATE_DIM)
     if callable(getattr(reference, "sample_xdot", None)):
@@ -86,5 +100,5 @@ def true_energies(metric: Metric, x_ref: np.ndarray, x: np.ndarray, degree: int,
     return out
 
 
-__all__ = ["DERIVATIVE_STEP_S", "metric_norms", "reference_derivative", "true_energies",
-           "weighted_unmatched_defect"]
+__all__ = ["DEFECT_CHUNK", "DERIVATIVE_STEP_S", "metric_norms", "reference_derivative",
+           "true_energies", "weighted_unmatched_defect"]
