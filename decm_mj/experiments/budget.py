@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from decm_mj.experiments.resolve import Flight
 
 #: Peak bytes per control sample of a flight (the per-sample monitors while flying and the
-#: arrays the summary makes of them): measured 564 B (de-ccm, task 1, 100 and 200 s).
+#: arrays the summary makes of them): measured 577 B (de-ccm, task 1, 40 and 120 s).
 CONTROL_SAMPLE_BYTES = 600
 #: Wall seconds per control sample of a flight, for the compute estimate: de-ccm measured
 #: 51 us per sample (200 s in 51 s) with the machine's two cores loaded; the other
