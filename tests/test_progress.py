@@ -90,7 +90,9 @@ def test_run_to_a_file_writes_few_plain_progress_lines(tmp_path):
     assert "\r" not in text
     progress = [ln for ln in text.splitlines() if ln.startswith("simulate:")]
     assert 1 <= len(progress) < 20, text
-    verdict = text.splitlines()[len(progress)]  # the one-line verdict follows the progress
+    # the one-line verdict follows the progress (and the compile notice of a slow warm-up)
+    verdict = next(ln for ln in text.splitlines()
+                   if not ln.startswith(("simulate:", "compiling ", "compiled in ")))
     assert verdict.startswith("ok  task1  de-ccm/min-norm"), text
     assert " J " in verdict and "plan cost J" in text  # then the details
 
