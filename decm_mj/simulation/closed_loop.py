@@ -218,6 +218,26 @@ class _Loop:
             plant.reset(self.t0, self.x0, tuple(self.hover))
         else:
             plant.reset(self.t0, self.x0)
+        self.start_controller()
+        actuator = Actuator(plant, cfg, self.guard_lo, self.guard_hi, self.hover,
+                            self.audit.contact_obstacle)
+        bar = _progress_bar(progress, cfg.n_control * cfg.control_dt)
+        self._every = max(1, cfg.n_control // 200)  # control samples between bar updates
+        try:
+            self._fly(actuator, bar)
+        finally:
+            self.record_actuation(actuator.step_index, actuator.cost_input, actuator.contacts,
+                                  actuator.clipped)
+            if bar is not None:
+                bar.n = round(self.simulated, 3)
+                bar.close()
+
+    def start_controller(self) -> None:
+        """Reset the controller at (t0, x0) and record what it models (the certificate's
+        static hypotheses, the predictor's delay, whether it estimates): the start of
+        :meth:`run` after the plant's reset (also used by the batched loop,
+        :mod:`decm_mj.simulation.batch_loop`)."""
+        cfg, controller = self.config, self.controller
         controller.reset(self.t0, self.x0.copy(), cfg.control_dt)
         # what the controller models (delay, motor lag) is set at its reset
         self.stats.static = static_hypotheses(cfg, controller, self.noise_std, self.disturbance)
@@ -226,23 +246,19 @@ class _Loop:
         # d_est / eeb (the learned value, the bound of its law) are not an estimate and its
         # error bound
         self.stats.estimates = getattr(controller, "estimator", True) is not None
-        actuator = Actuator(plant, cfg, self.guard_lo, self.guard_hi, self.hover,
-                            self.audit.contact_obstacle)
-        bar = _progress_bar(progress, cfg.n_control * cfg.control_dt)
-        self._every = max(1, cfg.n_control // 200)  # control samples between bar updates
-        try:
-            self._fly(actuator, bar)
-        finally:
-            stats = self.stats
-            if actuator.step_index:
-                self.simulated = (actuator.step_index // cfg.steps_per_control) * cfg.control_dt
-            stats.cost_input += actuator.cost_input
-            stats.contact_samples += actuator.contacts
-            stats.guard_clipped_samples += actuator.clipped
-            self.physics_steps = actuator.step_index
-            if bar is not None:
-                bar.n = round(self.simulated, 3)
-                bar.close()
+
+    def record_actuation(self, step_index: int, cost_input: float, contacts: int,
+                         clipped: int) -> None:
+        """The actuation's totals into the loop and its statistics once the flight ends:
+        physics steps done, the input cost (N^2 s), the periods with a contact and with a
+        clipped input (the end of :meth:`run`; also used by the batched loop)."""
+        stats, cfg = self.stats, self.config
+        if step_index:
+            self.simulated = (step_index // cfg.steps_per_control) * cfg.control_dt
+        stats.cost_input += cost_input
+        stats.contact_samples += contacts
+        stats.guard_clipped_samples += clipped
+        self.physics_steps = step_index
 
     def _fly(self, actuator: Actuator, bar) -> None:
         """The control samples k = 0..K of :meth:`run` (the final one only logs)."""

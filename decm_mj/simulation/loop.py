@@ -175,6 +175,33 @@ def run_simulation(controller, config: SimulationConfig,
     :func:`simulate`, whose keyword arguments build ``config`` and ``options``); ``rng``
     wins over ``options.seed``."""
     wall_start = time.perf_counter()
+    loop, plant, header = prepare_run(controller, config, options, x0=x0, t0=t0, rng=rng)
+    try:
+        with plant.activate():
+            loop.run(options.progress)
+    except BaseException as exc:
+        if isinstance(exc, KeyboardInterrupt):
+            verdict = Verdict(INTERRUPTED, "interrupted by the user (Ctrl-C)",
+                              loop.t0 + loop.simulated)
+        else:
+            verdict = Verdict(ERROR, f"{type(exc).__name__}: {exc}", loop.t0 + loop.simulated)
+        partial = loop.result(header, wall_start, verdict)
+        try:
+            exc.partial_rollout = partial
+        except AttributeError:  # exceptions without a __dict__
+            pass
+        raise
+    return loop.result(header, wall_start)
+
+
+def prepare_run(controller, config: SimulationConfig, options: SimulationOptions, *,
+                x0: Sequence[float], t0: float = 0.0,
+                rng: np.random.Generator | None = None):
+    """The set-up of :func:`run_simulation` before the flight: the controller checked, the
+    random source, the plant, collision audit and input guard, the perturbed start, the
+    summary header and the per-sample loop (:class:`decm_mj.simulation.closed_loop._Loop`).
+    Returns (loop, plant, header); the batched loop (:mod:`decm_mj.simulation.batch_loop`)
+    flies the same set-up."""
     if not (callable(getattr(controller, "command", None))
             and callable(getattr(controller, "reset", None))):
         raise TypeError(f"controller {controller!r} lacks command(t, x) / reset(t0, x0, dt)")
@@ -204,23 +231,8 @@ def run_simulation(controller, config: SimulationConfig,
                  QuadrotorParams(), options.disturbance)
     loop.stats.certificate_settings = options.certificate
     loop.stats.estimator_dt = header["estimator_dt"]
-    try:
-        with plant.activate():
-            loop.run(options.progress)
-    except BaseException as exc:
-        if isinstance(exc, KeyboardInterrupt):
-            verdict = Verdict(INTERRUPTED, "interrupted by the user (Ctrl-C)",
-                              loop.t0 + loop.simulated)
-        else:
-            verdict = Verdict(ERROR, f"{type(exc).__name__}: {exc}", loop.t0 + loop.simulated)
-        partial = loop.result(header, wall_start, verdict)
-        try:
-            exc.partial_rollout = partial
-        except AttributeError:  # exceptions without a __dict__
-            pass
-        raise
-    return loop.result(header, wall_start)
+    return loop, plant, header
 
 
 __all__ = ["BACKENDS", "DEFAULT_DISTURBANCE", "GEODESIC_FAILURE_LIMIT", "SimulationConfig",
-           "SimulationOptions", "run_simulation", "simulate"]
+           "SimulationOptions", "prepare_run", "run_simulation", "simulate"]
