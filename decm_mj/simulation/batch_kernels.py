@@ -30,7 +30,6 @@ from __future__ import annotations
 import math
 
 import numba
-import numpy as np
 from numba import prange
 
 from decm_mj.controllers.predictor import P_X

@@ -189,8 +189,7 @@ class _Flights:
         self.force = self.batch.bind("actuator_force")
         self._act = self.batch.bind("act")
         self._scratch_data = mujoco.MjData(models[0]) if persistent else None
-        for f, (item, loop, plant) in enumerate(zip(self.items, self.loops, self.plants,
-                                                     strict=True)):
+        for f, (loop, plant) in enumerate(zip(self.loops, self.plants, strict=True)):
             row = state[f]
             x = loop.x0  # StateView.write
             phi = float(x[2])

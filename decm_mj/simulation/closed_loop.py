@@ -213,7 +213,7 @@ class _Loop:
         ``simulated`` and the statistics are written back in ``finally``, so partial results
         after a failure or an exception are complete.
         """
-        cfg, plant, controller = self.config, self.plant, self.controller
+        cfg, plant = self.config, self.plant
         if getattr(plant, "lagged", False):  # the motors' thrust starts at the hover thrust
             plant.reset(self.t0, self.x0, tuple(self.hover))
         else:
