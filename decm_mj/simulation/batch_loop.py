@@ -42,6 +42,7 @@ from dataclasses import dataclass
 
 import mujoco
 import mujoco.batch as mjbatch
+import numba
 import numpy as np
 
 from decm_mj.controllers.contraction import _CHUNK, ContractionController
@@ -183,7 +184,7 @@ class _Flights:
         if tuple(ids.qpos_adr) != (ids.qpos_adr[0], ids.qpos_adr[0] + 1, ids.qpos_adr[0] + 2) \
                 or tuple(ids.dof_adr) != (ids.dof_adr[0], ids.dof_adr[0] + 1, ids.dof_adr[0] + 2):
             raise ValueError("the batched loop needs px, pz, phi in consecutive qpos / qvel")
-        self.lay = lay
+        self._lay = lay
         self.state = state
         self.ncon = self.batch.bind("ncon")
         self.force = self.batch.bind("actuator_force")
@@ -218,60 +219,67 @@ class _Flights:
                     or c._step.ibuf.shape != c0._step.ibuf.shape):
                 raise ValueError("flights of one batch must share the metric and the geodesic "
                                  "discretization")
+        learned = [c.learned_model for c in ctrls if c.learned_model is not None]
+        if learned and len({id(lm) for lm in learned}) != 1:
+            raise ValueError("flights of one batch must share one learned model (or none)")
+        act, mlp_table, mlp = (learned[0].numba_params if learned
+                               else (0, np.zeros((1, 4), dtype=np.int64), np.zeros(1)))
+        programs = [field_program(it.options.disturbance) for it in items]
         Ks = [it.config.n_control for it in items]
-        self.K = np.array(Ks)
         kc = max(Ks) + 1
         cap = max(k // self.L + 3 for k in Ks)
         m = sv0.coef.shape[0]
-        p_len = max(c._pbuf.size for c in ctrls)
-        stack = np.stack
-        self.coef = stack([c.solver.coef for c in ctrls])
-        self.factor = stack([c.solver.factor for c in ctrls])
-        self.work = stack([c.solver.work for c in ctrls])
-        self.gout = stack([c.solver.out for c in ctrls])
-        self.istate = stack([c.solver.istate for c in ctrls])
-        self.est = stack([c._step_state[5] for c in ctrls])
-        self.fbuf = stack([c._step.fbuf for c in ctrls])
-        self.ibuf = stack([c._step.ibuf for c in ctrls])
-        self.pbuf = np.zeros((n, p_len))
-        for f, c in enumerate(ctrls):
-            self.pbuf[f, :c._pbuf.size] = c._pbuf
-        self.ctrl_bufs = (self.coef, self.factor, self.work, self.gout, self.istate, self.est,
-                          self.fbuf, self.ibuf, self.pbuf)
         C = _CHUNK
-        self.now_x = np.zeros((n, C, 6))
-        self.now_u = np.zeros((n, C, 2))
-        self.tab_x = np.zeros((n, C, 6))
-        self.tab_u = np.zeros((n, C, 2))
-        self.tab_xdot = np.zeros((n, C, 6))
-        self.tab_dref = np.zeros((n, C, 2))
-        self.noise = np.zeros((n, C, 6)) if any(lp.noise_std is not None for lp in loops) \
-            else np.zeros((n, 1, 6))
+        any_noise = any(lp.noise_std is not None for lp in loops)
+        any_pred = any(c._predicting for c in ctrls)
+        q_cap = max(it.config.delay_steps // self.S + 2 for it in items)
+        n_modes = max(1, max(p.gust.shape[1] for p in programs))
+        shapes = {
+            "fl_f": (n, bk.F_SIZE), "coef": (n, m, 6), "factor": (n, *sv0.factor.shape),
+            "work": (n, sv0.work.size), "gout": (n, sv0.out.size),
+            "est": (n, c0._step_state[5].size), "fbuf": (n, c0._step.fbuf.size),
+            "pbuf": (n, max(c._pbuf.size for c in ctrls)), "tab_xdot": (n, C, 6),
+            "noise": (n, C if any_noise else 1, 6), "q_u": (n, q_cap, 2),
+            "params": (n, programs[0].params.size), "gust": (n, 4, n_modes),
+            "xm": (n, 6), "u": (n, 2), "dout": (n, 2), "dhat": (n, 2),
+            "s_energy": (n, kc), "s_eeb": (n, kc), "s_x": (n, kc, 6), "s_d": (n, kc, 4),
+            "s_dp": (n, kc, 2), "s_eoh": (n, kc), "s_pred": (n, kc if any_pred else 1, 6),
+            "s_cmd_us": (n, kc + 1), "s_geo_us": (n, kc),
+            "l_t": (n, cap), "l_x": (n, cap, 6), "l_xr": (n, cap, 6), "l_u": (n, cap, 2),
+            "l_uc": (n, cap, 2), "l_ur": (n, cap, 2), "l_e": (n, cap), "l_dt": (n, cap, 2),
+            "l_dl": (n, cap, 2), "l_de": (n, cap, 2), "l_eeb": (n, cap),
+            "l_coef": (n, cap, m, 6), "l_xs": (n, cap, 6), "l_xl": (n, cap, 6),
+            "fl_i": (n, bk.I_SIZE), "istate": (n, sv0.istate.size),
+            "ibuf": (n, c0._step.ibuf.size), "q_step": (n, q_cap), "lay": (bk.LAY_SIZE,),
+            "s_flags": (n, kc), "l_flags": (n, cap),
+            "now_x": (n, C, 6), "now_u": (n, C, 2), "tab_x": (n, C, 6), "tab_u": (n, C, 2),
+            "tab_dref": (n, C, 2), "zeros2": (2,), "mlp": mlp.shape, "mlp_table": mlp_table.shape,
+        }
+        self.buffers = _Buffers(shapes)
+        v = self.buffers.views
+        for name, view in v.items():
+            setattr(self, name, view)
+        self.lay[:bk.L_SIZE] = self._lay
+        self.lay[bk.L_ACTIVATION] = act
+        self.mlp[:] = mlp
+        self.mlp_table[:] = mlp_table
+        for f, c in enumerate(ctrls):
+            sv = c.solver
+            self.coef[f], self.factor[f], self.work[f] = sv.coef, sv.factor, sv.work
+            self.gout[f], self.istate[f] = sv.out, sv.istate
+            self.est[f] = c._step_state[5]
+            self.fbuf[f], self.ibuf[f] = c._step.fbuf, c._step.ibuf
+            self.pbuf[f, :c._pbuf.size] = c._pbuf
         self.tab_start = 0
         self._refresh(list(range(n)), 0, tabulate=False)
-        learned = [c.learned_model for c in ctrls if c.learned_model is not None]
-        if learned:
-            if len({id(lm) for lm in learned}) != 1:
-                raise ValueError("flights of one batch must share one learned model (or none)")
-            self.learned = learned[0].numba_params
-        else:
-            self.learned = (0, _readonly(np.zeros((1, 4), dtype=np.int64)),
-                            _readonly(np.zeros(1)))
-        self.q_cap = max(it.config.delay_steps // self.S + 2 for it in items)
-        self.q_step = np.zeros((n, self.q_cap), dtype=np.int64)
-        self.q_u = np.zeros((n, self.q_cap, 2))
-        programs = [field_program(it.options.disturbance) for it in items]
-        n_modes = max(p.gust.shape[1] for p in programs)
-        self.params = np.stack([p.params for p in programs])
-        self.gust = np.zeros((n, 4, n_modes))
         for f, p in enumerate(programs):
+            self.params[f] = p.params
             self.gust[f, :, :p.gust.shape[1]] = p.gust
-        fl_i = np.zeros((n, bk.I_SIZE), dtype=np.int64)
-        fl_f = np.full((n, bk.F_SIZE), math.nan)
+        self.fl_f[:] = math.nan
         for f, (it, loop, c, prog, plant) in enumerate(zip(items, loops, ctrls, programs,
                                                             self.plants, strict=True)):
             cfg = it.config
-            fi, ff = fl_i[f], fl_f[f]
+            fi, ff = self.fl_i[f], self.fl_f[f]
             fi[bk.I_ACTIVE] = 1
             fi[bk.I_K] = cfg.n_control
             fi[bk.I_OK] = 1
@@ -291,36 +299,22 @@ class _Flights:
             ff[bk.F_HOVER:bk.F_HOVER + 2] = loop.hover
             ff[bk.F_LO:bk.F_LO + 2] = loop.guard_lo
             ff[bk.F_HI:bk.F_HI + 2] = loop.guard_hi
-            ff[bk.F_HIT_SPEED] = math.nan
             ff[bk.F_ARM] = plant.callback._arm
             ff[bk.F_LIMITS:bk.F_LIMITS + 7] = loop._limits
             ff[bk.F_STD:bk.F_STD + 6] = 0.0 if loop.noise_std is None else loop.noise_std
             ff[bk.F_BAPP:bk.F_BAPP + 2] = tuple(float(h) for h in loop.hover)
-        self.fl_i, self.fl_f = fl_i, fl_f
-        self.kc = kc
-        any_pred = any(c._predicting for c in ctrls)
-        self.samples = (np.zeros((n, kc)), np.zeros((n, kc)), np.zeros((n, kc, 6)),
-                        np.zeros((n, kc, 4)), np.zeros((n, kc), dtype=np.uint8),
-                        np.zeros((n, kc, 2)), np.zeros((n, kc)),
-                        np.zeros((n, kc if any_pred else 1, 6)),
-                        np.zeros((n, kc + 1), dtype=np.float32),
-                        np.zeros((n, kc), dtype=np.float32))
-        self.cap = cap
-        self.logs = (np.zeros((n, cap)), np.zeros((n, cap, 6)), np.zeros((n, cap, 6)),
-                     np.zeros((n, cap, 2)), np.zeros((n, cap, 2)), np.zeros((n, cap, 2)),
-                     np.zeros((n, cap)), np.zeros((n, cap, 2)), np.zeros((n, cap, 2)),
-                     np.zeros((n, cap, 2)), np.zeros((n, cap)),
-                     np.zeros((n, cap), dtype=np.uint8), np.zeros((n, cap, m, 6)),
-                     np.zeros((n, cap, 6)), np.zeros((n, cap, 6)))
-        self.scratch = (np.zeros((n, 6)), np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)),
-                        _readonly(np.zeros(2)))
+        self.kc, self.cap = kc, cap
+        self.samples = tuple(v[name] for name in (
+            "s_energy", "s_eeb", "s_x", "s_d", "s_flags", "s_dp", "s_eoh", "s_pred",
+            "s_cmd_us", "s_geo_us"))
+        self.logs = tuple(v[name] for name in (
+            "l_t", "l_x", "l_xr", "l_u", "l_uc", "l_ur", "l_e", "l_dt", "l_dl", "l_de",
+            "l_eeb", "l_flags", "l_coef", "l_xs", "l_xl"))
+        self.ids_out = np.zeros(n, dtype=np.int32)
 
     def _refresh(self, flights, k: int, tabulate: bool = True) -> None:
         """The reference tables (and noise draws) of samples k .. k + CHUNK - 1 from each
         flight's controller (its own tabulation, at the samples ``command`` does it)."""
-        tables = (self.now_x, self.now_u, self.tab_x, self.tab_u, self.tab_xdot, self.tab_dref)
-        for a in tables:
-            a.setflags(write=True)
         for f in flights:
             c = self.items[f].controller
             if tabulate:
@@ -331,11 +325,45 @@ class _Flights:
             loop = self.loops[f]
             if loop.noise_std is not None:
                 self.noise[f] = loop.rng.standard_normal((_CHUNK, 6))
-        for a in tables:
-            if a is not self.tab_xdot:  # the controller's own tables are read-only
-                a.setflags(write=False)
-        self.tables = tables
         self.tab_start = k
+
+
+#: The dtype of each buffer group of batch_kernels.ARRAYS.
+_DTYPES = {"F": np.float64, "I": np.int64, "U": np.uint8, "R": np.float64, "RI": np.int64}
+
+
+class _Buffers:
+    """The flat buffers of a batch (:mod:`decm_mj.simulation.batch_kernels`): one per
+    group of :data:`~decm_mj.simulation.batch_kernels.ARRAYS`, each array a view at an
+    offset aligned to 64 bytes; ``spec`` (A_COUNT, 6) their offsets and shapes; ``args`` the
+    buffers as the kernels take them (R and RI read-only views)."""
+
+    def __init__(self, shapes: dict) -> None:
+        spec = np.zeros((bk.A_COUNT, bk.SPEC_WIDTH), dtype=np.int64)
+        sizes = dict.fromkeys(_DTYPES, 0)
+        where = {}
+        for i, (name, group) in enumerate(bk.ARRAYS):
+            shape = tuple(int(d) for d in shapes[name])
+            size = int(np.prod(shape))
+            o = -(-sizes[group] // 64) * 64
+            spec[i, 0], spec[i, 1] = o, len(shape)
+            spec[i, 2:2 + len(shape)] = shape
+            sizes[group] = o + size
+            where[name] = (group, o, size, shape)
+        self.arrays = {g: np.zeros(max(1, sizes[g]), dtype=dt) for g, dt in _DTYPES.items()}
+        self.views = {name: self.arrays[g][o:o + size].reshape(shape)
+                      for name, (g, o, size, shape) in where.items()}
+        readonly = {}
+        for g in ("R", "RI"):
+            readonly[g] = self.arrays[g].view()
+            readonly[g].setflags(write=False)
+        self.spec = _readonly(spec)
+        a = self.arrays
+        self.args = (a["F"], a["I"], a["U"], readonly["R"], readonly["RI"], self.spec)
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in self.arrays.values())
 
 
 def fly_simulations(items: Sequence[BatchItem], *, threads: int = 1,
@@ -344,8 +372,6 @@ def fly_simulations(items: Sequence[BatchItem], *, threads: int = 1,
     numba threads for the compiled control steps (the MuJoCo batch steps on this thread).
     Returns one BatchOutcome per item, in order. NotBatchable for a flight the batch does
     not fly (:func:`batch_obstacle`), ValueError for flights that cannot share a batch."""
-    import numba
-
     if not items:
         return []
     wall = time.perf_counter()
@@ -367,15 +393,12 @@ class _Driver:
         self.fl = fl
         self.active = len(fl.items)
 
-    def _args(self):
-        fl = self.fl
-        return (fl.fl_i, fl.fl_f, fl.lay, fl.ctrl_bufs, fl.tables, fl.noise, fl.learned,
-                fl.q_step, fl.q_u, fl.params, fl.gust, fl.state)
-
     def run(self) -> None:
         fl = self.fl
-        fl_i, S = fl.fl_i, fl.S
-        step, advance = fl.batch.step, bk.advance
+        fl_i, S, args, ids_out = fl.fl_i, fl.S, fl.buffers.args, fl.ids_out
+        state, ncon, force = fl.state, fl.ncon, fl.force
+        step = fl.batch.step
+        advance = _entry(bk.advance, (0, 0, 0, *args, state, ncon, force, ids_out))
         g = 0
         while self.active:
             interrupt = 0
@@ -384,16 +407,17 @@ class _Driver:
                 interrupt = int(INTERRUPT_FLAG[0])
                 if k - fl.tab_start >= _CHUNK and not interrupt:
                     fl._refresh(np.flatnonzero(fl_i[:, bk.I_ACTIVE]).tolist(), k)
-            if advance(g, fl.tab_start, interrupt, *self._args(), fl.ncon, fl.force,
-                       fl.samples, fl.logs, fl.scratch):
-                self._handle(g, interrupt)
-            ids = np.flatnonzero(fl_i[:, bk.I_STEPPED])
-            if ids.size:
-                step(ids.astype(np.int32))
+            flagged, stepping = advance(g, fl.tab_start, interrupt, *args, state, ncon, force,
+                                        ids_out)
+            if flagged:
+                self._handle(g)
+                stepping = bk.stepping_ids(args[1], args[5], ids_out)
+            if stepping:
+                step(ids_out[:stepping])
             g += 1
 
     # -- flags ---------------------------------------------------------------------------
-    def _handle(self, g: int, interrupt: int = 0) -> None:
+    def _handle(self, g: int) -> None:
         fl = self.fl
         fl_i = fl.fl_i
         while True:
@@ -416,9 +440,9 @@ class _Driver:
                     self._finish(f)
             if not cleared:
                 return
-            a = self._args()
-            if not bk.phase2(np.array(cleared, dtype=np.int64), g, fl.tab_start, *a,
-                             fl.samples, fl.logs, fl.scratch):
+            flagged, _ = bk.phase2(np.array(cleared, dtype=np.int64), g, fl.tab_start,
+                                   *fl.buffers.args, fl.state, fl.ids_out)
+            if not flagged:
                 return
 
     def _finish(self, f: int) -> None:
@@ -438,7 +462,7 @@ class _Driver:
         fl.fl_i[f, bk.I_PENDING] = 0
         if hit is not None:
             fl.fl_i[f, bk.I_HIT] = hit
-            kc = int(fl.fl_i[f, bk.I_K_CUR])
+            kc = int(fl.fl_i[f, bk.I_K_HOLD])
             vx, vz = fl.samples[2][f, kc, 3:5].tolist()
             fl.fl_f[f, bk.F_HIT_SPEED] = math.hypot(vx, vz)
 
@@ -500,7 +524,7 @@ class _Driver:
         c = fl.items[f].controller
         _sync_controller(fl, f)
         i = g // fl.S - fl.tab_start
-        x = fl.scratch[0][f].copy()
+        x = fl.xm[f].copy()
         d_hat = (c._learned(x) if c.learned_model is not None else c._zeros2)
         try:
             c._raise_step_error(code, t, x, c._tab_x[i], d_hat)
@@ -515,6 +539,16 @@ class _Driver:
             raise RuntimeError(f"step code {code} raised no error")
         fl.fl_i[f, bk.I_CODE] = 0
         self._finish(f)
+
+
+def _entry(dispatcher, args):
+    """The compiled entry point of a numba dispatcher for these arguments (compiled or
+    loaded from the cache on first use): calling it skips the dispatcher's typing of every
+    argument at every call."""
+    types = tuple(numba.typeof(a) for a in args)
+    if types not in dispatcher.overloads:
+        dispatcher.compile(types)
+    return dispatcher.overloads[types].entry_point
 
 
 def _sync_controller(fl: _Flights, f: int) -> None:
