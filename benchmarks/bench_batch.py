@@ -1,0 +1,197 @@
+"""The batched closed loop against today's process pool, bare mj_step and itself (tables).
+
+    nice -n 10 .venv/bin/python benchmarks/bench_batch.py [--rounds 2] [--samples 22]
+        [--duration S] [--batch-size 32] [--threads 2] [--sections campaign sweep memory]
+
+Sections:
+
+* ``campaign``: one campaign (tasks 1-3, ``--samples`` random starts each: --seed and
+  --start-noise 0.5 m, DE-CCM with --law cancel, the planned duration unless
+  ``--duration``) flown ``--rounds`` times through today's process pool (``run_campaign``,
+  2 local workers, record none) and through the batched loop (``fly_batch``, then every
+  flight written and stored as the pool's driver stores it: write_outputs, store_result,
+  the results table), interleaved pool / batch / pool / batch so the machine's load falls
+  on both; bare ``mj_step`` (a Python loop on one MjData of the project's MJCF) measured
+  between them. Prints flights per minute of each, their ratio, and the batched loop's
+  flight-steps per second per core (physics steps of the campaign / its wall time / the
+  threads) against bare mj_step's steps per second on one core.
+* ``sweep``: the batched loop's flight-steps per second against batch size and threads
+  (flights of task 1, 1.5 s, fly_batch only).
+* ``memory``: the batch's arrays per flight (bytes) for flights of the planned duration,
+  and the process's resident memory growth per flight while a batch of them flies.
+
+The machine may be shared: the load average is printed with the numbers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import mujoco
+
+from decm_mj.experiments.batch_flights import fly_batch, resolve_flight
+from decm_mj.experiments.campaign import run_campaign
+from decm_mj.experiments.campaign.flights import code_version, flight_hash, store_result
+from decm_mj.experiments.campaign.spec import expand
+from decm_mj.experiments.campaign.store import write_results
+from decm_mj.experiments.flight import write_outputs
+from decm_mj.experiments.settings import RunSettings
+from decm_mj.fileio import json_default
+from decm_mj.simulation.mjcf import compile_model
+
+
+def campaign_spec(samples: int, duration: float | None) -> dict:
+    base = {"controller": "de-ccm", "law": "cancel", "learning": "none", "start_noise": 0.5}
+    if duration is not None:
+        base["duration"] = duration
+    return {"name": "bench-batch", "base": base,
+            "grid": {"task": ["task1", "task2", "task3"]},
+            "random": {"samples": samples, "sampling_seed": 2026, "seed": [0, 999999]}}
+
+
+def batched_campaign(spec: dict, out: Path, batch_size: int, threads: int) -> dict:
+    """The campaign through fly_batch, each flight written and stored as the pool's driver
+    does (write_outputs into a temporary folder, store_result, the results table)."""
+    campaign = expand(spec)
+    flights = list(campaign.flights)
+    addresses = [flight_hash(s) for s in flights]
+    results = fly_batch(flights, batch_size=batch_size, threads=threads)
+    rows = {}
+    for i, r in enumerate(results):
+        with tempfile.TemporaryDirectory(prefix="decm-mj-flight-") as tmp:
+            summary = write_outputs(r, tmp, recording=False)
+            files = {"summary.json": (Path(tmp) / "summary.json").read_bytes()}
+        result = {"summary": json.loads(json.dumps(summary, default=json_default)),
+                  "error": None if r.error is None else f"{type(r.error).__name__}: {r.error}",
+                  "files": files, "code_version": code_version(), "worker": "batch",
+                  "wall_time_s": r.summary.get("wall_time_s")}
+        rows[i] = store_result(out, i, addresses[i], flights[i], result)
+    write_results(out, rows, [None] * len(flights), log=lambda *_: None)
+    return {"rows": [rows[i] for i in sorted(rows)],
+            "steps": sum(int(r.summary["physics_steps"]) for r in results)}
+
+
+def bare_mj_step(steps: int = 100_000) -> float:
+    """mj_step per second on one core (a Python loop on one MjData, hovering)."""
+    model = compile_model()
+    data = mujoco.MjData(model)
+    data.qpos[:2] = 1.0
+    data.ctrl[:] = 2.384
+    tic = time.perf_counter()
+    for _ in range(steps):
+        mujoco.mj_step(model, data)
+    return steps / (time.perf_counter() - tic)
+
+
+def _statuses(rows) -> str:
+    names = sorted({r["status"] for r in rows})
+    return ",".join(f"{s}={sum(r['status'] == s for r in rows)}" for s in names)
+
+
+def section_campaign(args) -> None:
+    spec = campaign_spec(args.samples, args.duration)
+    n = len(expand(spec).flights)
+    print(f"campaign: {n} flights (tasks 1-3 x {args.samples} random starts, DE-CCM cancel, "
+          f"{'planned duration' if args.duration is None else f'{args.duration:g} s'}); "
+          f"batch size {args.batch_size}, {args.threads} threads; load average "
+          f"{os.getloadavg()[0]:.1f}, {os.cpu_count()} CPUs")
+    fly_batch([RunSettings(task="task1", duration=0.01)])  # compile / load the kernels
+    header = (f"{'round':>5s} {'executor':10s} {'wall s':>7s} {'flights/min':>11s} "
+              f"{'load':>5s} {'statuses':>14s}")
+    print(header)
+    print("-" * len(header))
+    pool_fpm, batch_fpm, steps_per_s, mj = [], [], [], [bare_mj_step()]
+    for r in range(args.rounds):
+        for name in ("pool2", "batch"):
+            with tempfile.TemporaryDirectory(prefix="bench-batch-") as tmp:
+                tic = time.perf_counter()
+                if name == "pool2":
+                    table = run_campaign(spec, tmp, jobs=2, record="none", progress=False,
+                                         report=False, log=lambda *_: None)
+                    rows = table.to_pylist()
+                else:
+                    done = batched_campaign(spec, Path(tmp), args.batch_size, args.threads)
+                    rows = done["rows"]
+                wall = time.perf_counter() - tic
+            fpm = 60 * len(rows) / wall
+            (pool_fpm if name == "pool2" else batch_fpm).append(fpm)
+            if name == "batch":
+                steps_per_s.append(done["steps"] / wall / args.threads)
+            print(f"{r + 1:5d} {name:10s} {wall:7.1f} {fpm:11.1f} {os.getloadavg()[0]:5.1f} "
+                  f"{_statuses(rows):>14s}")
+            mj.append(bare_mj_step())
+    pool, batch = statistics.mean(pool_fpm), statistics.mean(batch_fpm)
+    mj_rate = statistics.median(mj)
+    per_core = statistics.mean(steps_per_s)
+    print(f"mean flights/min: pool2 {pool:.1f}, batch {batch:.1f}: batch / pool2 = "
+          f"{batch / pool:.2f}")
+    print(f"bare mj_step: {mj_rate:,.0f} steps/s on one core (median of {len(mj)}); batched "
+          f"campaign: {per_core:,.0f} flight-steps/s per core = {per_core / mj_rate:.3f} of "
+          "bare mj_step")
+
+
+def section_sweep(args) -> None:
+    flights = [RunSettings(task="task1", law="cancel", duration=1.5, start_noise=0.5, seed=i)
+               for i in range(64)]
+    resolved = None
+    print(f"sweep: 64 flights of 1.5 s (task 1, DE-CCM cancel); load average "
+          f"{os.getloadavg()[0]:.1f}")
+    header = f"{'batch size':>10s} {'threads':>7s} {'wall s':>7s} {'flight-steps/s':>15s}"
+    print(header)
+    print("-" * len(header))
+    for size in args.sweep_sizes:
+        for threads in (1, 2):
+            resolved = [resolve_flight(s) for s in flights]  # fresh controllers each time
+            tic = time.perf_counter()
+            results = fly_batch(resolved, batch_size=size, threads=threads)
+            wall = time.perf_counter() - tic
+            steps = sum(int(r.summary["physics_steps"]) for r in results)
+            print(f"{size:10d} {threads:7d} {wall:7.1f} {steps / wall:15,.0f}")
+
+
+def section_memory(args) -> None:
+    from decm_mj.simulation import batch_loop
+    from decm_mj.simulation.batch_arrays import BatchItem, _Flights
+
+    n = 16
+    flights = [resolve_flight(RunSettings(task="task1", law="cancel", start_noise=0.5,
+                                          seed=i)) for i in range(n)]
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    fl = _Flights([BatchItem(f.controller, f.config, f.options, f.x0, f.t0) for f in flights])
+    arrays = fl.buffers.nbytes / n
+    batch_loop._Driver(fl).run()
+    rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    duration = flights[0].config.duration
+    print(f"memory: batch arrays {arrays / 1e6:.1f} MB per flight of {duration:.1f} s "
+          f"({arrays / flights[0].config.n_control:.0f} B per control sample); peak resident "
+          f"memory grew {(rss1 - rss0) / 1e3 / n:.1f} MB per flight flying a batch of {n}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--samples", type=int, default=22, help="random starts per task")
+    parser.add_argument("--duration", type=float, default=None)
+    parser.add_argument("--batch-size", type=int, default=32)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--sweep-sizes", type=int, nargs="+", default=[8, 16, 32, 64])
+    parser.add_argument("--sections", nargs="+", default=["campaign", "sweep", "memory"],
+                        choices=("campaign", "sweep", "memory"))
+    args = parser.parse_args()
+    for section in args.sections:
+        globals()[f"section_{section}"](args)
+        print()
+
+
+if __name__ == "__main__":
+    main()
