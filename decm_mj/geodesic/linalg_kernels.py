@@ -198,46 +198,10 @@ def cholesky_solve(L: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
         for k in range(i):
             out[k] -= row[k] * xi
 
-@numba.njit(cache=True)
-def mirror_lower(A: np.ndarray) -> None:
-    """Copy the strict lower triangle of the square A into its strict upper triangle
-    (A[j, i] = A[i, j] for i > j): a Cholesky factor's columns as contiguous rows, for
-    :func:`cholesky_solve_mirrored`."""
-    n = A.shape[0]
-    for j in range(n):
-        for i in range(j + 1, n):
-            A[j, i] = A[i, j]
-
-
-@numba.njit(cache=True)
-def cholesky_solve_mirrored(L: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    """:func:`cholesky_solve` for a factor whose strict upper triangle mirrors its lower
-    one (:func:`mirror_lower`): the same operations on every element in the same order,
-    so bitwise the same result, with the forward substitution in column (axpy) form.
-    out[i] starts at b[i] and has L[i, j] x_j subtracted for j = 0 .. i - 1 in turn, then is
-    divided by L[i, i], exactly as the row form's accumulator; the column form updates the
-    elements below each x_j together, reading column j of L as row j of the mirror, which
-    vectorizes instead of waiting on one accumulator per row. out may alias b."""
-    n = L.shape[0]
-    if out is not b:
-        for i in range(n):
-            out[i] = b[i]
-    for j in range(n):
-        row = L[j]
-        xj = out[j] / row[j]
-        out[j] = xj
-        for i in range(j + 1, n):
-            out[i] -= row[i] * xj
-    for i in range(n - 1, -1, -1):
-        row = L[i]
-        xi = out[i] / row[i]
-        out[i] = xi
-        for k in range(i):
-            out[k] -= row[k] * xi
 
 
 __all__ = [
     "N_SYM", "SYM_INDEX", "SYM_STRIDE", "UPPER_I", "UPPER_J", "cholesky_inplace",
-    "cholesky_solve", "cholesky_solve_mirrored", "contract_packed", "ldl_packed", "ldl_solve",
-    "mirror_lower", "outer_packed", "pack_symmetric", "quadratic_forms", "sym_matvec",
+    "cholesky_solve", "contract_packed", "ldl_packed", "ldl_solve", "outer_packed",
+    "pack_symmetric", "quadratic_forms", "sym_matvec",
 ]
