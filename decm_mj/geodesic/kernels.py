@@ -60,6 +60,7 @@ from decm_mj.geodesic.energy_kernels import (
     endpoint_tangents,
     energy_and_derivatives,
 )
+from decm_mj.geodesic.energy_lanes import energy_and_gradient_lanes, lanes_fit
 from decm_mj.geodesic.linalg_kernels import SYM_STRIDE, cholesky_inplace, cholesky_solve
 
 STATE_DIM = 6
@@ -97,6 +98,21 @@ def work_size(n_features: int, n_free: int) -> int:
     """Length of the scratch buffer for K features and m = D - 1 coefficient vectors."""
     n = STATE_DIM * n_free
     return 9 * n_features + NODE_SCRATCH + 4 * n + 24 + 2 * n * n + 12
+
+
+@numba.njit(cache=True)
+def _energy(kind, exps, sym_coeffs, disc, mid, half, a, grad, H_gn, H_c, node_work,
+            lanes) -> float:
+    """E and grad at a without the Hessian: the nodes in SIMD lanes
+    (:func:`decm_mj.geodesic.energy_lanes.energy_and_gradient_lanes`, bitwise the per-node
+    kernel's values) with ``lanes`` (the Hessian buffers, unused by a gradient-only
+    evaluation) as scratch when it is large enough and the nodes fit the lanes, else the
+    per-node kernel."""
+    if lanes_fit(exps.shape[0], a.shape[0], disc.shape[0], lanes.shape[0]):
+        return energy_and_gradient_lanes(kind, exps, sym_coeffs, disc, mid, half, a, grad,
+                                         lanes)
+    return energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, a, grad, False,
+                                  H_gn, H_c, node_work)
 
 
 @numba.njit(cache=True)
@@ -192,11 +208,12 @@ def solve_geodesic_kernel(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter
     o += 2 * n
     H_gn = work[o:o + n * n].reshape((n, n))
     H_c = work[o + n * n:o + 2 * n * n].reshape((n, n))
+    lanes = work[o:o + 2 * n * n]  # the Hessian buffers: a gradient-only evaluation's scratch
     mid = work[o + 2 * n * n:o + 2 * n * n + 6]
     half = work[o + 2 * n * n + 6:o + 2 * n * n + 12]
     _begin(x_star, x, max_factor_age, mid, half, out, istate)
     E = _start_energy(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full, a_t, grad_t,
-                      line_check, H_gn, H_c, node_work, istate)
+                      line_check, H_gn, H_c, node_work, istate, lanes)
     dec = np.inf
     converged = False
     iterations = 0
@@ -224,8 +241,8 @@ def solve_geodesic_kernel(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter
                 dec_prev = np.inf
                 continue
             _trial_point(coef, step, 1.0, a_t)
-            E_t = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, a_t,
-                                         grad_t, False, H_gn, H_c, node_work)
+            E_t = _energy(kind, exps, sym_coeffs, disc, mid, half, a_t, grad_t, H_gn, H_c,
+                          node_work, lanes)
             need = (_ARMIJO if fresh else _CHORD_DECREASE) * dec
             if not E_t <= E - need:
                 if not fresh:  # the reused factor is too far off: refactor and retry
@@ -235,7 +252,7 @@ def solve_geodesic_kernel(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter
                     dec_prev = np.inf
                     continue
                 E_t = _backtrack(kind, exps, sym_coeffs, disc, mid, half, coef, step, E, dec,
-                                 a_t, grad_t, H_gn, H_c, node_work)
+                                 a_t, grad_t, H_gn, H_c, node_work, lanes)
                 if not np.isfinite(E_t):
                     break  # no descent along the Newton direction: stop, not converged
             coef[:, :] = a_t
@@ -280,12 +297,12 @@ def _trial_point(coef, step, alpha, a_t) -> None:
 
 @numba.njit(cache=True, inline="always")
 def _start_energy(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full, a_t, grad_t,
-                  line_check, H_gn, H_c, node_work, istate) -> float:
+                  line_check, H_gn, H_c, node_work, istate, lanes) -> float:
     """Step 1 of the algorithm: E (and grad_full) at the warm start ``coef``, or at the
     straight line (coef and the factor reset) if the warm start left the region where W is
     positive definite or, with ``line_check``, if the line's energy is lower."""
-    E = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full,
-                               False, H_gn, H_c, node_work)
+    E = _energy(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full, H_gn, H_c,
+                node_work, lanes)
     warm = False
     for k in range(coef.shape[0]):
         for al in range(STATE_DIM):
@@ -293,8 +310,8 @@ def _start_energy(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full, a_t,
                 warm = True
     if warm and (line_check or not np.isfinite(E)):
         a_t[:, :] = 0.0
-        E_line = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, a_t,
-                                        grad_t, False, H_gn, H_c, node_work)
+        E_line = _energy(kind, exps, sym_coeffs, disc, mid, half, a_t, grad_t, H_gn, H_c,
+                         node_work, lanes)
         if E_line < E or not np.isfinite(E):
             coef[:, :] = 0.0
             grad_full[:] = grad_t
@@ -305,15 +322,15 @@ def _start_energy(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full, a_t,
 
 @numba.njit(cache=True, inline="always")
 def _backtrack(kind, exps, sym_coeffs, disc, mid, half, coef, step, E, dec, a_t, grad_t,
-               H_gn, H_c, node_work) -> float:
+               H_gn, H_c, node_work, lanes) -> float:
     """Armijo backtracking along ``step`` from coef (energy E, decrement dec): the energy
     at the first accepted a_t (grad_t filled there), or nan if none of the halvings is."""
     alpha = 1.0
     for _ in range(_MAX_HALVINGS):
         alpha *= 0.5
         _trial_point(coef, step, alpha, a_t)
-        E_t = energy_and_derivatives(kind, exps, sym_coeffs, disc, mid, half, a_t, grad_t,
-                                     False, H_gn, H_c, node_work)
+        E_t = _energy(kind, exps, sym_coeffs, disc, mid, half, a_t, grad_t, H_gn, H_c,
+                      node_work, lanes)
         if E_t <= E - _ARMIJO * alpha * dec:
             return E_t
     return np.nan
