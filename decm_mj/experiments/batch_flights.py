@@ -96,10 +96,13 @@ def batch_obstacle(flight: ResolvedFlight) -> str | None:
 
 
 def _group_key(flight: ResolvedFlight) -> tuple:
+    """Flights with equal keys share a batch: the layout (scene, clocks, motor lag), the
+    metric file and the geodesic discretization, the learned model's weights."""
     c = flight.controller
     learned = c.learned_model
     return (batch_loop.layout_key(flight.config, flight.options), c.solver.coef.shape,
-            c._step.fbuf.shape, id(c.metric), None if learned is None else id(learned))
+            c._step.fbuf.shape, str(flight.metric_path),
+            None if learned is None else learned.fingerprint())
 
 
 def _provenance(flight: ResolvedFlight) -> dict:

@@ -76,6 +76,12 @@ def _model_key(config: SimulationConfig, options: SimulationOptions) -> tuple:
     return (*layout_key(config, options), config.mismatch, config.motor_tau)
 
 
+def _weights(model) -> tuple:
+    """A learned model's compiled form as bytes (equal for equal weights)."""
+    act, table, params = model.numba_params
+    return act, table.tobytes(), params.tobytes()
+
+
 def _readonly(a: np.ndarray) -> np.ndarray:
     a.setflags(write=False)
     return a
@@ -212,11 +218,12 @@ class _Flights:
         sv0 = c0.solver
         for c in ctrls[1:]:
             if (c.solver.coef.shape != sv0.coef.shape or c._step.fbuf.shape != c0._step.fbuf.shape
-                    or c._step.ibuf.shape != c0._step.ibuf.shape):
+                    or c._step.ibuf.shape != c0._step.ibuf.shape):  # each flight keeps its own
+                # buffers (metric, settings), so equal shapes are all a batch needs
                 raise ValueError("flights of one batch must share the metric and the geodesic "
                                  "discretization")
         learned = [c.learned_model for c in ctrls if c.learned_model is not None]
-        if learned and len({id(lm) for lm in learned}) != 1:
+        if learned and len({_weights(lm) for lm in learned}) != 1:
             raise ValueError("flights of one batch must share one learned model (or none)")
         act, mlp_table, mlp = (learned[0].numba_params if learned
                                else (0, np.zeros((1, 4), dtype=np.int64), np.zeros(1)))
