@@ -19,6 +19,12 @@ Sections:
   (flights of task 1, 1.5 s, fly_batch only).
 * ``memory``: the batch's arrays per flight (bytes) for flights of the planned duration,
   and the process's resident memory growth per flight while a batch of them flies.
+* ``step``: the control step: a 10 s flight's measured states replayed through a fresh
+  controller's compiled step (benchmarks/_replay.py: its commands bitwise the flight's),
+  time per sample by Newton steps; with ``--before DIR`` (an older checkout, e.g. ``git
+  archive <commit> | tar -x -C DIR``) the same replay on that code in a subprocess, and
+  whether its commands are bitwise these; and the parts: the gradient-only energy per node
+  and in SIMD lanes, the 66 x 66 triangular solves, the Hessian with its factorization.
 
 The machine may be shared: the load average is printed with the numbers.
 """
@@ -177,6 +183,136 @@ def section_memory(args) -> None:
           f"memory grew {(rss1 - rss0) / 1e3 / n:.1f} MB per flight flying a batch of {n}")
 
 
+def section_step(args) -> None:
+    import subprocess
+    import sys
+
+    import numba
+    import numpy as np
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import _replay
+
+    from decm_mj.simulation import batch_layout as lo
+    from decm_mj.simulation.batch_arrays import BatchItem, _Flights
+    from decm_mj.simulation.batch_loop import _Driver
+
+    f = resolve_flight(RunSettings(**_replay.SETTINGS, duration=10.0))
+    fl = _Flights([BatchItem(f.controller, f.config, f.options, f.x0, f.t0)])
+    _Driver(fl).run()
+    n = int(fl.fl_i[0, lo.I_N_MON])
+    X = fl.s_x[0, :n].copy()
+    logged = fl.l_uc[0, :int(fl.fl_i[0, lo.I_LOG_N])]
+    print(f"control step: replay of a 10 s flight ({n} samples; task 1, DE-CCM cancel, seed 5); "
+          f"load average {os.getloadavg()[0]:.1f}")
+    trees = {"now": Path(__file__).resolve().parent.parent}
+    if args.before:
+        trees = {"before": Path(args.before).resolve(), **trees}
+    runs = {name: [] for name in trees}
+    with tempfile.TemporaryDirectory() as tmp:
+        np.save(Path(tmp) / "X.npy", X)
+        for _ in range(args.step_rounds):  # alternating fresh processes, the best of each
+            for name, tree in trees.items():
+                subprocess.run([sys.executable,
+                                str(Path(__file__).resolve().parent / "_replay.py"),
+                                str(Path(tmp) / "X.npy"), str(Path(tmp) / f"{name}.npz"),
+                                "--reps", "2"], check=True, cwd=tree,
+                               env={**os.environ, "PYTHONPATH": str(tree)})
+                b = np.load(Path(tmp) / f"{name}.npz")
+                runs[name].append((float(b["wall"]), b["U"], b["us"], b["steps"]))
+    rows = [(name, *min(r, key=lambda v: v[0])) for name, r in runs.items()]
+    U = rows[-1][2]
+    print(f"  commands bitwise the flight's at its logged samples: "
+          f"{U[::fl.L][:len(logged)].tobytes() == logged[:len(U[::fl.L])].tobytes()}")
+    if args.before:
+        print(f"  before's commands bitwise these: {rows[0][2].tobytes() == U.tobytes()}")
+    header = (f"  {'code':7s} {'us/sample':>9s} {'median':>7s} {'0 steps':>8s} "
+              f"{'1 step':>8s} {'2+ steps':>9s}   (best of {args.step_rounds}, alternating)")
+    print(header)
+    for name, w, _, t, st in rows:
+        zero, one, rest = t[st == 0], t[st == 1], t[st > 1]
+        print(f"  {name:7s} {w * 1e6:9.2f} {np.median(t):7.2f} {zero.mean():8.2f} "
+              f"{one.mean() if one.size else float('nan'):8.2f} "
+              f"{rest.mean() if rest.size else float('nan'):9.2f}   "
+              f"(samples: {zero.size}, {one.size}, {rest.size})")
+    _parts(f.controller, numba, np)
+
+
+def _parts(controller, numba, np) -> None:
+    """The parts of a solve, each in a compiled loop on one warm-started geodesic."""
+    from decm_mj.geodesic import energy_kernels as ek
+    from decm_mj.geodesic import energy_lanes as el
+    from decm_mj.geodesic import linalg_kernels as lk
+
+    @numba.njit
+    def per_node(reps, kind, exps, sc, disc, mid, half, coef, grad, Hg, Hc, work):
+        s = 0.0
+        for _ in range(reps):
+            s += ek.energy_and_derivatives(kind, exps, sc, disc, mid, half, coef, grad, False,
+                                           Hg, Hc, work)
+        return s
+
+    @numba.njit
+    def in_lanes(reps, kind, exps, sc, disc, mid, half, coef, grad, lanes):
+        s = 0.0
+        for _ in range(reps):
+            s += el.energy_and_gradient_lanes(kind, exps, sc, disc, mid, half, coef, grad,
+                                              lanes)
+        return s
+
+    @numba.njit
+    def solves(reps, L, b, out):
+        s = 0.0
+        for _ in range(reps):
+            lk.cholesky_solve(L, b, out)
+            s += out[0]
+        return s
+
+    @numba.njit
+    def factorize(reps, kind, exps, sc, disc, mid, half, coef, grad, Hg, Hc, work, F):
+        n = F.shape[0]
+        for _ in range(reps):
+            ek.energy_and_derivatives(kind, exps, sc, disc, mid, half, coef, grad, True, Hg,
+                                      Hc, work)
+            for i in range(n):
+                for j in range(i + 1):
+                    F[i, j] = Hg[i, j] + Hc[i, j]
+            lk.cholesky_inplace(F)
+        return F[0, 0]
+
+    sv = controller.solver
+    kind, exps, sc, disc = sv.kernel_args
+    x_star = np.array([2.0, 3.0, 0.0, 0.5, 0.0, 0.0])
+    x = x_star + np.array([0.3, -0.2, 0.05, 0.2, -0.1, 0.3])
+    sv.reset()
+    sv.solve(x_star, x)
+    m = sv.coef.shape[0]
+    n = 6 * m
+    coef, L = sv.coef.copy(), sv.factor.copy()
+    mid, half = 0.5 * (x_star + x), 0.5 * (x - x_star)
+    grad, Hg, Hc = np.zeros(n + 12), np.zeros((n, n)), np.zeros((n, n))
+    work, lanes = np.zeros(sv.work.size), np.zeros(2 * n * n)
+    geo = (kind, exps, sc, disc, mid, half, coef, grad)
+
+    def best(fn, *args, reps=5000):
+        fn(3, *args)
+        times = []
+        for _ in range(5):
+            tic = time.perf_counter()
+            fn(reps, *args)
+            times.append((time.perf_counter() - tic) / reps * 1e6)
+        return min(times)
+
+    print(f"  parts (us, best of 5; {disc.shape[0]} nodes, degree {m + 1}):")
+    print(f"    energy + gradient, per node     {best(per_node, *geo, Hg, Hc, work):8.2f}")
+    print(f"    energy + gradient, in lanes     {best(in_lanes, *geo, lanes):8.2f}")
+    print(f"    triangular solves 66 x 66       "
+          f"{best(solves, L, np.ones(n), np.zeros(n), reps=20000):8.2f}")
+    print(f"    Hessian + factorization         "
+          f"{best(factorize, *geo, Hg, Hc, work, np.zeros((n, n)), reps=300):8.2f}"
+          "   (once per 500 solves or a failed step)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=2)
@@ -185,8 +321,11 @@ def main() -> None:
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--sweep-sizes", type=int, nargs="+", default=[8, 16, 32, 64])
-    parser.add_argument("--sections", nargs="+", default=["campaign", "sweep", "memory"],
-                        choices=("campaign", "sweep", "memory"))
+    parser.add_argument("--step-rounds", type=int, default=3)
+    parser.add_argument("--before", default=None,
+                        help="an older checkout for the control step's before/after (step)")
+    parser.add_argument("--sections", nargs="+", default=["campaign", "sweep", "memory", "step"],
+                        choices=("campaign", "sweep", "memory", "step"))
     args = parser.parse_args()
     for section in args.sections:
         globals()[f"section_{section}"](args)

@@ -201,8 +201,11 @@ def fly_batch(flights: Sequence[ResolvedFlight | RunSettings], *,
             results[i] = _unbatched(f)
     chunks = []
     for members in groups.values():
+        # at most batch_size flights each, as many chunks as a multiple of the threads (when
+        # there are flights enough), even sizes: no thread idles while another flies two
         n_chunks = -(-len(members) // batch_size)
-        size = -(-len(members) // n_chunks)  # even chunks
+        n_chunks = min(len(members), -(-n_chunks // threads) * threads)
+        size = -(-len(members) // n_chunks)
         chunks += [members[j:j + size] for j in range(0, len(members), size)]
 
     def fly(chunk: list[int]) -> None:
