@@ -15,8 +15,10 @@ Sections:
   between them. Prints flights per minute of each, their ratio, and the batched loop's
   flight-steps per second per core (physics steps of the campaign / its wall time / the
   threads) against bare mj_step's steps per second on one core.
-* ``sweep``: the batched loop's flight-steps per second against batch size and threads
-  (flights of task 1, 1.5 s, fly_batch only).
+* ``sweep``: the batched loop alone (its batches set up first, result assembly not timed):
+  flight-steps per second, and per core against bare mj_step measured just before, for
+  batch sizes and 1 or 2 threads (``--sweep-flights`` flights of task 1, DE-CCM cancel,
+  ``--sweep-duration`` s).
 * ``memory``: the batch's arrays per flight (bytes) for flights of the planned duration,
   and the process's resident memory growth per flight while a batch of them flies.
 * ``step``: the control step: a 10 s flight's measured states replayed through a fresh
@@ -34,7 +36,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import statistics
 import tempfile
 import time
@@ -146,23 +147,54 @@ def section_campaign(args) -> None:
           "bare mj_step")
 
 
+def _loop_rate(resolved, size: int, threads: int) -> tuple[float, int]:
+    """(wall s, physics steps) of the batched loop alone over ``resolved`` flights in
+    batches of ``size`` on ``threads`` threads: the batches are set up first, only their
+    physics-step loops are timed (no result assembly)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import numba
+
+    from decm_mj.simulation import batch_layout as lo
+    from decm_mj.simulation.batch_arrays import BatchItem, _Flights
+    from decm_mj.simulation.batch_loop import _Driver
+
+    chunks = [resolved[i:i + size] for i in range(0, len(resolved), size)]
+    batches = [_Flights([BatchItem(f.controller, f.config, f.options, f.x0, f.t0)
+                         for f in chunk]) for chunk in chunks]
+    def fly(fl) -> None:
+        numba.set_num_threads(1)  # per thread: one compiled thread in each batch, as fly_batch
+        _Driver(fl).run()
+
+    tic = time.perf_counter()
+    with ThreadPoolExecutor(threads) as pool:
+        list(pool.map(fly, batches))
+    wall = time.perf_counter() - tic
+    return wall, sum(int(fl.fl_i[f, lo.I_STEP]) for fl in batches for f in range(len(fl.items)))
+
+
 def section_sweep(args) -> None:
-    flights = [RunSettings(task="task1", law="cancel", duration=1.5, start_noise=0.5, seed=i)
-               for i in range(64)]
-    resolved = None
-    print(f"sweep: 64 flights of 1.5 s (task 1, DE-CCM cancel); load average "
-          f"{os.getloadavg()[0]:.1f}")
-    header = f"{'batch size':>10s} {'threads':>7s} {'wall s':>7s} {'flight-steps/s':>15s}"
+    import numba
+
+    numba.set_num_threads(1)
+    flights = [RunSettings(task="task1", law="cancel", duration=args.sweep_duration,
+                           start_noise=0.5, seed=i) for i in range(args.sweep_flights)]
+    fly_batch(flights[:1])  # compile / load the kernels
+    print(f"sweep: the batched loop alone (set-up and results not timed), "
+          f"{args.sweep_flights} flights of {args.sweep_duration:g} s (task 1, DE-CCM cancel), "
+          f"bare mj_step measured before each row; load average {os.getloadavg()[0]:.1f}")
+    header = (f"{'batch size':>10s} {'threads':>7s} {'wall s':>7s} {'flight-steps/s':>15s} "
+              f"{'per core':>9s} {'mj_step/s':>10s} {'per core / mj_step':>19s}")
     print(header)
     print("-" * len(header))
     for size in args.sweep_sizes:
         for threads in (1, 2):
+            mj = bare_mj_step()
             resolved = [resolve_flight(s) for s in flights]  # fresh controllers each time
-            tic = time.perf_counter()
-            results = fly_batch(resolved, batch_size=size, threads=threads)
-            wall = time.perf_counter() - tic
-            steps = sum(int(r.summary["physics_steps"]) for r in results)
-            print(f"{size:10d} {threads:7d} {wall:7.1f} {steps / wall:15,.0f}")
+            wall, steps = _loop_rate(resolved, size, threads)
+            rate = steps / wall
+            print(f"{size:10d} {threads:7d} {wall:7.1f} {rate:15,.0f} {rate / threads:9,.0f} "
+                  f"{mj:10,.0f} {rate / threads / mj:19.3f}")
 
 
 def section_memory(args) -> None:
@@ -172,15 +204,24 @@ def section_memory(args) -> None:
     n = 16
     flights = [resolve_flight(RunSettings(task="task1", law="cancel", start_noise=0.5,
                                           seed=i)) for i in range(n)]
-    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rss0 = _rss()
     fl = _Flights([BatchItem(f.controller, f.config, f.options, f.x0, f.t0) for f in flights])
     arrays = fl.buffers.nbytes / n
     batch_loop._Driver(fl).run()
-    rss1 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    rss1 = _rss()
     duration = flights[0].config.duration
     print(f"memory: batch arrays {arrays / 1e6:.1f} MB per flight of {duration:.1f} s "
-          f"({arrays / flights[0].config.n_control:.0f} B per control sample); peak resident "
-          f"memory grew {(rss1 - rss0) / 1e3 / n:.1f} MB per flight flying a batch of {n}")
+          f"({arrays / flights[0].config.n_control:.0f} B per control sample, allocated); "
+          f"resident memory grew {(rss1 - rss0) / 1e6 / n:.1f} MB per flight flying a batch "
+          f"of {n} (the pages written)")
+
+
+def _rss() -> int:
+    """The process's resident memory now (bytes; Linux /proc)."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) * 1024
+    return 0
 
 
 def section_step(args) -> None:
@@ -320,7 +361,9 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=None)
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--sweep-sizes", type=int, nargs="+", default=[8, 16, 32, 64])
+    parser.add_argument("--sweep-sizes", type=int, nargs="+", default=[8, 16, 32])
+    parser.add_argument("--sweep-flights", type=int, default=32)
+    parser.add_argument("--sweep-duration", type=float, default=3.0)
     parser.add_argument("--step-rounds", type=int, default=3)
     parser.add_argument("--before", default=None,
                         help="an older checkout for the control step's before/after (step)")
