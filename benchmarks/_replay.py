@@ -4,7 +4,8 @@
 
 Used by bench_batch.py (section ``step``), also in a subprocess on an older checkout (its
 PYTHONPATH) for a before/after comparison: it uses only interfaces that predate the batched
-loop (``flight_context``, ``control_step_kernel``). The control step's results depend only
+loop (``control_step_kernel``; the controller from ``flight_context`` on an old checkout,
+from ``resolve`` and ``set_up`` on this one). The control step's results depend only
 on its inputs, so replaying the states a flight measured repeats that flight's
 computations: the commands are bitwise the flight's, and the time per sample is the control
 step's own. Writes the commands (K, 2), the Newton steps and the time (us) of every sample.
@@ -19,7 +20,6 @@ import numba
 import numpy as np
 
 from decm_mj.controllers.step_kernel import control_step_kernel, monotonic_ns
-from decm_mj.experiments.flight import flight_context
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.geodesic import kernels as gk
 
@@ -43,13 +43,26 @@ def _replay(X, T_x, T_u, T_xdot, T_dref, zeros2, coef, factor, work, out, istate
     return 0
 
 
+def _controller(settings: RunSettings):
+    """(a fresh controller of the flight, its reference's start time t0 in s)."""
+    try:
+        from decm_mj.experiments.flight import flight_context  # the code before resolve
+    except ImportError:
+        from decm_mj.experiments.flight import set_up
+        from decm_mj.experiments.resolve import resolve
+
+        setup = set_up(resolve(settings), None, warm=False)
+        return setup.controller, setup.t0
+    _, declared, context, _ = flight_context(settings)
+    return declared.build(context), float(context.reference.t0)
+
+
 def replay(X: np.ndarray, reps: int = 3, control_dt: float = 2e-4):
     """(wall s per sample of the fastest of ``reps`` replays, U (K, 2), us (K,), steps (K,))."""
-    _, declared, context, _ = flight_context(RunSettings(**SETTINGS, duration=1.0))
-    c = declared.build(context)
+    c, t0 = _controller(RunSettings(**SETTINGS, duration=1.0))
     best = None
     for _ in range(reps):
-        c.reset(float(context.reference.t0), X[0].copy(), control_dt)
+        c.reset(t0, X[0].copy(), control_dt)
         n = len(X)
         t = c._t0 + np.arange(n) * control_dt
         x_ref, u_ref = c.reference.sample(t)

@@ -18,12 +18,9 @@ from pathlib import Path
 import pytest
 from batch_helpers import differences, rollout_hashes
 
-from decm_mj.experiments.batch_flights import (
-    batch_obstacle,
-    fly_batch,
-    resolve_flight,
-)
+from decm_mj.experiments.batch_flights import batch_obstacle, fly_batch
 from decm_mj.experiments.flight import run_flight
+from decm_mj.experiments.resolve import resolve
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.simulation.mjcf import PlantMismatch
 
@@ -101,11 +98,11 @@ def test_fly_batch_routes_what_the_batch_does_not_accept_to_run_flight():
     names = {"lqr": {"controller": "lqr"}, "ad-ccm": {"controller": "ad-ccm"},
              "ode": {"backend": "ode"}, "de-ccm": {}}
     settings = [RunSettings(task="task1", duration=0.1, **kw) for kw in names.values()]
-    flights = [resolve_flight(s) for s in settings]
+    flights = [resolve(s) for s in settings]
     reasons = [batch_obstacle(f) for f in flights]
-    assert "no compiled step" in reasons[0]
-    assert "adaptive term" in reasons[1]
-    assert "backend" in reasons[2]
+    assert "'lqr': its step is not one compiled call" in reasons[0]
+    assert "'ad-ccm': its step is not one compiled call" in reasons[1]
+    assert "backend 'ode'" in reasons[2]
     assert reasons[3] is None
     results = fly_batch(flights)
     for s, r in zip(settings, results, strict=True):
@@ -147,7 +144,7 @@ def test_batched_reference_flights_match_the_recorded_run_hashes():
     recorded from ``decm-mj run`` (tests/data/reference_flights.json)."""
     script = _reference_script()
     reference = json.loads(script.REFERENCE_FILE.read_text())
-    flights = {name: resolve_flight(_settings_of_flags(entry["flags"]))
+    flights = {name: resolve(_settings_of_flags(entry["flags"]))
                for name, entry in reference.items()}
     accepted = [name for name, f in flights.items() if batch_obstacle(f) is None]
     assert {"de-ccm-task1", "cancel-task2", "ccm-task1", "rccm-task1", "delay10-kf30-task1",

@@ -18,5 +18,12 @@ CONTRACTION_CONTROLLERS = tuple(spec.name for spec in CONTROLLERS if spec.uses_m
 #: Ad-CCM's default adaptation gain Gamma (times I), chosen by the gain sweep of
 #: docs/findings.md (the authors' script uses 100).
 DEFAULT_ADAPTATION_GAIN = 1.0
+#: The control laws of the contraction controllers by name (``--law``): the paper's min-norm
+#: law and the cancelling one (:mod:`decm_mj.controllers.law`, whose kernel code is the index).
+LAWS = ("min-norm", "cancel")
+#: The robust terms of the laws (``--robust-term``): the paper's ||phi1|| eeb, or with a
+#: boundary layer (:func:`decm_mj.controllers.law.robust_term`).
+ROBUST_TERMS = ("paper", "boundary-layer")
 
-__all__ = ["CONTRACTION_CONTROLLERS", "CONTROLLER_NAMES", "DEFAULT_ADAPTATION_GAIN"]
+__all__ = ["CONTRACTION_CONTROLLERS", "CONTROLLER_NAMES", "DEFAULT_ADAPTATION_GAIN", "LAWS",
+           "ROBUST_TERMS"]

@@ -41,10 +41,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-#: The control laws by name (``--law``); the kernel code is the index.
-LAWS = ("min-norm", "cancel")
-#: The robust terms (``--robust-term``): the paper's ||phi1|| eeb, or with a boundary layer.
-ROBUST_TERMS = ("paper", "boundary-layer")
+from decm_mj.controllers import LAWS  # the names; the kernel code is the index
+
 LAW_MIN_NORM = 0
 LAW_CANCEL = 1
 

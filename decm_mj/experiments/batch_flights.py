@@ -1,16 +1,19 @@
-"""Many flights at once: :func:`fly_batch` flies resolved flights through the batched closed
-loop (:mod:`decm_mj.simulation.batch_loop`) where it can, the others as ``decm-mj run``
-flies them, and returns one :class:`~decm_mj.experiments.flight.RunResult` each.
+"""Many flights at once: :func:`fly_batch` flies resolved flights
+(:class:`~decm_mj.experiments.resolve.Flight`, or RunSettings resolved first) through the
+batched closed loop (:mod:`decm_mj.simulation.batch_loop`) where it can, the others as
+``decm-mj run`` flies them, and returns one :class:`~decm_mj.experiments.flight.RunResult`
+each.
 
-:func:`resolve_flight` does what :func:`~decm_mj.experiments.flight.run_flight` does before
-the simulation (the task, the metric, the learned model, the cached plan, the controller,
-the simulation's configuration and options for the task's scene); :func:`batch_obstacle`
-says why a resolved flight cannot be batched (None: it can); :func:`fly_batch` groups the
-batchable flights by scene and clocks into batches of ``batch_size`` flights, flies the
-batches on ``threads`` threads (one MuJoCo batch each), and finishes every flight as
-``run_flight`` does (the controller's summary fields, the plan conditions). A batched
-flight's rollout and summary are those of ``run_flight`` except the timing fields
-(:data:`TIMING_FIELDS`) and a gust's force (:mod:`decm_mj.simulation.batch_fields`).
+A flight is resolved once (:func:`~decm_mj.experiments.resolve.resolve`) and set up as
+:func:`~decm_mj.experiments.flight.fly` sets it up (:func:`~decm_mj.experiments.flight.
+set_up`: plan, first-sample checks, controller, the simulation's configuration for the
+task's scene); the batch replaces only the closed loop, and the result is finished by the
+same :func:`~decm_mj.experiments.flight.finish`. :func:`batch_obstacle` says, from the
+resolved flight alone (nothing built), why it cannot be batched (None: it can);
+:func:`fly_set_up` groups set-up flights by batch layout into batches and flies them on
+``threads`` threads (one MuJoCo batch each). A batched flight's rollout and summary are
+those of ``run_flight`` except the timing fields (:data:`TIMING_FIELDS`) and a gust's force
+(:mod:`decm_mj.simulation.batch_fields`).
 
 Batch size and threads are options of this executor, not run settings: they never enter a
 flight's settings or its address.
@@ -18,126 +21,81 @@ flight's settings or its address.
 
 from __future__ import annotations
 
-import sys
 import threading
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import replace
 
-import numpy as np
-
+from decm_mj.experiments.budget import ResourceLimits
 from decm_mj.experiments.flight import (
+    DEFAULT_LIMITS,
+    FlightSetup,
     RunResult,
-    flight_context,
-    run_flight,
+    closed_loop,
+    finish,
+    fly,
     scene_options,
+    set_up,
 )
+from decm_mj.experiments.resolve import Flight, resolve
 from decm_mj.experiments.settings import RunSettings
-from decm_mj.fileio import git_commit, sha256_file
 from decm_mj.simulation import batch_loop
 from decm_mj.simulation.batch_loop import BatchItem
-from decm_mj.simulation.config import SimulationConfig, SimulationOptions
-from decm_mj.version import __version__
 
 #: Summary fields that measure time, not the flight: a batched flight's differ from
 #: ``run_flight``'s (its share of the batch's wall time; the compiled step's own time).
 TIMING_FIELDS = ("wall_time_s", "realtime_factor", "controller_median_us",
                  "controller_p99_us", "geodesic_median_us", "geodesic_p99_us",
                  "hot_path_warmup_s")
-#: Default flights per batch and threads (one MuJoCo batch per thread).
+#: Default flights per batch and threads (one MuJoCo batch per thread) of :func:`fly_batch`.
 DEFAULT_BATCH_SIZE = 32
 DEFAULT_THREADS = 2
 
 
-@dataclass
-class ResolvedFlight:
-    """What :func:`~decm_mj.experiments.flight.run_flight` resolves before flying: the
-    settings, the task spec, the controller's declaration, the build context (metric,
-    reference, learned model), the controller, the simulation's configuration and options,
-    the start state and time, and the artifacts' paths, plan and plan key."""
-
-    settings: RunSettings
-    spec: object
-    declared: object
-    context: object
-    controller: object
-    config: SimulationConfig
-    options: SimulationOptions
-    x0: np.ndarray
-    t0: float
-    metric_path: object
-    model_path: object
-    plan: object
-    plan_key: str
+def _simulation(flight: Flight):
+    """(SimulationConfig, SimulationOptions) of the flight in its task's scene (the duration
+    is not known before the plan; it does not decide whether the flight can be batched)."""
+    config, options = flight.simulation(flight.settings.duration or 1.0)
+    options, config = scene_options(flight.task, options, config)
+    return config, options
 
 
-def resolve_flight(settings: RunSettings) -> ResolvedFlight:
-    """Resolve one flight as run_flight does (a bad metric or learned-model file raises its
-    ValueError here)."""
-    spec, declared, context, (metric_path, model_path, plan, plan_key) = flight_context(
-        settings)
-    reference = context.reference
-    controller = declared.build(context)
-    duration = settings.duration if settings.duration is not None else (
-        reference.t_final - reference.t0)
-    config, options = settings.simulation(duration)
-    options, config = scene_options(spec, options, config)
-    return ResolvedFlight(settings, spec, declared, context, controller, config, options,
-                          spec.state(spec.actual_start), float(reference.t0), metric_path,
-                          model_path, plan, plan_key)
-
-
-def batch_obstacle(flight: ResolvedFlight) -> str | None:
-    """Why a resolved flight cannot be batched (one sentence), None when it can."""
-    if flight.declared.user_context:
+def batch_obstacle(flight: Flight) -> str | None:
+    """Why a resolved flight cannot be batched (one sentence), None when it can: from its
+    controller's declaration (a plugin's, or one without a compiled step) and its
+    simulation (backend, crash test, progress bar, disturbance field). Nothing is planned or
+    built; a flight that passes is checked again on its built controller
+    (:func:`decm_mj.simulation.batch_loop.batch_obstacle`) before it is batched."""
+    declared = flight.controller
+    if declared.user_context:
         return "a plugin controller flies in the unbatched loop"
-    return batch_loop.batch_obstacle(flight.controller, flight.config, flight.options)
+    if not declared.compiled_step:
+        return (f"controller {declared.name!r}: its step is not one compiled call (it "
+                "flies in the unbatched loop)")
+    return batch_loop.simulation_obstacle(*_simulation(flight))
 
 
-def _group_key(flight: ResolvedFlight) -> tuple:
-    """Flights with equal keys share a batch: the layout (scene, clocks, motor lag), the
-    metric file and the geodesic discretization, the learned model's weights."""
-    c = flight.controller
+def batch_group(flight: Flight) -> tuple:
+    """A key of flights that can share a batch, from the resolved flight alone: the batch
+    layout (scene, clocks, motor lag, contacts), the metric file and the learned model's
+    file. :func:`fly_set_up` groups again on the built controllers (the exact key)."""
+    config, options = _simulation(flight)
+    metric, learned = flight.metric_file, flight.learned_file
+    return (batch_loop.layout_key(config, options),
+            None if metric is None else str(metric.path),
+            None if learned is None else str(learned.path))
+
+
+def _group_key(setup: FlightSetup) -> tuple:
+    """Set-up flights with equal keys share a batch: the layout (scene, clocks, motor lag),
+    the metric file and the geodesic discretization, the learned model's weights."""
+    c = setup.controller
     learned = c.learned_model
-    return (batch_loop.layout_key(flight.config, flight.options), c.solver.coef.shape,
-            c._step.fbuf.shape, str(flight.metric_path),
+    metric = setup.flight.metric_file
+    return (batch_loop.layout_key(setup.config, setup.options), c.solver.coef.shape,
+            c._step.fbuf.shape, None if metric is None else str(metric.path),
             None if learned is None else learned.fingerprint())
-
-
-def _provenance(flight: ResolvedFlight) -> dict:
-    """run_flight's provenance block."""
-    return {
-        "package_version": __version__,
-        "git_commit": git_commit(),
-        "metric_file": None if flight.metric_path is None else str(flight.metric_path),
-        "metric_sha256": sha256_file(flight.metric_path),
-        "learned_model_file": None if flight.model_path is None else str(flight.model_path),
-        "learned_model_sha256": sha256_file(flight.model_path),
-        "plan_key": flight.plan_key,
-        "plugins": flight.settings.plugin_sources(),
-        "python": sys.version.split()[0],
-    }
-
-
-def finish_flight(flight: ResolvedFlight, rollout, error: BaseException | None,
-                  warmup_s: float | None = None) -> RunResult:
-    """The RunResult of a flown flight, finished as run_flight finishes it: the
-    controller's summary fields, the warm-up time and the plan conditions."""
-    settings, metric = flight.settings, flight.context.metric
-    rollout.summary.update(flight.declared.summary_fields(flight.controller, settings))
-    rollout.summary["hot_path_warmup_s"] = warmup_s
-    block = rollout.summary.get("certificate")
-    if isinstance(block, dict) and metric is not None:
-        from decm_mj.controllers.builders import estimator_settings
-        from decm_mj.experiments.plan_conditions import plan_conditions
-
-        block["plan_conditions"] = plan_conditions(
-            flight.plan, rollout.summary["start_state"], metric, flight.context.learned_model,
-            estimator_settings(settings), (str(flight.metric_path),
-                                           sha256_file(flight.metric_path)),
-            (settings.learning, sha256_file(flight.model_path)))
-    return RunResult(settings, rollout, flight.plan, metric, _provenance(flight), error)
 
 
 #: Batch layouts whose compiled kernels this process has run (warm_up's role for batches).
@@ -145,11 +103,14 @@ _WARM: set[tuple] = set()
 _WARM_LOCK = threading.Lock()
 
 
-def _warm(flights: Sequence[ResolvedFlight]) -> float | None:
-    """Fly the first flight of a group for two control samples in a batch of its own, so
-    that the batch kernels are compiled or loaded from numba's cache before the timed
-    batches; once per process and kind of flight. Returns the time, or None."""
-    f = flights[0]
+def _warm(setups: Sequence[FlightSetup]) -> float | None:
+    """Fly the first flight of a group for two control samples in a batch of its own (a
+    fresh controller of its declaration), so that the batch kernels are compiled or loaded
+    from numba's cache before the timed batches; once per process and kind of flight.
+    Returns the time, or None."""
+    from decm_mj.experiments.flight import build_context
+
+    f = setups[0]
     c = f.controller
     key = (c.name, c.learned_model is not None, c._predicting, f.config.delay_steps > 0,
            f.config.motor_tau > 0)
@@ -157,76 +118,105 @@ def _warm(flights: Sequence[ResolvedFlight]) -> float | None:
         if key in _WARM:
             return None
         tic = time.perf_counter()
-        from dataclasses import replace
-
         short = replace(f.config, duration=2 * f.config.control_dt, log_dt=f.config.control_dt)
-        batch_loop.fly_simulations([BatchItem(f.declared.build(f.context), short, f.options,
-                                              f.x0, f.t0)])
+        fresh = f.flight.controller.build(build_context(f.flight, f.plan))
+        batch_loop.fly_simulations([BatchItem(fresh, short, f.options, f.x0, f.t0)])
         _WARM.add(key)
         return time.perf_counter() - tic
 
 
-def fly_group(flights: Sequence[ResolvedFlight], *, numba_threads: int = 1
-              ) -> list[RunResult]:
-    """Fly flights that share a batch layout as ONE batch; one RunResult each, in order."""
-    warmup = _warm(flights)
+def fly_group(setups: Sequence[FlightSetup], *, numba_threads: int = 1) -> list[RunResult]:
+    """Fly set-up flights that share a batch layout as ONE batch; one RunResult each, in
+    order (finished as :func:`~decm_mj.experiments.flight.fly` finishes a flight; the
+    warm-up time on the first)."""
+    warmup = _warm(setups)
     outcomes = batch_loop.fly_simulations(
-        [BatchItem(f.controller, f.config, f.options, f.x0, f.t0) for f in flights],
+        [BatchItem(s.controller, s.config, s.options, s.x0, s.t0) for s in setups],
         threads=numba_threads)
-    return [finish_flight(f, o.rollout, o.error, warmup if i == 0 else None)
-            for i, (f, o) in enumerate(zip(flights, outcomes, strict=True))]
+    return [finish(replace(s, warmup_s=warmup if i == 0 else None), o.rollout, o.error)
+            for i, (s, o) in enumerate(zip(setups, outcomes, strict=True))]
 
 
-def fly_batch(flights: Sequence[ResolvedFlight | RunSettings], *,
-              batch_size: int = DEFAULT_BATCH_SIZE, threads: int = DEFAULT_THREADS,
-              numba_threads: int = 1) -> list[RunResult]:
-    """Fly every flight (RunSettings are resolved first) and return one RunResult each, in
-    order: the batchable ones in batches of at most ``batch_size`` flights of one layout,
-    ``threads`` batches at a time (each on its own thread: the compiled control steps and
-    MuJoCo's batch release the GIL; ``numba_threads`` threads inside each batch's control
-    step), the others one by one through run_flight. A flight whose user code raised has
-    its exception in ``RunResult.error`` (the partial rollout kept), as run_flight reports
-    it."""
-    if not (isinstance(batch_size, int) and batch_size >= 1):
-        raise ValueError(f"batch_size must be a whole number >= 1, got {batch_size!r}")
-    if not (isinstance(threads, int) and threads >= 1):
-        raise ValueError(f"threads must be a whole number >= 1, got {threads!r}")
-    resolved = [f if isinstance(f, ResolvedFlight) else resolve_flight(f) for f in flights]
-    results: list[RunResult | None] = [None] * len(resolved)
+def even_chunks(members: list, batch_size: int, parts: int) -> list[list]:
+    """``members`` cut in order into chunks of at most ``batch_size``, as many as a multiple
+    of ``parts`` (when there are members enough), of even sizes: no thread (or worker) idles
+    while another flies two."""
+    if not members:
+        return []
+    n_chunks = -(-len(members) // batch_size)
+    n_chunks = min(len(members), -(-n_chunks // parts) * parts)
+    size = -(-len(members) // n_chunks)
+    return [members[j:j + size] for j in range(0, len(members), size)]
+
+
+def check_batch_options(batch_size, threads) -> None:
+    """ValueError naming a batch size or thread count that is not a whole number >= 1."""
+    for name, value in (("batch_size", batch_size), ("threads", threads)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
+
+
+def fly_set_up(setups: Sequence[FlightSetup], *, batch_size: int = DEFAULT_BATCH_SIZE,
+               threads: int = DEFAULT_THREADS, numba_threads: int = 1) -> list[RunResult]:
+    """Fly set-up flights (:func:`~decm_mj.experiments.flight.set_up`) and return one
+    RunResult each, in order: those whose built controller the batch accepts in batches
+    of at most ``batch_size`` flights of one layout, ``threads`` batches at a time (each on
+    its own thread: the compiled control steps and MuJoCo's batch release the GIL;
+    ``numba_threads`` threads inside each batch's control step), the others through
+    the unbatched loop one by one
+    (:func:`~decm_mj.experiments.flight.closed_loop`)."""
+    check_batch_options(batch_size, threads)
+    results: list[RunResult | None] = [None] * len(setups)
     groups: dict[tuple, list[int]] = {}
-    for i, f in enumerate(resolved):
-        if batch_obstacle(f) is None:
-            groups.setdefault(_group_key(f), []).append(i)
+    for i, s in enumerate(setups):
+        if batch_loop.batch_obstacle(s.controller, s.config, s.options) is None:
+            groups.setdefault(_group_key(s), []).append(i)
         else:
-            results[i] = _unbatched(f)
-    chunks = []
-    for members in groups.values():
-        # at most batch_size flights each, as many chunks as a multiple of the threads (when
-        # there are flights enough), even sizes: no thread idles while another flies two
-        n_chunks = -(-len(members) // batch_size)
-        n_chunks = min(len(members), -(-n_chunks // threads) * threads)
-        size = -(-len(members) // n_chunks)
-        chunks += [members[j:j + size] for j in range(0, len(members), size)]
+            results[i] = closed_loop(s)
+    chunks = [c for members in groups.values()
+              for c in even_chunks(members, batch_size, threads)]
 
-    def fly(chunk: list[int]) -> None:
-        for i, r in zip(chunk, fly_group([resolved[i] for i in chunk],
+    def fly_chunk(chunk: list[int]) -> None:
+        for i, r in zip(chunk, fly_group([setups[i] for i in chunk],
                                          numba_threads=numba_threads), strict=True):
             results[i] = r
 
-    if threads == 1 or len(chunks) == 1:
+    if threads == 1 or len(chunks) <= 1:
         for chunk in chunks:
-            fly(chunk)
+            fly_chunk(chunk)
     else:
         with ThreadPoolExecutor(min(threads, len(chunks))) as pool:
-            for future in [pool.submit(fly, chunk) for chunk in chunks]:
+            for future in [pool.submit(fly_chunk, chunk) for chunk in chunks]:
                 future.result()
     return results  # type: ignore[return-value]
 
 
-def _unbatched(flight: ResolvedFlight) -> RunResult:
-    """Today's path for a flight the batch does not fly."""
-    return run_flight(flight.settings)
+def fly_batch(flights: Sequence[Flight | RunSettings], *,
+              batch_size: int = DEFAULT_BATCH_SIZE, threads: int = DEFAULT_THREADS,
+              numba_threads: int = 1,
+              limits: ResourceLimits | None = DEFAULT_LIMITS) -> list[RunResult]:
+    """Fly every flight (RunSettings are resolved first) and return one RunResult each, in
+    order: the flights :func:`batch_obstacle` accepts set up once and flown by
+    :func:`fly_set_up`, the others one by one through
+    :func:`~decm_mj.experiments.flight.fly`; ``limits``: each flight's estimated memory and
+    compute (None: not checked). A flight whose user code raised has its exception in
+    ``RunResult.error`` (the partial rollout kept), as run_flight reports it."""
+    check_batch_options(batch_size, threads)
+    resolved = [f if isinstance(f, Flight) else resolve(f) for f in flights]
+    results: list[RunResult | None] = [None] * len(resolved)
+    batched = []
+    for i, f in enumerate(resolved):
+        if batch_obstacle(f) is None:
+            batched.append(i)
+        else:
+            results[i] = fly(f, limits)
+    setups = [set_up(resolved[i], limits, warm=False) for i in batched]
+    for i, r in zip(batched, fly_set_up(setups, batch_size=batch_size, threads=threads,
+                                        numba_threads=numba_threads), strict=True):
+        results[i] = r
+    return results  # type: ignore[return-value]
 
 
-__all__ = ["DEFAULT_BATCH_SIZE", "DEFAULT_THREADS", "TIMING_FIELDS", "ResolvedFlight",
-           "batch_obstacle", "finish_flight", "fly_batch", "fly_group", "resolve_flight"]
+__all__ = ["DEFAULT_BATCH_SIZE", "DEFAULT_THREADS", "TIMING_FIELDS", "batch_group",
+           "batch_obstacle", "check_batch_options", "even_chunks", "fly_batch", "fly_group",
+           "fly_set_up"]

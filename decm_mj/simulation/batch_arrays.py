@@ -44,10 +44,6 @@ class BatchItem:
 def batch_obstacle(controller, config: SimulationConfig, options: SimulationOptions
                    ) -> str | None:
     """Why this flight cannot be batched (one sentence), or None when it can."""
-    if config.backend != "mujoco":
-        return f"backend {config.backend!r}: the batch steps MuJoCo only"
-    if not config.contacts:
-        return "contacts off: the geometric crash test runs in the unbatched loop"
     if type(controller) is not ContractionController:
         return f"controller {getattr(controller, 'name', controller)!r} has no compiled step"
     if controller.name == "ad-ccm":
@@ -55,6 +51,17 @@ def batch_obstacle(controller, config: SimulationConfig, options: SimulationOpti
     learned = controller.learned_model
     if learned is not None and not hasattr(learned, "numba_params"):
         return "the learned model has no compiled kernel"
+    return simulation_obstacle(config, options)
+
+
+def simulation_obstacle(config: SimulationConfig, options: SimulationOptions) -> str | None:
+    """Why a flight of this configuration cannot be batched whatever its controller (one
+    sentence: the backend, the crash test, a progress bar, a disturbance field the batch
+    has no compiled form of), or None."""
+    if config.backend != "mujoco":
+        return f"backend {config.backend!r}: the batch steps MuJoCo only"
+    if not config.contacts:
+        return "contacts off: the geometric crash test runs in the unbatched loop"
     if options.progress:
         return "a progress bar is shown by the unbatched loop only"
     try:
@@ -341,4 +348,4 @@ class _Buffers:
         return sum(a.nbytes for a in self.arrays.values())
 
 
-__all__ = ["BatchItem", "NotBatchable", "batch_obstacle", "layout_key"]
+__all__ = ["BatchItem", "NotBatchable", "batch_obstacle", "layout_key", "simulation_obstacle"]

@@ -53,6 +53,7 @@ from decm_mj.simulation.batch_arrays import (
     _Flights,
     batch_obstacle,
     layout_key,
+    simulation_obstacle,
 )
 from decm_mj.simulation.closed_loop import _MAX_ERROR_AFTER, _SETTLED_AFTER
 from decm_mj.simulation.interrupt import INTERRUPT_FLAG
@@ -393,4 +394,4 @@ def _fill_log(fl: _Flights, f: int) -> None:
 
 
 __all__ = ["BatchItem", "BatchOutcome", "NotBatchable", "batch_obstacle", "fly_simulations",
-           "layout_key"]
+           "layout_key", "simulation_obstacle"]
