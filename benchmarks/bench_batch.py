@@ -1,20 +1,20 @@
 """The batched closed loop against today's process pool, bare mj_step and itself (tables).
 
     nice -n 10 .venv/bin/python benchmarks/bench_batch.py [--rounds 2] [--samples 22]
-        [--duration S] [--batch-size 32] [--threads 2] [--sections campaign sweep memory]
+        [--duration S] [--batch-size 16] [--threads 1] [--sections campaign sweep memory]
 
 Sections:
 
 * ``campaign``: one campaign (tasks 1-3, ``--samples`` random starts each: --seed and
   --start-noise 0.5 m, DE-CCM with --law cancel, the planned duration unless
-  ``--duration``) flown ``--rounds`` times through today's process pool (``run_campaign``,
-  2 local workers, record none) and through the batched loop (``fly_batch``, then every
-  flight written and stored as the pool's driver stores it: write_outputs, store_result,
-  the results table), interleaved pool / batch / pool / batch so the machine's load falls
-  on both; bare ``mj_step`` (a Python loop on one MjData of the project's MJCF) measured
-  between them. Prints flights per minute of each, their ratio, and the batched loop's
-  flight-steps per second per core (physics steps of the campaign / its wall time / the
-  threads) against bare mj_step's steps per second on one core.
+  ``--duration``) flown ``--rounds`` times through ``run_campaign`` on 2 local workers
+  (record none) without batches and with them (``batch_size=--batch-size``,
+  ``batch_threads=--threads``: each worker flies a batch at a time), interleaved pool /
+  batch / pool / batch so the machine's load falls on both; bare ``mj_step`` (a Python
+  loop on one MjData of the project's MJCF) measured between them. Prints flights per
+  minute of each, their ratio, and the batched campaign's flight-steps per second per
+  core (physics steps of the campaign / its wall time / the 2 workers) against bare
+  mj_step's steps per second on one core.
 * ``sweep``: the batched loop alone (its batches set up first, result assembly not timed):
   flight-steps per second, and per core against bare mj_step measured just before, for
   batch sizes and 1 or 2 threads (``--sweep-flights`` flights of task 1, DE-CCM cancel,
@@ -34,7 +34,6 @@ The machine may be shared: the load average is printed with the numbers.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import statistics
 import tempfile
@@ -46,14 +45,12 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco
 
-from decm_mj.experiments.batch_flights import fly_batch, resolve_flight
+from decm_mj.experiments.batch_flights import fly_batch
 from decm_mj.experiments.campaign import run_campaign
-from decm_mj.experiments.campaign.flights import code_version, flight_hash, store_result
 from decm_mj.experiments.campaign.spec import expand
-from decm_mj.experiments.campaign.store import write_results
-from decm_mj.experiments.flight import write_outputs
+from decm_mj.experiments.flight import set_up
+from decm_mj.experiments.resolve import resolve
 from decm_mj.experiments.settings import RunSettings
-from decm_mj.fileio import json_default
 from decm_mj.simulation.mjcf import compile_model
 
 
@@ -66,26 +63,16 @@ def campaign_spec(samples: int, duration: float | None) -> dict:
             "random": {"samples": samples, "sampling_seed": 2026, "seed": [0, 999999]}}
 
 
-def batched_campaign(spec: dict, out: Path, batch_size: int, threads: int) -> dict:
-    """The campaign through fly_batch, each flight written and stored as the pool's driver
-    does (write_outputs into a temporary folder, store_result, the results table)."""
-    campaign = expand(spec)
-    flights = list(campaign.flights)
-    addresses = [flight_hash(s) for s in flights]
-    results = fly_batch(flights, batch_size=batch_size, threads=threads)
-    rows = {}
-    for i, r in enumerate(results):
-        with tempfile.TemporaryDirectory(prefix="decm-mj-flight-") as tmp:
-            summary = write_outputs(r, tmp, recording=False)
-            files = {"summary.json": (Path(tmp) / "summary.json").read_bytes()}
-        result = {"summary": json.loads(json.dumps(summary, default=json_default)),
-                  "error": None if r.error is None else f"{type(r.error).__name__}: {r.error}",
-                  "files": files, "code_version": code_version(), "worker": "batch",
-                  "wall_time_s": r.summary.get("wall_time_s")}
-        rows[i] = store_result(out, i, addresses[i], flights[i], result)
-    write_results(out, rows, [None] * len(flights), log=lambda *_: None)
-    return {"rows": [rows[i] for i in sorted(rows)],
-            "steps": sum(int(r.summary["physics_steps"]) for r in results)}
+def resolve_flight(settings: RunSettings):
+    """The flight set up as ``fly`` sets it up (plan, controller, configuration), no warm-up."""
+    return set_up(resolve(settings), None, warm=False)
+
+
+def physics_steps(out: Path) -> int:
+    """The physics steps of a campaign's flights (its results table)."""
+    import pyarrow.parquet as pq
+
+    return int(sum(pq.read_table(out / "results.parquet")["physics_steps"].to_pylist()))
 
 
 def bare_mj_step(steps: int = 100_000) -> float:
@@ -122,18 +109,17 @@ def section_campaign(args) -> None:
         for name in ("pool2", "batch"):
             with tempfile.TemporaryDirectory(prefix="bench-batch-") as tmp:
                 tic = time.perf_counter()
-                if name == "pool2":
-                    table = run_campaign(spec, tmp, jobs=2, record="none", progress=False,
-                                         report=False, log=lambda *_: None)
-                    rows = table.to_pylist()
-                else:
-                    done = batched_campaign(spec, Path(tmp), args.batch_size, args.threads)
-                    rows = done["rows"]
+                options = {} if name == "pool2" else {"batch_size": args.batch_size,
+                                                       "batch_threads": args.threads}
+                table = run_campaign(spec, tmp, jobs=2, record="none", progress=False,
+                                     report=False, log=lambda *_: None, **options)
+                rows = table.to_pylist()
                 wall = time.perf_counter() - tic
+                steps = physics_steps(Path(tmp))
             fpm = 60 * len(rows) / wall
             (pool_fpm if name == "pool2" else batch_fpm).append(fpm)
             if name == "batch":
-                steps_per_s.append(done["steps"] / wall / args.threads)
+                steps_per_s.append(steps / wall / 2)  # 2 workers
             print(f"{r + 1:5d} {name:10s} {wall:7.1f} {fpm:11.1f} {os.getloadavg()[0]:5.1f} "
                   f"{_statuses(rows):>14s}")
             mj.append(bare_mj_step())
@@ -359,8 +345,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=2)
     parser.add_argument("--samples", type=int, default=22, help="random starts per task")
     parser.add_argument("--duration", type=float, default=None)
-    parser.add_argument("--batch-size", type=int, default=32)
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--batch-size", type=int, default=16)
+    parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--sweep-sizes", type=int, nargs="+", default=[8, 16, 32])
     parser.add_argument("--sweep-flights", type=int, default=32)
     parser.add_argument("--sweep-duration", type=float, default=3.0)

@@ -282,6 +282,13 @@ def _add_sweep(sub) -> None:
     p.add_argument("--max-runs", type=_positive_int("--max-runs"), default=DEFAULT_MAX_RUNS,
                    metavar="N", help="refuse a campaign of more flights, count (default: "
                                      f"{DEFAULT_MAX_RUNS})")
+    p.add_argument("--batch-size", type=_positive_int("--batch-size"), default=1, metavar="N",
+                   help="fly up to N flights that can share a batch together in one worker, "
+                        "on the batched closed loop (docs/batched-loop.md); the others fly "
+                        "alone in the same campaign; count (default: 1, no batches)")
+    p.add_argument("--batch-threads", type=_positive_int("--batch-threads"), default=1,
+                   metavar="T", help="MuJoCo batches flown at once in each worker, one "
+                                     "thread each, count (default: 1)")
     add_limit_arguments(p, "a campaign")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -379,7 +386,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         return sweep_command(args.spec, args.out, jobs=args.jobs, ray=args.ray,
                              record=args.record, max_runs=args.max_runs,
                              progress=not args.quiet,
-                             limits=ResourceLimits(args.max_memory_gb, args.max_hours))
+                             limits=ResourceLimits(args.max_memory_gb, args.max_hours),
+                             batch_size=args.batch_size, batch_threads=args.batch_threads)
     if args.command == "plugins":
         if args.plugins_action == "new":
             from decm_mj.commands.plugins import new_plugin_command

@@ -79,6 +79,21 @@ def test_a_sweep_builds_each_part_once_per_flight(tmp_path, counted):
     assert {k: counted[k] for k in KINDS} == dict.fromkeys(KINDS, 3)
 
 
+def test_a_batched_sweep_builds_each_part_once_per_flight(tmp_path, counted):
+    """The flights of a batch are resolved once and set up by the flight's own set-up:
+    grouping them, setting them up and flying them builds nothing again."""
+    from decm_mj.experiments.campaign import run_campaign
+    from decm_mj.experiments.store.batches import BATCHED
+
+    spec = {"base": {"task": "task1", "learning": "good", "duration": SHORT},
+            "grid": {"seed": [0, 1, 2]}}
+    table = run_campaign(spec, tmp_path / "sweep", inline=True, batch_size=3, progress=False,
+                         record="none", report=False, log=lambda *_: None)
+    assert table.num_rows == 3 and set(table["status"].to_pylist()) == {"ok"}
+    assert all(w.endswith(BATCHED) for w in table["worker"].to_pylist())
+    assert {k: counted[k] for k in KINDS} == dict.fromkeys(KINDS, 3)
+
+
 def test_run_settings_resolve_nothing(monkeypatch):
     """Constructing settings names no registry and reads no file: a name that cannot be
     resolved is refused by resolve, with its one-line message."""

@@ -14,10 +14,11 @@ from decm_mj.experiments.campaign import CampaignInterrupted, run_campaign
 
 
 def sweep_command(spec, out, *, jobs=None, ray=None, record="failed", max_runs=10_000,
-                  progress=True, limits=None) -> int:
+                  progress=True, limits=None, batch_size=1, batch_threads=1) -> int:
     try:
         table = run_campaign(spec, out, jobs=jobs, ray=ray, record=record, max_runs=max_runs,
-                             progress=progress, limits=limits)
+                             progress=progress, limits=limits, batch_size=batch_size,
+                             batch_threads=batch_threads)
     except CampaignInterrupted as exc:
         print(f"interrupted: {exc.table.num_rows} flights finished and kept in {out}; "
               f"run the same command to resume")

@@ -28,6 +28,7 @@ from pathlib import Path
 from decm_mj.experiments.budget import ResourceLimits, check_campaign
 from decm_mj.experiments.campaign.spec import DEFAULT_MAX_RUNS, Campaign, SpecError, expand
 from decm_mj.experiments.store.address import code_version
+from decm_mj.experiments.store.batches import BatchOptions
 from decm_mj.experiments.store.driver import fly_store
 from decm_mj.experiments.store.executors import PoolExecutor, executor_for
 from decm_mj.experiments.store.record_modes import RECORD_MODES
@@ -92,12 +93,16 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
                  jobs: int | None = None, ray: str | None = None, record: str = "failed",
                  max_runs: int = DEFAULT_MAX_RUNS, progress: bool = True,
                  report: bool = True, log=print, limits: ResourceLimits | None = None,
-                 inline: bool = False):
+                 inline: bool = False, batch_size: int = 1, batch_threads: int = 1):
     """Run a campaign into ``out_dir`` and return its results table (pyarrow.Table, one row
     per flight in campaign order). ``jobs``: local worker processes (default: the CPU
     count; with ``ray="local"`` the CPUs given to the local Ray instance); ``ray``: None
     (local pool), "local", "auto" or a cluster address; ``inline``: every flight in this
-    process, one after another; ``record``: which flights keep rollout.npz and
+    process, one after another; ``batch_size``: at most this many flights that can share
+    a batch fly together on the batched closed loop in one worker (1: none; the others fly
+    alone in the same campaign), ``batch_threads``: MuJoCo batches at once in a worker
+    (:mod:`~decm_mj.experiments.store.batches`; neither enters a flight's address or row);
+    ``record``: which flights keep rollout.npz and
     recording.rrd (none, failed: every flight whose status is not "ok", all); ``limits``:
     the estimated memory and compute refused (default
     :class:`~decm_mj.experiments.budget.ResourceLimits`). Raises SpecError for bad input,
@@ -107,22 +112,28 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
     from decm_mj.plugins import PluginError
 
     workers = check_executor(jobs, ray, record)
+    try:
+        batch = BatchOptions(batch_size, batch_threads)
+    except ValueError as exc:
+        raise SpecError(str(exc)) from None
     campaign = spec if isinstance(spec, Campaign) else expand(spec, max_runs=max_runs)
     if len(campaign) > max_runs:
         raise SpecError(f"campaign has {len(campaign)} flights, more than --max-runs {max_runs}")
     flights = campaign.resolved
-    check_campaign(flights, limits or ResourceLimits(), concurrent=workers)
+    executor = executor_for(workers, ray, inline=inline, num_cpus=jobs, batch=batch)
+    concurrent = batch.flights_at_once(workers) if batch.enabled else workers
+    check_campaign(flights, limits or ResourceLimits(), concurrent=concurrent)
     tic = time.perf_counter()
     addresses = [flight_address(f) for f in flights]
     check_distinct(campaign, addresses)
     out = check_out_dir(out_dir)
-    executor = executor_for(workers, ray, inline=inline, num_cpus=jobs)
 
     def started(run) -> None:
         log(f"campaign {campaign.name}: {len(campaign)} flights, {len(run.resumed)} finished "
             f"earlier, {len(campaign) - len(run.resumed)} to fly on {executor.label} -> "
             f"{out.resolve()}")
-        _write_meta(out, campaign, ray=ray, jobs=workers, record=record)
+        _write_meta(out, campaign, ray=ray, jobs=workers, record=record,
+                    batch_size=batch.size, batch_threads=batch.threads)
 
     try:
         run = fly_store(flights, out, executor, record=record, progress=progress, log=log,
@@ -143,7 +154,8 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
                   "wall_time_s": wall, "executor": executor.label,
                   "interrupted": run.interrupted}
     _write_meta(out, campaign, invocation, ray=ray, jobs=workers, record=record,
-                wall_time_s=wall, finished=len(run.rows), interrupted=run.interrupted)
+                batch_size=batch.size, batch_threads=batch.threads, wall_time_s=wall,
+                finished=len(run.rows), interrupted=run.interrupted)
     if run.interrupted:
         raise CampaignInterrupted(table)
     return table

@@ -44,6 +44,13 @@ import threading
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
 
+from decm_mj.experiments.store.batches import (
+    NO_BATCHES,
+    BatchOptions,
+    fly_work,
+    plan_work,
+    split_work,
+)
 from decm_mj.experiments.store.worker import crashed_result, fly_job
 from decm_mj.simulation.interrupt import interrupt_requested
 
@@ -60,6 +67,8 @@ Job = tuple[object, tuple]
 OnResult = Callable[[object, dict], None]
 #: The result of a job whose worker died (the exception in, a result out).
 OnCrash = Callable[[BaseException], dict]
+#: The smaller jobs that replace a job whose worker died (None: the job itself again).
+OnSplit = Callable[[object, tuple], "list[Job] | None"]
 
 
 class RayUnavailable(ConnectionError):
@@ -100,9 +109,11 @@ def run_inline(jobs: Sequence[Job], on_result: OnResult, fn: Callable = fly_job)
 
 
 def run_local(jobs: Sequence[Job], workers: int, on_result: OnResult, fn: Callable = fly_job,
-              crashed: OnCrash = crashed_result) -> None:
+              crashed: OnCrash = crashed_result, split: OnSplit | None = None) -> None:
     """Run the jobs ``fn(*args)`` in ``workers`` spawned processes (see the module
-    docstring); a job caught in :data:`ATTEMPTS` pool breaks gets ``crashed(exc)``."""
+    docstring); a job caught in :data:`ATTEMPTS` pool breaks gets ``crashed(exc)``; a job
+    that ``split(key, args)`` cuts into smaller jobs (a batch of flights) is replaced by
+    them at its first break."""
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -111,6 +122,18 @@ def run_local(jobs: Sequence[Job], workers: int, on_result: OnResult, fn: Callab
     ctx = multiprocessing.get_context("spawn")
     pending: deque[Job] = deque(jobs)
     breaks: Counter = Counter()
+
+    def requeue(key, args, exc: BaseException | None) -> None:
+        parts = None if split is None else split(key, args)
+        if parts:  # a batch caught in a break: its flights again, one job each
+            pending.extendleft(reversed(parts))
+            return
+        breaks[key] += 1
+        if exc is not None and breaks[key] >= ATTEMPTS:
+            on_result(key, crashed(exc))
+        else:
+            pending.appendleft((key, args))
+
     while pending:
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                    initializer=_local_worker_init)
@@ -128,17 +151,12 @@ def run_local(jobs: Sequence[Job], workers: int, on_result: OnResult, fn: Callab
                         result = future.result()
                     except BrokenProcessPool as exc:
                         broken = True
-                        breaks[key] += 1
-                        if breaks[key] >= ATTEMPTS:
-                            on_result(key, crashed(exc))
-                        else:
-                            pending.appendleft((key, args))
+                        requeue(key, args, exc)
                     else:
                         on_result(key, result)
             if broken:  # the rest of the in-flight jobs went down with the pool
                 for key, args in futures.values():
-                    breaks[key] += 1
-                    pending.appendleft((key, args))
+                    requeue(key, args, None)
         except BaseException:
             _terminate(pool)
             pool.shutdown(wait=False, cancel_futures=True)
@@ -222,28 +240,43 @@ def shutdown_ray() -> None:
 
 
 def run_ray(jobs: Sequence[Job], address: str, on_result: OnResult, *,
-            num_cpus: int | None = None, plan_files: dict | None = None) -> None:
-    """Run the jobs as Ray tasks (one CPU each); ``plan_files`` (the driver's plans, bytes)
-    go to every task once through the object store."""
+            num_cpus: int | None = None, plan_files: dict | None = None,
+            fn: Callable = fly_job, crashed: OnCrash = crashed_result,
+            split: OnSplit | None = None, cpus: Callable[[tuple], int] | None = None) -> None:
+    """Run the jobs ``fn(*args, plan_files)`` as Ray tasks (``cpus(args)`` CPUs each, one
+    by default); ``plan_files`` (the driver's plans, bytes) go to every task once through
+    the object store. A task whose worker died is retried up to :data:`ATTEMPTS` times,
+    then gets ``crashed(exc)``; a job that ``split(key, args)`` cuts into smaller jobs (a
+    batch of flights) is not retried but replaced by them."""
     ray = _ray()
     started = connect_ray(address, num_cpus)
     in_flight: dict = {}
     try:
-        remote = ray.remote(num_cpus=1, max_retries=ATTEMPTS - 1)(fly_job)
+        remote = ray.remote(num_cpus=1, max_retries=ATTEMPTS - 1)(fn)
         plans_ref = ray.put(plan_files or {})
         limit = max(2, 2 * int(ray.cluster_resources().get("CPU", 1)))
         pending: deque[Job] = deque(jobs)
         while pending or in_flight:
             while pending and len(in_flight) < limit:
                 key, args = pending.popleft()
-                in_flight[remote.remote(*args, plans_ref)] = key
+                options = {}
+                if split is not None and split(key, args):
+                    options["max_retries"] = 0
+                if cpus is not None:
+                    options["num_cpus"] = cpus(args)
+                task = remote.options(**options) if options else remote
+                in_flight[task.remote(*args, plans_ref)] = (key, args)
             ready, _ = ray.wait(list(in_flight), num_returns=1)
             for ref in ready:
-                key = in_flight.pop(ref)
+                key, args = in_flight.pop(ref)
                 try:
                     result = ray.get(ref)
-                except Exception as exc:  # a task whose worker died ATTEMPTS times
-                    result = crashed_result(exc)
+                except Exception as exc:  # a task whose worker died
+                    parts = None if split is None else split(key, args)
+                    if parts:
+                        pending.extendleft(reversed(parts))
+                        continue
+                    result = crashed(exc)
                 on_result(key, result)
     except BaseException:
         for ref in in_flight:
@@ -262,14 +295,38 @@ def _flight_jobs(jobs: Sequence[FlightJob]) -> list[Job]:
     return [(i, (flight, record)) for i, flight, record in jobs]
 
 
+def _per_flight(on_result: OnResult) -> OnResult:
+    """on_result of a work (:mod:`~decm_mj.experiments.store.batches`): one call per flight
+    (a crashed work's one result for each of its flights)."""
+    def deliver(key: tuple[int, ...], result) -> None:
+        if isinstance(result, dict):
+            for i in key:
+                on_result(i, result)
+        else:
+            for i, r in result:
+                on_result(i, r)
+    return deliver
+
+
+def _work_cpus(args) -> int:
+    batch, threads = args
+    return threads if len(batch) > 1 else 1
+
+
 class InlineExecutor:
     """Every job in this process, one after another (``decm-mj demo``: each flight's own
-    progress bar, and Ctrl-C ends the flight at its next control sample)."""
+    progress bar, and Ctrl-C ends the flight at its next control sample); ``batch``: the
+    flights that can share a batch fly in batches
+    (:class:`~decm_mj.experiments.store.batches.BatchOptions`; default: none)."""
 
     workers = 1
     label = "this process"
     #: the flights show their own progress bars (the driver shows none)
     flight_progress = True
+
+    def __init__(self, batch: BatchOptions = NO_BATCHES) -> None:
+        self.batch = batch
+        self.label = self._label("this process")
 
     def __enter__(self) -> InlineExecutor:
         return self
@@ -277,23 +334,41 @@ class InlineExecutor:
     def __exit__(self, *exc) -> None:
         return None
 
+    @property
+    def flights_at_once(self) -> int:
+        """How many flights are in memory at once (the memory estimate's concurrency)."""
+        return self.batch.flights_at_once(self.workers) if self.batch.enabled else self.workers
+
+    def _label(self, base: str) -> str:
+        if not self.batch.enabled:
+            return base
+        return (f"{base}, batches of up to {self.batch.size} flights "
+                f"({self.batch.threads} thread(s) each)")
+
     def run(self, fn: Callable, jobs: Sequence[Job], on_result: OnResult,
             crashed: OnCrash = crashed_result) -> None:
         run_inline(jobs, on_result, fn=fn)
 
     def fly(self, jobs: Sequence[FlightJob], on_result: OnResult) -> None:
-        self.run(fly_job, _flight_jobs(jobs), on_result)
+        if not self.batch.enabled:
+            self.run(fly_job, _flight_jobs(jobs), on_result)
+            return
+        run_inline(plan_work(jobs, self.batch, self.workers), _per_flight(on_result),
+                   fn=fly_work)
 
 
 class PoolExecutor(InlineExecutor):
     """``workers`` spawned local processes (:func:`run_local`); one worker: this process's
-    plans inline, the flights still in a worker (its environment, Ctrl-C to the driver)."""
+    plans inline, the flights still in a worker (its environment, Ctrl-C to the driver).
+    With ``batch``, each worker gets a batch of flights at a time (a batch whose worker dies
+    flies again one flight per job)."""
 
     flight_progress = False
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, batch: BatchOptions = NO_BATCHES) -> None:
+        super().__init__(batch)
         self.workers = workers
-        self.label = f"{workers} local worker(s)"
+        self.label = self._label(f"{workers} local worker(s)")
 
     def run(self, fn: Callable, jobs: Sequence[Job], on_result: OnResult,
             crashed: OnCrash = crashed_result) -> None:
@@ -302,16 +377,28 @@ class PoolExecutor(InlineExecutor):
         elif jobs:
             run_local(jobs, min(self.workers, len(jobs)), on_result, fn=fn, crashed=crashed)
 
+    def fly(self, jobs: Sequence[FlightJob], on_result: OnResult) -> None:
+        if not self.batch.enabled:
+            self.run(fly_job, _flight_jobs(jobs), on_result)
+            return
+        works = plan_work(jobs, self.batch, self.workers)
+        if works:
+            run_local(works, min(self.workers, len(works)), _per_flight(on_result),
+                      fn=fly_work, split=split_work)
+
 
 class RayExecutor(PoolExecutor):
     """The flights as Ray tasks at ``address`` (:func:`run_ray`; ``num_cpus``: the CPUs of a
     local instance), the plans on ``workers`` local processes (plans are made on the
-    driver's machine; each task gets the driver's plan files)."""
+    driver's machine; each task gets the driver's plan files). With ``batch``, a task flies
+    a batch of flights on as many CPUs as its threads (a batch whose worker dies is not
+    retried: its flights fly again one per task)."""
 
-    def __init__(self, address: str, workers: int, num_cpus: int | None = None) -> None:
-        super().__init__(workers)
+    def __init__(self, address: str, workers: int, num_cpus: int | None = None,
+                 batch: BatchOptions = NO_BATCHES) -> None:
+        super().__init__(workers, batch)
         self.address, self.num_cpus, self._started = address, num_cpus, False
-        self.label = f"Ray ({address})"
+        self.label = self._label(f"Ray ({address})")
 
     def __enter__(self) -> RayExecutor:
         self._started = connect_ray(self.address, self.num_cpus)
@@ -325,19 +412,31 @@ class RayExecutor(PoolExecutor):
     def fly(self, jobs: Sequence[FlightJob], on_result: OnResult) -> None:
         from decm_mj.experiments.store.plans import driver_plan_files
 
-        run_ray(_flight_jobs(jobs), self.address, on_result, num_cpus=self.num_cpus,
-                plan_files=driver_plan_files([flight for _, flight, _ in jobs]))
+        plan_files = driver_plan_files([flight for _, flight, _ in jobs])
+        if not self.batch.enabled:
+            run_ray(_flight_jobs(jobs), self.address, on_result, num_cpus=self.num_cpus,
+                    plan_files=plan_files)
+            return
+        run_ray(plan_work(jobs, self.batch, self._ray_workers()), self.address,
+                _per_flight(on_result), num_cpus=self.num_cpus, plan_files=plan_files,
+                fn=fly_work, split=split_work, cpus=_work_cpus)
+
+    def _ray_workers(self) -> int:
+        """How many batches fly at once: the cluster's CPUs over the threads per batch."""
+        import ray
+
+        return max(1, int(ray.cluster_resources().get("CPU", 1)) // self.batch.threads)
 
 
 def executor_for(workers: int, ray: str | None = None, *, inline: bool = False,
-                 num_cpus: int | None = None):
+                 num_cpus: int | None = None, batch: BatchOptions = NO_BATCHES):
     """The executor of the commands' flags: this process (``inline``), Ray at ``ray``, or
-    ``workers`` local processes."""
+    ``workers`` local processes; ``batch``: how flights are batched (default: not)."""
     if inline:
-        return InlineExecutor()
+        return InlineExecutor(batch)
     if ray is not None:
-        return RayExecutor(ray, workers, num_cpus)
-    return PoolExecutor(workers)
+        return RayExecutor(ray, workers, num_cpus, batch)
+    return PoolExecutor(workers, batch)
 
 
 __all__ = ["ATTEMPTS", "RAY_CONNECT_TIMEOUT_S", "WORKER_ENV", "FlightJob", "InlineExecutor",

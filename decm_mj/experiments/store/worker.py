@@ -35,6 +35,37 @@ def install_plans(plan_files: Mapping[str, bytes] | None) -> None:
             atomic_write(Path(cache.write_dir) / name, blob)
 
 
+def error_text(exc: BaseException) -> str:
+    """How a result states an exception: its type, message and the last frames."""
+    return f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=8)}"
+
+
+def job_result(summary: dict | None, error: str | None, files: Mapping[str, bytes],
+               tic: float) -> dict:
+    """A flight's result as the driver stores it (:func:`fly_job`'s keys); ``tic``: the
+    job's start (``time.perf_counter()``)."""
+    return {"summary": summary, "error": error, "files": dict(files),
+            "code_version": code_version(), "worker": f"{socket.gethostname()}:{os.getpid()}",
+            "wall_time_s": time.perf_counter() - tic}
+
+
+def result_of(run, record: str, tic: float) -> dict:
+    """The result of a flown flight (a RunResult): its summary and the files of its record
+    mode made in memory; an exception while making them is the flight's error."""
+    from decm_mj.experiments.flight_files import flight_files
+
+    summary, error, files = None, None, {}
+    try:
+        if run.error is not None:
+            error = f"{type(run.error).__name__}: {run.error}"
+        rollout, recording = kept_files(record, run.summary.get("status"), error)
+        summary, files = flight_files(run, recording=recording, rollout=rollout)
+        summary["total_wall_time_s"] = time.perf_counter() - tic
+    except Exception as exc:
+        summary, error = None, error_text(exc)
+    return job_result(summary, error, files, tic)
+
+
 def fly_job(flight: Flight, record: str, plan_files: Mapping[str, bytes] | None = None
             ) -> dict:
     """Fly one flight (``record``: a RECORD_MODES value, or ROLLOUT_ONLY) and return
@@ -43,23 +74,14 @@ def fly_job(flight: Flight, record: str, plan_files: Mapping[str, bytes] | None 
     the summary when the flight made one). The store's driver checked the resource limits
     before any flight."""
     from decm_mj.experiments.flight import fly
-    from decm_mj.experiments.flight_files import flight_files
 
     tic = time.perf_counter()
-    summary, error, files = None, None, {}
     try:
         install_plans(plan_files)
-        result = fly(flight, limits=None)
-        if result.error is not None:
-            error = f"{type(result.error).__name__}: {result.error}"
-        rollout, recording = kept_files(record, result.summary.get("status"), error)
-        summary, files = flight_files(result, recording=recording, rollout=rollout)
-        summary["total_wall_time_s"] = time.perf_counter() - tic
+        run = fly(flight, limits=None)
     except Exception as exc:
-        error = f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=8)}"
-    return {"summary": summary, "error": error, "files": files, "code_version": code_version(),
-            "worker": f"{socket.gethostname()}:{os.getpid()}",
-            "wall_time_s": time.perf_counter() - tic}
+        return job_result(None, error_text(exc), {}, tic)
+    return result_of(run, record, tic)
 
 
 def crashed_result(exc: BaseException) -> dict:
@@ -91,4 +113,5 @@ def crashed_plan(exc: BaseException) -> dict:
             "reason": f"the worker process died ({type(exc).__name__}: {exc})"}
 
 
-__all__ = ["crashed_plan", "crashed_result", "fly_job", "install_plans", "plan_job"]
+__all__ = ["crashed_plan", "crashed_result", "error_text", "fly_job", "install_plans",
+           "job_result", "plan_job", "result_of"]
