@@ -95,7 +95,7 @@ def _readonly(a: np.ndarray) -> np.ndarray:
 
 
 def _shapes(n, ctrls, loops, programs, S, L, learned, configs) -> dict:
-    """The shape of every array of a batch of n flights (batch_kernels.ARRAYS)."""
+    """The shape of every array of a batch of n flights (batch_layout.ARRAYS)."""
     c0 = ctrls[0]
     sv0 = c0.solver
     mlp, mlp_table = learned
@@ -310,13 +310,13 @@ class _Flights:
         self.tab_start = k
 
 
-#: The dtype of each buffer group of batch_kernels.ARRAYS.
+#: The dtype of each buffer group of batch_layout.ARRAYS.
 _DTYPES = {"F": np.float64, "I": np.int64, "U": np.uint8, "R": np.float64, "RI": np.int64}
 
 
 class _Buffers:
     """The flat buffers of a batch (:mod:`decm_mj.simulation.batch_kernels`): one per
-    group of :data:`~decm_mj.simulation.batch_kernels.ARRAYS`, each array a view at an
+    group of :data:`~decm_mj.simulation.batch_layout.ARRAYS`, each array a view at an
     offset aligned to 64 bytes; ``spec`` (A_COUNT, 6) their offsets and shapes; ``args`` the
     buffers as the kernels take them (R and RI read-only views)."""
 

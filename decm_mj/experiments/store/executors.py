@@ -334,11 +334,6 @@ class InlineExecutor:
     def __exit__(self, *exc) -> None:
         return None
 
-    @property
-    def flights_at_once(self) -> int:
-        """How many flights are in memory at once (the memory estimate's concurrency)."""
-        return self.batch.flights_at_once(self.workers) if self.batch.enabled else self.workers
-
     def _label(self, base: str) -> str:
         if not self.batch.enabled:
             return base
