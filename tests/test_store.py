@@ -6,6 +6,7 @@ the readable names (``names.json``, ``by-name/``); ``make demo``'s recordings (s
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 import sys
@@ -206,3 +207,17 @@ def test_ctrl_c_in_the_demo_keeps_the_finished_flights_and_the_rerun_resumes(tmp
     assert printed == ["task1", "task2", "task3"]  # task1 was not flown again
     assert "task1: already flown" in capsys.readouterr().out
     assert all((out / f"task{i}.rrd").is_file() for i in (1, 2, 3))
+
+
+def test_executors_leave_the_callers_numba_thread_count_alone(monkeypatch):
+    """numba re-reads NUMBA_NUM_THREADS at every compilation and refuses a new value once its
+    threads run: the driver never changes it (an in-process sweep followed by a compilation
+    failed); the spawned workers get 1."""
+    from decm_mj.experiments.store.executors import run_inline, run_local
+
+    monkeypatch.delenv("NUMBA_NUM_THREADS", raising=False)
+    seen: dict = {}
+    run_inline([("inline", ("NUMBA_NUM_THREADS",))], seen.__setitem__, fn=os.getenv)
+    run_local([("pool", ("NUMBA_NUM_THREADS",))], 1, seen.__setitem__, fn=os.getenv)
+    assert seen == {"inline": None, "pool": "1"}
+    assert "NUMBA_NUM_THREADS" not in os.environ

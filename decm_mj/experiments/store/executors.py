@@ -40,6 +40,7 @@ import logging
 import os
 import signal
 import socket
+import sys
 import threading
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
@@ -85,8 +86,19 @@ def worker_env() -> dict[str, str]:
     return env
 
 
+#: What the driver sets in its own environment for its spawned workers to inherit: the BLAS
+#: pools' sizes, read when a library loads, so the running driver is not affected. numba's
+#: pool size is not among them: numba re-reads NUMBA_NUM_THREADS at every compilation and
+#: refuses a new value once its threads run, so changing it in a process that may have run
+#: a parallel kernel breaks its next compilation. Workers set it in their initializer.
+INHERITED_ENV = {k: v for k, v in WORKER_ENV.items() if k != "NUMBA_NUM_THREADS"}
+
+
 def _local_worker_init() -> None:
     os.environ.update(WORKER_ENV)
+    numba = sys.modules.get("numba")
+    if numba is not None:  # imported while the initializer was unpickled: no thread yet
+        numba.core.config.reload_config()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
@@ -99,9 +111,9 @@ def _terminate(pool) -> None:
 
 
 def run_inline(jobs: Sequence[Job], on_result: OnResult, fn: Callable = fly_job) -> None:
-    """Run the jobs in this process, in order; after Ctrl-C (the flag of
-    :mod:`decm_mj.simulation.interrupt`) no further job starts (KeyboardInterrupt)."""
-    os.environ.update(WORKER_ENV)
+    """Run the jobs in this process, in order (its environment is left as it is); after
+    Ctrl-C (the flag of :mod:`decm_mj.simulation.interrupt`) no further job starts
+    (KeyboardInterrupt)."""
     for key, args in jobs:
         if interrupt_requested():
             raise KeyboardInterrupt
@@ -118,7 +130,7 @@ def run_local(jobs: Sequence[Job], workers: int, on_result: OnResult, fn: Callab
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
-    os.environ.update(WORKER_ENV)  # inherited by the spawned workers
+    os.environ.update(INHERITED_ENV)  # inherited by the spawned workers
     ctx = multiprocessing.get_context("spawn")
     pending: deque[Job] = deque(jobs)
     breaks: Counter = Counter()
