@@ -17,6 +17,13 @@ field, set by the engine, not a setting):
   starts). Each setting is drawn from its own stream (``sampling_seed`` and the setting's
   name), sample-major over the grid points, so a SPEC with fewer samples draws a prefix of
   the same values;
+* ``[variants.NAME]`` (optional): named sets of settings, each flown as one value of the
+  grid axis ``variant`` (every variant in written order, as the first axis; or the names a
+  ``variant = [...]`` axis of ``[grid]`` lists, in its place): a controller with its own
+  settings (``law = "cancel"``) beside a plugin controller that has no ``law``. A variant's
+  settings enter its flights' settings (and so their addresses) like any other; the name is
+  the flights' label in the report and the ``variant`` column of the results table. A
+  setting given in a variant may not be given in [base], [grid] or [random];
 * optional top-level ``name`` and ``description`` (strings).
 
 Each value is read by its setting's kind, as every other entry point reads it
@@ -56,7 +63,9 @@ from decm_mj.experiments.settings import RunSettings, declaration, read_value, s
 DEFAULT_MAX_RUNS = 10_000
 #: RunSettings fields a SPEC may not set: the output ones (the engine sets them).
 ENGINE_FIELDS = setting_names(output=True)
-_TOP_KEYS = ("base", "grid", "random", "name", "description")
+_TOP_KEYS = ("base", "grid", "random", "variants", "name", "description")
+#: The grid axis of the [variants] tables (not a run setting).
+VARIANT_AXIS = "variant"
 _RANDOM_KEYS = ("samples", "sampling_seed", "shared_across")
 
 
@@ -68,7 +77,8 @@ class SpecError(ValueError):
 class Campaign:
     """An expanded SPEC: ``flights`` in campaign order (their settings), ``resolved`` the
     same flights resolved, ``axes`` the names of the grid and random settings (the columns
-    that vary), ``spec`` the parsed SPEC (a plain dict)."""
+    that vary; ``variant`` for the [variants] axis), ``spec`` the parsed SPEC (a plain dict),
+    ``variants`` each flight's variant name (empty without [variants])."""
 
     name: str
     description: str
@@ -76,9 +86,22 @@ class Campaign:
     axes: tuple[str, ...]
     spec: dict
     resolved: tuple[Flight, ...] = ()
+    variants: tuple[str, ...] = ()
+    drawn: tuple[str, ...] = ()
 
     def __len__(self) -> int:
         return len(self.flights)
+
+    @property
+    def grid_axes(self) -> tuple[str, ...]:
+        """The axes of the grid (the random draws' settings left out): the axes it crosses."""
+        return self.axes[:len(self.axes) - len(self.drawn)]
+
+    def axis_value(self, index: int, axis: str):
+        """Flight ``index``'s value of ``axis`` (its variant's name for ``variant``)."""
+        if axis == VARIANT_AXIS:
+            return self.variants[index] if self.variants else None
+        return getattr(self.flights[index], axis)
 
 
 #: The SPEC keys: one per run setting (the output ones excepted).
@@ -264,7 +287,7 @@ def _tables(data: dict) -> dict[str, dict]:
         if key in data and not isinstance(data[key], str):
             raise SpecError(f"{key} must be a string, got {data[key]!r}")
     tables = {}
-    for table in ("base", "grid", "random"):
+    for table in ("base", "grid", "random", "variants"):
         value = data.get(table, {})
         if not isinstance(value, Mapping):
             raise SpecError(f"[{table}] must be a table, got {value!r}")
@@ -273,7 +296,42 @@ def _tables(data: dict) -> dict[str, dict]:
         both = sorted(set(tables[a]) & set(tables[b]) - set(_RANDOM_KEYS))
         if both:
             raise SpecError(f"setting {both[0]!r} is given in both [{a}] and [{b}]")
+    _variant_axis(tables)
     return tables
+
+
+def _variant_axis(tables: dict[str, dict]) -> None:
+    """Check the [variants] tables (each a table of settings, none also given in [base],
+    [grid] or [random]) and put the ``variant`` axis into the grid: the one [grid] lists
+    (names of variants, each once), else every variant in written order as the first
+    axis."""
+    variants, grid = tables["variants"], tables["grid"]
+    if not variants:
+        if VARIANT_AXIS in grid:
+            raise SpecError(f"[grid] {VARIANT_AXIS}: names variants, but the SPEC has no "
+                            f"[variants.NAME] tables")
+        return
+    for name, settings in variants.items():
+        if not isinstance(settings, Mapping):
+            raise SpecError(f"[variants] {name}: a variant is a table of settings "
+                            f"([variants.{name}]), got {settings!r}")
+        for key in settings:
+            _check_key(key, f"variants.{name}")
+            for table in ("base", "grid", "random"):
+                if key in tables[table] and key not in _RANDOM_KEYS:
+                    raise SpecError(f"setting {key!r} is given in both [{table}] and "
+                                    f"[variants.{name}]")
+    if VARIANT_AXIS not in grid:
+        tables["grid"] = {VARIANT_AXIS: list(variants), **grid}
+        return
+    listed = grid[VARIANT_AXIS]
+    if not isinstance(listed, list):
+        raise SpecError(f"[grid] {VARIANT_AXIS}: a list of variant names, got {listed!r}")
+    for i, name in enumerate(listed):
+        if name not in variants:
+            raise SpecError(f"[grid] {VARIANT_AXIS}[{i}]: no variant {name!r}; defined: "
+                            f"{', '.join(map(str, variants))}")
+    _refuse_duplicates(f"[grid] {VARIANT_AXIS}", listed)
 
 
 def _size(tables: dict, max_runs: int) -> tuple[int, int]:
@@ -281,7 +339,8 @@ def _size(tables: dict, max_runs: int) -> tuple[int, int]:
     SpecError for an empty grid or a campaign larger than ``max_runs``."""
     sizes = {}
     for key, raw in tables["grid"].items():
-        _check_key(key, "grid")
+        if key != VARIANT_AXIS:
+            _check_key(key, "grid")
         sizes[key] = _axis_size(key, raw)
     if not sizes and not [k for k in tables["random"] if k not in _RANDOM_KEYS]:
         raise SpecError("empty grid: [grid] has no axes (and [random] none either)")
@@ -332,27 +391,37 @@ def expand(spec: str | os.PathLike | Mapping, *, max_runs: int = DEFAULT_MAX_RUN
         _check_key(key, "base")
         base[key] = convert_value(key, value, f"[base] {key}")
     n_points, samples = _size(tables, max_runs)
-    grid = {key: _axis_values(key, raw) for key, raw in tables["grid"].items()}
+    grid = {key: (list(raw) if key == VARIANT_AXIS else _axis_values(key, raw))
+            for key, raw in tables["grid"].items()}
+    variants = {name: {key: convert_value(key, value, f"[variants.{name}] {key}")
+                       for key, value in settings.items()}
+                for name, settings in tables["variants"].items()}
     samples, random = _random_draws(tables["random"], n_points)
     unknown_shared = sorted(set(random["shared"]) - set(grid))
     if unknown_shared:
         raise SpecError(f"[random] shared_across: {unknown_shared[0]!r} is not a grid axis")
     points = _points(grid, n_points)
     ranks, drawn = _draws(random, points, samples)
-    flights = []
+    flights, labels = [], []
     for i in range(n_points * samples):
         p, j = divmod(i, samples)
         u = j * (max(ranks) + 1 if ranks else 1) + ranks[p]
-        kw = {**base, **points[p], **{k: v[u] for k, v in drawn.items()}}
+        point = dict(points[p])
+        variant = point.pop(VARIANT_AXIS, None)
+        kw = {**base, **variants.get(variant, {}), **point,
+              **{k: v[u] for k, v in drawn.items()}}
         try:  # every flight resolved once: its errors now, one line, before any flight
             flights.append(resolve(RunSettings(**kw)))
         except (TypeError, ValueError) as exc:
-            shown = ", ".join(f"{k}={kw[k]!r}" for k in (*grid, *drawn))
+            shown = ", ".join(f"{k}={(variant if k == VARIANT_AXIS else kw[k])!r}"
+                              for k in (*grid, *drawn))
             raise SpecError(f"flight {i} ({shown}): {exc}") from None
+        labels.append(variant)
     return Campaign(name=data.get("name", "campaign"), description=data.get("description", ""),
                     flights=tuple(f.settings for f in flights), axes=(*grid, *sorted(drawn)),
-                    spec=data, resolved=tuple(flights))
+                    spec=data, resolved=tuple(flights),
+                    variants=tuple(labels) if variants else (), drawn=tuple(sorted(drawn)))
 
 
-__all__ = ["DEFAULT_MAX_RUNS", "SPEC_KEYS", "Campaign", "SpecError", "convert_value", "expand",
-           "read_spec"]
+__all__ = ["DEFAULT_MAX_RUNS", "SPEC_KEYS", "VARIANT_AXIS", "Campaign", "SpecError",
+           "convert_value", "expand", "read_spec"]

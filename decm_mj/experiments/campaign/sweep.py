@@ -26,7 +26,13 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from decm_mj.experiments.budget import ResourceLimits, check_campaign
-from decm_mj.experiments.campaign.spec import DEFAULT_MAX_RUNS, Campaign, SpecError, expand
+from decm_mj.experiments.campaign.spec import (
+    DEFAULT_MAX_RUNS,
+    VARIANT_AXIS,
+    Campaign,
+    SpecError,
+    expand,
+)
 from decm_mj.experiments.store.address import code_version
 from decm_mj.experiments.store.driver import fly_store
 from decm_mj.experiments.store.executors import PoolExecutor, executor_for
@@ -82,8 +88,11 @@ def check_distinct(campaign: Campaign, addresses: list[str]) -> None:
     for i, address in enumerate(addresses):
         j = first.setdefault(address, i)
         if j != i:
-            shown = ", ".join(f"{k}={getattr(campaign.flights[i], k)!r}"
-                              for k in campaign.axes) or "the same settings"
+            shown = ", ".join(
+                f"{k}={campaign.axis_value(j, k)!r}" + (
+                    "" if campaign.axis_value(j, k) == campaign.axis_value(i, k)
+                    else f" and {campaign.axis_value(i, k)!r}")  # e.g. two equal variants
+                for k in campaign.axes) or "the same settings"
             raise SpecError(f"flights {j} and {i} are the same flight ({shown}; address "
                             f"{address[:16]}): remove the duplicate value")
 
@@ -132,11 +141,13 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
     if report and record != "none" and not run.interrupted:
         run = _record_worst(out, flights, run, workers, inline, log)
     table = run.table
+    if campaign.variants and table is not None:
+        table = with_variant_column(out, table, campaign)
     if report:
         from decm_mj.experiments.campaign.readme import write_report
 
         write_report(out, table, campaign.axes, title=campaign.name,
-                     description=campaign.description)
+                     description=campaign.description, grid_axes=campaign.grid_axes)
     wall = time.perf_counter() - tic
     invocation = {"started": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(time.time() - wall)),
                   "to_fly": len(campaign) - len(run.resumed), "finished": len(run.rows),
@@ -173,6 +184,26 @@ def _record_worst(out: Path, flights, run, workers: int, inline: bool, log):
     return run
 
 
+def with_variant_column(out: Path, table, campaign: Campaign):
+    """The results table with the column ``variant`` (each flight's variant name, after
+    the lead columns), written again to ``results.parquet`` / ``results.csv``: the variant is the
+    campaign's label of a flight, not one of its settings (its row.json and address do not
+    hold it)."""
+    from decm_mj.experiments.store.table import build_table, write_table
+
+    rows = []
+    for row in table.to_pylist():
+        labelled = {}
+        for key, value in row.items():
+            labelled[key] = value
+            if key == "name":
+                labelled[VARIANT_AXIS] = campaign.variants[row["index"]]
+        rows.append(labelled)
+    table = build_table(rows)
+    write_table(table, out)
+    return table
+
+
 def _write_meta(out: Path, campaign: Campaign, invocation: dict | None = None,
                 **fields) -> None:
     """Write DIR/campaign.json: the campaign, this run's fields, and ``history``: one entry
@@ -187,9 +218,10 @@ def _write_meta(out: Path, campaign: Campaign, invocation: dict | None = None,
         history = [*history, invocation]
     meta = {"name": campaign.name, "description": campaign.description,
             "flights": len(campaign), "axes": list(campaign.axes), "spec": campaign.spec,
+            **({"variants": list(campaign.variants)} if campaign.variants else {}),
             "code_version": code_version(), **fields, "history": history}
     atomic_write(out / "campaign.json", json.dumps(meta, indent=2, default=json_default))
 
 
 __all__ = ["CampaignInterrupted", "check_distinct", "check_executor", "check_jobs",
-           "check_out_dir", "run_campaign"]
+           "check_out_dir", "run_campaign", "with_variant_column"]
