@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from decm_mj.experiments.error_series import ERROR_SERIES, series_bytes
 from decm_mj.experiments.flight import DEFAULT_LIMITS, RunResult, fly
 from decm_mj.experiments.flight_summary import flight_summary
 from decm_mj.experiments.outputs import (
@@ -93,10 +94,13 @@ def recording_bytes(result: RunResult, summary: dict) -> bytes:
         return path.read_bytes()
 
 
-def flight_files(result: RunResult, *, recording: bool = True, rollout: bool = True
-                 ) -> tuple[dict, dict[str, bytes]]:
-    """(the summary, {file name: bytes}) of a flight: ``rollout.npz`` (with ``rollout``) and
-    ``recording.rrd`` (with ``recording``, when the flight logged a sample). The summary's
+def flight_files(result: RunResult, *, recording: bool = True, rollout: bool = True,
+                 series: bool = True) -> tuple[dict, dict[str, bytes]]:
+    """(the summary, {file name: bytes}) of a flight: ``rollout.npz`` (with ``rollout``),
+    ``recording.rrd`` (with ``recording``, when the flight logged a sample) and the
+    downsampled error series ``error_series.json`` (with ``series``, when the flight logged
+    a sample: :mod:`decm_mj.experiments.error_series`; the store keeps it for every
+    flight, the folder of ``decm-mj run`` does not). The summary's
     ``recording`` is the recording's file name or None (the writer states its final path);
     a flight that raised in user code has status "error" and the exception as its reason."""
     summary = flight_summary(result)
@@ -108,6 +112,8 @@ def flight_files(result: RunResult, *, recording: bool = True, rollout: bool = T
         files["rollout.npz"] = rollout_bytes(result.rollout)
     if recording and len(result.rollout):
         files[RECORDING] = recording_bytes(result, summary)
+    if series and len(result.rollout):
+        files[ERROR_SERIES] = series_bytes(result.rollout)
     # nothing recorded: say so (the flight raised before a sample, or no recording asked)
     summary["recording"] = RECORDING if RECORDING in files else None
     return summary, files
@@ -125,7 +131,7 @@ def write_outputs(result: RunResult, out_dir: str | os.PathLike, *,
     files its manifest lists are removed). The summary's ``recording`` names the final path.
     """
     out = check_flight_dir(out_dir, overwrite)
-    summary, files = flight_files(result, recording=recording)
+    summary, files = flight_files(result, recording=recording, series=False)
     if summary["recording"] is not None:
         summary["recording"] = str(out / RECORDING)
     files["summary.json"] = summary_bytes(summary)

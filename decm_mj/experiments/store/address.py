@@ -24,10 +24,10 @@ from decm_mj.version import __version__
 #: Package sources outside these layers never change a flight's numbers: the code version
 #: hashes the layers a flight runs on (0-6) and the flight's own modules of layer 7.
 _CODE_EXCLUDED = ("cli.py", "commands/", "experiments/", "suite/", "recording/figures",
-                  "recording/plan_figure")
+                  "recording/plan_figure", "recording/styles")
 _CODE_INCLUDED = tuple(f"experiments/{name}.py" for name in (
     "settings", "setting_kinds", "resolve", "flight", "flight_summary", "flight_files",
-    "plan_conditions"))
+    "plan_conditions", "error_series"))
 
 
 @cache

@@ -1,7 +1,7 @@
 """A store's flight folders: ``DIR/runs/<address[:16]>/``.
 
-Each holds the flight's files (:data:`~decm_mj.experiments.outputs.FLIGHT_FILES`:
-``summary.json`` always, ``rollout.npz`` and ``recording.rrd`` when kept) and ``row.json``
+Each holds the flight's files (:data:`STORE_FILES`: ``summary.json`` and the error series
+``error_series.json`` always, ``rollout.npz`` and ``recording.rrd`` when kept) and ``row.json``
 (its row of the results table, :func:`~decm_mj.experiments.store.table.flight_row`),
 written last, each file atomically (:func:`decm_mj.fileio.atomic_write`). A flight is
 finished exactly when its ``row.json`` exists (:mod:`~decm_mj.experiments.store.resume`).
@@ -14,6 +14,7 @@ import os
 from collections.abc import Mapping
 from pathlib import Path
 
+from decm_mj.experiments.error_series import ERROR_SERIES
 from decm_mj.experiments.flight_files import RECORDING, summary_bytes
 from decm_mj.experiments.outputs import FLIGHT_FILES
 from decm_mj.experiments.settings import RunSettings
@@ -22,6 +23,8 @@ from decm_mj.fileio import atomic_write, json_default
 
 RUNS_DIR = "runs"
 ROW_FILE = "row.json"
+#: The files a stored flight may hold besides its row: a flight's files and its error series.
+STORE_FILES = (*FLIGHT_FILES, ERROR_SERIES)
 
 
 def flight_folder(address: str) -> str:
@@ -49,7 +52,7 @@ def store_result(out_dir: str | os.PathLike, index: int, address: str, settings:
                  f"driver's {code_version()[:12]}: install the same decm-mj on every node")
         summary = None
     files = {n: b for n, b in (result.get("files") or {}).items()
-             if n in FLIGHT_FILES and n != "summary.json"}
+             if n in STORE_FILES and n != "summary.json"}
     for name, blob in files.items():
         atomic_write(directory / name, blob)
     if summary is not None:
@@ -71,5 +74,5 @@ def stored_summary(out_dir: str | os.PathLike, row: Mapping) -> dict | None:
         return None
 
 
-__all__ = ["ROW_FILE", "RUNS_DIR", "flight_dir", "flight_folder", "store_result",
+__all__ = ["ROW_FILE", "RUNS_DIR", "STORE_FILES", "flight_dir", "flight_folder", "store_result",
            "stored_summary"]
