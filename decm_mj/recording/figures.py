@@ -9,8 +9,11 @@ inputs:
   failed runs marked by a cross (fig:disturbance, fig:energy, fig:delays, fig:filters);
 * :func:`bar_chart`: grouped bars (fig:cost_diff_learning).
 
-Arrays: paths (T, 2) in m, time (T,) in s, values (T,). Each function writes one PNG and
-returns its path.
+Arrays: paths (T, 2) in m, time (T,) in s, values (T,). Each function writes one PNG, the
+same figure as SVG beside it (``name.svg``), and returns the PNG's path. Colours: a series
+without its own colour takes the next of Okabe-Ito's (:mod:`decm_mj.recording.styles`);
+a bar chart's groups their names' colours (:func:`decm_mj.recording.styles.figure_styles`:
+the same colour for a controller or law in every figure, a hatch for a repeated one).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ import numpy as np
 
 from decm_mj.dynamics.disturbance import disturbance_intensity
 from decm_mj.params import OBSTACLES, Obstacle
+from decm_mj.recording.styles import HATCHES, PALETTE, figure_styles
 
 _DPI = 110
 
@@ -92,14 +96,18 @@ def _figure(nrows: int, ncols: int, width: float, height: float):
     fig = Figure(figsize=(width * ncols, height * nrows), dpi=_DPI)
     FigureCanvasAgg(fig)
     axes = fig.subplots(nrows, ncols, squeeze=False)
+    for ax in axes.flat:
+        ax.set_prop_cycle(color=list(PALETTE))
     return fig, axes
 
 
 def _save(fig, path: str | os.PathLike) -> Path:
+    """Write the figure as PNG at ``path`` and as SVG beside it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
     fig.savefig(path, format="png")
+    fig.savefig(path.with_suffix(".svg"), format="svg")
     return path
 
 
@@ -194,6 +202,8 @@ def time_series_figure(path: str | os.PathLike, panels: Sequence[Panel], *,
     return _save(fig, path)
 
 
+
+
 def bar_chart(path: str | os.PathLike, categories: Sequence[str],
               groups: dict[str, Sequence[float | None]], *, ylabel: str, title: str = ""
               ) -> Path:
@@ -209,10 +219,13 @@ def bar_chart(path: str | os.PathLike, categories: Sequence[str],
     ax = axes[0, 0]
     width = 0.8 / len(groups)
     x = np.arange(n)
+    styles = figure_styles(groups)
     for k, (name, values) in enumerate(groups.items()):
         pos = x - 0.4 + width * (k + 0.5)
         vals = np.array([np.nan if v is None else float(v) for v in values])
-        bars = ax.bar(pos, np.nan_to_num(vals), width, label=name)
+        st = styles[str(name)]
+        bars = ax.bar(pos, np.nan_to_num(vals), width, label=name, color=st.color,
+                      hatch=HATCHES[st.marker], edgecolor="white")
         for b, v in zip(bars, vals, strict=True):
             ax.annotate("n/a" if np.isnan(v) else f"{v:.1f}", (b.get_x() + b.get_width() / 2,
                         0 if np.isnan(v) else v), ha="center", va="bottom", fontsize=6)

@@ -19,19 +19,17 @@ from decm_mj.experiments.paper.evidence import TASK_NAMES
 from decm_mj.experiments.paper.records import TRANSIENT_S, RunRecord
 from decm_mj.learning import LEARNING_CASES
 from decm_mj.recording.figures import Panel, PathSeries, Series
+from decm_mj.recording.styles import OKABE_ITO, color_of
 from decm_mj.simulation.rollout import Rollout
 
-LEARNING_COLORS = dict(zip(LEARNING_CASES, ("tab:red", "tab:orange", "tab:blue", "tab:green"),
+#: Colours of the learning cases, the controllers and the tasks: Okabe-Ito's
+#: (:mod:`decm_mj.recording.styles`); a controller's is the one every figure gives it.
+LEARNING_COLORS = dict(zip(LEARNING_CASES, (OKABE_ITO["vermillion"], OKABE_ITO["orange"],
+                                            OKABE_ITO["blue"], OKABE_ITO["bluish green"]),
                             strict=True))
-
-
-
-CONTROLLER_COLORS = dict(zip(CONTRACTION_CONTROLLERS,
-                              ("tab:blue", "tab:red", "tab:purple", "tab:orange"), strict=True))
-
-
-
-TASK_COLORS = dict(zip(TASK_NAMES, ("tab:blue", "tab:orange", "tab:purple"), strict=True))
+CONTROLLER_COLORS = {name: color_of(name) for name in CONTRACTION_CONTROLLERS}
+TASK_COLORS = dict(zip(TASK_NAMES, (OKABE_ITO["sky blue"], OKABE_ITO["orange"],
+                                    OKABE_ITO["reddish purple"]), strict=True))
 
 
 
