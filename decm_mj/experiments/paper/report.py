@@ -123,10 +123,11 @@ def _header(meta: dict, records, claims, total_wall: float) -> list[str]:
         f"Runs: {len(records)} ({counts['ok']} ok, {counts['failed']} failed, "
         f"{counts['skipped']} skipped, {counts['error']} raised). Claims: " +
         ", ".join(f"{n} {v}" for v, n in outcomes.items()) + ".\n",
-        "Every run directory below `runs/` holds `summary.json`, `rollout.npz` and (where "
-        "recorded) `recording.rrd` (open with `rerun by-name/<name>/recording.rrd`). "
-        "`index.json` holds every record (settings, summary, derived metrics); "
-        "`claims.json` the claims' outcomes; `tables/` the CSV tables; `figures/` the PNGs.\n",
+        "Every run directory below `runs/` holds `summary.json`, `rollout.npz`, "
+        "`error_series.json` and (where recorded) `recording.rrd` (open with "
+        "`rerun by-name/<name>/recording.rrd`). `index.json` holds every record (settings, "
+        "summary, derived metrics); `claims.json` the claims' outcomes; `tables/` the CSV "
+        "tables; `figures/` the PNGs, each with its SVG.\n",
         *_suite_notes(meta),
         *_artifact_notes(records),
         "## Claims of the paper and of this testbed\n",
