@@ -272,3 +272,27 @@ def test_report_has_axes_pairs_head_to_head_and_error_bands(tmp_path):
     assert band["groups"]["tracker"]["color"] == color_of("fixture:make")
     assert set(index["error_task"]["groups"]) == set(TASKS)
     assert set(index["verdicts"]["groups"]) == {"ok", "crashed"}
+
+
+def test_pairs_of_axes_with_too_many_groups_are_named_not_tabled(tmp_path):
+    rows = [{"index": i, "status": "ok", "a": i % 9, "b": i // 9, "seed": 0,
+             "final_position_error_m": 0.01, "directory": None} for i in range(81)]
+    write_report(tmp_path, build_table(rows), ["a", "b"], title="wide")
+    readme = (tmp_path / "README.md").read_text()
+    assert "### a x b\n\nNot shown: 81 groups, more than 64" in readme
+    assert readme.count("| 9 | ok 9 |") == 18  # each axis alone: 9 groups of 9 flights
+
+
+def test_the_shared_figures_write_svg_beside_png_in_the_names_colours(tmp_path):
+    from decm_mj.experiments.paper.figures import CONTROLLER_COLORS
+    from decm_mj.recording.figures import Panel, Series, bar_chart, time_series_figure
+
+    assert all(CONTROLLER_COLORS[c] == color_of(c) for c in CONTROLLER_COLORS)
+    t = np.linspace(0, 1, 5)
+    png = time_series_figure(tmp_path / "ts.png", [Panel("p", "y (m)", (Series("a", t, t),))])
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert b"<svg" in (tmp_path / "ts.svg").read_bytes()[:2000]
+    bar_chart(tmp_path / "bars.png", ["task1", "task2"], {"de-ccm": [1.0, 2.0],
+                                                           "ccm": [2.0, None]}, ylabel="J")
+    svg = (tmp_path / "bars.svg").read_text().lower()
+    assert NAMED_COLORS["de-ccm"].lower() in svg and NAMED_COLORS["ccm"].lower() in svg

@@ -54,6 +54,8 @@ HELD = ("certificate.held", "certificate_held")
 UNEXPLAINED = "certificate.conclusion.unexplained_episodes"
 #: Axes with at most this many values get an error band and a head-to-head table.
 MAX_COMPARED = 8
+#: A pair of axes with more groups than this gets no table of its own.
+MAX_PAIR_GROUPS = 64
 #: The manifest of the report's figures (below figures/).
 FIGURES_INDEX = "figures.json"
 #: How many of the worst flights the report lists (and the engine records).
@@ -199,7 +201,10 @@ def _error_figures(rows: list[Mapping], axes: Sequence[str], out: Path, saver) -
         if not drawn:
             continue
         fig, ax = plt.subplots(figsize=(6.0, 3.6))
-        positive = all((b.q25[np.isfinite(b.q25)] > 0).all() for b in drawn.values())
+        lows = np.concatenate([b.q25[np.isfinite(b.q25)] for b in drawn.values()])
+        highs = np.concatenate([b.q75[np.isfinite(b.q75)] for b in drawn.values()])
+        # log scale for errors over more than a decade (mm tracking beside a drift)
+        positive = bool(lows.size and lows.min() > 0 and highs.max() > 10 * lows.min())
         for lab, band in drawn.items():
             st = styles[lab]
             ax.fill_between(band.t, band.q25, band.q75, color=st.color, alpha=0.2, lw=0)
@@ -368,6 +373,12 @@ def _axis_sections(rows: list[Mapping], axes: Sequence[str], grid_axes: Sequence
     if pairs:
         lines += ["## Per pair of axes", ""]
         for a, b in pairs:
+            cells = len(axis_labels(rows, a)[1]) * len(axis_labels(rows, b)[1])
+            if cells > MAX_PAIR_GROUPS:
+                lines += [f"### {a} x {b}", "", f"Not shown: {cells} groups, more than "
+                          f"{MAX_PAIR_GROUPS} (the table `results.parquet` has every flight).",
+                          ""]
+                continue
             lines += [f"### {a} x {b}", "", *stats_lines(rows, [a, b]), ""]
     compared = compared_axes(rows, crossed)
     lines += ["## Head to head", ""]
