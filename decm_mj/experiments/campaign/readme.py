@@ -32,11 +32,16 @@ from pathlib import Path
 import numpy as np
 
 from decm_mj.experiments.campaign.axis_stats import (
+    CLEARANCE,
+    COST,
+    FINAL_ERROR,
+    HELD,
     MAX_CATEGORIES,
     axis_bins,
     axis_labels,
     head_to_head_lines,
     numeric,
+    pick,
     stats_lines,
 )
 from decm_mj.experiments.campaign.axis_stats import fmt as _fmt
@@ -45,12 +50,8 @@ from decm_mj.experiments.store.table import finite
 from decm_mj.fileio import atomic_write
 from decm_mj.recording.styles import HATCHES, STATUS_COLORS, figure_styles
 
-#: Candidate column names, first present wins.
-COST = ("cost_J",)
-FINAL_ERROR = ("final_position_error_m", "final_error_m")
+#: Candidate column names, first present wins (the others: axis_stats).
 ENERGY_RATIO = ("energy_bound_ratio_max", "certificate.energy_bound_ratio_max")
-CLEARANCE = ("min_clearance_m", "clearance_min_m")
-HELD = ("certificate.held", "certificate_held")
 UNEXPLAINED = "certificate.conclusion.unexplained_episodes"
 #: Axes with at most this many values get an error band and a head-to-head table.
 MAX_COMPARED = 8
@@ -60,10 +61,6 @@ MAX_PAIR_GROUPS = 64
 FIGURES_INDEX = "figures.json"
 #: How many of the worst flights the report lists (and the engine records).
 WORST_FLIGHTS = 5
-
-
-def pick(columns: Sequence[str], candidates: Sequence[str]) -> str | None:
-    return next((c for c in candidates if c in columns), None)
 
 
 def _pct(values: Sequence[float], q: float) -> float | None:
