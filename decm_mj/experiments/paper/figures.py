@@ -84,7 +84,7 @@ def zoom_panel(title: str, ylabel: str, series: list[Series], t_end: float) -> P
 
 
 def energy_panels(title: str, series: list[Series], t_end: float) -> list[Panel]:
-    return [Panel(title, "E", tuple(series)), zoom_panel(title, "E", series, t_end)]
+    return [Panel(title, "E [-]", tuple(series)), zoom_panel(title, "E [-]", series, t_end)]
 
 
 

@@ -86,7 +86,7 @@ def fig_control_dt(out, records, store, rate):
                           {"color": c}, failed_at(r)))
     if not energy:
         return None
-    return time_series_figure(out, [Panel("Riemann energy", "E", tuple(energy), logy=True),
+    return time_series_figure(out, [Panel("Riemann energy", "E [-]", tuple(energy), logy=True),
                                     Panel("position error", "||p - p*|| [m]", tuple(err),
                                           logy=True)], ncols=2,
                               title="control_dt study, task 1, DE-CCM, no learning")

@@ -65,7 +65,7 @@ def fig_energy(out, records, store, rate):
     if not energy:
         return None
     return time_series_figure(out, [
-        Panel("Riemann energy, task 1, DE-CCM", "E", tuple(energy), logy=True),
+        Panel("Riemann energy, task 1, DE-CCM", "E [-]", tuple(energy), logy=True),
         Panel("first input, task 1, DE-CCM", "u_1 [N]", tuple(u1))], ncols=2,
         title=f"Energy and u_1 (fig:energy); dotted: the bound, lambda = {rate:g}")
 

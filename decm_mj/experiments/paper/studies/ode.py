@@ -87,7 +87,7 @@ def fig_ode(out, records, store, rate):
     if not series:
         return None
     return time_series_figure(out, [Panel("task 1, no learning: MuJoCo (solid) vs ODE "
-                                          "(dotted)", "E", tuple(series), logy=True)],
+                                          "(dotted)", "E [-]", tuple(series), logy=True)],
                               title="Physics backends")
 
 

@@ -50,7 +50,7 @@ def fig_robustness(out, records, store, rate):
                            {"color": c, "lw": 0.7}, failed_at(r)))
     if len(energy) < 2:
         return None
-    return time_series_figure(out, [Panel("Riemann energy", "E", tuple(energy), logy=True),
+    return time_series_figure(out, [Panel("Riemann energy", "E [-]", tuple(energy), logy=True),
                                     Panel("estimation error", "max_i |d_est - d| [N]",
                                           tuple(dest), logy=True)], ncols=2,
                               title="Measurement noise and 10 % mass mismatch, task 1")
