@@ -76,6 +76,8 @@ class ControllerSpec:
     user_context: the builder is a user's factory, called with the frozen
     :class:`~decm_mj.controllers.plugin.ControllerContext` instead of the BuildContext;
     uses_learning: a user factory's context carries the learned model.
+    compiled_step: its whole per-sample step is one compiled call (the batched closed loop,
+    :mod:`decm_mj.simulation.batch_loop`, can fly it; Ad-CCM's adaptive term is Python).
     """
 
     name: str
@@ -89,6 +91,7 @@ class ControllerSpec:
     summary_fields: Callable[[Any, Any], dict] = _no_fields
     user_context: bool = False
     uses_learning: bool = False
+    compiled_step: bool = False
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.settings) - set(CONTROLLER_SETTINGS))
@@ -142,13 +145,13 @@ DE_CCM = ControllerSpec("de-ccm", "the paper's method: CCM with disturbance esti
                         _CONTRACTION, uses_estimator=True, uses_eeb=True,
                         settings=_METRIC_SETTINGS | _LAG_MODEL | {"filter_kf", "eeb",
                                                                   "estimator_dt"},
-                        summary_fields=_geodesic_fields)
+                        summary_fields=_geodesic_fields, compiled_step=True)
 CCM = ControllerSpec("ccm", "", _CONTRACTION, settings=_METRIC_SETTINGS | _LAG_MODEL,
-                     summary_fields=_geodesic_fields)
+                     summary_fields=_geodesic_fields, compiled_step=True)
 RCCM = ControllerSpec("rccm", "", _CONTRACTION, uses_eeb=True,
                       settings=_METRIC_SETTINGS | _LAG_MODEL | {"eeb"},
                       setting_values=_rccm_values,
-                      summary_fields=_geodesic_fields)
+                      summary_fields=_geodesic_fields, compiled_step=True)
 AD_CCM = ControllerSpec("ad-ccm", "the paper's baselines", _CONTRACTION,
                         settings=_METRIC_SETTINGS | {"adaptation_gain"},
                         summary_fields=_geodesic_fields)
