@@ -164,3 +164,39 @@ def test_a_body_wrench_of_the_wrong_shape_reaches_the_caller_of_simulate():
         simulate(LqrController(setpoint=(5.0, 5.0)), x0=[5.0, 5, 0, 0, 0, 0], duration=0.1,
                  disturbance=Bad((0, 0, 0)))
     assert info.value.partial_rollout is not None
+
+
+def test_a_push_says_when_its_body_force_acts_and_a_gust_cannot():
+    from decm_mj.dynamics.body_forces import CombinedDisturbance, unmatched_acting
+    from decm_mj.dynamics.catalog import make_disturbance
+
+    body = Push(time=1.0, duration=0.5, magnitude=2.0)
+    start = np.array([0.8, 0.9999, 1.0, 1.2, 1.4999, 1.5, 2.0])
+    acts = unmatched_acting(body, start, start + 1e-3)
+    assert acts.tolist() == [False, True, True, True, True, False, False]
+    # the mask agrees with the force the field applies inside each interval
+    for a, t in zip(acts, start, strict=True):
+        inside = np.linspace(t, t + 1e-3, 11)[:-1]
+        assert a == any(np.any(body.body(s, np.zeros(6)) != 0) for s in inside)
+    assert not unmatched_acting(Push(channel="matched"), start, start + 1e-3).any()
+    assert not unmatched_acting(PaperDisturbance(), start, start + 1e-3).any()
+    assert not unmatched_acting(None, start, start + 1e-3).any()
+    assert unmatched_acting(GustField(), start, start + 1e-3) is None
+    # combined: any timed part; a part that cannot say makes the sum unable to say
+    both = CombinedDisturbance((PaperDisturbance(), body))
+    assert unmatched_acting(both, start, start + 1e-3).tolist() == acts.tolist()
+    assert unmatched_acting(CombinedDisturbance((body, GustField())), start, start) is None
+    # scaling changes the force, not when it acts
+    scaled, _ = make_disturbance("push", {"time": 1.0, "duration": 0.5}, scale=3.0)
+    assert unmatched_acting(scaled, start, start + 1e-3).tolist() == acts.tolist()
+
+
+def test_a_field_that_answers_badly_is_named():
+    from decm_mj.dynamics.body_forces import unmatched_acting
+
+    class Bad(Push):
+        def unmatched_acts(self, t_start, t_end):
+            return np.zeros(3)
+
+    with pytest.raises(ValueError, match="unmatched_acts returned"):
+        unmatched_acting(Bad(), np.zeros(2), np.ones(2))

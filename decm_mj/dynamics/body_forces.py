@@ -15,7 +15,15 @@ c = cos(phi), s = sin(phi), m the mass and J the inertia:
 
     v_x' += (c F_x + s F_z) / m,   v_z' += (-s F_x + c F_z) / m,   phidot' += tau / J.
 
-Flights with a body force are outside Theorem 1's model (the certificate says so). Fields here:
+Flights with a body force are outside Theorem 1's model. A field whose body force acts only at
+some times can say when, with a method
+
+    ``unmatched_acts(t_start, t_end) -> (N,) bool``: whether its body part can be non-zero
+    anywhere in [t_start_i, t_end_i) (arrays (N,) of s),
+
+and the certificate then checks the samples outside those intervals
+(:func:`unmatched_acting`); a field without it (the gust: it acts all flight) keeps the whole
+flight outside the theorem. Fields here:
 
 * :class:`GustField`: a seeded wind-gust force, a sum of sinusoids whose amplitudes follow the
   Dryden longitudinal spectrum (a standard turbulence model), mean plus gusts per axis;
@@ -52,6 +60,27 @@ def is_matched(field_) -> bool:
     if isinstance(matched, bool):
         return matched
     return not has_body_force(field_)
+
+
+def unmatched_acting(field_, t_start: np.ndarray, t_end: np.ndarray) -> np.ndarray | None:
+    """(N,) bool: where a field's unmatched (body) part can act in [t_start_i, t_end_i)
+    (arrays (N,) of s): all false for a matched field (or None, no field); the field's own
+    ``unmatched_acts(t_start, t_end)`` where it has one; None when it has a body part and
+    cannot say when it acts (then it acts, as far as anyone knows, all the time). A result
+    of the wrong shape or type raises ValueError naming the field."""
+    t_start = np.asarray(t_start, dtype=float).reshape(-1)
+    t_end = np.asarray(t_end, dtype=float).reshape(-1)
+    if field_ is None or is_matched(field_):
+        return np.zeros(t_start.shape, dtype=bool)
+    says = getattr(field_, "unmatched_acts", None)
+    if not callable(says):
+        return None
+    acts = np.asarray(says(t_start, t_end))
+    if acts.shape != t_start.shape or acts.dtype != bool:
+        raise ValueError(f"disturbance field {field_!r}: unmatched_acts returned "
+                         f"{acts.dtype} of shape {acts.shape}; expected bool of shape "
+                         f"{t_start.shape}")
+    return acts
 
 
 def checked_body(field_, t: float, x: np.ndarray) -> np.ndarray:
@@ -199,6 +228,14 @@ class Push:
             return np.array([half, half])
         return _ZERO2
 
+    def unmatched_acts(self, t_start: np.ndarray, t_end: np.ndarray) -> np.ndarray:
+        """(N,) bool: the body push overlaps [t_start_i, t_end_i) (all false on the rotors'
+        channel)."""
+        t_start, t_end = np.asarray(t_start, dtype=float), np.asarray(t_end, dtype=float)
+        if self.channel != "body":
+            return np.zeros(t_start.shape, dtype=bool)
+        return (t_start < self.time + self.duration) & (t_end > self.time)
+
     def body(self, t: float, x: np.ndarray) -> np.ndarray:
         if self.channel == "body" and self.active(t):
             a = math.radians(self.angle_deg)
@@ -230,6 +267,21 @@ class CombinedDisturbance:
         """Matched when every part is."""
         return all(is_matched(f) for f in self.fields)
 
+    @property
+    def unmatched_acts(self):
+        """Where any part's body force can act (:func:`unmatched_acting` of each part);
+        None (no such method) when a part cannot say."""
+        parts = [f for f in self.fields if not is_matched(f)]
+        if not all(callable(getattr(f, "unmatched_acts", None)) for f in parts):
+            return None
+
+        def acts(t_start: np.ndarray, t_end: np.ndarray) -> np.ndarray:
+            out = np.zeros(np.shape(t_start), dtype=bool)
+            for f in parts:
+                out |= unmatched_acting(f, t_start, t_end)
+            return out
+        return acts
+
     def body(self, t: float, x: np.ndarray) -> np.ndarray:
         total = np.zeros(BODY_DIM)
         for f in self.fields:
@@ -239,4 +291,5 @@ class CombinedDisturbance:
 
 
 __all__ = ["BODY_DIM", "PUSH_CHANNELS", "CombinedDisturbance", "GustField", "Push",
-           "body_acceleration", "checked_body", "has_body_force", "is_matched"]
+           "body_acceleration", "checked_body", "has_body_force", "is_matched",
+           "unmatched_acting"]

@@ -95,6 +95,9 @@ class ScaledField:
         if name in ("batch", "body") and callable(getattr(self.field, name, None)):
             part = getattr(self.field, name)
             return lambda *args: self.scale * np.asarray(part(*args), dtype=float)
+        # when the body part acts does not change with its size
+        if name == "unmatched_acts" and callable(getattr(self.field, name, None)):
+            return self.field.unmatched_acts
         raise AttributeError(name)
 
 

@@ -1,8 +1,9 @@
 """The static hypotheses of Theorem 1 for a flight: what its settings fix before it flies
 (:mod:`decm_mj.simulation.certificate`, docs/run-contract.md, *The certificate block*): the
 input delay and the motor lag against what the controller models, compared in whole
-control steps with a sign (a model error in either direction fails), a matched disturbance,
-no plant mismatch, no measurement noise."""
+control steps with a sign (a model error in either direction fails), a matched disturbance
+(or one whose unmatched part the field times, checked per sample), no plant mismatch, no
+measurement noise."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from decm_mj.dynamics.body_forces import is_matched
+from decm_mj.dynamics.body_forces import is_matched, unmatched_acting
 from decm_mj.params import DEFAULT_MOTOR_TAU, DEFAULT_TIME_STEPS
 
 
@@ -31,8 +32,11 @@ class StaticHypotheses:
     control_dt: the control step the models are compared in (s; the differences are
     rounded to whole steps, so floating point never fails a model that matches);
     disturbance_matched: the disturbance acts through B only (false for a field with a body
-    force or torque, ``body(t, x)``: outside Theorem 1's model); plant_matches_model: no
-    plant mismatch; state_exact: no measurement noise."""
+    force or torque, ``body(t, x)``: outside Theorem 1's model); unmatched_timed: the field
+    says when its body part acts (``unmatched_acts``, e.g. a push): the static hypothesis
+    then holds and the samples where it acts are not checked (the span hypothesis
+    ``H_matched``); plant_matches_model: no plant mismatch; state_exact: no measurement
+    noise."""
 
     delay_s: float = 0.0
     modelled_delay_s: float = 0.0
@@ -40,6 +44,7 @@ class StaticHypotheses:
     modelled_motor_tau_s: float = DEFAULT_MOTOR_TAU
     control_dt: float = DEFAULT_TIME_STEPS.control_dt
     disturbance_matched: bool = True
+    unmatched_timed: bool = False
     plant_matches_model: bool = True
     state_exact: bool = True
 
@@ -63,7 +68,7 @@ class StaticHypotheses:
         if self.motor_lag_error_steps:
             out.append("unmodelled_motor_lag" if self.modelled_motor_tau_s == 0
                        else "motor_lag_model_error")
-        if not self.disturbance_matched:
+        if not (self.disturbance_matched or self.unmatched_timed):
             out.append("unmatched_disturbance")
         if not self.plant_matches_model:
             out.append("plant_mismatch")
@@ -107,6 +112,7 @@ class StaticHypotheses:
                 "unmodelled_motor_tau_steps": self.motor_lag_error_steps,
                 "unmodelled_motor_tau_s": float(self.motor_lag_error_steps * dt),
                 "disturbance_matched": bool(self.disturbance_matched),
+                "unmatched_timed": bool(self.unmatched_timed),
                 "plant_matches_model": bool(self.plant_matches_model),
                 "state_exact": bool(self.state_exact)}
 
@@ -116,21 +122,23 @@ def static_hypotheses(config, controller=None, noise_std=None,
     """The static hypotheses of a :class:`decm_mj.simulation.config.SimulationConfig` and a
     controller *after its reset* (what it models, its optional attributes
     ``modelled_delay_s`` and ``modelled_motor_tau_s``, is set at reset): the delay and the
-    motor lag against what the controller models, mismatch, measurement noise and whether
-    the disturbance field is matched
-    (:func:`~decm_mj.dynamics.body_forces.is_matched`)."""
+    motor lag against what the controller models, mismatch, measurement noise, whether
+    the disturbance field is matched (:func:`~decm_mj.dynamics.body_forces.is_matched`)
+    and, if not, whether it says when its unmatched part acts
+    (:func:`~decm_mj.dynamics.body_forces.unmatched_acting`)."""
     mismatch = getattr(config, "mismatch", None)
     noise = np.asarray(0.0 if noise_std is None else noise_std, dtype=float)
+    matched = is_matched(disturbance)
     return StaticHypotheses(
         delay_s=float(getattr(config, "delay", 0.0) or 0.0),
         modelled_delay_s=float(getattr(controller, "modelled_delay_s", 0.0) or 0.0),
         motor_tau_s=float(getattr(config, "motor_tau", 0.0) or 0.0),
         modelled_motor_tau_s=float(getattr(controller, "modelled_motor_tau_s", 0.0) or 0.0),
         control_dt=float(getattr(config, "control_dt", DEFAULT_TIME_STEPS.control_dt)),
-        disturbance_matched=is_matched(disturbance),
+        disturbance_matched=matched,
+        unmatched_timed=not matched and unmatched_acting(disturbance, [0.0], [0.0]) is not None,
         plant_matches_model=mismatch is None or bool(mismatch.is_nominal),
         state_exact=not bool(np.any(noise > 0)))
-
 
 
 __all__ = ["StaticHypotheses", "static_hypotheses"]
