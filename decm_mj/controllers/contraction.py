@@ -82,6 +82,8 @@ from decm_mj.controllers.predictor import (
     samples_per_step,
 )
 from decm_mj.controllers.step_kernel import (
+    F_U_LAST,
+    F_U_PREV,
     I_PRED_HEAD,
     STEP_BAD_ENDPOINT,
     STEP_BAD_ESTIMATOR_INPUT,
@@ -358,6 +360,7 @@ class ContractionController:
                                    self._tab_dref[i], k,
                                    *self._step_state, u, d_out, self._pbuf)
         if code < 0:
+            self._pad_failed_sample()
             self._raise_step_error(code, t, x, x_ref, d_hat_x)
         energy, eeb, geodesic_us, end_of_hold = self._res.tolist()
         self.geodesic_us.append(geodesic_us)
@@ -375,6 +378,27 @@ class ContractionController:
         # the reference returned is the present one (the law's is tau ahead with a predictor)
         return ControlOutput(u, self._now_x[i], self._now_u[i], energy, d_est, d_hat_x, eeb,
                              converged, satisfied, saturated)
+
+    def _pad_failed_sample(self) -> None:
+        """The per-sample records of a sample whose step failed (nan), so that they stay
+        aligned with the flight's samples when a supervisor keeps flying after the failure."""
+        self._end_of_hold.append(math.nan)
+        if self._predicting:
+            self._predicted.extend((math.nan,) * 6)
+        if self._adaptive:
+            self._adaptive_terms.extend((math.nan, math.nan))
+
+    def applied_input(self, u: np.ndarray) -> None:
+        """The input u (2,) N the plant receives over the control period after the latest
+        :meth:`command` when another controller's command flies instead (a runtime-assurance
+        supervisor's recovery, :mod:`decm_mj.controllers.supervisor`): the estimator is fed
+        it at the next sample, and the next end-of-hold check holds it. ValueError with a
+        predictor (its ring and motor model hold the commands)."""
+        if self._predicting:
+            raise ValueError("applied_input: not supported with predictor feedback")
+        f = self._step.fbuf
+        f[F_U_PREV] = f[F_U_LAST] = float(u[0])
+        f[F_U_PREV + 1] = f[F_U_LAST + 1] = float(u[1])
 
     def _adapt(self, x: np.ndarray, u: np.ndarray, saturated: bool) -> tuple[np.ndarray, bool]:
         """Ad-CCM: u - Phi(x) theta_hat (clipped to U), and the adaptation step

@@ -98,13 +98,21 @@ class ControllerSpec:
     def build(self, context: BuildContext):
         """A new controller for ``context`` (the builder imported on first use; a user's
         factory gets the frozen ControllerContext and its result is checked: PluginError
-        for a factory that raises, rejects an option or returns no controller)."""
+        for a factory that raises, rejects an option or returns no controller), inside the
+        runtime-assurance supervisor when the run's ``supervisor`` setting is ``on``
+        (:func:`decm_mj.controllers.builders.supervised`)."""
         builder = load_target("controller", self.builder)
         if not self.user_context:
-            return builder(context)
-        from decm_mj.controllers.plugin import build_user_controller
+            controller = builder(context)
+        else:
+            from decm_mj.controllers.plugin import build_user_controller
 
-        return build_user_controller(self, builder, context)
+            controller = build_user_controller(self, builder, context)
+        if getattr(context.settings, "supervisor", "off") == "on":
+            from decm_mj.controllers.builders import supervised
+
+            return supervised(controller, context)
+        return controller
 
     def applies(self, setting: str) -> bool:
         """Whether the run setting ``setting`` applies to this controller (settings outside

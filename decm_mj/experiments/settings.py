@@ -30,6 +30,7 @@ from decm_mj.controllers.registry import (
     controller_spec,
     controllers_where,
 )
+from decm_mj.controllers.supervisor import SUPERVISOR_MODES
 from decm_mj.dynamics.catalog import DEFAULT_DISTURBANCE_NAME, DISTURBANCES, make_disturbance
 from decm_mj.dynamics.disturbance import DEFAULT_SIGN
 from decm_mj.estimation.estimator import DEFAULT_EEB
@@ -307,6 +308,15 @@ class RunSettings:
         meaning="the disturbance field (`--disturbance`): `paper` (the paper's matched "
                 "field), `none`, `gust` (a seeded Dryden gust force on the airframe), `push` "
                 "(a force pulse, body or matched), `constant`, or a plugin")
+    supervisor: str = _setting(
+        SUPERVISOR_MODES[0], unit="-", label="supervisor", metavar="off|on",
+        kind=Choice(lambda: SUPERVISOR_MODES, "supervisor mode"),
+        help="runtime assurance: on flies the controller inside a supervisor that hands the "
+             "vehicle to a recovery controller where the metric's guarantees run out and "
+             "back when they hold again (docs/control-laws.md)",
+        meaning="runtime assurance (`--supervisor`): `off` (default) or `on`, the controller "
+                "inside the supervisor of *Runtime assurance* in "
+                "[control-laws.md](control-laws.md) (its switches: `runtime_assurance`)")
     disturbance_options: Mapping[str, Any] = _setting(
         FrozenOptions(), unit="-", label="disturbance options", metavar="KEY=VALUE",
         kind=Options(), default_text="none",
@@ -338,6 +348,9 @@ class RunSettings:
         if self.assumed_motor_tau and self.predictor == "none":
             raise ValueError(f"assumed motor tau {plain(self.assumed_motor_tau)} s applies with "
                              "a predictor only (predictor 'model')")
+        if self.supervisor == "on" and self.predictor != "none":
+            raise ValueError(f"supervisor on flies without predictor feedback: its recovery "
+                             f"law models no delay (got predictor {self.predictor!r})")
         if self.controller_options and not spec.user_context:
             raise ValueError(f"controller options {dict(self.controller_options)} apply to a "
                              f"plugin controller's factory, not to {self.controller}")
