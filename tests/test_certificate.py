@@ -635,3 +635,91 @@ def test_the_static_hypotheses_of_a_flight_follow_its_settings(tmp_path, flags, 
         assert c["law_delay_samples"] == 150 and c["conclusion"]["energy"] == "true_state"
     else:
         assert c["held"] is None and c["reason_code"] == code and words in c["reason"]
+
+
+# --- samples the certificate does not check: an unmatched force, another controller ------
+
+@pytest.mark.parametrize("key, name", [("not_checked", "H_primary"),
+                                       ("unmatched_acting", "H_matched")])
+def test_samples_marked_not_checked_are_never_counted_and_the_rest_is_checked(key, name):
+    # the energy jumps 10x on the marked samples 100-159 (a push, or the recovery flying),
+    # then decays at the certified rate again: the marked samples are outside every span, the
+    # jump is not a violation, and the samples after them are checked from the new level
+    t = DT * np.arange(N)
+    e = decayed(t)
+    e[100:] *= 10.0
+    mask = np.zeros(N, bool)
+    mask[100:160] = True
+    c = block(energy=e, **{key: mask})
+    k = c["conclusion"]
+    assert c["held"] is True and k["spans"] == 2
+    assert k["checked_samples"] == (100 - 1) + (N - 160 - 1)
+    assert c["applicable_fraction"] == pytest.approx(1 - 60 / N)
+    h = c["hypotheses"][name]
+    assert h["share"] == pytest.approx(1 - 60 / N)
+    assert h["first_failure_s"] == pytest.approx(T0 + 1.0)
+    tr = certificate_trace(trace(energy=e, **{key: mask}), T0, RATE)
+    assert not tr["applicable"][mask].any() and np.isnan(tr["ratio"][mask]).all()
+    assert tr["applicable"][~mask].all()
+    assert [s[2] for s in tr["failed_spans"]] == [name]
+    # without the mask the same jump is a violation
+    assert block(energy=e)["held"] is False
+    # a marked sample that violates the decay is not checked either
+    bad = decayed(t)
+    bad[130] *= 5.0
+    assert block(energy=bad, **{key: mask})["held"] is True
+
+
+def test_an_unmatched_force_where_a_delayed_input_acts_cuts_the_command_that_flies_into_it():
+    D = 5
+    acting = np.zeros(N, bool)
+    acting[200:210] = True
+    p = trace(unmatched_acting=acting, d_true=np.zeros((N, 2)), d_check=np.zeros((N, 2)))
+    del p["estimation_error"]
+    tr = certificate_trace(p, T0, RATE, delay_samples=D)
+    # the hypothesis of the input computed at k decides the sample k + D where it acts:
+    # in acting time, samples 200-209 are the ones the force acts on
+    assert not tr["applicable"][200:210].any()
+    assert tr["applicable"][D:200].all() and tr["applicable"][210:].all()
+
+
+def test_too_many_samples_flown_by_another_controller_leave_too_little_checked():
+    mask = np.zeros(N, bool)
+    mask[50:300] = True
+    c = block(not_checked=mask)
+    assert c["held"] is None and c["reason_code"] == "too_little_checked"
+    assert "H_primary" in c["reason"]
+
+
+def test_a_timed_unmatched_force_keeps_the_static_hypotheses():
+    from decm_mj.dynamics.body_forces import GustField, Push
+    from decm_mj.simulation.certificate_static import static_hypotheses
+    from decm_mj.simulation.config import SimulationConfig
+
+    config = SimulationConfig(duration=1.0)
+    timed = static_hypotheses(config, disturbance=Push())
+    assert timed.hold and not timed.disturbance_matched and timed.unmatched_timed
+    assert timed.to_dict()["unmatched_timed"] is True
+    gust = static_hypotheses(config, disturbance=GustField())
+    assert gust.failures() == ["unmatched_disturbance"] and not gust.unmatched_timed
+    matched = static_hypotheses(config, disturbance=Push(channel="matched"))
+    assert matched.hold and matched.disturbance_matched and not matched.unmatched_timed
+
+
+def test_a_short_body_push_is_checked_outside_its_samples(tmp_path):
+    from decm_mj import cli
+
+    out = tmp_path / "f"
+    assert cli.main(["run", "--law", "cancel", "--duration", "0.4", "--quiet",
+                     "--no-recording", "--disturbance", "push", "--disturbance-option",
+                     "time=0.1", "--disturbance-option", "duration=0.05",
+                     "--disturbance-option", "magnitude=0.5", "--out", str(out)]) == 0
+    c = json.loads((out / "summary.json").read_text())["certificate"]
+    assert c["static_hypotheses"]["hold"] is True
+    assert c["static_hypotheses"]["unmatched_timed"] is True
+    h = c["hypotheses"]["H_matched"]
+    # 0.05 s of a 0.4 s flight at 0.2 ms (the push's window in whole control periods)
+    assert h["share"] == pytest.approx(1 - 250 / 2000, abs=1 / 2000)
+    assert h["first_failure_s"] == pytest.approx(0.1, abs=2e-4)
+    # no longer outside the theorem as a whole (this short start is too little checked)
+    assert c["reason_code"] != "unmatched_disturbance"

@@ -19,8 +19,11 @@ reports the theorem's parts apart:
   used, with d_true where the input acts (a predictor's input acts the assumed delay
   later), ``H_geo`` the geodesic converged, ``H_ref`` the reference's unmatched defect
   within the threshold that the floor covers
-  (:mod:`decm_mj.simulation.certificate_diagnostics`). ``H_X`` (the state in X) is
-  reported, not deciding.
+  (:mod:`decm_mj.simulation.certificate_diagnostics`), ``H_matched`` no unmatched force
+  acts where the input acts (a field that says when its body force acts, such as a push:
+  the samples where it acts are not checked, the rest are), ``H_primary`` the certified
+  law's input acts (a runtime-assurance supervisor marks the samples its recovery
+  controller flew: ``not_checked``). ``H_X`` (the state in X) is reported, not deciding.
 * **conclusion**, on every maximal span of consecutive samples where the span hypotheses
   hold: E(t) <= (1 + tol) m(t) + E_f, m(t) = min over the span's earlier samples s of
   E(s) exp(-2 lambda (t - s)); ratio(t) = E(t) / ((1 + tol) m(t) + E_f) holds at <= 1.
@@ -44,6 +47,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from decm_mj.controllers.supervisor import switch_events
 from decm_mj.params import HOVER_ENERGY_PER_M2, STATE_NAMES, STATE_SET, Box
 from decm_mj.simulation.certificate_diagnostics import (
     DIAGNOSTIC_WORDS,
@@ -71,7 +75,7 @@ DEFAULT_DIAGNOSTIC_PERIOD_S = 0.002
 MAX_EPISODES = 20
 EPISODE_GAP_S = 0.05
 #: The span hypotheses (those that cut the check), in order.
-SPAN_HYPOTHESES = ("H_U", "H_RRE", "H_EEB", "H_geo", "H_ref")
+SPAN_HYPOTHESES = ("H_U", "H_RRE", "H_EEB", "H_geo", "H_ref", "H_matched", "H_primary")
 #: What ``reason_code`` can be (docs/run-contract.md lists their meaning).
 REASON_CODES = ("held", "conclusion_violated", "unexplained", "unmodelled_delay",
                 "delay_model_error", "unmodelled_motor_lag", "motor_lag_model_error",
@@ -153,6 +157,15 @@ def estimation_errors(per_sample: dict, delay_samples: int = 0) -> np.ndarray:
     return err
 
 
+def _ahead(mask: np.ndarray, delay_samples: int) -> np.ndarray:
+    """mask_{k+D} at sample k (false beyond the flight)."""
+    if not delay_samples:
+        return mask
+    out = np.zeros_like(mask)
+    out[: max(len(mask) - delay_samples, 0)] = mask[delay_samples:]
+    return out
+
+
 def span_hypotheses(per_sample: dict, thresholds: DiagnosticThresholds | None = None,
                     delay_samples: int = 0) -> dict[str, np.ndarray]:
     """The span hypotheses (N,) bool per sample, of the law's input at sample k:
@@ -160,7 +173,9 @@ def span_hypotheses(per_sample: dict, thresholds: DiagnosticThresholds | None = 
     H_RRE, H_EEB (||d_check - d_true|| <= eeb with d_true where the input acts; holds where
     the law used no bound: eeb nan), H_geo, H_ref (reference_defect <= the threshold; holds
     where the controller reports no defect, and then ``held`` cannot be true, see
-    :func:`certificate`)."""
+    :func:`certificate`), H_matched (no unmatched force acts in the control period where
+    the input acts: ``unmatched_acting`` at sample k + D), H_primary (the certified law
+    computed the input: not ``not_checked``)."""
     n = len(np.asarray(per_sample["t_rel"]))
     sat = _column(per_sample, "saturated", n, False, bool)
     guard = _column(per_sample, "guard_clipped", n, False, bool)
@@ -172,9 +187,11 @@ def span_hypotheses(per_sample: dict, thresholds: DiagnosticThresholds | None = 
     thr = thresholds.reference if thresholds is not None else math.nan
     with np.errstate(invalid="ignore"):
         ref_ok = ~(defect > thr) if math.isfinite(thr) else np.ones(n, bool)
+    unmatched = _ahead(_column(per_sample, "unmatched_acting", n, False, bool), delay_samples)
+    flown_by_other = _column(per_sample, "not_checked", n, False, bool)
     return {"H_U": ~(sat | guard), "H_RRE": np.asarray(per_sample["rre_ok"], dtype=bool),
             "H_EEB": eeb_ok, "H_geo": np.asarray(per_sample["geodesic_ok"], dtype=bool),
-            "H_ref": ref_ok}
+            "H_ref": ref_ok, "H_matched": ~unmatched, "H_primary": ~flown_by_other}
 
 
 def _acting(ok: np.ndarray, delay_samples: int) -> np.ndarray:
@@ -301,13 +318,17 @@ def certificate(per_sample: dict, t0: float, control_dt: float, rate: float,
     guard_clipped (N,) bool, reference_defect (N,) (the M-weighted unmatched defect of the
     law's reference; without it H_ref is not evaluated and ``held`` cannot be true),
     end_of_hold_excess (N,), prediction_error (N,), energy_true (N,) (a predictor's: the
-    true state's energy against the present reference, which the conclusion then checks).
+    true state's energy against the present reference, which the conclusion then checks),
+    unmatched_acting (N,) bool (an unmatched force acts in the control period from the
+    sample: H_matched), not_checked (N,) bool (the samples whose input another controller
+    than the certified law computed, e.g. a supervisor's recovery: H_primary).
     rate: lambda (1/s; nan: none). delay_samples: the predictor's D control periods (the
     hypotheses of sample k decide the energy at k + D). estimator_dt: T_s of the
     sampled-data diagnostic (s). plan_conditions: the plan-level sufficient conditions
     (reported, not deciding).
     Fields: held, reason, reason_code, applicable_fraction, static_hypotheses, hypotheses
-    {H_U, H_RRE, H_EEB, H_geo, H_ref, H_X}, conclusion, diagnostics, plan_conditions
+    {H_U, H_RRE, H_EEB, H_geo, H_ref, H_matched, H_primary, H_X}, conclusion, diagnostics,
+    plan_conditions
     (docs/run-contract.md, *The certificate block*).
     """
     s = settings or CertificateSettings()
@@ -512,13 +533,16 @@ def certificate_trace(per_sample: dict, t0: float, rate: float,
 
 def certificate_events(summary: dict) -> list[tuple[float, str]]:
     """The events of a flight for the recording's timeline, from its summary: (time s,
-    label) for the first failure of each hypothesis, the first violation of the conclusion
-    and the crash (or another early end), by time."""
+    label) for the first failure of each hypothesis, the first violation of the conclusion,
+    a runtime-assurance supervisor's switches and the crash (or another early end), by
+    time."""
     block = summary.get("certificate") or {}
     events = []
     labels = {"H_U": "first input saturation", "H_RRE": "first RRE condition failure",
               "H_EEB": "first EEB violation", "H_geo": "first geodesic failure",
               "H_ref": "first reference defect above the floor's threshold",
+              "H_matched": "an unmatched force acts (not checked while it acts)",
+              "H_primary": "first sample flown by the recovery controller (not checked)",
               "H_X": "first exit from X"}
     for name, h in (block.get("hypotheses") or {}).items():
         if isinstance(h, dict) and h.get("first_failure_s") is not None:
@@ -527,6 +551,7 @@ def certificate_events(summary: dict) -> list[tuple[float, str]]:
     if c.get("first_violation_s") is not None:
         events.append((float(c["first_violation_s"]), "certificate broken (ratio "
                        f"{float(c.get('first_violation_ratio') or 0.0):.3g})"))
+    events.extend(switch_events(summary))  # a supervisor's switches
     crash = summary.get("crash")
     if isinstance(crash, dict) and crash.get("time_s") is not None:
         events.append((float(crash["time_s"]), f"crash into {crash.get('obstacle')} at "

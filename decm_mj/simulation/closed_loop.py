@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from decm_mj.dynamics.body_forces import unmatched_acting
 from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.params import STATE_DIM, QuadrotorParams
 from decm_mj.simulation.certificate import static_hypotheses
@@ -391,16 +392,27 @@ class _Loop:
     def _certificate_samples(self) -> None:
         """The controller's per-sample certificate inputs (its optional
         ``certificate_samples(per_sample, t0, control_dt)``: the reference's defect, the
-        end-of-hold check, a predictor's true energy; docs/plugins.md) into the statistics,
+        end-of-hold check, a predictor's true energy, a supervisor's ``not_checked``;
+        docs/plugins.md) and the disturbance field's ``unmatched_acting`` (where it can say
+        when its body force acts) into the statistics,
         and the logged rows' ``guard_clipped`` and ``reference_defect``. An exception there
         is reported in the certificate block (``samples_error``), never lost with the
         flight."""
         stats, hook = self.stats, getattr(self.controller, "certificate_samples", None)
         per_sample = stats.per_sample()
         n = len(per_sample["t_rel"])
+        # where the field's unmatched force acts, per control period (H_matched)
+        start = self.t0 + np.asarray(per_sample["t_rel"], dtype=float)
+        try:
+            acting = unmatched_acting(self.disturbance, start, start + self.config.control_dt)
+        except Exception as exc:  # a plugin field's bad answer: reported in the block
+            acting, stats.samples_error = None, f"{type(exc).__name__}: {exc}"
+        if acting is not None:
+            stats.extra_samples = {"unmatched_acting": acting}
         if callable(hook) and n:
             try:
-                stats.extra_samples = dict(hook(per_sample, self.t0, self.config.control_dt))
+                stats.extra_samples = {**stats.extra_samples,
+                                       **hook(per_sample, self.t0, self.config.control_dt)}
             except Exception as exc:  # reported in the block; the flight is kept
                 stats.samples_error = f"{type(exc).__name__}: {exc}"
         log = self.log
@@ -448,6 +460,9 @@ class _Loop:
         })
         if hasattr(self.plant, "callback"):
             summary["callback_calls"] = int(self.plant.callback.calls)
+        extra = getattr(self.controller, "run_summary", None)  # e.g. a supervisor's block
+        if callable(extra):
+            summary.update(extra())
         rollout = self.log.result(summary)
         rollout.certificate_trace = self.stats.certificate_trace  # at every control sample
         return rollout
