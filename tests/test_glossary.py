@@ -28,10 +28,14 @@ def glossary_names() -> set[str]:
     return names
 
 
+#: tables whose keys are a plugin factory's own options (one glossary row each)
+OPTION_TABLES = ("controller_options", "disturbance_options")
+
+
 def leaf_keys(d: dict, prefix: str = "") -> set[str]:
     out = set()
     for k, v in d.items():
-        if isinstance(v, dict) and v:
+        if isinstance(v, dict) and v and prefix + k not in OPTION_TABLES:
             out |= leaf_keys(v, f"{prefix}{k}.")
         else:
             out.add(prefix + k)
@@ -54,6 +58,15 @@ def summaries(tmp_path_factory):
                      "--duration", "0.6", "--quiet", "--no-recording", "--out", str(out)])
     assert code in (0, 1)
     found["predictor"] = json.loads((out / "summary.json").read_text())
+    # a supervised flight that switches: a 20 N push at 0.02 s takes it to the recovery
+    out = tmp_path_factory.mktemp("supervised")
+    code = cli.main(["run", "--law", "cancel", "--supervisor", "on", "--disturbance", "push",
+                     "--disturbance-option", "time=0.02", "--disturbance-option",
+                     "magnitude=20", "--duration", "0.1", "--quiet", "--no-recording",
+                     "--out", str(out)])
+    assert code in (0, 1)
+    found["supervised"] = json.loads((out / "summary.json").read_text())
+    assert found["supervised"]["runtime_assurance"]["switches"]
     return found
 
 

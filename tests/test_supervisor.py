@@ -353,13 +353,16 @@ def test_the_recovery_brakes_at_the_tilt_limit_within_its_bound_and_returns():
     v0 = 8.0
     ro = _fly_recovery([12.0, 12.0, 0.0, -v0, 0.0, 0.0], None, 6.0)
     assert ro.summary["status"] == "ok"
-    # point mass at the tilt limit with full thrust, horizontal deceleration T sin(tilt) / m,
-    # after the time the roll loop needs to reach the tilt (its settling time 4 / (zeta w))
-    a_brake = 2 * u_max * math.sin(settings.max_tilt) / p.mass
+    # no faster than full thrust at the tilt limit (horizontally T sin(tilt) / m); no slower
+    # than the straight-line braking bound after the time the roll loop needs to reach the
+    # tilt (its settling time 4 / (zeta w))
+    from decm_mj.dynamics.braking import braking_deceleration
+
+    a_full = 2 * u_max * math.sin(settings.max_tilt) / p.mass
     t_tilt = 4.0 / (settings.attitude_damping * settings.attitude_frequency)
-    bound = v0 * t_tilt + v0 ** 2 / (2 * a_brake)
+    bound = v0 * t_tilt + v0 ** 2 / (2 * braking_deceleration((1.0, 0.0), p))
     travelled = 12.0 - ro.x[:, 0].min()
-    assert 0.5 * v0 ** 2 / (2 * a_brake) < travelled <= bound
+    assert v0 ** 2 / (2 * a_full) < travelled <= bound
     assert np.abs(ro.x[:, 2]).max() <= settings.max_tilt * 1.1
     assert ro.u_cmd.min() >= 0.0 and ro.u_cmd.max() <= u_max
     assert math.hypot(*(ro.x[-1, :2] - _Setpoint.x[:2])) < 0.01
@@ -389,3 +392,18 @@ def test_the_observer_rejects_a_matched_and_an_unmatched_force():
         np.testing.assert_allclose(ctrl.force, force, atol=0.02)
         assert abs(ctrl.torque_thrust) < 0.01
         assert ro.summary["final_position_error_m"] < 0.005
+
+
+def test_the_switches_are_among_the_flights_events():
+    from decm_mj.simulation.certificate import certificate_events
+
+    summary = {"status": "ok", "crash": None, "certificate": {"conclusion": {}},
+               "runtime_assurance": {"switches": [
+                   {"time_s": 3.0054, "to": "recovery", "signal": "energy", "value": 0.346,
+                    "threshold": 0.334},
+                   {"time_s": 6.0314, "to": "primary", "signal": "recovered", "value": 0.027,
+                    "threshold": 0.083}]}}
+    events = certificate_events(summary)
+    assert [t for t, _ in events] == [3.0054, 6.0314]
+    assert events[0][1] == "supervisor: recovery takes over (energy 0.346)"
+    assert events[1][1] == "supervisor: hands back to the primary (energy 0.027)"

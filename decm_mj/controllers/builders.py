@@ -48,23 +48,9 @@ def contraction(context):
                          "controllers of this version") from None
 
 
-def supervised(controller, context):
-    """``controller`` inside the runtime-assurance supervisor
-    (:mod:`decm_mj.controllers.supervisor`): its recovery tracks the context's reference, and
-    it watches the context's metric (the run's ``metric`` setting, loaded for a controller
-    that uses none)."""
-    from decm_mj.ccm.metric import load_metric
-    from decm_mj.controllers.supervisor import supervise
-
-    metric = context.metric
-    if metric is None:
-        metric = load_metric(getattr(context.settings, "metric", None))
-    return supervise(controller, context.reference, metric)
-
-
 def lqr(context) -> LqrController:
     """The LQR about hover, tracking the context's reference."""
     return LqrController(reference=context.reference)
 
 
-__all__ = ["boundary_layer", "contraction", "estimator_settings", "lqr", "supervised"]
+__all__ = ["boundary_layer", "contraction", "estimator_settings", "lqr"]

@@ -100,7 +100,7 @@ class ControllerSpec:
         factory gets the frozen ControllerContext and its result is checked: PluginError
         for a factory that raises, rejects an option or returns no controller), inside the
         runtime-assurance supervisor when the run's ``supervisor`` setting is ``on``
-        (:func:`decm_mj.controllers.builders.supervised`)."""
+        (:func:`decm_mj.controllers.supervisor.supervised`)."""
         builder = load_target("controller", self.builder)
         if not self.user_context:
             controller = builder(context)
@@ -109,7 +109,7 @@ class ControllerSpec:
 
             controller = build_user_controller(self, builder, context)
         if getattr(context.settings, "supervisor", "off") == "on":
-            from decm_mj.controllers.builders import supervised
+            from decm_mj.controllers.supervisor import supervised
 
             return supervised(controller, context)
         return controller

@@ -397,6 +397,19 @@ def supervise(controller, reference, metric: Metric | None,
     return Supervisor(controller, RecoveryController(reference, s.recovery, params), metric, s)
 
 
+def supervised(controller, context) -> Supervisor:
+    """``controller`` inside the supervisor for a flight's
+    :class:`~decm_mj.controllers.registry.BuildContext`: its recovery tracks the context's
+    reference, and it watches the context's metric (the run's ``metric`` setting, loaded for
+    a controller that uses none)."""
+    from decm_mj.ccm.metric import load_metric
+
+    metric = context.metric
+    if metric is None:
+        metric = load_metric(getattr(context.settings, "metric", None))
+    return supervise(controller, context.reference, metric)
+
+
 def switch_events(summary: dict) -> list[tuple[float, str]]:
     """The supervisor's switches of a flight's summary as (time s, label) events for the
     recording (none without a ``runtime_assurance`` block)."""
@@ -418,4 +431,4 @@ def switch_events(summary: dict) -> list[tuple[float, str]]:
 
 __all__ = ["HANDBACK_SIGNAL", "MAX_LISTED_SWITCHES", "SUPERVISOR_MODES", "SWITCH_SIGNALS",
            "Supervisor", "SupervisorSettings", "metric_energy_level", "supervise",
-           "switch_events"]
+           "supervised", "switch_events"]

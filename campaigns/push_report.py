@@ -1,0 +1,192 @@
+"""The push campaign's tables and figure (docs/reliability.md, *Pushes and runtime
+assurance*) from its results (``campaigns/push-recovery.toml``):
+
+    python campaigns/push_report.py --root results/push-recovery [--figure docs/push_recovery.png]
+
+prints Markdown. Each push is split by the point-mass braking bound
+(:mod:`decm_mj.dynamics.braking`): the state at the push's end is the task's reference at
+that time plus the push's impulse acting unopposed (the same for every setting), and the
+push is *recoverable* when the straight-line stopping distance at the tilt limit is at most
+the distance along the velocity to the nearest obstacle (grown by the vehicle's reach) or
+the arena's edge. While the campaign runs, the finished flights' row.json files are read.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections import Counter, defaultdict
+from functools import cache
+from pathlib import Path
+
+import numpy as np
+
+from decm_mj.dynamics.braking import push_end_state, recoverable
+from decm_mj.experiments.campaign.table import read_table
+
+SETTINGS = (("cancel", "off"), ("cancel", "on"), ("min-norm", "off"), ("min-norm", "on"))
+LABELS = {("cancel", "off"): "cancel", ("cancel", "on"): "cancel + supervisor",
+          ("min-norm", "off"): "min-norm", ("min-norm", "on"): "min-norm + supervisor"}
+VERDICTS = ("ok", "crashed", "controller_failed")
+
+
+def rows_of(root: Path) -> list[dict]:
+    if (root / "results.parquet").exists():
+        return read_table(root).to_pylist()
+    return [json.loads(p.read_text()) for p in sorted(root.glob("runs/*/row.json"))]
+
+
+@cache
+def _task(task: str):
+    """(reference, obstacles, arena) of a task's flight (the cached plan)."""
+    from decm_mj.experiments.flight import flight_context
+    from decm_mj.experiments.settings import RunSettings
+
+    spec, _, context, _ = flight_context(RunSettings(task=task))
+    return context.reference, tuple(spec.obstacles), tuple(spec.arena)
+
+
+def bound(task: str, time: float, duration: float, magnitude: float, angle_deg: float
+          ) -> tuple[bool, float, float]:
+    """(recoverable, stopping distance m, free distance m) of one push."""
+    reference, obstacles, arena = _task(task)
+    x = np.asarray(reference.sample(np.array([time + duration]))[0][0], dtype=float)
+    c, s = math.cos(x[2]), math.sin(x[2])
+    velocity = np.array([x[3] * c - x[4] * s, x[3] * s + x[4] * c])  # world frame
+    a = math.radians(angle_deg)
+    force = magnitude * np.array([math.cos(a), math.sin(a)])
+    p, v = push_end_state(x[:2], velocity, force, duration)
+    return recoverable(p, v, obstacles, arena)
+
+
+def _push(r: dict) -> tuple:
+    return (r["task"], r["disturbance_options.time"], r["disturbance_options.duration"],
+            r["disturbance_options.magnitude"], r["disturbance_options.angle_deg"])
+
+
+def _cell(counts: Counter) -> str:
+    n = sum(counts.values())
+    if not n:
+        return "-"
+    parts = [f"{counts[v]}" for v in VERDICTS]
+    other = n - sum(counts[v] for v in VERDICTS)
+    return " / ".join(parts) + (f" (+{other})" if other else "")
+
+
+def table(rows: list[dict], key: str, values, split: bool | None) -> list[str]:
+    """Markdown: one row per value of ``key`` (magnitude or angle), one column per setting,
+    cells ok / crashed / controller_failed; ``split`` keeps the recoverable (True) or the
+    unrecoverable (False) pushes, None all."""
+    head = [f"| {key} | pushes | " + " | ".join(LABELS[s] for s in SETTINGS) + " |",
+            "|---" * (2 + len(SETTINGS)) + "|"]
+    out = []
+    for value in values:
+        cells, pushes = [], set()
+        for setting in SETTINGS:
+            counts = Counter()
+            for r in rows:
+                if (r["law"], r["supervisor"]) != setting or r[key] != value:
+                    continue
+                if split is not None and r["recoverable"] != split:
+                    continue
+                counts[r["status"]] += 1
+                pushes.add(_push(r))
+            cells.append(_cell(counts))
+        out.append(f"| {value:g} | {len(pushes)} | " + " | ".join(cells) + " |")
+    return head + out
+
+
+def figure(rows: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    mags = sorted({r["disturbance_options.magnitude"] for r in rows})
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    for ax, split, title in ((axes[0], True, "recoverable pushes (braking bound)"),
+                             (axes[1], None, "all pushes")):
+        for setting in SETTINGS:
+            xs, ys = [], []
+            for m in mags:
+                sel = [r for r in rows if (r["law"], r["supervisor"]) == setting
+                       and r["disturbance_options.magnitude"] == m
+                       and (split is None or r["recoverable"] == split)]
+                if sel:
+                    xs.append(m)
+                    ys.append(100.0 * sum(r["status"] == "ok" for r in sel) / len(sel))
+            style = "-" if setting[1] == "on" else "--"
+            ax.plot(xs, ys, style, marker="o", label=LABELS[setting])
+        ax.set_title(title)
+        ax.set_xlabel("push magnitude (N), 0.2 s")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("flights ok (%)")
+    axes[0].set_ylim(-3, 103)
+    axes[1].legend(loc="lower left")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--root", default="results/push-recovery")
+    parser.add_argument("--figure", default=None, help="write the figure (PNG) here")
+    args = parser.parse_args()
+    rows = [r for r in rows_of(Path(args.root)) if r.get("status") not in (None, "error")]
+    for r in rows:
+        ok, stop, free = bound(*_push(r))
+        r.update(recoverable=ok, stop_m=stop, free_m=free)
+    times = sorted({r["disturbance_options.time"] for r in rows})
+    pushes = {_push(r): r["recoverable"] for r in rows}
+    per_setting = Counter((r["law"], r["supervisor"]) for r in rows)
+    print(f"{len(rows)} flights; push times {', '.join(f'{t:g}' for t in times)} s; "
+          f"{sum(pushes.values())} of {len(pushes)} pushes recoverable by the bound; per "
+          "setting: " + ", ".join(f"{LABELS[s]} {per_setting[s]}" for s in SETTINGS))
+    mags = sorted({r["disturbance_options.magnitude"] for r in rows})
+    angles = sorted({r["disturbance_options.angle_deg"] for r in rows})
+    for split, words in ((True, "recoverable"), (False, "not recoverable")):
+        print(f"\n#### {words} pushes, by magnitude (ok / crashed / controller_failed)\n")
+        print("\n".join(table(rows, "disturbance_options.magnitude", mags, split)))
+        print(f"\n#### {words} pushes, by direction (deg)\n")
+        print("\n".join(table(rows, "disturbance_options.angle_deg", angles, split)))
+    # the goal: no recoverable push ends crashed or controller_failed with the supervisor
+    bad = [r for r in rows if r["recoverable"] and r["supervisor"] == "on"
+           and r["status"] != "ok"]
+    print(f"\n#### recoverable pushes that fail with the supervisor: {len(bad)}\n")
+    for r in sorted(bad, key=_push):
+        print(f"- {r['task']} {r['law']} t = {r['disturbance_options.time']:g} s, "
+              f"{r['disturbance_options.magnitude']:g} N at "
+              f"{r['disturbance_options.angle_deg']:g} deg: {r['status']} at "
+              f"{r['end_time_s']:.3f} s (stop {r['stop_m']:.2f} m, room {r['free_m']:.2f} m; "
+              f"first switch {r.get('runtime_assurance.first_takeover_s')} s on "
+              f"{r.get('runtime_assurance.first_takeover_signal')})")
+    sup = [r for r in rows if r["supervisor"] == "on"]
+    print("\n#### the supervisor's flights\n")
+    print("| setting | flights | took over | handed back by the end (recovered) | "
+          "time under recovery median / max (s) | first signal |")
+    print("|---|---|---|---|---|---|")
+    for setting in SETTINGS:
+        if setting[1] != "on":
+            continue
+        sel = [r for r in sup if (r["law"], r["supervisor"]) == setting]
+        took = [r for r in sel if r.get("runtime_assurance.takeovers")]
+        rec = [r for r in took if r.get("runtime_assurance.recovered")]
+        t = [r["runtime_assurance.time_under_recovery_s"] for r in took]
+        sig = Counter(r["runtime_assurance.first_takeover_signal"] for r in took)
+        print(f"| {LABELS[setting]} | {len(sel)} | {len(took)} | {len(rec)} | "
+              f"{np.median(t) if t else float('nan'):.2f} / {max(t) if t else float('nan'):.2f}"
+              f" | {', '.join(f'{k} {v}' for k, v in sig.most_common())} |")
+    by_status = defaultdict(Counter)
+    for r in rows:
+        by_status[LABELS[(r["law"], r["supervisor"])]][r["status"]] += 1
+    print("\nverdicts per setting: " + "; ".join(
+        f"{k}: {dict(v)}" for k, v in by_status.items()))
+    if args.figure:
+        figure(rows, Path(args.figure))
+        print(f"\nfigure: {args.figure}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,92 @@
+"""Runtime assurance on flights (docs/control-laws.md, *Runtime assurance*): with no fault the
+supervisor never switches and the flight is bitwise the one without it; the acceptance
+flight (task 1, cancel, a 20 N push toward open space) recovers with it and fails without
+it; the samples the recovery flew are never checked by the certificate."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from decm_mj.experiments.flight import run_flight
+from decm_mj.experiments.settings import RunSettings
+
+PUSH = {"time": 3.0, "duration": 0.2, "magnitude": 20.0, "angle_deg": 180.0}
+
+
+def _pair(**settings):
+    off = run_flight(RunSettings(supervisor="off", **settings)).rollout
+    on = run_flight(RunSettings(supervisor="on", **settings)).rollout
+    return off, on
+
+
+def _assert_bitwise(off, on):
+    a, b = off.arrays(), on.arrays()
+    assert a.keys() == b.keys()
+    for name in a:
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+    ra = on.summary["runtime_assurance"]
+    assert ra["takeovers"] == 0 and ra["switches"] == [] and ra["recovered"] is None
+    assert "runtime_assurance" not in off.summary
+    c_off, c_on = off.summary["certificate"], on.summary["certificate"]
+    assert c_on["held"] == c_off["held"] and c_on["reason"] == c_off["reason"]
+    assert c_on["hypotheses"]["H_primary"]["share"] == 1.0
+
+
+def test_without_a_fault_the_supervisor_never_switches_and_the_start_is_bitwise():
+    # the first 1.5 s hold the start transient: the largest energy, saturation, v_x near 2
+    _assert_bitwise(*_pair(task="task1", law="cancel", duration=1.5))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["task1", "task2", "task3"])
+@pytest.mark.parametrize("law", ["cancel", "min-norm"])
+def test_without_a_fault_tasks_1_to_3_are_bitwise_the_flights_without_it(task, law):
+    _assert_bitwise(*_pair(task=task, law=law))
+
+
+def _recovery_samples(summary, t0, n, dt):
+    """(n,) bool: the samples between each switch to the recovery and the next hand-back
+    (the switching sample flies the recovery, the hand-back sample the primary)."""
+    t = t0 + dt * np.arange(n)
+    flown = np.zeros(n, bool)
+    start = None
+    for w in summary["runtime_assurance"]["switches"]:
+        if w["to"] == "recovery":
+            start = w["time_s"]
+        else:
+            flown |= (t >= start - dt / 2) & (t < w["time_s"] - dt / 2)
+            start = None
+    if start is not None:
+        flown |= t >= start - dt / 2
+    return flown
+
+
+@pytest.mark.slow
+def test_the_acceptance_push_recovers_with_the_supervisor_and_fails_without():
+    settings = dict(task="task1", law="cancel", duration=14.0, disturbance="push",
+                    disturbance_options=PUSH)
+    off, on = _pair(**settings)
+    assert off.summary["status"] == "controller_failed"
+    assert 3.0 < off.summary["end_time_s"] < 3.2
+    s = on.summary
+    assert s["status"] == "ok" and not s["collided"] and s["contact_samples"] == 0
+    assert s["final_position_error_m"] < 0.01
+    ra = s["runtime_assurance"]
+    assert ra["recovered"] is True and ra["takeovers"] >= 1 and ra["handbacks"] >= 1
+    first, last = ra["switches"][0], ra["switches"][-1]
+    assert first["to"] == "recovery" and 3.0 <= first["time_s"] < 3.2
+    assert last["to"] == "primary" and last["signal"] == "recovered"
+    assert last["value"] <= ra["thresholds"]["handback_energy"]
+    # the samples the recovery flew are never certified; the rest is checked
+    trace = on.certificate_trace
+    dt = s["control_dt"]
+    flown = _recovery_samples(s, trace["t"][0], len(trace["t"]), dt)
+    assert flown.sum() == pytest.approx(ra["time_under_recovery_s"] / dt, abs=1)
+    assert not trace["applicable"][flown].any()
+    assert np.isnan(trace["ratio"][flown]).all()
+    c = s["certificate"]
+    assert c["hypotheses"]["H_primary"]["share"] == pytest.approx(1 - flown.mean())
+    assert c["static_hypotheses"]["hold"] is True  # the push is timed: checked outside it
+    assert c["conclusion"]["checked_samples"] <= (~flown).sum()
+    assert c["held"] is not None
