@@ -2,8 +2,10 @@
 assurance*) from its results (``campaigns/push-recovery.toml``):
 
     python campaigns/push_report.py --root results/push-recovery [--figure docs/push_recovery.png]
+    python campaigns/push_report.py --acceptance-figure docs/runtime_assurance.png
 
-prints Markdown. Each push is split by the point-mass braking bound
+prints Markdown (the second flies the acceptance push with and without the supervisor and
+draws it). Each push is split by the point-mass braking bound
 (:mod:`decm_mj.dynamics.braking`): the state at the push's end is the task's reference at
 that time plus the push's impulse acting unopposed (the same for every setting), and the
 push is *recoverable* when the straight-line stopping distance at the tilt limit is at most
@@ -129,11 +131,100 @@ def figure(rows: list[dict], path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+ACCEPTANCE = dict(task="task1", law="cancel", duration=14.0, disturbance="push",
+                  disturbance_options={"time": 3.0, "duration": 0.2, "magnitude": 20.0,
+                                       "angle_deg": 180.0})
+
+
+def acceptance_figure(path: Path) -> None:
+    """Fly the acceptance push (task 1, cancel, 20 N for 0.2 s at 3 s toward 180 deg) with
+    and without the supervisor; draw the paths, the energies and W's margins."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from decm_mj.ccm.metric import load_metric
+    from decm_mj.controllers.metric_margin import margins
+    from decm_mj.experiments.flight import run_flight
+    from decm_mj.experiments.settings import RunSettings
+
+    metric = load_metric()
+    runs = {sup: run_flight(RunSettings(supervisor=sup, **ACCEPTANCE)) for sup in ("off", "on")}
+    on = runs["on"].rollout
+    ra = on.summary["runtime_assurance"]
+    spans, start = [], None
+    for w in ra["switches"]:
+        if w["to"] == "recovery":
+            start = w["time_s"]
+        else:
+            spans.append((start, w["time_s"]))
+            start = None
+    if start is not None:
+        spans.append((start, float(on.t[-1])))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.6))
+    ax = axes[0]
+    for ob in _task("task1")[1]:
+        ax.add_patch(plt.Circle((ob.center_x, ob.center_z), ob.radius, color="0.6"))
+    plan = runs["on"].plan.trajectory.x
+    ax.plot(plan[:, 0], plan[:, 1], color="0.7", lw=1, label="plan")
+    flown = np.zeros(len(on.t), bool)
+    for a, b in spans:
+        flown |= (on.t >= a) & (on.t < b)
+    ax.plot(on.x[:, 0], on.x[:, 1], color="C0", lw=1.2, label="supervisor on")
+    ax.plot(np.where(flown, on.x[:, 0], np.nan), np.where(flown, on.x[:, 1], np.nan),
+            color="C1", lw=2, label="flown by the recovery")
+    off = runs["off"].rollout
+    ax.plot(off.x[:, 0], off.x[:, 1], color="C3", lw=1.2, label="supervisor off")
+    ax.plot(off.x[-1, 0], off.x[-1, 1], "x", color="C3", ms=9)
+    ax.set_aspect("equal")
+    ax.set_xlim(-2.5, 11)
+    ax.set_ylim(-1, 11)
+    ax.set_xlabel("p_x (m)")
+    ax.set_ylabel("p_z (m)")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title("path (push at 3 s toward -x)")
+    level = ra["thresholds"]["energy_level"]
+    for ax, series, ylabel, lines in (
+            (axes[1], lambda r: r.energy, "Riemann energy E",
+             ((level, "E_0"), (ra["thresholds"]["handback_energy"], "E_0 / 4"))),
+            (axes[2], lambda r: margins(metric, r.x), "margin lambda_min(W) / w_lower",
+             ((ra["thresholds"]["switch_margin"], "switch"),
+              (ra["thresholds"]["handback_margin"], "hand back")))):
+        ax.plot(on.t, series(on), color="C0", lw=1, label="supervisor on")
+        ax.plot(off.t, series(off), color="C3", lw=1, label="supervisor off")
+        for a, b in spans:
+            ax.axvspan(a, b, color="C1", alpha=0.2)
+        for value, label in lines:
+            ax.axhline(value, color="k", ls=":", lw=0.8)
+            ax.text(13.9, value, label, ha="right", va="bottom", fontsize=8)
+        ax.set_xlabel("t (s)")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+    axes[1].set_yscale("log")
+    axes[2].set_ylim(-1.5, 1.5)
+    axes[1].legend(fontsize=8)
+    axes[1].set_title("energy (recovery shaded)")
+    axes[2].set_title("W's margin at the state")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    print(f"acceptance: on {on.summary['status']}, off {off.summary['status']} at "
+          f"{off.summary['end_time_s']:.4f} s; switches "
+          + "; ".join(f"{w['time_s']:.4f} s to {w['to']} ({w['signal']})"
+                      for w in ra["switches"]) + f"; figure: {path}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--root", default="results/push-recovery")
     parser.add_argument("--figure", default=None, help="write the figure (PNG) here")
+    parser.add_argument("--acceptance-figure", default=None,
+                        help="fly the acceptance push and draw it here (PNG), nothing else")
     args = parser.parse_args()
+    if args.acceptance_figure:
+        acceptance_figure(Path(args.acceptance_figure))
+        return
     rows = [r for r in rows_of(Path(args.root)) if r.get("status") not in (None, "error")]
     for r in rows:
         ok, stop, free = bound(*_push(r))
