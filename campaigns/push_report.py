@@ -34,9 +34,15 @@ VERDICTS = ("ok", "crashed", "controller_failed")
 
 
 def rows_of(root: Path) -> list[dict]:
+    """The campaign's rows; the supervisor's columns as ``supervisor.*`` (a table flown
+    before the block was named ``supervisor`` has them as ``runtime_assurance.*``)."""
     if (root / "results.parquet").exists():
-        return read_table(root).to_pylist()
-    return [json.loads(p.read_text()) for p in sorted(root.glob("runs/*/row.json"))]
+        rows = read_table(root).to_pylist()
+    else:
+        rows = [json.loads(p.read_text()) for p in sorted(root.glob("runs/*/row.json"))]
+    old = "runtime_assurance."
+    return [{("supervisor." + k[len(old):] if k.startswith(old) else k): v
+             for k, v in r.items()} for r in rows]
 
 
 @cache
@@ -152,7 +158,7 @@ def acceptance_figure(path: Path) -> None:
     metric = load_metric()
     runs = {sup: run_flight(RunSettings(supervisor=sup, **ACCEPTANCE)) for sup in ("off", "on")}
     on = runs["on"].rollout
-    ra = on.summary["runtime_assurance"]
+    ra = on.summary["supervisor"]
     spans, start = [], None
     for w in ra["switches"]:
         if w["to"] == "recovery":
@@ -251,8 +257,8 @@ def main() -> None:
               f"{r['disturbance_options.magnitude']:g} N at "
               f"{r['disturbance_options.angle_deg']:g} deg: {r['status']} at "
               f"{r['end_time_s']:.3f} s (stop {r['stop_m']:.2f} m, room {r['free_m']:.2f} m; "
-              f"first switch {r.get('runtime_assurance.first_takeover_s')} s on "
-              f"{r.get('runtime_assurance.first_takeover_signal')})")
+              f"first switch {r.get('supervisor.first_takeover_s')} s on "
+              f"{r.get('supervisor.first_takeover_signal')})")
     sup = [r for r in rows if r["supervisor"] == "on"]
     print("\n#### the supervisor's flights\n")
     print("| setting | flights | took over | handed back by the end (recovered) | "
@@ -262,10 +268,10 @@ def main() -> None:
         if setting[1] != "on":
             continue
         sel = [r for r in sup if (r["law"], r["supervisor"]) == setting]
-        took = [r for r in sel if r.get("runtime_assurance.takeovers")]
-        rec = [r for r in took if r.get("runtime_assurance.recovered")]
-        t = [r["runtime_assurance.time_under_recovery_s"] for r in took]
-        sig = Counter(r["runtime_assurance.first_takeover_signal"] for r in took)
+        took = [r for r in sel if r.get("supervisor.takeovers")]
+        rec = [r for r in took if r.get("supervisor.recovered")]
+        t = [r["supervisor.time_under_recovery_s"] for r in took]
+        sig = Counter(r["supervisor.first_takeover_signal"] for r in took)
         print(f"| {LABELS[setting]} | {len(sel)} | {len(took)} | {len(rec)} | "
               f"{np.median(t) if t else float('nan'):.2f} / {max(t) if t else float('nan'):.2f}"
               f" | {', '.join(f'{k} {v}' for k, v in sig.most_common())} |")

@@ -292,16 +292,16 @@ def test_a_spec_s_base_table_sets_the_options(on_path):
     assert campaign.flights[1].disturbance_field()[0].sigma == 0.4
 
 
-@pytest.mark.parametrize(("name", "options", "scale", "matched"), [
-    ("paper", {}, 1.0, True),
-    ("none", {}, 1.0, True),
-    ("constant", {"value": [0.1, 0.1]}, 2.0, True),
-    ("push", {"channel": "matched"}, 1.5, True),
-    ("push", {}, 1.0, False),
-    ("gust", {"sigma": 0.2}, 2.0, False),
+@pytest.mark.parametrize(("name", "options", "scale", "matched", "timed"), [
+    ("paper", {}, 1.0, True, False),
+    ("none", {}, 1.0, True, False),
+    ("constant", {"value": [0.1, 0.1]}, 2.0, True, False),
+    ("push", {"channel": "matched"}, 1.5, True, False),
+    ("push", {}, 1.0, False, True),  # a body push says when it acts: checked outside it
+    ("gust", {"sigma": 0.2}, 2.0, False, False),
 ])
 def test_the_certificate_states_whether_the_disturbance_is_matched(name, options, scale,
-                                                                  matched):
+                                                                  matched, timed):
     from decm_mj.experiments.settings import RunSettings
     from decm_mj.simulation.certificate import static_hypotheses
 
@@ -309,4 +309,5 @@ def test_the_certificate_states_whether_the_disturbance_is_matched(name, options
                            disturbance_scale=scale)
     config, sim = settings.simulation(1.0)
     static = static_hypotheses(config, None, None, sim.disturbance)
-    assert static.disturbance_matched is matched and static.hold is matched
+    assert static.disturbance_matched is matched and static.unmatched_timed is timed
+    assert static.hold is (matched or timed)

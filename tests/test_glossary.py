@@ -66,7 +66,7 @@ def summaries(tmp_path_factory):
                      "--out", str(out)])
     assert code in (0, 1)
     found["supervised"] = json.loads((out / "summary.json").read_text())
-    assert found["supervised"]["runtime_assurance"]["switches"]
+    assert found["supervised"]["supervisor"]["switches"]
     return found
 
 

@@ -70,7 +70,9 @@ def test_per_sample_holds_every_control_sample(captured):
     s = r.summary
     per = captured[-1].per_sample()
     assert set(per) == {"t_rel", "energy", "saturated", "rre_ok", "geodesic_ok",
-                        "estimation_error", "eeb", "x", "guard_clipped", "d_check", "d_true"}
+                        "estimation_error", "eeb", "x", "guard_clipped", "d_check", "d_true",
+                        "unmatched_acting"}
+    assert not per["unmatched_acting"].any()  # a matched field
     K = s["control_samples"]
     assert K == 51 and all(len(v) == K for v in per.values()) and per["x"].shape == (K, 6)
     k = np.arange(K)

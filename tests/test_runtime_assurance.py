@@ -25,9 +25,9 @@ def _assert_bitwise(off, on):
     assert a.keys() == b.keys()
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
-    ra = on.summary["runtime_assurance"]
+    ra = on.summary["supervisor"]
     assert ra["takeovers"] == 0 and ra["switches"] == [] and ra["recovered"] is None
-    assert "runtime_assurance" not in off.summary
+    assert off.summary["supervisor"] == {"mode": "off"}
     c_off, c_on = off.summary["certificate"], on.summary["certificate"]
     assert c_on["held"] == c_off["held"] and c_on["reason"] == c_off["reason"]
     assert c_on["hypotheses"]["H_primary"]["share"] == 1.0
@@ -51,7 +51,7 @@ def _recovery_samples(summary, t0, n, dt):
     t = t0 + dt * np.arange(n)
     flown = np.zeros(n, bool)
     start = None
-    for w in summary["runtime_assurance"]["switches"]:
+    for w in summary["supervisor"]["switches"]:
         if w["to"] == "recovery":
             start = w["time_s"]
         else:
@@ -72,7 +72,7 @@ def test_the_acceptance_push_recovers_with_the_supervisor_and_fails_without():
     s = on.summary
     assert s["status"] == "ok" and not s["collided"] and s["contact_samples"] == 0
     assert s["final_position_error_m"] < 0.01
-    ra = s["runtime_assurance"]
+    ra = s["supervisor"]
     assert ra["recovered"] is True and ra["takeovers"] >= 1 and ra["handbacks"] >= 1
     first, last = ra["switches"][0], ra["switches"][-1]
     assert first["to"] == "recovery" and 3.0 <= first["time_s"] < 3.2

@@ -89,7 +89,7 @@ def decaying(e0=30.0):
 
 
 def switches(sup):
-    return sup.run_summary()["runtime_assurance"]["switches"]
+    return sup.run_summary()["supervisor"]["switches"]
 
 
 def test_the_states_used_are_where_the_comments_say(metric):
@@ -103,7 +103,7 @@ def test_an_energy_decaying_as_certified_stays_with_the_primary_however_large(me
     assert switches(sup) == [] and not any(sup.recovery_flags)
     # the primary's outputs are passed through untouched
     assert all(o.u[0] == HOVER and o.rre_satisfied for o in outs)
-    assert sup.run_summary()["runtime_assurance"]["recovered"] is None
+    assert sup.run_summary()["supervisor"]["recovered"] is None
 
 
 def test_an_energy_rise_above_the_level_and_twice_the_decay_switches(metric):
@@ -181,7 +181,7 @@ def test_hysteresis_between_switch_and_hand_back(metric):
     flags = np.asarray(sup.recovery_flags)
     assert flags[:expected].all() and not flags[expected:].any()
     assert outs[expected].rre_satisfied  # the primary's own output flies again
-    ra = sup.run_summary()["runtime_assurance"]
+    ra = sup.run_summary()["supervisor"]
     assert ra["recovered"] is True and ra["takeovers"] == ra["handbacks"] == 1
     assert ra["time_under_recovery_s"] == pytest.approx(expected * DT)
 
@@ -202,7 +202,7 @@ def test_a_hand_back_waits_for_a_low_energy_and_a_healthy_shadow(metric):
         return (0.1 * level, True, False)
 
     sup, _ = fly(script, states, metric)
-    ra = sup.run_summary()["runtime_assurance"]
+    ra = sup.run_summary()["supervisor"]
     back = [w for w in ra["switches"] if w["to"] == "primary"]
     assert back[0]["time_s"] == pytest.approx((1600 + round(s.handback_hold_s / DT) - 1) * DT)
     assert ra["shadow_failures"] == 100
@@ -221,7 +221,7 @@ def test_a_failure_of_the_primary_switches_and_never_ends_the_flight(metric):
     w = switches(sup)[0]
     assert w["signal"] == "controller_failure" and w["time_s"] == pytest.approx(50 * DT)
     assert "positive definite" in w["value"]
-    assert sup.run_summary()["runtime_assurance"]["shadow_failures"] == 19
+    assert sup.run_summary()["supervisor"]["shadow_failures"] == 19
     assert all(np.all(np.isfinite(o.u)) for o in outs)
 
 
@@ -398,7 +398,7 @@ def test_the_switches_are_among_the_flights_events():
     from decm_mj.simulation.certificate import certificate_events
 
     summary = {"status": "ok", "crash": None, "certificate": {"conclusion": {}},
-               "runtime_assurance": {"switches": [
+               "supervisor": {"mode": "on", "switches": [
                    {"time_s": 3.0054, "to": "recovery", "signal": "energy", "value": 0.346,
                     "threshold": 0.334},
                    {"time_s": 6.0314, "to": "primary", "signal": "recovered", "value": 0.027,
@@ -407,3 +407,23 @@ def test_the_switches_are_among_the_flights_events():
     assert [t for t, _ in events] == [3.0054, 6.0314]
     assert events[0][1] == "supervisor: recovery takes over (energy 0.346)"
     assert events[1][1] == "supervisor: hands back to the primary (energy 0.027)"
+
+
+def test_the_recovery_goes_around_an_obstacle_between_it_and_the_reference():
+    from decm_mj.params import DEFAULT_ARENA_BOX, OBSTACLES
+    from decm_mj.simulation.loop import simulate
+
+    class Goal(Hover):
+        x = np.array([8.0, 10.0, 0.0, 0.0, 0.0, 0.0])
+
+    # behind obstacle 3 (5, 3), the goal straight beyond it; then heading into it at 4 m/s
+    for x0 in ([4.16, 2.57, 0.0, 0.0, 0.0, 0.0], [3.0, 3.0, 0.0, 4.0, 0.0, 0.0]):
+        ctrl = RecoveryController(Goal(), obstacles=OBSTACLES, arena=DEFAULT_ARENA_BOX)
+        ro = simulate(ctrl, x0=x0, duration=12.0, disturbance=None, backend="ode")
+        s = ro.summary
+        assert s["status"] == "ok" and not s["collided"] and s["min_clearance_m"] > 0.05
+        assert s["final_position_error_m"] < 0.01
+    # without the obstacles it would fly straight into it
+    ro = simulate(RecoveryController(Goal()), x0=[3.0, 3.0, 0.0, 4.0, 0.0, 0.0],
+                  duration=3.0, disturbance=None, backend="ode")
+    assert ro.summary["status"] == "crashed"

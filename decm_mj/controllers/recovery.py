@@ -35,11 +35,12 @@ where the reference is now.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from decm_mj.params import QuadrotorParams, input_set
+from decm_mj.params import VEHICLE, Obstacle, QuadrotorParams, input_set
 from decm_mj.types import ControlOutput, Reference
 
 
@@ -57,7 +58,12 @@ class RecoverySettings:
     approach_speed: bound on k_p |p* - p| (m/s); velocity_gain k_v (1/s);
     attitude_frequency w (rad/s) and attitude_damping zeta of the roll loop;
     observer_bandwidth (rad/s) of the force and torque observer; min_lift: the vertical force
-    asked for is at least min_lift m g (dimensionless, in (0, 1])."""
+    asked for is at least min_lift m g (dimensionless, in (0, 1]); clearance: kept beyond each
+    obstacle grown by the vehicle's circumradius (m); edge_clearance: kept inside the arena
+    (m); avoid_deceleration: the deceleration the speed limit toward an obstacle or an edge
+    allows for (m/s^2; half the straight-line braking at the tilt limit, g tan(pi/3));
+    avoid_distance: within this distance of an obstacle (beyond its clearance, m) the
+    commanded velocity toward it is turned along it, fully at the clearance."""
 
     max_tilt: float = math.pi / 3
     position_gain: float = 1.5
@@ -67,12 +73,20 @@ class RecoverySettings:
     attitude_damping: float = 0.8
     observer_bandwidth: float = 20.0
     min_lift: float = 0.3
+    clearance: float = 0.05
+    edge_clearance: float = 0.3
+    avoid_deceleration: float = 8.0
+    avoid_distance: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("max_tilt", "position_gain", "approach_speed", "velocity_gain",
                      "attitude_frequency", "attitude_damping", "observer_bandwidth",
-                     "min_lift"):
+                     "min_lift", "avoid_deceleration", "avoid_distance"):
             _positive(name, getattr(self, name))
+        for name in ("clearance", "edge_clearance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"recovery {name} must be a finite number >= 0, got {v!r}")
         if self.max_tilt >= math.pi / 2:
             raise ValueError(f"recovery max_tilt must be below pi/2 rad, got {self.max_tilt!r}")
         if self.min_lift > 1:
@@ -90,8 +104,18 @@ class RecoveryController:
     rate = math.nan
 
     def __init__(self, reference: Reference, settings: RecoverySettings | None = None,
-                 params: QuadrotorParams | None = None) -> None:
+                 params: QuadrotorParams | None = None, obstacles: Sequence[Obstacle] = (),
+                 arena: tuple[float, float, float, float] | None = None) -> None:
         self.settings = settings or RecoverySettings()
+        st = self.settings
+        reach = VEHICLE.circumradius + st.clearance
+        #: (x, z, grown radius) of each obstacle (m)
+        self._circles = tuple((float(o.center_x), float(o.center_z), float(o.radius) + reach)
+                              for o in obstacles)
+        #: the arena's four sides as (normal x, normal z, offset): n . p >= offset inside
+        self._sides = () if arena is None else (
+            (1.0, 0.0, arena[0] + st.edge_clearance), (-1.0, 0.0, -arena[1] + st.edge_clearance),
+            (0.0, 1.0, arena[2] + st.edge_clearance), (0.0, -1.0, -arena[3] + st.edge_clearance))
         self.reference = reference
         self.params = p = params or QuadrotorParams()
         self._sample_one = getattr(reference, "sample_one", None)
@@ -171,14 +195,50 @@ class RecoveryController:
         k = math.hypot(kx, kz)
         if k > st.approach_speed:
             kx, kz = kx * st.approach_speed / k, kz * st.approach_speed / k
-        ax = ax_ref + st.velocity_gain * (rvwx + kx - vwx)
-        az = az_ref + st.velocity_gain * (rvwz + kz - vwz)
+        cx, cz = rvwx + kx, rvwz + kz
+        # near an obstacle or an edge: the commanded velocity toward it turned along it (to
+        # the side of the reference) and at most what stops within the distance left; at
+        # least the deceleration that stops the present velocity toward it
+        near = self._nearby(px, pz)
+        for nx, nz, d, around in near:
+            toward = -(cx * nx + cz * nz)
+            if toward <= 0.0:
+                continue
+            if around and d < st.avoid_distance:
+                # the part toward it goes around it instead, more the closer it is
+                side = ex * -nz + ez * nx  # the reference's side of the normal
+                tx, tz = (-nz, nx) if side >= 0.0 else (nz, -nx)
+                share = 1.0 - max(d, 0.0) / st.avoid_distance
+                cx, cz = (cx + share * toward * (nx + tx), cz + share * toward * (nz + tz))
+                toward = -(cx * nx + cz * nz)
+            limit = math.sqrt(2.0 * st.avoid_deceleration * max(d, 0.0))
+            if toward > limit:
+                cx, cz = cx + (toward - limit) * nx, cz + (toward - limit) * nz
+        ax = ax_ref + st.velocity_gain * (cx - vwx)
+        az = az_ref + st.velocity_gain * (cz - vwz)
+        for nx, nz, d, _ in near:
+            # approaching faster than the speed limit: brake away from it, from nothing at
+            # the limit to the deceleration v^2 / (2 d) that stops within d 0.5 m/s above it
+            toward = -(vwx * nx + vwz * nz)
+            room = max(d, 0.05)
+            limit2 = 2.0 * st.avoid_deceleration * max(d, 0.0)
+            over = toward - math.sqrt(limit2)
+            if toward > 0.0 and over > 0.0:
+                need = (toward * toward - limit2) / (2.0 * room) \
+                    + st.avoid_deceleration * min(1.0, over / 0.5)
+                away = ax * nx + az * nz
+                if away < need:
+                    ax, az = ax + (need - away) * nx, az + (need - away) * nz
         fx = m * ax - self.force[0]
         fz = max(m * (az + g) - self.force[1], st.min_lift * m * g)
-        # attitude within the tilt limit, thrust along the present body axis
+        # attitude within the tilt limit; the thrust along the present body axis, or, where
+        # the tilt limit binds, the one that keeps the vertical force (brake on the line)
         phi_des = math.atan2(-fx, fz)
-        phi_des = min(max(phi_des, -st.max_tilt), st.max_tilt)
-        thrust = -fx * s + fz * c
+        if abs(phi_des) > st.max_tilt:
+            phi_des = math.copysign(st.max_tilt, phi_des)
+            thrust = fz / max(c, 0.2)
+        else:
+            thrust = -fx * s + fz * c
         wa, zeta = st.attitude_frequency, st.attitude_damping
         alpha = wa * wa * (phi_des - phi) - 2.0 * zeta * wa * w
         diff = self._J / self._l * alpha - self.torque_thrust
@@ -192,6 +252,20 @@ class RecoveryController:
         u1 = min(max(0.5 * (total + d), 0.0), umax)
         u2 = min(max(0.5 * (total - d), 0.0), umax)
         return u1, u2, saturated, x_ref, u_ref
+
+    def _nearby(self, px: float, pz: float) -> list[tuple[float, float, float, bool]]:
+        """(n_x, n_z, d, around) of each obstacle and arena side: the unit normal pointing
+        away from it at the position, the distance beyond its clearance (m; negative inside)
+        and whether one can go around it (an obstacle, not a side)."""
+        out = []
+        for ox, oz, r in self._circles:
+            dx, dz = px - ox, pz - oz
+            dist = math.hypot(dx, dz)
+            if dist > 0.0:
+                out.append((dx / dist, dz / dist, dist - r, True))
+        for nx, nz, offset in self._sides:
+            out.append((nx, nz, nx * px + nz * pz - offset, False))
+        return out
 
     def command(self, t: float, x: np.ndarray) -> ControlOutput:
         """The recovery command at (t, x), flown on its own: observe, the law, and the

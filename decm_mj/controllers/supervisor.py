@@ -36,7 +36,7 @@ plant receives. The reference is re-joined at the present time: the recovery tra
 itself, at a bounded approach speed (the alternatives, and why not, are in
 docs/control-laws.md).
 
-Reported: :meth:`Supervisor.run_summary` (the summary's ``runtime_assurance`` block: the
+Reported: :meth:`Supervisor.run_summary` (the summary's ``supervisor`` block: the
 switches with time, direction and signal, the time under recovery), and per sample
 :meth:`Supervisor.certificate_samples` adds ``not_checked`` (the samples the recovery flew),
 which the certificate does not check (its span hypothesis ``H_primary``).
@@ -355,11 +355,13 @@ class Supervisor:
         return out
 
     def run_summary(self) -> dict:
-        """The summary's ``runtime_assurance`` block (docs/run-contract.md)."""
+        """The summary's ``supervisor`` block (docs/run-contract.md): ``mode`` "on", the
+        switches and the thresholds."""
         s = self.settings
         takeovers = [w for w in self._switches if w["to"] == "recovery"]
         handbacks = [w for w in self._switches if w["to"] == "primary"]
-        return {"runtime_assurance": {
+        return {"supervisor": {
+            "mode": "on",
             "takeovers": int(self._takeovers),
             "handbacks": int(self._handbacks),
             "time_under_recovery_s": float(self._recovery_samples * self._dt),
@@ -391,29 +393,37 @@ def _finite_or_none(v: float) -> float | None:
 
 
 def supervise(controller, reference, metric: Metric | None,
-              settings: SupervisorSettings | None = None, params=None) -> Supervisor:
-    """``controller`` inside a supervisor whose recovery tracks ``reference``."""
+              settings: SupervisorSettings | None = None, params=None, obstacles=(),
+              arena: tuple[float, float, float, float] | None = None) -> Supervisor:
+    """``controller`` inside a supervisor whose recovery tracks ``reference``, keeping clear
+    of ``obstacles`` (:class:`decm_mj.params.Obstacle`) and inside ``arena`` (x_min, x_max,
+    z_min, z_max; m)."""
     s = settings or SupervisorSettings()
-    return Supervisor(controller, RecoveryController(reference, s.recovery, params), metric, s)
+    recovery = RecoveryController(reference, s.recovery, params, obstacles, arena)
+    return Supervisor(controller, recovery, metric, s)
 
 
 def supervised(controller, context) -> Supervisor:
     """``controller`` inside the supervisor for a flight's
     :class:`~decm_mj.controllers.registry.BuildContext`: its recovery tracks the context's
-    reference, and it watches the context's metric (the run's ``metric`` setting, loaded for
-    a controller that uses none)."""
+    reference clear of the task's obstacles and inside its arena, and it watches the
+    context's metric (the run's ``metric`` setting, loaded for a controller that uses
+    none)."""
     from decm_mj.ccm.metric import load_metric
+    from decm_mj.task_files import resolve_task
 
     metric = context.metric
     if metric is None:
         metric = load_metric(getattr(context.settings, "metric", None))
-    return supervise(controller, context.reference, metric)
+    task = resolve_task(context.settings.task)[0]
+    return supervise(controller, context.reference, metric, obstacles=task.obstacles,
+                     arena=tuple(task.arena))
 
 
 def switch_events(summary: dict) -> list[tuple[float, str]]:
     """The supervisor's switches of a flight's summary as (time s, label) events for the
-    recording (none without a ``runtime_assurance`` block)."""
-    block = summary.get("runtime_assurance")
+    recording (none without a ``supervisor`` block that lists switches)."""
+    block = summary.get("supervisor")
     if not isinstance(block, dict):
         return []
     out = []

@@ -290,7 +290,8 @@ def flight_summary(result: RunResult) -> dict:
         "disturbance_sign": s.disturbance_sign if s.disturbance == "paper" else None,
         "disturbance_scale": s.disturbance_scale,
         "controller_options": dict(s.controller_options),
-        "supervisor": s.supervisor,
+        # the supervisor's block (its switches) replaces this one when it flew
+        "supervisor": {"mode": s.supervisor},
         "backend": s.backend,
         "adaptation_gain": setting("adaptation_gain"),
         "predictor": setting("predictor"), "assumed_delay_ms": setting("assumed_delay_ms"),

@@ -314,9 +314,11 @@ class RunSettings:
         help="runtime assurance: on flies the controller inside a supervisor that hands the "
              "vehicle to a recovery controller where the metric's guarantees run out and "
              "back when they hold again (docs/control-laws.md)",
+        summary_key="supervisor.mode",
         meaning="runtime assurance (`--supervisor`): `off` (default) or `on`, the controller "
                 "inside the supervisor of *Runtime assurance* in "
-                "[control-laws.md](control-laws.md) (its switches: `runtime_assurance`)")
+                "[control-laws.md](control-laws.md) (its switches: the rest of the "
+                "`supervisor` block)")
     disturbance_options: Mapping[str, Any] = _setting(
         FrozenOptions(), unit="-", label="disturbance options", metavar="KEY=VALUE",
         kind=Options(), default_text="none",
