@@ -16,20 +16,27 @@ Per control sample (t, x), with the reference (p*, v*, a*) at t in world coordin
    (J / l) dphidot/dt - (u1 - u2) over the last control period, measured from consecutive
    states and the input applied in between, through a first-order filter of bandwidth
    ``observer_bandwidth``;
-2. **translation**: v_cmd = v* + sat(k_p (p* - p), v_approach), a_cmd = a* + k_v (v_cmd - v),
-   the force wanted F_des = m (a_cmd + g e_z) - F_hat, its vertical part at least
-   ``min_lift`` m g;
+2. **translation**: v_cmd = v* + sat(k_p (p* - p), v_approach); near an obstacle (within
+   ``avoid_distance`` of its circle grown by the vehicle's circumradius and ``clearance``)
+   the part of v_cmd toward it is turned along it, to the reference's side, more the closer
+   it is; toward an obstacle or an arena side (``edge_clearance`` inside the arena) v_cmd is
+   at most sqrt(2 a_avoid d) (a_avoid = ``avoid_deceleration``, d the distance left);
+   a_cmd = a* + k_v (v_cmd - v), and where the vehicle approaches faster than that limit
+   a_cmd brakes away from it, up to the v^2 / (2 d) that stops within d; the force wanted
+   F_des = m (a_cmd + g e_z) - F_hat, its vertical part at least ``min_lift`` m g;
 3. **attitude**: phi_des = atan2(-F_x, F_z) clipped to +-``max_tilt`` (the state set's roll
-   bound), the thrust T = F_des . b(phi) (along the present body axis), the roll
-   acceleration w^2 (phi_des - phi) - 2 zeta w phidot;
+   bound); the thrust T = F_des . b(phi) (along the present body axis), or where the tilt
+   limit binds T = F_z / cos(phi), the vertical force kept (braking on the line of the
+   velocity rather than climbing off it); the roll acceleration
+   w^2 (phi_des - phi) - 2 zeta w phidot;
 4. **input constraints**: the differential thrust first (attitude before translation), then
    the collective within what leaves both rotors in U = [0, u_max]^2.
 
-Braking: with the push's velocity the tilt limit binds and F_des . b is large, so the law
-brakes at the tilt limit with up to full thrust, the braking bound the push campaign checks
-(docs/reliability.md). Reaching the reference: the approach speed relative to it is at most
-``approach_speed``. Obstacles are not seen: the vehicle returns along the straight line to
-where the reference is now.
+Braking: with the push's velocity the tilt limit binds, and the law brakes at the tilt limit
+holding its height (horizontally g tan(max_tilt)), the straight-line braking of the push
+campaign's bound (:mod:`decm_mj.dynamics.braking`, docs/reliability.md). Reaching the
+reference: the approach speed relative to it is at most ``approach_speed``, around the
+obstacles on the way.
 """
 
 from __future__ import annotations
