@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from decm_mj.dynamics.braking import push_end_state, recoverable
-from decm_mj.experiments.campaign.table import read_table
+from decm_mj.experiments.store.table import read_table
 
 SETTINGS = (("cancel", "off"), ("cancel", "on"), ("min-norm", "off"), ("min-norm", "on"))
 LABELS = {("cancel", "off"): "cancel", ("cancel", "on"): "cancel + supervisor",
@@ -48,11 +48,12 @@ def rows_of(root: Path) -> list[dict]:
 @cache
 def _task(task: str):
     """(reference, obstacles, arena) of a task's flight (the cached plan)."""
-    from decm_mj.experiments.flight import flight_context
+    from decm_mj.experiments.resolve import resolve
     from decm_mj.experiments.settings import RunSettings
 
-    spec, _, context, _ = flight_context(RunSettings(task=task))
-    return context.reference, tuple(spec.obstacles), tuple(spec.arena)
+    flight = resolve(RunSettings(task=task))
+    reference = flight.plan_request.make().reference
+    return reference, tuple(flight.task.obstacles), tuple(flight.task.arena)
 
 
 def bound(task: str, time: float, duration: float, magnitude: float, angle_deg: float

@@ -13,14 +13,21 @@ fails part-way exits with status 1 after writing what it computed.
 from __future__ import annotations
 
 import argparse
-import math
+import difflib
 import os
+import re
 import sys
 from collections.abc import Sequence
 
+from decm_mj.experiments.setting_kinds import Integer, Number
 from decm_mj.experiments.setting_kinds import plain as _plain  # noqa: F401 (tested name)
-from decm_mj.experiments.settings import add_setting_argument, add_setting_arguments
-from decm_mj.learning.recipes import TRAINED_MODEL_NAMES
+from decm_mj.experiments.settings import (
+    OUTPUTS,
+    add_setting_argument,
+    add_setting_arguments,
+    argument_type,
+)
+from decm_mj.learning import TRAINED_MODEL_NAMES
 
 #: Subcommands that fly: Ctrl-C ends their flight at the next control sample (exit 130).
 FLYING_COMMANDS = ("run", "demo", "paper", "explore")
@@ -30,103 +37,175 @@ class UsageError(ValueError):
     """Bad command-line input (reported without a traceback)."""
 
 
+class _Formatter(argparse.HelpFormatter):
+    """argparse's help layout, wrapping only at spaces (``decm-mj``, ``k_f/(s + k_f)`` and
+    ``docs/run-contract.md#glossary`` stay whole)."""
+
+    def _split_lines(self, text, width):
+        import textwrap
+
+        return textwrap.wrap(self._whitespace_matcher.sub(" ", text).strip(), width,
+                             break_on_hyphens=False, break_long_words=False)
+
+    def _fill_text(self, text, width, indent):
+        import textwrap
+
+        return textwrap.fill(self._whitespace_matcher.sub(" ", text).strip(), width,
+                             initial_indent=indent, subsequent_indent=indent,
+                             break_on_hyphens=False, break_long_words=False)
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors for a known flag's bad value (no usage dump); unknown
-    flags and missing required ones still show the usage."""
+    flags and missing required ones still show the usage. A misspelled command, flag or
+    choice gets a did-you-mean (:func:`suggestion`)."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", _Formatter)
+        super().__init__(*args, **kwargs)
+
+    def parse_known_args(self, args=None, namespace=None):
+        self._seen = list(sys.argv[1:] if args is None else args)  # for the suggestions
+        return super().parse_known_args(args, namespace)
 
     def error(self, message: str):
+        hint = self._hint(message)
         if message.startswith("argument "):
             head, _, rest = message.partition(": ")
             flag = head.removeprefix("argument ").split("/")[0]
             text = rest if rest.startswith(flag) else f"{flag}: {rest}"
-            self.exit(2, f"{self.prog}: error: {text}\n")
-        super().error(message)
+            self.exit(2, f"{self.prog}: error: {text}{hint}\n")
+        super().error(message + hint)
+
+    def _flags(self) -> list[str]:
+        return [s for a in self._actions for s in a.option_strings if s.startswith("--")]
+
+    def _command_parser(self) -> argparse.ArgumentParser:
+        """The parser of the subcommand named in the arguments (this one if none)."""
+        for action in self._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                for token in getattr(self, "_seen", ()):
+                    if token in action.choices:
+                        return action.choices[token]
+        return self
+
+    def _hint(self, message: str) -> str:
+        """"; did you mean ...?" for a misspelled choice (a command included) or flag."""
+        if message.startswith("ambiguous option"):
+            return ""  # argparse names the candidates
+        choice = re.match(r".*invalid choice: '([^']*)' \(choose from (.*)\)", message)
+        if choice:
+            names = re.findall(r"'([^']*)'", choice.group(2))
+            return suggestion(choice.group(1), names)
+        parser = self._command_parser()
+        known = set(parser._flags()) | set(self._flags())
+        unknown = [t.split("=", 1)[0] for t in getattr(self, "_seen", ())
+                   if t.startswith("--") and t.split("=", 1)[0] not in known]
+        # a unique prefix of a flag is that flag (argparse's abbreviations)
+        unknown = [t for t in unknown if sum(f.startswith(t) for f in known) != 1]
+        hints = [suggestion(t, parser._flags()) for t in unknown]
+        return "".join(f" ({t} is not a flag{h})" if h else f" ({t} is not a flag)"
+                       for t, h in zip(unknown, hints, strict=True))
 
 
-def _numeric(parse):
-    parse.numeric = True  # tested: every numeric flag's help states a default and a unit
-    return parse
-
-
-def _float_parser(name: str, *, allow_zero: bool):
-    """An argparse type: a finite number > 0 (or >= 0), the error naming the flag and value."""
-    bound = ">= 0" if allow_zero else "positive"
-
-    @_numeric
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not (math.isfinite(value) and (value >= 0 if allow_zero else value > 0)):
-            raise argparse.ArgumentTypeError(f"{name} must be {bound}, got {text}")
-        return value
-    return parse
+def suggestion(word: str, names) -> str:
+    """"; did you mean 'x'?" naming the closest of ``names`` to a misspelled ``word``
+    (difflib, similarity >= 0.6), "" when none is close."""
+    close = difflib.get_close_matches(word, list(names), n=1, cutoff=0.6)
+    if not close:
+        return ""
+    return f"; did you mean {close[0]}?" if word.startswith("-") else (
+        f"; did you mean {close[0]!r}?")
 
 
 def _positive_float(name: str):
-    return _float_parser(name, allow_zero=False)
-
-
-def _nonnegative_float(name: str):
-    return _float_parser(name, allow_zero=True)
+    """An argparse type: a finite number > 0, the error naming the flag and the value."""
+    return argument_type(Number(lo=0.0, lo_open=True), name)
 
 
 def _positive_int(name: str):
-    @_numeric
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{name} must be a whole number, got {text!r}") from None
-        if value < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be at least 1, got {text}")
-        return value
-    return parse
+    """An argparse type: a whole number >= 1."""
+    return argument_type(Integer(lo=1), name)
 
 
-@_numeric
-def _seed(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--seed must be a whole number, got {text!r}") from None
+_seed = argument_type(Integer(), "--seed")
 
+
+#: Where the help sends a reader for its terms (EEB, k_f, RRE, T_s, X, ...).
+GLOSSARY = ("Glossary of the terms (EEB, k_f, RRE, T_s, X, U, E, ...): docs/run-contract.md"
+            "#glossary; every field of summary.json: docs/run-contract.md#summaryjson.")
 
 #: The output flags of ``decm-mj run``: how the run is written and shown, not what is flown
 #: (the run settings' flags come from :class:`decm_mj.experiments.settings.RunSettings`).
 OUTPUT_FLAGS = ("--out", "--no-recording", "--overwrite", "--quiet")
+#: The resource-limit flags of ``decm-mj run`` and ``sweep``: what is refused before
+#: anything is allocated (decm_mj.experiments.budget), not what is flown.
+LIMIT_FLAGS = ("--max-memory-gb", "--max-hours")
+
+
+def add_limit_arguments(p: argparse.ArgumentParser, what: str) -> None:
+    """``--max-memory-gb`` and ``--max-hours`` (docs/run-contract.md, Resource limits)."""
+    from decm_mj.experiments.budget import DEFAULT_MAX_HOURS, DEFAULT_MAX_MEMORY_GB
+
+    p.add_argument("--max-memory-gb", type=_positive_float("--max-memory-gb"),
+                   default=DEFAULT_MAX_MEMORY_GB, metavar="GB",
+                   help=f"refuse {what} whose estimated memory is larger, before anything "
+                        f"is allocated, GB (default: {DEFAULT_MAX_MEMORY_GB:g})")
+    p.add_argument("--max-hours", type=_positive_float("--max-hours"),
+                   default=DEFAULT_MAX_HOURS, metavar="H",
+                   help=f"refuse {what} whose estimated compute time is longer, h "
+                        f"(default: {DEFAULT_MAX_HOURS:g})")
 
 
 def add_run_arguments(p: argparse.ArgumentParser) -> None:
     """The flags of ``decm-mj run`` (docs/run-contract.md): one per run setting, generated
-    from the settings' declarations, then the output flags."""
-    add_setting_arguments(p)
-    p.add_argument("--out", required=True, metavar="DIR",
-                   help="results folder (required); refused if it holds another flight "
-                        "unless --overwrite")
-    p.add_argument("--no-recording", action="store_true",
-                   help="write no recording.rrd (default: write it)")
-    p.add_argument("--overwrite", action="store_true",
-                   help="replace the flight already in --out (only the files its "
-                        "manifest.json lists are removed) (default: refuse)")
-    p.add_argument("--quiet", action="store_true",
-                   help="no progress bar (default: show it)")
+    from the settings' declarations in their groups, then the output flags."""
+    out = add_setting_arguments(p)[OUTPUTS]
+    out.add_argument("--out", required=True, metavar="DIR",
+                     help="results folder (required); refused if it holds another flight "
+                          "unless --overwrite")
+    out.add_argument("--no-recording", action="store_true",
+                     help="write no recording.rrd (default: write it)")
+    out.add_argument("--overwrite", action="store_true",
+                     help="replace the flight already in --out (only the files its "
+                          "manifest.json lists are removed) (default: refuse)")
+    out.add_argument("--quiet", action="store_true",
+                     help="no progress bar (default: show it)")
+    add_limit_arguments(out, "a flight")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from decm_mj.experiments.campaign.flights import RECORD_MODES
-    from decm_mj.experiments.campaign.spec import DEFAULT_MAX_RUNS
-
     parser = _Parser(
         prog="decm-mj", description="MuJoCo testbed for DE-CCM under learned dynamics. "
-        "What each command writes: docs/run-contract.md.")
+        "What each command writes: docs/run-contract.md.", epilog=GLOSSARY)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
-    add_run_arguments(sub.add_parser("run", help="fly one task with one controller"))
+    _add_run(sub)
     add_data_commands(sub)  # results as data: the block at the end of this module
+    _add_plan(sub)
+    _add_synth_ccm(sub)
+    sub.add_parser("bounds", help="print the paper's bounds for the reference setup")
+    _add_train(sub)
+    _add_explore(sub)
+    _add_demo(sub)
+    _add_sweep(sub)
+    add_plugins_command(sub)
+    _add_paper(sub)
+    return parser
 
+
+def _add_run(sub) -> None:
+    """``decm-mj run``."""
+    add_run_arguments(sub.add_parser(
+        "run", help="fly one task with one controller",
+        usage="%(prog)s --out DIR [FLAG ...]  (decm-mj run --help: every flag, grouped)",
+        description="Fly one task with one controller and write summary.json, rollout.npz, "
+                    "recording.rrd and manifest.json into --out (docs/run-contract.md). "
+                    "Exit status 0 for a flight that ends ok, 1 for another verdict, 2 for bad "
+                    "input, 130 when interrupted.", epilog=GLOSSARY))
+
+
+def _add_plan(sub) -> None:
+    """``decm-mj plan``."""
     p = sub.add_parser("plan", help="plan a trajectory with the (learned) dynamics")
     add_setting_argument(p, "task")
     add_setting_argument(p, "learning", help="learned model in the planning dynamics: "
@@ -137,13 +216,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, metavar="DIR",
                    help="folder for plan.npz, trajectory.npz, plan.json, plan.png (required)")
 
+
+def _add_synth_ccm(sub) -> None:
+    """``decm-mj synth-ccm``."""
     from decm_mj.commands.synth_ccm import add_arguments as add_synth_arguments
 
     add_synth_arguments(sub.add_parser(
         "synth-ccm", help="synthesize and verify the contraction metric"))
 
-    sub.add_parser("bounds", help="print the paper's bounds for the reference setup")
 
+def _add_train(sub) -> None:
+    """``decm-mj train``."""
     p = sub.add_parser("train", help="train a learned disturbance model")
     p.add_argument("--model", choices=TRAINED_MODEL_NAMES, required=True,
                    help="which model (required)")
@@ -159,6 +242,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--to-package", action="store_true",
                    help="developer only: replace the shipped model in decm_mj/data/learned")
 
+
+def _add_explore(sub) -> None:
+    """``decm-mj explore``."""
     p = sub.add_parser("explore", help="fly the nine exploration tasks and write a dataset")
     p.add_argument("--out", default=None, metavar="PATH.npz",
                    help="dataset path (default: datasets/exploration.npz in the user cache, "
@@ -169,11 +255,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--to-package", action="store_true",
                    help="developer only: replace the shipped dataset in decm_mj/data/datasets")
 
+
+def _add_demo(sub) -> None:
+    """``decm-mj demo``."""
     p = sub.add_parser("demo", help="fly tasks 1-3 with DE-CCM and write recordings")
     p.add_argument("--out", default="recordings", metavar="DIR",
                    help="folder the demo owns and resumes in (default: recordings)")
     add_setting_argument(p, "learning")
     add_setting_argument(p, "metric")
+
+
+def _add_sweep(sub) -> None:
+    """``decm-mj sweep``."""
+    from decm_mj.experiments.campaign.spec import DEFAULT_MAX_RUNS
+    from decm_mj.experiments.store.record_modes import RECORD_MODES
 
     p = sub.add_parser("sweep", help="run a campaign of flights from a TOML SPEC")
     p.add_argument("spec", metavar="SPEC.toml")
@@ -187,13 +282,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-runs", type=_positive_int("--max-runs"), default=DEFAULT_MAX_RUNS,
                    metavar="N", help="refuse a campaign of more flights, count (default: "
                                      f"{DEFAULT_MAX_RUNS})")
+    add_limit_arguments(p, "a campaign")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    p = sub.add_parser("plugins", help="list the controllers, disturbance fields and tasks "
-                                       "a flight can name, and where each comes from")
-    p.add_argument("--kind", choices=("controller", "disturbance", "task"), default=None,
-                   help="list one kind only (default: all three)")
 
+def _add_paper(sub) -> None:
+    """``decm-mj paper``."""
     p = sub.add_parser("paper", help="run the paper's experiments")
     p.add_argument("--out", default="results", metavar="DIR",
                    help="folder the suite owns and resumes in (default: results)")
@@ -205,7 +299,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--ray", default=None, metavar="local|auto|ADDRESS",
                    help="run the flights on Ray: a local instance, or join a cluster "
                         "(default: the local process pool)")
-    return parser
+
+
+def add_plugins_command(sub) -> None:
+    """``decm-mj plugins`` (the listing) and ``decm-mj plugins new controller NAME``."""
+    p = sub.add_parser("plugins", help="list the controllers, disturbance fields and tasks "
+                                       "a flight can name, and where each comes from; "
+                                       "`plugins new controller NAME` starts a new one",
+                       epilog="How to write each kind: docs/plugins.md.")
+    p.add_argument("--kind", choices=("controller", "disturbance", "task"), default=None,
+                   help="list one kind only (default: all three)")
+    actions = p.add_subparsers(dest="plugins_action", metavar="ACTION")
+    new = actions.add_parser(
+        "new", help="write a working plugin package to start from",
+        description="Write a controller plugin package into a new folder: its module (a PD "
+                    "tracker of the plan), its tests and its entry point in a pyproject.toml; "
+                    "it flies as written (see the README.md it writes).")
+    new.add_argument("new_kind", metavar="KIND", choices=("controller",),
+                     help="what the plugin is: controller")
+    new.add_argument("name", metavar="NAME", help="the plugin's name: lower-case letters, "
+                     "digits, '-' and '_' (its module: NAME with '-' as '_')")
+    new.add_argument("--out", metavar="DIR", default=None,
+                     help="the new folder (default: ./NAME); refused if it exists")
+
+
+def _plan(args: argparse.Namespace) -> int:
+    """``decm-mj plan``: the plan and one line about it."""
+    from decm_mj.commands.plan import plan_command
+
+    result, hit = plan_command(args.task, args.learning, args.out, margin=args.margin,
+                               with_hit=True)
+    source = ("from the plan cache (solved earlier in "
+              f"{result.solve_time_s:.2f} s)" if hit else
+              f"solved in {result.solve_time_s:.2f} s")
+    print(f"{args.task} / learning {args.learning}: J = {result.cost_J:.2f}, "
+          f"T_a = {result.arrival_time_s:.3f} s, status {result.status}, {source} "
+          f"-> {args.out}/plan.npz, plan.json, plan.png")
+    return 0
 
 
 def _dispatch(args: argparse.Namespace) -> int:
@@ -216,17 +346,7 @@ def _dispatch(args: argparse.Namespace) -> int:
 
         return run_command(args)
     if args.command == "plan":
-        from decm_mj.commands.plan import plan_command
-
-        result, hit = plan_command(args.task, args.learning, args.out, margin=args.margin,
-                                   with_hit=True)
-        source = ("from the plan cache (solved earlier in "
-                  f"{result.solve_time_s:.2f} s)" if hit else
-                  f"solved in {result.solve_time_s:.2f} s")
-        print(f"{args.task} / learning {args.learning}: J = {result.cost_J:.2f}, "
-              f"T_a = {result.arrival_time_s:.3f} s, status {result.status}, {source} "
-              f"-> {args.out}/plan.npz, plan.json, plan.png")
-        return 0
+        return _plan(args)
     if args.command == "synth-ccm":
         from decm_mj.commands.synth_ccm import run as synth_ccm_run
 
@@ -254,11 +374,17 @@ def _dispatch(args: argparse.Namespace) -> int:
         return demo_command(args.out, learning=args.learning, metric=args.metric)
     if args.command == "sweep":
         from decm_mj.commands.sweep import sweep_command
+        from decm_mj.experiments.budget import ResourceLimits
 
         return sweep_command(args.spec, args.out, jobs=args.jobs, ray=args.ray,
                              record=args.record, max_runs=args.max_runs,
-                             progress=not args.quiet)
+                             progress=not args.quiet,
+                             limits=ResourceLimits(args.max_memory_gb, args.max_hours))
     if args.command == "plugins":
+        if args.plugins_action == "new":
+            from decm_mj.commands.plugins import new_plugin_command
+
+            return new_plugin_command(args.new_kind, args.name, args.out)
         from decm_mj.commands.plugins import plugins_command
 
         return plugins_command(args.kind)
@@ -311,8 +437,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 # Results as data: `timeseries` (rollouts as one Parquet table) and `recordings` (the
 # recordings as one Rerun dataset on a loopback catalog server, queried to Arrow).
 DATA_COMMANDS = ("timeseries", "recordings")
-_WHERE_HELP = ("SQL condition on the results table selecting the flights, e.g. "
-               "\"status = 'crashed'\" (default: every flight)")
+_WHERE_HELP = ("one boolean expression over the results table's columns selecting the "
+               "flights, e.g. \"status = 'crashed' AND seed < 3\" (comparisons, AND/OR/NOT, "
+               "IN, BETWEEN, LIKE, IS NULL, a few scalar functions; docs/results-as-data.md) "
+               "(default: every flight)")
 
 
 def add_data_commands(sub) -> None:

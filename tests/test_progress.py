@@ -90,14 +90,16 @@ def test_run_to_a_file_writes_few_plain_progress_lines(tmp_path):
     assert "\r" not in text
     progress = [ln for ln in text.splitlines() if ln.startswith("simulate:")]
     assert 1 <= len(progress) < 20, text
-    assert "status" in text and "cost_J" in text  # the summary is unchanged
+    verdict = text.splitlines()[len(progress)]  # the one-line verdict follows the progress
+    assert verdict.startswith("ok  task1  de-ccm/min-norm"), text
+    assert " J " in verdict and "plan cost J" in text  # then the details
 
 
 def test_campaign_and_pool_bars_are_plain_off_a_terminal():
     """The campaign's and the experiment pool's bars go through the same factory (stderr is
     captured here, not a terminal)."""
-    from decm_mj.experiments.campaign import store
+    from decm_mj.experiments.store import driver
 
-    assert isinstance(store.flight_bar(300, True), PlainProgress)
-    assert isinstance(store.flight_bar(300, False), NullProgress)
-    assert isinstance(store.flight_bar(0, True), NullProgress)
+    assert isinstance(driver.flight_bar(300, True), PlainProgress)
+    assert isinstance(driver.flight_bar(300, False), NullProgress)
+    assert isinstance(driver.flight_bar(0, True), NullProgress)

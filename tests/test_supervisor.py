@@ -427,3 +427,21 @@ def test_the_recovery_goes_around_an_obstacle_between_it_and_the_reference():
     ro = simulate(RecoveryController(Goal()), x0=[3.0, 3.0, 0.0, 4.0, 0.0, 0.0],
                   duration=3.0, disturbance=None, backend="ode")
     assert ro.summary["status"] == "crashed"
+
+
+def test_the_run_s_first_line_reads_the_supervisor_s_own_block(metric):
+    """``recovered`` after a hand-back, ``under recovery`` while the recovery flies the last
+    sample, nothing when it never took over: from the block run_summary writes."""
+    from decm_mj.commands.summary_line import recovery_word
+
+    level = metric_energy_level(metric)[0]
+    states = np.tile(INSIDE, (3000, 1))
+    states[:10] = OUTSIDE
+    back, _ = fly(lambda k: (0.1 * level, True, False), states, metric)
+    assert back.run_summary()["supervisor"]["handbacks"] == 1
+    assert recovery_word(back.run_summary()) == "recovered"
+    held, _ = fly(lambda k: (0.1 * level, True, False), states[:100], metric)
+    assert held.run_summary()["supervisor"]["under_recovery_at_end"]
+    assert recovery_word(held.run_summary()) == "under recovery"
+    never, _ = fly(decaying(30.0), np.tile(INSIDE, (200, 1)), metric)
+    assert recovery_word(never.run_summary()) is None

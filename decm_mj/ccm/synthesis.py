@@ -25,6 +25,7 @@ from decm_mj.ccm.condition import (
     symmetric_basis,
 )
 from decm_mj.ccm.metric import FEATURE_KINDS, Metric
+from decm_mj.ccm.names import GRID_DEFAULTS
 from decm_mj.ccm.problem import (
     N_SYM,
     SynthesisError,
@@ -59,11 +60,11 @@ class GridSettings:
     w_lower: float = 0.01
     n_phi: int = 15
     n_vx: int = 15
-    margin: float = 1e-6
-    tolerance: float = 1e-8
+    margin: float = GRID_DEFAULTS.margin
+    tolerance: float = GRID_DEFAULTS.tolerance
     max_iter: int = 400
     mirror_symmetric: bool = True
-    max_condition_number: float = 1e4
+    max_condition_number: float = GRID_DEFAULTS.max_condition_number
 
     def __post_init__(self) -> None:
         check_rate(self.rate)
@@ -169,7 +170,9 @@ def synthesize_grid(settings: GridSettings | None = None,
         if float(t.value) > settings.margin:
             raise SynthesisInfeasibleError(
                 f"{what} is infeasible: the best metric violates the grid LMIs by "
-                f"{float(t.value):.3e}") from exc
+                f"{float(t.value):.3e}",
+                remedies=(("lower", "rate"), ("lower", "rate_margin"), ("raise", "degree"),
+                          ("raise", "max_condition_number"))) from exc
         raise
     g_full = np.zeros(exps.shape[0] * N_SYM)
     g_full[allowed] = g.value

@@ -1,7 +1,9 @@
 """``decm-mj run``: fly one task with one controller and write the run's files.
 
-The flags are defined by :func:`decm_mj.cli.add_run_arguments`; the flight itself is
-:func:`decm_mj.experiments.flight.run_flight` (the files are listed in docs/run-contract.md).
+The flags are defined by :func:`decm_mj.cli.add_run_arguments`; the flight is resolved once
+(:func:`decm_mj.experiments.resolve.resolve`), flown (:func:`decm_mj.experiments.flight.fly`)
+and written by the flight folder's writer (:func:`decm_mj.experiments.flight_files.
+run_and_write`; the files are listed in docs/run-contract.md).
 Exit status 0 when the flight's verdict is "ok", 1 for any other verdict (crashed, flipped,
 diverged, controller_failed, error; everything computed is still written), 130 when
 interrupted with Ctrl-C (the flight stops at its next control sample and its files are
@@ -13,8 +15,10 @@ from __future__ import annotations
 
 import sys
 
-from decm_mj.experiments.flight import RunSettings, run_and_write
-from decm_mj.experiments.settings import settings_from_namespace
+from decm_mj.commands.summary_line import detail_lines, summary_line
+from decm_mj.experiments.budget import ResourceLimits
+from decm_mj.experiments.flight_files import run_and_write
+from decm_mj.experiments.settings import RunSettings, flag, settings_from_namespace
 
 #: Exit status of an interrupted command (128 + SIGINT).
 EXIT_INTERRUPTED = 130
@@ -26,41 +30,19 @@ def settings_from_args(args) -> RunSettings:
     return settings_from_namespace(args, progress=not args.quiet)
 
 
-#: The fields ``decm-mj run`` prints (summary.json has them at full precision).
-PRINTED_FIELDS = ("status", "cost_J", "final_position_error_m",
-                  "max_position_error_after_1s_m", "min_clearance_m", "collided",
-                  "energy_bound_ratio_max", "saturated_samples", "geodesic_failures",
-                  "wall_time_s", "realtime_factor")
-
-
-def format_value(value, digits: int = 4) -> str:
-    """A summary value for the terminal: floats with ``digits`` significant digits (times in
-    s to the millisecond), ``null`` as "n/a", everything else as is."""
-    if value is None:
-        return "n/a"
-    if isinstance(value, bool) or not isinstance(value, float):
-        return str(value)
-    return f"{value:.{digits}g}"
+def limits_from_args(args) -> ResourceLimits:
+    """The resource limits of ``--max-memory-gb`` and ``--max-hours``."""
+    return ResourceLimits(max_memory_gb=args.max_memory_gb, max_hours=args.max_hours)
 
 
 def print_summary(summary: dict, out_dir) -> None:
-    metric = f" / metric {summary['metric']}" if summary.get("metric") else ""
-    print(f"{summary['task']} / {summary['controller']} / learning {summary['learning']}"
-          f"{metric} -> {out_dir}")
-    for k in PRINTED_FIELDS:
-        if k in summary:
-            print(f"  {k:30s} {format_value(summary[k])}")
-    block = summary.get("certificate") or {}
-    if block:  # the certificate (decm_mj.simulation.certificate)
-        held = {True: "held", False: "violated", None: "not applicable"}[block.get("held")]
-        print(f"  {'certificate':30s} {held} ({block.get('reason_code')})")
-        if block.get("reason"):
-            print(f"  {'':30s} {block['reason']}")
-    warmup = summary.get("hot_path_warmup_s")
-    if warmup is not None and warmup >= 1.0:
-        print(f"  {'hot_path_warmup_s':30s} {warmup:.1f}  (compilation, not in wall_time_s)")
-    if summary.get("status") not in ("ok", "interrupted"):
-        print(f"  reason: {summary.get('reason')}")
+    """The flight's verdict in one line (:func:`decm_mj.commands.summary_line.summary_line`),
+    where its files are, then the details."""
+    print(summary_line(summary))
+    metric = f", metric {summary['metric']}" if summary.get("metric") else ""
+    print(f"  learning {summary.get('learning')}{metric} -> {out_dir}")
+    for line in detail_lines(summary):
+        print(line)
 
 
 def run_command(args) -> int:
@@ -68,9 +50,13 @@ def run_command(args) -> int:
     interrupted."""
     try:
         summary = run_and_write(settings_from_args(args), args.out,
-                                recording=not args.no_recording, overwrite=args.overwrite)
+                                recording=not args.no_recording, overwrite=args.overwrite,
+                                limits=limits_from_args(args))
     except Exception as exc:
         if getattr(exc, "partial_rollout", None) is None:
+            setting = getattr(exc, "setting", None)
+            if isinstance(exc, ValueError) and setting is not None:  # a name resolve refused
+                raise ValueError(f"{flag(setting)}: {exc}") from None
             raise  # not raised inside the flight: bad input (exit 2) or a bug
         # raised inside the flight (status "error"): the files are written; not bad input
         print(f"decm-mj run: the flight raised {type(exc).__name__}: {exc}; its partial "

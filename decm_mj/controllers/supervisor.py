@@ -56,8 +56,6 @@ from decm_mj.controllers.metric_margin import MarginTest, energy_levels
 from decm_mj.controllers.recovery import RecoveryController, RecoverySettings
 from decm_mj.types import ControllerFailure, ControlOutput
 
-#: The values of the run setting ``supervisor``.
-SUPERVISOR_MODES = ("off", "on")
 #: The signals a switch to the recovery can give, and the hand-back's.
 SWITCH_SIGNALS = ("metric_margin", "controller_failure", "energy", "geodesic", "saturation")
 HANDBACK_SIGNAL = "recovered"
@@ -410,12 +408,15 @@ def supervised(controller, context) -> Supervisor:
     context's metric (the run's ``metric`` setting, loaded for a controller that uses
     none)."""
     from decm_mj.ccm.metric import load_metric
-    from decm_mj.task_files import resolve_task
 
     metric = context.metric
     if metric is None:
         metric = load_metric(getattr(context.settings, "metric", None))
-    task = resolve_task(context.settings.task)[0]
+    task = context.task
+    if task is None:  # a context made by hand: the task named by its settings
+        from decm_mj.task_files import resolve_task
+
+        task = resolve_task(context.settings.task)[0]
     return supervise(controller, context.reference, metric, obstacles=task.obstacles,
                      arena=tuple(task.arena))
 
@@ -439,6 +440,6 @@ def switch_events(summary: dict) -> list[tuple[float, str]]:
     return out
 
 
-__all__ = ["HANDBACK_SIGNAL", "MAX_LISTED_SWITCHES", "SUPERVISOR_MODES", "SWITCH_SIGNALS",
+__all__ = ["HANDBACK_SIGNAL", "MAX_LISTED_SWITCHES", "SWITCH_SIGNALS",
            "Supervisor", "SupervisorSettings", "metric_energy_level", "supervise",
            "supervised", "switch_events"]

@@ -47,7 +47,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from decm_mj.controllers.supervisor import switch_events
 from decm_mj.params import HOVER_ENERGY_PER_M2, STATE_NAMES, STATE_SET, Box
 from decm_mj.simulation.certificate_diagnostics import (
     DIAGNOSTIC_WORDS,
@@ -466,7 +465,7 @@ def _verdict(s: CertificateSettings, static: StaticHypotheses, has_rate: bool,
     unexplained = sum(1 for names in explained if not names)
     head = (f"violated: E rose above its certified decay in {n_ep} episode"
             f"{'s' if n_ep != 1 else ''} from {conclusion['first_violation_s']:.4g} s "
-            f"(largest ratio {conclusion['ratio_max']:.3g})")
+            f"(largest ratio {conclusion['ratio_max']:.4g})")
     if unexplained:
         return False, "unexplained", (
             f"{head}; {unexplained} of them explained by no diagnostic (a bug or a missing "
@@ -551,6 +550,8 @@ def certificate_events(summary: dict) -> list[tuple[float, str]]:
     if c.get("first_violation_s") is not None:
         events.append((float(c["first_violation_s"]), "certificate broken (ratio "
                        f"{float(c.get('first_violation_ratio') or 0.0):.3g})"))
+    from decm_mj.controllers.supervisor import switch_events  # numba: not at import
+
     events.extend(switch_events(summary))  # a supervisor's switches
     crash = summary.get("crash")
     if isinstance(crash, dict) and crash.get("time_s") is not None:

@@ -24,7 +24,7 @@ within ``reward_bounds`` and decaying (gaussian) to 0.1 at ``reward_margin`` bey
 [0, 1].
 
 Control and disturbance act exactly as in ``decm_mj.simulation``'s MuJoCo backend: a
-:class:`decm_mj.callback.PropellerCallback` writes the held action into ``ctrl`` and the
+:class:`decm_mj.simulation.callback.PropellerCallback` writes the held action into ``ctrl`` and the
 disturbance d(t, x) into ``xfrc_applied`` on *every* physics step. With ``motor_tau > 0``
 the motors lag the action through the same first-order thrust filter as ``decm-mj run
 --motor-tau`` (:func:`decm_mj.simulation.mjcf.apply_motor_lag`), its state starting each
@@ -41,10 +41,10 @@ substep; observations use qpos/qvel only.
 
 Callback scope: MuJoCo's ``mjcb_control`` is process-global. :meth:`Physics.step` installs
 the environment's callback only for the duration of its ``mj_step`` call
-(``decm_mj.callback.installed_control_callback``), restoring the previous callback after it,
-also on error. Between steps nothing is installed, so other MuJoCo users (model compilation,
-other environments, the simulation loop) are unaffected, and several environments can be
-stepped alternately in one process.
+(``decm_mj.simulation.callback.installed_control_callback``), restoring the previous
+callback after it, also on error. Between steps nothing is installed, so other MuJoCo users
+(model compilation, other environments, the simulation loop) are unaffected, and several
+environments can be stepped alternately in one process.
 
 Time: physics step ``sim_dt`` (default 0.2 ms, docs/run-contract.md), action every
 ``control_dt`` (default 0.2 ms = every physics step, as the DE-CCM law needs; a multiple of
@@ -61,10 +61,6 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from dm_control import mujoco as dm_mujoco
-from dm_control.mujoco import wrapper
-from dm_control.rl import control
-from dm_control.utils import containers, rewards
 from dm_env import specs
 
 from decm_mj.dynamics.disturbance import DEFAULT_SIGN, PaperDisturbance
@@ -101,8 +97,15 @@ from decm_mj.simulation.verdicts import (
     crash_verdict,
     state_verdict,
 )
+from decm_mj.suite.headless import no_display_backend
 from decm_mj.suite.reference import StraightLineReference
 from decm_mj.types import Reference
+
+with no_display_backend():  # dm_control picks its OpenGL backend at import (suite/headless.py)
+    from dm_control import mujoco as dm_mujoco
+    from dm_control.mujoco import wrapper
+    from dm_control.rl import control
+    from dm_control.utils import containers, rewards
 
 SUITE = containers.TaggedTasks()
 
@@ -110,6 +113,8 @@ DEFAULT_SIM_DT = DEFAULT_TIME_STEPS.sim_dt
 DEFAULT_CONTROL_DT = DEFAULT_TIME_STEPS.control_dt
 DEFAULT_REFERENCE_DURATION = 10.0
 OBSERVATION_KEYS = ("state", "reference", "tracking_error")
+#: The references made from the task's plan (``reference=`` names; the first is the default).
+PLANNED_REFERENCES = ("consistent", "plan")
 
 
 class Physics(dm_mujoco.Physics):
@@ -164,7 +169,7 @@ class Physics(dm_mujoco.Physics):
         return self._view
 
     def state(self) -> np.ndarray:
-        """The paper state x (6,), a new array (``decm_mj.mujoco_state``)."""
+        """The paper state x (6,), a new array (``decm_mj.simulation.state.paper_state``)."""
         return self._state_view.read(np.empty(STATE_DIM))
 
     def set_state(self, x: np.ndarray) -> None:
@@ -225,7 +230,7 @@ class Quad2DTracking(control.Task):
         self._audit: CollisionAudit | None = None
         self._audit_model = None
         self._snapshot_key: tuple | None = None
-        self._snapshot: tuple[np.ndarray, np.ndarray] | None = None
+        self._snapshot: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
 
     # -- episode ------------------------------------------------------------------------
     def initial_state(self) -> np.ndarray:
@@ -271,16 +276,28 @@ class Quad2DTracking(control.Task):
     # -- observation, reward, termination -----------------------------------------------
     def reference_state(self, physics: Physics) -> np.ndarray:
         """x*(t) (6,) at the physics time."""
-        x_ref, _ = self.reference.sample(np.array([physics.data.time]))
-        return np.asarray(x_ref, dtype=float).reshape(STATE_DIM)
+        return self._reference_sample(physics)[0]
+
+    def _reference_sample(self, physics: Physics) -> tuple[np.ndarray, np.ndarray]:
+        """(x*(t) (6,), u*(t) (2,) N) at the physics time, from one ``sample`` call."""
+        x_ref, u_ref = self.reference.sample(np.array([physics.data.time]))
+        return (np.asarray(x_ref, dtype=float).reshape(STATE_DIM),
+                np.asarray(u_ref, dtype=float).reshape(INPUT_DIM))
 
     def _state_and_reference(self, physics: Physics) -> tuple[np.ndarray, np.ndarray]:
         """(x, x*(t)), computed once per physics state (reward, observation and termination
         of one step share them); recomputed whenever time, qpos or qvel changed."""
+        return self._snapshot_of(physics)[:2]
+
+    def reference_input(self, physics: Physics) -> np.ndarray:
+        """u*(t) (2,) N of the reference at the physics time (shares the step's sample)."""
+        return self._snapshot_of(physics)[2]
+
+    def _snapshot_of(self, physics: Physics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         data = physics.data.ptr
         key = (id(data), data.time, *data.qpos.tolist(), *data.qvel.tolist())
         if key != self._snapshot_key:
-            self._snapshot = (physics.state(), self.reference_state(physics))
+            self._snapshot = (physics.state(), *self._reference_sample(physics))
             self._snapshot_key = key
         return self._snapshot
 
@@ -322,15 +339,17 @@ class Quad2DTracking(control.Task):
         return None if verdict is None else 0.0
 
 
-def planned_reference(spec: TaskSpec) -> Reference:
-    """The task's nominal plan (the committed cache; planned on a miss), held at the goal
-    with the hover input after its arrival time."""
+def planned_reference(spec: TaskSpec, kind: str = "consistent") -> Reference:
+    """The reference of the task's nominal plan (the committed cache; planned on a miss):
+    ``consistent`` (default: the plan re-integrated on the model, a trajectory of it,
+    :mod:`decm_mj.planning.consistent`) or ``plan`` (the collocation interpolant held at the
+    goal with the hover input after its arrival time)."""
     from decm_mj.planning.cache import cached_plan, for_task
+    from decm_mj.planning.consistent import flight_reference
     from decm_mj.planning.planner import PlannerSettings
-    from decm_mj.planning.reference import held_at_goal
 
-    return held_at_goal(cached_plan(spec, settings=for_task(PlannerSettings(), spec))[0]
-                        .trajectory)
+    plan = cached_plan(spec, settings=for_task(PlannerSettings(), spec))[0]
+    return flight_reference(plan.trajectory, kind)
 
 
 @dataclass(frozen=True)
@@ -371,8 +390,9 @@ def make_environment(spec: TaskSpec, *, reference: Reference | str | None = None
                      flat_observation: bool = False) -> control.Environment:
     """The environment of one task.
 
-    reference: a Reference, ``None``/``"plan"`` (default: the task's nominal plan, see
-    :func:`planned_reference`) or ``"straight"`` (a
+    reference: a Reference, ``None``/``"consistent"`` (default: the task's nominal plan made
+    a trajectory of the model, see :func:`planned_reference`), ``"plan"`` (the plan's own
+    interpolant held at the goal) or ``"straight"`` (a
     :class:`decm_mj.suite.reference.StraightLineReference` from the planned start to the target in
     10 s, no planner needed); disturbance: a field d(t, x) (default the paper's field with
     ``disturbance_sign``, -1 = the authors' code); sim_dt, control_dt: s (control_dt a
@@ -401,14 +421,14 @@ def environment_from_settings(spec: TaskSpec, settings: EnvironmentSettings
                           motor_tau=s.motor_tau, obstacles=obstacles)
     n_sub_steps = whole_multiple("control_dt", s.control_dt, "sim_dt", s.sim_dt)
     reference = s.reference
-    if reference is None or (isinstance(reference, str) and reference == "plan"):
-        reference = planned_reference(spec)
+    if reference is None or (isinstance(reference, str) and reference in PLANNED_REFERENCES):
+        reference = planned_reference(spec, reference or PLANNED_REFERENCES[0])
     elif isinstance(reference, str) and reference == "straight":
         reference = StraightLineReference(spec.planned_start, spec.target,
                                           DEFAULT_REFERENCE_DURATION)
     elif isinstance(reference, str):
-        raise ValueError(f"unknown reference {reference!r}; valid: 'plan', 'straight' or a "
-                         "Reference object")
+        raise ValueError(f"unknown reference {reference!r}; valid: 'consistent', 'plan', "
+                         "'straight' or a Reference object")
     disturbance = s.disturbance
     if disturbance is None:
         disturbance = PaperDisturbance(s.disturbance_sign)

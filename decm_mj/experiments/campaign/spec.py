@@ -19,35 +19,38 @@ field, set by the engine, not a setting):
   the same values;
 * optional top-level ``name`` and ``description`` (strings).
 
-TOML has no null: the string ``"none"`` means None for a setting that accepts None
-(``filter_kf``, ``duration``, ``mismatch``, ``measurement_noise``, ``assumed_delay_ms``). A
-setting whose type is a dataclass (``mismatch``) takes an inline table of its fields, e.g.
-``{mass = 1.2}``.
+Each value is read by its setting's kind, as every other entry point reads it
+(:func:`decm_mj.experiments.settings.read_value`). TOML has no null: the string ``"none"``
+means None for a setting that accepts None (``filter_kf``, ``duration``, ``mismatch``,
+``measurement_noise``, ``assumed_delay_ms``). A composite setting (``mismatch``) takes an
+inline table of its fields, e.g. ``{mass = 1.2}``.
 
 Everything is checked before any flight: an unknown key or table, a value of the wrong
-type, an empty grid or axis, a key given twice, a campaign larger than ``max_runs``, and
-each flight's :class:`RunSettings` (its own ValueError). A problem raises
+kind, an empty grid or axis, a key given twice, a value given twice in one axis (or one
+``choice`` list, or ``shared_across``), a campaign larger than ``max_runs`` (computed from
+the axes' sizes before any axis is built), and each flight, resolved
+(:func:`decm_mj.experiments.resolve.resolve`: an unknown task or controller, a setting that
+does not apply to its controller, a field's rejected option). A problem raises
 :class:`SpecError` (a ValueError) whose one-line message names it.
 """
 
 from __future__ import annotations
 
-import dataclasses
+import json
 import math
 import os
+import re
 import tomllib
-import types
-import typing
 import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass
-from functools import cache
 from pathlib import Path
 
 import numpy as np
 
-from decm_mj.experiments.flight import RunSettings
-from decm_mj.experiments.settings import setting_names
+from decm_mj.experiments.resolve import Flight, resolve
+from decm_mj.experiments.setting_kinds import Integer, Number
+from decm_mj.experiments.settings import RunSettings, declaration, read_value, setting_names
 
 #: Default upper bound on the number of flights of one campaign (``--max-runs``).
 DEFAULT_MAX_RUNS = 10_000
@@ -63,92 +66,44 @@ class SpecError(ValueError):
 
 @dataclass(frozen=True)
 class Campaign:
-    """An expanded SPEC: ``flights`` in campaign order, ``axes`` the names of the grid and
-    random settings (the columns that vary), ``spec`` the parsed SPEC (a plain dict)."""
+    """An expanded SPEC: ``flights`` in campaign order (their settings), ``resolved`` the
+    same flights resolved, ``axes`` the names of the grid and random settings (the columns
+    that vary), ``spec`` the parsed SPEC (a plain dict)."""
 
     name: str
     description: str
     flights: tuple[RunSettings, ...]
     axes: tuple[str, ...]
     spec: dict
+    resolved: tuple[Flight, ...] = ()
 
     def __len__(self) -> int:
         return len(self.flights)
 
 
-@cache
-def setting_types() -> dict[str, object]:
-    """{run setting name: its resolved type annotation}: the SPEC keys, one per run setting
-    declared by :class:`RunSettings` (:func:`decm_mj.experiments.settings.setting_names`)."""
-    hints = typing.get_type_hints(RunSettings)
-    return {name: hints[name] for name in setting_names()}
-
-
-def _options(tp) -> tuple[list, bool]:
-    """(the non-None member types of tp, whether None is allowed)."""
-    if typing.get_origin(tp) in (typing.Union, types.UnionType):
-        args = list(typing.get_args(tp))
-    else:
-        args = [tp]
-    allows_none = type(None) in args
-    return [a for a in args if a is not type(None)], allows_none
-
-
-def _type_name(tp) -> str:
-    members, allows_none = _options(tp)
-    names = []
-    for m in members:
-        if typing.get_origin(m) is typing.Literal:
-            names.append(" or ".join(repr(a) for a in typing.get_args(m)))
-        else:
-            names.append({float: "a number", int: "an integer", str: "a string",
-                          bool: "true or false"}.get(m, getattr(m, "__name__", str(m))))
-    return " or ".join(names + (['"none"'] if allows_none else []))
+#: The SPEC keys: one per run setting (the output ones excepted).
+SPEC_KEYS = setting_names()
 
 
 def convert_value(key: str, value, where: str):
-    """A TOML value converted to the type of setting ``key`` (SpecError when it cannot be)."""
-    tp = setting_types()[key]
-    members, allows_none = _options(tp)
-    if allows_none and isinstance(value, str) and value.lower() == "none":
-        return None
-    for m in members:
-        if m is bool and isinstance(value, bool):
-            return value
-        if m is int and isinstance(value, int) and not isinstance(value, bool):
-            return value
-        if m is float and isinstance(value, int | float) and not isinstance(value, bool):
-            return float(value)
-        if m is str and isinstance(value, str):
-            return value
-        if typing.get_origin(m) is Mapping and isinstance(value, Mapping):
-            return dict(value)  # a plugin's options table (the setting checks its keys)
-        if typing.get_origin(m) is typing.Literal and value in typing.get_args(m):
-            return value
-        if dataclasses.is_dataclass(m) and isinstance(value, Mapping):
-            names = {f.name for f in dataclasses.fields(m)}
-            unknown = sorted(set(value) - names)
-            if unknown:
-                raise SpecError(f"{where}: unknown field {unknown[0]!r} of {key} "
-                                f"(valid: {', '.join(sorted(names))})")
-            try:
-                return m(**{k: float(v) if isinstance(v, int) and not isinstance(v, bool)
-                            else v for k, v in value.items()})
-            except (TypeError, ValueError) as exc:
-                raise SpecError(f"{where}: {exc}") from None
-    raise SpecError(f"{where}: {key} must be {_type_name(tp)}, got {value!r}")
+    """A TOML value read by the kind of setting ``key`` (SpecError when it cannot be)."""
+    try:
+        return read_value(key, value)
+    except ValueError as exc:
+        raise SpecError(f"{where}: {exc}") from None
 
 
 def _check_key(key: str, table: str) -> None:
     if key in ENGINE_FIELDS:
         raise SpecError(f"[{table}] {key}: set by the campaign engine, not a SPEC setting")
-    if key not in setting_types():
+    if key not in SPEC_KEYS:
         raise SpecError(f"[{table}] unknown setting {key!r}; valid: "
-                        f"{', '.join(sorted(setting_types()))}")
+                        f"{', '.join(sorted(SPEC_KEYS))}")
 
 
-def _axis_values(key: str, raw) -> list:
-    where = f"[grid] {key}"
+def _range_bounds(where: str, raw) -> tuple[int, int] | None:
+    """(start, stop) of a ``{range = [start, stop]}`` axis, None for a list (SpecError for
+    anything else)."""
     if isinstance(raw, Mapping):
         if set(raw) != {"range"}:
             raise SpecError(f"{where}: an axis is a list or {{range = [start, stop]}}, "
@@ -157,12 +112,47 @@ def _axis_values(key: str, raw) -> list:
         if not (isinstance(bounds, list) and len(bounds) == 2
                 and all(isinstance(b, int) and not isinstance(b, bool) for b in bounds)):
             raise SpecError(f"{where}: range must be [start, stop] integers, got {bounds!r}")
-        raw = list(range(bounds[0], bounds[1]))
+        return bounds[0], bounds[1]
     if not isinstance(raw, list):
         raise SpecError(f"{where}: an axis must be a list of values, got {raw!r}")
-    if not raw:
+    return None
+
+
+def _axis_size(key: str, raw) -> int:
+    """The number of values of a grid axis, from its SPEC entry (nothing is built)."""
+    where = f"[grid] {key}"
+    bounds = _range_bounds(where, raw)
+    size = len(raw) if bounds is None else max(0, bounds[1] - bounds[0])
+    if size == 0:
         raise SpecError(f"{where}: empty axis (the grid would have no flights)")
-    return [convert_value(key, v, f"{where}[{i}]") for i, v in enumerate(raw)]
+    return size
+
+
+def _canonical(value) -> str:
+    """A key equal for equal setting values (an options table in any key order)."""
+    return json.dumps(value, sort_keys=True, default=repr)
+
+
+def _refuse_duplicates(where: str, values: list) -> None:
+    seen: dict[str, int] = {}
+    for i, v in enumerate(values):
+        j = seen.setdefault(_canonical(v), i)
+        if j != i:
+            raise SpecError(f"{where}: the value {v!r} is given twice ({where}[{j}] and "
+                            f"[{i}]); each would fly the same flights")
+
+
+def _axis_values(key: str, raw) -> list:
+    """The values of a grid axis (call :func:`_axis_size` first: a range's size is checked
+    before it is built)."""
+    where = f"[grid] {key}"
+    bounds = _range_bounds(where, raw)
+    if bounds is not None:
+        raw = list(range(*bounds))
+    values = [convert_value(key, v, f"{where}[{i}]") for i, v in enumerate(raw)]
+    if bounds is None:
+        _refuse_duplicates(where, values)
+    return values
 
 
 def _ints(lo: int, hi: int, distinct: bool):
@@ -186,17 +176,23 @@ def _choice(values: list):
     return lambda rng, n: [values[i] for i in index(rng, n)]
 
 
-def _random_draws(table: dict, n_points: int) -> tuple[int, dict]:
-    """(samples, {seed, shared, draws {key: fn(rng, count) -> list of values}}) of the
-    [random] table; n_points bounds the number of distinct draws (for the seed check)."""
+def _samples(table: dict) -> int:
     samples = table.get("samples", 1)
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise SpecError(f"[random] samples must be a positive integer, got {samples!r}")
+    return samples
+
+
+def _random_draws(table: dict, n_points: int) -> tuple[int, dict]:
+    """(samples, {seed, shared, draws {key: fn(rng, count) -> list of values}}) of the
+    [random] table; n_points bounds the number of distinct draws (for the seed check)."""
+    samples = _samples(table)
     seed = table.get("sampling_seed")
     shared = table.get("shared_across", [])
     if not (isinstance(shared, list) and all(isinstance(a, str) for a in shared)):
         raise SpecError(f"[random] shared_across must be a list of grid axis names, "
                         f"got {shared!r}")
+    _refuse_duplicates("[random] shared_across", shared)
     keys = [k for k in table if k not in _RANDOM_KEYS]
     if keys and (isinstance(seed, bool) or not isinstance(seed, int)):
         raise SpecError(f"[random] sampling_seed must be an integer (the seed of the draws), "
@@ -205,12 +201,13 @@ def _random_draws(table: dict, n_points: int) -> tuple[int, dict]:
     for key in keys:
         _check_key(key, "random")
         raw, where = table[key], f"[random] {key}"
-        members, _ = _options(setting_types()[key])
+        kind = declaration(key).kind
         if isinstance(raw, Mapping):
             if set(raw) != {"choice"} or not isinstance(raw["choice"], list) or not raw["choice"]:
                 raise SpecError(f"{where}: expected [lo, hi] or {{choice = [...]}}, got {raw!r}")
             values = [convert_value(key, v, f"{where}.choice[{i}]")
                       for i, v in enumerate(raw["choice"])]
+            _refuse_duplicates(f"{where}.choice", values)
             draws[key] = _choice(values)
             continue
         if not (isinstance(raw, list) and len(raw) == 2
@@ -219,7 +216,7 @@ def _random_draws(table: dict, n_points: int) -> tuple[int, dict]:
         lo, hi = raw
         if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
             raise SpecError(f"{where}: need finite lo <= hi, got {raw!r}")
-        if int in members and float not in members:
+        if isinstance(kind, Integer):
             if not (isinstance(lo, int) and isinstance(hi, int)):
                 raise SpecError(f"{where}: {key} is an integer setting; bounds must be "
                                 f"integers, got {raw!r}")
@@ -227,12 +224,11 @@ def _random_draws(table: dict, n_points: int) -> tuple[int, dict]:
                 raise SpecError(f"{where}: {samples * n_points} distinct seeds need a range of "
                                 f"at least that many integers, got {raw!r}")
             draws[key] = _ints(lo, hi, key == "seed")
-        elif float in members:
+        elif isinstance(kind, Number):
             draws[key] = (lambda a, b: lambda rng, n: [
                 float(v) for v in rng.uniform(a, b, n)])(float(lo), float(hi))
         else:
-            raise SpecError(f"{where}: {key} ({_type_name(setting_types()[key])}) takes "
-                            f"{{choice = [...]}}, not a range")
+            raise SpecError(f"{where}: {key} takes {{choice = [...]}}, not a range")
     return samples, {"seed": seed, "shared": shared, "draws": draws}
 
 
@@ -249,14 +245,18 @@ def read_spec(spec: str | os.PathLike | Mapping) -> dict:
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise SpecError(f"SPEC {path} is not valid TOML: {exc}") from None
+        # a key or table given twice: show the line, so the message names it
+        found = re.search(r"at line (\d+)", str(exc))
+        lines = text.splitlines()
+        shown = ""
+        if found and 0 < int(found.group(1)) <= len(lines):
+            shown = f": {lines[int(found.group(1)) - 1].strip()[:80]!r}"
+        raise SpecError(f"SPEC {path} is not valid TOML: {exc}{shown}") from None
 
 
-def expand(spec: str | os.PathLike | Mapping, *, max_runs: int = DEFAULT_MAX_RUNS) -> Campaign:
-    """Validate a SPEC (path or dict) and expand it into its flights (see the module doc)."""
-    if isinstance(max_runs, bool) or not isinstance(max_runs, int) or max_runs < 1:
-        raise SpecError(f"max_runs must be a positive integer, got {max_runs!r}")
-    data = read_spec(spec)
+def _tables(data: dict) -> dict[str, dict]:
+    """The SPEC's top level checked: known entries, string name and description, and the
+    [base], [grid] and [random] tables (empty when absent)."""
     unknown = sorted(set(data) - set(_TOP_KEYS))
     if unknown:
         raise SpecError(f"unknown SPEC entry {unknown[0]!r}; valid: {', '.join(_TOP_KEYS)}")
@@ -269,31 +269,34 @@ def expand(spec: str | os.PathLike | Mapping, *, max_runs: int = DEFAULT_MAX_RUN
         if not isinstance(value, Mapping):
             raise SpecError(f"[{table}] must be a table, got {value!r}")
         tables[table] = dict(value)
-    base = {}
-    for key, value in tables["base"].items():
-        _check_key(key, "base")
-        base[key] = convert_value(key, value, f"[base] {key}")
-    grid = {}
-    for key, raw in tables["grid"].items():
-        _check_key(key, "grid")
-        grid[key] = _axis_values(key, raw)
-    random_keys = [k for k in tables["random"] if k not in _RANDOM_KEYS]
-    if not grid and not random_keys:
-        raise SpecError("empty grid: [grid] has no axes (and [random] none either)")
     for a, b in (("base", "grid"), ("base", "random"), ("grid", "random")):
         both = sorted(set(tables[a]) & set(tables[b]) - set(_RANDOM_KEYS))
         if both:
             raise SpecError(f"setting {both[0]!r} is given in both [{a}] and [{b}]")
-    n_points = math.prod(len(v) for v in grid.values())
-    samples, random = _random_draws(tables["random"], n_points)
-    total = n_points * samples
-    if total > max_runs:
-        raise SpecError(f"campaign has {total} flights, more than --max-runs {max_runs}")
-    keys = list(grid)
-    unknown_shared = sorted(set(random["shared"]) - set(keys))
-    if unknown_shared:
-        raise SpecError(f"[random] shared_across: {unknown_shared[0]!r} is not a grid axis")
-    points = []
+    return tables
+
+
+def _size(tables: dict, max_runs: int) -> tuple[int, int]:
+    """(grid points, samples per point), from the axes' sizes before any axis is built;
+    SpecError for an empty grid or a campaign larger than ``max_runs``."""
+    sizes = {}
+    for key, raw in tables["grid"].items():
+        _check_key(key, "grid")
+        sizes[key] = _axis_size(key, raw)
+    if not sizes and not [k for k in tables["random"] if k not in _RANDOM_KEYS]:
+        raise SpecError("empty grid: [grid] has no axes (and [random] none either)")
+    n_points, samples = math.prod(sizes.values()), _samples(tables["random"])
+    if n_points * samples > max_runs:
+        axes = " x ".join([f"{k} {n}" for k, n in sizes.items()]
+                          + ([f"{samples} samples"] if samples > 1 else []))
+        raise SpecError(f"campaign has {n_points * samples} flights, more than --max-runs "
+                        f"{max_runs} ({axes})")
+    return n_points, samples
+
+
+def _points(grid: dict[str, list], n_points: int) -> list[dict]:
+    """The grid's points in written order, the last axis fastest."""
+    keys, points = list(grid), []
     for p in range(n_points):
         point, rem = {}, p
         for key in reversed(keys):
@@ -301,40 +304,55 @@ def expand(spec: str | os.PathLike | Mapping, *, max_runs: int = DEFAULT_MAX_RUN
             point[key] = values[rem % len(values)]
             rem //= len(values)
         points.append({k: point[k] for k in keys})
-    # draws are indexed sample-major over the grid points without the shared axes, so the
-    # flights that differ only in a shared axis get the same draws, and a SPEC with fewer
-    # samples draws a prefix of the same values
-    own = [tuple(repr(pt[k]) for k in keys if k not in random["shared"]) for pt in points]
+    return points
+
+
+def _draws(random: dict, points: list[dict], samples: int) -> tuple[list[int], dict]:
+    """(each point's rank among the points that differ outside the shared axes, {setting:
+    its drawn values}). The draws are indexed sample-major over those ranks, so the flights
+    that differ only in a shared axis get the same draws, and a SPEC with fewer samples
+    draws a prefix of the same values."""
+    own = [tuple(repr(v) for k, v in pt.items() if k not in random["shared"]) for pt in points]
     ranks = {key: r for r, key in enumerate(dict.fromkeys(own))}
     n_draws = len(ranks) * samples
     drawn = {k: fn(np.random.default_rng([random["seed"], zlib.crc32(k.encode())]), n_draws)
              for k, fn in sorted(random["draws"].items())}
+    return [ranks[o] for o in own], drawn
+
+
+def expand(spec: str | os.PathLike | Mapping, *, max_runs: int = DEFAULT_MAX_RUNS) -> Campaign:
+    """Validate a SPEC (path or dict) and expand it into its flights, each resolved (see the
+    module doc)."""
+    if isinstance(max_runs, bool) or not isinstance(max_runs, int) or max_runs < 1:
+        raise SpecError(f"max_runs must be a positive integer, got {max_runs!r}")
+    data = read_spec(spec)
+    tables = _tables(data)
+    base = {}
+    for key, value in tables["base"].items():
+        _check_key(key, "base")
+        base[key] = convert_value(key, value, f"[base] {key}")
+    n_points, samples = _size(tables, max_runs)
+    grid = {key: _axis_values(key, raw) for key, raw in tables["grid"].items()}
+    samples, random = _random_draws(tables["random"], n_points)
+    unknown_shared = sorted(set(random["shared"]) - set(grid))
+    if unknown_shared:
+        raise SpecError(f"[random] shared_across: {unknown_shared[0]!r} is not a grid axis")
+    points = _points(grid, n_points)
+    ranks, drawn = _draws(random, points, samples)
     flights = []
-    for i in range(total):
+    for i in range(n_points * samples):
         p, j = divmod(i, samples)
-        u = j * len(ranks) + ranks[own[p]]
+        u = j * (max(ranks) + 1 if ranks else 1) + ranks[p]
         kw = {**base, **points[p], **{k: v[u] for k, v in drawn.items()}}
-        try:
-            flights.append(RunSettings(**kw))
+        try:  # every flight resolved once: its errors now, one line, before any flight
+            flights.append(resolve(RunSettings(**kw)))
         except (TypeError, ValueError) as exc:
-            shown = ", ".join(f"{k}={kw[k]!r}" for k in (*keys, *drawn))
+            shown = ", ".join(f"{k}={kw[k]!r}" for k in (*grid, *drawn))
             raise SpecError(f"flight {i} ({shown}): {exc}") from None
     return Campaign(name=data.get("name", "campaign"), description=data.get("description", ""),
-                    flights=tuple(flights), axes=(*keys, *sorted(drawn)), spec=data)
+                    flights=tuple(f.settings for f in flights), axes=(*grid, *sorted(drawn)),
+                    spec=data, resolved=tuple(flights))
 
 
-def settings_from_dict(data: Mapping) -> RunSettings:
-    """The inverse of ``RunSettings.to_dict()`` (dataclass-valued settings rebuilt)."""
-    types_ = setting_types()
-    kw = {}
-    for key, value in data.items():
-        if key in ENGINE_FIELDS:
-            continue
-        members, _ = _options(types_[key])
-        cls = next((m for m in members if dataclasses.is_dataclass(m)), None)
-        kw[key] = cls(**value) if cls is not None and isinstance(value, Mapping) else value
-    return RunSettings(**kw)
-
-
-__all__ = ["DEFAULT_MAX_RUNS", "Campaign", "SpecError", "convert_value", "expand", "read_spec",
-           "setting_types", "settings_from_dict"]
+__all__ = ["DEFAULT_MAX_RUNS", "SPEC_KEYS", "Campaign", "SpecError", "convert_value", "expand",
+           "read_spec"]
