@@ -1,11 +1,12 @@
 """The push campaign's tables and figure (docs/reliability.md, *Pushes and runtime
-assurance*) from its results (``campaigns/push-recovery.toml``):
+assurance*) from its results (``campaigns/push-recovery.toml``, ``push-baseline.toml``):
 
-    python campaigns/push_report.py --root results/push-recovery [--figure docs/push_recovery.png]
+    python campaigns/push_report.py --root results/push-recovery --root results/push-baseline \
+        [--figure docs/push_recovery.png]
     python campaigns/push_report.py --acceptance-figure docs/runtime_assurance.png
 
-prints Markdown (the second flies the acceptance push with and without the supervisor and
-draws it). Each push is split by the point-mass braking bound
+prints Markdown, one column per setting flown (the second flies the acceptance push with
+and without the supervisor and draws it). Each push is split by the point-mass braking bound
 (:mod:`decm_mj.dynamics.braking`): the state at the push's end is the task's reference at
 that time plus the push's impulse acting unopposed (the same for every setting), and the
 push is *recoverable* when the straight-line stopping distance at the tilt limit is at most
@@ -83,16 +84,23 @@ def _cell(counts: Counter) -> str:
     return " / ".join(parts) + (f" (+{other})" if other else "")
 
 
+def flown_settings(rows: list[dict]) -> list[tuple[str, str]]:
+    """The (law, supervisor) settings of SETTINGS that the rows fly, in its order."""
+    found = {(r["law"], r["supervisor"]) for r in rows}
+    return [s for s in SETTINGS if s in found]
+
+
 def table(rows: list[dict], key: str, values, split: bool | None) -> list[str]:
-    """Markdown: one row per value of ``key`` (magnitude or angle), one column per setting,
-    cells ok / crashed / controller_failed; ``split`` keeps the recoverable (True) or the
-    unrecoverable (False) pushes, None all."""
-    head = [f"| {key} | pushes | " + " | ".join(LABELS[s] for s in SETTINGS) + " |",
-            "|---" * (2 + len(SETTINGS)) + "|"]
+    """Markdown: one row per value of ``key`` (magnitude or angle), one column per setting
+    flown, cells ok / crashed / controller_failed; ``split`` keeps the recoverable (True) or
+    the unrecoverable (False) pushes, None all."""
+    settings = flown_settings(rows)
+    head = [f"| {key} | pushes | " + " | ".join(LABELS[s] for s in settings) + " |",
+            "|---" * (2 + len(settings)) + "|"]
     out = []
     for value in values:
         cells, pushes = [], set()
-        for setting in SETTINGS:
+        for setting in settings:
             counts = Counter()
             for r in rows:
                 if (r["law"], r["supervisor"]) != setting or r[key] != value:
@@ -106,6 +114,15 @@ def table(rows: list[dict], key: str, values, split: bool | None) -> list[str]:
     return head + out
 
 
+def _label(rows: list[dict], setting: tuple[str, str]) -> str:
+    """The setting's label and, when the settings fly different tasks, its tasks."""
+    tasks = {s: sorted({r["task"] for r in rows if (r["law"], r["supervisor"]) == s})
+             for s in flown_settings(rows)}
+    if len({tuple(t) for t in tasks.values()}) <= 1:
+        return LABELS[setting]
+    return f"{LABELS[setting]} ({', '.join(tasks[setting])})"
+
+
 def figure(rows: list[dict], path: Path) -> None:
     import matplotlib
 
@@ -116,7 +133,7 @@ def figure(rows: list[dict], path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
     for ax, split, title in ((axes[0], True, "recoverable pushes (braking bound)"),
                              (axes[1], None, "all pushes")):
-        for setting in SETTINGS:
+        for setting in flown_settings(rows):
             xs, ys = [], []
             for m in mags:
                 sel = [r for r in rows if (r["law"], r["supervisor"]) == setting
@@ -126,7 +143,7 @@ def figure(rows: list[dict], path: Path) -> None:
                     xs.append(m)
                     ys.append(100.0 * sum(r["status"] == "ok" for r in sel) / len(sel))
             style = "-" if setting[1] == "on" else "--"
-            ax.plot(xs, ys, style, marker="o", label=LABELS[setting])
+            ax.plot(xs, ys, style, marker="o", label=_label(rows, setting))
         ax.set_title(title)
         ax.set_xlabel("push magnitude (N), 0.2 s")
         ax.grid(alpha=0.3)
@@ -224,7 +241,11 @@ def acceptance_figure(path: Path) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--root", default="results/push-recovery")
+    parser.add_argument("--root", action="append", default=None,
+                        help="a campaign's directory (repeatable; default: "
+                             "results/push-recovery and results/push-baseline)")
+    parser.add_argument("--task", action="append", default=None,
+                        help="only this task's flights (repeatable; default: all)")
     parser.add_argument("--figure", default=None, help="write the figure (PNG) here")
     parser.add_argument("--acceptance-figure", default=None,
                         help="fly the acceptance push and draw it here (PNG), nothing else")
@@ -232,7 +253,10 @@ def main() -> None:
     if args.acceptance_figure:
         acceptance_figure(Path(args.acceptance_figure))
         return
-    rows = [r for r in rows_of(Path(args.root)) if r.get("status") not in (None, "error")]
+    roots = args.root or ["results/push-recovery", "results/push-baseline"]
+    rows = [r for root in roots for r in rows_of(Path(root))
+            if r.get("status") not in (None, "error")
+            and (not args.task or r["task"] in args.task)]
     for r in rows:
         ok, stop, free = bound(*_push(r))
         r.update(recoverable=ok, stop_m=stop, free_m=free)
@@ -241,7 +265,8 @@ def main() -> None:
     per_setting = Counter((r["law"], r["supervisor"]) for r in rows)
     print(f"{len(rows)} flights; push times {', '.join(f'{t:g}' for t in times)} s; "
           f"{sum(pushes.values())} of {len(pushes)} pushes recoverable by the bound; per "
-          "setting: " + ", ".join(f"{LABELS[s]} {per_setting[s]}" for s in SETTINGS))
+          "setting: " + ", ".join(f"{LABELS[s]} {per_setting[s]}"
+                                  for s in flown_settings(rows)))
     mags = sorted({r["disturbance_options.magnitude"] for r in rows})
     angles = sorted({r["disturbance_options.angle_deg"] for r in rows})
     for split, words in ((True, "recoverable"), (False, "not recoverable")):
@@ -265,7 +290,7 @@ def main() -> None:
     print("| setting | flights | took over | handed back by the end (recovered) | "
           "time under recovery median / max (s) | first signal |")
     print("|---|---|---|---|---|---|")
-    for setting in SETTINGS:
+    for setting in flown_settings(rows):
         if setting[1] != "on":
             continue
         sel = [r for r in sup if (r["law"], r["supervisor"]) == setting]

@@ -8,26 +8,31 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from decm_mj.commands.summary_line import recovery_word
 from decm_mj.experiments.flight import run_flight
+from decm_mj.experiments.flight_summary import flight_summary
 from decm_mj.experiments.settings import RunSettings
 
 PUSH = {"time": 3.0, "duration": 0.2, "magnitude": 20.0, "angle_deg": 180.0}
 
 
 def _pair(**settings):
-    off = run_flight(RunSettings(supervisor="off", **settings)).rollout
-    on = run_flight(RunSettings(supervisor="on", **settings)).rollout
+    """The flights without and with the supervisor (RunResults)."""
+    off = run_flight(RunSettings(supervisor="off", **settings))
+    on = run_flight(RunSettings(supervisor="on", **settings))
     return off, on
 
 
-def _assert_bitwise(off, on):
+def _assert_bitwise(off_result, on_result):
+    off, on = off_result.rollout, on_result.rollout
     a, b = off.arrays(), on.arrays()
     assert a.keys() == b.keys()
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
-    ra = on.summary["supervisor"]
-    assert ra["takeovers"] == 0 and ra["switches"] == [] and ra["recovered"] is None
-    assert off.summary["supervisor"] == {"mode": "off"}
+    ra = flight_summary(on_result)["supervisor"]
+    assert ra["mode"] == "on" and ra["takeovers"] == 0 and ra["switches"] == []
+    assert ra["recovered"] is None and ra["time_under_recovery_s"] == 0.0
+    assert flight_summary(off_result)["supervisor"] == {"mode": "off"}
     c_off, c_on = off.summary["certificate"], on.summary["certificate"]
     assert c_on["held"] == c_off["held"] and c_on["reason"] == c_off["reason"]
     assert c_on["hypotheses"]["H_primary"]["share"] == 1.0
@@ -66,7 +71,8 @@ def _recovery_samples(summary, t0, n, dt):
 def test_the_acceptance_push_recovers_with_the_supervisor_and_fails_without():
     settings = dict(task="task1", law="cancel", duration=14.0, disturbance="push",
                     disturbance_options=PUSH)
-    off, on = _pair(**settings)
+    off_result, on_result = _pair(**settings)
+    off, on = off_result.rollout, on_result.rollout
     assert off.summary["status"] == "controller_failed"
     assert 3.0 < off.summary["end_time_s"] < 3.2
     s = on.summary
@@ -74,6 +80,7 @@ def test_the_acceptance_push_recovers_with_the_supervisor_and_fails_without():
     assert s["final_position_error_m"] < 0.01
     ra = s["supervisor"]
     assert ra["recovered"] is True and ra["takeovers"] >= 1 and ra["handbacks"] >= 1
+    assert recovery_word(flight_summary(on_result)) == "recovered"  # the run's first line
     first, last = ra["switches"][0], ra["switches"][-1]
     assert first["to"] == "recovery" and 3.0 <= first["time_s"] < 3.2
     assert last["to"] == "primary" and last["signal"] == "recovered"
