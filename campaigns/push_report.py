@@ -130,7 +130,7 @@ def figure(rows: list[dict], path: Path) -> None:
     import matplotlib.pyplot as plt
 
     mags = sorted({r["disturbance_options.magnitude"] for r in rows})
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharey=True)
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.4), sharey=True)
     for ax, split, title in ((axes[0], True, "recoverable pushes (braking bound)"),
                              (axes[1], None, "all pushes")):
         for setting in flown_settings(rows):
@@ -142,15 +142,18 @@ def figure(rows: list[dict], path: Path) -> None:
                 if sel:
                     xs.append(m)
                     ys.append(100.0 * sum(r["status"] == "ok" for r in sel) / len(sel))
-            style = "-" if setting[1] == "on" else "--"
-            ax.plot(xs, ys, style, marker="o", label=_label(rows, setting))
+            k = SETTINGS.index(setting)  # equal curves stay visible: marker and width differ
+            ax.plot(xs, ys, "-" if setting[1] == "on" else "--", color=f"C{k}",
+                    marker="osD^"[k], ms=9 - 2 * k, lw=3.0 - 0.6 * k,
+                    label=_label(rows, setting))
         ax.set_title(title)
         ax.set_xlabel("push magnitude (N), 0.2 s")
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("flights ok (%)")
     axes[0].set_ylim(-3, 103)
-    axes[1].legend(loc="lower left")
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=9)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
 
