@@ -97,3 +97,20 @@ def test_the_acceptance_push_recovers_with_the_supervisor_and_fails_without():
     assert c["static_hypotheses"]["hold"] is True  # the push is timed: checked outside it
     assert c["conclusion"]["checked_samples"] <= (~flown).sum()
     assert c["held"] is not None
+
+
+def test_a_supervised_flight_is_never_batched_and_keeps_its_supervisor():
+    """The batched loop has no supervisor: fly_batch flies a supervised flight alone,
+    bitwise run_flight's, with the supervisor's block."""
+    from decm_mj.experiments.batch_flights import batch_obstacle, fly_batch
+    from decm_mj.experiments.resolve import resolve
+
+    settings = RunSettings(task="task1", law="cancel", duration=0.3, supervisor="on")
+    assert "supervisor" in batch_obstacle(resolve(settings))
+    assert batch_obstacle(resolve(RunSettings(task="task1", law="cancel",
+                                              duration=0.3))) is None
+    batched = fly_batch([settings], batch_size=2, threads=1)[0]
+    alone = run_flight(settings)
+    np.testing.assert_array_equal(batched.rollout.x, alone.rollout.x)
+    assert flight_summary(batched)["supervisor"]["mode"] == "on"
+    assert "takeovers" in flight_summary(batched)["supervisor"]

@@ -219,20 +219,34 @@ def _plan_conditions(flight: Flight, plan: Plan, start_state) -> dict:
         (flight.settings.learning, None if learned is None else learned.sha256))
 
 
-def fly(flight: Flight, limits: ResourceLimits | None = DEFAULT_LIMITS, *,
-        plan: Plan | None = None) -> RunResult:
-    """Check the flight's estimated memory and compute against ``limits``
-    (:func:`decm_mj.experiments.budget.check_flight`; None: not checked, e.g. a store's
-    flight, checked by its driver), make or load the plan (``plan``: one made already),
-    build the controller its declaration (:mod:`decm_mj.controllers.registry`) describes
-    and fly the task. A flight above the limits, a bad metric or learned-model file raises
-    its ValueError before anything is planned or flown.
+@dataclass
+class FlightSetup:
+    """A flight ready for its closed loop (:func:`set_up`): the resolved ``flight``, its
+    ``plan``, the ``controller`` built from its declaration, the simulation's ``config`` and
+    ``options`` for the task's scene, the start ``x0`` at ``t0`` and the warm-up's wall time
+    (s, None when none ran). What :func:`fly` and the batched loop
+    (:mod:`decm_mj.experiments.batch_flights`) both fly."""
 
-    An exception raised by user code inside the flight is kept in ``error`` with the
-    partial rollout (an exception without one propagates).
-    """
+    flight: Flight
+    plan: Plan
+    controller: object
+    config: object
+    options: object
+    x0: object
+    t0: float
+    warmup_s: float | None = None
+
+
+def set_up(flight: Flight, limits: ResourceLimits | None = DEFAULT_LIMITS, *,
+           plan: Plan | None = None, warm: bool = True) -> FlightSetup:
+    """Everything before a flight's closed loop: check its estimated memory and compute
+    against ``limits`` (:func:`decm_mj.experiments.budget.check_flight`; None: not checked,
+    e.g. a store's flight, checked by its driver), make or load the plan (``plan``: one made
+    already), try its plugins' first sample, warm the controller's hot path up (``warm``)
+    and build the controller its declaration (:mod:`decm_mj.controllers.registry`)
+    describes. A flight above the limits, a bad metric or learned-model file raises its
+    ValueError before anything is planned or flown."""
     from decm_mj.simulation.interrupt import interrupt_requested
-    from decm_mj.simulation.loop import run_simulation
 
     if limits is not None:
         check_flight(flight, limits)
@@ -247,28 +261,54 @@ def fly(flight: Flight, limits: ResourceLimits | None = DEFAULT_LIMITS, *,
 
     check_first_samples(flight, build, reference)
     # a user's controller has no numba hot path to compile
-    warmup_s = None if declared.user_context else warm_up(flight, build, reference)
+    warmup_s = None if declared.user_context or not warm else warm_up(flight, build,
+                                                                        reference)
     controller = build()
     s = flight.settings
     duration = s.duration if s.duration is not None else reference.t_final - reference.t0
     config, options = flight.simulation(duration)
     options, config = scene_options(spec, options, config)
-    error = None
-    try:
-        rollout = run_simulation(controller, config, options,
-                                 x0=spec.state(spec.actual_start), t0=float(reference.t0))
-    except Exception as exc:  # user code failed: keep the partial rollout
-        rollout = getattr(exc, "partial_rollout", None)
-        if rollout is None:
-            raise
-        error = exc
-    rollout.summary.update(declared.summary_fields(controller, s))
-    rollout.summary["hot_path_warmup_s"] = warmup_s
+    return FlightSetup(flight, plan, controller, config, options,
+                       spec.state(spec.actual_start), float(reference.t0), warmup_s)
+
+
+def finish(setup: FlightSetup, rollout, error: BaseException | None = None) -> RunResult:
+    """The RunResult of a flown flight: its rollout's summary completed with the
+    controller's fields, the warm-up time and Theorem 1's plan conditions."""
+    flight, plan = setup.flight, setup.plan
+    rollout.summary.update(flight.controller.summary_fields(setup.controller,
+                                                            flight.settings))
+    rollout.summary["hot_path_warmup_s"] = setup.warmup_s
     block = rollout.summary.get("certificate")
     if isinstance(block, dict) and flight.metric is not None:
         block["plan_conditions"] = _plan_conditions(flight, plan,
                                                     rollout.summary["start_state"])
     return RunResult(flight, rollout, plan, provenance(flight, plan), error)
+
+
+def closed_loop(setup: FlightSetup) -> RunResult:
+    """Fly a set-up flight's closed loop (``run_simulation``) and finish it (:func:`finish`).
+    An exception raised by user code inside the flight is kept in ``error`` with the
+    partial rollout (an exception without one propagates)."""
+    from decm_mj.simulation.loop import run_simulation
+
+    error = None
+    try:
+        rollout = run_simulation(setup.controller, setup.config, setup.options, x0=setup.x0,
+                                 t0=setup.t0)
+    except Exception as exc:  # user code failed: keep the partial rollout
+        rollout = getattr(exc, "partial_rollout", None)
+        if rollout is None:
+            raise
+        error = exc
+    return finish(setup, rollout, error)
+
+
+def fly(flight: Flight, limits: ResourceLimits | None = DEFAULT_LIMITS, *,
+        plan: Plan | None = None) -> RunResult:
+    """Set the flight up (:func:`set_up`: limits, plan, controller), fly the task's closed
+    loop and finish its summary (:func:`closed_loop`)."""
+    return closed_loop(set_up(flight, limits, plan=plan))
 
 
 def run_flight(settings: RunSettings, limits: ResourceLimits | None = DEFAULT_LIMITS
@@ -277,6 +317,6 @@ def run_flight(settings: RunSettings, limits: ResourceLimits | None = DEFAULT_LI
     return fly(resolve(settings), limits)
 
 
-__all__ = ["COMPILE_NOTICE_AFTER_S", "DEFAULT_LIMITS", "RunResult", "build_context",
-           "check_first_samples", "check_plugins", "fly", "provenance", "run_flight",
-           "scene_options", "warm_up"]
+__all__ = ["COMPILE_NOTICE_AFTER_S", "DEFAULT_LIMITS", "FlightSetup", "RunResult",
+           "build_context", "check_first_samples", "check_plugins", "closed_loop", "finish",
+           "fly", "provenance", "run_flight", "scene_options", "set_up", "warm_up"]
