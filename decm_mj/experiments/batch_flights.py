@@ -65,8 +65,9 @@ def batch_obstacle(flight: Flight) -> str | None:
     """Why a resolved flight cannot be batched (one sentence), None when it can: from its
     settings (the supervisor on), its controller's declaration (a plugin's, or one without
     a compiled step) and its simulation (backend, crash test, progress bar, disturbance
-    field). Nothing is planned or built; a flight that passes is checked again on its built controller
-    (:func:`decm_mj.simulation.batch_loop.batch_obstacle`) before it is batched."""
+    field). Nothing is planned or built; a flight that passes is checked again on its built
+    controller (:func:`decm_mj.simulation.batch_loop.batch_obstacle`) before it is
+    batched."""
     declared = flight.controller
     if flight.settings.supervisor == "on":
         return "the runtime-assurance supervisor flies in the unbatched loop"
