@@ -13,7 +13,7 @@ from decm_mj.commands.summary_line import detail_lines, length, share, summary_l
 LINE = re.compile(r"^(?P<status>\w+)  (?P<task>\S+)  (?P<controller>[\w.:-]+(/[\w-]+)?)  "
                   r"final (?P<final>n/a|[\d.]+ (mm|m))  "
                   r"after 4 s (?P<after>n/a|[\d.]+ (mm|m))  J (?P<J>n/a|\d+\.\d)  "
-                  r"certificate (?P<cert>[a-z_/]+)(?P<rec>  recovered)?$")
+                  r"certificate (?P<cert>[a-z_/]+)(?P<rec>  recovered|  under recovery)?$")
 
 
 def summary(**kw):
@@ -47,10 +47,29 @@ def test_every_verdict_fits_the_format(kw, cert):
     assert m is not None and m["cert"] == cert
 
 
-def test_recovered_ends_the_line_when_a_supervisor_flew():
-    line = summary_line(summary(supervisor={"switches": 2}))
+def _block(takeovers, handbacks, recovering):
+    """A ``supervisor`` block's fields the line reads (docs/run-contract.md)."""
+    return {"supervisor": {"mode": "on", "takeovers": takeovers, "handbacks": handbacks,
+                           "under_recovery_at_end": recovering,
+                           "recovered": None if not takeovers else
+                           bool(handbacks and not recovering)}}
+
+
+def test_recovered_ends_the_line_when_the_supervisor_handed_back():
+    line = summary_line(summary(**_block(1, 1, False)))
     assert line.endswith("certificate held  recovered") and LINE.match(line)["rec"]
-    assert not summary_line(summary(supervisor={"switches": 0})).endswith("recovered")
+
+
+def test_under_recovery_ends_the_line_when_the_recovery_flew_last():
+    for kw in (_block(1, 0, True), _block(2, 1, True)):
+        line = summary_line(summary(**kw))
+        assert line.endswith("certificate held  under recovery") and LINE.match(line)["rec"]
+
+
+@pytest.mark.parametrize("block", [_block(0, 0, False)["supervisor"], {"mode": "off"}, None])
+def test_nothing_ends_the_line_without_a_takeover(block):
+    line = summary_line(summary(supervisor=block))
+    assert line.endswith("certificate held") and LINE.match(line)["rec"] is None
 
 
 def test_units_and_precision():

@@ -7,10 +7,11 @@ The first line, fields separated by two spaces::
 
 status; task; controller (and its law, for the contraction controllers); the final position
 error; the largest position error after 4 s; the cost J; the certificate's verdict: ``held``,
-or its reason code (``conclusion_violated``, ``unmodelled_delay``, ...); ``recovered`` at the
-end when a runtime-assurance supervisor flew part of the flight. Lengths are in mm below 1 m
-and in m from 1 m on, each with 3 significant digits; J with one decimal; a quantity that
-does not apply reads ``n/a``.
+or its reason code (``conclusion_violated``, ``unmodelled_delay``, ...); at the end, when a
+runtime-assurance supervisor's recovery flew part of the flight, ``recovered`` (the primary
+flies again at the end) or ``under recovery`` (the recovery flew the last sample). Lengths
+are in mm below 1 m and in m from 1 m on, each with 3 significant digits; J with one decimal;
+a quantity that does not apply reads ``n/a``.
 """
 
 from __future__ import annotations
@@ -50,11 +51,16 @@ def certificate_word(summary: dict) -> str:
     return str(block.get("reason_code") or "n/a")
 
 
-def recovered(summary: dict) -> bool:
-    """Whether a runtime-assurance supervisor flew part of the flight (its summary block's
-    switch count)."""
+def recovery_word(summary: dict) -> str | None:
+    """``recovered`` when the supervisor's recovery took over and handed back for good (the
+    ``supervisor`` block's ``recovered``), ``under recovery`` when the recovery flew the last
+    sample (``under_recovery_at_end``), None when it never took over or no supervisor flew."""
     block = summary.get("supervisor")
-    return isinstance(block, dict) and bool(block.get("switches"))
+    if not isinstance(block, dict) or not block.get("takeovers"):
+        return None
+    if block.get("recovered"):
+        return "recovered"
+    return "under recovery" if block.get("under_recovery_at_end") else None
 
 
 def summary_line(summary: dict) -> str:
@@ -68,8 +74,9 @@ def summary_line(summary: dict) -> str:
              f"after 4 s {length(summary.get('max_position_error_after_4s_m'))}",
              "J n/a" if cost is None else f"J {cost:.1f}",
              f"certificate {certificate_word(summary)}"]
-    if recovered(summary):
-        parts.append("recovered")
+    word = recovery_word(summary)
+    if word:
+        parts.append(word)
     return "  ".join(parts)
 
 
@@ -110,5 +117,5 @@ def detail_lines(summary: dict) -> list[str]:
     return out
 
 
-__all__ = ["DETAILS", "certificate_word", "detail_lines", "length", "recovered", "share",
+__all__ = ["DETAILS", "certificate_word", "detail_lines", "length", "recovery_word", "share",
            "summary_line"]

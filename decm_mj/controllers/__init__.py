@@ -24,6 +24,9 @@ LAWS = ("min-norm", "cancel")
 #: The robust terms of the laws (``--robust-term``): the paper's ||phi1|| eeb, or with a
 #: boundary layer (:func:`decm_mj.controllers.law.robust_term`).
 ROBUST_TERMS = ("paper", "boundary-layer")
+#: The values of the run setting ``supervisor`` (``--supervisor``): ``on`` flies the
+#: controller inside the runtime-assurance supervisor (:mod:`decm_mj.controllers.supervisor`).
+SUPERVISOR_MODES = ("off", "on")
 
 __all__ = ["CONTRACTION_CONTROLLERS", "CONTROLLER_NAMES", "DEFAULT_ADAPTATION_GAIN", "LAWS",
-           "ROBUST_TERMS"]
+           "ROBUST_TERMS", "SUPERVISOR_MODES"]

@@ -213,8 +213,9 @@ def _task(name: str):
 
 def check_controller_settings(settings: RunSettings, controller) -> None:
     """ValueError for a setting given to a controller it does not apply to (from the
-    controller's declaration), an assumed delay or motor lag without a predictor, and
-    controller options for a controller that is not a plugin's factory."""
+    controller's declaration), an assumed delay or motor lag without a predictor, the
+    supervisor with a predictor, and controller options for a controller that is not a
+    plugin's factory."""
     from decm_mj.controllers.registry import controllers_where
     from decm_mj.experiments.setting_kinds import plain
 
@@ -231,6 +232,9 @@ def check_controller_settings(settings: RunSettings, controller) -> None:
     if settings.assumed_motor_tau and settings.predictor == "none":
         raise ValueError(f"assumed motor tau {plain(settings.assumed_motor_tau)} s applies "
                          "with a predictor only (predictor 'model')")
+    if settings.supervisor == "on" and settings.predictor != "none":
+        raise ValueError(f"supervisor on flies without predictor feedback: its recovery "
+                         f"law models no delay (got predictor {settings.predictor!r})")
     if settings.controller_options and not controller.user_context:
         raise ValueError(f"controller options {dict(settings.controller_options)} apply to a "
                          f"plugin controller's factory, not to {settings.controller}")

@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from decm_mj.ccm.names import METRIC_NAMES
-from decm_mj.controllers import DEFAULT_ADAPTATION_GAIN, LAWS, ROBUST_TERMS
+from decm_mj.controllers import DEFAULT_ADAPTATION_GAIN, LAWS, ROBUST_TERMS, SUPERVISOR_MODES
 from decm_mj.controllers.registry import (
     PREDICTORS,
     controller_help,
@@ -324,6 +324,17 @@ class RunSettings:
              "or a string), in its context's options",
         meaning="the options of a plugin controller's factory (`--controller-option "
                 "KEY=VALUE`, a SPEC's `controller_options` table); `{}` for none")
+    supervisor: str = _setting(
+        SUPERVISOR_MODES[0], group=CONTROLLER, unit="-", label="supervisor", metavar="off|on",
+        kind=Choice(lambda: SUPERVISOR_MODES, "supervisor mode"),
+        help="runtime assurance: on flies the controller inside a supervisor that hands the "
+             "vehicle to a recovery controller where the metric's guarantees run out and "
+             "back when they hold again (docs/control-laws.md)",
+        summary_key="supervisor.mode",
+        meaning="runtime assurance (`--supervisor`): `off` (default) or `on`, the controller "
+                "inside the supervisor of *Runtime assurance* in "
+                "[control-laws.md](control-laws.md) (its switches: the rest of the "
+                "`supervisor` block)")
     disturbance: str = _setting(
         DEFAULT_DISTURBANCE_NAME, group=SCENARIO,
         unit="-", label="disturbance", metavar="NAME|MODULE:ATTR",
