@@ -218,7 +218,8 @@ def _fake_result(settings: RunSettings, record: str) -> dict:
 
 @pytest.fixture
 def fake_executor(monkeypatch):
-    """run_local replaced by an in-process stand-in; ``calls`` records the flights flown,
+    """The pool's flights (fly_isolated) replaced by an in-process stand-in; ``calls``
+    records the flights flown,
     ``interrupt_after`` raises KeyboardInterrupt after that many flights."""
     state = {"calls": [], "interrupt_after": None}
 
@@ -235,10 +236,12 @@ def fake_executor(monkeypatch):
             else:
                 on_result(key, _fake_result(settings, record))
 
-    from decm_mj.experiments.store import driver, executors
+    from decm_mj.experiments.store import driver, executors, isolated
 
     monkeypatch.setattr(executors, "run_local", run_local)
-    monkeypatch.setattr(driver, "prepare_plans", lambda flights, executor: [])
+    monkeypatch.setattr(isolated, "fly_isolated",
+                        lambda jobs, workers, on_result, *_: run_local(jobs, workers, on_result))
+    monkeypatch.setattr(driver, "prepare_plans", lambda flights, executor, **_: [])
     return state
 
 

@@ -120,17 +120,22 @@ def check_flight_dir(path: str | os.PathLike, overwrite: bool, flag: str = "--ou
 
 def remove_listed(folder: str | os.PathLike) -> list[str]:
     """Delete the files the folder's manifest lists, and the manifest; returns their names.
-    Files the manifest does not list are left alone."""
+    Files the manifest does not list are left alone. The whole manifest is checked before
+    anything is removed: an entry that is not a plain file name of the folder (``../x``,
+    ``a/b``, an absolute path) is a ValueError naming it, and nothing is removed."""
     folder = Path(folder)
     manifest = read_manifest(folder)
     if manifest is None:
         return []
+    for name in manifest["files"]:
+        if (not name or name in (".", "..") or "/" in name or "\\" in name
+                or os.path.isabs(name)):
+            raise ValueError(f"{folder / MANIFEST} lists {name!r}, not a file of the folder; "
+                             "nothing was removed")
     removed = []
     for name in manifest["files"]:
-        target = (folder / name)
-        if target.resolve().parent != folder.resolve():  # only plain names in the folder
-            raise ValueError(f"{folder / MANIFEST} lists {name!r}, outside the folder")
-        if target.is_file() or target.is_symlink():
+        target = folder / name
+        if target.is_symlink() or target.is_file():  # a link itself, never what it points at
             target.unlink()
             removed.append(name)
     (folder / MANIFEST).unlink()

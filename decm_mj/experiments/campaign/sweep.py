@@ -30,6 +30,7 @@ from decm_mj.experiments.campaign.spec import DEFAULT_MAX_RUNS, Campaign, SpecEr
 from decm_mj.experiments.store.address import code_version
 from decm_mj.experiments.store.driver import fly_store
 from decm_mj.experiments.store.executors import PoolExecutor, executor_for
+from decm_mj.experiments.store.lock import StoreLock
 from decm_mj.experiments.store.record_modes import RECORD_MODES
 from decm_mj.fileio import atomic_write, json_default
 
@@ -88,11 +89,39 @@ def check_distinct(campaign: Campaign, addresses: list[str]) -> None:
                             f"{address[:16]}): remove the duplicate value")
 
 
+def _spec_key(spec) -> str:
+    return json.dumps(spec, sort_keys=True, default=json_default)
+
+
+def stored_specs(out: Path) -> list[dict]:
+    """The SPECs flown into the store ``out`` by earlier campaigns (``campaign.json``: its
+    ``spec`` and the ``merged_specs`` before it); [] for a store without one."""
+    path = out / "campaign.json"
+    if not path.is_file():
+        return []
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise SpecError(f"{path} cannot be read ({exc}); move it aside to fly into this "
+                        "store") from None
+    return [*meta.get("merged_specs", []), *([meta["spec"]] if "spec" in meta else [])]
+
+
+def check_same_spec(out: Path, campaign: Campaign, merge: bool) -> None:
+    """SpecError when ``out`` holds the campaign of another SPEC and ``merge`` is False."""
+    specs = stored_specs(out)
+    if merge or not specs or any(_spec_key(s) == _spec_key(campaign.spec) for s in specs):
+        return
+    raise SpecError(f"store {out} holds the campaign of another SPEC (campaign.json); pass "
+                    f"--merge to fly this one into the same store, or choose another --out")
+
+
 def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, *,
                  jobs: int | None = None, ray: str | None = None, record: str = "failed",
                  max_runs: int = DEFAULT_MAX_RUNS, progress: bool = True,
                  report: bool = True, log=print, limits: ResourceLimits | None = None,
-                 inline: bool = False):
+                 inline: bool = False, merge: bool = False, lock_wait_s: float = 0.0,
+                 flight_timeout_s: float | None = None):
     """Run a campaign into ``out_dir`` and return its results table (pyarrow.Table, one row
     per flight in campaign order). ``jobs``: local worker processes (default: the CPU
     count; with ``ray="local"`` the CPUs given to the local Ray instance); ``ray``: None
@@ -102,7 +131,13 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
     the estimated memory and compute refused (default
     :class:`~decm_mj.experiments.budget.ResourceLimits`). Raises SpecError for bad input,
     ResourceLimitError for a campaign above ``limits``, RayUnavailable when Ray cannot be
-    used and CampaignInterrupted on Ctrl-C (after writing the finished flights' table)."""
+    used and CampaignInterrupted on Ctrl-C (after writing the finished flights' table).
+
+    The store is locked while the campaign writes it (:mod:`~decm_mj.experiments.store.
+    lock`; ``lock_wait_s``: seconds to wait for another holder, StoreLocked after them), and
+    a store that holds another SPEC's campaign is refused unless ``merge``
+    (:func:`check_same_spec`). ``flight_timeout_s``: the local pool's wall-clock limit per
+    flight (default :func:`~decm_mj.experiments.store.isolated.flight_time_limit`)."""
     from decm_mj.experiments.store.address import flight_address
     from decm_mj.plugins import PluginError
 
@@ -116,37 +151,41 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
     addresses = [flight_address(f) for f in flights]
     check_distinct(campaign, addresses)
     out = check_out_dir(out_dir)
-    executor = executor_for(workers, ray, inline=inline, num_cpus=jobs)
+    executor = executor_for(workers, ray, inline=inline, num_cpus=jobs,
+                            flight_timeout_s=flight_timeout_s)
+    with StoreLock(out, wait_s=lock_wait_s) as lock:  # one writer: flights, report, meta
+        check_same_spec(out, campaign, merge)
 
-    def started(run) -> None:
-        log(f"campaign {campaign.name}: {len(campaign)} flights, {len(run.resumed)} finished "
-            f"earlier, {len(campaign) - len(run.resumed)} to fly on {executor.label} -> "
-            f"{out.resolve()}")
-        _write_meta(out, campaign, ray=ray, jobs=workers, record=record)
+        def started(run) -> None:
+            log(f"campaign {campaign.name}: {len(campaign)} flights, {len(run.resumed)} "
+                f"finished earlier, {len(campaign) - len(run.resumed)} to fly on "
+                f"{executor.label} -> {out.resolve()}")
+            _write_meta(out, campaign, ray=ray, jobs=workers, record=record)
 
-    try:
-        run = fly_store(flights, out, executor, record=record, progress=progress, log=log,
-                        on_start=started)
-    except PluginError as exc:
-        raise SpecError(str(exc)) from None
-    if report and record != "none" and not run.interrupted:
-        run = _record_worst(out, flights, run, workers, inline, log)
-    table = run.table
-    if report:
-        from decm_mj.experiments.campaign.readme import write_report
+        try:
+            run = fly_store(flights, out, executor, record=record, progress=progress, log=log,
+                            on_start=started, lock=lock)
+        except PluginError as exc:
+            raise SpecError(str(exc)) from None
+        if report and record != "none" and not run.interrupted:
+            run = _record_worst(out, flights, run, workers, inline, log)
+        table = run.table
+        if report:
+            from decm_mj.experiments.campaign.readme import write_report
 
-        write_report(out, table, campaign.axes, title=campaign.name,
-                     description=campaign.description)
-    wall = time.perf_counter() - tic
-    invocation = {"started": time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(time.time() - wall)),
-                  "to_fly": len(campaign) - len(run.resumed), "finished": len(run.rows),
-                  "wall_time_s": wall, "executor": executor.label,
-                  "interrupted": run.interrupted}
-    _write_meta(out, campaign, invocation, ray=ray, jobs=workers, record=record,
-                wall_time_s=wall, finished=len(run.rows), interrupted=run.interrupted)
-    if run.interrupted:
-        raise CampaignInterrupted(table)
-    return table
+            write_report(out, table, campaign.axes, title=campaign.name,
+                         description=campaign.description)
+        wall = time.perf_counter() - tic
+        invocation = {"started": time.strftime("%Y-%m-%dT%H:%M:%S",
+                                               time.gmtime(time.time() - wall)),
+                      "to_fly": len(campaign) - len(run.resumed), "finished": len(run.rows),
+                      "wall_time_s": wall, "executor": executor.label,
+                      "interrupted": run.interrupted}
+        _write_meta(out, campaign, invocation, ray=ray, jobs=workers, record=record,
+                    wall_time_s=wall, finished=len(run.rows), interrupted=run.interrupted)
+        if run.interrupted:
+            raise CampaignInterrupted(table)
+        return table
 
 
 def _record_worst(out: Path, flights, run, workers: int, inline: bool, log):
@@ -177,7 +216,7 @@ def _write_meta(out: Path, campaign: Campaign, invocation: dict | None = None,
                 **fields) -> None:
     """Write DIR/campaign.json: the campaign, this run's fields, and ``history``: one entry
     per invocation (start time UTC, flights to fly, flights finished after it, wall time,
-    executor)."""
+    executor) and ``merged_specs``: the other SPECs flown into this store (``--merge``)."""
     history = []
     try:
         history = json.loads((out / "campaign.json").read_text()).get("history", [])
@@ -185,11 +224,14 @@ def _write_meta(out: Path, campaign: Campaign, invocation: dict | None = None,
         pass
     if invocation is not None:
         history = [*history, invocation]
+    mine = _spec_key(campaign.spec)
+    merged = {_spec_key(s): s for s in stored_specs(out) if _spec_key(s) != mine}
     meta = {"name": campaign.name, "description": campaign.description,
             "flights": len(campaign), "axes": list(campaign.axes), "spec": campaign.spec,
+            **({"merged_specs": list(merged.values())} if merged else {}),
             "code_version": code_version(), **fields, "history": history}
     atomic_write(out / "campaign.json", json.dumps(meta, indent=2, default=json_default))
 
 
 __all__ = ["CampaignInterrupted", "check_distinct", "check_executor", "check_jobs",
-           "check_out_dir", "run_campaign"]
+           "check_out_dir", "check_same_spec", "run_campaign", "stored_specs"]

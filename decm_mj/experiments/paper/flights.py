@@ -18,6 +18,7 @@ status "interrupted".
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -58,7 +59,14 @@ def record_from_row(results_dir: str | os.PathLike, experiment, row: dict,
     derived: dict = {}
     rollout_path = root / str(row["directory"]) / "rollout.npz"
     if summary is not None and rollout_path.is_file():
-        derived = derived_metrics(Rollout.load(rollout_path), summary)
+        try:
+            rollout = Rollout.load(rollout_path)
+        except Exception as exc:  # a damaged file: named, and the record goes on without it
+            print(f"flight {row['directory']} ({experiment.name}): rollout.npz cannot be read "
+                  f"({type(exc).__name__}: {exc}); its derived metrics are left out",
+                  file=sys.stderr)
+        else:
+            derived = derived_metrics(rollout, summary)
     return RunRecord(name=experiment.name, groups=_groups(experiment),
                      directory=str(row["directory"]), settings=experiment.settings.to_dict(),
                      status=record_status(summary),

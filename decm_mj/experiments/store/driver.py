@@ -29,13 +29,15 @@ from pathlib import Path
 from decm_mj.experiments.resolve import Flight
 from decm_mj.experiments.store.address import flight_address
 from decm_mj.experiments.store.folders import store_result
+from decm_mj.experiments.store.lock import StoreLock
 from decm_mj.experiments.store.names import (
     LINKS_DIR,
     check_names,
-    link,
+    link_name,
     names_unchanged,
     write_names,
 )
+from decm_mj.experiments.store.paths import no_link_outside
 from decm_mj.experiments.store.plans import plans_made_text, prepare_plans
 from decm_mj.experiments.store.record_modes import check_record
 from decm_mj.experiments.store.resume import finished_rows
@@ -124,7 +126,7 @@ def fly_pending(out: Path, flights: Sequence[Flight], addresses: Sequence[str],
     it finishes; returns the plans' dicts. Raises KeyboardInterrupt on Ctrl-C (the finished
     flights are stored; a flight that Ctrl-C stopped is not)."""
     pending = [flights[i] for i in todo]
-    plans = prepare_plans(pending, executor)
+    plans = prepare_plans(pending, executor, log=log)
     check_plugins(pending)
     for line in plans_made_text(plans):
         log(line)
@@ -170,18 +172,30 @@ def fly_store(flights: Sequence[Flight], out_dir: str | os.PathLike, executor, *
               names: Sequence[str | None] | None = None,
               record: str | Sequence[str] = "failed", progress: bool = True, log=print,
               on_row: OnRow | None = None,
-              on_start: Callable[[StoreRun], None] | None = None) -> StoreRun:
+              on_start: Callable[[StoreRun], None] | None = None,
+              lock: StoreLock | None = None) -> StoreRun:
     """Fly the resolved flights into the store ``out_dir`` on ``executor`` (module
     docstring); ``names``: their readable names (None: unnamed); ``record``: a
     RECORD_MODES value or ROLLOUT_ONLY, for all flights or one per flight; ``on_start``:
     called once the finished flights are known (``run.resumed``), before any flight;
-    ``on_row``: called with each flown flight's row as it is written."""
+    ``on_row``: called with each flown flight's row as it is written; ``lock``: the store's
+    lock held by the caller (default: the driver takes it for the call; StoreLocked when
+    another process holds it)."""
     names = check_names(names, len(flights))
     records = records_of(record, len(flights))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    with lock if lock is not None else StoreLock(out):
+        return _fly_locked(flights, out, executor, names=names, records=records,
+                           progress=progress, log=log, on_row=on_row, on_start=on_start)
+
+
+def _fly_locked(flights, out: Path, executor, *, names, records, progress, log, on_row,
+                on_start) -> StoreRun:
+    for name in dict.fromkeys(n for n in names if n is not None):  # before any flight
+        no_link_outside(out, f"{LINKS_DIR}/{name}", f"the readable name {name!r}")
     addresses = [flight_address(f) for f in flights]
-    rows = finished_rows(out, addresses, records)
+    rows = finished_rows(out, addresses, records, log=log)
     run = StoreRun(rows=rows, addresses=addresses, resumed=set(rows))
     todo = sorted((i for i in range(len(flights)) if i not in rows),
                   key=lambda i: -expected_cost(flights[i]))
@@ -190,7 +204,7 @@ def fly_store(flights: Sequence[Flight], out_dir: str | os.PathLike, executor, *
 
     def linked(i: int, row: dict) -> None:  # the readable name as soon as it is flown
         if names[i] is not None and row.get("flown"):
-            link(out / str(row["directory"]), out / LINKS_DIR / names[i])
+            link_name(out, str(row["directory"]), names[i])
         if on_row is not None:
             on_row(i, row)
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -18,9 +19,13 @@ from decm_mj.experiments.flight_files import RECORDING, summary_bytes
 from decm_mj.experiments.outputs import FLIGHT_FILES
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.experiments.store.address import code_version
+from decm_mj.experiments.store.checksums import CHECKSUMS_KEY, checksums_of
 from decm_mj.fileio import atomic_write, json_default
 
 RUNS_DIR = "runs"
+#: The captured standard output and error of a flight that flew in a worker process of the
+#: local pool (:mod:`~decm_mj.experiments.store.isolated`), when not empty.
+LOG_FILES = ("stdout.txt", "stderr.txt")
 ROW_FILE = "row.json"
 
 
@@ -48,28 +53,54 @@ def store_result(out_dir: str | os.PathLike, index: int, address: str, settings:
         error = (f"the worker's code version {result['code_version'][:12]} differs from the "
                  f"driver's {code_version()[:12]}: install the same decm-mj on every node")
         summary = None
-    files = {n: b for n, b in (result.get("files") or {}).items()
-             if n in FLIGHT_FILES and n != "summary.json"}
+    given = result.get("files") or {}
+    files = {n: b for n, b in given.items() if n in FLIGHT_FILES and n != "summary.json"}
     for name, blob in files.items():
         atomic_write(directory / name, blob)
+    for name in LOG_FILES:  # the flight's own output (a flight of the local pool)
+        if name in given:
+            atomic_write(directory / name, given[name])
+        elif (directory / name).is_file():  # an earlier attempt's
+            (directory / name).unlink()
     if summary is not None:
         summary = {**summary, "recording": f"{folder}/{RECORDING}" if RECORDING in files
                    else None}
-        atomic_write(directory / "summary.json", summary_bytes(summary))
+        files["summary.json"] = summary_bytes(summary)
+        atomic_write(directory / "summary.json", files["summary.json"])
+    extra = {"status": result["status"]} if result.get("status") else {}
     row = flight_row(index, address, settings, summary, error, worker=result.get("worker"),
-                     flight_wall_time_s=result.get("wall_time_s"), directory=folder)
-    atomic_write(directory / ROW_FILE, json.dumps(row, default=json_default))
+                     flight_wall_time_s=result.get("wall_time_s"), directory=folder, **extra)
+    atomic_write(directory / ROW_FILE, json.dumps({**row, CHECKSUMS_KEY: checksums_of(files)},
+                                                  default=json_default))
     return row
 
 
-def stored_summary(out_dir: str | os.PathLike, row: Mapping) -> dict | None:
-    """The ``summary.json`` of a stored flight (its row), or None."""
-    path = Path(out_dir) / str(row.get("directory")) / "summary.json"
+def stored_summary(out_dir: str | os.PathLike, row: Mapping, log=None) -> dict | None:
+    """The ``summary.json`` of a stored flight (its row), or None: a flight that did not fly
+    has none; a flown flight whose summary cannot be read (or whose row names a folder
+    outside the store) is reported on one line naming the flight and the file (``log``,
+    default standard error) and read as None: its reader goes on without it."""
+    from decm_mj.experiments.store.paths import OutsideStore, inside
+
+    directory = row.get("directory")
     try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
+        path = inside(out_dir, directory, f"the row of flight {row.get('flight')}") / \
+            "summary.json"
+        if not row.get("flown") and not path.exists():
+            return None
+        summary = json.loads(path.read_text())
+        if not isinstance(summary, dict):
+            raise ValueError("not a JSON object")
+        return summary
+    except (OSError, ValueError) as exc:  # OutsideStore is a ValueError
+        reason = exc if isinstance(exc, OutsideStore) else f"{type(exc).__name__}: {exc}"
+        line = f"flight {directory}: summary.json cannot be read ({reason}); going on without it"
+        if log is None:
+            print(line, file=sys.stderr)
+        else:
+            log(line)
         return None
 
 
-__all__ = ["ROW_FILE", "RUNS_DIR", "flight_dir", "flight_folder", "store_result",
+__all__ = ["LOG_FILES", "ROW_FILE", "RUNS_DIR", "flight_dir", "flight_folder", "store_result",
            "stored_summary"]

@@ -10,6 +10,7 @@ import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from decm_mj.experiments.store.paths import inside, no_link_outside
 from decm_mj.fileio import atomic_write
 
 #: The store's index of readable names, and the folder of links beside ``runs/``.
@@ -49,6 +50,16 @@ def link(target: Path, link_path: Path) -> bool:
     return True
 
 
+def link_name(out: Path, directory: str, name: str) -> bool:
+    """Point ``out/by-name/<name>`` at the flight folder ``out/<directory>``; both paths
+    stay inside the store and no folder on the way to the link is itself a link
+    (:class:`~decm_mj.experiments.store.paths.OutsideStore` otherwise, before anything is
+    created). False where the file system has no links."""
+    target = inside(out, directory, NAMES_FILE)
+    where = no_link_outside(out, f"{LINKS_DIR}/{name}", f"the link of {name!r}")
+    return link(target, where)
+
+
 def second_name(source: Path, target: Path) -> None:
     """Give the file ``source`` the second name ``target``: a hard link, or an atomic copy
     across file systems (the demo's ``<task>.rrd``)."""
@@ -76,7 +87,7 @@ def write_names(out: Path, rows: Mapping[int, Mapping], names: Sequence[str | No
         return index
     atomic_write(out / NAMES_FILE, json.dumps(index, indent=1) + "\n")
     for name, directory in index.items():
-        if not link(out / directory, out / LINKS_DIR / name):
+        if not link_name(out, directory, name):
             log(f"this file system has no symbolic links: the readable names are in "
                 f"{out / NAMES_FILE} only")
             break
@@ -96,5 +107,5 @@ def names_unchanged(out: Path, rows: Mapping[int, Mapping], names: Sequence[str 
     return on_disk == name_index(rows, names)
 
 
-__all__ = ["LINKS_DIR", "NAMES_FILE", "check_names", "link", "name_index", "names_unchanged",
-           "second_name", "write_names"]
+__all__ = ["LINKS_DIR", "NAMES_FILE", "check_names", "link", "link_name", "name_index",
+           "names_unchanged", "second_name", "write_names"]

@@ -13,7 +13,9 @@ receives the driver's plan files (:func:`driver_plan_files`).
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from pathlib import Path
 
 from decm_mj.experiments.resolve import Flight, PlanRequest
 from decm_mj.experiments.store.worker import crashed_plan, plan_job
@@ -24,6 +26,74 @@ def plan_requests(flights: Sequence[Flight]) -> list[PlanRequest]:
     return sorted(dict.fromkeys(f.plan_request for f in flights), key=lambda r: str(r.identity))
 
 
+#: The suffix of a damaged plan-cache entry moved aside (kept for inspection).
+CORRUPT_SUFFIX = ".corrupt"
+
+
+class DamagedPackagePlan(ValueError):
+    """A plan shipped with the package cannot be read (one line naming it)."""
+
+
+def _readable(path: Path, load) -> str | None:
+    """None when ``load(path)`` reads the file, else why not."""
+    try:
+        load(path)
+    except Exception as exc:  # any reader failure: a damaged entry
+        return f"{type(exc).__name__}: {exc}"
+    return None
+
+
+def _move_aside(path: Path, problem: str, writable: Path, log) -> None:
+    """Move a damaged cache entry (and its .json sidecar) aside so it is made again; an
+    entry of a read-only directory (the package's committed plans) is an error naming it."""
+    if path.parent.resolve() != Path(writable).resolve():
+        raise DamagedPackagePlan(f"plan cache entry {path} cannot be read ({problem}) and "
+                                 f"is not in the user cache {writable}: reinstall decm-mj")
+    aside = path.with_name(path.name + CORRUPT_SUFFIX)
+    os.replace(path, aside)
+    sidecar = path.with_suffix(".json")
+    if sidecar.is_file():
+        os.replace(sidecar, sidecar.with_name(sidecar.name + CORRUPT_SUFFIX))
+    log(f"plan cache entry {path} cannot be read ({problem}): moved aside to {aside.name}; "
+        f"it is made again")
+
+
+def repair_cache_entries(request: PlanRequest, log=print) -> list[Path]:
+    """Load the cached files of ``request`` (its plan, and its consistent reference when it
+    flies one) and move aside each that cannot be read, naming it (``log``), so that the
+    plan job makes it again; returns the files moved aside. A damaged committed plan is a
+    DamagedPackagePlan naming it."""
+    from decm_mj.planning.cache import default_cache, load_plan, plan_key
+    from decm_mj.planning.consistent import (
+        ConsistentReference,
+        reference_file_name,
+        reference_key,
+    )
+
+    spec, cache = request.spec, default_cache()
+    key = plan_key(spec.planned_start, spec.target, request.planner_model(),
+                   request.planner_settings(), obstacles=spec.obstacles)
+    moved, plan = [], None
+    for directory in cache.read_dirs:
+        for path in sorted(Path(directory).glob(f"*-{key[:16]}.npz")):
+            problem = _readable(path, load_plan)
+            if problem is not None:
+                _move_aside(path, problem, cache.write_dir, log)
+                moved.append(path)
+            elif plan is None and load_plan(path)[1] == key:
+                plan = load_plan(path)[0]
+    if plan is not None and request.reference == "consistent":
+        name = reference_file_name(reference_key(plan.trajectory, request.learned_model))
+        for directory in cache.read_dirs:
+            path = Path(directory) / name
+            if path.is_file():
+                problem = _readable(path, ConsistentReference.load)
+                if problem is not None:
+                    _move_aside(path, problem, cache.write_dir, log)
+                    moved.append(path)
+    return moved
+
+
 def _cached(request: PlanRequest) -> bool:
     try:
         return request.is_cached()
@@ -31,18 +101,25 @@ def _cached(request: PlanRequest) -> bool:
         return False
 
 
-def prepare_plans(flights: Sequence[Flight], executor, *, progress: bool = False
-                  ) -> list[dict]:
+def prepare_plans(flights: Sequence[Flight], executor, *, progress: bool = False,
+                  log=print) -> list[dict]:
     """Load or make every plan the flights need (one job per plan not cached yet, on
-    ``executor``). Returns one dict per plan: {task, learning, margin, state_margin,
-    reference, status, hit, reference_hit, wall_time_s, reason}. Ctrl-C raises
-    KeyboardInterrupt."""
+    ``executor``); a damaged cache entry is named, moved aside and made again
+    (:func:`repair_cache_entries`). Returns one dict per plan: {task, learning, margin,
+    state_margin, reference, status, hit, reference_hit, wall_time_s, reason}. Ctrl-C
+    raises KeyboardInterrupt."""
     from decm_mj.simulation.progress import progress_or_null
 
     requests = plan_requests(flights)
     results: dict[int, dict] = {}
     todo = []
     for i, request in enumerate(requests):
+        try:
+            repair_cache_entries(request, log)
+        except DamagedPackagePlan:
+            raise
+        except Exception:  # a request that cannot even be keyed: its plan job reports it
+            pass
         if _cached(request):
             results[i] = {"status": "ok", "hit": True, "reference_hit": True,
                           "wall_time_s": 0.0, "reason": None}
@@ -91,4 +168,5 @@ def driver_plan_files(flights: Sequence[Flight]) -> dict[str, bytes]:
     return files
 
 
-__all__ = ["driver_plan_files", "plan_requests", "plans_made_text", "prepare_plans"]
+__all__ = ["CORRUPT_SUFFIX", "DamagedPackagePlan", "driver_plan_files", "plan_requests",
+           "plans_made_text", "prepare_plans", "repair_cache_entries"]
