@@ -123,6 +123,19 @@ def _positive_float(name: str):
     return argument_type(Number(lo=0.0, lo_open=True), name)
 
 
+def _nonnegative_float(name: str):
+    """An argparse type: a finite number >= 0."""
+    return argument_type(Number(lo=0.0), name)
+
+
+def add_store_arguments(p: argparse.ArgumentParser) -> None:
+    """``--flight-timeout``: the local pool's wall-clock limit per flight."""
+    p.add_argument("--flight-timeout", type=_positive_float("--flight-timeout"), default=None,
+                   metavar="S", help="stop a flight of the local pool that runs longer and "
+                   "record it as timeout (flown again on the next run), wall-clock s "
+                   "(default: 600 + 60 x its simulated seconds; docs/campaigns.md)")
+
+
 def _positive_int(name: str):
     """An argparse type: a whole number >= 1."""
     return argument_type(Integer(lo=1), name)
@@ -283,6 +296,13 @@ def _add_sweep(sub) -> None:
                    metavar="N", help="refuse a campaign of more flights, count (default: "
                                      f"{DEFAULT_MAX_RUNS})")
     add_limit_arguments(p, "a campaign")
+    add_store_arguments(p)
+    p.add_argument("--merge", action="store_true",
+                   help="fly this SPEC into a store that holds another SPEC's campaign "
+                        "(default: refuse)")
+    p.add_argument("--lock-wait", type=_nonnegative_float("--lock-wait"), default=0.0,
+                   metavar="S", help="wait up to S seconds for another process writing the "
+                                     "same --out to finish, s (default: 0, refuse at once)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -299,6 +319,7 @@ def _add_paper(sub) -> None:
     p.add_argument("--ray", default=None, metavar="local|auto|ADDRESS",
                    help="run the flights on Ray: a local instance, or join a cluster "
                         "(default: the local process pool)")
+    add_store_arguments(p)
 
 
 def add_plugins_command(sub) -> None:
@@ -379,7 +400,9 @@ def _dispatch(args: argparse.Namespace) -> int:
         return sweep_command(args.spec, args.out, jobs=args.jobs, ray=args.ray,
                              record=args.record, max_runs=args.max_runs,
                              progress=not args.quiet,
-                             limits=ResourceLimits(args.max_memory_gb, args.max_hours))
+                             limits=ResourceLimits(args.max_memory_gb, args.max_hours),
+                             merge=args.merge, lock_wait_s=args.lock_wait,
+                             flight_timeout_s=args.flight_timeout)
     if args.command == "plugins":
         if args.plugins_action == "new":
             from decm_mj.commands.plugins import new_plugin_command
@@ -391,7 +414,8 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "paper":
         from decm_mj.commands.paper import paper_command
 
-        return paper_command(args.out, quick=args.quick, jobs=args.jobs, ray=args.ray)
+        return paper_command(args.out, quick=args.quick, jobs=args.jobs, ray=args.ray,
+                             flight_timeout_s=args.flight_timeout)
     raise UsageError(f"unknown command {args.command!r}")
 
 

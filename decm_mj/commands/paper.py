@@ -40,7 +40,8 @@ from decm_mj.simulation.rollout import Rollout
 def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
                   jobs: int | None = None, *, config: SuiteConfig | None = None,
                   progress: bool = True, ray: str | None = None,
-                  studies: StudyRegistry = STUDIES) -> int:
+                  studies: StudyRegistry = STUDIES,
+                  flight_timeout_s: float | None = None) -> int:
     """``decm-mj paper``: run the suite, write figures, tables, claims and README.md.
 
     Returns 0, or 1 if a run raised without writing a summary (status "error") or a claim's
@@ -51,7 +52,8 @@ def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
     The flights run through the store's driver: ``jobs`` spawned local workers (a script
     calling this must guard its entry point with ``if __name__ == "__main__":``), or Ray
     when ``ray`` is "local", "auto" or a cluster address. ``studies``: the registry of the
-    suite's studies (``config`` names its studies' parameters).
+    suite's studies (``config`` names its studies' parameters). ``flight_timeout_s``: the
+    local pool's wall-clock limit per flight (default: derived from each flight's duration).
     """
     tic = time.perf_counter()
     jobs = check_jobs(jobs)
@@ -59,7 +61,7 @@ def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
     out = check_output_dir(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     experiments = build_experiments(cfg, studies=studies)
-    executor = executor_for(jobs, ray, num_cpus=jobs)
+    executor = executor_for(jobs, ray, num_cpus=jobs, flight_timeout_s=flight_timeout_s)
     print(f"decm-mj paper ({cfg.name}): {len(experiments)} runs on {executor.label} -> "
           f"{out.resolve()}", flush=True)
     records, run = run_experiments(experiments, out, executor, progress=progress)

@@ -14,10 +14,12 @@ from decm_mj.experiments.campaign import CampaignInterrupted, run_campaign
 
 
 def sweep_command(spec, out, *, jobs=None, ray=None, record="failed", max_runs=10_000,
-                  progress=True, limits=None) -> int:
+                  progress=True, limits=None, merge=False, lock_wait_s=0.0,
+                  flight_timeout_s=None) -> int:
     try:
         table = run_campaign(spec, out, jobs=jobs, ray=ray, record=record, max_runs=max_runs,
-                             progress=progress, limits=limits)
+                             progress=progress, limits=limits, merge=merge,
+                             lock_wait_s=lock_wait_s, flight_timeout_s=flight_timeout_s)
     except CampaignInterrupted as exc:
         print(f"interrupted: {exc.table.num_rows} flights finished and kept in {out}; "
               f"run the same command to resume")

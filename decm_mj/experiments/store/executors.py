@@ -77,8 +77,11 @@ def worker_env() -> dict[str, str]:
 
 
 def _local_worker_init() -> None:
+    from decm_mj.experiments.store.worker_process import die_with_parent
+
     os.environ.update(WORKER_ENV)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent()  # a plan worker ends with the driver (kill -9 included)
 
 
 def _terminate(pool) -> None:
@@ -286,14 +289,26 @@ class InlineExecutor:
 
 
 class PoolExecutor(InlineExecutor):
-    """``workers`` spawned local processes (:func:`run_local`); one worker: this process's
-    plans inline, the flights still in a worker (its environment, Ctrl-C to the driver)."""
+    """``workers`` local processes: the plans on a spawned pool (:func:`run_local`; one
+    worker: in this process), the flights each isolated in a worker process of its own
+    (:func:`~decm_mj.experiments.store.isolated.run_isolated`) with the wall-clock limit
+    ``flight_timeout_s`` per flight (None: :func:`~decm_mj.experiments.store.isolated.
+    flight_time_limit` of each flight)."""
 
     flight_progress = False
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, flight_timeout_s: float | None = None) -> None:
+        from decm_mj.experiments.store.isolated import check_time_limit
+
         self.workers = workers
+        self.flight_timeout_s = check_time_limit(flight_timeout_s)
         self.label = f"{workers} local worker(s)"
+
+    def fly(self, jobs: Sequence[FlightJob], on_result: OnResult) -> None:
+        from decm_mj.experiments.store.isolated import fly_isolated
+
+        fly_isolated(_flight_jobs(jobs), min(self.workers, max(1, len(jobs))), on_result,
+                     self.flight_timeout_s)
 
     def run(self, fn: Callable, jobs: Sequence[Job], on_result: OnResult,
             crashed: OnCrash = crashed_result) -> None:
@@ -330,14 +345,14 @@ class RayExecutor(PoolExecutor):
 
 
 def executor_for(workers: int, ray: str | None = None, *, inline: bool = False,
-                 num_cpus: int | None = None):
+                 num_cpus: int | None = None, flight_timeout_s: float | None = None):
     """The executor of the commands' flags: this process (``inline``), Ray at ``ray``, or
-    ``workers`` local processes."""
+    ``workers`` local processes (``flight_timeout_s``: their wall-clock limit per flight)."""
     if inline:
         return InlineExecutor()
     if ray is not None:
         return RayExecutor(ray, workers, num_cpus)
-    return PoolExecutor(workers)
+    return PoolExecutor(workers, flight_timeout_s)
 
 
 __all__ = ["ATTEMPTS", "RAY_CONNECT_TIMEOUT_S", "WORKER_ENV", "FlightJob", "InlineExecutor",
