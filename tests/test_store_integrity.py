@@ -348,3 +348,22 @@ def test_a_damaged_plan_cache_entry_is_named_moved_aside_and_made_again(tmp_path
         assert entry.read_bytes() != blob[: len(blob) // 3]
         made = prepare_plans(flights, InlineExecutor(), log=lines.append)[0]
         assert made["hit"] and made["reference_hit"]
+
+
+def test_half_written_files_of_a_killed_writer_are_removed_by_the_next(tmp_path):
+    import tempfile
+
+    run = _fly(tmp_path, _flights(0), names=["one"])
+    folder = tmp_path / run.rows[0]["directory"]
+    left = [Path(tempfile.mkstemp(dir=folder, prefix=".rollout.npz.", suffix=".npz")[1]),
+            Path(tempfile.mkstemp(dir=tmp_path, prefix=".results.csv.", suffix=".tmp")[1]),
+            tmp_path / "by-name" / ".one.tmp"]
+    left[2].symlink_to("../runs")
+    keep = [tmp_path / ".hidden", folder / "notes.txt"]
+    for path in keep:
+        path.write_text("the user's")
+    lines: list[str] = []
+    assert _fly(tmp_path, _flights(0), lines, names=["one"]).resumed == {0}
+    assert not any(p.exists() or p.is_symlink() for p in left)
+    assert all(p.read_text() == "the user's" for p in keep)
+    assert any("removed 3 half-written" in line for line in lines)

@@ -41,6 +41,7 @@ from decm_mj.experiments.store.paths import no_link_outside
 from decm_mj.experiments.store.plans import plans_made_text, prepare_plans
 from decm_mj.experiments.store.record_modes import check_record
 from decm_mj.experiments.store.resume import finished_rows
+from decm_mj.experiments.store.stale import remove_stale_partials
 from decm_mj.params import DEFAULT_TIME_STEPS
 from decm_mj.simulation.interrupt import interrupt_requested
 
@@ -192,6 +193,7 @@ def fly_store(flights: Sequence[Flight], out_dir: str | os.PathLike, executor, *
 
 def _fly_locked(flights, out: Path, executor, *, names, records, progress, log, on_row,
                 on_start) -> StoreRun:
+    remove_stale_partials(out, log)
     for name in dict.fromkeys(n for n in names if n is not None):  # before any flight
         no_link_outside(out, f"{LINKS_DIR}/{name}", f"the readable name {name!r}")
     addresses = [flight_address(f) for f in flights]
