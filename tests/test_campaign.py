@@ -239,8 +239,8 @@ def fake_executor(monkeypatch):
     from decm_mj.experiments.store import driver, executors, isolated
 
     monkeypatch.setattr(executors, "run_local", run_local)
-    monkeypatch.setattr(isolated, "fly_isolated",
-                        lambda jobs, workers, on_result, *_: run_local(jobs, workers, on_result))
+    monkeypatch.setattr(isolated, "fly_isolated", lambda jobs, workers, on_result, *_, **__:
+                        run_local(jobs, workers, on_result))
     monkeypatch.setattr(driver, "prepare_plans", lambda flights, executor, **_: [])
     return state
 

@@ -207,3 +207,14 @@ def test_no_worker_or_temporary_file_survives_kill_9_of_the_driver(tmp_path):
         for pid in workers:  # a failed test leaves no sleeping worker behind
             if _alive(pid):
                 os.kill(pid, signal.SIGKILL)
+
+
+def test_sys_exit_in_the_first_sample_is_one_plugin_error_not_the_drivers_end(tmp_path,
+                                                                              on_path):
+    from decm_mj.experiments.campaign import run_campaign
+    from decm_mj.experiments.campaign.spec import SpecError
+
+    with pytest.raises(SpecError, match=r"sys\.exit\(3\)") as info:
+        run_campaign(_spec([("exit", 0.0)]), tmp_path, jobs=1, progress=False,
+                     report=False, log=lambda *_: None)
+    assert "\n" not in str(info.value) and "nothing was flown" in str(info.value)

@@ -90,8 +90,8 @@ def check_plugins(flights: Sequence[Flight]) -> None:
     """Build each plugin controller once per distinct option set and try the first sample
     of the flight's plugins (:func:`decm_mj.experiments.flight.check_plugins`), before any
     flight: a factory that raises, rejects an option or returns no controller, a reset or
-    first command that raises or returns a non-finite input, a field that raises is one
-    PluginError (exit 2), not a row of errors per flight."""
+    first command that raises or returns a non-finite input, a field that raises, a plugin
+    calling ``sys.exit`` is one PluginError (exit 2), not a row of errors per flight."""
     from decm_mj.experiments.flight import check_plugins as check_flight_plugins
     from decm_mj.plugins import PluginError
 
@@ -106,6 +106,10 @@ def check_plugins(flights: Sequence[Flight]) -> None:
             check_flight_plugins(f)
         except PluginError:
             raise
+        except SystemExit as exc:  # sys.exit in a plugin must not end the driver
+            raise PluginError(f"plugin {s.controller!r} / {s.disturbance!r} called "
+                              f"sys.exit({exc.code!r}) while its first sample was tried; "
+                              f"nothing was flown") from None
         except Exception:  # not the plugin's (e.g. a failed plan): the flight reports it
             continue
 

@@ -308,7 +308,7 @@ class PoolExecutor(InlineExecutor):
         from decm_mj.experiments.store.isolated import fly_isolated
 
         fly_isolated(_flight_jobs(jobs), min(self.workers, max(1, len(jobs))), on_result,
-                     self.flight_timeout_s)
+                     self.flight_timeout_s, env=WORKER_ENV)
 
     def run(self, fn: Callable, jobs: Sequence[Job], on_result: OnResult,
             crashed: OnCrash = crashed_result) -> None:

@@ -38,7 +38,7 @@ import sys
 import tempfile
 import time
 from collections import Counter, deque
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from decm_mj.experiments.store.folders import LOG_FILES
@@ -178,25 +178,26 @@ def stopped_result(status: str, error: str, files: dict[str, bytes]) -> dict:
             "code_version": None, "worker": None, "wall_time_s": None}
 
 
-def worker_environment() -> dict[str, str]:
-    from decm_mj.experiments.store.executors import WORKER_ENV
-
-    return {**os.environ, **WORKER_ENV, "PYTHONUNBUFFERED": "1"}
+def worker_environment(extra: Mapping[str, str]) -> dict[str, str]:
+    """This process's environment with ``extra`` (the executors' WORKER_ENV) and unbuffered
+    Python output (a flight's prints reach its capture file before a crash)."""
+    return {**os.environ, **extra, "PYTHONUNBUFFERED": "1"}
 
 
 def run_isolated(jobs: Sequence[Job], workers: int, on_result: OnResult, fn: Callable, *,
                  time_limit: Callable[[tuple], float] = lambda args: math.inf,
-                 attempts: int = ATTEMPTS) -> None:
+                 attempts: int = ATTEMPTS, env: Mapping[str, str] | None = None) -> None:
     """Run the jobs ``fn(*args)`` on up to ``workers`` isolated worker processes (module
     docstring), calling ``on_result(key, result)`` in this process as each ends (with its
     captured output among the result's ``files``). ``time_limit(args)``: the job's
-    wall-clock limit in s. Ctrl-C (KeyboardInterrupt, or the flag of
-    :mod:`decm_mj.simulation.interrupt`) stops every worker and raises KeyboardInterrupt."""
+    wall-clock limit in s; ``env``: set in the workers' environment. Ctrl-C
+    (KeyboardInterrupt, or the flag of :mod:`decm_mj.simulation.interrupt`) stops every
+    worker and raises KeyboardInterrupt."""
     from multiprocessing.connection import wait
 
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f"workers must be a positive integer, got {workers!r}")
-    env = worker_environment()
+    env = worker_environment(env or {})
     pending: deque[Job] = deque(jobs)
     deaths: Counter = Counter()
     failed_starts = 0
@@ -278,7 +279,8 @@ def run_isolated(jobs: Sequence[Job], workers: int, on_result: OnResult, fn: Cal
 
 
 def fly_isolated(jobs: Sequence[Job], workers: int, on_result: OnResult,
-                 flight_timeout_s: float | None = None) -> None:
+                 flight_timeout_s: float | None = None,
+                 env: Mapping[str, str] | None = None) -> None:
     """The store's flights ``(index, (Flight, record))`` on :func:`run_isolated`, each with
     the limit ``flight_timeout_s`` or its own :func:`flight_time_limit`."""
     from decm_mj.experiments.store.worker import fly_job
@@ -286,7 +288,7 @@ def fly_isolated(jobs: Sequence[Job], workers: int, on_result: OnResult,
     def limit(args: tuple) -> float:
         return flight_timeout_s if flight_timeout_s is not None else flight_time_limit(args[0])
 
-    run_isolated(jobs, workers, on_result, fly_job, time_limit=limit)
+    run_isolated(jobs, workers, on_result, fly_job, time_limit=limit, env=env)
 
 
 __all__ = ["ATTEMPTS", "CAPTURE_LIMIT", "LOG_FILES", "TIME_LIMIT_BASE_S",
