@@ -63,7 +63,7 @@ def test_each_fault_ends_its_own_flight_only(tmp_path, on_path):
     assert by_fault["exit0.02"][0] == "exited" and "sys.exit(3)" in by_fault["exit0.02"][1]
     assert by_fault["interrupt0.02"][0] == "error"
     assert "KeyboardInterrupt" in by_fault["interrupt0.02"][1]
-    assert by_fault["os_exit0.02"][0] == "crashed"
+    assert by_fault["os_exit0.02"][0] == "worker_died"
     assert "exit status 7" in by_fault["os_exit0.02"][1]
     assert by_fault["sleep0.02"][0] == "timeout"
     assert f"limit of {LIMIT_S:g} s" in by_fault["sleep0.02"][1]

@@ -9,7 +9,7 @@ its process stays with that flight:
   (status ``exited`` / ``error``), the worker goes on;
 * the worker process dies (``os._exit``, a segmentation fault, the out-of-memory killer):
   the flight is flown again in a fresh process, and after :data:`ATTEMPTS` deaths its result
-  has status ``crashed`` with the exit status or signal; the other flights are not touched
+  has status ``worker_died`` with the exit status or signal; the other flights are not touched
   (each has its own process and connection);
 * the flight runs past its wall-clock limit (``time_limit``; for the store's flights
   :func:`flight_time_limit` or the executor's ``flight_timeout_s``): its worker is killed
@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 from decm_mj.experiments.store.folders import LOG_FILES
 from decm_mj.simulation.interrupt import interrupt_requested
 
-#: Deaths of its worker after which a flight gets a crashed result.
+#: Deaths of its worker after which a flight gets a worker_died result.
 ATTEMPTS = 3
 #: The default wall-clock limit of a flight: BASE + PER_SIMULATED_S x the flight's
 #: expected cost (its simulated duration in s, 12 s when its plan decides it, times the
@@ -173,7 +173,7 @@ def _death(returncode: int | None) -> str:
 
 def stopped_result(status: str, error: str, files: dict[str, bytes]) -> dict:
     """The result of a flight the pool stopped (``timeout``) or whose worker died
-    (``crashed``): no summary, the reason, its captured output."""
+    (``worker_died``): no summary, the reason, its captured output."""
     return {"summary": None, "error": error, "status": status, "files": files,
             "code_version": None, "worker": None, "wall_time_s": None}
 
@@ -243,7 +243,7 @@ def run_isolated(jobs: Sequence[Job], workers: int, on_result: OnResult, fn: Cal
                         pending.appendleft(w.job)  # flown again in a fresh process
                     else:
                         on_result(key, stopped_result(
-                            "crashed", f"the worker process flying it died ({how}) in each of "
+                            "worker_died", f"the worker process flying it died ({how}) in each of "
                                        f"{attempts} attempts", files))
                     continue
                 if message[0] == "ready" and w.job is None and not w.ready:
