@@ -212,7 +212,11 @@ def run_isolated(jobs: Sequence[Job], workers: int, on_result: OnResult, fn: Cal
             for w in pool:
                 if w.ready and w.job is None and pending:
                     job = pending.popleft()
-                    w.start(job, fn, time_limit(job[1]))
+                    try:
+                        w.start(job, fn, time_limit(job[1]))
+                    except OSError:  # died while idle: its death is read below, the job
+                        w.job = None  # goes back to the others
+                        pending.appendleft(job)
             now = time.monotonic()
             deadlines = [w.deadline if w.ready else w.spawned + START_LIMIT_S for w in pool]
             timeout = max(0.0, min([1.0, *(d - now for d in deadlines)]))
