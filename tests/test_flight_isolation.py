@@ -30,7 +30,7 @@ from decm_mj.experiments.store.isolated import (
 FIXTURES = Path(__file__).parent / "plugin_fixtures"
 ROOT = Path(__file__).resolve().parents[1]
 FAULTY = "fixture_faults:make_faulty"
-LIMIT_S = 10.0  # the test's flight time limit: a healthy 0.1 s flight takes well under 1 s
+LIMIT_S = 30.0  # the test's flight limit: a healthy 0.1 s flight takes about 1 s, under load more
 
 
 @pytest.fixture
@@ -45,19 +45,37 @@ def _spec(faults) -> dict:
             "grid": {"controller_options": [{"fault": f, "at": a} for f, a in faults]}}
 
 
-def test_each_fault_ends_its_own_flight_only(tmp_path, on_path):
-    from decm_mj.experiments.campaign import run_campaign
+def _check_captured(out: Path, rows: list[dict]) -> None:
+    """Every flight's own output, in its own folder (also of those whose process died)."""
+    for r in rows:
+        fault = r["controller_options.fault"]
+        folder = out / r["directory"]
+        assert f"fixture output {fault}" in (folder / "stdout.txt").read_text()
+        assert f"fixture error {fault}" in (folder / "stderr.txt").read_text()
+        assert (folder / "summary.json").is_file() == (r["status"] == "ok")
+
+
+def _only_healthy_finished(out: Path, rows: list[dict]) -> None:
+    """On resume only the healthy flights are finished: the others fly again."""
     from decm_mj.experiments.store.resume import finished_rows
 
+    done = finished_rows(out, [r["flight"] for r in rows], ["none"] * len(rows))
+    assert sorted(rows[i]["controller_options.fault"] for i in done) == ["none", "none"]
+
+
+def _by_fault(table) -> dict:
+    return {f"{r['controller_options.fault']}{r['controller_options.at']}":
+            (r["status"], r["error"]) for r in table.to_pylist()}
+
+
+def test_each_fault_ends_its_own_flight_only(tmp_path, on_path):
+    from decm_mj.experiments.campaign import run_campaign
+
     faults = [("none", 0.02), ("exit", 0.02), ("interrupt", 0.02), ("os_exit", 0.02),
-              ("sleep", 0.02), ("none", 0.05)]
-    tic = time.monotonic()
+              ("none", 0.05)]
     table = run_campaign(_spec(faults), tmp_path, jobs=2, progress=False, report=False,
-                         log=lambda *_: None, flight_timeout_s=LIMIT_S)
-    wall = time.monotonic() - tic
-    rows = table.to_pylist()
-    by_fault = {f"{r['controller_options.fault']}{r['controller_options.at']}":
-                (r["status"], r["error"]) for r in rows}
+                         log=lambda *_: None)
+    by_fault = _by_fault(table)
     # the healthy flights, neighbours of every fault, end ok with their summaries
     assert by_fault["none0.02"] == ("ok", None) and by_fault["none0.05"] == ("ok", None)
     assert by_fault["exit0.02"][0] == "exited" and "sys.exit(3)" in by_fault["exit0.02"][1]
@@ -65,20 +83,25 @@ def test_each_fault_ends_its_own_flight_only(tmp_path, on_path):
     assert "KeyboardInterrupt" in by_fault["interrupt0.02"][1]
     assert by_fault["os_exit0.02"][0] == "worker_died"
     assert "exit status 7" in by_fault["os_exit0.02"][1]
+    _check_captured(tmp_path, table.to_pylist())
+    _only_healthy_finished(tmp_path, table.to_pylist())
+
+
+def test_a_flight_past_its_wall_clock_limit_ends_alone_and_flies_again(tmp_path, on_path):
+    from decm_mj.experiments.campaign import run_campaign
+
+    tic = time.monotonic()
+    table = run_campaign(_spec([("sleep", 0.02), ("none", 0.02), ("none", 0.05)]), tmp_path,
+                         jobs=2, progress=False, report=False, log=lambda *_: None,
+                         flight_timeout_s=LIMIT_S)
+    wall = time.monotonic() - tic
+    by_fault = _by_fault(table)
+    assert by_fault["none0.02"] == ("ok", None) and by_fault["none0.05"] == ("ok", None)
     assert by_fault["sleep0.02"][0] == "timeout"
     assert f"limit of {LIMIT_S:g} s" in by_fault["sleep0.02"][1]
-    assert wall < 20 * LIMIT_S  # the sleeping flight was stopped, not waited for
-    # every flight's own output, in its own folder (also of those whose process died)
-    for r in rows:
-        fault = r["controller_options.fault"]
-        folder = tmp_path / r["directory"]
-        assert f"fixture output {fault}" in (folder / "stdout.txt").read_text()
-        assert f"fixture error {fault}" in (folder / "stderr.txt").read_text()
-        assert (folder / "summary.json").is_file() == (r["status"] == "ok")
-    # on resume, only the healthy flights are finished: the others fly again
-    addresses = [r["flight"] for r in rows]
-    done = finished_rows(tmp_path, addresses, ["none"] * len(rows))
-    assert sorted(rows[i]["status"] for i in done) == ["ok", "ok"]
+    assert LIMIT_S <= wall < 3 * LIMIT_S  # stopped at its limit, not waited for (3600 s)
+    _check_captured(tmp_path, table.to_pylist())
+    _only_healthy_finished(tmp_path, table.to_pylist())
 
 
 def test_the_cli_flags_a_stopped_flight_and_exits_1(tmp_path, on_path):

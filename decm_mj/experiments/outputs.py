@@ -130,8 +130,8 @@ def remove_listed(folder: str | os.PathLike) -> list[str]:
     for name in manifest["files"]:
         if (not name or name in (".", "..") or "/" in name or "\\" in name
                 or os.path.isabs(name)):
-            raise ValueError(f"{folder / MANIFEST} lists {name!r}, not a file of the folder; "
-                             "nothing was removed")
+            raise ValueError(f"{folder / MANIFEST} lists {name!r}, outside the folder or not "
+                             "a plain file name of it; nothing was removed")
     removed = []
     for name in manifest["files"]:
         target = folder / name
