@@ -359,7 +359,7 @@ def test_half_written_files_of_a_killed_writer_are_removed_by_the_next(tmp_path)
             Path(tempfile.mkstemp(dir=tmp_path, prefix=".results.csv.", suffix=".tmp")[1]),
             tmp_path / "by-name" / ".one.tmp"]
     left[2].symlink_to("../runs")
-    keep = [tmp_path / ".hidden", folder / "notes.txt"]
+    keep = [tmp_path / ".hidden", folder / "notes.txt", tmp_path / ".notes.txt.tmp"]
     for path in keep:
         path.write_text("the user's")
     lines: list[str] = []

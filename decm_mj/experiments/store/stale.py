@@ -3,7 +3,9 @@ cut): the temporary files of :func:`decm_mj.fileio.atomic_write` (``.<name>.<8 r
 characters><suffix>`` beside their target) and of a readable name's link
 (``.<name>.tmp``). The writer that holds the store's lock
 (:mod:`~decm_mj.experiments.store.lock`) removes them from the store's own folders
-(the store, ``runs/*/``, ``by-name/``) before it writes: no other process writes there."""
+(``runs/*/``, ``by-name/``, and in the store's folder itself those of its own files,
+:data:`ROOT_FILES`: the folder may be one of yours) before it writes: no other process
+writes there."""
 
 from __future__ import annotations
 
@@ -11,6 +13,9 @@ import os
 import re
 from pathlib import Path
 
+#: The files a store writes into its own folder (besides runs/ and by-name/).
+ROOT_FILES = ("results.parquet", "results.csv", "names.json", "campaign.json", "README.md",
+              "index.json", "manifest.json")
 #: A temporary file of atomic_write (mkstemp's 8 characters) or of a name's link.
 _PARTIAL = re.compile(r"^\..+\.([a-z0-9_]{8}(\.tmp|\.npz|\.json|\.rrd)?|tmp)$")
 
@@ -27,7 +32,9 @@ def stale_partials(out: str | os.PathLike) -> list[Path]:
         if folder.is_symlink() or not folder.is_dir():
             continue
         found += [p for p in sorted(folder.iterdir())
-                  if _PARTIAL.match(p.name) and (p.is_symlink() or p.is_file())]
+                  if _PARTIAL.match(p.name) and (p.is_symlink() or p.is_file())
+                  and (folder != out or p.name[1:].startswith(tuple(f + "." for f in
+                                                                    ROOT_FILES)))]
     return found
 
 
@@ -42,4 +49,4 @@ def remove_stale_partials(out: str | os.PathLike, log=print) -> int:
     return len(found)
 
 
-__all__ = ["remove_stale_partials", "stale_partials"]
+__all__ = ["ROOT_FILES", "remove_stale_partials", "stale_partials"]
