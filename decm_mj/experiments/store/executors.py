@@ -95,11 +95,14 @@ INHERITED_ENV = {k: v for k, v in WORKER_ENV.items() if k != "NUMBA_NUM_THREADS"
 
 
 def _local_worker_init() -> None:
+    from decm_mj.experiments.store.worker_process import die_with_parent
+
     os.environ.update(WORKER_ENV)
     numba = sys.modules.get("numba")
     if numba is not None:  # imported while the initializer was unpickled: no thread yet
         numba.core.config.reload_config()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    die_with_parent()  # a plan worker ends with the driver (kill -9 included)
 
 
 def _terminate(pool) -> None:
@@ -365,16 +368,23 @@ class InlineExecutor:
 
 
 class PoolExecutor(InlineExecutor):
-    """``workers`` spawned local processes (:func:`run_local`); one worker: this process's
-    plans inline, the flights still in a worker (its environment, Ctrl-C to the driver).
-    With ``batch``, each worker gets a batch of flights at a time (a batch whose worker dies
-    flies again one flight per job)."""
+    """``workers`` local processes: the plans on a spawned pool (:func:`run_local`; one
+    worker: in this process), the flights each isolated in a worker process of its own
+    (:func:`~decm_mj.experiments.store.isolated.run_isolated`) with the wall-clock limit
+    ``flight_timeout_s`` per flight (None: :func:`~decm_mj.experiments.store.isolated.
+    flight_time_limit` of each flight). With ``batch``, each worker gets a batch of flights
+    at a time on the spawned pool (not isolated; a batch whose worker dies flies again one
+    flight per job)."""
 
     flight_progress = False
 
-    def __init__(self, workers: int, batch: BatchOptions = NO_BATCHES) -> None:
+    def __init__(self, workers: int, batch: BatchOptions = NO_BATCHES,
+                 flight_timeout_s: float | None = None) -> None:
+        from decm_mj.experiments.store.isolated import check_time_limit
+
         super().__init__(batch)
         self.workers = workers
+        self.flight_timeout_s = check_time_limit(flight_timeout_s)
         self.label = self._label(f"{workers} local worker(s)")
 
     def run(self, fn: Callable, jobs: Sequence[Job], on_result: OnResult,
@@ -386,7 +396,10 @@ class PoolExecutor(InlineExecutor):
 
     def fly(self, jobs: Sequence[FlightJob], on_result: OnResult) -> None:
         if not self.batch.enabled:
-            self.run(fly_job, _flight_jobs(jobs), on_result)
+            from decm_mj.experiments.store.isolated import fly_isolated
+
+            fly_isolated(_flight_jobs(jobs), min(self.workers, max(1, len(jobs))), on_result,
+                         self.flight_timeout_s, env=WORKER_ENV)
             return
         works = plan_work(jobs, self.batch, self.workers)
         if works:
@@ -436,14 +449,16 @@ class RayExecutor(PoolExecutor):
 
 
 def executor_for(workers: int, ray: str | None = None, *, inline: bool = False,
-                 num_cpus: int | None = None, batch: BatchOptions = NO_BATCHES):
+                 num_cpus: int | None = None, batch: BatchOptions = NO_BATCHES,
+                 flight_timeout_s: float | None = None):
     """The executor of the commands' flags: this process (``inline``), Ray at ``ray``, or
-    ``workers`` local processes; ``batch``: how flights are batched (default: not)."""
+    ``workers`` local processes; ``batch``: how flights are batched (default: not);
+    ``flight_timeout_s``: the local pool's wall-clock limit per flight."""
     if inline:
         return InlineExecutor(batch)
     if ray is not None:
         return RayExecutor(ray, workers, num_cpus, batch)
-    return PoolExecutor(workers, batch)
+    return PoolExecutor(workers, batch, flight_timeout_s)
 
 
 __all__ = ["ATTEMPTS", "RAY_CONNECT_TIMEOUT_S", "WORKER_ENV", "FlightJob", "InlineExecutor",
