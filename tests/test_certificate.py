@@ -450,6 +450,9 @@ def test_events_are_sorted_and_name_the_crash():
     assert certificate_events(summary) == [
         (0.2, "first exit from X"), (1.4, "certificate broken (ratio 1.31)"),
         (6.8, "crash into obstacle2 at 1.3 m/s")]
+    # where a violation starts the ratio is just above 1: the event keeps its excess
+    summary["certificate"]["conclusion"]["first_violation_ratio"] = 1.000312
+    assert (1.4, "certificate broken (ratio 1.00031)") in certificate_events(summary)
     flipped = {"status": "flipped", "end_time_s": 0.35, "reason": "the vehicle flipped",
                "crash": None, "certificate": {}}
     assert certificate_events(flipped) == [(0.35, "flipped: the vehicle flipped")]

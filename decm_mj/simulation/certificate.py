@@ -552,7 +552,7 @@ def certificate_events(summary: dict) -> list[tuple[float, str]]:
     c = block.get("conclusion") or {}
     if c.get("first_violation_s") is not None:
         events.append((float(c["first_violation_s"]), "certificate broken (ratio "
-                       f"{float(c.get('first_violation_ratio') or 0.0):.3g})"))
+                       f"{float(c.get('first_violation_ratio') or 0.0):.6g})"))
     from decm_mj.controllers.supervisor import switch_events  # numba: not at import
 
     events.extend(switch_events(summary))  # a supervisor's switches
