@@ -139,7 +139,7 @@ def test_a_truncated_rollout_under_an_intact_row_is_flown_again(tmp_path):
     flights = _flights(0, 1)
     run = _fly(tmp_path, flights, record=ROLLOUT_ONLY)
     row0 = json.loads((tmp_path / run.rows[0]["directory"] / "row.json").read_text())
-    assert set(row0[CHECKSUMS_KEY]) == {"summary.json", "rollout.npz"}
+    assert set(row0[CHECKSUMS_KEY]) == {"summary.json", "rollout.npz", "error_series.json"}
     assert CHECKSUMS_KEY not in run.rows[0]  # not a column of the table
     rollout = tmp_path / run.rows[0]["directory"] / "rollout.npz"
     good = rollout.read_bytes()
@@ -165,6 +165,22 @@ def test_a_changed_summary_and_a_missing_rollout_are_flown_again(tmp_path):
     assert any("rollout.npz is missing" in line for line in lines)
 
 
+
+def test_an_intact_store_flies_nothing_and_a_changed_error_series_flies_again(tmp_path):
+    """The error series every stored flight keeps is among the checked files: an intact
+    store resumes without flying (it was refused as "not a flight file" and flown again),
+    a changed series is named and flown again."""
+    flights = _flights(0, 1)
+    run = _fly(tmp_path, flights, record=ROLLOUT_ONLY)
+    series = tmp_path / run.rows[0]["directory"] / "error_series.json"
+    assert "error_series.json" in json.loads(
+        (series.parent / "row.json").read_text())[CHECKSUMS_KEY]
+    assert _fly(tmp_path, flights, record=ROLLOUT_ONLY).flown == set()
+    series.write_text(series.read_text().replace("[", "[ ", 1))
+    lines: list[str] = []
+    assert _fly(tmp_path, flights, lines, record=ROLLOUT_ONLY).flown == {0}
+    assert any("error_series.json does not match" in line for line in lines)
+
 def test_rows_without_checksums_are_checked_by_loading_then_given_them(tmp_path):
     flights = _flights(0, 1)
     run = _fly(tmp_path, flights, record=ROLLOUT_ONLY)
@@ -183,7 +199,7 @@ def test_rows_without_checksums_are_checked_by_loading_then_given_them(tmp_path)
 
     adopted = json.loads((folders[1] / "row.json").read_text())[CHECKSUMS_KEY]
     assert adopted == {name: hashlib.sha256((folders[1] / name).read_bytes()).hexdigest()
-                       for name in ("rollout.npz", "summary.json")}
+                       for name in ("error_series.json", "rollout.npz", "summary.json")}
     assert CHECKSUMS_KEY in json.loads((folders[0] / "row.json").read_text())  # flown anew
 
 

@@ -1,7 +1,8 @@
 """The checksums a stored flight's ``row.json`` records, and their check on resume.
 
 ``row.json`` holds ``"sha256": {file name: hex SHA-256}`` of the flight's files
-(``summary.json``, and ``rollout.npz`` / ``recording.rrd`` when kept), computed by the
+(``summary.json``, ``error_series.json``, and ``rollout.npz`` / ``recording.rrd`` when
+kept: :data:`CHECKED_FILES`), computed by the
 driver from the bytes it wrote (:func:`checksums_of`). On resume
 (:mod:`~decm_mj.experiments.store.resume`) each finished flight's files are hashed and
 compared (:func:`verify_flight`): a missing or changed file (a truncated rollout, a
@@ -20,12 +21,16 @@ import os
 from collections.abc import Mapping
 from pathlib import Path
 
+from decm_mj.experiments.error_series import ERROR_SERIES
 from decm_mj.experiments.outputs import FLIGHT_FILES
 from decm_mj.experiments.store.paths import inside
 from decm_mj.fileio import atomic_write, json_default
 
 #: The key of a row.json holding its files' checksums.
 CHECKSUMS_KEY = "sha256"
+#: The files of a stored flight that checksums cover: a flight folder's files and the
+#: downsampled error series every stored flight keeps.
+CHECKED_FILES = (*FLIGHT_FILES, ERROR_SERIES)
 #: The first bytes of a Rerun recording file.
 _RRD_MAGIC = b"RRF"
 
@@ -55,7 +60,7 @@ def verify_flight(out: str | os.PathLike, row: Mapping) -> str | None:
     if not isinstance(sums, Mapping) or (row.get("flown") and "summary.json" not in sums):
         return f"{CHECKSUMS_KEY} in row.json is not a table of the flight's files"
     for name, expected in sorted(sums.items()):
-        if name not in FLIGHT_FILES:
+        if name not in CHECKED_FILES:
             return f"row.json records a checksum of {name!r}, not a flight file"
         path = folder / name
         if not path.is_file():
@@ -81,6 +86,9 @@ def _load_one(path: Path) -> None:
         with np.load(path, allow_pickle=False) as z:
             for key in z.files:
                 z[key]  # every array read: a truncated member raises
+    elif name == ERROR_SERIES:
+        if not isinstance(json.loads(path.read_text()), dict):
+            raise ValueError("not an error series")
     elif name == "recording.rrd":
         with open(path, "rb") as f:
             if f.read(len(_RRD_MAGIC)) != _RRD_MAGIC:
@@ -93,7 +101,7 @@ def load_check(out: str | os.PathLike, row: Mapping) -> str | None:
     folder = _folder(out, row)
     if row.get("flown") and not (folder / "summary.json").is_file():
         return "summary.json is missing"
-    for name in FLIGHT_FILES:
+    for name in CHECKED_FILES:
         path = folder / name
         if not path.is_file():
             continue
@@ -108,10 +116,11 @@ def adopt(out: str | os.PathLike, row: Mapping) -> dict:
     """Record the checksums of the flight files in its folder into its ``row.json`` (a row
     that passed :func:`load_check`); returns the row with them."""
     folder = _folder(out, row)
-    sums = {name: _sha256(folder / name) for name in FLIGHT_FILES if (folder / name).is_file()}
+    sums = {name: _sha256(folder / name) for name in CHECKED_FILES
+            if (folder / name).is_file()}
     updated = {**row, CHECKSUMS_KEY: sums}
     atomic_write(folder / "row.json", json.dumps(updated, default=json_default))
     return updated
 
 
-__all__ = ["CHECKSUMS_KEY", "adopt", "checksums_of", "load_check", "verify_flight"]
+__all__ = ["CHECKED_FILES", "CHECKSUMS_KEY", "adopt", "checksums_of", "load_check", "verify_flight"]
