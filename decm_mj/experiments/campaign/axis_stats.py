@@ -109,6 +109,13 @@ def _pct(values: Sequence[float], q: float) -> float | None:
     return float(np.percentile(values, q)) if values else None
 
 
+def certificate_counts(helds: Sequence) -> dict[str, int]:
+    """{held, violated, not_applicable}: the flights whose ``certificate.held`` is true,
+    false, or anything else (null, or no certificate: a flight that did not fly)."""
+    return {"held": sum(h is True for h in helds), "violated": sum(h is False for h in helds),
+            "not_applicable": sum(not isinstance(h, bool) for h in helds)}
+
+
 def group_summary(rows: Sequence[Mapping]) -> dict:
     """The statistics of a group of rows (module docstring); None where no row has the
     value."""
@@ -127,10 +134,7 @@ def group_summary(rows: Sequence[Mapping]) -> dict:
         helds = [r.get(held_col) for r in rows]
         reasons = Counter(str(r.get(reason_col)) for r, h in zip(rows, helds, strict=True)
                           if h is not True and reason_col and r.get(reason_col) is not None)
-        certificate = {"held": sum(h is True for h in helds),
-                       "violated": sum(h is False for h in helds),
-                       "not_applicable": sum(not isinstance(h, bool) for h in helds),
-                       "reasons": dict(reasons.most_common())}
+        certificate = {**certificate_counts(helds), "reasons": dict(reasons.most_common())}
     return {"flights": len(rows),
             "verdicts": dict(Counter(str(r.get("status")) for r in rows).most_common()),
             "ok": ok, "success_rate": ok / len(rows) if rows else None,
@@ -234,6 +238,7 @@ def head_to_head_lines(rows: Sequence[Mapping], axis: str, pair_on: Sequence[str
     return lines
 
 
-__all__ = ["MAX_CATEGORIES", "Z95", "axis_bins", "axis_groups", "axis_labels", "fmt",
+__all__ = ["MAX_CATEGORIES", "Z95", "axis_bins", "axis_groups", "axis_labels",
+           "certificate_counts", "fmt",
            "group_summary", "head_to_head", "head_to_head_lines", "numeric", "pick",
            "stats_line", "stats_lines", "wilson_interval"]

@@ -39,6 +39,7 @@ from decm_mj.experiments.campaign.axis_stats import (
     MAX_CATEGORIES,
     axis_bins,
     axis_labels,
+    certificate_counts,
     head_to_head_lines,
     numeric,
     pick,
@@ -77,7 +78,8 @@ def group_stats(rows: Sequence[Mapping]) -> dict:
     err, ratio, held = pick(cols, FINAL_ERROR), pick(cols, ENERGY_RATIO), pick(cols, HELD)
     errors = finite(r.get(err) for r in rows) if err else []
     ratios = finite(r.get(ratio) for r in rows) if ratio else []
-    helds = [r.get(held) for r in rows if held and isinstance(r.get(held), bool)]
+    all_helds = [r.get(held) for r in rows] if held else []
+    helds = [h for h in all_helds if isinstance(h, bool)]
     unexplained = [r.get(UNEXPLAINED) for r in rows if isinstance(r.get(UNEXPLAINED), int)]
     collided = [r.get("collided") for r in rows if isinstance(r.get("collided"), bool)]
     return {
@@ -87,8 +89,7 @@ def group_stats(rows: Sequence[Mapping]) -> dict:
         "energy_ratio_p50": _pct(ratios, 50), "energy_ratio_p95": _pct(ratios, 95),
         "energy_ratio_max": max(ratios) if ratios else None,
         "certificate_held_share": (sum(helds) / len(helds)) if helds else None,
-        "certificate_counts": ({"held": sum(helds), "violated": len(helds) - sum(helds),
-                                "not_applicable": len(rows) - len(helds)} if held else None),
+        "certificate_counts": certificate_counts(all_helds) if held else None,
         "unexplained_episodes": sum(unexplained) if unexplained else None,
         "collided": sum(collided) if collided else None,
     }

@@ -15,12 +15,10 @@ import sys
 from collections.abc import Mapping
 from pathlib import Path
 
-from decm_mj.experiments.error_series import ERROR_SERIES
 from decm_mj.experiments.flight_files import RECORDING, summary_bytes
-from decm_mj.experiments.outputs import FLIGHT_FILES
 from decm_mj.experiments.settings import RunSettings
 from decm_mj.experiments.store.address import code_version
-from decm_mj.experiments.store.checksums import CHECKSUMS_KEY, checksums_of
+from decm_mj.experiments.store.checksums import CHECKED_FILES, CHECKSUMS_KEY, checksums_of
 from decm_mj.fileio import atomic_write, json_default
 
 RUNS_DIR = "runs"
@@ -29,7 +27,7 @@ RUNS_DIR = "runs"
 LOG_FILES = ("stdout.txt", "stderr.txt")
 ROW_FILE = "row.json"
 #: The files a stored flight may hold besides its row: a flight's files and its error series.
-STORE_FILES = (*FLIGHT_FILES, ERROR_SERIES)
+STORE_FILES = CHECKED_FILES
 
 
 def flight_folder(address: str) -> str:
