@@ -79,7 +79,7 @@ SPAN_HYPOTHESES = ("H_U", "H_RRE", "H_EEB", "H_geo", "H_ref", "H_matched", "H_pr
 REASON_CODES = ("held", "conclusion_violated", "unexplained", "unmodelled_delay",
                 "delay_model_error", "unmodelled_motor_lag", "motor_lag_model_error",
                 "unmatched_disturbance", "plant_mismatch", "measurement_noise", "no_rate",
-                "too_little_checked")
+                "too_little_checked", "ended_early")
 
 
 def _finite_nonnegative(name: str, v) -> None:
@@ -481,6 +481,23 @@ def _verdict(s: CertificateSettings, static: StaticHypotheses, has_rate: bool,
     return False, "conclusion_violated", f"{head}; explained by {causes}"
 
 
+def ended_early(block: dict, status: str, end_time_s: float) -> dict:
+    """The block of a flight that ended before its horizon (``status`` not ``ok``: a crash,
+    a controller failure, an exception): a ``held`` true becomes null with reason code
+    ``ended_early``. The theorem speaks of a whole flight, and the samples flown before
+    the end say nothing about the contact or the failure that ended it; the reason keeps
+    what those samples showed. A violation found before the end stays false, a null stays
+    null. end_time_s: simulation time of the end (s). Returns the block, changed in
+    place."""
+    if status == "ok" or block.get("held") is not True:
+        return block
+    block["held"] = None
+    block["reason_code"] = "ended_early"
+    block["reason"] = (f"not applicable: the flight ended {status} at t = {end_time_s:.5g} s, "
+                       f"before its horizon; before that, {block.get('reason', '')}")
+    return block
+
+
 # --------------------------------------------------------------------- rollouts, traces
 
 def rollout_per_sample(rollout, t0: float | None = None) -> dict[str, np.ndarray]:
@@ -569,5 +586,6 @@ def certificate_events(summary: dict) -> list[tuple[float, str]]:
 __all__ = ["DEFAULT_FLOOR_M", "DEFAULT_TOLERANCE", "HOVER_ENERGY_PER_M2",
            "MIN_APPLICABLE_FRACTION", "REASON_CODES", "SPAN_HYPOTHESES",
            "CertificateSettings", "StaticHypotheses", "certificate", "certificate_events",
-           "certificate_trace", "conclusion_ratio", "estimation_errors", "rollout_per_sample",
+           "certificate_trace", "conclusion_ratio", "ended_early", "estimation_errors",
+           "rollout_per_sample",
            "span_hypotheses", "static_hypotheses"]

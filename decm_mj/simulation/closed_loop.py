@@ -22,7 +22,7 @@ import numpy as np
 from decm_mj.dynamics.body_forces import unmatched_acting
 from decm_mj.dynamics.model import PlanarQuadrotor
 from decm_mj.params import STATE_DIM, QuadrotorParams
-from decm_mj.simulation.certificate import static_hypotheses
+from decm_mj.simulation.certificate import ended_early, static_hypotheses
 from decm_mj.simulation.collision import CollisionAudit
 from decm_mj.simulation.config import SimulationConfig
 from decm_mj.simulation.delay import InputDelayBuffer
@@ -474,6 +474,7 @@ class _Loop:
             "end_time_s": float(end_time),
             "crash": crash,
         })
+        ended_early(summary["certificate"], status, float(end_time))
         if hasattr(self.plant, "callback"):
             summary["callback_calls"] = int(self.plant.callback.calls)
         extra = getattr(self.controller, "run_summary", None)  # e.g. a supervisor's block
