@@ -1,5 +1,6 @@
 """Every relative link in README.md and docs/*.md resolves to a file or folder of the
-repository (anchors are not checked; web links are not followed)."""
+repository, and a link's anchor into a Markdown page to one of its headings (web links are
+not followed)."""
 
 from __future__ import annotations
 
@@ -23,6 +24,52 @@ def _relative_links(page: Path) -> list[str]:
 def test_relative_links_resolve(page):
     broken = [t for t in _relative_links(page) if not (page.parent / t).exists()]
     assert broken == [], f"{page.relative_to(ROOT)}: broken links {broken}"
+
+
+#: [text](page.md#anchor) and [text](#anchor): (page or "", anchor)
+ANCHORED = re.compile(r"!?\[[^\]]*\]\(([^)\s#]*)#([^)\s]+)(?:\s+\"[^\"]*\")?\)")
+
+
+def heading_anchor(heading: str) -> str:
+    """The anchor a Markdown renderer (GitHub's rule) gives a heading: link texts kept,
+    lower case, every character but letters, digits, '_', '-' and spaces dropped, spaces
+    to '-'."""
+    text = re.sub(r"\[([^\]]*)\]\([^)]*\)", r"\1", heading).strip().lower()
+    return re.sub(r"[^\w\- ]", "", text).replace(" ", "-")
+
+
+def page_anchors(page: Path) -> set[str]:
+    """The anchors of a page's headings; a repeated heading's get -1, -2, ... appended."""
+    text = re.sub(r"```.*?```", "", page.read_text(), flags=re.S)
+    seen: dict[str, int] = {}
+    out = set()
+    for m in re.finditer(r"^#{1,6}\s+(.*?)\s*#*\s*$", text, flags=re.M):
+        anchor = heading_anchor(m.group(1))
+        n = seen.get(anchor, 0)
+        seen[anchor] = n + 1
+        out.add(anchor if n == 0 else f"{anchor}-{n}")
+    return out
+
+
+@pytest.mark.parametrize("page", PAGES, ids=lambda p: p.relative_to(ROOT).as_posix())
+def test_anchors_name_a_heading_of_their_page(page):
+    text = re.sub(r"```.*?```", "", page.read_text(), flags=re.S)
+    broken = []
+    for target, anchor in ANCHORED.findall(text):
+        if re.match(r"[a-z][a-z0-9+.-]*:", target):
+            continue
+        dest = page if target == "" else page.parent / target
+        if dest.suffix == ".md" and dest.is_file() and anchor not in page_anchors(dest):
+            broken.append(f"{target}#{anchor}")
+    assert broken == [], f"{page.relative_to(ROOT)}: anchors naming no heading {broken}"
+
+
+def test_heading_anchors_follow_the_renderers_rule(tmp_path):
+    page = tmp_path / "p.md"
+    page.write_text("# Runtime assurance (`--supervisor on`)\n\n## Notes\n\n## Notes\n"
+                    "```\n# not a heading\n```\n### See [the API](api.md), v2.1\n")
+    assert page_anchors(page) == {"runtime-assurance---supervisor-on", "notes", "notes-1",
+                                  "see-the-api-v21"}
 
 
 def test_the_link_pattern_finds_links():
