@@ -186,3 +186,35 @@ def test_a_contact_crash_in_a_batch_is_the_crash_run_sees():
 def test_long_batched_flights_are_run_flights(kw):
     s = RunSettings(**{"task": "task1", "duration": 6.0, **kw})
     assert differences(run_flight(s), fly_batch([s])[0]) == []
+
+
+def test_shared_defects_equal_the_flights_own_bit_for_bit_and_compute_once():
+    """The batch's shared reference defect: a short and a longer grid of one reference (a
+    flight that ended early beside one that flew on, the longer first and then the other
+    way round) get exactly the values each computes alone, from one or two computations."""
+    import numpy as np
+
+    from decm_mj.controllers.certificate_inputs import SharedDefects, weighted_unmatched_defect
+    from decm_mj.experiments.flight import set_up
+    from decm_mj.experiments.resolve import resolve
+    from decm_mj.experiments.settings import RunSettings
+
+    c = set_up(resolve(RunSettings(task="task2", law="cancel")), None, warm=False).controller
+    dt, t0 = 2e-4, 0.0
+
+    def alone(n, delay=0):
+        t = t0 + np.arange(n) * dt
+        return weighted_unmatched_defect(c.metric, c.plant, c.reference, t + delay * dt, None)
+
+    long_n, short_n = 9000, 4100  # across the chunk boundary, a partial last chunk
+    shared = SharedDefects()
+    a = shared.defect(c.metric, c.plant, c.reference, t0, dt, long_n)
+    b = shared.defect(c.metric, c.plant, c.reference, t0, dt, short_n)
+    assert shared.computed == 1
+    assert a.tobytes() == alone(long_n).tobytes() and b.tobytes() == alone(short_n).tobytes()
+    other = SharedDefects()
+    b2 = other.defect(c.metric, c.plant, c.reference, t0, dt, short_n)
+    a2 = other.defect(c.metric, c.plant, c.reference, t0, dt, long_n)
+    assert other.computed == 2 and a2.tobytes() == a.tobytes() and b2.tobytes() == b.tobytes()
+    d = other.defect(c.metric, c.plant, c.reference, t0, dt, short_n, delay=150)
+    assert other.computed == 3 and d.tobytes() == alone(short_n, 150).tobytes()

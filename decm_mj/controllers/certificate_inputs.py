@@ -87,6 +87,46 @@ def _weighted_unmatched_defect(metric: Metric, plant: PlanarQuadrotor, reference
     return metric_norms(metric, x_ref, unmatched)
 
 
+class SharedDefects:
+    """:func:`weighted_unmatched_defect` on a control-sample grid, computed once for the
+    flights that share its inputs (the batched loop hands one to the flights of a batch:
+    random starts of one task fly the same reference). Each sample's value is its own
+    (row-wise operations, the same chunks from the first sample on), so the first n values
+    of a longer flight's grid are a shorter flight's, bit for bit. Shared only without a
+    learned model and for references with a content ``key``
+    (:class:`decm_mj.planning.consistent.ConsistentReference`); otherwise computed as is."""
+
+    def __init__(self) -> None:
+        self._values: dict[tuple, np.ndarray] = {}
+        #: how many times the defect was computed (the rest were shared)
+        self.computed = 0
+
+    def defect(self, metric: Metric, plant: PlanarQuadrotor, reference, t0: float,
+               control_dt: float, n: int, delay: int = 0,
+               learned_model: Callable | None = None) -> np.ndarray:
+        """delta at t0 + k control_dt + delay control_dt, k = 0..n-1 (s), (n,)."""
+        key = getattr(reference, "key", None)
+        if learned_model is not None or not isinstance(key, str):
+            self.computed += 1
+            return weighted_unmatched_defect(metric, plant, reference,
+                                             _grid(t0, control_dt, n, delay), learned_model)
+        full = (key, metric.feature_kind, metric.exponents.tobytes(), metric.coeffs.tobytes(),
+                repr(plant.params), float(t0), float(control_dt), int(delay))
+        have = self._values.get(full)
+        if have is None or len(have) < n:
+            self.computed += 1
+            have = weighted_unmatched_defect(metric, plant, reference,
+                                             _grid(t0, control_dt, n, delay), None)
+            self._values[full] = have
+        return have[:n].copy()
+
+
+def _grid(t0: float, control_dt: float, n: int, delay: int) -> np.ndarray:
+    """The times a contraction controller's certificate weighs its reference's defect at:
+    (t0 + k control_dt) + delay control_dt (s), the operations of its own grid."""
+    return (t0 + np.arange(n) * control_dt) + delay * control_dt
+
+
 def true_energies(metric: Metric, x_ref: np.ndarray, x: np.ndarray, degree: int,
                   nodes: int) -> np.ndarray:
     """E(x*_k, x_k) (N,) by a geodesic solve per sample, warm-started along the sequence
@@ -100,5 +140,6 @@ def true_energies(metric: Metric, x_ref: np.ndarray, x: np.ndarray, degree: int,
     return out
 
 
-__all__ = ["DEFECT_CHUNK", "DERIVATIVE_STEP_S", "metric_norms", "reference_derivative",
+__all__ = ["DEFECT_CHUNK", "DERIVATIVE_STEP_S", "SharedDefects", "metric_norms",
+           "reference_derivative",
            "true_energies", "weighted_unmatched_defect"]

@@ -70,6 +70,7 @@ import numpy as np
 from decm_mj.ccm.metric import Metric
 from decm_mj.controllers import DEFAULT_ADAPTATION_GAIN
 from decm_mj.controllers.certificate_inputs import (
+    SharedDefects,
     metric_norms,
     true_energies,
     weighted_unmatched_defect,
@@ -223,6 +224,9 @@ class ContractionController:
         self.reference = reference
         self.learned_model = learned_model
         self.plant = PlanarQuadrotor(params)
+        #: set by the batched loop while it assembles a batch's results: the reference's
+        #: weighted defect computed once for the batch's flights (None: computed here)
+        self.shared_defects: SharedDefects | None = None
         self.rate = float(self.settings.rate if self.settings.rate is not None else metric.rate)
         U = input_set(self.plant.params)
         self._u_min, self._u_max = U.lo.copy(), U.hi.copy()
@@ -318,8 +322,8 @@ class ContractionController:
         per_step = samples_per_step(self._control_dt)
         self._tabulate(0)
         self.solver.reset()
-        self.geodesic_us: list[float] = []
-        self._end_of_hold: list[float] = []  # per sample (the kernel's end-of-hold value)
+        self.geodesic_us = array("d")
+        self._end_of_hold = array("d")  # per sample (the kernel's end-of-hold value)
         self._predicted = array("d")  # per sample, the predicted state (6), predictor only
         self._adaptive_terms = array("d")  # per sample, Ad-CCM's Phi(x) theta_hat (2)
         est_state = np.zeros(STATE_SIZE)  # unused by the controllers without an estimator
@@ -459,9 +463,14 @@ class ContractionController:
         m = min(n, len(self._end_of_hold))
         eoh[:m] = self._end_of_hold[:m]
         out["end_of_hold_excess"] = np.maximum(eoh, 0.0)
-        out["reference_defect"] = weighted_unmatched_defect(
-            self.metric, self.plant, self.reference, t + self._delay * control_dt,
-            self.learned_model)
+        if self.shared_defects is None:
+            out["reference_defect"] = weighted_unmatched_defect(
+                self.metric, self.plant, self.reference, t + self._delay * control_dt,
+                self.learned_model)
+        else:
+            out["reference_defect"] = self.shared_defects.defect(
+                self.metric, self.plant, self.reference, t0, control_dt, n, self._delay,
+                self.learned_model)
         if self._predicting:
             x_ref_now = np.asarray(self.reference.sample(t)[0], dtype=float)
             out["energy_true"] = true_energies(self.metric, x_ref_now, x,

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from decm_mj.controllers.certificate_inputs import SharedDefects
 from decm_mj.controllers.contraction import _CHUNK
 from decm_mj.controllers.step_kernel import add_curve_line
 from decm_mj.simulation import batch_kernels as bk
@@ -104,7 +105,7 @@ class _Driver:
         fl = self.fl
         fl_i, S, args, ids_out = fl.fl_i, fl.S, fl.buffers.args, fl.ids_out
         state, ncon, force = fl.state, fl.ncon, fl.force
-        step = fl.batch.step
+        step, nsim = fl.batch.step, fl.batch.nsim
         advance = _entry(bk.advance, (0, 0, 0, *args, state, ncon, force, ids_out))
         g = 0
         while self.active:
@@ -119,7 +120,9 @@ class _Driver:
             if flagged:
                 self._handle(g)
                 stepping = bk.stepping_ids(args[1], args[5], ids_out)
-            if stepping:
+            if stepping == nsim:  # every simulation (ids_out is then 0..nsim-1): no id
+                step()            # list to validate at every step
+            elif stepping:
                 step(ids_out[:stepping])
             g += 1
 
@@ -278,10 +281,26 @@ def _results(fl: _Flights, wall: float) -> list[BatchOutcome]:
     """Assemble every flight's Rollout with _Loop.result from the batch's arrays."""
     steps = [int(fl.fl_i[f, lo.I_STEP]) for f in range(len(fl.items))]
     total = max(1, sum(steps))
-    out = []
-    for f in range(len(fl.items)):
-        out.append(_result(fl, f, wall * steps[f] / total))
-    return out
+    shared = SharedDefects()  # the flights of one reference weigh its defect once
+    controllers = [item.controller for item in fl.items
+                   if hasattr(item.controller, "shared_defects")]
+    for c in controllers:
+        c.shared_defects = shared
+    try:
+        return [_result(fl, f, wall * steps[f] / total) for f in range(len(fl.items))]
+    finally:
+        for c in controllers:
+            c.shared_defects = None
+
+
+def _doubles(values: np.ndarray) -> array:
+    """values as the typed array RunStatistics accumulates (float64, one copy)."""
+    return array("d", np.ascontiguousarray(values, dtype=np.float64).tobytes())
+
+
+def _flags(flags: np.ndarray, bit: int) -> array:
+    """Whether each sample's flag word has ``bit``, as RunStatistics' 0 / 1 bytes."""
+    return array("b", ((flags & bit) != 0).astype(np.int8).tobytes())
 
 
 def _result(fl: _Flights, f: int, wall_share: float) -> BatchOutcome:
@@ -295,21 +314,22 @@ def _result(fl: _Flights, f: int, wall_share: float) -> BatchOutcome:
     # the per-sample lists of RunStatistics (closed_loop _fly appends them)
     stats = loop.stats
     flags = s_flags[f, :n]
-    stats.energy[:] = s_energy[f, :n].tolist()
+    stats.energy = _doubles(s_energy[f, :n])
     t_rel = (loop.t0 + np.arange(n) * cfg.control_dt) - loop.t0
-    stats.t_rel[:] = t_rel.tolist()
+    stats.t_rel = _doubles(t_rel)
     n_cmd = n + int(fl.failed_step[f])
-    stats.command_us[:] = s_cmd_us[f, :n_cmd].astype(float).tolist()
-    stats.states = array("d", s_x[f, :n].tobytes())
-    stats.saturated_flags[:] = ((flags & lo.SAT) != 0).tolist()
-    stats.rre_ok[:] = ((flags & lo.RRE) != 0).tolist()
-    stats.geodesic_ok[:] = ((flags & lo.GEO) != 0).tolist()
-    stats.guard_clipped[:] = ((flags & lo.GUARD) != 0).tolist()
-    stats.eeb[:] = s_eeb[f, :n].tolist()
+    stats.command_us = _doubles(s_cmd_us[f, :n_cmd])
+    stats.states = _doubles(s_x[f, :n])
+    stats.saturated_flags = _flags(flags, lo.SAT)
+    stats.rre_ok = _flags(flags, lo.RRE)
+    stats.geodesic_ok = _flags(flags, lo.GEO)
+    stats.guard_clipped = _flags(flags, lo.GUARD)
+    stats.eeb = _doubles(s_eeb[f, :n])
     stats.disturbances = array("d", s_d[f, :n].tobytes())
     if n:
         hypot = math.hypot
-        errors = np.array([hypot(a, b) for a, b in s_dp[f, :n].tolist()])
+        dp = s_dp[f, :n]  # math.hypot as the unbatched loop takes it, per sample
+        errors = np.fromiter(map(hypot, dp[:, 0].tolist(), dp[:, 1].tolist()), float, n)
         stats.final_position_error = float(errors[-1])
         for attr, after in (("max_position_error", _MAX_ERROR_AFTER),
                             ("max_settled_error", _SETTLED_AFTER)):
@@ -330,8 +350,8 @@ def _result(fl: _Flights, f: int, wall_share: float) -> BatchOutcome:
                           int(fi[lo.I_CLIPPED]))
     _fill_log(fl, f)
     # the controller's per-sample lists and its buffers, as if it had flown alone
-    c.geodesic_us = s_geo_us[f, :n].astype(float).tolist()
-    c._end_of_hold = s_eoh[f, :n].tolist()
+    c.geodesic_us = _doubles(s_geo_us[f, :n])
+    c._end_of_hold = _doubles(s_eoh[f, :n])
     if c._predicting:
         c._predicted = array("d", s_pred[f, :n].tobytes())
     _sync_controller(fl, f)
