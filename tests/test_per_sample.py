@@ -140,3 +140,27 @@ def test_rre_satisfied_round_trips_and_older_files_load(tmp_path):
     np.savez(tmp_path / "broken.npz", **old)
     with pytest.raises(ValueError, match="energy"):
         Rollout.load(tmp_path / "broken.npz")
+
+
+class NumpyScalars(Diagnosed):
+    """The same diagnostics as numpy scalars (a plugin computing its flags with numpy)."""
+
+    def command(self, t, x):
+        out = super().command(t, x)
+        out.energy = np.float64(out.energy)
+        out.eeb = np.float32(0.1)
+        out.rre_satisfied = np.bool_(out.rre_satisfied)
+        out.geodesic_converged = np.bool_(out.geodesic_converged)
+        out.saturated = np.bool_(out.saturated)
+        return out
+
+
+def test_a_controller_reporting_numpy_scalars_is_recorded_as_plain_values(captured):
+    r = _fly(NumpyScalars())
+    assert r.summary["status"] == "ok" and r.summary["control_samples"] == 51
+    per = captured[-1].per_sample()
+    k = np.arange(51)
+    np.testing.assert_array_equal(per["saturated"], k == 4)
+    np.testing.assert_array_equal(per["geodesic_ok"], k != 7)
+    np.testing.assert_array_equal(per["energy"], 1.0 + k)
+    assert r.summary["saturated_samples"] == 1 and r.summary["geodesic_failures"] == 1

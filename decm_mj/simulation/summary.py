@@ -75,19 +75,20 @@ class RunStatistics:
         #: whether the controller runs an estimator (the EEB monitor counts only then; the
         #: estimation error is recorded for every controller that reports the value it uses)
         self.estimates = True
-        # per-sample accumulators: typed arrays (appended like lists, read by numpy as
-        # buffers without a per-element conversion); flags as 0 / 1 bytes
-        self.energy = array("d")
-        self.t_rel = array("d")
-        self.saturated_flags = array("b")
-        self.rre_ok = array("b")
-        self.geodesic_ok = array("b")
-        self.eeb = array("d")
-        self.guard_clipped = array("b")
+        # per-sample accumulators: lists the loop appends a controller's values to (any
+        # number-like: a plugin's numpy scalars too); the batched loop hands over typed
+        # arrays (array("d"), flags array("b")) of the same values instead
+        self.energy: list[float] = []
+        self.t_rel: list[float] = []
+        self.saturated_flags: list[bool] = []
+        self.rre_ok: list[bool] = []
+        self.geodesic_ok: list[bool] = []
+        self.eeb: list[float] = []
+        self.guard_clipped: list[bool] = []
         #: per sample d_check (2) then d_true (2), N, flat
         self.disturbances = array("d")
         self.states = array("d")
-        self.command_us = array("d")
+        self.command_us: list[float] = []
         self.cost_input = 0.0
         self.max_position_error = 0.0
         self.max_settled_error = 0.0  # max error at t - t0 >= SETTLED_AFTER_S
