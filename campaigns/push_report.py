@@ -27,6 +27,7 @@ import numpy as np
 
 from decm_mj.dynamics.braking import push_end_state, recoverable
 from decm_mj.experiments.store.table import read_table
+from decm_mj.recording.styles import color_of
 
 SETTINGS = (("cancel", "off"), ("cancel", "on"), ("min-norm", "off"), ("min-norm", "on"))
 LABELS = {("cancel", "off"): "cancel", ("cancel", "on"): "cancel + supervisor",
@@ -143,7 +144,7 @@ def figure(rows: list[dict], path: Path) -> None:
                     xs.append(m)
                     ys.append(100.0 * sum(r["status"] == "ok" for r in sel) / len(sel))
             k = SETTINGS.index(setting)  # equal curves stay visible: marker and width differ
-            ax.plot(xs, ys, "-" if setting[1] == "on" else "--", color=f"C{k}",
+            ax.plot(xs, ys, "-" if setting[1] == "on" else "--", color=color_of(setting[0]),
                     marker="osD^"[k], ms=9 - 2 * k, lw=3.0 - 0.6 * k,
                     label=_label(rows, setting))
         ax.set_title(title)

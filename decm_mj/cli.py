@@ -269,6 +269,17 @@ def _add_explore(sub) -> None:
                    help="developer only: replace the shipped dataset in decm_mj/data/datasets")
 
 
+def add_batch_arguments(p, what: str) -> None:
+    """--batch-size and --batch-threads (the executor's batches, never a flight's setting)."""
+    p.add_argument("--batch-size", type=_positive_int("--batch-size"), default=1, metavar="N",
+                   help="fly up to N flights that can share a batch together in one worker, "
+                        "on the batched closed loop (docs/batched-loop.md); the others fly "
+                        f"alone in the same {what}; count (default: 1, no batches)")
+    p.add_argument("--batch-threads", type=_positive_int("--batch-threads"), default=1,
+                   metavar="T", help="MuJoCo batches flown at once in each worker, one "
+                                     "thread each, count (default: 1)")
+
+
 def _add_demo(sub) -> None:
     """``decm-mj demo``."""
     p = sub.add_parser("demo", help="fly tasks 1-3 with DE-CCM and write recordings")
@@ -276,6 +287,7 @@ def _add_demo(sub) -> None:
                    help="folder the demo owns and resumes in (default: recordings)")
     add_setting_argument(p, "learning")
     add_setting_argument(p, "metric")
+    add_batch_arguments(p, "demo")
 
 
 def _add_sweep(sub) -> None:
@@ -295,13 +307,7 @@ def _add_sweep(sub) -> None:
     p.add_argument("--max-runs", type=_positive_int("--max-runs"), default=DEFAULT_MAX_RUNS,
                    metavar="N", help="refuse a campaign of more flights, count (default: "
                                      f"{DEFAULT_MAX_RUNS})")
-    p.add_argument("--batch-size", type=_positive_int("--batch-size"), default=1, metavar="N",
-                   help="fly up to N flights that can share a batch together in one worker, "
-                        "on the batched closed loop (docs/batched-loop.md); the others fly "
-                        "alone in the same campaign; count (default: 1, no batches)")
-    p.add_argument("--batch-threads", type=_positive_int("--batch-threads"), default=1,
-                   metavar="T", help="MuJoCo batches flown at once in each worker, one "
-                                     "thread each, count (default: 1)")
+    add_batch_arguments(p, "campaign")
     add_limit_arguments(p, "a campaign")
     add_store_arguments(p)
     p.add_argument("--merge", action="store_true",
@@ -326,6 +332,7 @@ def _add_paper(sub) -> None:
     p.add_argument("--ray", default=None, metavar="local|auto|ADDRESS",
                    help="run the flights on Ray: a local instance, or join a cluster "
                         "(default: the local process pool)")
+    add_batch_arguments(p, "suite")
     add_store_arguments(p)
 
 
@@ -399,7 +406,8 @@ def _dispatch(args: argparse.Namespace) -> int:
     if args.command == "demo":
         from decm_mj.commands.demo import demo_command
 
-        return demo_command(args.out, learning=args.learning, metric=args.metric)
+        return demo_command(args.out, learning=args.learning, metric=args.metric,
+                            batch_size=args.batch_size, batch_threads=args.batch_threads)
     if args.command == "sweep":
         from decm_mj.commands.sweep import sweep_command
         from decm_mj.experiments.budget import ResourceLimits
@@ -423,7 +431,8 @@ def _dispatch(args: argparse.Namespace) -> int:
         from decm_mj.commands.paper import paper_command
 
         return paper_command(args.out, quick=args.quick, jobs=args.jobs, ray=args.ray,
-                             flight_timeout_s=args.flight_timeout)
+                             flight_timeout_s=args.flight_timeout,
+                             batch_size=args.batch_size, batch_threads=args.batch_threads)
     raise UsageError(f"unknown command {args.command!r}")
 
 

@@ -314,3 +314,52 @@ def test_demo_links_recordings_resumes_and_names_a_working_viewer(tmp_path, monk
     assert printed.count("already flown") == 0
     assert capsys.readouterr().out.count("already flown") == 3
     assert digest(out / names["task2"]) == before
+
+
+def test_a_batched_demo_flies_the_same_flights_in_one_batch(tmp_path, monkeypatch, capsys):
+    """``demo --batch-size 3``: the three tasks in one batch of the batched loop, each flight
+    the same as the demo flies one after another (summary values and the stored rollout)."""
+    from functools import partial
+
+    import numpy as np
+
+    from decm_mj.commands import demo
+    from decm_mj.experiments.settings import RunSettings
+
+    monkeypatch.setattr(demo, "RunSettings", partial(RunSettings, duration=0.3))
+    alone, batched = tmp_path / "alone", tmp_path / "batched"
+    assert demo.demo_command(alone, progress=False) == 0
+    assert demo.demo_command(batched, progress=False, batch_size=3) == 0
+    capsys.readouterr()
+    for task in ("task1", "task2", "task3"):
+        a = json.loads((alone / "by-name" / task / "summary.json").read_text())
+        b = json.loads((batched / "by-name" / task / "summary.json").read_text())
+        rows = [json.loads((d / "by-name" / task / "row.json").read_text())
+                for d in (alone, batched)]
+        assert rows[1]["worker"].endswith("(batched)")
+        assert not rows[0]["worker"].endswith("(batched)")
+        for key in ("status", "cost_J", "final_position_error_m", "energy_peak",
+                    "control_samples", "physics_steps", "min_clearance_m"):
+            assert a[key] == b[key], (task, key)
+        assert a["certificate"]["held"] == b["certificate"]["held"]
+        with np.load(alone / "by-name" / task / "rollout.npz") as za, \
+                np.load(batched / "by-name" / task / "rollout.npz") as zb:
+            assert za["x"].tobytes() == zb["x"].tobytes()
+            assert za["u"].tobytes() == zb["u"].tobytes()
+
+
+def test_the_paper_suite_hands_its_batch_options_to_the_executor(tmp_path, monkeypatch):
+    from decm_mj.commands import paper
+
+    seen = {}
+
+    def executor_for(*args, **kwargs):
+        seen.update(kwargs)
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(paper, "executor_for", executor_for)
+    with pytest.raises(RuntimeError, match="stop here"):
+        paper.paper_command(tmp_path / "r", quick=True, jobs=1, batch_size=8, batch_threads=2)
+    assert (seen["batch"].size, seen["batch"].threads) == (8, 2)
+    with pytest.raises(ValueError, match="--batch-size must be a whole number >= 1, got 0"):
+        paper.paper_command(tmp_path / "r", quick=True, jobs=1, batch_size=0)

@@ -20,6 +20,7 @@ from decm_mj.commands.run import EXIT_INTERRUPTED, print_summary
 from decm_mj.experiments.outputs import check_output_dir, write_manifest
 from decm_mj.experiments.resolve import resolve
 from decm_mj.experiments.settings import RunSettings
+from decm_mj.experiments.store.batches import BatchOptions
 from decm_mj.experiments.store.driver import fly_store
 from decm_mj.experiments.store.executors import InlineExecutor
 from decm_mj.experiments.store.folders import stored_summary
@@ -36,10 +37,14 @@ def _readable(out: Path, task: str, row: dict) -> Path:
 
 
 def demo_command(out: str | os.PathLike = "recordings", learning: str = "none",
-                 progress: bool = True, metric: str = "own") -> int:
+                 progress: bool = True, metric: str = "own", batch_size: int = 1,
+                 batch_threads: int = 1) -> int:
     """``make demo``: tasks 1-3 with DE-CCM, recordings in ``out/<task>.rrd``; ``learning`` and
-    ``metric`` a name or a file path as for ``decm-mj run``. Returns 0, 1 if a flight did not
-    end ok, 130 if interrupted."""
+    ``metric`` a name or a file path as for ``decm-mj run``; ``batch_size``,
+    ``batch_threads``: fly the three in batches in this process
+    (:class:`~decm_mj.experiments.store.batches.BatchOptions`; default: one after another).
+    Returns 0, 1 if a flight did not end ok, 130 if interrupted."""
+    batches = BatchOptions(batch_size, batch_threads)
     out = check_output_dir(out)
     out.mkdir(parents=True, exist_ok=True)
     tasks = [spec.name for spec in NAVIGATION_TASKS]
@@ -60,7 +65,7 @@ def demo_command(out: str | os.PathLike = "recordings", learning: str = "none",
         else:
             print_summary(summary, _readable(out, tasks[i], row))
 
-    run = fly_store(flights, out, InlineExecutor(), names=tasks, record="all",
+    run = fly_store(flights, out, InlineExecutor(batches), names=tasks, record="all",
                     progress=progress, on_row=on_row, on_start=started)
     status = 0
     for i, task in enumerate(tasks):

@@ -32,6 +32,7 @@ from decm_mj.experiments.paper.records import STATUSES, derived_metrics, load_in
 from decm_mj.experiments.paper.report import write_report
 from decm_mj.experiments.paper.studies import STUDIES
 from decm_mj.experiments.paper.study import StudyRegistry, check_claims
+from decm_mj.experiments.store.batches import BatchOptions
 from decm_mj.experiments.store.executors import executor_for
 from decm_mj.simulation.interrupt import interrupt_requested
 from decm_mj.simulation.rollout import Rollout
@@ -41,7 +42,8 @@ def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
                   jobs: int | None = None, *, config: SuiteConfig | None = None,
                   progress: bool = True, ray: str | None = None,
                   studies: StudyRegistry = STUDIES,
-                  flight_timeout_s: float | None = None) -> int:
+                  flight_timeout_s: float | None = None, batch_size: int = 1,
+                  batch_threads: int = 1) -> int:
     """``decm-mj paper``: run the suite, write figures, tables, claims and README.md.
 
     Returns 0, or 1 if a run raised without writing a summary (status "error") or a claim's
@@ -54,6 +56,8 @@ def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
     when ``ray`` is "local", "auto" or a cluster address. ``studies``: the registry of the
     suite's studies (``config`` names its studies' parameters). ``flight_timeout_s``: the
     local pool's wall-clock limit per flight (default: derived from each flight's duration).
+    ``batch_size``, ``batch_threads``: the executor's batches of the flights that can share
+    one (:class:`~decm_mj.experiments.store.batches.BatchOptions`; default: none).
     """
     tic = time.perf_counter()
     jobs = check_jobs(jobs)
@@ -61,7 +65,8 @@ def paper_command(out_dir: str | os.PathLike = "results", quick: bool = False,
     out = check_output_dir(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     experiments = build_experiments(cfg, studies=studies)
-    executor = executor_for(jobs, ray, num_cpus=jobs, flight_timeout_s=flight_timeout_s)
+    executor = executor_for(jobs, ray, num_cpus=jobs, flight_timeout_s=flight_timeout_s,
+                            batch=BatchOptions(batch_size, batch_threads))
     print(f"decm-mj paper ({cfg.name}): {len(experiments)} runs on {executor.label} -> "
           f"{out.resolve()}", flush=True)
     records, run = run_experiments(experiments, out, executor, progress=progress)
