@@ -62,3 +62,24 @@ def test_the_solver_uses_the_lanes_for_its_default_discretization(metric):
     assert lanes_fit(K, m, 15, 2 * (6 * m) ** 2)
     assert not lanes_fit(K, m, LANES + 1, 2 * (6 * m) ** 2)
     assert not lanes_fit(K, 4, 9, 2 * 24 ** 2)  # a small degree: the buffers are too small
+
+
+def test_a_zero_pivot_is_not_positive_definite_and_raises_nothing():
+    """A W whose pivot is exactly zero (here W = 0 at every node: all metric coefficients
+    zero) gives E = inf in both kernels; the lanes kernel divided every lane's pivot and
+    raised ZeroDivisionError inside the compiled control step."""
+    metric = load_metric("own")
+    K = metric.exponents.shape[0]
+    kind, exps = metric.kind_code, metric.exponents
+    sc = np.zeros_like(pack_symmetric(metric.coeffs))
+    disc = Discretization.build(12, 15).packed()
+    m, n = 11, 66
+    x_star, x = np.array([1.0, 1.0, 0.1, 0.2, 0.0, 0.0]), np.array([1.5, 1.2, 0.0, 0.1, 0, 0])
+    mid, half = 0.5 * (x_star + x), 0.5 * (x - x_star)
+    a = np.zeros((m, 6))
+    E_lanes = energy_and_gradient_lanes(kind, exps, sc, disc, mid, half, a, np.zeros(n + 12),
+                                        np.zeros(lanes_scratch_size(K, m)))
+    E_node = energy_and_derivatives(kind, exps, sc, disc, mid, half, a, np.zeros(n + 12),
+                                    False, np.zeros((n, n)), np.zeros((n, n)),
+                                    np.zeros(gk.work_size(K, m)))
+    assert E_lanes == np.inf and E_node == np.inf

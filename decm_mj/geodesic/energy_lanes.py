@@ -161,7 +161,9 @@ def _ldl_solve(T) -> bool:
             if not d > 0.0:  # also catches NaN
                 ok = False
             T[R_L + 7 * j, jn] = d
-            T[R_DINV + j, jn] = 1.0 / d
+            # only a positive pivot is inverted: a zero one would raise ZeroDivisionError
+            # inside the compiled step (the per-node ldl_packed returns before dividing)
+            T[R_DINV + j, jn] = 1.0 / d if d > 0.0 else 0.0
         if not ok:
             return False
         for i in range(j + 1, 6):
