@@ -4,14 +4,20 @@ The stable Python API (docs/api.md) is exported here, every name imported on fir
 importing ``decm_mj`` loads none of numba, mujoco, torch, cvxpy or casadi. It registers the
 task suite's Gymnasium ids (``gymnasium.make("decm_mj/Task1-v1")``, docs/gymnasium.md) by
 their entry-point strings, which import nothing until an environment is made: now if
-Gymnasium is imported, else as soon as it is (without importing it).
+Gymnasium is imported, else as soon as it is (without importing it). It points numba's
+kernel cache at a folder of this version of the sources (:mod:`decm_mj.numba_cache`).
 """
 
 from __future__ import annotations
 
 import importlib
 
+from decm_mj.numba_cache import use_versioned_cache
 from decm_mj.version import __version__
+
+# numba's compiled kernels in a folder of this version of the sources (before any kernel
+# module is imported): its own cache misses a change of a called kernel's file
+use_versioned_cache()
 
 _LAZY = {
     "Metric": "decm_mj.ccm.metric",

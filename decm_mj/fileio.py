@@ -25,28 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
+from decm_mj.user_cache import CACHE_ENV as CACHE_ENV  # re-exported
+from decm_mj.user_cache import user_cache_dir as user_cache_dir
+
 PACKAGE_DIR = Path(__file__).resolve().parent
 PACKAGE_DATA_DIR = PACKAGE_DIR / "data"
-#: Environment variable that moves the user cache (plans, metrics, learned models, datasets).
-CACHE_ENV = "DECM_MJ_CACHE_DIR"
-
-
-def user_cache_dir(*parts: str) -> Path:
-    """The per-user cache directory (not created here), or a path inside it.
-
-    ``$DECM_MJ_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/decm-mj``, else
-    ``~/.cache/decm-mj``. Subdirectories: ``plans/`` (the plan cache), ``metric.npz``
-    (``decm-mj synth-ccm``), ``learned/`` (``decm-mj train``; ``models/`` before the rename,
-    still read by :func:`decm_mj.learning.user_learned_model`), ``datasets/``
-    (``decm-mj explore``).
-    """
-    root = os.environ.get(CACHE_ENV)
-    if root:
-        base = Path(root).expanduser()
-    else:
-        xdg = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-        base = Path(xdg).expanduser() / "decm-mj"
-    return base.joinpath(*parts)
 
 
 def _atomic(path: str | os.PathLike, write, suffix: str) -> Path:
