@@ -445,3 +445,22 @@ def test_the_run_s_first_line_reads_the_supervisor_s_own_block(metric):
     assert recovery_word(held.run_summary()) == "under recovery"
     never, _ = fly(decaying(30.0), np.tile(INSIDE, (200, 1)), metric)
     assert recovery_word(never.run_summary()) is None
+
+
+def test_a_recovery_beside_an_obstacle_keeps_its_rotors_clear_of_it():
+    """Task 3, a 10 N push straight up at 2 s: the vehicle is lifted to obstacle 1's height,
+    0.8 m to its left, and the recovery brakes at the tilt limit beside it on its way back
+    to the reference. With 0.05 m of clearance beyond the circumradius a rotor touched the
+    obstacle (crashed at 2.757 s); the recovery keeps 0.25 m and the flight ends ok, no
+    contact, at the goal."""
+    from decm_mj.experiments.flight import run_flight
+    from decm_mj.experiments.settings import RunSettings
+
+    s = run_flight(RunSettings(task="task3", law="cancel", duration=14.0, supervisor="on",
+                               disturbance="push",
+                               disturbance_options={"time": 2.0, "duration": 0.2,
+                                                    "magnitude": 10.0, "angle_deg": 90.0})
+                   ).rollout.summary
+    assert s["status"] == "ok" and not s["collided"], s["reason"]
+    assert s["min_clearance_m"] > 0.05 and s["final_position_error_m"] < 0.01
+    assert s["supervisor"]["takeovers"] >= 1 and s["supervisor"]["recovered"]

@@ -80,7 +80,7 @@ class RecoverySettings:
     attitude_damping: float = 0.8
     observer_bandwidth: float = 20.0
     min_lift: float = 0.3
-    clearance: float = 0.05
+    clearance: float = 0.25
     edge_clearance: float = 0.3
     avoid_deceleration: float = 8.0
     avoid_distance: float = 1.0
