@@ -15,7 +15,7 @@ PACKAGE_DIR = Path(__file__).resolve().parent.parent / "decm_mj"
 #: layer or lower. decm_mj/__init__.py (the public facade, lazy) is exempt.
 LAYERS = {
     "params": 0, "types": 0, "fileio": 0, "geometry": 0, "version": 0, "plugins": 0,
-    "task_files": 0,
+    "task_files": 0, "user_cache": 0, "numba_cache": 0,
     "dynamics": 1,
     "ccm": 2, "learning": 2,
     "geodesic": 3, "estimation": 3,
