@@ -18,7 +18,6 @@ user's business). Standard library only: nothing heavy is imported.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 import sys
@@ -26,6 +25,7 @@ import time
 from pathlib import Path
 
 from decm_mj.user_cache import user_cache_dir
+from decm_mj.version import source_digest
 
 #: numba's environment variable for its cache folder.
 NUMBA_ENV = "NUMBA_CACHE_DIR"
@@ -35,13 +35,9 @@ PACKAGE_DIR = Path(__file__).resolve().parent
 
 
 def sources_hash(package_dir: Path = PACKAGE_DIR) -> str:
-    """SHA-256 (hex, first 16 characters) of every ``*.py`` under ``package_dir``: their
-    paths relative to it and their bytes, in path order."""
-    h = hashlib.sha256()
-    for path in sorted(package_dir.rglob("*.py")):
-        h.update(path.relative_to(package_dir).as_posix().encode() + b"\0")
-        h.update(path.read_bytes() + b"\0")
-    return h.hexdigest()[:16]
+    """The first 16 hex characters of :func:`decm_mj.version.source_digest` of every
+    ``*.py`` under ``package_dir``."""
+    return source_digest(package_dir)[:16]
 
 
 def kernel_cache_dir(package_dir: Path = PACKAGE_DIR) -> Path:

@@ -59,6 +59,21 @@ def feature_values(kind: int, exps: np.ndarray, phi: float, vx: float,
 
 
 @numba.njit(cache=True, fastmath=False)
+def metric_value(kind: int, exps: np.ndarray, coeffs: np.ndarray, phi: float, vx: float,
+                 h: np.ndarray, hp: np.ndarray, hv: np.ndarray, W: np.ndarray) -> None:
+    """Fill W (6, 6) at one (phi, v_x), summed over the features in k order as
+    :func:`metric_eval` sums it (without dW). Scratch: h, hp, hv (K,). Numba kernel."""
+    feature_values(kind, exps, phi, vx, h, hp, hv)
+    K = exps.shape[0]
+    for i in range(6):
+        for j in range(6):
+            s0 = 0.0
+            for k in range(K):
+                s0 += h[k] * coeffs[k, i, j]
+            W[i, j] = s0
+
+
+@numba.njit(cache=True, fastmath=False)
 def metric_eval(kind: int, exps: np.ndarray, coeffs: np.ndarray, phi: float, vx: float,
                 W: np.ndarray, W_phi: np.ndarray, W_vx: np.ndarray) -> None:
     """Fill W, dW/dphi, dW/dv_x (each 6x6) at one (phi, v_x). Numba kernel."""

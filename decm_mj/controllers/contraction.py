@@ -73,7 +73,6 @@ from decm_mj.controllers.certificate_inputs import (
     SharedDefects,
     metric_norms,
     true_energies,
-    weighted_unmatched_defect,
 )
 from decm_mj.controllers.law import LAWS, clip_to_box, law_code
 from decm_mj.controllers.predictor import (
@@ -463,14 +462,9 @@ class ContractionController:
         m = min(n, len(self._end_of_hold))
         eoh[:m] = self._end_of_hold[:m]
         out["end_of_hold_excess"] = np.maximum(eoh, 0.0)
-        if self.shared_defects is None:
-            out["reference_defect"] = weighted_unmatched_defect(
-                self.metric, self.plant, self.reference, t + self._delay * control_dt,
-                self.learned_model)
-        else:
-            out["reference_defect"] = self.shared_defects.defect(
-                self.metric, self.plant, self.reference, t0, control_dt, n, self._delay,
-                self.learned_model)
+        defects = self.shared_defects or SharedDefects()  # the batch's, or this flight's own
+        out["reference_defect"] = defects.defect(self.metric, self.plant, self.reference, t0,
+                                                 control_dt, n, self._delay, self.learned_model)
         if self._predicting:
             x_ref_now = np.asarray(self.reference.sample(t)[0], dtype=float)
             out["energy_true"] = true_energies(self.metric, x_ref_now, x,

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from decm_mj.ccm.metric import Metric, feature_values
+from decm_mj.ccm.metric import Metric, metric_value
 from decm_mj.geodesic.linalg_kernels import cholesky_inplace
 from decm_mj.params import STATE_DIM, STATE_SET, Box
 
@@ -44,16 +44,10 @@ METRIC_COORDINATES = (2, 3)
 @numba.njit(cache=True)
 def margin_at_least(kind, exps, coeffs, phi, vx, shift, h, hp, hv, work) -> bool:
     """Whether W(phi, v_x) - shift I is positive definite (shift = alpha w_lower), i.e.
-    lambda_min(W) > shift. W is summed as in :func:`decm_mj.ccm.metric.metric_eval`.
+    lambda_min(W) > shift; W from :func:`decm_mj.ccm.metric.metric_value`.
     Scratch: h, hp, hv (K,), work (6, 6)."""
-    feature_values(kind, exps, phi, vx, h, hp, hv)
-    K = exps.shape[0]
+    metric_value(kind, exps, coeffs, phi, vx, h, hp, hv, work)
     for i in range(6):
-        for j in range(6):
-            s0 = 0.0
-            for k in range(K):
-                s0 += h[k] * coeffs[k, i, j]
-            work[i, j] = s0
         work[i, i] -= shift
     return cholesky_inplace(work)
 

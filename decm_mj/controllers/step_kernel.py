@@ -47,7 +47,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from decm_mj.ccm.metric import feature_values
+from decm_mj.ccm.metric import metric_value
 from decm_mj.controllers.law import clip_to_box, law_correction, rre_terms_layered
 from decm_mj.controllers.predictor import (
     P_LAG_BLEND,
@@ -169,18 +169,11 @@ def monotonic_ns(typingctx):
 def metric_solve(kind, exps, coeffs, x, g, h, hp, hv, W, out) -> bool:
     """out = W(x)^{-1} g = M(x) g (6,); False if W(x) is not positive definite.
 
-    W(x) = sum_k h_k(x) C_k summed in k order, the same operations as
-    :func:`decm_mj.ccm.metric.metric_eval` (which also forms dW/dx, not needed here).
+    W(x) from :func:`decm_mj.ccm.metric.metric_value` (the sum of
+    :func:`decm_mj.ccm.metric.metric_eval` without dW/dx).
     Scratch: h, hp, hv (K,), W (6, 6).
     """
-    feature_values(kind, exps, x[2], x[3], h, hp, hv)
-    K = exps.shape[0]
-    for i in range(6):
-        for j in range(6):
-            s0 = 0.0
-            for k in range(K):
-                s0 += h[k] * coeffs[k, i, j]
-            W[i, j] = s0
+    metric_value(kind, exps, coeffs, x[2], x[3], h, hp, hv, W)
     if not cholesky_inplace(W):
         return False
     cholesky_solve(W, g, out)

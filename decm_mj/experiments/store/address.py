@@ -19,7 +19,7 @@ from functools import cache
 from decm_mj.experiments.resolve import Flight
 from decm_mj.fileio import PACKAGE_DATA_DIR, PACKAGE_DIR, json_default, sha256_file
 from decm_mj.simulation.mjcf import MODEL_PATH, VEHICLE_PATH
-from decm_mj.version import __version__
+from decm_mj.version import __version__, source_digest
 
 #: Package sources outside these layers never change a flight's numbers: the code version
 #: hashes the layers a flight runs on (0-6) and the flight's own modules of layer 7.
@@ -34,13 +34,9 @@ _CODE_INCLUDED = tuple(f"experiments/{name}.py" for name in (
 def code_version() -> str:
     """SHA-256 (hex) of the package version and every Python source a flight runs (the
     layers up to the recording, and the flight's modules of ``experiments/``)."""
-    h = hashlib.sha256(__version__.encode())
-    for path in sorted(PACKAGE_DIR.rglob("*.py")):
-        rel = path.relative_to(PACKAGE_DIR).as_posix()
-        if rel.startswith(_CODE_EXCLUDED) and rel not in _CODE_INCLUDED:
-            continue
-        h.update(rel.encode() + b"\0" + path.read_bytes() + b"\0")
-    return h.hexdigest()
+    return source_digest(PACKAGE_DIR, prefix=__version__.encode(),
+                         include=lambda rel: (not rel.startswith(_CODE_EXCLUDED)
+                                              or rel in _CODE_INCLUDED))
 
 
 @cache
