@@ -26,7 +26,9 @@ Sections:
   time per sample by Newton steps; with ``--before DIR`` (an older checkout, e.g. ``git
   archive <commit> | tar -x -C DIR``) the same replay on that code in a subprocess, and
   whether its commands are bitwise these; and the parts: the gradient-only energy per node
-  and in SIMD lanes, the 66 x 66 triangular solves, the Hessian with its factorization.
+  and in SIMD lanes, the 66 x 66 triangular solves (both, as ``cholesky_solve``; the
+  decrement's forward substitution alone, what a converged sample runs; both with the
+  Newton step), the Hessian with its factorization.
 
 The machine may be shared: the load average is printed with the numbers.
 """
@@ -269,6 +271,7 @@ def _parts(controller, numba, np) -> None:
     """The parts of a solve, each in a compiled loop on one warm-started geodesic."""
     from decm_mj.geodesic import energy_kernels as ek
     from decm_mj.geodesic import energy_lanes as el
+    from decm_mj.geodesic import kernels as gk
     from decm_mj.geodesic import linalg_kernels as lk
 
     @numba.njit
@@ -293,6 +296,21 @@ def _parts(controller, numba, np) -> None:
         for _ in range(reps):
             lk.cholesky_solve(L, b, out)
             s += out[0]
+        return s
+
+    @numba.njit
+    def decrement(reps, L, recip, g, y):
+        s = 0.0
+        for _ in range(reps):
+            s += gk._decrement(L, recip, g, y)
+        return s
+
+    @numba.njit
+    def decrement_and_step(reps, L, recip, g, y):
+        s = 0.0
+        for _ in range(reps):
+            s += gk._decrement(L, recip, g, y)
+            gk._newton_step(L, recip, y)
         return s
 
     @numba.njit
@@ -333,8 +351,14 @@ def _parts(controller, numba, np) -> None:
     print(f"  parts (us, best of 5; {disc.shape[0]} nodes, degree {m + 1}):")
     print(f"    energy + gradient, per node     {best(per_node, *geo, Hg, Hc, work):8.2f}")
     print(f"    energy + gradient, in lanes     {best(in_lanes, *geo, lanes):8.2f}")
+    recip = 1.0 / np.diag(L)
     print(f"    triangular solves 66 x 66       "
-          f"{best(solves, L, np.ones(n), np.zeros(n), reps=20000):8.2f}")
+          f"{best(solves, L, np.ones(n), np.zeros(n), reps=20000):8.2f}   (cholesky_solve)")
+    print(f"    decrement (forward only)        "
+          f"{best(decrement, L, recip, np.ones(n), np.zeros(n), reps=20000):8.2f}"
+          "   (what a converged sample solves)")
+    print(f"    decrement + Newton step         "
+          f"{best(decrement_and_step, L, recip, np.ones(n), np.zeros(n), reps=20000):8.2f}")
     print(f"    Hessian + factorization         "
           f"{best(factorize, *geo, Hg, Hc, work, np.zeros((n, n)), reps=300):8.2f}"
           "   (once per 500 solves or a failed step)")

@@ -554,6 +554,33 @@ def test_old_factors_are_recomputed(metric):
     assert total >= len(x) // 11
 
 
+def test_decrement_and_newton_step_match_a_dense_solve():
+    """The solver's convergence test uses only the forward substitution: the decrement
+    |L^{-1} g|^2 and, when a step is taken, the step -L^{-T} L^{-1} g; both against numpy's
+    dense solve on a badly scaled 66 x 66 Hessian."""
+    rng = np.random.default_rng(7)
+    n = 66
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    H = (Q * np.logspace(-4, 3, n)) @ Q.T
+    H = 0.5 * (H + H.T)
+    g = rng.standard_normal(n)
+    factor = H.copy()
+    assert lk.cholesky_inplace(factor)
+    recip = np.empty(n)
+    lk.lower_reciprocals(factor, recip)
+    np.testing.assert_array_equal(recip, 1.0 / np.diag(factor))
+    y = np.empty(n)
+    dec = gk._decrement(factor, recip, g, y)
+    exact = np.linalg.solve(H, g)
+    assert dec == pytest.approx(g @ exact, rel=1e-9)
+    np.testing.assert_allclose(y, np.linalg.solve(np.tril(factor), g), rtol=1e-10, atol=1e-12)
+    gk._newton_step(factor, recip, y)
+    np.testing.assert_allclose(y, -exact, rtol=1e-8, atol=1e-8 * np.abs(exact).max())
+    for i in (0, 1, 17, n):
+        assert lk.dot_prefix(factor[min(i, n - 1)], g, i) == pytest.approx(
+            factor[min(i, n - 1), :i] @ g[:i], rel=1e-12, abs=1e-15)
+
+
 @numba.njit(cache=True)
 def _solve_sequence(args, x_star, x, tol, max_iter, max_age, coef, factor, work, out,
                     istate, energies):

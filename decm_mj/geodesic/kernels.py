@@ -22,7 +22,8 @@ Arguments shared by the kernels (the "solver arrays"):
   place to the solution);
 * ``factor`` (6m, 6m): lower Cholesky factor of the energy Hessian at the point where it
   was last computed (state, reused across solves: chord Newton);
-* ``work`` (:func:`work_size`,): scratch;
+* ``work`` (:func:`work_size`,): scratch, but for its last 6m floats: the reciprocals of
+  the factor's diagonal (state, kept with ``factor``);
 * ``out`` (OUT_SIZE,): results, float (indices OUT_*);
 * ``istate`` (ISTATE_SIZE,): int64 state and counters (indices IST_*).
 
@@ -35,8 +36,10 @@ Algorithm of :func:`solve_geodesic_kernel` (chord Newton with safeguards):
    ``max_factor_age`` solves), compute the exact Hessian and factor it; if it is not
    positive definite, factor H + mu I with the smallest sufficient mu (falling back to
    the Gauss-Newton Hessian) and mark the factor as modified.
-3. Iterate: step = -H^{-1} grad with the current factor, Newton decrement
-   dec = -grad . step. Converged when dec <= tol * E and the factor is of an unmodified
+3. Iterate: the Newton decrement dec = grad^T H^{-1} grad = |L^{-1} grad|^2 from the
+   forward substitution with the current factor H = L L^T alone (the reciprocals of its
+   diagonal are kept with it); the backward substitution, step = -H^{-1} grad, runs only
+   when a step is taken. Converged when dec <= tol * E and the factor is of an unmodified
    exact Hessian (computed here or reused). A full step that decreases E by at least 1/4
    of dec is accepted. Otherwise, or when the decrement did not contract by the factor
    CONTRACTION since the last step, or when a small decrement comes from a modified
@@ -61,7 +64,12 @@ from decm_mj.geodesic.energy_kernels import (
     energy_and_derivatives,
 )
 from decm_mj.geodesic.energy_lanes import energy_and_gradient_lanes, lanes_fit
-from decm_mj.geodesic.linalg_kernels import SYM_STRIDE, cholesky_inplace, cholesky_solve
+from decm_mj.geodesic.linalg_kernels import (
+    SYM_STRIDE,
+    cholesky_inplace,
+    dot_prefix,
+    lower_reciprocals,
+)
 
 STATE_DIM = 6
 
@@ -95,9 +103,10 @@ _MAX_HALVINGS = 30
 
 
 def work_size(n_features: int, n_free: int) -> int:
-    """Length of the scratch buffer for K features and m = D - 1 coefficient vectors."""
+    """Length of the work buffer for K features and m = D - 1 coefficient vectors (the
+    scratch, then the 6m reciprocals of the factor's diagonal)."""
     n = STATE_DIM * n_free
-    return 9 * n_features + NODE_SCRATCH + 4 * n + 24 + 2 * n * n + 12
+    return 9 * n_features + NODE_SCRATCH + 4 * n + 24 + 2 * n * n + 12 + n
 
 
 @numba.njit(cache=True)
@@ -150,11 +159,14 @@ def _factor_hessian(kind, exps, sym_coeffs, disc, mid, half, a, grad, factor, H_
 
 
 @numba.njit(cache=True)
-def _refactor(kind, exps, sym_coeffs, disc, mid, half, a, grad, factor, H_gn, H_c,
+def _refactor(kind, exps, sym_coeffs, disc, mid, half, a, grad, factor, recip, H_gn, H_c,
               node_work, istate) -> float:
-    """:func:`_factor_hessian` at a, recording the factor's state in istate; returns E."""
+    """:func:`_factor_hessian` at a, recording the factor's state in istate and the
+    reciprocals of its diagonal in recip (n,); returns E."""
     E, ok, exact = _factor_hessian(kind, exps, sym_coeffs, disc, mid, half, a, grad, factor,
                                    H_gn, H_c, node_work)
+    if ok:
+        lower_reciprocals(factor, recip)
     istate[IST_FACTORIZATIONS] += 1
     istate[IST_FACTOR_AGE] = 0
     istate[IST_HAS_FACTOR] = 1 if ok else 0
@@ -163,15 +175,32 @@ def _refactor(kind, exps, sym_coeffs, disc, mid, half, a, grad, factor, H_gn, H_
 
 
 @numba.njit(cache=True)
-def _decrement(factor, grad, step) -> float:
-    """step = -H^{-1} grad with the factored H; returns the Newton decrement -grad . step."""
+def _decrement(factor, recip, grad, y) -> float:
+    """The Newton decrement grad^T H^{-1} grad = |y|^2 with y = L^{-1} grad (the forward
+    substitution alone, into y) for the factored H = L L^T; recip (n,) holds 1 / L_ii.
+    :func:`_newton_step` turns y into the step when the solve takes one."""
     n = grad.shape[0]
-    cholesky_solve(factor, grad, step)
     dec = 0.0
     for i in range(n):
-        step[i] = -step[i]
-        dec -= grad[i] * step[i]
+        yi = (grad[i] - dot_prefix(factor[i], y, i)) * recip[i]
+        y[i] = yi
+        dec += yi * yi
     return dec
+
+
+@numba.njit(cache=True)
+def _newton_step(factor, recip, y) -> None:
+    """y <- -L^{-T} y (in place): with y = L^{-1} grad from :func:`_decrement`, the Newton
+    step -H^{-1} grad (the backward substitution in axpy form along the rows of L)."""
+    n = y.shape[0]
+    for i in range(n - 1, -1, -1):
+        row = factor[i]
+        xi = y[i] * recip[i]
+        y[i] = xi
+        for k in range(i):
+            y[k] -= row[k] * xi
+    for i in range(n):
+        y[i] = -y[i]
 
 
 @numba.njit(cache=True)
@@ -211,6 +240,7 @@ def solve_geodesic_kernel(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter
     lanes = work[o:o + 2 * n * n]  # the Hessian buffers: a gradient-only evaluation's scratch
     mid = work[o + 2 * n * n:o + 2 * n * n + 6]
     half = work[o + 2 * n * n + 6:o + 2 * n * n + 12]
+    recip = work[o + 2 * n * n + 12:o + 2 * n * n + 12 + n]  # 1 / diag(factor), kept with it
     _begin(x_star, x, max_factor_age, mid, half, out, istate)
     E = _start_energy(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full, a_t, grad_t,
                       line_check, H_gn, H_c, node_work, istate, lanes)
@@ -221,11 +251,11 @@ def solve_geodesic_kernel(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter
         fresh = False  # whether the factor was computed at the current iterate
         if istate[IST_HAS_FACTOR] == 0:
             E = _refactor(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full, factor,
-                          H_gn, H_c, node_work, istate)
+                          recip, H_gn, H_c, node_work, istate)
             fresh = True
         dec_prev = np.inf
         while istate[IST_HAS_FACTOR] == 1:
-            dec = _decrement(factor, grad, step)
+            dec = _decrement(factor, recip, grad, step)  # step holds L^{-1} grad
             small = dec <= tol * E
             if small and istate[IST_FACTOR_EXACT] == 1:
                 converged = True
@@ -236,10 +266,11 @@ def solve_geodesic_kernel(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter
                 # a modified Hessian's small decrement certifies nothing, and chord steps
                 # that stopped contracting need a new Hessian: refactor here
                 E = _refactor(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full,
-                              factor, H_gn, H_c, node_work, istate)
+                              factor, recip, H_gn, H_c, node_work, istate)
                 fresh = True
                 dec_prev = np.inf
                 continue
+            _newton_step(factor, recip, step)
             _trial_point(coef, step, 1.0, a_t)
             E_t = _energy(kind, exps, sym_coeffs, disc, mid, half, a_t, grad_t, H_gn, H_c,
                           node_work, lanes)
@@ -247,7 +278,7 @@ def solve_geodesic_kernel(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter
             if not E_t <= E - need:
                 if not fresh:  # the reused factor is too far off: refactor and retry
                     E = _refactor(kind, exps, sym_coeffs, disc, mid, half, coef, grad_full,
-                                  factor, H_gn, H_c, node_work, istate)
+                                  factor, recip, H_gn, H_c, node_work, istate)
                     fresh = True
                     dec_prev = np.inf
                     continue

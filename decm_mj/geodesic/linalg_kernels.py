@@ -199,9 +199,28 @@ def cholesky_solve(L: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
             out[k] -= row[k] * xi
 
 
+@numba.njit(cache=True)
+def lower_reciprocals(L: np.ndarray, recip: np.ndarray) -> None:
+    """recip[i] = 1 / L[i, i] for the (n, n) factor L (multiplications in the
+    substitutions instead of divisions)."""
+    for i in range(L.shape[0]):
+        recip[i] = 1.0 / L[i, i]
+
+
+@numba.njit(cache=True, fastmath=_FAST)
+def dot_prefix(row: np.ndarray, y: np.ndarray, i: int) -> float:
+    """sum_{k < i} row[k] y[k]: the dot product of a forward substitution, summed in SIMD
+    lanes (reassociation and fused multiply-adds allowed: the order is the compiler's, the
+    same on every call of one build on one CPU)."""
+    acc = 0.0
+    for k in range(i):
+        acc += row[k] * y[k]
+    return acc
+
 
 __all__ = [
     "N_SYM", "SYM_INDEX", "SYM_STRIDE", "UPPER_I", "UPPER_J", "cholesky_inplace",
-    "cholesky_solve", "contract_packed", "ldl_packed", "ldl_solve", "outer_packed",
+    "cholesky_solve", "contract_packed", "dot_prefix", "ldl_packed", "ldl_solve",
+    "lower_reciprocals", "outer_packed",
     "pack_symmetric", "quadratic_forms", "sym_matvec",
 ]
