@@ -68,17 +68,41 @@ def robust_term(norm_phi1: float, eeb: float, layer: float) -> float:
 
 
 @numba.njit(cache=True)
+def rre_scalars(Mgs1: np.ndarray, Mgs0: np.ndarray, f_x: np.ndarray, B: np.ndarray,
+                u_ref: np.ndarray, d_check: np.ndarray, xdot_ref: np.ndarray,
+                eeb: float, rate: float, energy: float,
+                layer: float) -> tuple[float, float, float]:
+    """(phi0, phi1[0], phi1[1]) of :func:`rre_terms_layered` without arrays: the products
+    with B and the dot products as loops in index order (no BLAS call, no allocation: the
+    control step's form)."""
+    p0 = 0.0
+    p1 = 0.0
+    for i in range(6):
+        p0 += B[i, 0] * Mgs1[i]
+        p1 += B[i, 1] * Mgs1[i]
+    w0 = u_ref[0] + d_check[0]
+    w1 = u_ref[1] + d_check[1]
+    flow = 0.0  # (M(x) gs1)^T (f(x) + B (u* + d_check))
+    ref = 0.0  # (M(x*) gs0)^T xdot*
+    for i in range(6):
+        flow += Mgs1[i] * (f_x[i] + (B[i, 0] * w0 + B[i, 1] * w1))
+        ref += Mgs0[i] * xdot_ref[i]
+    norm_phi1 = np.sqrt(p0 * p0 + p1 * p1)
+    return flow + robust_term(norm_phi1, eeb, layer) - ref + rate * energy, p0, p1
+
+
+@numba.njit(cache=True)
 def rre_terms_layered(Mgs1: np.ndarray, Mgs0: np.ndarray, f_x: np.ndarray, B: np.ndarray,
                       u_ref: np.ndarray, d_check: np.ndarray, xdot_ref: np.ndarray,
                       eeb: float, rate: float, energy: float,
                       layer: float) -> tuple[float, np.ndarray]:
     """:func:`rre_terms` with the robust term of :func:`robust_term` (``layer`` 0: the
-    paper's, bitwise)."""
-    phi1 = B.T @ Mgs1
-    xdot_check = f_x + B @ (u_ref + d_check)
-    norm_phi1 = np.sqrt(phi1[0] * phi1[0] + phi1[1] * phi1[1])
-    phi0 = (Mgs1 @ xdot_check + robust_term(norm_phi1, eeb, layer) - Mgs0 @ xdot_ref
-            + rate * energy)
+    paper's, bitwise); computed by :func:`rre_scalars`."""
+    phi0, p0, p1 = rre_scalars(Mgs1, Mgs0, f_x, B, u_ref, d_check, xdot_ref, eeb, rate,
+                               energy, layer)
+    phi1 = np.empty(2)
+    phi1[0] = p0
+    phi1[1] = p1
     return phi0, phi1
 
 
@@ -96,14 +120,33 @@ def rre_terms(Mgs1: np.ndarray, Mgs0: np.ndarray, f_x: np.ndarray, B: np.ndarray
 
 
 @numba.njit(cache=True)
+def min_norm_scalars(phi0: float, p0: float, p1: float) -> tuple[float, float]:
+    """k* = (k0, k1) of eq:qp-robust for phi1 = (p0, p1): 0 if phi0 <= 0 else
+    -phi0 phi1 / ||phi1||^2."""
+    n2 = p0 * p0 + p1 * p1
+    if phi0 > 0.0 and n2 > 0.0:
+        return -phi0 * p0 / n2, -phi0 * p1 / n2
+    return 0.0, 0.0
+
+
+@numba.njit(cache=True)
 def min_norm_correction(phi0: float, phi1: np.ndarray) -> np.ndarray:
     """k* of eq:qp-robust: 0 if phi0 <= 0 else -phi0 phi1 / ||phi1||^2, (2,)."""
-    k = np.zeros(2)
-    n2 = phi1[0] * phi1[0] + phi1[1] * phi1[1]
-    if phi0 > 0.0 and n2 > 0.0:
-        k[0] = -phi0 * phi1[0] / n2
-        k[1] = -phi0 * phi1[1] / n2
+    k = np.empty(2)
+    k[0], k[1] = min_norm_scalars(phi0, phi1[0], phi1[1])
     return k
+
+
+@numba.njit(cache=True)
+def correction_scalars(law: int, phi0: float, p0: float, p1: float, e0: float,
+                       e1: float) -> tuple[float, float]:
+    """(u - u*) of :func:`law_correction` for phi1 = (p0, p1) and the estimate's excess
+    e = d_check - d_ref (N), as two floats."""
+    if law == LAW_MIN_NORM:
+        return min_norm_scalars(phi0, p0, p1)
+    phi0_nominal = phi0 - (p0 * e0 + p1 * e1)
+    k0, k1 = min_norm_scalars(phi0_nominal, p0, p1)
+    return k0 - e0, k1 - e1
 
 
 @numba.njit(cache=True)
@@ -116,14 +159,9 @@ def law_correction(law: int, phi0: float, phi1: np.ndarray, d_check: np.ndarray,
     phi0(d_ref) = phi0 - phi1^T (d_check - d_ref) (phi0 evaluated with d_check, as
     :func:`rre_terms` returns it). d_check, d_ref (2,) N.
     """
-    if law == LAW_MIN_NORM:
-        return min_norm_correction(phi0, phi1)
-    e0 = d_check[0] - d_ref[0]
-    e1 = d_check[1] - d_ref[1]
-    phi0_nominal = phi0 - (phi1[0] * e0 + phi1[1] * e1)
-    k = min_norm_correction(phi0_nominal, phi1)
-    k[0] = k[0] - e0
-    k[1] = k[1] - e1
+    k = np.empty(2)
+    k[0], k[1] = correction_scalars(law, phi0, phi1[0], phi1[1], d_check[0] - d_ref[0],
+                                    d_check[1] - d_ref[1])
     return k
 
 

@@ -48,7 +48,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from decm_mj.ccm.metric import metric_value
-from decm_mj.controllers.law import clip_to_box, law_correction, rre_terms_layered
+from decm_mj.controllers.law import correction_scalars, rre_scalars
 from decm_mj.controllers.predictor import (
     P_LAG_BLEND,
     P_LAG_GAIN,
@@ -212,22 +212,31 @@ def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot
     if not metric_solve(kind, exps, coeffs, x_ref, gs0, h, hp, hv, W, Mgs0):
         return False
     planar_drift_kernel(x, gravity, f_x)
-    phi0, phi1 = rre_terms_layered(Mgs1, Mgs0, f_x, B, u_ref, d_check, xdot_ref, eeb, rate,
-                                   energy, layer)
-    k = law_correction(law, phi0, phi1, d_check, d_ref)
-    u = u_ref + k
+    phi0, p0, p1 = rre_scalars(Mgs1, Mgs0, f_x, B, u_ref, d_check, xdot_ref, eeb, rate,
+                               energy, layer)
+    k0, k1 = correction_scalars(law, phi0, p0, p1, d_check[0] - d_ref[0],
+                                d_check[1] - d_ref[1])
+    u0 = u_ref[0] + k0
+    u1 = u_ref[1] + k1
     saturated = False
-    if clip:
-        u, saturated = clip_to_box(u, u_min, u_max)
-    value = phi0 + phi1[0] * (u[0] - u_ref[0]) + phi1[1] * (u[1] - u_ref[1])
-    out[0] = u[0]
-    out[1] = u[1]
+    if clip:  # clip_to_box on two floats
+        if u0 < u_min[0]:
+            u0, saturated = u_min[0], True
+        elif u0 > u_max[0]:
+            u0, saturated = u_max[0], True
+        if u1 < u_min[1]:
+            u1, saturated = u_min[1], True
+        elif u1 > u_max[1]:
+            u1, saturated = u_max[1], True
+    value = phi0 + p0 * (u0 - u_ref[0]) + p1 * (u1 - u_ref[1])
+    out[0] = u0
+    out[1] = u1
     out[2] = phi0
     out[3] = 1.0 if saturated else 0.0
     out[4] = 1.0 if value <= 1e-9 * max(1.0, abs(phi0)) else 0.0
     for i in range(6):
         out[5 + i] = Mgs1[i]
-    out[11] = phi0 + phi1[0] * (u_last[0] - u_ref[0]) + phi1[1] * (u_last[1] - u_ref[1])
+    out[11] = phi0 + p0 * (u_last[0] - u_ref[0]) + p1 * (u_last[1] - u_ref[1])
     return True
 
 
