@@ -84,11 +84,59 @@ def sha256_file(path: str | os.PathLike | None) -> str | None:
     return h.hexdigest()
 
 
-def git_commit() -> str | None:
-    """The commit of the checkout that holds the package, or None (installed copy, no git)."""
+def git_commit(root: str | os.PathLike = PACKAGE_DIR.parent) -> str | None:
+    """The commit of the checkout that holds the package (``root``: its folder), or None
+    (installed copy, no git). Read from the repository's files (HEAD, the ref, packed-refs;
+    worktrees too) without starting a process; anything else is asked of ``git rev-parse``."""
+    commit = _head_from_files(Path(root))
+    if commit is not None:
+        return commit
     try:
-        out = subprocess.run(["git", "-C", str(PACKAGE_DIR.parent), "rev-parse", "HEAD"],
+        out = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"],
                              capture_output=True, text=True, timeout=5, check=False)
     except (OSError, subprocess.SubprocessError):
         return None
     return (out.stdout.strip() or None) if out.returncode == 0 else None
+
+
+def _is_object_id(text: str) -> bool:
+    return len(text) in (40, 64) and all(c in "0123456789abcdef" for c in text)
+
+
+def _head_from_files(root: Path) -> str | None:
+    """HEAD's commit of the repository whose work tree is ``root`` (its ``.git`` folder, or a
+    worktree's ``.git`` file), or None where the files do not say it plainly."""
+    try:
+        dot_git = root / ".git"
+        if dot_git.is_file():  # a linked worktree: "gitdir: <path>"
+            line = dot_git.read_text().strip()
+            if not line.startswith("gitdir: "):
+                return None
+            git_dir = (root / line[len("gitdir: "):]).resolve()
+        elif dot_git.is_dir():
+            git_dir = dot_git
+        else:
+            return None
+        head = (git_dir / "HEAD").read_text().strip()
+        if _is_object_id(head):
+            return head  # detached
+        if not head.startswith("ref: refs/"):
+            return None
+        ref = head[len("ref: "):]
+        common = git_dir
+        if (git_dir / "commondir").is_file():
+            common = (git_dir / (git_dir / "commondir").read_text().strip()).resolve()
+        for folder in dict.fromkeys((git_dir, common)):
+            loose = folder / ref
+            if loose.is_file():
+                value = loose.read_text().strip()
+                return value if _is_object_id(value) else None
+        packed = common / "packed-refs"
+        if packed.is_file():
+            for line in packed.read_text().splitlines():
+                parts = line.split(" ")
+                if len(parts) == 2 and parts[1] == ref and _is_object_id(parts[0]):
+                    return parts[0]
+    except (OSError, UnicodeDecodeError):
+        return None
+    return None

@@ -201,3 +201,49 @@ def test_a_batch_that_raises_flies_its_flights_alone(monkeypatch):
         alone = fly_job(resolve(f.settings), "none")["summary"]
         assert out[i]["summary"]["final_position_error_m"] == alone["final_position_error_m"]
         assert out[i]["summary"]["cost_J"] == alone["cost_J"]
+
+
+def test_flights_of_one_plan_in_a_batch_load_it_once(monkeypatch):
+    """A batch job loads a cached plan once for the flights of its identity (task2's own
+    plan besides), and its flights equal the same flights flown alone."""
+    from decm_mj.experiments.resolve import PlanRequest
+    from decm_mj.experiments.store.worker import fly_job
+
+    flights = _short(3) + [resolve(RunSettings(task="task2", duration=0.2, seed=9))]
+    for f in flights:
+        f.plan_request.make()  # in the cache, as the driver leaves them
+    made = []
+    real = PlanRequest.make
+
+    def make(self, **kwargs):
+        made.append(self.identity)
+        return real(self, **kwargs)
+
+    monkeypatch.setattr(PlanRequest, "make", make)
+    out = dict(batches.fly_batch_job([(i, f, "none") for i, f in enumerate(flights)], 1))
+    assert sorted(made) == sorted({f.plan_request.identity for f in flights})
+    assert len(made) == 2
+    monkeypatch.setattr(PlanRequest, "make", real)
+    for i, f in enumerate(flights):
+        alone = fly_job(resolve(f.settings), "none")["summary"]
+        for key in ("status", "cost_J", "final_position_error_m", "min_clearance_m"):
+            assert out[i]["summary"][key] == alone[key], key
+
+
+def test_the_worst_flights_are_recorded_in_a_batch_too(monkeypatch, tmp_path):
+    """The report's worst flights, flown again to record them, fly with the campaign's
+    batches: their rows keep the batched worker and every comparable column."""
+    from decm_mj.experiments.campaign import readme
+
+    monkeypatch.setattr(readme, "WORST_FLIGHTS", 2)
+    spec = {"name": "worst", "base": {"task": "task1", "duration": 0.2, "start_noise": 0.2},
+            "grid": {"seed": [0, 1, 2]}}
+    first = run_campaign(spec, tmp_path / "plain", inline=True, batch_size=4, record="none",
+                         report=False, progress=False, log=lambda *_: None)
+    table = run_campaign(spec, tmp_path / "worst", inline=True, batch_size=4,
+                         record="failed", progress=False, log=lambda *_: None)
+    rows = table.to_pylist()
+    recorded = [r for r in rows if r["recording"]]
+    assert len(recorded) == 2
+    assert all(r["worker"].endswith(BATCHED) for r in rows)
+    assert set(_differing(first, table)) <= {"recording"}  # the files, nothing flown

@@ -34,7 +34,7 @@ from decm_mj.experiments.campaign.spec import (
     expand,
 )
 from decm_mj.experiments.store.address import code_version
-from decm_mj.experiments.store.batches import BatchOptions
+from decm_mj.experiments.store.batches import NO_BATCHES, BatchOptions
 from decm_mj.experiments.store.driver import fly_store
 from decm_mj.experiments.store.executors import PoolExecutor, executor_for
 from decm_mj.experiments.store.lock import StoreLock
@@ -189,7 +189,7 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
         except PluginError as exc:
             raise SpecError(str(exc)) from None
         if report and record != "none" and not run.interrupted:
-            run = _record_worst(out, flights, run, workers, inline, log)
+            run = _record_worst(out, flights, run, workers, inline, log, batch)
         table = run.table
         if campaign.variants and table is not None:
             table = with_variant_column(out, table, campaign)
@@ -212,9 +212,11 @@ def run_campaign(spec: str | os.PathLike | Mapping, out_dir: str | os.PathLike, 
         return table
 
 
-def _record_worst(out: Path, flights, run, workers: int, inline: bool, log):
-    """Record the worst flights that have no recording yet (a few flights, on local workers;
-    deterministic, so their rows do not change): the report links them."""
+def _record_worst(out: Path, flights, run, workers: int, inline: bool, log,
+                  batch: BatchOptions = NO_BATCHES):
+    """Record the worst flights that have no recording yet (a few flights, on local workers,
+    with the campaign's batches; deterministic, so their rows do not change): the report
+    links them."""
     from decm_mj.experiments.campaign.readme import WORST_FLIGHTS, worst_flights
     from decm_mj.experiments.store.driver import fly_pending, write_results
     from decm_mj.experiments.store.executors import InlineExecutor
@@ -224,7 +226,8 @@ def _record_worst(out: Path, flights, run, workers: int, inline: bool, log):
     if not worst:
         return run
     log(f"recording the {len(worst)} worst flights for the report")
-    executor = InlineExecutor() if inline else PoolExecutor(min(workers, len(worst)))
+    executor = (InlineExecutor(batch) if inline
+                else PoolExecutor(min(workers, len(worst)), batch=batch))
     try:
         with executor:
             fly_pending(out, flights, run.addresses, worst, run.rows,

@@ -129,7 +129,8 @@ def fly_work(batch: Sequence[FlightJob], threads: int,
 def fly_batch_job(batch: Sequence[FlightJob], threads: int,
                   plan_files: Mapping[str, bytes] | None = None) -> list[tuple[int, dict]]:
     """Set every flight of ``batch`` up (:func:`~decm_mj.experiments.flight.set_up`; a
-    flight that fails gets its error), fly them together
+    flight that fails gets its error; flights of one plan identity share the plan once it
+    was loaded from the cache, as loading it again would give), fly them together
     (:func:`~decm_mj.experiments.batch_flights.fly_set_up`, ``threads`` MuJoCo batches at
     once) and return each flight's result (its files made here). A flight's
     ``total_wall_time_s`` and ``wall_time_s`` are its share of the job's wall time by
@@ -144,9 +145,14 @@ def fly_batch_job(batch: Sequence[FlightJob], threads: int,
     install_plans(plan_files)
     out: dict[int, dict] = {}
     setups, members = [], []
+    loaded: dict[tuple, object] = {}  # plan identity -> a Plan loaded from the cache
     for i, flight, record in batch:
         try:
-            setups.append(set_up(flight, None, warm=False))
+            setup = set_up(flight, None, warm=False,
+                           plan=loaded.get(flight.plan_request.identity))
+            if setup.plan.hit and setup.plan.reference_hit:  # what a load again would give
+                loaded[flight.plan_request.identity] = setup.plan
+            setups.append(setup)
             members.append((i, flight, record))
         except Exception as exc:
             out[i] = job_result(None, error_text(exc), {}, tic)
