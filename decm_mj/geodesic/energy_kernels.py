@@ -198,12 +198,19 @@ def _node_gradient(disc, jn, m, cw, t, hp, hv, q, z, grad) -> None:
     """Add node jn's terms (weight cw, parameter t) to grad: dE/da (6m) and the endpoint
     partials dE/dx*, dE/dx, from z = W^{-1} g and the quadratic forms q (K,) with the
     feature derivatives hp, hv (K,)."""
-    n = 6 * m
     dy2 = 0.0  # de/dphi = -z^T W_phi z
     dy3 = 0.0  # de/dv_x = -z^T W_vx z
     for k in range(hp.shape[0]):
         dy2 -= hp[k] * q[k]
         dy3 -= hv[k] * q[k]
+    node_gradient_terms(disc, jn, m, cw, t, dy2, dy3, z, grad)
+
+
+@numba.njit(cache=True, inline="always")
+def node_gradient_terms(disc, jn, m, cw, t, dy2, dy3, z, grad) -> None:
+    """:func:`_node_gradient` from de/dphi = dy2 and de/dv_x = dy3 (the sums over the
+    features, in k order, done by the caller)."""
+    n = 6 * m
     for k in range(m):
         p = cw * disc[jn, 2 + k]
         qb = cw * disc[jn, 2 + m + k]

@@ -4,16 +4,17 @@
 :func:`decm_mj.geodesic.energy_kernels.energy_and_derivatives` computes without the Hessian
 (E, dE/da and the endpoint partials), bitwise the same. The per-node work of that kernel
 (the curve point and tangent, the feature power tables, the features and their first
-derivatives, the LDL^T factorization of W and the solve z = W^{-1} g) is a chain of
+derivatives, the metric contraction W = sum_k h_k C_k, the LDL^T factorization of W, the
+solve z = W^{-1} g and the quadratic forms z^T C_k z with their sums against the feature
+derivatives) is a chain of
 dependent scalar operations per node; here each quantity is held for all nodes at once
 (rows of one (rows, 16) array: up to 16 nodes, the unused lanes copies of the last node;
 constant row offsets, so the compiler sees which rows a loop touches) and every loop's
 innermost index is the node, so the compiler runs 4 or 8 nodes per vector instruction.
 Each node gets exactly the operations of the per-node kernel in the same order (IEEE
 arithmetic is elementwise; these loops carry no fast-math flags), so each node's values are
-the same floats. What sums over nodes (E, the gradient) and the kernels compiled with
-fast-math flags (the metric contraction ``contract_packed``, the quadratic forms) stay per
-node, called as the per-node kernel calls them, in node order.
+the same floats. What sums over nodes (E, the gradient) stays per node, in node order, with
+the per-node kernel's own code (``node_gradient_terms``).
 
 The scratch (:func:`lanes_scratch_size` floats) is passed by the caller: the solver hands
 over its Hessian buffers, which a gradient-only evaluation does not use.
@@ -24,22 +25,17 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from decm_mj.geodesic.energy_kernels import TABLE_SIZE, _node_gradient
-from decm_mj.geodesic.linalg_kernels import (
-    SYM_INDEX,
-    SYM_STRIDE,
-    contract_packed,
-    outer_packed,
-    quadratic_forms,
-)
+from decm_mj.geodesic.energy_kernels import TABLE_SIZE, node_gradient_terms
+from decm_mj.geodesic.linalg_kernels import N_SYM, SYM_INDEX, SYM_STRIDE
 
 #: Power-table entries per node (energy_kernels.TABLE_SIZE: exponents up to 12).
 _TABLE = TABLE_SIZE
 #: Lanes: the nodes of one evaluation (more nodes take the per-node kernel).
 LANES = 16
 # rows of the lane array (each LANES floats): the curve point y and tangent g, sin and cos,
-# the three power tables, W (packed), L (6 x 6, row 6 i + j), 1/d, z, e, the node's t; then
-# the features h, hp, hv (K rows each) and the basis P, Q (m rows each)
+# the three power tables, W (packed), L (6 x 6, row 6 i + j), 1/d, z, e, the node's t, the
+# products z_i z_j, the forms' partial sums, de/dphi and de/dv_x; then the features h, hp,
+# hv (K rows each) and the basis P, Q (m rows each)
 R_Y, R_G, R_SN, R_CS = 0, 6, 12, 13
 R_S = 14
 R_C = R_S + _TABLE
@@ -50,21 +46,23 @@ R_DINV = R_L + 36
 R_Z = R_DINV + 6
 R_E = R_Z + 6
 R_T = R_E + 1
-R_FIXED = R_T + 1
+R_ZZ = R_T + 1  # the packed products z_i z_j (outer_packed), 24 rows
+R_ACC = R_ZZ + SYM_STRIDE  # the quadratic forms' three partial sums
+R_DY = R_ACC + 3  # de/dphi, de/dv_x
+R_FIXED = R_DY + 2
 
 
 def lanes_scratch_size(n_features: int, n_free: int) -> int:
     """Floats of scratch :func:`energy_and_gradient_lanes` needs for K features and m free
     coefficient vectors."""
-    return (R_FIXED + 3 * n_features + 2 * n_free) * LANES + 4 * n_features + 2 * SYM_STRIDE + 6
+    return (R_FIXED + 3 * n_features + 2 * n_free) * LANES + 6
 
 
 @numba.njit(cache=True)
 def lanes_fit(n_features: int, n_free: int, n_nodes: int, size: int) -> bool:
     """Whether :func:`energy_and_gradient_lanes` takes these sizes: at most LANES nodes and
     ``size`` floats of scratch."""
-    need = ((R_FIXED + 3 * n_features + 2 * n_free) * LANES + 4 * n_features
-            + 2 * SYM_STRIDE + 6)
+    need = (R_FIXED + 3 * n_features + 2 * n_free) * LANES + 6
     return n_nodes <= LANES and need <= size
 
 
@@ -194,6 +192,60 @@ def _ldl_solve(T) -> bool:
 
 
 @numba.njit(cache=True)
+def _contract(T, sym_coeffs, K) -> None:
+    """Rows W: W = sum_k h_k C_k at every node, each packed entry summed in k order from
+    0.0 (contract_packed's operations, so the same floats)."""
+    rh = R_FIXED
+    for r in range(SYM_STRIDE):
+        for jn in range(LANES):
+            T[R_W + r, jn] = 0.0
+        for k in range(K):
+            c = sym_coeffs[k, r]
+            for jn in range(LANES):
+                T[R_W + r, jn] += T[rh + k, jn] * c
+
+
+@numba.njit(cache=True)
+def _form_derivatives(T, sym_coeffs, K) -> None:
+    """Rows DY: de/dphi = -sum_k hp_k z^T C_k z and de/dv_x = -sum_k hv_k z^T C_k z at
+    every node, with outer_packed's products and quadratic_forms' partial sums (the same
+    operations in the same order, so the same floats as the per-node kernel)."""
+    rh = R_FIXED
+    e = 0
+    for i in range(6):
+        for jn in range(LANES):
+            T[R_ZZ + e, jn] = T[R_Z + i, jn] * T[R_Z + i, jn]
+        e += 1
+        for j in range(i + 1, 6):
+            for jn in range(LANES):
+                T[R_ZZ + e, jn] = 2.0 * T[R_Z + i, jn] * T[R_Z + j, jn]
+            e += 1
+    for e in range(N_SYM, SYM_STRIDE):
+        for jn in range(LANES):
+            T[R_ZZ + e, jn] = 0.0
+    for jn in range(LANES):
+        T[R_DY, jn] = 0.0
+        T[R_DY + 1, jn] = 0.0
+    for k in range(K):
+        for jn in range(LANES):
+            T[R_ACC, jn] = 0.0
+            T[R_ACC + 1, jn] = 0.0
+            T[R_ACC + 2, jn] = 0.0
+        for e in range(8):
+            c0 = sym_coeffs[k, e]
+            c1 = sym_coeffs[k, e + 8]
+            c2 = sym_coeffs[k, e + 16]
+            for jn in range(LANES):
+                T[R_ACC, jn] += c0 * T[R_ZZ + e, jn]
+                T[R_ACC + 1, jn] += c1 * T[R_ZZ + e + 8, jn]
+                T[R_ACC + 2, jn] += c2 * T[R_ZZ + e + 16, jn]
+        for jn in range(LANES):
+            q = T[R_ACC, jn] + T[R_ACC + 1, jn] + T[R_ACC + 2, jn]
+            T[R_DY, jn] -= T[rh + K + k, jn] * q
+            T[R_DY + 1, jn] -= T[rh + 2 * K + k, jn] * q
+
+
+@numba.njit(cache=True)
 def energy_and_gradient_lanes(kind, exps, sym_coeffs, disc, mid, half, a, grad,
                               scratch) -> float:
     """E at coefficients a (m, 6) and grad (6 m + 12,) = dE/da, dE/dx*, dE/dx, as
@@ -206,44 +258,24 @@ def energy_and_gradient_lanes(kind, exps, sym_coeffs, disc, mid, half, a, grad,
     n = 6 * m
     rows = R_FIXED + 3 * K + 2 * m
     T = scratch[:rows * LANES].reshape((rows, LANES))
-    o = rows * LANES
-    hk = scratch[o:o + K]  # one node's features, derivatives and forms, contiguous
-    hpk = scratch[o + K:o + 2 * K]
-    hvk = scratch[o + 2 * K:o + 3 * K]
-    qk = scratch[o + 3 * K:o + 4 * K]
-    o += 4 * K
-    wk = scratch[o:o + SYM_STRIDE]
-    zz = scratch[o + SYM_STRIDE:o + 2 * SYM_STRIDE]
-    zk = scratch[o + 2 * SYM_STRIDE:o + 2 * SYM_STRIDE + 6]
-    rh = R_FIXED
+    zk = scratch[rows * LANES:rows * LANES + 6]  # one node's z, contiguous
 
     for i in range(n + 12):
         grad[i] = 0.0
     _curve(T, disc, mid, half, a, K)
     _features(T, kind, exps)
-    for jn in range(N):  # W = sum_k h_k C_k with the per-node kernel's contraction
-        for k in range(K):
-            hk[k] = T[rh + k, jn]
-        contract_packed(hk, sym_coeffs, wk)
-        for r in range(SYM_STRIDE):
-            T[R_W + r, jn] = wk[r]
-    for jn in range(N, LANES):
-        for r in range(SYM_STRIDE):
-            T[R_W + r, jn] = T[R_W + r, N - 1]
+    _contract(T, sym_coeffs, K)
     if not _ldl_solve(T):
         return np.inf
+    _form_derivatives(T, sym_coeffs, K)
     E = 0.0
     for jn in range(N):  # node order: the sums over nodes as the per-node kernel does them
         cw = disc[jn, 1]
         E += cw * T[R_E, jn]
         for r in range(6):
             zk[r] = T[R_Z + r, jn]
-        for k in range(K):
-            hpk[k] = T[rh + K + k, jn]
-            hvk[k] = T[rh + 2 * K + k, jn]
-        outer_packed(zk, zz)
-        quadratic_forms(sym_coeffs, zz, qk)
-        _node_gradient(disc, jn, m, cw, disc[jn, 0], hpk, hvk, qk, zk, grad)
+        node_gradient_terms(disc, jn, m, cw, disc[jn, 0], T[R_DY, jn], T[R_DY + 1, jn], zk,
+                            grad)
     return E
 
 

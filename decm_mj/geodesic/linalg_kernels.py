@@ -20,7 +20,7 @@ UPPER_J = np.array([j for i in range(6) for j in range(i, 6)], dtype=np.int64)
 N_SYM = 21
 SYM_STRIDE = 24  # packed rows padded to 24 (three blocks of 8 for the contraction)
 
-_FAST = {"contract", "reassoc"}  # reassociation only where sums are reordered on purpose
+_FAST = {"contract", "reassoc"}  # only where a sum's order is left to the compiler on purpose
 
 
 def pack_symmetric(coeffs: np.ndarray) -> np.ndarray:
@@ -32,11 +32,12 @@ def pack_symmetric(coeffs: np.ndarray) -> np.ndarray:
 
 
 
-@numba.njit(cache=True, fastmath=_FAST)
+@numba.njit(cache=True)
 def contract_packed(h, sym_coeffs, out) -> None:
-    """out (24,) = sum_k h_k C_k on the packed entries. The 24 sums are kept in three
-    blocks of 8 register accumulators (a plain k-outer loop would store and reload every
-    partial sum: about 2x slower)."""
+    """out (24,) = sum_k h_k C_k on the packed entries, each sum in k order from 0.0 (IEEE,
+    no fused multiply-add: the SIMD-lane energy computes the same floats). The 24 sums are
+    kept in three blocks of 8 register accumulators (a plain k-outer loop would store and
+    reload every partial sum: about 2x slower)."""
     K = h.shape[0]
     for e0 in range(0, SYM_STRIDE, 8):
         s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = 0.0
@@ -61,11 +62,12 @@ def contract_packed(h, sym_coeffs, out) -> None:
         out[e0 + 7] = s7
 
 
-@numba.njit(cache=True, fastmath=_FAST)
+@numba.njit(cache=True)
 def quadratic_forms(sym_coeffs, zz, q) -> None:
     """q_k = z^T C_k z = sum_e C_k[e] zz[e] for all k, with zz the packed products
-    z_i z_j (doubled off the diagonal, see :func:`outer_packed`); three partial sums of 8
-    per row vectorize well."""
+    z_i z_j (doubled off the diagonal, see :func:`outer_packed`): three partial sums of 8
+    entries each, in entry order, then (a0 + a1) + a2 (IEEE, no fused multiply-add: the
+    SIMD-lane energy computes the same floats)."""
     for k in range(sym_coeffs.shape[0]):
         a0 = 0.0
         a1 = 0.0
