@@ -209,7 +209,7 @@ def test_flights_of_one_plan_in_a_batch_load_it_once(monkeypatch):
     from decm_mj.experiments.resolve import PlanRequest
     from decm_mj.experiments.store.worker import fly_job
 
-    flights = _short(3) + [resolve(RunSettings(task="task2", duration=0.2, seed=9))]
+    flights = [*_short(3), resolve(RunSettings(task="task2", duration=0.2, seed=9))]
     for f in flights:
         f.plan_request.make()  # in the cache, as the driver leaves them
     made = []
