@@ -299,18 +299,12 @@ def _parts(controller, numba, np) -> None:
         return s
 
     @numba.njit
-    def decrement(reps, L, recip, g, y):
+    def decrement(reps, L, recip, g, y, step):
         s = 0.0
         for _ in range(reps):
             s += gk._decrement(L, recip, g, y)
-        return s
-
-    @numba.njit
-    def decrement_and_step(reps, L, recip, g, y):
-        s = 0.0
-        for _ in range(reps):
-            s += gk._decrement(L, recip, g, y)
-            gk._newton_step(L, recip, y)
+            if step:
+                gk._newton_step(L, recip, y)
         return s
 
     @numba.njit
@@ -355,10 +349,10 @@ def _parts(controller, numba, np) -> None:
     print(f"    triangular solves 66 x 66       "
           f"{best(solves, L, np.ones(n), np.zeros(n), reps=20000):8.2f}   (cholesky_solve)")
     print(f"    decrement (forward only)        "
-          f"{best(decrement, L, recip, np.ones(n), np.zeros(n), reps=20000):8.2f}"
+          f"{best(decrement, L, recip, np.ones(n), np.zeros(n), False, reps=20000):8.2f}"
           "   (what a converged sample solves)")
     print(f"    decrement + Newton step         "
-          f"{best(decrement_and_step, L, recip, np.ones(n), np.zeros(n), reps=20000):8.2f}")
+          f"{best(decrement, L, recip, np.ones(n), np.zeros(n), True, reps=20000):8.2f}")
     print(f"    Hessian + factorization         "
           f"{best(factorize, *geo, Hg, Hc, work, np.zeros((n, n)), reps=300):8.2f}"
           "   (once per 500 solves or a failed step)")

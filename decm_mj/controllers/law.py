@@ -166,17 +166,23 @@ def law_correction(law: int, phi0: float, phi1: np.ndarray, d_check: np.ndarray,
 
 
 @numba.njit(cache=True)
+def clip_value(v: float, lo: float, hi: float) -> tuple[float, bool]:
+    """v clipped to [lo, hi] and whether it was clipped (one rotor of :func:`clip_to_box`)."""
+    if v < lo:
+        return lo, True
+    if v > hi:
+        return hi, True
+    return v, False
+
+
+@numba.njit(cache=True)
 def clip_to_box(u: np.ndarray, u_min: np.ndarray, u_max: np.ndarray) -> tuple[np.ndarray, bool]:
     """u clipped to [u_min, u_max] per rotor and whether any component was clipped."""
     out = u.copy()
     clipped = False
     for i in range(u.shape[0]):
-        if out[i] < u_min[i]:
-            out[i] = u_min[i]
-            clipped = True
-        elif out[i] > u_max[i]:
-            out[i] = u_max[i]
-            clipped = True
+        out[i], hit = clip_value(out[i], u_min[i], u_max[i])
+        clipped = clipped or hit
     return out, clipped
 
 

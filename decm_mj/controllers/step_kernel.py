@@ -48,7 +48,7 @@ from numba.core import cgutils
 from numba.extending import intrinsic
 
 from decm_mj.ccm.metric import metric_value
-from decm_mj.controllers.law import correction_scalars, rre_scalars
+from decm_mj.controllers.law import clip_value, correction_scalars, rre_scalars
 from decm_mj.controllers.predictor import (
     P_LAG_BLEND,
     P_LAG_GAIN,
@@ -220,14 +220,9 @@ def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot
     u1 = u_ref[1] + k1
     saturated = False
     if clip:  # clip_to_box on two floats
-        if u0 < u_min[0]:
-            u0, saturated = u_min[0], True
-        elif u0 > u_max[0]:
-            u0, saturated = u_max[0], True
-        if u1 < u_min[1]:
-            u1, saturated = u_min[1], True
-        elif u1 > u_max[1]:
-            u1, saturated = u_max[1], True
+        u0, hit0 = clip_value(u0, u_min[0], u_max[0])
+        u1, hit1 = clip_value(u1, u_min[1], u_max[1])
+        saturated = hit0 or hit1
     value = phi0 + p0 * (u0 - u_ref[0]) + p1 * (u1 - u_ref[1])
     out[0] = u0
     out[1] = u1

@@ -52,6 +52,7 @@ R_DY = R_ACC + 3  # de/dphi, de/dv_x
 R_FIXED = R_DY + 2
 
 
+@numba.njit(cache=True)
 def lanes_scratch_size(n_features: int, n_free: int) -> int:
     """Floats of scratch :func:`energy_and_gradient_lanes` needs for K features and m free
     coefficient vectors."""
@@ -62,8 +63,7 @@ def lanes_scratch_size(n_features: int, n_free: int) -> int:
 def lanes_fit(n_features: int, n_free: int, n_nodes: int, size: int) -> bool:
     """Whether :func:`energy_and_gradient_lanes` takes these sizes: at most LANES nodes and
     ``size`` floats of scratch."""
-    need = (R_FIXED + 3 * n_features + 2 * n_free) * LANES + 6
-    return n_nodes <= LANES and need <= size
+    return n_nodes <= LANES and lanes_scratch_size(n_features, n_free) <= size
 
 
 @numba.njit(cache=True)
