@@ -158,3 +158,45 @@ def test_pruning_skips_the_far_obstacles(audit, monkeypatch):
 def test_non_finite_poses_take_the_all_pairs_path(audit, pose):
     got, expected = audit.clearance(pose), float(audit.obstacle_distances(pose).min())
     assert got == expected or (math.isnan(got) and math.isnan(expected))
+
+
+def test_batched_clearances_are_the_per_pose_floats(audit):
+    """clearances() (the loop's audit of all logged rows at once, planar bounds) gives
+    clearance()'s float for every pose: overlapping, touching, far, near several obstacles,
+    and non-finite poses."""
+    poses = random_poses(11, 3000)
+    poses = np.vstack([poses, [[math.nan, 4.0, 0.0], [4.0, math.inf, 0.0],
+                               [4.0, 4.0, math.nan], [5.0, 4.5, 0.3]]])
+    got = audit.clearances(poses)
+    expected = np.array([audit.clearance(p) for p in poses])
+    assert (expected < 0).sum() > 50 and (expected > 0).sum() > 50
+    assert got.tobytes() == expected.tobytes()
+    # paper states (T, 6) work, and no pose is an empty audit
+    states = np.hstack([poses[:20], np.zeros((20, 3))])
+    assert audit.clearances(states).tobytes() == expected[:20].tobytes()
+    assert audit.clearances(np.zeros((0, 3))).shape == (0,)
+    with pytest.raises(ValueError, match=r"\(5,\)"):
+        audit.clearances(np.zeros(5))
+
+
+def test_batched_clearances_evaluate_only_the_obstacles_within_reach(audit, monkeypatch):
+    calls = []
+    distance = mujoco.mj_geomDistance
+
+    def counting(*args):
+        calls.append(args[3])
+        return distance(*args)
+
+    monkeypatch.setattr(mujoco, "mj_geomDistance", counting)
+    o = OBSTACLES[2]
+    pose = (o.center_x, o.center_z + o.radius + HH + 0.2, 0.0)  # 20 cm above obstacle3
+    assert audit.clearances(np.array([pose]))[0] == pytest.approx(0.2, abs=1e-6)
+    assert calls == [audit.obstacle_geoms[2]]
+
+
+def test_a_model_outside_the_planar_conventions_audits_pose_by_pose(audit):
+    """Without the planar bounds' conventions clearances() is clearance() per pose."""
+    other = CollisionAudit(audit.model)
+    other._planar_bounds = False
+    poses = random_poses(13, 200)
+    assert other.clearances(poses).tobytes() == audit.clearances(poses).tobytes()

@@ -392,15 +392,11 @@ def _fill_log(fl: _Flights, f: int) -> None:
     r.rre_satisfied[:n] = (flags & lo.ROW_RRE) != 0
     sample = (flags & lo.ROW_SAMPLE) != 0
     log.n = n
-    pending = []
-    for i in range(n):
-        x = r.x[i]
-        if sample[i]:
-            if math.isfinite(x[0]) and math.isfinite(x[1]):
-                pending.append(i)
-        else:
-            r.clearance[i] = loop._clearance(np.array(x))
-    loop.pending_audit = pending
+    x = r.x[:n]
+    for i in np.flatnonzero(~sample).tolist():  # final rows: their own audit
+        r.clearance[i] = loop._clearance(np.array(x[i]))
+    audited = sample & np.isfinite(x[:, 0]) & np.isfinite(x[:, 1])
+    loop.pending_audit = np.flatnonzero(audited).tolist()
     if n and sample[0]:
         geo = None
         basis, curve_t = c._curve_basis, c._curve_t

@@ -401,9 +401,9 @@ class _Loop:
         states (the same poses, so the same values as auditing in the loop; in one batch the
         audit's code and data stay in cache). Part of the run's wall time."""
         pending, self.pending_audit = self.pending_audit, []
-        x, gap, clearance = self.log.rollout.x, self.log.rollout.clearance, self.audit.clearance
-        for i in pending:
-            gap[i] = clearance(x[i])
+        if pending:
+            rows = self.log.rollout
+            rows.clearance[pending] = self.audit.clearances(rows.x[pending, :3])
 
     def _certificate_samples(self) -> None:
         """The controller's per-sample certificate inputs (its optional

@@ -84,6 +84,15 @@ class CollisionAudit:
             (float(model.geom_pos[g][0]), float(model.geom_pos[g][2]),
              float(model.geom_size[g][0]) + reach, k)
             for k, g in enumerate(self.obstacle_geoms))
+        # the planar bounds hold for static y-axis cylinders and a body whose frame is the
+        # joints' (p_x, 0, p_z) (the MJCF conventions); otherwise clearances() goes per pose
+        axes = np.empty(9)
+        planar = bool(np.allclose(model.body_pos[ids.body], 0.0))
+        for g in self.obstacle_geoms:
+            mujoco.mju_quat2Mat(axes, model.geom_quat[g])
+            planar = planar and int(model.geom_bodyid[g]) == 0 and bool(
+                np.allclose(np.abs(axes.reshape(3, 3)[:, 2]), (0.0, 1.0, 0.0), atol=1e-9))
+        self._planar_bounds = planar
 
     def _place(self, pose) -> None:
         self._qpos[0] = pose[0]
@@ -136,6 +145,58 @@ class CollisionAudit:
             elif value != value:  # nan: let the all-pairs path decide, as before
                 return float(self._distances().min())
         return best
+
+    def clearances(self, poses) -> np.ndarray:
+        """:meth:`clearance` of each pose (T, >=3) (paper states work), (T,) m: the same
+        floats, with the pruning bounds of all poses computed at once.
+
+        The bound of an obstacle is the planar one of :attr:`prefilter_circles` (centre
+        distance minus the cylinder's radius and the vehicle's reach, a lower bound on the
+        signed distance as in :meth:`clearance`): per pose the obstacles are visited by
+        increasing bound until it exceeds the smallest distance found by more than
+        :data:`PRUNE_SLACK`, so the result is the all-pairs minimum. Poses with a
+        non-finite bound, or a nan distance, take :meth:`clearance`'s path, and so does every
+        pose of a model outside the conventions the planar bound needs (static y-axis
+        cylinders, the body's frame at the joints' origin).
+        """
+        poses = np.asarray(poses, dtype=float)
+        if poses.ndim != 2 or poses.shape[1] < 3:
+            raise ValueError(f"poses must have shape (T, 3) or (T, 6), got {poses.shape}")
+        if not self._planar_bounds:
+            return np.array([self.clearance(p) for p in poses], dtype=float)
+        circles = np.array([c[:3] for c in self.prefilter_circles], dtype=float)
+        with np.errstate(invalid="ignore"):
+            bounds = (np.hypot(poses[:, None, 0] - circles[None, :, 0],
+                               poses[:, None, 1] - circles[None, :, 1]) - circles[None, :, 2])
+        order = np.argsort(bounds, axis=1, kind="stable").tolist()
+        finite = np.isfinite(bounds).all(axis=1).tolist()
+        bounds = bounds.tolist()
+        m, d, dmax = self.model, self._data, self.distmax
+        distance, kinematics = mujoco.mj_geomDistance, mujoco.mj_kinematics
+        obstacles, vehicles, qpos = self.obstacle_geoms, self.vehicle_geoms, self._qpos
+        out = np.empty(len(poses))
+        for i, pose in enumerate(poses.tolist()):
+            if not finite[i]:
+                out[i] = self.clearance(poses[i])
+                continue
+            qpos[0], qpos[1], qpos[2] = pose[0], pose[1], pose[2]
+            kinematics(m, d)
+            row, best = bounds[i], math.inf
+            for k in order[i]:
+                if row[k] > best + PRUNE_SLACK:
+                    break
+                og = obstacles[k]
+                for vg in vehicles:
+                    value = distance(m, d, vg, og, dmax, None)
+                    if value < best:
+                        best = value
+                    elif value != value:  # nan: the all-pairs path decides
+                        best = float(self._distances().min())
+                        break
+                if best != best:
+                    break
+            out[i] = best
+        return out
 
     def overlapping_obstacle(self, px: float, pz: float, phi: float) -> int | None:
         """Index (into obstacle_geoms / obstacle_names) of an obstacle the vehicle at
