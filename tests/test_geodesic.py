@@ -344,6 +344,53 @@ def test_tangents_are_the_endpoint_derivatives_of_the_energy(metric):
     np.testing.assert_allclose(slow.gamma_s1, geo.gamma_s1, rtol=1e-6)
 
 
+def test_endpoint_partials_against_differences_and_the_tangents(metric):
+    """The solver's endpoint partials are the derivatives of the minimal energy (central
+    differences, re-solved per step) and give M(x) gamma_s(1) = dE/dx / 2, M(x*)
+    gamma_s(0) = -dE/dx* / 2: what the control law uses instead of two metric solves."""
+    x_star = np.array([4.0, 6.0, 0.3, -0.8, 0.4, -0.2])
+    x = np.array([5.2, 5.1, -0.5, 0.9, -0.3, 0.6])
+    solver = GeodesicSolver(metric, tol=1e-14)
+    assert solver.solve(x_star, x)
+    dE_dx_star, dE_dx = (v.copy() for v in solver.endpoint_partials)
+    h = 1e-5
+    for which, partial in ((0, dE_dx_star), (1, dE_dx)):
+        fd = np.zeros(6)
+        for i in range(6):
+            e = np.zeros(6)
+            e[i] = h
+            pair_p = (x_star + e, x) if which == 0 else (x_star, x + e)
+            pair_m = (x_star - e, x) if which == 0 else (x_star, x - e)
+            fd[i] = (solve_geodesic(metric, *pair_p, tol=1e-14).energy
+                     - solve_geodesic(metric, *pair_m, tol=1e-14).energy) / (2 * h)
+        np.testing.assert_allclose(partial, fd, atol=1e-6 * np.abs(fd).max())
+    np.testing.assert_allclose(0.5 * dE_dx, metric.M(x) @ solver.gamma_s1,
+                               rtol=1e-10, atol=1e-12 * np.abs(dE_dx).max())
+    np.testing.assert_allclose(-0.5 * dE_dx_star, metric.M(x_star) @ solver.gamma_s0,
+                               rtol=1e-10, atol=1e-12 * np.abs(dE_dx_star).max())
+
+
+def test_core_solve_leaves_the_tangents_to_be_filled_bitwise(metric):
+    """solve_geodesic_core stops before the tangents (nan in out); the solver's gamma_s0,
+    gamma_s1 fill them from the stored partials: the floats of solve_geodesic_kernel."""
+    rng = np.random.default_rng(2)
+    full, core = GeodesicSolver(metric), GeodesicSolver(metric)
+    for _ in range(5):
+        x_star = np.array([4.0, 6.0, 0.1, 0.5, 0.0, 0.1]) + rng.normal(0, 0.05, 6)
+        x = x_star + rng.normal(0, 0.2, 6) * [1, 1, 0.3, 1, 1, 1]
+        assert full.solve(x_star, x)
+        args = core.kernel_args
+        assert gk.solve_geodesic_core(args[0], args[1], args[2], args[3], x_star, x,
+                                      core.tol, core.max_iter, core.max_factor_age,
+                                      core.line_check, core.coef, core.factor, core.work,
+                                      core.out, core.istate) == gk.CODE_CONVERGED
+        tangents = core.out[gk.OUT_GAMMA_S0:gk.OUT_GAMMA_S0 + 12]
+        assert np.all(np.isnan(tangents))
+        np.testing.assert_array_equal(core.gamma_s0, full.gamma_s0)
+        np.testing.assert_array_equal(core.gamma_s1, full.gamma_s1)
+        np.testing.assert_array_equal(core.out, full.out)  # filled in place, the rest equal
+
+
 def test_both_tangent_estimates_converge_to_the_same_limit(metric):
     """First-variation tangents and the polynomial's own end derivatives agree in the limit;
     the first-variation ones are closer at low degree."""

@@ -2,7 +2,8 @@
 
 The controller makes one numba call per sample; the unfused path calls the same pieces one
 by one as the controller did before the fusion (GeodesicSolver.solve with its warm start,
-DisturbanceEstimator.step, contraction_law_kernel) and must agree bitwise, sample after
+DisturbanceEstimator.step, the law from the endpoint partials after a converged solve,
+contraction_law_kernel from the last converged tangents after a failed one) and must agree bitwise, sample after
 sample (the closed loop amplifies any rounding difference, see the speed notes in
 benchmarks/bench_closed_loop.py). The law is also checked against the plain numpy
 formulas of decm_mj.controllers.law with M = W^{-1} from numpy.
@@ -24,6 +25,7 @@ from decm_mj.controllers.step_kernel import (
     STEP_FLAGS,
     contraction_law_kernel,
     control_step_kernel,
+    law_from_metric_products,
     monotonic_ns,
 )
 from decm_mj.estimation.estimator import STATE_SIZE, DisturbanceEstimator
@@ -70,6 +72,7 @@ class Unfused:
         else:
             geo = self.prev
         energy, gs0, gs1 = geo
+        dE_dx_star, dE_dx = (v.copy() for v in self.solver.endpoint_partials)
         d_hat = np.array(c._learned(x))  # zeros without learning
         if self.estimator is not None:
             d_check, _ = self.estimator.step(x, self.u_prev, d_hat)
@@ -78,12 +81,17 @@ class Unfused:
         else:
             d_check, eeb = d_hat, (c.settings.rccm_eeb if c.name == "rccm" else 0.0)
         m = c.metric
-        assert contraction_law_kernel(
-            m.kind_code, m.exponents, np.ascontiguousarray(m.coeffs), c._B, c._gravity, x,
-            x_ref, u_ref, xdot_ref, gs0, gs1, energy, d_check, eeb, c.rate, c._u_min,
-            c._u_max, c.settings.enforce_input_set, self.work, self.out,
-            law_code(c.settings.law), c._tab_dref[k], self.u_last,
-            c._step.fbuf[F_LAYER])
+        law_args = (energy, d_check, eeb, c.rate, c._u_min, c._u_max,
+                    c.settings.enforce_input_set)
+        tail = (law_code(c.settings.law), c._tab_dref[k], self.u_last, c._step.fbuf[F_LAYER])
+        if converged:  # M(x) gamma_s(1) = dE/dx / 2, M(x*) gamma_s(0) = -dE/dx* / 2
+            law_from_metric_products(c._B, c._gravity, x, u_ref, xdot_ref, 0.5 * dE_dx,
+                                     -0.5 * dE_dx_star, *law_args, np.zeros(6), self.out,
+                                     *tail)
+        else:  # the last converged tangents through W(x), W(x*)
+            assert contraction_law_kernel(
+                m.kind_code, m.exponents, np.ascontiguousarray(m.coeffs), c._B, c._gravity,
+                x, x_ref, u_ref, xdot_ref, gs0, gs1, *law_args, self.work, self.out, *tail)
         u = self.out[:2].copy()
         self.u_prev = u
         self.u_last = u.copy()
@@ -148,6 +156,22 @@ def test_fallback_to_the_last_converged_geodesic_is_the_unfused_one(metric, refe
         assert out.energy == exp["energy"] and out.geodesic_converged == exp["geodesic_converged"]
         flags.append(out.geodesic_converged)
     assert not all(flags) and any(flags)
+
+
+def test_converged_step_takes_the_metric_products_from_the_endpoint_partials(metric,
+                                                                           reference):
+    """After a converged solve the step's M(x) gamma_s(1) (Ad-CCM's input) is dE/dx / 2
+    exactly, and equals W(x)^{-1} gamma_s(1) from numpy to rounding."""
+    xs = _samples(reference, 10, seed=4, spread=0.03)
+    ctrl = make_controller("de-ccm", metric, reference)
+    ctrl.reset(0.0, xs[0], DT)
+    for k, x in enumerate(xs):
+        assert ctrl.command(k * DT, x).geodesic_converged
+        dE_dx = ctrl.solver.endpoint_partials[1]
+        np.testing.assert_array_equal(ctrl._step.Mgs1, 0.5 * dE_dx)
+        np.testing.assert_allclose(ctrl._step.Mgs1, np.linalg.solve(metric.W(x),
+                                                                    ctrl.solver.gamma_s1),
+                                   rtol=1e-9, atol=1e-12 * np.abs(dE_dx).max())
 
 
 def test_law_matches_the_numpy_formulas(metric, reference):

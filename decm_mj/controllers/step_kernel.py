@@ -2,11 +2,15 @@
 
 :func:`control_step_kernel` runs, for one control sample, what
 :class:`decm_mj.controllers.contraction.ContractionController` documents: the warm-started
-geodesic (:func:`decm_mj.geodesic.kernels.solve_geodesic_kernel`, timed inside the call),
+geodesic (:func:`decm_mj.geodesic.kernels.solve_geodesic_core`, timed inside the call),
 the fallback to the previous converged curve, the disturbance estimator
 (:func:`decm_mj.estimation.estimator.planar_estimator_step`, DE-CCM only), the EEB schedule
-and the control law (:func:`contraction_law_kernel`, built from
-:mod:`decm_mj.controllers.law`).
+and the control law (:func:`law_from_metric_products`, built from
+:mod:`decm_mj.controllers.law`). The law needs M(x) gamma_s(1) and M(x*) gamma_s(0): after
+a converged solve they are the energy's endpoint partials dE/dx / 2 and -dE/dx* / 2 (the
+first variation, no metric evaluation); after a failed one, the last converged
+geodesic's tangents through two metric solves at this sample's endpoints
+(:func:`contraction_law_kernel`'s way).
 It calls exactly those kernels in the same order with the same operands, so its results
 are bitwise those of calling them one by one (tests/test_step_kernel.py). With predictor feedback
 (:mod:`decm_mj.controllers.predictor`, ``ibuf[I_PRED_SAMPLES]`` > 0 or a modelled motor
@@ -64,16 +68,18 @@ from decm_mj.estimation.estimator import (
     planar_drift_kernel,
     planar_estimator_step,
 )
+from decm_mj.geodesic.energy_kernels import NODE_SCRATCH
 from decm_mj.geodesic.kernels import (
     CODE_BAD_ENDPOINT,
     CODE_CONVERGED,
+    OUT_DE_DX,
+    OUT_DE_DX_STAR,
     OUT_ENERGY,
-    OUT_GAMMA_S0,
-    OUT_GAMMA_S1,
     OUT_X,
     OUT_X_STAR,
+    tangents_from_partials,
 )
-from decm_mj.geodesic.kernels import solve_geodesic_kernel as _solve_geodesic
+from decm_mj.geodesic.kernels import solve_geodesic_core as _solve_geodesic
 from decm_mj.geodesic.linalg_kernels import SYM_STRIDE, cholesky_inplace, cholesky_solve
 
 #: Controller codes in ``ibuf[I_CONTROLLER]``.
@@ -88,8 +94,9 @@ STEP_BAD_ESTIMATOR_INPUT = -3  # the estimator rejected its inputs (non-finite)
 #: (geodesic_converged, saturated, rre_satisfied) for each success code.
 STEP_FLAGS = tuple((bool(c & 1), bool(c & 2), bool(c & 4)) for c in range(8))
 
-#: Scratch the law needs (Mgs1, Mgs0, f(x), W (6x6)) besides 3 K feature values.
-LAW_WORK = 18 + 36
+#: Scratch the law needs (Mgs1, Mgs0, f(x), W (6x6), the fallback's gamma_s(0),
+#: gamma_s(1)) besides 3 K feature values.
+LAW_WORK = 18 + 36 + 12
 LAW_OUT = 12
 
 
@@ -104,7 +111,8 @@ def _slots(spec: tuple[tuple[str, int], ...]) -> tuple[dict[str, int], int]:
 _F, F_FIXED = _slots((
     ("tol", 1), ("gravity", 1), ("rate", 1), ("eeb_initial", 1), ("eeb", 1),
     ("rccm_eeb", 1), ("layer", 1),
-    ("prev_energy", 1), ("prev_gs0", 6), ("prev_gs1", 6),  # last converged geodesic
+    # the last converged geodesic: energy, endpoints x*, x, endpoint partials dE/dx*, dE/dx
+    ("prev_energy", 1), ("prev_geodesic", 24),
     ("u_prev", 2),  # the command of the previous sample (the estimator's input)
     ("u_last", 2),  # the law's command of the previous sample (the end-of-hold check)
     ("u_min", 2), ("u_max", 2), ("B", 12), ("B_pinv", 12), ("est_consts", CONST_SIZE),
@@ -115,7 +123,7 @@ _F, F_FIXED = _slots((
 F_TOL, F_GRAVITY, F_RATE = _F["tol"], _F["gravity"], _F["rate"]
 F_EEB_INITIAL, F_EEB, F_RCCM_EEB = _F["eeb_initial"], _F["eeb"], _F["rccm_eeb"]
 F_LAYER = _F["layer"]
-F_PREV_ENERGY, F_PREV_GS0, F_PREV_GS1 = _F["prev_energy"], _F["prev_gs0"], _F["prev_gs1"]
+F_PREV_ENERGY, F_PREV_GEODESIC = _F["prev_energy"], _F["prev_geodesic"]
 F_U_PREV, F_U_MIN, F_U_MAX = _F["u_prev"], _F["u_min"], _F["u_max"]
 F_U_LAST = _F["u_last"]
 F_B, F_B_PINV, F_EST_CONSTS = _F["B"], _F["B_pinv"], _F["est_consts"]
@@ -185,32 +193,55 @@ def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot
                            gs1, energy, d_check, eeb, rate, u_min, u_max, clip,
                            work, out, law, d_ref, u_last, layer) -> bool:
     """One evaluation of the law with code ``law`` (:data:`decm_mj.controllers.law.LAWS`;
-    0 = min-norm, 1 = cancel; :mod:`decm_mj.controllers.law`).
+    0 = min-norm, 1 = cancel; :mod:`decm_mj.controllers.law`) from the geodesic's end
+    tangents: M(x) gamma_s(1) and M(x*) gamma_s(0) by two metric solves, then
+    :func:`law_from_metric_products`.
 
-    Metric (kind, exps (K, 3), coeffs (K, 6, 6)); B (6, 2); gravity m/s^2; x, x_ref,
-    xdot_ref (6,); u_ref, d_check (2,) N; gs0, gs1 (6,) the geodesic's end tangents;
-    energy E; eeb N; rate lambda 1/s; u_min, u_max (2,) N; clip: enforce U; law: the
-    law's code; d_ref (2,) N: the learned disturbance at x* (the cancel law's reference);
-    u_last (2,) N: the law's command of the previous sample (nan: none); layer: the robust
-    term's boundary layer (energy / s, 0: the paper's term;
-    :func:`decm_mj.controllers.law.robust_term`).
-    out = [u1, u2, phi0, saturated, satisfied, M(x) gs1 (6), end-of-hold value] (LAW_OUT,):
-    the end-of-hold value is phi0 + phi1^T (u_last - u*), the RRE condition (<= 0 holds) for
-    the input held since the previous sample at this sample's state and reference.
+    Metric (kind, exps (K, 3), coeffs (K, 6, 6)); gs0, gs1 (6,) the geodesic's end
+    tangents; the other arguments and ``out`` as :func:`law_from_metric_products`.
     work: scratch (>= LAW_WORK + 3 K,). False if W(x) or W(x*) is not positive definite.
     """
-    K = exps.shape[0]
     Mgs1 = work[0:6]
     Mgs0 = work[6:12]
-    f_x = work[12:18]
+    if not metric_products(kind, exps, coeffs, x, x_ref, gs0, gs1, work, Mgs1, Mgs0):
+        return False
+    law_from_metric_products(B, gravity, x, u_ref, xdot_ref, Mgs1, Mgs0, energy, d_check,
+                             eeb, rate, u_min, u_max, clip, work[12:18], out, law, d_ref,
+                             u_last, layer)
+    return True
+
+
+@numba.njit(cache=True)
+def metric_products(kind, exps, coeffs, x, x_ref, gs0, gs1, work, Mgs1, Mgs0) -> bool:
+    """Mgs1 = M(x) gs1 and Mgs0 = M(x*) gs0 (6,) each; work: the law's scratch (>=
+    LAW_WORK + 3 K,; W and the feature values). False if W(x) or W(x*) is not positive
+    definite."""
+    K = exps.shape[0]
     W = work[18:54].reshape((6, 6))
     h = work[LAW_WORK:LAW_WORK + K]
     hp = work[LAW_WORK + K:LAW_WORK + 2 * K]
     hv = work[LAW_WORK + 2 * K:LAW_WORK + 3 * K]
     if not metric_solve(kind, exps, coeffs, x, gs1, h, hp, hv, W, Mgs1):
         return False
-    if not metric_solve(kind, exps, coeffs, x_ref, gs0, h, hp, hv, W, Mgs0):
-        return False
+    return metric_solve(kind, exps, coeffs, x_ref, gs0, h, hp, hv, W, Mgs0)
+
+
+@numba.njit(cache=True)
+def law_from_metric_products(B, gravity, x, u_ref, xdot_ref, Mgs1, Mgs0, energy, d_check,
+                             eeb, rate, u_min, u_max, clip, f_x, out, law, d_ref, u_last,
+                             layer) -> None:
+    """The law from Mgs1 = M(x) gamma_s(1) and Mgs0 = M(x*) gamma_s(0) (6,) each.
+
+    B (6, 2); gravity m/s^2; x, xdot_ref (6,); u_ref, d_check (2,) N; energy E; eeb N;
+    rate lambda 1/s; u_min, u_max (2,) N; clip: enforce U; law: the law's code; d_ref (2,)
+    N: the learned disturbance at x* (the cancel law's reference); u_last (2,) N: the
+    law's command of the previous sample (nan: none); layer: the robust term's boundary
+    layer (energy / s, 0: the paper's term; :func:`decm_mj.controllers.law.robust_term`);
+    f_x (6,) scratch.
+    out = [u1, u2, phi0, saturated, satisfied, M(x) gs1 (6), end-of-hold value] (LAW_OUT,):
+    the end-of-hold value is phi0 + phi1^T (u_last - u*), the RRE condition (<= 0 holds) for
+    the input held since the previous sample at this sample's state and reference.
+    """
     planar_drift_kernel(x, gravity, f_x)
     phi0, p0, p1 = rre_scalars(Mgs1, Mgs0, f_x, B, u_ref, d_check, xdot_ref, eeb, rate,
                                energy, layer)
@@ -232,7 +263,51 @@ def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot
     for i in range(6):
         out[5 + i] = Mgs1[i]
     out[11] = phi0 + p0 * (u_last[0] - u_ref[0]) + p1 * (u_last[1] - u_ref[1])
-    return True
+
+
+@numba.njit(cache=True)
+def _metric_products_of_step(kind, exps, sym_coeffs, coeffs, x, x_ref, converged, out,
+                             work, fbuf, ibuf, law_work) -> tuple[bool, float]:
+    """Step 1's result for the law: (ok, E) and law_work[0:12] = M(x) gamma_s(1),
+    M(x*) gamma_s(0).
+
+    A converged solve gives them without a metric evaluation, by the first variation:
+    M(x) gamma_s(1) = dE/dx / 2 and M(x*) gamma_s(0) = -dE/dx* / 2 (the endpoint partials
+    of the computed energy), and becomes the fallback (its energy, endpoints and partials
+    into fbuf[F_PREV_*]). Otherwise the law uses the last converged geodesic's tangents (or,
+    before any converged solve, this solve's) at this sample's x and x*: the tangents from
+    their partials, then two metric solves; ok False if W(x) or W(x*) is not positive
+    definite there.
+    """
+    Mgs1 = law_work[0:6]
+    Mgs0 = law_work[6:12]
+    if converged:
+        energy = out[OUT_ENERGY]
+        prev = fbuf[F_PREV_GEODESIC:F_PREV_GEODESIC + 24]
+        for i in range(6):
+            Mgs1[i] = 0.5 * out[OUT_DE_DX + i]
+            Mgs0[i] = -0.5 * out[OUT_DE_DX_STAR + i]
+        for i in range(12):
+            prev[i] = out[OUT_X_STAR + i]  # x*, then x
+            prev[12 + i] = out[OUT_DE_DX_STAR + i]
+        fbuf[F_PREV_ENERGY] = energy
+        ibuf[I_HAS_PREV] = 1
+        return True, energy
+    if ibuf[I_HAS_PREV] != 0:
+        energy = fbuf[F_PREV_ENERGY]
+        src = fbuf[F_PREV_GEODESIC:F_PREV_GEODESIC + 24]
+        ends_star, ends_x, partials = src[0:6], src[6:12], src[12:24]
+    else:
+        energy = out[OUT_ENERGY]
+        ends_star = out[OUT_X_STAR:OUT_X_STAR + 6]
+        ends_x = out[OUT_X:OUT_X + 6]
+        partials = out[OUT_DE_DX_STAR:OUT_DE_DX_STAR + 12]
+    gs0 = law_work[54:60]
+    gs1 = law_work[60:66]
+    tangents_from_partials(kind, exps, sym_coeffs, ends_star, ends_x, energy, partials,
+                           work[:9 * exps.shape[0] + NODE_SCRATCH], gs0, gs1)
+    ok = metric_products(kind, exps, coeffs, x, x_ref, gs0, gs1, law_work, Mgs1, Mgs0)
+    return ok, energy
 
 
 @numba.njit(cache=True)
@@ -425,20 +500,9 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, d_ref, k, coef, factor
     if code == CODE_BAD_ENDPOINT:
         return STEP_BAD_ENDPOINT
     converged = code == CODE_CONVERGED
-    if converged or ibuf[I_HAS_PREV] == 0:
-        energy = out[OUT_ENERGY]
-        gs0 = out[OUT_GAMMA_S0:OUT_GAMMA_S0 + 6]
-        gs1 = out[OUT_GAMMA_S1:OUT_GAMMA_S1 + 6]
-        if converged:
-            fbuf[F_PREV_ENERGY] = energy
-            for i in range(6):
-                fbuf[F_PREV_GS0 + i] = gs0[i]
-                fbuf[F_PREV_GS1 + i] = gs1[i]
-            ibuf[I_HAS_PREV] = 1
-    else:
-        energy = fbuf[F_PREV_ENERGY]
-        gs0 = fbuf[F_PREV_GS0:F_PREV_GS0 + 6]
-        gs1 = fbuf[F_PREV_GS1:F_PREV_GS1 + 6]
+    metric_ok, energy = _metric_products_of_step(kind, exps, sym_coeffs, coeffs, x_law,
+                                                 x_ref, converged, out, work, fbuf, ibuf,
+                                                 law_work)
 
     # 2. d_check and the EEB of this controller (done in step 0 with a predictor)
     if not predicting:
@@ -448,14 +512,14 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, d_ref, k, coef, factor
     d_check = fbuf[F_D_CHECK:F_D_CHECK + 2]
 
     # 3. the law (min-norm or cancel)
-    law_out = fbuf[F_LAW_OUT:F_LAW_OUT + LAW_OUT]
-    if not contraction_law_kernel(kind, exps, coeffs, B, fbuf[F_GRAVITY], x_law, x_ref, u_ref,
-                                  xdot_ref, gs0, gs1, energy, d_check, eeb, fbuf[F_RATE],
-                                  fbuf[F_U_MIN:F_U_MIN + 2], fbuf[F_U_MAX:F_U_MAX + 2],
-                                  ibuf[I_CLIP] != 0,
-                                  law_work, law_out, ibuf[I_LAW], d_ref,
-                                  fbuf[F_U_LAST:F_U_LAST + 2], fbuf[F_LAYER]):
+    if not metric_ok:
         return STEP_METRIC_NOT_PD
+    law_out = fbuf[F_LAW_OUT:F_LAW_OUT + LAW_OUT]
+    law_from_metric_products(B, fbuf[F_GRAVITY], x_law, u_ref, xdot_ref, law_work[0:6],
+                             law_work[6:12], energy, d_check, eeb, fbuf[F_RATE],
+                             fbuf[F_U_MIN:F_U_MIN + 2], fbuf[F_U_MAX:F_U_MAX + 2],
+                             ibuf[I_CLIP] != 0, law_work[12:18], law_out, ibuf[I_LAW],
+                             d_ref, fbuf[F_U_LAST:F_U_LAST + 2], fbuf[F_LAYER])
     u_out[0] = law_out[0]
     u_out[1] = law_out[1]
     _record_command(u_out, fbuf, ibuf, pbuf)
@@ -560,5 +624,6 @@ __all__ = [
     "CONTROLLER_CODES", "I_PRED_HEAD", "STEP_BAD_ENDPOINT", "STEP_BAD_ESTIMATOR_INPUT",
     "STEP_FLAGS",
     "STEP_METRIC_NOT_PD", "StepBuffers", "add_curve_line", "contraction_law_kernel",
-    "control_step_kernel", "metric_solve", "monotonic_ns",
+    "control_step_kernel", "law_from_metric_products", "metric_products", "metric_solve",
+    "monotonic_ns",
 ]

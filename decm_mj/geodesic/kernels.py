@@ -48,8 +48,12 @@ Algorithm of :func:`solve_geodesic_kernel` (chord Newton with safeguards):
    solve stops unconverged.
 4. The iterate is never worse than the starting curve (monotone); an unconverged solve
    keeps its best iterate and reports converged = 0.
-5. Tangents from the first variation
-   (:func:`decm_mj.geodesic.energy_kernels.endpoint_tangents`).
+5. The endpoint partials dE/dx*, dE/dx into ``out`` (the first variation: dE/dx =
+   2 M(x) gamma_s(1), dE/dx* = -2 M(x*) gamma_s(0)); :func:`solve_geodesic_kernel` then
+   turns them into the tangents (:func:`write_tangents`). :func:`solve_geodesic_core`
+   stops before the tangents (they are nan then): a caller that needs M(x) gamma_s(1)
+   rather than gamma_s(1) (the control law) has it as dE/dx / 2 without the two metric
+   evaluations (:mod:`decm_mj.controllers.step_kernel`).
 """
 
 from __future__ import annotations
@@ -80,7 +84,9 @@ OUT_GAMMA_S0 = 2  # 6 entries
 OUT_GAMMA_S1 = 8  # 6 entries
 OUT_X_STAR = 14  # the endpoints of the last solve, 6 entries each
 OUT_X = 20
-OUT_SIZE = 26
+OUT_DE_DX_STAR = 26  # the energy's endpoint partials dE/dx* (6), then dE/dx (6)
+OUT_DE_DX = 32
+OUT_SIZE = 38
 # istate (int64) layout
 IST_HAS_FACTOR = 0  # 1 if `factor` holds a valid Cholesky factor (input and output)
 IST_ITERATIONS = 1  # accepted steps in the last solve
@@ -207,7 +213,55 @@ def _newton_step(factor, recip, y) -> None:
 def solve_geodesic_kernel(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter,
                           max_factor_age, line_check, coef, factor, work, out,
                           istate) -> int:
-    """Solve for the geodesic from x_star (s = 0) to x (s = 1), warm-started from ``coef``.
+    """Solve for the geodesic from x_star (s = 0) to x (s = 1), warm-started from ``coef``,
+    with its end tangents: :func:`solve_geodesic_core` then :func:`write_tangents`.
+    Arguments, state and return value as :func:`solve_geodesic_core`."""
+    code = solve_geodesic_core(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter,
+                               max_factor_age, line_check, coef, factor, work, out, istate)
+    if code != CODE_BAD_ENDPOINT:
+        write_tangents(kind, exps, sym_coeffs, work, out)
+    return code
+
+
+@numba.njit(cache=True)
+def write_tangents(kind, exps, sym_coeffs, work, out) -> None:
+    """out's tangents gamma_s(0), gamma_s(1) from the endpoints and endpoint partials of
+    the last solve in ``out`` (nan when its energy is not finite); the first 9 K +
+    NODE_SCRATCH floats of the solver's ``work`` are the scratch."""
+    K = exps.shape[0]
+    tangents_from_partials(kind, exps, sym_coeffs, out[OUT_X_STAR:OUT_X_STAR + 6],
+                           out[OUT_X:OUT_X + 6], out[OUT_ENERGY],
+                           out[OUT_DE_DX_STAR:OUT_DE_DX_STAR + 12],
+                           work[:9 * K + NODE_SCRATCH],
+                           out[OUT_GAMMA_S0:OUT_GAMMA_S0 + 6],
+                           out[OUT_GAMMA_S1:OUT_GAMMA_S1 + 6])
+
+
+@numba.njit(cache=True)
+def tangents_from_partials(kind, exps, sym_coeffs, x_star, x, energy, partials, node_work,
+                           gamma_s0, gamma_s1) -> None:
+    """gamma_s(0) = -W(x*) dE/dx* / 2 and gamma_s(1) = W(x) dE/dx / 2 (6,) each from the
+    endpoint partials (12,) = [dE/dx*, dE/dx] of a solve with energy ``energy`` (nan when it
+    is not finite); node_work (>= 9 K + NODE_SCRATCH,) scratch."""
+    if np.isfinite(energy):
+        K = exps.shape[0]
+        K3 = 9 * K + 3 * TABLE_SIZE
+        endpoint_tangents(kind, exps, sym_coeffs, x_star, x, partials[0:6], partials[6:12],
+                          node_work[9 * K:K3], node_work[0:K], node_work[K:2 * K],
+                          node_work[2 * K:3 * K], node_work[K3:K3 + SYM_STRIDE], gamma_s0,
+                          gamma_s1)
+    else:
+        for al in range(6):
+            gamma_s0[al] = np.nan
+            gamma_s1[al] = np.nan
+
+
+@numba.njit(cache=True)
+def solve_geodesic_core(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter,
+                        max_factor_age, line_check, coef, factor, work, out,
+                        istate) -> int:
+    """Solve for the geodesic from x_star (s = 0) to x (s = 1), warm-started from ``coef``,
+    up to the endpoint partials (the tangents in ``out`` are nan).
 
     Inputs x_star, x (6,); tol: relative Newton-decrement tolerance (dec <= tol * E);
     max_iter: maximum accepted steps; max_factor_age: a factor older than this many solves
@@ -295,8 +349,7 @@ def solve_geodesic_kernel(kind, exps, sym_coeffs, disc, x_star, x, tol, max_iter
     istate[IST_ITERATIONS] = iterations
     istate[IST_TOTAL_FACTORIZATIONS] += istate[IST_FACTORIZATIONS]
     istate[IST_CONVERGED] = 1 if converged else 0
-    _write_outputs(kind, exps, sym_coeffs, x_star, x, E, dec, grad_full[n:n + 12], node_work,
-                   out)
+    _write_outputs(E, dec, grad_full[n:n + 12], out)
     return CODE_CONVERGED if converged else CODE_NOT_CONVERGED
 
 
@@ -368,29 +421,21 @@ def _backtrack(kind, exps, sym_coeffs, disc, mid, half, coef, step, E, dec, a_t,
 
 
 @numba.njit(cache=True, inline="always")
-def _write_outputs(kind, exps, sym_coeffs, x_star, x, E, dec, grad_x, node_work,
-                   out) -> None:
-    """Energy, decrement and the endpoint tangents (from the endpoint partials grad_x (12,))
-    into out; the tangents are nan when E is not finite."""
-    K = exps.shape[0]
+def _write_outputs(E, dec, grad_x, out) -> None:
+    """Energy (inf when not finite), decrement and the endpoint partials grad_x (12,) into
+    out; the tangents are left nan (:func:`write_tangents` fills them)."""
     out[OUT_ENERGY] = E if np.isfinite(E) else np.inf
     out[OUT_DECREMENT] = dec
-    if np.isfinite(E):
-        K3 = 9 * K + 3 * TABLE_SIZE
-        endpoint_tangents(kind, exps, sym_coeffs, x_star, x, grad_x[0:6], grad_x[6:12],
-                          node_work[9 * K:K3], node_work[0:K], node_work[K:2 * K],
-                          node_work[2 * K:3 * K], node_work[K3:K3 + SYM_STRIDE],
-                          out[OUT_GAMMA_S0:OUT_GAMMA_S0 + 6],
-                          out[OUT_GAMMA_S1:OUT_GAMMA_S1 + 6])
-    else:
-        for al in range(12):
-            out[OUT_GAMMA_S0 + al] = np.nan
+    for al in range(12):
+        out[OUT_DE_DX_STAR + al] = grad_x[al]
+        out[OUT_GAMMA_S0 + al] = np.nan
 
 
 __all__ = [
     "CODE_BAD_ENDPOINT", "CODE_CONVERGED", "CODE_NOT_CONVERGED", "CONTRACTION",
     "ISTATE_SIZE", "IST_CONVERGED", "IST_FACTORIZATIONS", "IST_FACTOR_AGE",
     "IST_FACTOR_EXACT", "IST_HAS_FACTOR", "IST_ITERATIONS", "IST_TOTAL_FACTORIZATIONS",
-    "OUT_DECREMENT", "OUT_ENERGY", "OUT_GAMMA_S0", "OUT_GAMMA_S1", "OUT_SIZE", "OUT_X",
-    "OUT_X_STAR", "STATE_DIM", "solve_geodesic_kernel", "work_size",
+    "OUT_DECREMENT", "OUT_DE_DX", "OUT_DE_DX_STAR", "OUT_ENERGY", "OUT_GAMMA_S0",
+    "OUT_GAMMA_S1", "OUT_SIZE", "OUT_X", "OUT_X_STAR", "STATE_DIM", "solve_geodesic_core",
+    "solve_geodesic_kernel", "tangents_from_partials", "work_size", "write_tangents",
 ]

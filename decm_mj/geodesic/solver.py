@@ -201,8 +201,6 @@ class GeodesicSolver:
         self.istate = np.zeros(gk.ISTATE_SIZE, dtype=np.int64)
         self._disc = self.discretization.packed()
         self._sym_coeffs = pack_symmetric(metric.coeffs)
-        self.gamma_s0 = self.out[gk.OUT_GAMMA_S0:gk.OUT_GAMMA_S0 + STATE_DIM]
-        self.gamma_s1 = self.out[gk.OUT_GAMMA_S1:gk.OUT_GAMMA_S1 + STATE_DIM]
         self.kernel_args = (metric.kind_code, metric.exponents, self._sym_coeffs, self._disc)
         """(kind, exps, sym_coeffs, disc): the leading constant arguments of
         :func:`~decm_mj.geodesic.kernels.solve_geodesic_kernel`, followed by x_star, x,
@@ -247,6 +245,34 @@ class GeodesicSolver:
             check_endpoints(x_star, x)  # raises with the offending values
             raise GeodesicInputError(f"bad geodesic endpoints {x_star!r}, {x!r}")
         return code == gk.CODE_CONVERGED
+
+    def _tangents(self) -> np.ndarray:
+        """out's tangent slots (12,), filled from the last solve's endpoint partials when a
+        caller solved without them (:func:`~decm_mj.geodesic.kernels.solve_geodesic_core`,
+        the fused control step)."""
+        tangents = self.out[gk.OUT_GAMMA_S0:gk.OUT_GAMMA_S0 + 2 * STATE_DIM]
+        if np.isnan(tangents[0]) and np.isfinite(self.out[gk.OUT_ENERGY]):
+            gk.write_tangents(self.kernel_args[0], self.kernel_args[1], self._sym_coeffs,
+                              self.work, self.out)
+        return tangents
+
+    @property
+    def gamma_s0(self) -> np.ndarray:
+        """Tangent d gamma / ds at s = 0 of the last solve, (6,) view into :attr:`out`
+        (nan if its energy is not finite)."""
+        return self._tangents()[:STATE_DIM]
+
+    @property
+    def gamma_s1(self) -> np.ndarray:
+        """Tangent d gamma / ds at s = 1 of the last solve, (6,) view into :attr:`out`."""
+        return self._tangents()[STATE_DIM:]
+
+    @property
+    def endpoint_partials(self) -> tuple[np.ndarray, np.ndarray]:
+        """(dE/dx*, dE/dx) of the last solve, (6,) views into :attr:`out`: the first
+        variation, dE/dx = 2 M(x) gamma_s(1) and dE/dx* = -2 M(x*) gamma_s(0)."""
+        return (self.out[gk.OUT_DE_DX_STAR:gk.OUT_DE_DX_STAR + STATE_DIM],
+                self.out[gk.OUT_DE_DX:gk.OUT_DE_DX + STATE_DIM])
 
     @property
     def energy(self) -> float:
