@@ -3,11 +3,10 @@
 The controller makes one numba call per sample; the unfused path calls the same pieces one
 by one as the controller did before the fusion (GeodesicSolver.solve with its warm start,
 DisturbanceEstimator.step, the law from the endpoint partials after a converged solve,
-contraction_law_kernel from the last converged tangents after a failed one) and must agree bitwise, sample after
-sample (the closed loop amplifies any rounding difference, see the speed notes in
-benchmarks/bench_closed_loop.py). The law is also checked against the plain numpy
-formulas of decm_mj.controllers.law with M = W^{-1} from numpy.
-"""
+contraction_law_kernel from the last converged tangents after a failed one) and must agree
+bitwise, sample after sample (the closed loop amplifies any rounding difference, see the
+speed notes in benchmarks/bench_closed_loop.py). The law is also checked against the plain
+numpy formulas of decm_mj.controllers.law with M = W^{-1} from numpy. """
 
 import time
 

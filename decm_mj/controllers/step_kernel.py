@@ -2,22 +2,22 @@
 
 :func:`control_step_kernel` runs, for one control sample, what
 :class:`decm_mj.controllers.contraction.ContractionController` documents: the warm-started
-geodesic (:func:`decm_mj.geodesic.kernels.solve_geodesic_core`, timed inside the call),
-the fallback to the previous converged curve, the disturbance estimator
+geodesic (:func:`decm_mj.geodesic.kernels.solve_geodesic_core`, timed inside the call), the
+fallback to the previous converged curve, the disturbance estimator
 (:func:`decm_mj.estimation.estimator.planar_estimator_step`, DE-CCM only), the EEB schedule
-and the control law (:func:`law_from_metric_products`, built from
-:mod:`decm_mj.controllers.law`). The law needs M(x) gamma_s(1) and M(x*) gamma_s(0): after
-a converged solve they are the energy's endpoint partials dE/dx / 2 and -dE/dx* / 2 (the
-first variation, no metric evaluation); after a failed one, the last converged
+and the control law (:func:`decm_mj.controllers.law_kernel.law_from_metric_products`, built
+from :mod:`decm_mj.controllers.law`). The law needs M(x) gamma_s(1) and M(x*) gamma_s(0):
+after a converged solve they are the energy's endpoint partials dE/dx / 2 and -dE/dx* / 2
+(the first variation, no metric evaluation); after a failed one, the last converged
 geodesic's tangents through two metric solves at this sample's endpoints
-(:func:`contraction_law_kernel`'s way).
-It calls exactly those kernels in the same order with the same operands, so its results
-are bitwise those of calling them one by one (tests/test_step_kernel.py). With predictor feedback
-(:mod:`decm_mj.controllers.predictor`, ``ibuf[I_PRED_SAMPLES]`` > 0 or a modelled motor
-lag) the estimator runs first, then the prediction, and the geodesic and the law use the
-predicted state; without it the order and the operands are those above. What it saves is
-the Python side: numba unboxes every argument of every call (about 55 ns per array), and
-the three separate calls took about 50 arguments per sample.
+(:func:`contraction_law_kernel`'s way). It calls exactly those kernels in the same order
+with the same operands, so its results are bitwise those of calling them one by one
+(tests/test_step_kernel.py). With predictor feedback (:mod:`decm_mj.controllers.predictor`,
+``ibuf[I_PRED_SAMPLES]`` > 0 or a modelled motor lag) the estimator runs first, then the
+prediction, and the geodesic and the law use the predicted state; without it the order and
+the operands are those above. What it saves is the Python side: numba unboxes every
+argument of every call (about 55 ns per array), and the three separate calls took about 50
+arguments per sample.
 
 Buffers. Everything the step needs besides the per-sample inputs lives in two arrays the
 controller owns (:class:`StepBuffers`): ``fbuf`` (float64) holds the fixed slots ``F_*``
@@ -51,8 +51,14 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from decm_mj.ccm.metric import metric_value
-from decm_mj.controllers.law import clip_value, correction_scalars, rre_scalars
+from decm_mj.controllers.law_kernel import (
+    LAW_OUT,
+    LAW_WORK,
+    contraction_law_kernel,
+    law_from_metric_products,
+    metric_products,
+    metric_solve,
+)
 from decm_mj.controllers.predictor import (
     P_LAG_BLEND,
     P_LAG_GAIN,
@@ -63,11 +69,7 @@ from decm_mj.controllers.predictor import (
     predict_kernel,
     predict_lag_kernel,
 )
-from decm_mj.estimation.estimator import (
-    CONST_SIZE,
-    planar_drift_kernel,
-    planar_estimator_step,
-)
+from decm_mj.estimation.estimator import CONST_SIZE, planar_estimator_step
 from decm_mj.geodesic.energy_kernels import NODE_SCRATCH
 from decm_mj.geodesic.kernels import (
     CODE_BAD_ENDPOINT,
@@ -80,7 +82,7 @@ from decm_mj.geodesic.kernels import (
     tangents_from_partials,
 )
 from decm_mj.geodesic.kernels import solve_geodesic_core as _solve_geodesic
-from decm_mj.geodesic.linalg_kernels import SYM_STRIDE, cholesky_inplace, cholesky_solve
+from decm_mj.geodesic.linalg_kernels import SYM_STRIDE
 
 #: Controller codes in ``ibuf[I_CONTROLLER]``.
 CONTROLLER_CODES = {"ccm": 0, "rccm": 1, "de-ccm": 2, "ad-ccm": 3}
@@ -94,10 +96,6 @@ STEP_BAD_ESTIMATOR_INPUT = -3  # the estimator rejected its inputs (non-finite)
 #: (geodesic_converged, saturated, rre_satisfied) for each success code.
 STEP_FLAGS = tuple((bool(c & 1), bool(c & 2), bool(c & 4)) for c in range(8))
 
-#: Scratch the law needs (Mgs1, Mgs0, f(x), W (6x6), the fallback's gamma_s(0),
-#: gamma_s(1)) besides 3 K feature values.
-LAW_WORK = 18 + 36 + 12
-LAW_OUT = 12
 
 
 def _slots(spec: tuple[tuple[str, int], ...]) -> tuple[dict[str, int], int]:
@@ -171,99 +169,7 @@ def monotonic_ns(typingctx):
     return sig, codegen
 
 
-# ---------------------------------------------------------------------------- the law
-
-@numba.njit(cache=True)
-def metric_solve(kind, exps, coeffs, x, g, h, hp, hv, W, out) -> bool:
-    """out = W(x)^{-1} g = M(x) g (6,); False if W(x) is not positive definite.
-
-    W(x) from :func:`decm_mj.ccm.metric.metric_value` (the sum of
-    :func:`decm_mj.ccm.metric.metric_eval` without dW/dx).
-    Scratch: h, hp, hv (K,), W (6, 6).
-    """
-    metric_value(kind, exps, coeffs, x[2], x[3], h, hp, hv, W)
-    if not cholesky_inplace(W):
-        return False
-    cholesky_solve(W, g, out)
-    return True
-
-
-@numba.njit(cache=True)
-def contraction_law_kernel(kind, exps, coeffs, B, gravity, x, x_ref, u_ref, xdot_ref, gs0,
-                           gs1, energy, d_check, eeb, rate, u_min, u_max, clip,
-                           work, out, law, d_ref, u_last, layer) -> bool:
-    """One evaluation of the law with code ``law`` (:data:`decm_mj.controllers.law.LAWS`;
-    0 = min-norm, 1 = cancel; :mod:`decm_mj.controllers.law`) from the geodesic's end
-    tangents: M(x) gamma_s(1) and M(x*) gamma_s(0) by two metric solves, then
-    :func:`law_from_metric_products`.
-
-    Metric (kind, exps (K, 3), coeffs (K, 6, 6)); gs0, gs1 (6,) the geodesic's end
-    tangents; the other arguments and ``out`` as :func:`law_from_metric_products`.
-    work: scratch (>= LAW_WORK + 3 K,). False if W(x) or W(x*) is not positive definite.
-    """
-    Mgs1 = work[0:6]
-    Mgs0 = work[6:12]
-    if not metric_products(kind, exps, coeffs, x, x_ref, gs0, gs1, work, Mgs1, Mgs0):
-        return False
-    law_from_metric_products(B, gravity, x, u_ref, xdot_ref, Mgs1, Mgs0, energy, d_check,
-                             eeb, rate, u_min, u_max, clip, work[12:18], out, law, d_ref,
-                             u_last, layer)
-    return True
-
-
-@numba.njit(cache=True)
-def metric_products(kind, exps, coeffs, x, x_ref, gs0, gs1, work, Mgs1, Mgs0) -> bool:
-    """Mgs1 = M(x) gs1 and Mgs0 = M(x*) gs0 (6,) each; work: the law's scratch (>=
-    LAW_WORK + 3 K,; W and the feature values). False if W(x) or W(x*) is not positive
-    definite."""
-    K = exps.shape[0]
-    W = work[18:54].reshape((6, 6))
-    h = work[LAW_WORK:LAW_WORK + K]
-    hp = work[LAW_WORK + K:LAW_WORK + 2 * K]
-    hv = work[LAW_WORK + 2 * K:LAW_WORK + 3 * K]
-    if not metric_solve(kind, exps, coeffs, x, gs1, h, hp, hv, W, Mgs1):
-        return False
-    return metric_solve(kind, exps, coeffs, x_ref, gs0, h, hp, hv, W, Mgs0)
-
-
-@numba.njit(cache=True)
-def law_from_metric_products(B, gravity, x, u_ref, xdot_ref, Mgs1, Mgs0, energy, d_check,
-                             eeb, rate, u_min, u_max, clip, f_x, out, law, d_ref, u_last,
-                             layer) -> None:
-    """The law from Mgs1 = M(x) gamma_s(1) and Mgs0 = M(x*) gamma_s(0) (6,) each.
-
-    B (6, 2); gravity m/s^2; x, xdot_ref (6,); u_ref, d_check (2,) N; energy E; eeb N;
-    rate lambda 1/s; u_min, u_max (2,) N; clip: enforce U; law: the law's code; d_ref (2,)
-    N: the learned disturbance at x* (the cancel law's reference); u_last (2,) N: the
-    law's command of the previous sample (nan: none); layer: the robust term's boundary
-    layer (energy / s, 0: the paper's term; :func:`decm_mj.controllers.law.robust_term`);
-    f_x (6,) scratch.
-    out = [u1, u2, phi0, saturated, satisfied, M(x) gs1 (6), end-of-hold value] (LAW_OUT,):
-    the end-of-hold value is phi0 + phi1^T (u_last - u*), the RRE condition (<= 0 holds) for
-    the input held since the previous sample at this sample's state and reference.
-    """
-    planar_drift_kernel(x, gravity, f_x)
-    phi0, p0, p1 = rre_scalars(Mgs1, Mgs0, f_x, B, u_ref, d_check, xdot_ref, eeb, rate,
-                               energy, layer)
-    k0, k1 = correction_scalars(law, phi0, p0, p1, d_check[0] - d_ref[0],
-                                d_check[1] - d_ref[1])
-    u0 = u_ref[0] + k0
-    u1 = u_ref[1] + k1
-    saturated = False
-    if clip:  # clip_to_box on two floats
-        u0, hit0 = clip_value(u0, u_min[0], u_max[0])
-        u1, hit1 = clip_value(u1, u_min[1], u_max[1])
-        saturated = hit0 or hit1
-    value = phi0 + p0 * (u0 - u_ref[0]) + p1 * (u1 - u_ref[1])
-    out[0] = u0
-    out[1] = u1
-    out[2] = phi0
-    out[3] = 1.0 if saturated else 0.0
-    out[4] = 1.0 if value <= 1e-9 * max(1.0, abs(phi0)) else 0.0
-    for i in range(6):
-        out[5 + i] = Mgs1[i]
-    out[11] = phi0 + p0 * (u_last[0] - u_ref[0]) + p1 * (u_last[1] - u_ref[1])
-
+# ---------------------------------------------------------------------------- the law's inputs
 
 @numba.njit(cache=True)
 def _metric_products_of_step(kind, exps, sym_coeffs, coeffs, x, x_ref, converged, out,
