@@ -138,7 +138,13 @@ def test_pruned_clearance_equals_the_all_pairs_minimum_to_the_last_bit(audit):
     assert got[:500].tobytes() == per.tobytes()
 
 
-def test_pruning_skips_the_far_obstacles(audit, monkeypatch):
+@pytest.mark.parametrize("audit_one", [
+    lambda audit, pose: audit.clearance(pose),
+    lambda audit, pose: audit.clearances(np.array([pose]))[0],
+], ids=["clearance", "clearances"])
+def test_pruning_skips_the_far_obstacles(audit, monkeypatch, audit_one):
+    """Both entry points evaluate only the obstacle within reach (clearances() with its
+    planar bounds, clearance() with the bounding spheres)."""
     calls = []
     distance = mujoco.mj_geomDistance
 
@@ -149,7 +155,7 @@ def test_pruning_skips_the_far_obstacles(audit, monkeypatch):
     monkeypatch.setattr(mujoco, "mj_geomDistance", counting)
     o = OBSTACLES[2]
     pose = (o.center_x, o.center_z + o.radius + HH + 0.2, 0.0)  # 20 cm above obstacle3
-    assert audit.clearance(pose) == pytest.approx(0.2, abs=1e-6)
+    assert audit_one(audit, pose) == pytest.approx(0.2, abs=1e-6)
     assert calls == [audit.obstacle_geoms[2]]  # the two far obstacles are not evaluated
 
 
@@ -177,21 +183,6 @@ def test_batched_clearances_are_the_per_pose_floats(audit):
     assert audit.clearances(np.zeros((0, 3))).shape == (0,)
     with pytest.raises(ValueError, match=r"\(5,\)"):
         audit.clearances(np.zeros(5))
-
-
-def test_batched_clearances_evaluate_only_the_obstacles_within_reach(audit, monkeypatch):
-    calls = []
-    distance = mujoco.mj_geomDistance
-
-    def counting(*args):
-        calls.append(args[3])
-        return distance(*args)
-
-    monkeypatch.setattr(mujoco, "mj_geomDistance", counting)
-    o = OBSTACLES[2]
-    pose = (o.center_x, o.center_z + o.radius + HH + 0.2, 0.0)  # 20 cm above obstacle3
-    assert audit.clearances(np.array([pose]))[0] == pytest.approx(0.2, abs=1e-6)
-    assert calls == [audit.obstacle_geoms[2]]
 
 
 def test_a_model_outside_the_planar_conventions_audits_pose_by_pose(audit):

@@ -318,23 +318,29 @@ def test_constant_metric_gives_the_straight_line_with_the_quadratic_form():
     np.testing.assert_allclose(solver.coef, 0.0, atol=1e-9)
 
 
+def minimal_energy_differences(metric, x_star, x, which: int, h: float = 1e-5):
+    """Central differences (6,) of the minimal energy with respect to x* (which = 0) or x
+    (which = 1), re-solved from a cold start at each displaced endpoint."""
+    fd = np.zeros(6)
+    for i in range(6):
+        e = np.zeros(6)
+        e[i] = h
+        pair_p = (x_star + e, x) if which == 0 else (x_star, x + e)
+        pair_m = (x_star - e, x) if which == 0 else (x_star, x - e)
+        fd[i] = (solve_geodesic(metric, *pair_p, tol=1e-14).energy
+                 - solve_geodesic(metric, *pair_m, tol=1e-14).energy) / (2 * h)
+    return fd
+
+
 def test_tangents_are_the_endpoint_derivatives_of_the_energy(metric):
     """First variation: dE/dx = 2 M(x) gamma_s(1), dE/dx* = -2 M(x*) gamma_s(0), checked
     against central differences of the minimal (discrete) energy, re-solved per step."""
     x_star = np.array([4.0, 6.0, 0.3, -0.8, 0.4, -0.2])
     x = np.array([5.2, 5.1, -0.5, 0.9, -0.3, 0.6])
     geo = solve_geodesic(metric, x_star, x, tol=1e-14)
-    h = 1e-5
     for which, end, tangent, sign in ((0, x_star, geo.gamma_s0, -1.0),
                                       (1, x, geo.gamma_s1, 1.0)):
-        fd = np.zeros(6)
-        for i in range(6):
-            e = np.zeros(6)
-            e[i] = h
-            pair_p = (x_star + e, x) if which == 0 else (x_star, x + e)
-            pair_m = (x_star - e, x) if which == 0 else (x_star, x - e)
-            fd[i] = (solve_geodesic(metric, *pair_p, tol=1e-14).energy
-                     - solve_geodesic(metric, *pair_m, tol=1e-14).energy) / (2 * h)
+        fd = minimal_energy_differences(metric, x_star, x, which)
         expected = sign * 2.0 * np.linalg.solve(metric.W(end), tangent)
         np.testing.assert_allclose(fd, expected, atol=1e-6 * np.abs(expected).max())
     # the numpy reference computes the same tangents (to its coefficient accuracy: the
@@ -353,16 +359,8 @@ def test_endpoint_partials_against_differences_and_the_tangents(metric):
     solver = GeodesicSolver(metric, tol=1e-14)
     assert solver.solve(x_star, x)
     dE_dx_star, dE_dx = (v.copy() for v in solver.endpoint_partials)
-    h = 1e-5
     for which, partial in ((0, dE_dx_star), (1, dE_dx)):
-        fd = np.zeros(6)
-        for i in range(6):
-            e = np.zeros(6)
-            e[i] = h
-            pair_p = (x_star + e, x) if which == 0 else (x_star, x + e)
-            pair_m = (x_star - e, x) if which == 0 else (x_star, x - e)
-            fd[i] = (solve_geodesic(metric, *pair_p, tol=1e-14).energy
-                     - solve_geodesic(metric, *pair_m, tol=1e-14).energy) / (2 * h)
+        fd = minimal_energy_differences(metric, x_star, x, which)
         np.testing.assert_allclose(partial, fd, atol=1e-6 * np.abs(fd).max())
     np.testing.assert_allclose(0.5 * dE_dx, metric.M(x) @ solver.gamma_s1,
                                rtol=1e-10, atol=1e-12 * np.abs(dE_dx).max())

@@ -16,15 +16,17 @@ import pytest
 
 from decm_mj.controllers.contraction import _CHUNK, ContractionSettings, make_controller
 from decm_mj.controllers.law import law_code, min_norm_law, rre_terms
-from decm_mj.controllers.step_kernel import (
-    F_LAYER,
+from decm_mj.controllers.law_kernel import (
     LAW_OUT,
     LAW_WORK,
+    contraction_law_kernel,
+    law_from_metric_products,
+)
+from decm_mj.controllers.step_kernel import (
+    F_LAYER,
     STEP_BAD_ENDPOINT,
     STEP_FLAGS,
-    contraction_law_kernel,
     control_step_kernel,
-    law_from_metric_products,
     monotonic_ns,
 )
 from decm_mj.estimation.estimator import STATE_SIZE, DisturbanceEstimator

@@ -10,14 +10,14 @@ from :mod:`decm_mj.controllers.law`). The law needs M(x) gamma_s(1) and M(x*) ga
 after a converged solve they are the energy's endpoint partials dE/dx / 2 and -dE/dx* / 2
 (the first variation, no metric evaluation); after a failed one, the last converged
 geodesic's tangents through two metric solves at this sample's endpoints
-(:func:`contraction_law_kernel`'s way). It calls exactly those kernels in the same order
-with the same operands, so its results are bitwise those of calling them one by one
-(tests/test_step_kernel.py). With predictor feedback (:mod:`decm_mj.controllers.predictor`,
-``ibuf[I_PRED_SAMPLES]`` > 0 or a modelled motor lag) the estimator runs first, then the
-prediction, and the geodesic and the law use the predicted state; without it the order and
-the operands are those above. What it saves is the Python side: numba unboxes every
-argument of every call (about 55 ns per array), and the three separate calls took about 50
-arguments per sample.
+(:func:`decm_mj.controllers.law_kernel.contraction_law_kernel`'s way). It calls exactly
+those kernels in the same order with the same operands, so its results are bitwise those of
+calling them one by one (tests/test_step_kernel.py). With predictor feedback
+(:mod:`decm_mj.controllers.predictor`, ``ibuf[I_PRED_SAMPLES]`` > 0 or a modelled motor
+lag) the estimator runs first, then the prediction, and the geodesic and the law use the
+predicted state; without it the order and the operands are those above. What it saves is
+the Python side: numba unboxes every argument of every call (about 55 ns per array), and
+the three separate calls took about 50 arguments per sample.
 
 Buffers. Everything the step needs besides the per-sample inputs lives in two arrays the
 controller owns (:class:`StepBuffers`): ``fbuf`` (float64) holds the fixed slots ``F_*``
@@ -54,10 +54,8 @@ from numba.extending import intrinsic
 from decm_mj.controllers.law_kernel import (
     LAW_OUT,
     LAW_WORK,
-    contraction_law_kernel,
     law_from_metric_products,
     metric_products,
-    metric_solve,
 )
 from decm_mj.controllers.predictor import (
     P_LAG_BLEND,
@@ -187,30 +185,25 @@ def _metric_products_of_step(kind, exps, sym_coeffs, coeffs, x, x_ref, converged
     """
     Mgs1 = law_work[0:6]
     Mgs0 = law_work[6:12]
+    # out's x*, x, dE/dx*, dE/dx (24 floats in a row), the layout of F_PREV_GEODESIC
+    solved = out[OUT_X_STAR:OUT_X_STAR + 24]
+    prev = fbuf[F_PREV_GEODESIC:F_PREV_GEODESIC + 24]
     if converged:
         energy = out[OUT_ENERGY]
-        prev = fbuf[F_PREV_GEODESIC:F_PREV_GEODESIC + 24]
         for i in range(6):
             Mgs1[i] = 0.5 * out[OUT_DE_DX + i]
             Mgs0[i] = -0.5 * out[OUT_DE_DX_STAR + i]
-        for i in range(12):
-            prev[i] = out[OUT_X_STAR + i]  # x*, then x
-            prev[12 + i] = out[OUT_DE_DX_STAR + i]
+        prev[:] = solved
         fbuf[F_PREV_ENERGY] = energy
         ibuf[I_HAS_PREV] = 1
         return True, energy
     if ibuf[I_HAS_PREV] != 0:
-        energy = fbuf[F_PREV_ENERGY]
-        src = fbuf[F_PREV_GEODESIC:F_PREV_GEODESIC + 24]
-        ends_star, ends_x, partials = src[0:6], src[6:12], src[12:24]
+        energy, src = fbuf[F_PREV_ENERGY], prev
     else:
-        energy = out[OUT_ENERGY]
-        ends_star = out[OUT_X_STAR:OUT_X_STAR + 6]
-        ends_x = out[OUT_X:OUT_X + 6]
-        partials = out[OUT_DE_DX_STAR:OUT_DE_DX_STAR + 12]
+        energy, src = out[OUT_ENERGY], solved
     gs0 = law_work[54:60]
     gs1 = law_work[60:66]
-    tangents_from_partials(kind, exps, sym_coeffs, ends_star, ends_x, energy, partials,
+    tangents_from_partials(kind, exps, sym_coeffs, src[0:6], src[6:12], energy, src[12:24],
                            work[:9 * exps.shape[0] + NODE_SCRATCH], gs0, gs1)
     ok = metric_products(kind, exps, coeffs, x, x_ref, gs0, gs1, law_work, Mgs1, Mgs0)
     return ok, energy
@@ -359,7 +352,7 @@ def control_step_kernel(x, x_ref, u_ref, xdot_ref, d_hat, d_ref, k, coef, factor
     (:func:`decm_mj.controllers.predictor.make_predictor_buffer`, any float array when
     ibuf[I_PRED_SAMPLES] = 0). Outputs: u_out (2,) the law's input (before Ad-CCM's term),
     d_out (2,) the estimate (DE-CCM only), fbuf[F_RES:F_RES + 4] = energy, eeb, geodesic
-    time (us), the previous command's end-of-hold value (:func:`contraction_law_kernel`),
+    time (us), the previous command's end-of-hold value (:mod:`~decm_mj.controllers.law_kernel`),
     fbuf[F_MGS1:F_MGS1 + 6] = M(x) gamma_s(1); with a predictor pbuf[P_X:P_X + 6] = the
     predicted state the geodesic and the law used (D = ibuf[I_PRED_SAMPLES] > 0: the
     estimator runs first at x, then the state D periods ahead is predicted).
@@ -529,7 +522,6 @@ class StepBuffers:
 __all__ = [
     "CONTROLLER_CODES", "I_PRED_HEAD", "STEP_BAD_ENDPOINT", "STEP_BAD_ESTIMATOR_INPUT",
     "STEP_FLAGS",
-    "STEP_METRIC_NOT_PD", "StepBuffers", "add_curve_line", "contraction_law_kernel",
-    "control_step_kernel", "law_from_metric_products", "metric_products", "metric_solve",
+    "STEP_METRIC_NOT_PD", "StepBuffers", "add_curve_line", "control_step_kernel",
     "monotonic_ns",
 ]

@@ -133,16 +133,24 @@ class CollisionAudit:
         if not math.isfinite(sum(b[0] for b in bounds)):  # a nan or an infinite bound
             return float(self._distances().min())
         bounds.sort()
+        return self._pruned_minimum(bounds)
+
+    def _pruned_minimum(self, candidates) -> float:
+        """The smallest signed distance at the placed pose over the pairs ``candidates``,
+        [(lower bound, vehicle geom, obstacle geom)] by increasing bound: the pairs after
+        the first whose bound exceeds the smallest distance found by more than
+        :data:`PRUNE_SLACK` are skipped (they cannot hold the minimum); a nan distance lets
+        the all-pairs path decide."""
         m, d, dmax = self.model, self._data, self.distmax
         distance = mujoco.mj_geomDistance
         best = math.inf
-        for bound, vg, og in bounds:
+        for bound, vg, og in candidates:
             if bound > best + PRUNE_SLACK:
                 break
             value = distance(m, d, vg, og, dmax, None)
             if value < best:
                 best = value
-            elif value != value:  # nan: let the all-pairs path decide, as before
+            elif value != value:
                 return float(self._distances().min())
         return best
 
@@ -171,31 +179,16 @@ class CollisionAudit:
         order = np.argsort(bounds, axis=1, kind="stable").tolist()
         finite = np.isfinite(bounds).all(axis=1).tolist()
         bounds = bounds.tolist()
-        m, d, dmax = self.model, self._data, self.distmax
-        distance, kinematics = mujoco.mj_geomDistance, mujoco.mj_kinematics
-        obstacles, vehicles, qpos = self.obstacle_geoms, self.vehicle_geoms, self._qpos
+        obstacles, vehicles = self.obstacle_geoms, self.vehicle_geoms
         out = np.empty(len(poses))
         for i, pose in enumerate(poses.tolist()):
             if not finite[i]:
                 out[i] = self.clearance(poses[i])
                 continue
-            qpos[0], qpos[1], qpos[2] = pose[0], pose[1], pose[2]
-            kinematics(m, d)
-            row, best = bounds[i], math.inf
-            for k in order[i]:
-                if row[k] > best + PRUNE_SLACK:
-                    break
-                og = obstacles[k]
-                for vg in vehicles:
-                    value = distance(m, d, vg, og, dmax, None)
-                    if value < best:
-                        best = value
-                    elif value != value:  # nan: the all-pairs path decides
-                        best = float(self._distances().min())
-                        break
-                if best != best:
-                    break
-            out[i] = best
+            self._place(pose)
+            row = bounds[i]
+            out[i] = self._pruned_minimum([(row[k], vg, obstacles[k]) for k in order[i]
+                                           for vg in vehicles])
         return out
 
     def overlapping_obstacle(self, px: float, pz: float, phi: float) -> int | None:
