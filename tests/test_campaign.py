@@ -142,6 +142,32 @@ def test_committed_campaign_specs_expand():
     assert {f.task for f in deccm.flights} == {"task1", "task2", "task3"}
 
 
+
+def test_run_all_flies_every_reliability_spec_in_batches_with_a_valid_command():
+    """campaigns/run_all.sh: each spec it names is committed, and its sweep command line
+    (batches of $BATCH, 16 unless set) is one the CLI accepts."""
+    import re
+    import shlex
+
+    from decm_mj.cli import build_parser
+
+    script = (ROOT / "campaigns" / "run_all.sh").read_text()
+    names = re.search(r"for spec in (.*?); do", script, re.S).group(1).replace("\\\n", " ")
+    specs = names.split()
+    assert "reliability-deccm" in specs and "reliability-cancel" in specs
+    for name in specs:
+        assert (ROOT / "campaigns" / f"{name}.toml").is_file(), name
+    assert re.search(r"^BATCH=\$\{BATCH:-16\}$", script, re.M)
+    line = next(ln for ln in script.splitlines() if "decm_mj.cli sweep" in ln)
+    argv = shlex.split(line.split("decm_mj.cli", 1)[1])
+    values = {"$spec": specs[0], "$OUT": "out", "$JOBS": "2", "$BATCH": "16"}
+    for key, value in values.items():
+        argv = [a.replace(key, value) for a in argv]
+    assert not any("$" in a for a in argv), argv
+    args = build_parser().parse_args(argv)
+    assert args.batch_size == 16 and args.jobs == 2
+
+
 # ------------------------------------------------------------------ addresses and table
 def _address(**settings) -> str:
     return flight_address(resolve(RunSettings(**settings)))
