@@ -146,19 +146,24 @@ def _features(T, kind, exps):
 def _ldl_solve(T) -> bool:
     """At every node: the LDL^T factorization of the packed W (ldl_packed: L's strict lower
     triangle, L D's rows in the upper one, D on the diagonal), z = W^{-1} g and
-    e = g^T W^{-1} g (ldl_solve). False if W is not positive definite at some node."""
+    e = g^T W^{-1} g (ldl_solve). False if W is not positive definite at some node.
+    Each pivot, entry and solution component is accumulated in its own row, one term at a
+    time over k (the per-node kernel's order), with the node loop innermost: every loop
+    is a vector operation over the nodes."""
     for j in range(6):
         for k in range(j):
             for jn in range(LANES):
                 T[R_L + 6 * k + j, jn] = T[R_L + 6 * j + k, jn] * T[R_L + 7 * k, jn]
+        for jn in range(LANES):
+            T[R_L + 7 * j, jn] = T[R_W + SYM_INDEX[j, j], jn]
+        for k in range(j):
+            for jn in range(LANES):
+                T[R_L + 7 * j, jn] -= T[R_L + 6 * j + k, jn] * T[R_L + 6 * k + j, jn]
         ok = True
         for jn in range(LANES):
-            d = T[R_W + SYM_INDEX[j, j], jn]
-            for k in range(j):
-                d -= T[R_L + 6 * j + k, jn] * T[R_L + 6 * k + j, jn]
+            d = T[R_L + 7 * j, jn]
             if not d > 0.0:  # also catches NaN
                 ok = False
-            T[R_L + 7 * j, jn] = d
             # only a positive pivot is inverted: a zero one would raise ZeroDivisionError
             # inside the compiled step (the per-node ldl_packed returns before dividing)
             T[R_DINV + j, jn] = 1.0 / d if d > 0.0 else 0.0
@@ -166,16 +171,18 @@ def _ldl_solve(T) -> bool:
             return False
         for i in range(j + 1, 6):
             for jn in range(LANES):
-                acc = T[R_W + SYM_INDEX[i, j], jn]
-                for k in range(j):
-                    acc -= T[R_L + 6 * i + k, jn] * T[R_L + 6 * k + j, jn]
-                T[R_L + 6 * i + j, jn] = acc * T[R_DINV + j, jn]
+                T[R_L + 6 * i + j, jn] = T[R_W + SYM_INDEX[i, j], jn]
+            for k in range(j):
+                for jn in range(LANES):
+                    T[R_L + 6 * i + j, jn] -= T[R_L + 6 * i + k, jn] * T[R_L + 6 * k + j, jn]
+            for jn in range(LANES):
+                T[R_L + 6 * i + j, jn] *= T[R_DINV + j, jn]
     for i in range(6):
         for jn in range(LANES):
-            acc = T[R_G + i, jn]
-            for k in range(i):
-                acc -= T[R_L + 6 * i + k, jn] * T[R_Z + k, jn]
-            T[R_Z + i, jn] = acc
+            T[R_Z + i, jn] = T[R_G + i, jn]
+        for k in range(i):
+            for jn in range(LANES):
+                T[R_Z + i, jn] -= T[R_L + 6 * i + k, jn] * T[R_Z + k, jn]
     for jn in range(LANES):
         T[R_E, jn] = 0.0
     for i in range(6):
@@ -183,11 +190,9 @@ def _ldl_solve(T) -> bool:
             T[R_E, jn] += T[R_Z + i, jn] * T[R_Z + i, jn] * T[R_DINV + i, jn]
             T[R_Z + i, jn] *= T[R_DINV + i, jn]
     for i in range(5, -1, -1):
-        for jn in range(LANES):
-            acc = T[R_Z + i, jn]
-            for k in range(i + 1, 6):
-                acc -= T[R_L + 6 * k + i, jn] * T[R_Z + k, jn]
-            T[R_Z + i, jn] = acc
+        for k in range(i + 1, 6):
+            for jn in range(LANES):
+                T[R_Z + i, jn] -= T[R_L + 6 * k + i, jn] * T[R_Z + k, jn]
     return True
 
 
