@@ -176,19 +176,24 @@ class CollisionAudit:
         with np.errstate(invalid="ignore"):
             bounds = (np.hypot(poses[:, None, 0] - circles[None, :, 0],
                                poses[:, None, 1] - circles[None, :, 1]) - circles[None, :, 2])
-        order = np.argsort(bounds, axis=1, kind="stable").tolist()
+        # flat lists (row i at [n i, n i + n)): one list each, not one per row, so the
+        # loop leaves nothing alive for the cyclic collector to walk (nested lists of a
+        # flight's 5,000 rows set off full collections of the worker's objects)
+        n = len(self.obstacle_geoms)
+        order = np.argsort(bounds, axis=1, kind="stable").ravel().tolist()
         finite = np.isfinite(bounds).all(axis=1).tolist()
-        bounds = bounds.tolist()
+        flat_bounds = bounds.ravel().tolist()
+        flat_poses = poses[:, :3].ravel().tolist()
         obstacles, vehicles = self.obstacle_geoms, self.vehicle_geoms
         out = np.empty(len(poses))
-        for i, pose in enumerate(poses.tolist()):
+        for i in range(len(poses)):
             if not finite[i]:
                 out[i] = self.clearance(poses[i])
                 continue
-            self._place(pose)
-            row = bounds[i]
-            out[i] = self._pruned_minimum([(row[k], vg, obstacles[k]) for k in order[i]
-                                           for vg in vehicles])
+            self._place(flat_poses[3 * i:3 * i + 3])
+            o = n * i
+            out[i] = self._pruned_minimum([(flat_bounds[o + k], vg, obstacles[k])
+                                           for k in order[o:o + n] for vg in vehicles])
         return out
 
     def overlapping_obstacle(self, px: float, pz: float, phi: float) -> int | None:
