@@ -185,6 +185,28 @@ def test_batched_clearances_are_the_per_pose_floats(audit):
         audit.clearances(np.zeros(5))
 
 
+
+def test_the_audit_of_a_flights_rows_leaves_the_cyclic_collector_idle(audit):
+    """clearances() on 5,000 rows (a 10 s flight's) keeps no per-row container alive: the
+    collector, which a list per row set off about 20 times (and into full collections of a
+    worker's objects), runs at most twice."""
+    import gc
+
+    poses = random_poses(17, 5000)
+    runs = []
+
+    def count(phase, info):
+        if phase == "start":
+            runs.append(info["generation"])
+
+    gc.collect()
+    gc.callbacks.append(count)
+    try:
+        audit.clearances(poses)
+    finally:
+        gc.callbacks.remove(count)
+    assert gc.isenabled() and len(runs) <= 2, runs
+
 def test_a_model_outside_the_planar_conventions_audits_pose_by_pose(audit):
     """Without the planar bounds' conventions clearances() is clearance() per pose."""
     other = CollisionAudit(audit.model)
