@@ -500,6 +500,53 @@ def test_local_executor_runs_any_job_and_survives_a_dying_worker():
     assert crashes == ["BrokenProcessPool"] and ATTEMPTS >= 3
 
 
+
+def test_a_job_in_flight_beside_a_dying_worker_is_never_blamed(monkeypatch):
+    """A pool break fails every job in flight at once and does not say whose process died.
+    Here (a pool that breaks exactly so, deterministically) job 0 is always in flight
+    beside the dying job 1: only a break with one job in flight counts, so job 1 alone is
+    crashed, after ATTEMPTS breaks of its own, and job 0 gets its result."""
+    import concurrent.futures as cf
+    from concurrent.futures.process import BrokenProcessPool
+
+    from decm_mj.experiments.store.executors import ATTEMPTS, run_local
+
+    in_flight, pools, breaks = [], [], []
+
+    class Pool:
+        def __init__(self, **_):
+            pools.append(self)
+
+        def submit(self, fn, *args):
+            future = cf.Future()
+            in_flight.append((future, fn, args))
+            return future
+
+        def shutdown(self, **_):
+            pass
+
+    def wait(futures, return_when):
+        dies = any(args[0] < 0 for _, _, args in in_flight)
+        if dies:
+            breaks.append(len(in_flight))
+        for future, fn, args in in_flight:
+            if dies:
+                future.set_exception(BrokenProcessPool("a worker died"))
+            else:
+                future.set_result(fn(*args))
+        done = {future for future, _, _ in in_flight}
+        in_flight.clear()
+        return done, set()
+
+    monkeypatch.setattr(cf, "ProcessPoolExecutor", Pool)
+    monkeypatch.setattr(cf, "wait", wait)
+    results = {}
+    run_local([(0, (2,)), (1, (-1,)), (2, (3,))], 2, results.__setitem__,
+              fn=_square_or_die, crashed=lambda exc: type(exc).__name__)
+    assert results == {0: 4, 1: "BrokenProcessPool", 2: 9}
+    # the shared break (all three in flight), then job 1's own ones, each alone in flight
+    assert breaks == [3] + [1] * ATTEMPTS and len(pools) >= 1 + ATTEMPTS
+
 def test_plans_are_looked_up_in_the_driver_and_only_missing_ones_are_made(monkeypatch):
     from decm_mj.experiments.store import executors, plans
 

@@ -25,8 +25,9 @@ The functions underneath take jobs ``(key, args)`` for a job function (by defaul
   :data:`WORKER_ENV` (one thread per BLAS / numba pool);
   workers ignore SIGINT, so Ctrl-C reaches the driver only, which terminates its own
   workers and re-raises KeyboardInterrupt. A worker that dies breaks the pool: the
-  unfinished flights are retried in a new pool, and a flight that was in flight during
-  :data:`ATTEMPTS` breaks gets a crashed result.
+  unfinished jobs are retried in a new pool, those caught beside others one at a time, and
+  a job that breaks :data:`ATTEMPTS` pools while alone in flight gets a crashed result (a
+  job that happened to run beside a dying one is never blamed for it).
 * :func:`run_ray`: ``--ray local`` starts a local Ray instance (stopped at the end),
   ``--ray auto`` or ``--ray HOST:PORT`` joins a running cluster (``ray start --head`` on the
   head node, ``ray start --address=HEAD:6379`` on the others). Every task gets
@@ -126,9 +127,12 @@ def run_inline(jobs: Sequence[Job], on_result: OnResult, fn: Callable = fly_job)
 def run_local(jobs: Sequence[Job], workers: int, on_result: OnResult, fn: Callable = fly_job,
               crashed: OnCrash = crashed_result, split: OnSplit | None = None) -> None:
     """Run the jobs ``fn(*args)`` in ``workers`` spawned processes (see the module
-    docstring); a job caught in :data:`ATTEMPTS` pool breaks gets ``crashed(exc)``; a job
-    that ``split(key, args)`` cuts into smaller jobs (a batch of flights) is replaced by
-    them at its first break."""
+    docstring). A pool break takes down every job in flight and does not say whose process
+    died, so the jobs caught in a break beside others are suspects: each flies again alone
+    (nothing else in flight), and only a break with one job in flight counts against it;
+    after :data:`ATTEMPTS` such breaks it gets ``crashed(exc)``. A job that
+    ``split(key, args)`` cuts into smaller jobs (a batch of flights) is replaced by them,
+    suspects each, at its first break."""
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -137,41 +141,49 @@ def run_local(jobs: Sequence[Job], workers: int, on_result: OnResult, fn: Callab
     ctx = multiprocessing.get_context("spawn")
     pending: deque[Job] = deque(jobs)
     breaks: Counter = Counter()
+    suspects: set = set()  # keys caught in a break beside other jobs: they fly alone
 
-    def requeue(key, args, exc: BaseException | None) -> None:
+    def requeue(key, args, exc: BaseException, alone: bool) -> None:
         parts = None if split is None else split(key, args)
         if parts:  # a batch caught in a break: its flights again, one job each
+            suspects.update(part_key for part_key, _ in parts)
             pending.extendleft(reversed(parts))
             return
-        breaks[key] += 1
-        if exc is not None and breaks[key] >= ATTEMPTS:
-            on_result(key, crashed(exc))
-        else:
-            pending.appendleft((key, args))
+        if alone:  # its process broke the pool with nothing else in flight
+            breaks[key] += 1
+            if breaks[key] >= ATTEMPTS:
+                on_result(key, crashed(exc))
+                return
+        suspects.add(key)
+        pending.appendleft((key, args))
 
     while pending:
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                    initializer=_local_worker_init)
         futures: dict = {}
-        broken = False
+        broken: BaseException | None = None
         try:
-            while (pending or futures) and not broken:
-                while pending and len(futures) < 2 * workers:
+            while (pending or futures) and broken is None:
+                while (pending and len(futures) < 2 * workers
+                       and not any(k in suspects for k, _ in futures.values())
+                       and not (futures and pending[0][0] in suspects)):
                     key, args = pending.popleft()
                     futures[pool.submit(fn, *args)] = (key, args)
                 done, _ = wait(futures, return_when=FIRST_COMPLETED)
+                alone = len(futures) == 1
                 for future in done:
                     key, args = futures.pop(future)
                     try:
                         result = future.result()
                     except BrokenProcessPool as exc:
-                        broken = True
-                        requeue(key, args, exc)
+                        broken = exc
+                        requeue(key, args, exc, alone)
                     else:
+                        suspects.discard(key)
                         on_result(key, result)
-            if broken:  # the rest of the in-flight jobs went down with the pool
+            if broken is not None:  # the rest of the in-flight jobs went down with the pool
                 for key, args in futures.values():
-                    requeue(key, args, None)
+                    requeue(key, args, broken, False)
         except BaseException:
             _terminate(pool)
             pool.shutdown(wait=False, cancel_futures=True)
